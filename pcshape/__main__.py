@@ -1,0 +1,3 @@
+from pcshape.cli import main
+
+raise SystemExit(main())

@@ -1,0 +1,163 @@
+"""The point cloud: an ``(n, 3)`` float64 array plus optional per-point fields."""
+from __future__ import annotations
+
+import os
+import warnings
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+
+from .errors import InputError, PcshapeWarning
+
+MIN_POINTS = 4
+
+
+def check_points(points: Any, *, name: str = "points", min_points: int = MIN_POINTS,
+                 drop_nonfinite: bool = False, path: str | os.PathLike | None = None
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """Validate once, at the door: return ``(points, kept_mask)``.
+
+    ``points`` becomes a C-contiguous ``(n, 3)`` float64 array. Rows with NaN or inf are
+    dropped with a :class:`PcshapeWarning` when ``drop_nonfinite`` is true, else they are an
+    :class:`InputError`. ``kept_mask`` marks, in the input's order, the rows that were kept.
+    """
+    try:
+        arr = np.asarray(points, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"{name} must be a numeric (n, 3) array ({exc})", path) from None
+    if arr.ndim != 2 or arr.shape[1] != 3:
+        raise InputError(f"{name} must have shape (n, 3), got {arr.shape}", path)
+    finite = np.isfinite(arr).all(axis=1)
+    if not finite.all():
+        bad = int((~finite).sum())
+        if not drop_nonfinite:
+            raise InputError(f"{name} has {bad} row(s) with NaN or inf", path)
+        where = f"{os.fspath(path)}: " if path is not None else ""
+        warnings.warn(f"{where}dropped {bad} of {len(arr)} points with NaN/inf coordinates",
+                      PcshapeWarning, stacklevel=3)
+        arr = arr[finite]
+    if len(arr) < min_points:
+        raise InputError(f"{name} has {len(arr)} valid point(s); at least {min_points} are needed", path)
+    return np.ascontiguousarray(arr), finite
+
+
+@dataclass(frozen=True, eq=False)
+class PointCloud:
+    """A 3D point cloud.
+
+    Attributes
+    ----------
+    points : (n, 3) float64
+        Coordinates.
+    normals : (n, 3) float64 or None
+        Normals read from the file, when it had them.
+    colors : (n, 3) uint8 or None
+        RGB colours read from the file, when it had them.
+    fields : dict[str, (n,) array]
+        Any other per-point fields from the file (intensity, curvature, labels...).
+    source : str or None
+        The file the cloud was read from.
+    valid_mask : (n_input,) bool or None
+        For a cloud read from a file: which of the file's points were kept (finite).
+        Outputs written "in input order" use it to put back the dropped points.
+    """
+
+    points: np.ndarray
+    normals: np.ndarray | None = None
+    colors: np.ndarray | None = None
+    fields: dict[str, np.ndarray] = field(default_factory=dict)
+    source: str | None = None
+    valid_mask: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        pts = np.asarray(self.points, dtype=np.float64)
+        if pts.ndim != 2 or pts.shape[1] != 3:
+            raise InputError(f"points must have shape (n, 3), got {pts.shape}", self.source)
+        object.__setattr__(self, "points", np.ascontiguousarray(pts))
+        n = len(pts)
+        for name in ("normals", "colors"):
+            value = getattr(self, name)
+            if value is not None and len(value) != n:
+                raise InputError(f"{name} has {len(value)} rows for {n} points", self.source)
+        for key, value in self.fields.items():
+            if len(value) != n:
+                raise InputError(f"field {key!r} has {len(value)} rows for {n} points", self.source)
+
+    # ------------------------------------------------------------------ basics
+    @classmethod
+    def from_points(cls, points: Any, **kwargs: Any) -> "PointCloud":
+        """Validate ``points`` (finite, ``(n, 3)``) and wrap them."""
+        pts, _ = check_points(points)
+        return cls(pts, **kwargs)
+
+    def __len__(self) -> int:
+        return len(self.points)
+
+    @property
+    def n_points(self) -> int:
+        return len(self.points)
+
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """The axis-aligned bounding box ``(lower, upper)``."""
+        return self.points.min(axis=0), self.points.max(axis=0)
+
+    def subset(self, index: np.ndarray) -> "PointCloud":
+        """The cloud restricted to ``index`` (an index array or a boolean mask), fields too."""
+        index = np.asarray(index)
+        pick = (lambda a: None if a is None else a[index])
+        return replace(self, points=self.points[index], normals=pick(self.normals),
+                       colors=pick(self.colors),
+                       fields={k: v[index] for k, v in self.fields.items()}, valid_mask=None)
+
+    # ---------------------------------------------------------------- geometry
+    def spacing(self) -> float:
+        """ε: the mean distance from a point to its nearest neighbour.
+
+        Exact duplicates are skipped (the distance to the nearest *distinct* point is used),
+        so that repeated points in a scan do not drive ε to zero.
+        """
+        from scipy.spatial import cKDTree
+
+        pts = self.points
+        if len(pts) < 2:
+            raise InputError("spacing needs at least 2 points", self.source)
+        tree = cKDTree(pts)
+        k = min(len(pts), 9)
+        dist, _ = tree.query(pts, k=k)
+        dist = dist[:, 1:]
+        positive = np.where(dist > 0, dist, np.inf).min(axis=1)
+        positive = positive[np.isfinite(positive)]
+        if len(positive) == 0:
+            raise InputError("all points are identical: the spacing is zero", self.source)
+        return float(positive.mean())
+
+    def normalized(self) -> "PointCloud":
+        """Scale into the unit bounding box, as the paper does.
+
+        Translates the box's lower corner to the origin and divides by the box's largest
+        side, so the aspect ratio is kept and the longest side becomes 1.
+        """
+        lo, hi = self.bounds()
+        size = float((hi - lo).max())
+        if not np.isfinite(size) or size <= 0:
+            raise InputError("cannot normalise: the bounding box has zero size", self.source)
+        return replace(self, points=(self.points - lo) / size)
+
+    def with_noise(self, p: float, seed: int | None = 0) -> "PointCloud":
+        """Add Gaussian noise with σ = p·ε per coordinate (the paper's model-scale noise)."""
+        if p < 0:
+            raise ValueError(f"noise level p must be >= 0, got {p}")
+        rng = np.random.default_rng(seed)
+        sigma = p * self.spacing()
+        return replace(self, points=self.points + rng.normal(scale=sigma, size=self.points.shape))
+
+    # ------------------------------------------------------------------ output
+    def write(self, path: str | os.PathLike, **per_point_fields: Any) -> None:
+        """Write to ``.ply`` (fields as scalar properties, plus colours), ``.xyz`` or ``.npy``.
+
+        The file is written atomically: to a temporary file beside it, then renamed.
+        """
+        from .io import write_cloud
+
+        write_cloud(path, self, **per_point_fields)

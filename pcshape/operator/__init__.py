@@ -1,0 +1,103 @@
+"""Point-cloud Laplace–Beltrami operators.
+
+All operators return the same :class:`LaplaceOperator`: a symmetric positive
+semi-definite ``stiffness`` matrix L (rows summing to zero; the *positive* Laplacian,
+so that ``L φ = λ M φ`` has λ ≥ 0) and a lumped ``mass`` vector M. The paper's SPCL
+(:func:`pcshape.spcl`) is the default; :func:`pcshape.pcdl` is the asymmetric
+baseline it fixes; ``"robust"`` adapts Sharp & Crane's robust Laplacian.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+import scipy.sparse as sp
+
+
+@dataclass(frozen=True, eq=False)
+class LaplaceOperator:
+    """A discrete Laplace–Beltrami operator on a point cloud.
+
+    Attributes
+    ----------
+    points : (n, 3) float64
+        The points the operator was built on (after validation).
+    stiffness : (n, n) scipy.sparse.csr_matrix
+        Ŵ, symmetric positive semi-definite, each row summing to zero.
+        (For the asymmetric PCDL: W itself, and ``symmetric`` is False.)
+    mass : (n,) float64
+        The lumped mass diag(M); for the SPCL ``A_i / 3``.
+    areas : (n,) float64
+        ``A_i``: total area of the local-Delaunay triangles at point i.
+    normals : (n, 3) float64
+        Unit normals (least PCA axis of each neighbourhood), oriented consistently
+        where possible.
+    epsilon : float
+        ε, the mean point spacing used to scale the kernel.
+    neighbors : (n, k) int64
+        Indices of each point's k nearest neighbours (the neighbourhood used for the
+        tangent plane and the local triangulation), nearest first, self excluded.
+    method : str
+        ``"spcl"``, ``"pcdl"`` or ``"robust"``.
+    params : dict
+        Every parameter that determined the operator (used by caches and indexes).
+    """
+
+    points: np.ndarray
+    stiffness: sp.csr_matrix
+    mass: np.ndarray
+    areas: np.ndarray
+    normals: np.ndarray
+    epsilon: float
+    neighbors: np.ndarray
+    method: str = "spcl"
+    params: dict[str, Any] = field(default_factory=dict)
+    symmetric: bool = True
+
+    @property
+    def n_points(self) -> int:
+        return self.stiffness.shape[0]
+
+    def weights(self) -> sp.csr_matrix:
+        """The off-diagonal affinities ``-Ŵ_ij ≥ 0`` as a sparse matrix (zero diagonal)."""
+        w = -self.stiffness.tocsr(copy=True)
+        w.setdiag(0)
+        w.eliminate_zeros()
+        return w
+
+    def mass_matrix(self) -> sp.dia_matrix:
+        """diag(M) as a sparse matrix."""
+        return sp.diags(self.mass)
+
+
+Method = Literal["spcl", "pcdl", "robust"]
+
+
+def laplacian(cloud: Any, method: Method = "spcl", **kwargs: Any) -> LaplaceOperator:
+    """Build a Laplace–Beltrami operator on ``cloud`` by the named method.
+
+    Parameters
+    ----------
+    cloud : PointCloud or (n, 3) array
+    method : {"spcl", "pcdl", "robust"}
+        ``"spcl"``: the paper's Symmetric Point Cloud Laplacian (:func:`pcshape.spcl`);
+        ``"pcdl"``: Belkin–Sun–Wang's asymmetric PCD Laplacian (:func:`pcshape.pcdl`);
+        ``"robust"``: Sharp & Crane's robust point-cloud Laplacian (optional dependency
+        ``robust-laplacian``), any convergent estimate being admissible in the framework.
+    **kwargs
+        Passed to the chosen builder.
+    """
+    if method == "spcl":
+        from .spcl import spcl
+        return spcl(cloud, **kwargs)
+    if method == "pcdl":
+        from .pcdl import pcdl
+        return pcdl(cloud, **kwargs)
+    if method == "robust":
+        from .robust import robust_laplacian
+        return robust_laplacian(cloud, **kwargs)
+    raise ValueError(f"unknown Laplacian method {method!r}; choose 'spcl', 'pcdl' or 'robust'")
+
+
+__all__ = ["LaplaceOperator", "laplacian"]

@@ -1,0 +1,51 @@
+"""Adapter: Sharp & Crane's robust point-cloud Laplacian as a :class:`LaplaceOperator`."""
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import scipy.sparse as sp
+
+from . import LaplaceOperator
+
+
+def _as_points(cloud: Any) -> np.ndarray:
+    from ..cloud import PointCloud, check_points
+
+    if isinstance(cloud, PointCloud):
+        return cloud.points
+    return check_points(cloud)[0]
+
+
+def robust_laplacian(cloud: Any, *, n_neighbors: int = 30, mollify_factor: float = 1e-5,
+                     normal_neighbors: int = 16) -> LaplaceOperator:
+    """Robust Laplacian of a point cloud (Sharp & Crane 2020) via ``robust_laplacian``.
+
+    Parameters
+    ----------
+    n_neighbors : int
+        Neighbours of the tufted cover (the package's default, 30).
+    mollify_factor : float
+        Intrinsic mollification (the package's default).
+    normal_neighbors : int
+        Neighbourhood size for the PCA normals reported with the operator.
+    """
+    try:
+        import robust_laplacian as rl
+    except ImportError:  # pragma: no cover - depends on the environment
+        raise ImportError("method='robust' needs the optional dependency robust-laplacian: "
+                          "pip install 'pcshape[robust]'") from None
+    from .local import knn, pca_frames
+
+    pts = _as_points(cloud)
+    L, M = rl.point_cloud_laplacian(pts, mollify_factor=mollify_factor, n_neighbors=n_neighbors)
+    L = sp.csr_matrix(L, dtype=np.float64)
+    L = (L + L.T) * 0.5
+    mass = np.asarray(M.diagonal(), dtype=np.float64)
+    neighbors, dist = knn(pts, normal_neighbors)
+    normals = pca_frames(pts, neighbors)[2]
+    eps = float(dist[:, 0].mean())
+    return LaplaceOperator(points=pts, stiffness=L.tocsr(), mass=mass, areas=3.0 * mass,
+                           normals=normals, epsilon=eps, neighbors=neighbors, method="robust",
+                           params={"method": "robust", "n_neighbors": n_neighbors,
+                                   "mollify_factor": mollify_factor})

@@ -1,0 +1,89 @@
+"""Segmentation of point clouds: persistence, heat walks, curvature; segment types.
+
+Every method returns a :class:`Segmentation`; :func:`segment` is the whole pipeline in one call.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+
+@dataclass(frozen=True, eq=False)
+class PersistenceDiagram:
+    """0-dimensional persistence of a superlevel-set filtration.
+
+    ``births[i]`` and ``deaths[i]`` are the function values at which cluster i appeared
+    (its peak) and merged into an older cluster (``-inf`` for clusters that never die);
+    ``peaks[i]`` is the index of the point where it was born.
+    """
+
+    births: np.ndarray
+    deaths: np.ndarray
+    peaks: np.ndarray
+
+    @property
+    def lifespans(self) -> np.ndarray:
+        return self.births - self.deaths
+
+
+@dataclass(frozen=True, eq=False)
+class Segmentation:
+    """A segmentation of n points into ``n_segments`` parts.
+
+    Attributes
+    ----------
+    labels : (n,) int64
+        Segment of each point, 0..n_segments-1 (-1: unassigned, e.g. removed outliers).
+    n_segments : int
+    peak : (n_segments,) int64
+        Index of each segment's representative point (its signature maximum, or its
+        heat-walk exemplar).
+    peak_value : (n_segments,) float64
+        The signature value at ``peak`` (what :func:`group_segments` groups by).
+    diagram : PersistenceDiagram or None
+        The persistence diagram (persistence segmentation).
+    method : str
+    params : dict
+        Parameters that produced it (τ actually used, t, ν, ...).
+    """
+
+    labels: np.ndarray
+    n_segments: int
+    peak: np.ndarray
+    peak_value: np.ndarray
+    diagram: PersistenceDiagram | None = None
+    method: str = ""
+    params: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def sizes(self) -> np.ndarray:
+        """Number of points in each segment."""
+        lab = self.labels[self.labels >= 0]
+        return np.bincount(lab, minlength=self.n_segments)
+
+
+@dataclass(frozen=True, eq=False)
+class SegmentTypes:
+    """Segments grouped into types ("clustering the clusters").
+
+    Attributes
+    ----------
+    segment_types : (n_segments,) int64
+        Type of each segment.
+    point_types : (n,) int64
+        Type of each point (-1 where the point has no segment).
+    n_types : int
+    balance : (n_segments,) float64
+        Clustering balance for 1..n_segments types (Jung et al. 2003); ``nan`` where undefined.
+    """
+
+    segment_types: np.ndarray
+    point_types: np.ndarray
+    n_types: int
+    balance: np.ndarray
+    values: np.ndarray | None = None
+
+
+__all__ = ["PersistenceDiagram", "Segmentation", "SegmentTypes"]
