@@ -47,6 +47,9 @@ class Segmentation:
     method : str
     params : dict
         Parameters that produced it (τ actually used, t, ν, ...).
+    leaves : (n_segments,) int64 or None
+        Persistence segmentation: how many local maxima (leaf clusters) merged into each
+        segment; 1 means the segment never merged (what :func:`remove_small_segments` reads).
     """
 
     labels: np.ndarray
@@ -56,6 +59,7 @@ class Segmentation:
     diagram: PersistenceDiagram | None = None
     method: str = ""
     params: dict[str, Any] = field(default_factory=dict)
+    leaves: np.ndarray | None = None
 
     @property
     def sizes(self) -> np.ndarray:

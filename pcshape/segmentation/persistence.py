@@ -1,0 +1,258 @@
+"""Persistence-based segmentation: the paper's Algorithm 1 (section "Clustering for Segmentation").
+
+Points are visited by decreasing signature value f on the neighbour graph of
+:func:`pcshape.neighbor_graph`. A point with no higher neighbour is a local maximum and starts
+a cluster; any other point joins the cluster of its highest neighbour; when a point touches two
+or more clusters, the lower one merges into the higher one if it is not persistent enough. This
+is the 0-dimensional persistent homology of the superlevel-set filtration of f on the graph,
+computed with a union–find (linear after the sort) — the same computation as ToMATo
+(Chazal, Guibas, Oudot, Skraba 2013) with f as the density.
+
+Merge rule and ties
+-------------------
+``rule="persistence"`` (default): at a point x touching clusters with peaks p_lo < p_hi, the
+lower cluster merges when its prominence ``f(p_lo) - f(x) <= τ``; a segment survives exactly
+when its lifespan (birth − death in the full filtration) is ``> τ``. This is GUDHI's ToMATo
+convention (``merge_threshold``: a cluster survives when ``birth - death > threshold``), so the
+partitions agree for the same threshold. ``rule="peaks"`` is the paper's literal test
+``f(p_hi) - f(p_lo) <= τ`` (difference of the two maxima); it is not a persistence cut, so only
+an explicit τ is accepted with it. Equal f values are ordered by point index (lower index first).
+"""
+from __future__ import annotations
+
+import warnings
+from typing import Any, Literal
+
+import numpy as np
+import scipy.sparse as sp
+
+from ..errors import PcshapeWarning
+from . import PersistenceDiagram, Segmentation
+
+try:  # numba is a hard dependency; the fallback only keeps imports working without it
+    from numba import njit
+except ImportError:  # pragma: no cover
+    def njit(*args, **kwargs):
+        if args and callable(args[0]):
+            return args[0]
+        return lambda fn: fn
+
+
+@njit(cache=True)
+def _find(parent: np.ndarray, i: int) -> int:
+    root = i
+    while parent[root] != root:
+        root = parent[root]
+    while parent[i] != root:  # path compression
+        nxt = parent[i]
+        parent[i] = root
+        i = nxt
+    return root
+
+
+@njit(cache=True)
+def _filtration(indptr, indices, f, order, rank, tau, rule):
+    """One pass of Algorithm 1. Returns (root per point, is_peak, death value per peak)."""
+    n = len(f)
+    parent = np.arange(n)
+    is_peak = np.zeros(n, dtype=np.bool_)
+    death = np.full(n, -np.inf)
+    for idx in range(n):
+        i = order[idx]
+        ri = rank[i]
+        best = -1
+        best_rank = n
+        for p in range(indptr[i], indptr[i + 1]):
+            j = indices[p]
+            if rank[j] < ri and rank[j] < best_rank:
+                best = j
+                best_rank = rank[j]
+        if best < 0:
+            is_peak[i] = True
+            continue
+        parent[i] = _find(parent, best)
+        for p in range(indptr[i], indptr[i + 1]):
+            j = indices[p]
+            if rank[j] >= ri:
+                continue
+            rj = _find(parent, j)
+            root = _find(parent, i)
+            if rj == root:
+                continue
+            if rank[rj] < rank[root]:
+                hi, lo = rj, root
+            else:
+                hi, lo = root, rj
+            if rule == 0:
+                gap = f[lo] - f[i]
+            else:
+                gap = f[hi] - f[lo]
+            if gap <= tau:
+                parent[lo] = hi
+                death[lo] = f[i]
+    roots = np.empty(n, dtype=np.int64)
+    for i in range(n):
+        roots[i] = _find(parent, i)
+    return roots, is_peak, death
+
+
+def _order(f: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    order = np.argsort(-f, kind="stable")
+    rank = np.empty(len(f), dtype=np.int64)
+    rank[order] = np.arange(len(f))
+    return order.astype(np.int64), rank
+
+
+def _run(graph: sp.csr_matrix, f: np.ndarray, tau: float, rule: int,
+         order: np.ndarray, rank: np.ndarray):
+    return _filtration(graph.indptr.astype(np.int64), graph.indices.astype(np.int64), f,
+                       order, rank, float(tau), rule)
+
+
+def persistence_diagram(graph: sp.csr_matrix, f: np.ndarray) -> PersistenceDiagram:
+    """The 0-dimensional persistence diagram of the superlevel sets of ``f`` on ``graph``.
+
+    One entry per local maximum, ordered by decreasing birth; ``deaths`` is ``-inf`` for the
+    clusters that never merge (one per connected component).
+    """
+    f = np.asarray(f, dtype=np.float64)
+    order, rank = _order(f)
+    _, is_peak, death = _run(sp.csr_matrix(graph), f, np.inf, 0, order, rank)
+    peaks = order[is_peak[order]]
+    return PersistenceDiagram(births=f[peaks], deaths=death[peaks], peaks=peaks)
+
+
+def tau_for_segments(diagram: PersistenceDiagram, n_segments: int) -> tuple[float, int]:
+    """The τ that leaves ``n_segments`` clusters: ``(τ, number that actually survive)``.
+
+    The lifespans of the finite diagram points are sorted; τ is the largest lifespan that
+    must merge, so the ``n_segments - n_essential`` longer-lived ones survive (``> τ``).
+    Fewer survive when lifespans tie at the cut; never fewer than the essential classes.
+    """
+    life = diagram.lifespans
+    finite = np.isfinite(diagram.deaths)
+    n_ess = int((~finite).sum())
+    p = np.sort(life[finite])[::-1]
+    m = int(n_segments) - n_ess
+    if m <= 0:
+        tau = float(p[0]) if len(p) else 0.0
+        return tau, n_ess
+    if m >= len(p):
+        return -np.inf, n_ess + len(p)
+    tau = float(p[m])
+    return tau, n_ess + int((p > tau).sum())
+
+
+def auto_segments(diagram: PersistenceDiagram, f: np.ndarray) -> int:
+    """The number of segments at the widest gap of the sorted lifespans.
+
+    The lifespans (births − deaths; for the never-dying clusters, birth − min f, i.e. the
+    bar clipped at the end of the filtration) are sorted decreasingly, ``L_1 >= L_2 >= ...``
+    with ``L_{m+1} = 0``; the count K (at least the number of never-dying clusters) maximises
+    the absolute gap ``L_K - L_{K+1}``: the clusters before the gap stand out from the rest.
+    """
+    fmin = float(np.min(f))
+    life = np.where(np.isfinite(diagram.deaths), diagram.lifespans, diagram.births - fmin)
+    L = np.append(np.sort(life)[::-1], 0.0)
+    n_ess = max(1, int((~np.isfinite(diagram.deaths)).sum()))
+    gaps = L[:-1] - L[1:]
+    gaps[: n_ess - 1] = -np.inf
+    return int(np.argmax(gaps)) + 1
+
+
+def persistence_segmentation(op: Any, f: Any, *, tau: float | str | None = None,
+                             n_segments: int | None = None, nu: int = 10,
+                             neighbors: Literal["spcl", "knn"] = "spcl",
+                             rule: Literal["persistence", "peaks"] = "persistence",
+                             graph: sp.spmatrix | None = None) -> Segmentation:
+    """Segment a point cloud by the persistence of the maxima of ``f`` (Algorithm 1).
+
+    Parameters
+    ----------
+    op : LaplaceOperator or None
+        The operator whose neighbour graph is used (ignored when ``graph`` is given).
+    f : (n,) float
+        The signature, e.g. the HKS at one t (paper eq. :eq:`hks:def`).
+    tau : float or "auto", optional
+        τ: merge threshold (see the module notes for ``<=`` and the rule). ``"auto"``:
+        the widest gap of the lifespans (:func:`auto_segments`).
+    n_segments : int, optional
+        K: choose τ from the sorted lifespans so that exactly K segments survive (the
+        paper's practice). Give at most one of ``tau`` and ``n_segments``; neither means
+        ``tau="auto"``.
+    nu : int
+        ν, neighbours per point in the graph (paper: 10).
+    neighbors : {"spcl", "knn"}
+        The ν largest operator affinities of each row, or the ν nearest neighbours.
+    rule : {"persistence", "peaks"}
+        Merge test: prominence above the saddle (default; persistence/ToMATo) or the
+        paper's literal difference of the two maxima.
+    graph : (n, n) sparse, optional
+        A symmetric adjacency to use instead of building one (only its pattern is read).
+
+    Returns
+    -------
+    Segmentation
+        Segments numbered by decreasing peak value; ``diagram`` is the full filtration's
+        persistence diagram; ``params["tau"]`` the τ used; ``leaves`` the number of maxima
+        merged into each segment.
+    """
+    if tau is not None and n_segments is not None:
+        raise ValueError("give at most one of tau and n_segments")
+    if rule not in ("persistence", "peaks"):
+        raise ValueError(f"unknown merge rule {rule!r}; choose 'persistence' or 'peaks'")
+    graph_given = graph is not None
+    if graph is None:
+        from ..graph import neighbor_graph
+
+        graph = neighbor_graph(op, nu=nu, kind=neighbors)
+    graph = sp.csr_matrix(graph)
+    n = graph.shape[0]
+    f = np.asarray(f, dtype=np.float64).ravel()
+    if len(f) != n:
+        raise ValueError(f"f has {len(f)} values for a graph of {n} points")
+    if not np.isfinite(f).all():
+        raise ValueError("f has NaN or inf values")
+    order, rank = _order(f)
+    roots_full, is_peak, death = _run(graph, f, np.inf, 0, order, rank)
+    peaks = order[is_peak[order]]
+    diagram = PersistenceDiagram(births=f[peaks], deaths=death[peaks], peaks=peaks)
+
+    auto = False
+    requested = n_segments
+    if rule == "peaks":
+        if tau is None or isinstance(tau, str):
+            raise ValueError("rule='peaks' needs an explicit numeric tau")
+        tau_used = float(tau)
+    else:
+        if n_segments is None and (tau is None or (isinstance(tau, str) and tau == "auto")):
+            auto = True
+            n_segments = auto_segments(diagram, f)
+        elif isinstance(tau, str):
+            raise ValueError(f"tau must be a number or 'auto', got {tau!r}")
+        if n_segments is not None:
+            if int(n_segments) < 1:
+                raise ValueError(f"n_segments must be >= 1, got {n_segments}")
+            tau_used, got = tau_for_segments(diagram, int(n_segments))
+            if got != int(n_segments) and not auto:
+                warnings.warn(f"{n_segments} segments asked; the persistence diagram allows {got} "
+                              f"(ties or {len(peaks)} maxima)", PcshapeWarning, stacklevel=2)
+        else:
+            tau_used = float(tau)
+    rule_code = 0 if rule == "persistence" else 1
+    roots, _, _ = _run(graph, f, tau_used, rule_code, order, rank)
+    seg_peaks = np.unique(roots)
+    seg_peaks = seg_peaks[np.argsort(rank[seg_peaks], kind="stable")]
+    relabel = np.full(n, -1, dtype=np.int64)
+    relabel[seg_peaks] = np.arange(len(seg_peaks))
+    labels = relabel[roots]
+    leaves = np.bincount(labels[is_peak], minlength=len(seg_peaks)).astype(np.int64)
+    params = {"tau": tau_used, "n_segments_requested": requested, "auto": auto, "nu": nu,
+              "neighbors": "given" if graph_given else neighbors,
+              "rule": rule, "n_maxima": int(len(peaks))}
+    return Segmentation(labels=labels, n_segments=int(len(seg_peaks)), peak=seg_peaks.astype(np.int64),
+                        peak_value=f[seg_peaks], diagram=diagram, method="persistence",
+                        params=params, leaves=leaves)
+
+
+__all__ = ["persistence_segmentation", "persistence_diagram", "tau_for_segments", "auto_segments"]
