@@ -34,8 +34,15 @@ def _load_commands() -> dict[str, object]:
         except ModuleNotFoundError as exc:
             if exc.name and exc.name.startswith(__name__):
                 continue  # that command is not built yet
-            raise
+            _unavailable(name, exc)
+        except Exception as exc:  # one broken command must not take the others down
+            _unavailable(name, exc)
     return modules
+
+
+def _unavailable(name: str, exc: BaseException) -> None:
+    print(f"pcshape: warning: command {name!r} is unavailable ({type(exc).__name__}: {exc})",
+          file=sys.stderr)
 
 
 def build_parser() -> tuple[argparse.ArgumentParser, dict[str, object]]:
@@ -62,10 +69,20 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict[str, object]]:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    from ._common import run_command
+    """Entry point of the ``pcshape`` console script; returns the exit status."""
+    from ._common import EXIT_FAILURE, error, run_command
 
-    parser, modules = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        parser, modules = build_parser()
+        args = parser.parse_args(argv)
+    except KeyboardInterrupt:
+        error("interrupted")
+        return 130
+    except SystemExit as exc:  # argparse: --help/--version (0) or a usage error (2, its own message)
+        return exc.code if isinstance(exc.code, int) else EXIT_FAILURE
+    except Exception as exc:  # a broken installation: still one line, no traceback
+        error(f"cannot start: {type(exc).__name__}: {exc}")
+        return EXIT_FAILURE
     if args.command is None:
         parser.print_help(sys.stderr)
         return 2

@@ -1,9 +1,21 @@
-"""Shared command-line plumbing: error reporting, verbosity, progress display."""
+"""Shared command-line plumbing: error reporting, verbosity, progress display, input/output.
+
+Rules every command follows (see ``docs/cli.md``):
+
+* bad input -> one line ``pcshape: error: FILE: what is wrong`` on stderr, exit status 2;
+* any other failure -> one line ``pcshape: error: ...``, exit status 1 (``-vv`` adds the traceback);
+* progress only on a terminal (stderr is a TTY) and never with ``-q``; ``-v`` prints per-stage timings;
+* every output file is written atomically (:mod:`pcshape.io.atomic`).
+
+Nothing heavy is imported at module level: ``pcshape --help`` must stay instant.
+"""
 from __future__ import annotations
 
 import argparse
 import contextlib
+import os
 import sys
+import threading
 import time
 import warnings
 from typing import Any, Iterator
@@ -12,78 +24,272 @@ EXIT_OK, EXIT_FAILURE, EXIT_BAD_INPUT = 0, 1, 2
 
 
 def add_common_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("-q", "--quiet", action="store_true", help="no progress bars or notes")
-    parser.add_argument("-v", "--verbose", action="count", default=0,
-                        help="print timings per stage (-vv: tracebacks on failure)")
+    g = parser.add_argument_group("common options")
+    g.add_argument("-q", "--quiet", action="store_true",
+                   help="no progress display and no notes (errors and warnings still shown)")
+    g.add_argument("-v", "--verbose", action="count", default=0,
+                   help="print timings per stage (-vv: also tracebacks on failure)")
+    g.add_argument("--memory-budget", metavar="SIZE", default=None,
+                   help="refuse requests that would allocate more than SIZE (e.g. 4GB); "
+                        "default: $PCSHAPE_MEMORY_BUDGET or half the machine's memory")
 
 
 def error(message: str) -> None:
+    # keep it one line whatever the message holds
+    message = " ".join(str(message).split())
     print(f"pcshape: error: {message}", file=sys.stderr)
+
+
+def _oserror_message(exc: OSError) -> str:
+    reason = exc.strerror or str(exc) or type(exc).__name__
+    if exc.filename is not None:
+        return f"{os.fspath(exc.filename)}: {reason}"
+    return reason
 
 
 def run_command(module: Any, args: argparse.Namespace) -> int:
     """Run a subcommand, turning every failure into one line and an exit status."""
     from ..errors import InputError, MemoryBudgetError, PcshapeWarning
 
+    verbose = getattr(args, "verbose", 0)
+
     def show_warning(message, category, filename, lineno, file=None, line=None):
-        if not getattr(args, "quiet", False):
-            print(f"pcshape: warning: {message}", file=sys.stderr)
+        text = " ".join(str(message).split())
+        print(f"pcshape: warning: {text}", file=sys.stderr)
 
-    warnings.showwarning = show_warning
-    warnings.simplefilter("default", PcshapeWarning)
+    saved_env = os.environ.get("PCSHAPE_MEMORY_BUDGET")
+    with warnings.catch_warnings():
+        warnings.showwarning = show_warning
+        # other libraries' warnings (numpy round-off notes, ...) mean nothing to a user of the
+        # command line: shown with -v only; ours say what was cleaned or clamped, always shown
+        warnings.simplefilter("default" if verbose else "ignore")
+        warnings.simplefilter("always", PcshapeWarning)
+        try:
+            budget = getattr(args, "memory_budget", None)
+            if budget is not None:
+                from ..memory import ENV_VAR, parse_size
+
+                try:
+                    parse_size(budget)
+                except ValueError as exc:
+                    error(f"--memory-budget: {exc}")
+                    return EXIT_BAD_INPUT
+                os.environ[ENV_VAR] = budget
+            return int(module.run(args) or 0)
+        except InputError as exc:
+            error(str(exc))
+            return EXIT_BAD_INPUT
+        except MemoryBudgetError as exc:
+            error(str(exc))
+            return EXIT_FAILURE
+        except KeyboardInterrupt:
+            error("interrupted")
+            return 130
+        except BrokenPipeError:
+            with contextlib.suppress(Exception):
+                sys.stdout = open(os.devnull, "w")  # noqa: SIM115 - silence the exit flush
+            return EXIT_OK
+        except MemoryError:
+            error("out of memory; try fewer points, a smaller -k, or a lower --memory-budget "
+                  "so that oversized requests are refused up front")
+            return EXIT_FAILURE
+        except OSError as exc:  # unwritable output folder, disk full...
+            if verbose >= 2:
+                import traceback
+                traceback.print_exc()
+            error(_oserror_message(exc))
+            return EXIT_FAILURE
+        except Exception as exc:  # a failure of ours: one line, traceback with -vv
+            if verbose >= 2:
+                import traceback
+                traceback.print_exc()
+            error(f"{type(exc).__name__}: {exc}")
+            return EXIT_FAILURE
+        finally:
+            if getattr(args, "memory_budget", None) is not None:
+                if saved_env is None:
+                    os.environ.pop("PCSHAPE_MEMORY_BUDGET", None)
+                else:
+                    os.environ["PCSHAPE_MEMORY_BUDGET"] = saved_env
+
+
+# --------------------------------------------------------------------------- input
+def check_input_file(path: str | os.PathLike) -> str:
+    """Fail early, with the file's name, on a path that cannot be read at all."""
+    from ..errors import InputError
+
+    path = os.fspath(path)
+    if not os.path.exists(path):
+        raise InputError("no such file", path)
+    if os.path.isdir(path):
+        raise InputError("is a directory, not a point-cloud file", path)
+    if not os.access(path, os.R_OK):
+        raise InputError("permission denied", path)
+    return path
+
+
+def load_cloud(path: str | os.PathLike) -> Any:
+    """Read a point cloud for a command (``pcshape.read``), checking the path first."""
+    from ..io import read
+
+    return read(check_input_file(path))
+
+
+def parse_positive_int(text: str) -> int:
     try:
-        return int(module.run(args) or 0)
-    except InputError as exc:
-        error(str(exc))
-        return EXIT_BAD_INPUT
-    except MemoryBudgetError as exc:
-        error(str(exc))
-        return EXIT_FAILURE
-    except KeyboardInterrupt:
-        error("interrupted")
-        return 130
-    except BrokenPipeError:
-        return EXIT_OK
-    except Exception as exc:  # a failure of ours: one line, traceback with -vv
-        if getattr(args, "verbose", 0) >= 2:
-            import traceback
-            traceback.print_exc()
-        error(f"{type(exc).__name__}: {exc}")
-        return EXIT_FAILURE
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
+    return value
 
 
+def parse_positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not (value > 0 and value < float("inf")):
+        raise argparse.ArgumentTypeError(f"must be a positive finite number, got {text}")
+    return value
+
+
+# -------------------------------------------------------------------------- output
+def colorize(values: Any, *, robust: bool = True) -> Any:
+    """Map a scalar field to RGB ``uint8`` with a perceptually uniform ramp (viridis anchors).
+
+    ``robust`` clips to the 1st..99th percentile so that a few extreme points do not wash
+    the colours out (heat signatures are heavy-tailed at small t).
+    """
+    import numpy as np
+
+    v = np.asarray(values, dtype=np.float64)
+    finite = np.isfinite(v)
+    if not finite.any():
+        return np.full((len(v), 3), 128, dtype=np.uint8)
+    lo, hi = (np.percentile(v[finite], [1, 99]) if robust else (v[finite].min(), v[finite].max()))
+    if not hi > lo:
+        lo, hi = float(v[finite].min()), float(v[finite].max())
+    s = np.zeros_like(v) if not hi > lo else np.clip((v - lo) / (hi - lo), 0.0, 1.0)
+    s = np.where(finite, s, 0.0)
+    # viridis at 0, 1/8, ..., 1 (matplotlib's table, sampled): no matplotlib import needed
+    anchors = np.array([
+        [68, 1, 84], [71, 44, 122], [59, 81, 139], [44, 113, 142], [33, 144, 141],
+        [39, 173, 129], [92, 200, 99], [170, 220, 50], [253, 231, 37]], dtype=np.float64)
+    x = np.linspace(0.0, 1.0, len(anchors))
+    rgb = np.stack([np.interp(s, x, anchors[:, c]) for c in range(3)], axis=1)
+    return np.round(rgb).astype(np.uint8)
+
+
+def field_name(prefix: str, t: float) -> str:
+    """A PLY property name for a signature at time ``t``: ``hks_t0.1``, ``hks_t0.00123``."""
+    return f"{prefix}_t{t:.3g}".replace("+", "")
+
+
+def check_output_path(path: str | os.PathLike, *, suffixes: tuple[str, ...] = ()) -> str:
+    """Validate an output path up front (before minutes of computing are spent)."""
+    from ..errors import InputError
+
+    path = os.fspath(path)
+    if suffixes and not path.lower().endswith(suffixes):
+        raise InputError(f"output must end with {' or '.join(suffixes)}", path)
+    if os.path.isdir(path):
+        raise InputError("is a directory; give a file name", path)
+    folder = os.path.dirname(os.path.abspath(path))
+    probe = folder
+    while not os.path.exists(probe):  # the folder will be created: check its first existing parent
+        probe = os.path.dirname(probe)
+    if not os.path.isdir(probe):
+        raise InputError(f"cannot create the folder {folder}: {probe} is a file", path)
+    if not os.access(probe, os.W_OK):
+        raise InputError(f"folder {probe} is not writable", path)
+    return path
+
+
+# ------------------------------------------------------------------------ progress
 class Stages:
-    """Per-stage timing (printed with ``-v``) and progress bars (on a terminal, unless ``-q``)."""
+    """Per-stage timing (printed with ``-v``) and progress display (on a terminal, unless ``-q``).
 
-    def __init__(self, args: argparse.Namespace):
+    On a terminal each stage shows a live line ``operator... 3.2 s`` while it runs (the steps
+    have no meaningful percentage), and :meth:`progress` gives a tqdm bar for loops with a
+    known length. Off a terminal nothing is shown except, with ``-v``, one timing line per
+    stage — logs of batch jobs stay clean.
+    """
+
+    def __init__(self, args: argparse.Namespace, *, stream: Any = None):
         self.verbose = getattr(args, "verbose", 0)
         self.quiet = getattr(args, "quiet", False)
-        self.show_progress = not self.quiet and sys.stderr.isatty()
+        self.stream = stream if stream is not None else sys.stderr
+        self.show_progress = not self.quiet and _isatty(self.stream)
+        self.timings: dict[str, float] = {}
+        self._start = time.perf_counter()
 
     @contextlib.contextmanager
     def stage(self, name: str) -> Iterator[None]:
         start = time.perf_counter()
-        if self.show_progress:
-            print(f"{name}...", end="", file=sys.stderr, flush=True)
+        ticker = _Ticker(name, self.stream, start) if self.show_progress else None
+        ok = False
         try:
             yield
+            ok = True
         finally:
             elapsed = time.perf_counter() - start
-            if self.show_progress:
-                print(f" {elapsed:.1f} s", file=sys.stderr)
-            elif self.verbose:
-                print(f"pcshape: {name}: {elapsed:.2f} s", file=sys.stderr)
+            self.timings[name] = self.timings.get(name, 0.0) + elapsed
+            if ticker is not None:
+                ticker.stop(elapsed, ok)
+            if self.verbose and not self.show_progress:
+                print(f"pcshape: {name}: {elapsed:.2f} s", file=self.stream)
 
     def progress(self, total: int | None = None, desc: str = "") -> Any:
         """A tqdm bar when on a terminal, otherwise a silent stand-in with the same API."""
         if self.show_progress:
             from tqdm import tqdm
-            return tqdm(total=total, desc=desc, file=sys.stderr, leave=False)
+            return tqdm(total=total, desc=desc, file=self.stream, leave=False)
         return _Silent()
+
+    def done(self) -> None:
+        """With ``-v``, the total wall time."""
+        if self.verbose:
+            total = time.perf_counter() - self._start
+            print(f"pcshape: total: {total:.2f} s", file=self.stream)
 
     def note(self, message: str) -> None:
         if not self.quiet:
             print(message)
+
+
+def _isatty(stream: Any) -> bool:
+    try:
+        return bool(stream.isatty())
+    except (AttributeError, ValueError):
+        return False
+
+
+class _Ticker:
+    """A terminal line that shows a stage's elapsed time while it runs."""
+
+    def __init__(self, name: str, stream: Any, start: float):
+        self.name, self.stream, self.start = name, stream, start
+        self._stop = threading.Event()
+        self._lock = threading.Lock()
+        self._write(0.0)
+        self._thread = threading.Thread(target=self._loop, daemon=True)
+        self._thread.start()
+
+    def _write(self, elapsed: float, end: str = "") -> None:
+        with self._lock:
+            self.stream.write(f"\r{self.name}... {elapsed:.1f} s{end}")
+            self.stream.flush()
+
+    def _loop(self) -> None:
+        while not self._stop.wait(0.25):
+            self._write(time.perf_counter() - self.start)
+
+    def stop(self, elapsed: float, ok: bool) -> None:
+        self._stop.set()
+        self._thread.join()
+        self._write(elapsed, "\n" if ok else " (failed)\n")
 
 
 class _Silent:

@@ -1,0 +1,156 @@
+"""``pcshape example``: the whole pipeline on a built-in shape, results written to a folder.
+
+This is what the README's first command runs on a fresh machine, so it must work from a
+plain ``pip install .`` (no test extras, no data files) and finish in seconds.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+
+from ._common import Stages, parse_positive_int
+
+HELP = "run the whole pipeline on a built-in shape and write every result to a folder"
+EXAMPLE = """\
+pcshape example -o pcshape-example
+    # fused spheres: operator, eigensystem, HKS, segmentation; prints what it wrote
+pcshape example -o torus-out --shape torus -n 4000 -k 150
+"""
+
+DEFAULT_SHAPE = "fused_spheres"
+# measured on 2 cores (docs/cli.md): n=3000, k=100 runs the whole example in a few seconds
+DEFAULT_N = 3000
+DEFAULT_K = 100
+DEFAULT_TIMES = 8
+SHAPES = ("fused_spheres", "sphere", "torus", "ball_and_cube", "part")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("-o", "--output", metavar="OUTDIR", default="pcshape-example",
+                        help="folder for the results (created; existing results replaced "
+                             "atomically; default pcshape-example)")
+    parser.add_argument("--shape", choices=SHAPES, default=DEFAULT_SHAPE,
+                        help=f"built-in shape from pcshape.datasets (default {DEFAULT_SHAPE})")
+    parser.add_argument("-n", type=parse_positive_int, default=DEFAULT_N,
+                        help=f"number of points (default {DEFAULT_N})")
+    parser.add_argument("-k", type=parse_positive_int, default=DEFAULT_K,
+                        help=f"number of eigenpairs (default {DEFAULT_K})")
+    parser.add_argument("--seed", type=int, default=0, help="sampling seed (default 0)")
+
+
+def make_shape(name: str, n: int, seed: int):
+    """The built-in shape ``name`` with ``n`` points, as a PointCloud."""
+    from .. import datasets
+    from ..cloud import PointCloud
+    from ..errors import InputError
+
+    if n < 50:
+        raise InputError(f"-n {n}: the example needs at least 50 points")
+    shape = getattr(datasets, name)(n=n, seed=seed)
+    return shape if isinstance(shape, PointCloud) else PointCloud.from_points(shape)
+
+
+def run(args: argparse.Namespace) -> int:
+    import json
+
+    import numpy as np
+
+    from ..errors import InputError
+    from ..io.atomic import atomic_write
+    from ._common import colorize
+    from .hks import compute, hks_fields
+
+    stages = Stages(args)
+    outdir = os.fspath(args.output)
+    if os.path.exists(outdir) and not os.path.isdir(outdir):
+        raise InputError("exists and is not a folder", outdir)
+    with stages.stage("shape"):
+        cloud = make_shape(args.shape, args.n, args.seed)
+    op, eig, times, h = compute(cloud, k=args.k, n_times=DEFAULT_TIMES, stages=stages)
+    written: list[tuple[str, str]] = []
+
+    def path(name: str) -> str:
+        return os.path.join(outdir, name)
+
+    with stages.stage("write"):
+        os.makedirs(outdir, exist_ok=True)
+        cloud.__class__(cloud.points, colors=colorize(h[:, 0])).write(
+            path("hks.ply"), **hks_fields(times, h))
+        written.append(("hks.ply", f"{len(cloud)} points, HKS at {len(times)} times "
+                                   "(properties hks_t...), coloured by the smallest t"))
+        with atomic_write(path("eigenvalues.txt"), "w") as fh:
+            fh.write(f"# {eig.k} smallest eigenvalues of L phi = lambda M phi "
+                     f"({op.method} operator, {len(cloud)} points of {args.shape}, unit box)\n")
+            np.savetxt(fh, eig.values, fmt="%.10g")
+        written.append(("eigenvalues.txt", f"{eig.k} eigenvalues, ascending"))
+
+    seg = _segment(op, eig, h, times, stages)
+    if seg is not None:
+        labels, summary = seg
+        with stages.stage("write segmentation"):
+            with atomic_write(path("labels.txt"), "w") as fh:
+                np.savetxt(fh, labels, fmt="%d")
+            palette = _label_colors(labels)
+            cloud.__class__(cloud.points, colors=palette).write(path("segmented.ply"),
+                                                                label=labels.astype(np.int32))
+            with atomic_write(path("segments.json"), "w") as fh:
+                json.dump(summary, fh, indent=2)
+                fh.write("\n")
+        written.append(("labels.txt", f"segment label of each point "
+                                      f"({summary['n_segments']} segments)"))
+        written.append(("segmented.ply", "the points coloured by segment (property 'label')"))
+        written.append(("segments.json", "segment sizes, peaks and parameters"))
+
+    stages.note(f"pcshape example: {args.shape}, {len(cloud)} points, k = {eig.k}; "
+                f"results in {os.path.abspath(outdir)}/")
+    width = max(len(name) for name, _ in written)
+    for name, what in written:
+        stages.note(f"  {name:<{width}}  {what}")
+    stages.done()
+    return 0
+
+
+def _segment(op, eig, h, times, stages):
+    """Persistence segmentation of the HKS, when the segmentation stage is installed."""
+    try:
+        from ..segmentation.pipeline import segment
+    except ImportError:
+        return None
+    import json
+
+    import numpy as np
+
+    with stages.stage("segmentation"):
+        seg = segment(op, eig)
+    labels = np.asarray(seg.labels, dtype=np.int64)
+    summary = {
+        "n_segments": int(seg.n_segments),
+        "sizes": [int(s) for s in seg.sizes],
+        "peaks": [int(p) for p in seg.peak],
+        "peak_values": [float(v) for v in seg.peak_value],
+        "method": seg.method,
+        "params": seg.params,
+    }
+    return labels, json.loads(json.dumps(summary, default=_jsonable))
+
+
+def _jsonable(value):
+    import numpy as np
+
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    return str(value)
+
+
+def _label_colors(labels):
+    """A categorical palette (tab10-like); unassigned points (-1) grey."""
+    import numpy as np
+
+    table = np.array([[31, 119, 180], [255, 127, 14], [44, 160, 44], [214, 39, 40],
+                      [148, 103, 189], [140, 86, 75], [227, 119, 194], [127, 127, 127],
+                      [188, 189, 34], [23, 190, 207]], dtype=np.uint8)
+    out = table[np.mod(labels, len(table))]
+    out[labels < 0] = (200, 200, 200)
+    return out

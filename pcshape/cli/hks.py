@@ -1,0 +1,115 @@
+"""``pcshape hks FILE -o OUT.ply``: the operator, its eigensystem and the heat kernel signature."""
+from __future__ import annotations
+
+import argparse
+
+from ._common import (Stages, check_output_path, load_cloud, parse_positive_float,
+                      parse_positive_int)
+
+HELP = "heat kernel signature: SPCL operator, eigensystem, HKS per point, written to a PLY"
+EXAMPLE = """\
+pcshape hks bunny.ply -k 300 --times 15 -o bunny-hks.ply
+    # 15 log-spaced t from 4 ln10/λ_max to 4 ln10/λ_1; properties hks_t…, coloured by the first
+pcshape hks armadillo.obj -t 0.001 0.01 0.1 -o armadillo-hks.ply --save-eig armadillo-eig.npz
+    # the paper's t values (cloud scaled into the unit box first); keeps the eigensystem
+"""
+
+DEFAULT_K = 300
+DEFAULT_TIMES = 15
+METHODS = ("spcl", "pcdl", "robust")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("file", metavar="FILE", help="point cloud or mesh to analyse")
+    parser.add_argument("-o", "--output", metavar="OUT.ply", required=True,
+                        help="PLY to write: the points with one hks_t<t> property per t, "
+                             "coloured by the first")
+    parser.add_argument("-k", type=parse_positive_int, default=DEFAULT_K,
+                        help=f"number of eigenpairs (default {DEFAULT_K}; clamped to what the "
+                             "cloud allows, with a warning)")
+    when = parser.add_mutually_exclusive_group()
+    when.add_argument("-t", "--t", dest="t", type=parse_positive_float, nargs="+", metavar="T",
+                      help="diffusion time(s), in the unit-box units of the paper "
+                           "(unless --no-normalize)")
+    when.add_argument("--times", type=parse_positive_int, metavar="N", default=None,
+                      help=f"N log-spaced times over the spectrum's range (default {DEFAULT_TIMES} "
+                           "when no -t is given)")
+    parser.add_argument("--method", choices=METHODS, default="spcl",
+                        help="Laplace operator (default spcl, the paper's symmetric point-cloud "
+                             "Laplacian)")
+    parser.add_argument("--scale", choices=("none", "max", "trace"), default="none",
+                        help="HKS scaling: none; max (each t scaled to a maximum of 1, as the "
+                             "paper plots it); trace (divided by the heat trace, Sun et al.)")
+    parser.add_argument("--no-normalize", dest="normalize", action="store_false",
+                        help="work in the file's own units instead of scaling into the unit "
+                             "bounding box (the written coordinates are the file's either way)")
+    parser.add_argument("--save-eig", metavar="EIG.npz", default=None,
+                        help="also save the eigensystem (reload with pcshape.Eigensystem.load)")
+
+
+def compute(cloud, *, k: int, t=None, n_times: int | None = None, method: str = "spcl",
+            scale: str = "none", normalize: bool = True, stages: Stages | None = None):
+    """Operator, eigensystem and HKS of ``cloud``: returns ``(op, eig, times, hks (n, len(t)))``.
+
+    Shared by ``pcshape hks`` and ``pcshape example`` so that both run exactly one code path.
+    """
+    import contextlib
+
+    import numpy as np
+
+    from .. import eigensystem, hks, hks_times, laplacian
+
+    stage = stages.stage if stages is not None else (lambda name: contextlib.nullcontext())
+    work = cloud.normalized() if normalize else cloud
+    with stage("operator"):
+        op = laplacian(work, method=method)
+    with stage("eigensystem"):
+        eig = eigensystem(op, k=k)
+    if t is None:
+        times = np.asarray(hks_times(eig, n_times or DEFAULT_TIMES), dtype=np.float64)
+    else:
+        times = np.asarray(t, dtype=np.float64)
+    with stage("hks"):
+        kwargs = {} if scale == "none" else {"scale": scale}
+        h = np.asarray(hks(eig, times, **kwargs), dtype=np.float64).reshape(len(cloud), len(times))
+    return op, eig, times, h
+
+
+def hks_fields(times, h) -> dict:
+    """PLY property name -> column, one per t (names stay distinct even for close t)."""
+    from ._common import field_name
+
+    names: dict = {}
+    for j, t in enumerate(times):
+        name = field_name("hks", float(t))
+        if name in names:  # two t equal to 3 significant digits: fall back to full precision
+            name = f"hks_t{float(t)!r}"
+        names[name] = h[:, j]
+    return names
+
+
+def run(args: argparse.Namespace) -> int:
+    from dataclasses import replace
+
+    from ._common import colorize
+
+    stages = Stages(args)
+    out = check_output_path(args.output, suffixes=(".ply",))
+    if args.save_eig is not None:
+        check_output_path(args.save_eig, suffixes=(".npz",))
+    with stages.stage("read"):
+        cloud = load_cloud(args.file)
+    op, eig, times, h = compute(cloud, k=args.k, t=args.t, n_times=args.times,
+                                method=args.method, scale=args.scale,
+                                normalize=args.normalize, stages=stages)
+    with stages.stage("write"):
+        colored = replace(cloud, colors=colorize(h[:, 0]))
+        colored.write(out, **hks_fields(times, h))
+        if args.save_eig is not None:
+            eig.save(args.save_eig)
+    stages.note(f"wrote {out}: {len(cloud)} points, {len(times)} HKS field(s) "
+                f"(t = {', '.join(f'{t:.3g}' for t in times)}), k = {eig.k}, operator {op.method}")
+    if args.save_eig is not None:
+        stages.note(f"wrote {args.save_eig}: {eig.k} eigenpairs")
+    stages.done()
+    return 0

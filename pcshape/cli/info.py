@@ -1,0 +1,121 @@
+"""``pcshape info FILE``: what is in a point-cloud file, and whether it is usable."""
+from __future__ import annotations
+
+import argparse
+
+from ._common import Stages, load_cloud, parse_positive_int
+
+HELP = "summarise a point-cloud file: points, dropped points, bounding box, spacing ε, components"
+EXAMPLE = """\
+pcshape info ../shared/data/scans/bun0.pcd
+    file: ../shared/data/scans/bun0.pcd
+    points: 397 (0 dropped)
+    ...
+pcshape info scan.ply --json          # the same as one JSON object
+"""
+
+DEFAULT_NEIGHBORS = 10
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("file", metavar="FILE", help="point cloud or mesh (.ply .pcd .xyz .txt "
+                                                     ".csv .npy .off .obj .stl)")
+    parser.add_argument("--neighbors", type=parse_positive_int, default=DEFAULT_NEIGHBORS,
+                        metavar="K",
+                        help="components are those of the symmetrised K-nearest-neighbour graph "
+                             f"(default {DEFAULT_NEIGHBORS})")
+    parser.add_argument("--json", action="store_true", help="print one JSON object instead of text")
+
+
+def summarize(cloud, *, neighbors: int = DEFAULT_NEIGHBORS) -> dict:
+    """The facts ``pcshape info`` prints, as a JSON-ready dict."""
+    import numpy as np
+
+    from ..errors import InputError
+    from .. import memory
+
+    pts = cloud.points
+    n = len(pts)
+    n_input = len(cloud.valid_mask) if cloud.valid_mask is not None else n
+    lo, hi = cloud.bounds()
+    try:
+        eps: float | None = cloud.spacing()
+    except InputError:  # every point identical: reported, not an error, for info
+        eps = None
+    n_unique = len(np.unique(pts, axis=0))
+    memory.check_budget(n * neighbors * 16.0 * 3, f"the {neighbors}-nearest-neighbour graph of "
+                        f"{n} points", hint="use a smaller --neighbors")
+    k = int(min(neighbors, n - 1))
+    sizes = _component_sizes(pts, k) if k >= 1 else np.array([n])
+    extras = []
+    if cloud.normals is not None:
+        extras.append("normals")
+    if cloud.colors is not None:
+        extras.append("colors")
+    extras.extend(sorted(cloud.fields))
+    return {
+        "file": cloud.source,
+        "points": n,
+        "points_in_file": n_input,
+        "dropped": n_input - n,
+        "duplicates": n - n_unique,
+        "bbox_min": lo.tolist(),
+        "bbox_max": hi.tolist(),
+        "bbox_size": (hi - lo).tolist(),
+        "spacing": eps,
+        "components": int(len(sizes)),
+        "component_sizes": sorted((int(s) for s in sizes), reverse=True),
+        "component_graph": f"symmetrised {k}-nearest-neighbour graph",
+        "fields": extras,
+    }
+
+
+def _component_sizes(points, k: int):
+    import numpy as np
+    import scipy.sparse as sp
+    from scipy.sparse.csgraph import connected_components
+
+    from ..operator.local import knn
+
+    idx, _ = knn(points, k)
+    n = len(points)
+    rows = np.repeat(np.arange(n), idx.shape[1])
+    graph = sp.csr_matrix((np.ones(rows.size, dtype=np.int8), (rows, idx.ravel())), shape=(n, n))
+    n_comp, labels = connected_components(graph, directed=True, connection="weak")
+    return np.bincount(labels, minlength=n_comp)
+
+
+def _fmt(v: float) -> str:
+    return f"{v:.6g}"
+
+
+def run(args: argparse.Namespace) -> int:
+    stages = Stages(args)
+    with stages.stage("read"):
+        cloud = load_cloud(args.file)
+    with stages.stage("summary"):
+        s = summarize(cloud, neighbors=args.neighbors)
+    if args.json:
+        import json
+
+        print(json.dumps(s, indent=2))
+        stages.done()
+        return 0
+    lines = [
+        f"file: {s['file'] or args.file}",
+        f"points: {s['points']} ({s['dropped']} dropped of {s['points_in_file']} in the file"
+        + (f"; {s['duplicates']} exact duplicates" if s["duplicates"] else "") + ")",
+        "bounding box: [" + ", ".join(map(_fmt, s["bbox_min"])) + "] .. ["
+        + ", ".join(map(_fmt, s["bbox_max"])) + "] (size " + " x ".join(map(_fmt, s["bbox_size"]))
+        + ")",
+        "spacing ε (mean nearest-neighbour distance): "
+        + (_fmt(s["spacing"]) if s["spacing"] is not None else "undefined (all points identical)"),
+    ]
+    sizes = s["component_sizes"]
+    shown = ", ".join(map(str, sizes[:8])) + (", ..." if len(sizes) > 8 else "")
+    lines.append(f"connected components: {s['components']} of the {s['component_graph']}"
+                 + (f" (sizes {shown})" if s["components"] > 1 else ""))
+    lines.append("fields: " + (", ".join(s["fields"]) if s["fields"] else "none (coordinates only)"))
+    print("\n".join(lines))
+    stages.done()
+    return 0

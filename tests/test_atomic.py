@@ -1,0 +1,165 @@
+"""Nothing lost: an output is only ever replaced by a complete new one (issue 8).
+
+A writer process rewrites a large file over and over (each version recognisable from its
+content) and is killed with SIGKILL at a random moment; the file at the final path must then
+be a complete, readable version — the old one or a newer one — never a torn one.
+"""
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pcshape.io.atomic import atomic_path, atomic_write
+
+ROOT = Path(__file__).resolve().parents[1]
+
+WRITER = textwrap.dedent(r"""
+    import sys
+    import numpy as np
+    kind, path, size = sys.argv[1], sys.argv[2], int(sys.argv[3])
+    if kind == "raw":
+        from pcshape.io.atomic import atomic_write
+    elif kind == "npz":
+        from pcshape.spectrum import Eigensystem
+    else:
+        from pcshape.cloud import PointCloud
+    print("ready", flush=True)
+    version = 1
+    while True:
+        if kind == "raw":
+            payload = bytes([version % 251]) * size
+            with atomic_write(path, "wb") as fh:
+                fh.write(b"v%d\n" % version)
+                for start in range(0, size, 1 << 16):  # many small writes: a long window to hit
+                    fh.write(payload[start:start + (1 << 16)])
+                fh.write(b"\nend %d\n" % version)
+        elif kind == "npz":
+            m = size // 8
+            Eigensystem(values=np.full(4, float(version)), vectors=np.full((m // 4, 4), float(version)),
+                        mass=np.full(m // 4, float(version)), params={"version": version}).save(path)
+        else:
+            n = size // 24
+            PointCloud(np.full((n, 3), float(version))).write(path, version=np.full(n, float(version)))
+        version += 1
+""")
+
+
+def _version(kind: str, path: Path, size: int) -> int:
+    """The version held by ``path``; fails the test if the file is not a complete version."""
+    if kind == "raw":
+        data = path.read_bytes()
+        head, _, rest = data.partition(b"\n")
+        version = int(head[1:])
+        assert len(data) == len(head) + 1 + size + len(b"\nend %d\n" % version), "torn file"
+        assert rest.endswith(b"\nend %d\n" % version), "torn file"
+        assert rest[:size] == bytes([version % 251]) * size, "mixed versions"
+        return version
+    if kind == "npz":
+        from pcshape.spectrum import Eigensystem
+
+        eig = Eigensystem.load(path)
+        version = int(eig.values[0])
+        assert eig.vectors.shape == (size // 8 // 4, 4)
+        assert np.all(eig.vectors == version) and np.all(eig.mass == version)
+        return version
+    from plyfile import PlyData
+
+    ply = PlyData.read(str(path))
+    vertex = ply["vertex"].data
+    n = size // 24
+    assert len(vertex) == n
+    version = int(vertex["x"][0])
+    for name in ("x", "y", "z", "version"):
+        assert np.all(vertex[name] == version), "mixed versions"
+    return version
+
+
+def _write_initial(kind: str, path: Path, size: int) -> None:
+    """Version 0, written the same way (so the old file is a complete file)."""
+    code = WRITER.replace("version = 1", "version = 0").replace("while True:", "for _ in [0]:")
+    subprocess.run([sys.executable, "-c", code, kind, str(path), str(size)], check=True,
+                   cwd=ROOT, capture_output=True, timeout=60)
+
+
+@pytest.mark.parametrize("kind,size,trials", [
+    ("raw", 8_000_000, 10),
+    ("npz", 8_000_000, 8),
+    ("ply", 4_800_000, 8),
+])
+def test_sigkill_leaves_old_or_new_file(tmp_path, kind, size, trials):
+    if kind == "ply":
+        pytest.importorskip("plyfile")
+        from pcshape import io as pio
+
+        if not hasattr(pio, "write_cloud"):
+            pytest.skip("pcshape.io.write_cloud not available yet")
+    target = tmp_path / f"out.{kind}"
+    _write_initial(kind, target, size)
+    assert _version(kind, target, size) == 0
+    rng = np.random.default_rng(1234)
+    seen = [0]
+    torn_windows = 0  # kills that landed while a temporary file existed: the case that matters
+    for _ in range(trials):
+        proc = subprocess.Popen([sys.executable, "-c", WRITER, kind, str(target), str(size)],
+                                cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+        try:
+            assert proc.stdout.readline().strip() == b"ready"
+            time.sleep(float(rng.uniform(0.0, 0.4)))
+        finally:
+            proc.send_signal(signal.SIGKILL)
+            proc.wait(timeout=30)
+            proc.stdout.close()
+            proc.stderr.close()
+        leftovers = [p for p in tmp_path.iterdir() if p.name != target.name]
+        torn_windows += bool(leftovers)
+        seen.append(_version(kind, target, size))
+        assert all(p.name.startswith(".") and ".tmp" in p.name for p in leftovers), leftovers
+        for p in leftovers:  # a crashed writer's temporary file: hidden, never the output itself
+            p.unlink()
+    # versions only move forward: the final path was never rolled back or emptied
+    assert seen == sorted(seen)
+    # the test only proves something if some kills hit mid-write
+    assert torn_windows >= 1, "no kill landed during a write; make the files larger"
+
+
+def test_exception_mid_write_keeps_old_file(tmp_path):
+    target = tmp_path / "labels.txt"
+    target.write_text("old\n")
+    with pytest.raises(RuntimeError):
+        with atomic_write(target, "w") as fh:
+            fh.write("half of the new")
+            raise RuntimeError("disk on fire")
+    assert target.read_text() == "old\n"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["labels.txt"]
+
+
+def test_atomic_path_replaces_only_on_success(tmp_path):
+    target = tmp_path / "eig.npz"
+    np.savez(target, a=np.zeros(3))
+    with pytest.raises(KeyError):
+        with atomic_path(target) as tmp:
+            assert tmp.endswith(".npz") and os.path.dirname(tmp) == str(tmp_path)
+            np.savez(tmp, a=np.ones(3))
+            raise KeyError("late failure")
+    with np.load(target) as data:
+        assert np.all(data["a"] == 0)
+    with atomic_path(target) as tmp:
+        np.savez(tmp, a=np.ones(3))
+    with np.load(target) as data:
+        assert np.all(data["a"] == 1)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["eig.npz"]
+
+
+def test_atomic_write_creates_missing_folder(tmp_path):
+    target = tmp_path / "new" / "deeper" / "segments.json"
+    with atomic_write(target, "w") as fh:
+        fh.write("{}")
+    assert target.read_text() == "{}"

@@ -1,0 +1,308 @@
+"""The command line: help, errors, progress/verbosity, and what info/hks/example write."""
+from __future__ import annotations
+
+import io
+import json
+import os
+import subprocess
+import sys
+from argparse import Namespace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pcshape.cli import COMMANDS, build_parser, main
+from pcshape.cli._common import Stages, colorize, field_name
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def run_cli(capsys, *argv: str) -> tuple[int, str, str]:
+    rc = main([str(a) for a in argv])
+    out, err = capsys.readouterr()
+    return rc, out, err
+
+
+def sphere_points(n: int, seed: int = 0, center=(0.0, 0.0, 0.0), radius: float = 1.0) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    x = rng.normal(size=(n, 3))
+    return np.asarray(center) + radius * x / np.linalg.norm(x, axis=1, keepdims=True)
+
+
+def read_ply(path: Path):
+    from plyfile import PlyData
+
+    return PlyData.read(str(path))["vertex"].data
+
+
+@pytest.fixture(scope="module")
+def small_cloud(tmp_path_factory) -> Path:
+    path = tmp_path_factory.mktemp("cloud") / "sphere.npy"
+    np.save(path, sphere_points(800, seed=3))
+    return path
+
+
+@pytest.fixture(scope="module")
+def hks_run(tmp_path_factory, small_cloud):
+    """One `pcshape hks` run shared by several tests (the operator is the slow part)."""
+    out = tmp_path_factory.mktemp("hks")
+    argv = ["hks", str(small_cloud), "-k", "30", "-t", "0.01", "0.1", "-o", str(out / "h.ply"),
+            "--save-eig", str(out / "eig.npz"), "-v"]
+    from contextlib import redirect_stderr, redirect_stdout
+
+    so, se = io.StringIO(), io.StringIO()
+    with redirect_stdout(so), redirect_stderr(se):
+        rc = main(argv)
+    return rc, so.getvalue(), se.getvalue(), out
+
+
+# ---------------------------------------------------------------------------- help
+def test_every_command_help_shows_a_worked_example(capsys):
+    parser, modules = build_parser()
+    assert {"info", "hks", "example"} <= set(modules)
+    for name in modules:
+        assert main([name, "--help"]) == 0
+        out = capsys.readouterr().out
+        assert "example:" in out and f"pcshape {name}" in out.split("example:")[1], name
+
+
+def test_main_help_and_version(capsys):
+    assert main(["--version"]) == 0
+    assert "pcshape" in capsys.readouterr().out
+    assert main([]) == 2  # no command: the overview, on stderr
+    assert "COMMAND" in capsys.readouterr().err
+
+
+def test_registry_modules_follow_the_contract():
+    import importlib
+
+    for name, mod in COMMANDS.items():
+        try:
+            module = importlib.import_module(mod, "pcshape.cli")
+        except ModuleNotFoundError:
+            continue
+        for attr in ("HELP", "EXAMPLE", "add_arguments", "run"):
+            assert hasattr(module, attr), (name, attr)
+
+
+# --------------------------------------------------------------------------- errors
+@pytest.mark.parametrize("command", ["info", "hks"])
+def test_missing_file_is_one_line_exit_2(capsys, tmp_path, command):
+    missing = tmp_path / "nope.ply"
+    argv = [command, missing] + (["-o", tmp_path / "o.ply"] if command == "hks" else [])
+    rc, out, err = run_cli(capsys, *argv)
+    assert rc == 2
+    assert err == f"pcshape: error: {missing}: no such file\n"
+
+
+def test_directory_and_unreadable_file(capsys, tmp_path):
+    rc, _, err = run_cli(capsys, "info", tmp_path)
+    assert rc == 2 and err.startswith(f"pcshape: error: {tmp_path}: is a directory")
+    if os.geteuid() != 0:  # root reads anything
+        f = tmp_path / "locked.xyz"
+        f.write_text("0 0 0\n")
+        f.chmod(0)
+        rc, _, err = run_cli(capsys, "info", f)
+        assert rc == 2 and err == f"pcshape: error: {f}: permission denied\n"
+
+
+def test_bad_output_paths_fail_before_computing(capsys, small_cloud, tmp_path):
+    rc, _, err = run_cli(capsys, "hks", small_cloud, "-o", tmp_path / "out.txt")
+    assert rc == 2 and "output must end with .ply" in err and err.count("\n") == 1
+    rc, _, err = run_cli(capsys, "hks", small_cloud, "-o", tmp_path)
+    assert rc == 2 and "is a directory" in err
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    rc, _, err = run_cli(capsys, "hks", small_cloud, "-o", blocker / "sub" / "o.ply")
+    assert rc == 2 and "is a file" in err
+
+
+def test_usage_errors_exit_2_without_traceback(capsys, small_cloud):
+    for argv in (["hks", small_cloud], ["hks", small_cloud, "-o", "x.ply", "-k", "0"],
+                 ["hks", small_cloud, "-o", "x.ply", "-t", "-1"],
+                 ["hks", small_cloud, "-o", "x.ply", "-t", "0.1", "--times", "3"],
+                 ["nosuchcommand"], ["info", small_cloud, "--memory-budget", "lots"]):
+        rc, _, err = run_cli(capsys, *argv)
+        assert rc == 2, argv
+        assert "Traceback" not in err
+
+
+def test_internal_failure_is_one_line_exit_1(capsys, monkeypatch, small_cloud):
+    import pcshape.cli.info as info
+
+    def broken(*a, **k):
+        raise RuntimeError("something inside\nbroke")
+
+    monkeypatch.setattr(info, "summarize", broken)
+    rc, _, err = run_cli(capsys, "info", small_cloud)
+    assert rc == 1
+    assert err == "pcshape: error: RuntimeError: something inside broke\n"
+    rc, _, err = run_cli(capsys, "info", small_cloud, "-vv")
+    assert rc == 1 and "Traceback" in err  # -vv is the way to get one
+
+
+def test_memory_budget_refusal_names_budget_and_way_out(capsys, small_cloud, tmp_path):
+    rc, _, err = run_cli(capsys, "hks", small_cloud, "-k", "30", "-o", tmp_path / "o.ply",
+                         "--memory-budget", "10kB")
+    assert rc == 1
+    assert err.count("\n") == 1 and err.startswith("pcshape: error: ")
+    assert "10 kB" in err and "PCSHAPE_MEMORY_BUDGET" in err
+    assert not (tmp_path / "o.ply").exists()
+    assert "PCSHAPE_MEMORY_BUDGET" not in os.environ or os.environ["PCSHAPE_MEMORY_BUDGET"] != "10kB"
+
+
+# ------------------------------------------------------------------------------ info
+def test_info_reports_points_bbox_spacing_components(capsys, tmp_path):
+    pts = np.vstack([sphere_points(300, 1), sphere_points(200, 2, center=(5.0, 0, 0), radius=0.5)])
+    pts = np.vstack([pts, [[np.nan, 0, 0], [np.inf, 1, 1]]])
+    path = tmp_path / "two.npy"
+    np.save(path, pts)
+    rc, out, err = run_cli(capsys, "info", path)
+    assert rc == 0
+    assert "points: 500 (2 dropped of 502 in the file)" in out
+    assert "connected components: 2 of the symmetrised 10-nearest-neighbour graph (sizes 300, 200)" in out
+    assert "dropped 2" in err and err.startswith("pcshape: warning:")
+    rc, out, _ = run_cli(capsys, "info", path, "--json", "-q")
+    s = json.loads(out)
+    finite = pts[np.isfinite(pts).all(axis=1)]
+    assert s["points"] == 500 and s["dropped"] == 2 and s["components"] == 2
+    assert np.allclose(s["bbox_min"], finite.min(axis=0)) and np.allclose(s["bbox_max"], finite.max(axis=0))
+    from scipy.spatial import cKDTree
+
+    d, _ = cKDTree(finite).query(finite, k=2)
+    assert s["spacing"] == pytest.approx(d[:, 1].mean())
+
+
+def test_info_on_identical_points_is_a_report_not_a_crash(capsys, tmp_path):
+    path = tmp_path / "same.npy"
+    np.save(path, np.ones((10, 3)))
+    rc, out, _ = run_cli(capsys, "info", path)
+    assert rc == 0 and "undefined (all points identical)" in out and "9 exact duplicates" in out
+
+
+# ------------------------------------------------------------------------------- hks
+def test_hks_writes_one_property_per_t_coloured_by_the_first(hks_run, small_cloud):
+    from pcshape import Eigensystem, hks
+
+    rc, out, err, folder = hks_run
+    assert rc == 0, err
+    v = read_ply(folder / "h.ply")
+    names = v.dtype.names
+    assert {"x", "y", "z", "red", "green", "blue", "hks_t0.01", "hks_t0.1"} <= set(names)
+    pts = np.load(small_cloud)
+    assert np.allclose(np.c_[v["x"], v["y"], v["z"]], pts)
+    eig = Eigensystem.load(folder / "eig.npz")
+    assert eig.k == 30 and eig.n_points == len(pts)
+    expect = np.asarray(hks(eig, np.array([0.01, 0.1])))
+    assert np.allclose(v["hks_t0.01"], expect[:, 0], rtol=1e-5)
+    assert np.allclose(v["hks_t0.1"], expect[:, 1], rtol=1e-5)
+    rgb = np.c_[v["red"], v["green"], v["blue"]]
+    assert np.array_equal(rgb, colorize(v["hks_t0.01"]))
+    assert "wrote" in out and str(folder / "h.ply") in out
+
+
+def test_verbose_prints_stage_timings_off_a_terminal(hks_run):
+    _, _, err, _ = hks_run
+    for stage in ("read", "operator", "eigensystem", "hks", "write", "total"):
+        assert f"pcshape: {stage}: " in err
+    assert "\r" not in err  # no progress display when stderr is not a terminal
+
+
+def test_quiet_prints_nothing(capsys, small_cloud, tmp_path):
+    rc, out, err = run_cli(capsys, "hks", small_cloud, "-k", "10", "--times", "3", "-q",
+                           "-o", tmp_path / "q.ply")
+    assert rc == 0 and out == "" and err == ""
+    v = read_ply(tmp_path / "q.ply")
+    assert len([n for n in v.dtype.names if n.startswith("hks_t")]) == 3
+
+
+def test_k_larger_than_cloud_is_clamped_with_a_warning(capsys, tmp_path):
+    path = tmp_path / "tiny.npy"
+    np.save(path, sphere_points(60, 5))
+    rc, out, err = run_cli(capsys, "hks", path, "-k", "300", "-t", "0.1", "-o", tmp_path / "t.ply")
+    assert rc == 0, err
+    assert "pcshape: warning:" in err and "k=300" in err
+    assert "Traceback" not in err
+
+
+# -------------------------------------------------------------------------- progress
+class FakeTTY(io.StringIO):
+    def isatty(self) -> bool:
+        return True
+
+
+def test_progress_only_on_a_terminal_and_never_with_quiet():
+    import time
+
+    tty = FakeTTY()
+    stages = Stages(Namespace(verbose=0, quiet=False), stream=tty)
+    with stages.stage("operator"):
+        time.sleep(0.6)
+    text = tty.getvalue()
+    assert text.startswith("\roperator... 0.0 s") and text.endswith(" s\n")
+    assert text.count("\r") >= 2  # the line was refreshed while the stage ran
+    quiet = FakeTTY()
+    stages = Stages(Namespace(verbose=0, quiet=True), stream=quiet)
+    with stages.stage("operator"):
+        pass
+    assert quiet.getvalue() == ""
+    pipe = io.StringIO()
+    stages = Stages(Namespace(verbose=0, quiet=False), stream=pipe)
+    with stages.stage("operator"):
+        pass
+    assert pipe.getvalue() == "" and stages.progress(10).__class__.__name__ == "_Silent"
+
+
+def test_failed_stage_is_marked_on_a_terminal():
+    tty = FakeTTY()
+    stages = Stages(Namespace(verbose=0, quiet=False), stream=tty)
+    with pytest.raises(ValueError):
+        with stages.stage("eigensystem"):
+            raise ValueError
+    assert tty.getvalue().endswith("(failed)\n")
+
+
+def test_colorize_and_field_names():
+    c = colorize(np.r_[np.linspace(0, 1, 101), np.nan, 1e9])
+    assert c.dtype == np.uint8 and c.shape == (103, 3)
+    assert tuple(c[0]) == (68, 1, 84) and tuple(c[-1]) == (253, 231, 37)  # viridis ends
+    assert tuple(colorize(np.zeros(4))[0]) == (68, 1, 84)  # constant field: no division by zero
+    assert field_name("hks", 0.1) == "hks_t0.1" and field_name("hks", 1.234e-5) == "hks_t1.23e-05"
+
+
+# --------------------------------------------------------------------------- example
+def test_example_writes_its_results_and_says_where(capsys, tmp_path):
+    out_dir = tmp_path / "ex"
+    rc, out, err = run_cli(capsys, "example", "-o", out_dir, "-n", "1200", "-k", "40")
+    assert rc == 0, err
+    assert str(out_dir.resolve()) in out
+    v = read_ply(out_dir / "hks.ply")
+    assert len(v) == 1200 and any(n.startswith("hks_t") for n in v.dtype.names)
+    vals = np.loadtxt(out_dir / "eigenvalues.txt")
+    assert len(vals) == 40 and np.all(np.diff(vals) >= -1e-9) and abs(vals[0]) < 1e-6 * vals[-1]
+    if (out_dir / "labels.txt").exists():
+        labels = np.loadtxt(out_dir / "labels.txt", dtype=int)
+        summary = json.loads((out_dir / "segments.json").read_text())
+        assert len(labels) == 1200 and summary["n_segments"] == len(np.unique(labels[labels >= 0]))
+        assert len(read_ply(out_dir / "segmented.ply")) == 1200
+    for name, _ in [line.split(None, 1) for line in out.splitlines()[1:]]:
+        assert (out_dir / name).exists(), name
+
+
+def test_example_refuses_a_file_as_output_folder(capsys, tmp_path):
+    f = tmp_path / "f"
+    f.write_text("")
+    rc, _, err = run_cli(capsys, "example", "-o", f)
+    assert rc == 2 and err == f"pcshape: error: {f}: exists and is not a folder\n"
+
+
+# ------------------------------------------------------------------- real processes
+def test_console_script_and_module_entry_points(small_cloud):
+    for cmd in ([sys.executable, "-m", "pcshape", "info", str(small_cloud)],):
+        r = subprocess.run(cmd, capture_output=True, text=True, timeout=60, cwd=ROOT)
+        assert r.returncode == 0, r.stderr
+        assert "points: 800" in r.stdout
+    r = subprocess.run([sys.executable, "-m", "pcshape", "info", "/no/such.ply"],
+                       capture_output=True, text=True, timeout=60, cwd=ROOT)
+    assert r.returncode == 2 and r.stderr == "pcshape: error: /no/such.ply: no such file\n"
