@@ -1,16 +1,30 @@
-"""The eigensystem of a Laplace operator: the generalised problem ``L φ = λ M φ``."""
+"""The eigensystem of a Laplace operator: the generalised problem ``L φ = λ M φ``.
+
+Paper: the SPCL's eigenproblem ``Ŵ φ = λ · diag(A/3) · φ``; the heat kernel and every
+signature in :mod:`pcshape.signatures` are built from its k smallest eigenpairs.
+How the solver was chosen, with figures: ``docs/spectrum.md`` and ``docs/performance.md``.
+"""
 from __future__ import annotations
 
+import hashlib
+import json
 import os
+import time
 import warnings
 from dataclasses import dataclass, field
-from typing import Any
+from pathlib import Path
+from typing import Any, Callable, Literal
 
 import numpy as np
 import scipy.sparse as sp
-import scipy.sparse.linalg as spla
 
 from .errors import PcshapeWarning
+
+FORMAT = "pcshape.eigensystem/1"
+CACHE_ENV = "PCSHAPE_CACHE"
+# Below this many points LAPACK on the dense matrix is faster than shift-invert Lanczos
+# (measured: docs/spectrum.md) and it is always used when k >= n - 1, where ARPACK cannot run.
+DENSE_MAX_POINTS = 1500
 
 
 @dataclass(frozen=True, eq=False)
@@ -20,7 +34,7 @@ class Eigensystem:
     Attributes
     ----------
     values : (k,) float64
-        Eigenvalues λ, ascending, λ_0 ≈ 0.
+        Eigenvalues λ, ascending, λ_0 ≈ 0 (one zero per connected component).
     vectors : (n, k) float64
         Eigenvectors φ, mass-orthonormal: ``Φᵀ M Φ = I``.
     mass : (n,) float64
@@ -46,71 +60,216 @@ class Eigensystem:
         """The first ``k`` eigenpairs."""
         return Eigensystem(self.values[:k], self.vectors[:, :k], self.mass, dict(self.params))
 
-    def save(self, path: str | os.PathLike) -> None:
-        """Save to ``.npz`` (atomically)."""
+    def save(self, path: str | os.PathLike, *, key: str = "") -> None:
+        """Save to ``.npz`` (atomically: a crash leaves the old file or the new one)."""
         from .io.atomic import atomic_write
-        import json
 
         with atomic_write(path, mode="wb") as fh:
             np.savez(fh, values=self.values, vectors=self.vectors, mass=self.mass,
                      params=np.array(json.dumps(self.params, default=str)),
-                     format=np.array("pcshape.eigensystem/1"))
+                     format=np.array(FORMAT), key=np.array(key))
 
     @classmethod
-    def load(cls, path: str | os.PathLike) -> "Eigensystem":
-        """Load an eigensystem written by :meth:`save`."""
-        import json
+    def load(cls, path: str | os.PathLike, *, key: str | None = None) -> "Eigensystem":
+        """Load an eigensystem written by :meth:`save`.
 
+        Raises :class:`~pcshape.errors.InputError` naming the file for anything that is not
+        a complete, consistent pcshape eigensystem (or, with ``key``, not the one asked for).
+        """
         from .errors import InputError
 
         try:
             with np.load(path, allow_pickle=False) as data:
-                if str(data["format"]) != "pcshape.eigensystem/1":
+                if "format" not in data.files or str(data["format"]) != FORMAT:
                     raise InputError("not a pcshape eigensystem file", path)
-                return cls(values=data["values"], vectors=data["vectors"], mass=data["mass"],
-                           params=json.loads(str(data["params"])))
+                if key is not None and ("key" not in data.files or str(data["key"]) != key):
+                    raise InputError("eigensystem file is for another operator or parameters",
+                                     path)
+                values = np.asarray(data["values"], dtype=np.float64)
+                vectors = np.asarray(data["vectors"], dtype=np.float64)
+                mass = np.asarray(data["mass"], dtype=np.float64)
+                params = json.loads(str(data["params"]))
         except InputError:
             raise
-        except Exception as exc:  # zip errors, missing keys, bad pickles...
-            raise InputError(f"cannot read eigensystem ({type(exc).__name__}: {exc})", path) from None
+        except Exception as exc:  # zip errors, truncation, missing keys, bad JSON...
+            raise InputError(f"cannot read eigensystem ({type(exc).__name__}: {exc})",
+                             path) from None
+        if (values.ndim != 1 or vectors.ndim != 2 or mass.ndim != 1
+                or vectors.shape != (len(mass), len(values))):
+            raise InputError(f"inconsistent eigensystem arrays (values {values.shape}, "
+                             f"vectors {vectors.shape}, mass {mass.shape})", path)
+        if not (np.isfinite(values).all() and np.isfinite(mass).all()):
+            raise InputError("eigensystem holds non-finite numbers", path)
+        return cls(values=values, vectors=vectors, mass=mass, params=params)
 
 
-def eigensystem(op: Any, k: int = 300, *, sigma: float | None = None, tol: float = 0.0,
-                cache: str | os.PathLike | None = None, method: str = "exact") -> Eigensystem:
+def operator_key(L: sp.spmatrix, mass: np.ndarray, params: dict[str, Any]) -> str:
+    """A hash of the operator's matrices and the solver parameters (the cache key)."""
+    L = sp.csr_matrix(L)
+    L.sum_duplicates()
+    L.sort_indices()
+    h = hashlib.blake2b(digest_size=20)
+    h.update(FORMAT.encode())
+    h.update(np.asarray(L.shape, dtype=np.int64).tobytes())
+    for arr, dtype in ((L.indptr, np.int64), (L.indices, np.int64), (L.data, np.float64),
+                       (mass, np.float64)):
+        h.update(np.ascontiguousarray(arr, dtype=dtype).tobytes())
+    h.update(json.dumps(params, sort_keys=True, default=str).encode())
+    return h.hexdigest()
+
+
+def _cache_folder(cache: Any) -> Path | None:
+    if cache is False:
+        return None
+    if cache is None or cache is True:
+        env = os.environ.get(CACHE_ENV, "").strip()
+        return Path(env) if env else None
+    return Path(cache)
+
+
+def _matrices(op: Any) -> tuple[sp.csr_matrix, np.ndarray]:
+    if isinstance(op, tuple) and len(op) == 2:
+        L, mass = op
+    else:
+        L, mass = op.stiffness, op.mass
+    L = sp.csr_matrix(L, dtype=np.float64)
+    mass = np.asarray(mass.diagonal() if sp.issparse(mass) else mass, dtype=np.float64).ravel()
+    n = L.shape[0]
+    if L.shape != (n, n) or mass.shape != (n,):
+        raise ValueError(f"stiffness {L.shape} and mass {mass.shape} do not describe one "
+                         "square problem")
+    if n == 0:
+        raise ValueError("the operator has no points")
+    if not np.isfinite(mass).all() or (mass <= 0).any():
+        bad = int((~np.isfinite(mass) | (mass <= 0)).sum())
+        raise ValueError(f"the mass must be positive and finite; {bad} of {n} entries are not "
+                         "(the operator is broken: check its areas)")
+    if not np.isfinite(L.data).all():
+        raise ValueError("the stiffness matrix holds non-finite entries")
+    return L, mass
+
+
+def _canonical_signs(vecs: np.ndarray) -> np.ndarray:
+    """Flip each eigenvector so its largest-magnitude entry is positive (reproducible output)."""
+    idx = np.abs(vecs).argmax(axis=0)
+    signs = np.sign(vecs[idx, np.arange(vecs.shape[1])])
+    signs[signs == 0] = 1.0
+    return vecs * signs
+
+
+def eigensystem(op: Any, k: int = 300, *, method: Literal["exact", "fast"] = "exact",
+                cache: str | os.PathLike | bool | None = None, sigma: float | None = None,
+                tol: float = 1e-10, backend: str = "auto", ncv: int | None = None,
+                seed: int = 0, progress: Callable[[int, int | None], Any] | None = None
+                ) -> Eigensystem:
     """The ``k`` smallest eigenpairs of ``op.stiffness φ = λ diag(op.mass) φ``.
+
+    Solves the paper's generalised problem ``Ŵ φ = λ · diag(A/3) · φ`` for the
+    eigenvalues ``0 ≈ λ_0 ≤ λ_1 ≤ … ≤ λ_{k-1}`` (one zero per connected component),
+    with eigenvectors mass-orthonormal: ``Φᵀ M Φ = I``.
 
     Parameters
     ----------
-    op : LaplaceOperator
+    op : LaplaceOperator or (stiffness, mass)
+        Any object with a symmetric PSD ``stiffness`` and a positive ``mass`` vector.
     k : int
-        Number of eigenpairs; clamped (with a warning) to what the cloud allows.
+        Number of eigenpairs; clamped to n with a :class:`PcshapeWarning`.
+    method : {"exact", "fast"}
+        ``"exact"``: shift-invert Lanczos (dense LAPACK for tiny clouds), converged to
+        ``tol``. ``"fast"``: an approximate solve on a reduced basis (docs/performance.md).
+    cache : folder, True, False or None
+        Opt-in on-disk cache. A folder caches there; ``None``/``True`` use the folder named
+        by the environment variable ``PCSHAPE_CACHE`` if set; ``False`` never caches. The
+        key is a hash of the stiffness and mass arrays and every solver parameter; an
+        unreadable or foreign cache file is recomputed (with a warning) and replaced.
     sigma : float, optional
-        Shift for shift-invert Lanczos; default a small negative multiple of the
-        operator's scale, so the factorised matrix is positive definite.
-    cache : path, optional
-        Folder of an on-disk cache keyed by the operator and all parameters.
-    method : {"exact"}
-        Solver (see the performance notes in ``docs/``).
+        Shift for shift-invert; negative so that ``L - σM`` is positive definite. Default
+        ``-1e-3 · median(L_ii / m_i)``.
+    tol : float
+        ARPACK's relative tolerance on the Ritz values (0 = machine precision).
+    backend : {"auto", "cholmod", "superlu"}
+        Sparse factorisation; ``"auto"`` takes CHOLMOD (scikit-sparse) when installed.
+    ncv : int, optional
+        Lanczos basis size (default ``2k + 1``).
+    seed : int
+        Seed of the Lanczos starting vector (results are reproducible).
+    progress : callable ``progress(done, total)``, optional
+        Called during the solve; silent by default.
+
+    Returns
+    -------
+    Eigensystem
     """
-    L = sp.csr_matrix(op.stiffness)
-    mass = np.asarray(op.mass, dtype=np.float64)
+    L, mass = _matrices(op)
     n = L.shape[0]
-    kmax = n - 1
-    if k > kmax:
-        warnings.warn(f"k={k} eigenpairs asked of a {n}-point cloud; using k={kmax}",
-                      PcshapeWarning, stacklevel=2)
-        k = kmax
+    k = int(k)
     if k < 1:
         raise ValueError(f"k must be >= 1, got {k}")
-    M = sp.diags(mass)
-    if sigma is None:
-        scale = float(np.median(L.diagonal() / mass))
-        sigma = -1e-3 * scale
-    vals, vecs = spla.eigsh(L, k=k, M=M, sigma=sigma, which="LM", tol=tol)
+    if k > n:
+        warnings.warn(f"k={k} eigenpairs asked of a {n}-point cloud; using k={n}",
+                      PcshapeWarning, stacklevel=2)
+        k = n
+    if method not in ("exact", "fast"):
+        raise ValueError(f"unknown eigensystem method {method!r}; choose 'exact' or 'fast'")
+    dense = k >= n - 1 or n <= DENSE_MAX_POINTS
+    op_params = dict(getattr(op, "params", {}) or {})
+    solver = "dense" if dense else ("shift-invert" if method == "exact" else "fast")
+    params: dict[str, Any] = {"operator": op_params, "k": k, "method": method,
+                              "solver": solver}
+    if not dense:
+        params.update({"sigma": sigma, "tol": tol, "ncv": ncv, "seed": seed})
+
+    folder = _cache_folder(cache)
+    path = key = None
+    if folder is not None:
+        key = operator_key(L, mass, params)
+        path = folder / f"eig-{key}.npz"
+        if path.exists():
+            from .errors import InputError
+            try:
+                return Eigensystem.load(path, key=key)
+            except InputError as exc:
+                warnings.warn(f"ignoring a bad cache file ({exc}); recomputing",
+                              PcshapeWarning, stacklevel=2)
+
+    t0 = time.perf_counter()
+    info: dict[str, Any] = {}
+    if dense:
+        vals, vecs = dense_solve(L, mass, k)
+    elif method == "exact":
+        from .solvers import default_shift, shift_invert
+
+        s = default_shift(L, mass) if sigma is None else float(sigma)
+        if s >= 0:
+            raise ValueError(f"sigma must be negative (got {s}): L - σM must be positive definite")
+        vals, vecs, info = shift_invert(L, mass, k, sigma=s, tol=tol, ncv=ncv, backend=backend,
+                                        seed=seed, progress=progress)
+        info["sigma"] = s
+    else:
+        from .solvers import fast_subspace
+
+        vals, vecs, info = fast_subspace(L, mass, k, seed=seed, progress=progress)
     order = np.argsort(vals)
-    vals, vecs = vals[order], vecs[:, order]
-    # mass-normalise explicitly (eigsh already does up to round-off)
+    vals, vecs = np.asarray(vals[order], dtype=np.float64), vecs[:, order]
+    # re-normalise in the M-norm: ARPACK's vectors are M-orthonormal only to round-off
     norms = np.sqrt(np.einsum("ij,i,ij->j", vecs, mass, vecs))
-    vecs = vecs / norms
-    params = {"operator": dict(op.params), "k": k, "solver": method}
-    return Eigensystem(values=vals, vectors=vecs, mass=mass, params=params)
+    vecs = _canonical_signs(vecs / norms)
+    info["seconds"] = time.perf_counter() - t0
+    result = Eigensystem(values=vals, vectors=np.ascontiguousarray(vecs), mass=mass,
+                         params={**params, "info": info})
+    if path is not None:
+        try:
+            result.save(path, key=key)
+        except OSError as exc:
+            warnings.warn(f"could not write the eigensystem cache {path}: {exc}",
+                          PcshapeWarning, stacklevel=2)
+    return result
+
+
+def dense_solve(L: sp.csr_matrix, mass: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+    from .solvers import dense_eigh
+
+    return dense_eigh(L, mass, k)
+
+
+__all__ = ["Eigensystem", "eigensystem", "operator_key"]

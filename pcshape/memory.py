@@ -1,0 +1,92 @@
+"""A memory budget for the few requests that could allocate an unbounded array.
+
+Dense n×n results (the full heat kernel, pairwise distance matrices) grow with the
+square of the cloud: 150,000 points would need 180 GB. Such requests are checked up
+front against a budget and refused with :class:`~pcshape.errors.MemoryBudgetError`
+*before* anything is allocated, with a message that says how to proceed.
+
+The budget defaults to half of the machine's physical memory and can be set with the
+environment variable ``PCSHAPE_MEMORY_BUDGET`` (e.g. ``"4GB"``, ``"512MiB"``,
+``"2e9"``; ``"0"`` or ``"none"`` disables the check).
+"""
+from __future__ import annotations
+
+import os
+import re
+
+from .errors import MemoryBudgetError
+
+ENV_VAR = "PCSHAPE_MEMORY_BUDGET"
+
+_UNITS = {
+    "": 1, "b": 1,
+    "k": 10**3, "kb": 10**3, "m": 10**6, "mb": 10**6, "g": 10**9, "gb": 10**9,
+    "t": 10**12, "tb": 10**12,
+    "kib": 2**10, "mib": 2**20, "gib": 2**30, "tib": 2**40,
+}
+
+
+def parse_size(text: str) -> int:
+    """Parse a human size such as ``"4GB"``, ``"512 MiB"`` or ``"2e9"`` into bytes."""
+    m = re.fullmatch(r"\s*([0-9]*\.?[0-9]+(?:[eE][+-]?[0-9]+)?)\s*([A-Za-z]*)\s*", str(text))
+    if m is None or m.group(2).lower() not in _UNITS:
+        raise ValueError(f"cannot read a memory size from {text!r}; write e.g. '4GB' or '512MiB'")
+    return int(float(m.group(1)) * _UNITS[m.group(2).lower()])
+
+
+def format_size(nbytes: float) -> str:
+    """``1.5e9`` -> ``"1.5 GB"`` (decimal units, as people read them)."""
+    for unit, size in (("TB", 1e12), ("GB", 1e9), ("MB", 1e6), ("kB", 1e3)):
+        if abs(nbytes) >= size:
+            return f"{nbytes / size:.3g} {unit}"
+    return f"{int(nbytes)} B"
+
+
+def memory_budget() -> int | None:
+    """The budget in bytes: ``PCSHAPE_MEMORY_BUDGET`` if set, else half the physical memory.
+
+    ``None`` means unlimited (the variable set to ``"0"`` or ``"none"``).
+    """
+    text = os.environ.get(ENV_VAR, "").strip()
+    if text:
+        if text.lower() in {"0", "none", "off", "unlimited"}:
+            return None
+        try:
+            return parse_size(text)
+        except ValueError as exc:
+            raise ValueError(f"{ENV_VAR}={text!r}: {exc}") from None
+    try:
+        import psutil
+
+        return int(psutil.virtual_memory().total // 2)
+    except Exception:  # pragma: no cover - psutil is a dependency; be safe anyway
+        try:
+            return int(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") // 2)
+        except (ValueError, OSError, AttributeError):
+            return None
+
+
+def check_budget(nbytes: float, what: str, *, hint: str | None = None) -> None:
+    """Raise :class:`MemoryBudgetError` if allocating ``nbytes`` for ``what`` exceeds the budget.
+
+    Parameters
+    ----------
+    nbytes : float
+        Size of the planned allocation.
+    what : str
+        What would be allocated, e.g. ``"the dense 150000×150000 heat kernel"``.
+    hint : str, optional
+        The way out specific to the caller (e.g. "ask for rows=..."); a generic one
+        about ``PCSHAPE_MEMORY_BUDGET`` is always added.
+    """
+    budget = memory_budget()
+    if budget is None or nbytes <= budget:
+        return
+    way_out = f"{hint}; " if hint else ""
+    raise MemoryBudgetError(
+        f"{what} would need {format_size(nbytes)}, over the memory budget of "
+        f"{format_size(budget)}: {way_out}or raise the budget with {ENV_VAR}=<size> "
+        f"(e.g. {ENV_VAR}=64GB)")
+
+
+__all__ = ["check_budget", "memory_budget", "parse_size", "format_size", "ENV_VAR"]

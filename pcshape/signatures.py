@@ -1,0 +1,301 @@
+r"""Spectral point signatures built from an :class:`~pcshape.spectrum.Eigensystem`.
+
+With the eigenpairs ``L φ_i = λ_i M φ_i`` (``Φᵀ M Φ = I``, λ ascending):
+
+* heat kernel (paper eq. ``HK``):  :math:`k_t(x, y) = \sum_i e^{-λ_i t} φ_i(x) φ_i(y)`
+* heat kernel signature (paper eq. ``hks:def``, Sun, Ovsjanikov & Guibas 2009):
+  :math:`k_t(x, x) = \sum_i e^{-λ_i t} φ_i(x)^2`
+* wave kernel signature (Aubry, Schlickewei & Cremers 2011)
+* global point signature (Rustamov 2007): :math:`(φ_1/\sqrt{λ_1}, φ_2/\sqrt{λ_2}, …)`
+
+Sums run over the k computed eigenpairs (the truncation the paper uses). Because the
+eigenvectors are M-orthonormal, ``k_t`` is the kernel with respect to the area measure:
+heat ``u_0`` diffuses to ``u_t(x) = Σ_y k_t(x, y) m_y u_0(y)``.
+
+A dense n×n heat kernel is only built when asked for explicitly, and is refused up
+front when over the memory budget (:func:`pcshape.memory.check_budget`); use
+:func:`heat_kernel` with ``rows=`` or stream it with :func:`heat_kernel_rows`.
+"""
+from __future__ import annotations
+
+from typing import Any, Iterator, Literal, Sequence
+
+import numpy as np
+
+# Rows per block when contracting (n, k) eigenvectors: bounds temporaries to ~block·k·8 bytes.
+_BLOCK = 16384
+
+
+def _eig_arrays(eig: Any) -> tuple[np.ndarray, np.ndarray]:
+    values = np.asarray(eig.values, dtype=np.float64)
+    vectors = np.asarray(eig.vectors, dtype=np.float64)
+    if vectors.ndim != 2 or vectors.shape[1] != len(values):
+        raise ValueError(f"eigenvectors {vectors.shape} do not match {len(values)} eigenvalues")
+    return values, vectors
+
+
+def _times(t: Any) -> tuple[np.ndarray, bool]:
+    arr = np.asarray(t, dtype=np.float64)
+    scalar = arr.ndim == 0
+    arr = np.atleast_1d(arr).ravel()
+    if arr.size == 0:
+        raise ValueError("no diffusion time t given")
+    if not np.isfinite(arr).all() or (arr < 0).any():
+        raise ValueError(f"diffusion times must be finite and >= 0, got {arr}")
+    return arr, scalar
+
+
+def zero_threshold(values: np.ndarray) -> float:
+    """Eigenvalues at or below this count as zero (one per connected component).
+
+    ``1e-6 · max|λ|``: solver round-off on the zero modes is ~1e-10 of the spectrum's
+    scale, while the first non-zero eigenvalue of a cloud is far above 1e-6 of λ_max for
+    any k up to thousands (λ_k grows linearly with k on a surface, Weyl's law).
+    """
+    return 1e-6 * float(np.max(np.abs(values))) if len(values) else 0.0
+
+
+def nonzero_modes(eig: Any) -> np.ndarray:
+    """Indices of the eigenpairs with a non-zero eigenvalue (see :func:`zero_threshold`)."""
+    values = np.asarray(eig.values, dtype=np.float64)
+    return np.nonzero(values > zero_threshold(values))[0]
+
+
+def hks(eig: Any, t: float | Sequence[float] | np.ndarray, *,
+        scale: Literal["max", "trace"] | None = None) -> np.ndarray:
+    r"""Heat kernel signature, paper eq. ``hks:def``: :math:`k_t(x,x) = \sum_i e^{-λ_i t} φ_i(x)^2`.
+
+    Parameters
+    ----------
+    eig : Eigensystem
+    t : float or sequence of floats
+        Diffusion time(s), ≥ 0.
+    scale : {None, "max", "trace"}
+        ``None``: the raw signature. ``"max"``: each time's signature divided by its maximum
+        over the points (the paper scales HKS values to a maximum of 1). ``"trace"``: divided
+        by the heat trace :math:`\sum_i e^{-λ_i t}` (Sun et al. 2009's scale normalisation).
+
+    Returns
+    -------
+    (n,) array for a scalar ``t``, else (n, len(t)). Positive: every term is ≥ 0 and the
+    constant mode makes the sum > 0.
+    """
+    values, vectors = _eig_arrays(eig)
+    times, scalar = _times(t)
+    # subtracting λ_min in the exponent keeps e^{-λt} from overflowing on tiny negative
+    # round-off eigenvalues at huge t; it is restored exactly below
+    lam0 = min(float(values.min()), 0.0)
+    decay = np.exp(-np.outer(values - lam0, times))  # (k, T)
+    out = np.empty((vectors.shape[0], len(times)))
+    for s in range(0, vectors.shape[0], _BLOCK):
+        block = vectors[s:s + _BLOCK]
+        out[s:s + _BLOCK] = (block * block) @ decay
+    out *= np.exp(-lam0 * times)[None, :]
+    if scale == "max":
+        out /= out.max(axis=0, keepdims=True)
+    elif scale == "trace":
+        out /= (decay.sum(axis=0) * np.exp(-lam0 * times))[None, :]
+    elif scale is not None:
+        raise ValueError(f"unknown HKS scale {scale!r}; choose None, 'max' or 'trace'")
+    return out[:, 0] if scalar else out
+
+
+def hks_times(eig: Any, n: int = 15) -> np.ndarray:
+    r"""``n`` diffusion times log-spaced from :math:`4\ln 10/λ_{max}` to :math:`4\ln 10/λ_1`.
+
+    λ_1 is the first non-zero eigenvalue and λ_max the largest computed one (Sun et al.
+    2009's choice, used by the paper). ``e^{-λ t} = 10^{-4}`` at each end: the shortest
+    time still feels the last mode, the longest one only the first few.
+    """
+    n = int(n)
+    if n < 1:
+        raise ValueError(f"n must be >= 1, got {n}")
+    values = np.asarray(eig.values, dtype=np.float64)
+    nz = values[values > zero_threshold(values)]
+    if len(nz) == 0:
+        raise ValueError("the eigensystem has no non-zero eigenvalue: compute more eigenpairs")
+    c = 4.0 * np.log(10.0)
+    return np.geomspace(c / nz.max(), c / nz.min(), n)
+
+
+def _kernel_rows(values: np.ndarray, vectors: np.ndarray, t: float,
+                 rows: np.ndarray) -> np.ndarray:
+    weighted = vectors[rows] * np.exp(-values * t)[None, :]
+    return weighted @ vectors.T
+
+
+def _rows_index(rows: Any, n: int) -> tuple[np.ndarray, bool]:
+    arr = np.asarray(rows)
+    scalar = arr.ndim == 0
+    arr = np.atleast_1d(arr).ravel()
+    if arr.dtype == bool:
+        if arr.shape != (n,):
+            raise ValueError(f"a boolean row mask must have length {n}, got {arr.shape}")
+        arr = np.nonzero(arr)[0]
+    if not np.issubdtype(arr.dtype, np.integer):
+        raise ValueError(f"rows must be integer indices or a boolean mask, got {arr.dtype}")
+    if arr.size and (arr.min() < -n or arr.max() >= n):
+        raise IndexError(f"row index out of range for {n} points")
+    return arr.astype(np.int64) % n if arr.size else arr.astype(np.int64), scalar
+
+
+def heat_kernel(eig: Any, t: float, rows: Any = None) -> np.ndarray:
+    r"""Rows of the heat kernel, paper eq. ``HK``: :math:`k_t(x, y) = \sum_i e^{-λ_i t} φ_i(x) φ_i(y)`.
+
+    Parameters
+    ----------
+    eig : Eigensystem
+    t : float
+        One diffusion time.
+    rows : int, sequence of ints, boolean mask, None or "all"
+        The points x whose rows are wanted. An int gives an (n,) row, a sequence or mask
+        a (len(rows), n) array. ``None``/``"all"`` builds the dense (n, n) kernel — refused
+        with :class:`~pcshape.errors.MemoryBudgetError` before allocating if over the
+        budget (``PCSHAPE_MEMORY_BUDGET``); stream it with :func:`heat_kernel_rows` instead.
+    """
+    values, vectors = _eig_arrays(eig)
+    times, scalar = _times(t)
+    if not scalar or len(times) != 1:
+        raise ValueError("heat_kernel takes one diffusion time t")
+    t = float(times[0])
+    n = vectors.shape[0]
+    if rows is None or (isinstance(rows, str) and rows == "all"):
+        from .memory import check_budget
+
+        check_budget(8.0 * n * n, f"the dense {n}×{n} heat kernel",
+                     hint="ask for the rows you need with heat_kernel(eig, t, rows=...) or "
+                          "stream blocks with heat_kernel_rows(eig, t)")
+        return _kernel_rows(values, vectors, t, np.arange(n))
+    if isinstance(rows, str):
+        raise ValueError(f"rows must be indices, a mask, None or 'all'; got {rows!r}")
+    idx, scalar_row = _rows_index(rows, n)
+    from .memory import check_budget
+
+    check_budget(8.0 * len(idx) * n, f"{len(idx)} heat-kernel rows of {n} points",
+                 hint="ask for fewer rows at a time, or stream with heat_kernel_rows()")
+    out = _kernel_rows(values, vectors, t, idx)
+    return out[0] if scalar_row else out
+
+
+def heat_kernel_rows(eig: Any, t: float, *, block: int = 1024, rows: Any = None
+                     ) -> Iterator[tuple[np.ndarray, np.ndarray]]:
+    r"""Stream the heat kernel in row blocks: yields ``(row_indices, K_block)``.
+
+    ``K_block[j, y] = k_t(row_indices[j], y)`` is a ``(len(row_indices), n)`` array; each
+    block is computed when requested and can be dropped after use, so a reduction over
+    the whole kernel (row maxima, the heat walk's per-row top neighbours, sums) needs
+    only ``block · n · 8`` bytes at a time::
+
+        best = np.empty(n, int)
+        for idx, K in heat_kernel_rows(eig, t, block=2048):
+            K[np.arange(len(idx)), idx] = -np.inf   # ignore the diagonal
+            best[idx] = K.argmax(axis=1)
+
+    Parameters
+    ----------
+    eig : Eigensystem
+    t : float
+    block : int
+        Rows per block (memory ``block · n · 8`` bytes, checked against the budget).
+    rows : indices or mask, optional
+        Only these rows (default all), in the order given, ``block`` at a time.
+    """
+    values, vectors = _eig_arrays(eig)
+    times, scalar = _times(t)
+    if not scalar or len(times) != 1:
+        raise ValueError("heat_kernel_rows takes one diffusion time t")
+    t = float(times[0])
+    n = vectors.shape[0]
+    block = int(block)
+    if block < 1:
+        raise ValueError(f"block must be >= 1, got {block}")
+    idx = np.arange(n) if rows is None else _rows_index(rows, n)[0]
+    from .memory import check_budget
+
+    check_budget(8.0 * min(block, len(idx)) * n, f"a heat-kernel block of {block}×{n}",
+                 hint="use a smaller block=")
+    weights = np.exp(-values * t)
+    vt = np.ascontiguousarray(vectors.T)
+    for s in range(0, len(idx), block):
+        r = idx[s:s + block]
+        yield r, (vectors[r] * weights[None, :]) @ vt
+
+
+def wks(eig: Any, energies: Sequence[float] | np.ndarray | None = None, *, n: int = 100,
+        sigma: float | None = None, variance: float = 6.0) -> np.ndarray:
+    r"""Wave kernel signature (Aubry, Schlickewei & Cremers 2011).
+
+    .. math::
+        \mathrm{WKS}(x, e) = \frac{\sum_i φ_i(x)^2 \exp\left(-\frac{(e - \log λ_i)^2}{2σ^2}\right)}
+                                  {\sum_i \exp\left(-\frac{(e - \log λ_i)^2}{2σ^2}\right)}
+
+    over the non-zero modes, at log-energies ``e``.
+
+    Parameters
+    ----------
+    energies : sequence of floats, optional
+        Log-energies ``e`` (in units of ``log λ``). Default: ``n`` values evenly spaced in
+        ``[log λ_1 + 2σ, log λ_max − 2σ]`` (Aubry et al.'s band, which keeps every energy's
+        Gaussian inside the computed spectrum).
+    n : int
+        Number of default energies.
+    sigma : float, optional
+        Width of the log-normal filters; default ``variance × (log λ_max − log λ_1) / n``
+        (Aubry et al.'s ``wks_variance = 6`` times the energy step).
+
+    Returns
+    -------
+    (n_points, len(energies)) array.
+    """
+    values, vectors = _eig_arrays(eig)
+    nz = nonzero_modes(eig)
+    if len(nz) == 0:
+        raise ValueError("the eigensystem has no non-zero eigenvalue: compute more eigenpairs")
+    log_l = np.log(values[nz])
+    lo, hi = float(log_l.min()), float(log_l.max())
+    n = int(n)
+    if energies is None:
+        if n < 1:
+            raise ValueError(f"n must be >= 1, got {n}")
+        if sigma is None:
+            sigma = variance * max(hi - lo, 1e-12) / n
+        if hi - lo > 4 * sigma:
+            e = np.linspace(lo + 2 * sigma, hi - 2 * sigma, n)
+        else:
+            e = np.linspace(lo, hi, n)
+    else:
+        e = np.atleast_1d(np.asarray(energies, dtype=np.float64)).ravel()
+        if sigma is None:
+            span = float(e.max() - e.min()) if len(e) > 1 else max(hi - lo, 1e-12)
+            sigma = variance * max(span, 1e-12) / max(len(e), 1)
+    sigma = float(sigma)
+    if not np.isfinite(sigma) or sigma <= 0:
+        raise ValueError(f"sigma must be positive, got {sigma}")
+    filters = np.exp(-((e[None, :] - log_l[:, None]) ** 2) / (2 * sigma ** 2))  # (k', E)
+    norm = filters.sum(axis=0)
+    norm[norm == 0] = 1.0
+    out = np.empty((vectors.shape[0], len(e)))
+    for s in range(0, vectors.shape[0], _BLOCK):
+        block = vectors[s:s + _BLOCK][:, nz]
+        out[s:s + _BLOCK] = (block * block) @ filters
+    return out / norm[None, :]
+
+
+def gps(eig: Any, k: int | None = None) -> np.ndarray:
+    r"""Global point signature (Rustamov 2007): :math:`(φ_1/\sqrt{λ_1}, …, φ_k/\sqrt{λ_k})`.
+
+    Zero modes (constants on each connected component) are skipped. ``k`` limits the
+    number of non-zero modes used (default: all computed). Returns (n, k).
+    """
+    values, vectors = _eig_arrays(eig)
+    nz = nonzero_modes(eig)
+    if k is not None:
+        k = int(k)
+        if k < 1:
+            raise ValueError(f"k must be >= 1, got {k}")
+        nz = nz[:k]
+    return vectors[:, nz] / np.sqrt(values[nz])[None, :]
+
+
+__all__ = ["hks", "hks_times", "heat_kernel", "heat_kernel_rows", "wks", "gps",
+           "nonzero_modes", "zero_threshold"]

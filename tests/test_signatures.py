@@ -1,0 +1,178 @@
+"""Tests of pcshape.signatures (HKS, heat kernel rows, WKS, GPS) and pcshape.memory."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+
+import pcshape
+from pcshape.errors import MemoryBudgetError
+from pcshape.memory import check_budget, memory_budget, parse_size
+from pcshape.signatures import gps, heat_kernel, heat_kernel_rows, hks, hks_times, wks
+from pcshape.spectrum import Eigensystem, eigensystem
+
+
+def sphere(n: int, seed: int = 0) -> np.ndarray:
+    x = np.random.default_rng(seed).standard_normal((n, 3))
+    return x / np.linalg.norm(x, axis=1, keepdims=True)
+
+
+@pytest.fixture(scope="module")
+def eig():
+    pytest.importorskip("robust_laplacian")
+    return eigensystem(pcshape.laplacian(sphere(2000), method="robust"), k=60)
+
+
+@pytest.fixture(scope="module")
+def full():
+    """A complete eigensystem (k = n) of a random weighted graph: identities hold exactly."""
+    rng = np.random.default_rng(3)
+    n = 120
+    W = sp.random(n, n, density=0.08, random_state=4, format="csr")
+    W = W + W.T + sp.diags(np.ones(n - 1), 1) + sp.diags(np.ones(n - 1), -1)  # connected
+    L = sp.diags(np.asarray(W.sum(axis=1)).ravel()) - W
+    return eigensystem((L.tocsr(), rng.uniform(0.5, 2.0, n)), k=n)
+
+
+def test_hks_matches_definition_and_shapes(eig):
+    t = [0.001, 0.1, 1.0]
+    h = hks(eig, t)
+    assert h.shape == (eig.n_points, 3)
+    ref = np.stack([(eig.vectors ** 2 * np.exp(-eig.values * ti)).sum(axis=1) for ti in t], 1)
+    np.testing.assert_allclose(h, ref, rtol=1e-12)
+    h1 = hks(eig, 0.1)
+    assert h1.shape == (eig.n_points,)
+    np.testing.assert_allclose(h1, h[:, 1])
+
+
+def test_hks_positive(eig):
+    h = hks(eig, hks_times(eig, 15))
+    assert np.all(h > 0)
+
+
+def test_hks_scalings(eig):
+    t = np.array([0.01, 0.1])
+    hm = hks(eig, t, scale="max")
+    np.testing.assert_allclose(hm.max(axis=0), 1.0)
+    ht = hks(eig, t, scale="trace")
+    # the mass-weighted integral of k_t(x, x) is the heat trace: sum_x m_x HKS_trace = 1
+    np.testing.assert_allclose(eig.mass @ ht, 1.0, rtol=1e-10)
+    with pytest.raises(ValueError, match="scale"):
+        hks(eig, 0.1, scale="median")
+
+
+def test_hks_long_time_is_constant_mode(eig):
+    # t -> infinity leaves only the constant mode: 1 / total area
+    h = hks(eig, 1e4)
+    np.testing.assert_allclose(h, 1.0 / eig.mass.sum(), rtol=1e-6)
+
+
+def test_hks_rejects_bad_times(eig):
+    for t in (-1.0, np.nan, []):
+        with pytest.raises(ValueError):
+            hks(eig, t)
+
+
+def test_hks_times(eig):
+    ts = hks_times(eig, 7)
+    lam1 = eig.values[1]
+    c = 4 * np.log(10)
+    np.testing.assert_allclose([ts[0], ts[-1]], [c / eig.values[-1], c / lam1])
+    np.testing.assert_allclose(np.diff(np.log(ts)), np.log(ts[1] / ts[0]))
+    assert hks_times(eig, 1).shape == (1,)
+
+
+def test_hks_times_skips_every_zero_mode():
+    e = Eigensystem(np.array([0.0, 1e-12, 2.0, 8.0]), np.eye(4), np.ones(4))
+    ts = hks_times(e, 2)
+    np.testing.assert_allclose(ts, 4 * np.log(10) / np.array([8.0, 2.0]))
+    with pytest.raises(ValueError, match="no non-zero"):
+        hks_times(Eigensystem(np.zeros(1), np.ones((4, 1)), np.ones(4)), 3)
+
+
+def test_heat_kernel_rows_match_dense(eig):
+    K = heat_kernel(eig, 0.05)  # small n: the dense kernel is allowed
+    assert K.shape == (eig.n_points,) * 2
+    np.testing.assert_allclose(K, K.T, atol=1e-12)
+    rows = [5, 0, 1999]
+    np.testing.assert_allclose(heat_kernel(eig, 0.05, rows), K[rows], atol=1e-13)
+    np.testing.assert_allclose(heat_kernel(eig, 0.05, 7), K[7], atol=1e-13)
+    np.testing.assert_allclose(np.diag(K), hks(eig, 0.05), rtol=1e-10)
+    mask = np.zeros(eig.n_points, bool)
+    mask[[3, 4]] = True
+    assert heat_kernel(eig, 0.05, mask).shape == (2, eig.n_points)
+    blocks = list(heat_kernel_rows(eig, 0.05, block=300))
+    assert [len(i) for i, _ in blocks][:2] == [300, 300]
+    idx = np.concatenate([i for i, _ in blocks])
+    np.testing.assert_array_equal(idx, np.arange(eig.n_points))
+    np.testing.assert_allclose(np.vstack([b for _, b in blocks]), K, atol=1e-13)
+    sub = list(heat_kernel_rows(eig, 0.05, rows=[9, 2], block=1))
+    np.testing.assert_allclose(sub[1][1][0], K[2], atol=1e-13)
+    with pytest.raises(IndexError):
+        heat_kernel(eig, 0.05, [eig.n_points])
+    with pytest.raises(ValueError):
+        heat_kernel(eig, [0.1, 0.2], [0])
+
+
+def test_dense_heat_kernel_refused_over_budget(eig, monkeypatch):
+    monkeypatch.setenv("PCSHAPE_MEMORY_BUDGET", "1MB")
+    with pytest.raises(MemoryBudgetError) as exc:
+        heat_kernel(eig, 0.1)
+    msg = str(exc.value)
+    assert "1 MB" in msg and "PCSHAPE_MEMORY_BUDGET" in msg and "rows=" in msg
+    # rows still work under the small budget
+    assert heat_kernel(eig, 0.1, [0, 1]).shape == (2, eig.n_points)
+    with pytest.raises(MemoryBudgetError):
+        next(heat_kernel_rows(eig, 0.1, block=eig.n_points))
+
+
+def test_heat_kernel_semigroup(full):
+    # with the complete spectrum, K_t M K_s = K_{t+s} (heat flows for t then s)
+    Kt, Ks, Kts = (heat_kernel(full, t) for t in (0.3, 0.2, 0.5))
+    np.testing.assert_allclose(Kt @ (full.mass[:, None] * Ks), Kts, atol=1e-10)
+    # and K_0 is the identity of the M-weighted measure: K_0 M = I
+    np.testing.assert_allclose(heat_kernel(full, 0.0) * full.mass[None, :], np.eye(full.k),
+                               atol=1e-9)
+
+
+def test_wks(full, eig):
+    w = wks(eig, n=20)
+    assert w.shape == (eig.n_points, 20) and np.all(w >= 0)
+    # with all modes, each energy's WKS integrates to 1 against the mass
+    wf = wks(full, n=10)
+    np.testing.assert_allclose(full.mass @ wf, 1.0, rtol=1e-10)
+    e = np.log(full.values[5])
+    one = wks(full, [e], sigma=1e-3)  # a very narrow filter picks out mode 5 alone
+    np.testing.assert_allclose(one[:, 0], full.vectors[:, 5] ** 2, rtol=1e-6, atol=1e-12)
+    with pytest.raises(ValueError):
+        wks(eig, sigma=-1.0)
+
+
+def test_gps(eig):
+    g = gps(eig)
+    assert g.shape == (eig.n_points, eig.k - 1)  # the zero mode is skipped
+    np.testing.assert_allclose(g[:, 0], eig.vectors[:, 1] / np.sqrt(eig.values[1]))
+    assert gps(eig, 5).shape == (eig.n_points, 5)
+
+
+def test_parse_size_and_budget(monkeypatch):
+    assert parse_size("4GB") == 4 * 10**9
+    assert parse_size("512MiB") == 512 * 2**20
+    assert parse_size("2e9") == 2 * 10**9
+    assert parse_size(" 1.5 kb ") == 1500
+    with pytest.raises(ValueError):
+        parse_size("lots")
+    monkeypatch.delenv("PCSHAPE_MEMORY_BUDGET", raising=False)
+    import psutil
+
+    assert memory_budget() == psutil.virtual_memory().total // 2
+    monkeypatch.setenv("PCSHAPE_MEMORY_BUDGET", "none")
+    assert memory_budget() is None
+    check_budget(1e15, "anything")
+    monkeypatch.setenv("PCSHAPE_MEMORY_BUDGET", "10kB")
+    check_budget(10_000, "exactly the budget")
+    with pytest.raises(MemoryBudgetError, match="a big thing would need 20 kB"):
+        check_budget(20_000, "a big thing")
+    monkeypatch.setenv("PCSHAPE_MEMORY_BUDGET", "junk")
+    with pytest.raises(ValueError, match="PCSHAPE_MEMORY_BUDGET"):
+        memory_budget()

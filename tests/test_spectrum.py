@@ -1,0 +1,234 @@
+"""Tests of pcshape.spectrum: the generalised eigenproblem, its solvers and its cache."""
+from __future__ import annotations
+
+import os
+import shutil
+import warnings
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+
+import pcshape
+from pcshape.errors import InputError, PcshapeWarning
+from pcshape.spectrum import Eigensystem, eigensystem, operator_key
+
+
+def sphere(n: int, seed: int = 0, center=(0.0, 0.0, 0.0), radius: float = 1.0) -> np.ndarray:
+    x = np.random.default_rng(seed).standard_normal((n, 3))
+    return radius * x / np.linalg.norm(x, axis=1, keepdims=True) + np.asarray(center)
+
+
+def path_operator(n: int, seed: int = 0):
+    """Neumann path-graph Laplacian with a random positive mass: eigenpairs known via dense LAPACK,
+    and for unit mass in closed form 2 - 2cos(pi j / n)."""
+    main = np.full(n, 2.0)
+    main[[0, -1]] = 1.0
+    L = sp.diags([main, -np.ones(n - 1), -np.ones(n - 1)], [0, 1, -1], format="csr")
+    return L
+
+
+@pytest.fixture(scope="module")
+def sphere_op():
+    pytest.importorskip("robust_laplacian")
+    return pcshape.laplacian(sphere(2500), method="robust")
+
+
+def test_path_graph_closed_form():
+    n = 3000
+    L = path_operator(n)
+    eig = eigensystem((L, np.ones(n)), k=40)
+    expected = 2 - 2 * np.cos(np.pi * np.arange(40) / n)
+    assert eig.params["solver"] == "shift-invert"
+    np.testing.assert_allclose(eig.values, expected, rtol=1e-7, atol=1e-12)
+
+
+def test_shift_invert_matches_dense_and_is_mass_orthonormal(sphere_op):
+    k = 40
+    eig = eigensystem(sphere_op, k=k)
+    assert eig.params["solver"] == "shift-invert"
+    assert eig.vectors.shape == (sphere_op.n_points, k)
+    assert np.all(np.diff(eig.values) >= 0), "eigenvalues must be ascending"
+    gram = eig.vectors.T @ (eig.mass[:, None] * eig.vectors)
+    np.testing.assert_allclose(gram, np.eye(k), atol=1e-9)
+    # residual of the generalised problem
+    L = sphere_op.stiffness
+    res = L @ eig.vectors - (eig.mass[:, None] * eig.vectors) * eig.values[None, :]
+    assert np.abs(res).max() < 1e-6 * max(1.0, eig.values.max())
+    from pcshape.solvers import dense_eigh
+
+    vals, _ = dense_eigh(L, sphere_op.mass, k)
+    np.testing.assert_allclose(eig.values, vals, rtol=1e-8, atol=1e-8)
+    # sanity of the spectrum itself: one zero, then the l=1 triplet near 2
+    assert abs(eig.values[0]) < 1e-8 * eig.values[-1]
+    assert np.all(np.abs(eig.values[1:4] / 2 - 1) < 0.1)
+
+
+def test_reproducible_and_sign_canonical(sphere_op):
+    a = eigensystem(sphere_op, k=12)
+    b = eigensystem(sphere_op, k=12)
+    np.testing.assert_array_equal(a.values, b.values)
+    np.testing.assert_allclose(a.vectors, b.vectors, atol=1e-8)
+    idx = np.abs(a.vectors).argmax(axis=0)
+    assert np.all(a.vectors[idx, np.arange(12)] > 0)
+
+
+def test_one_zero_per_component():
+    pytest.importorskip("robust_laplacian")
+    x = np.vstack([sphere(1200, seed=1), sphere(1200, seed=2, center=(5, 0, 0), radius=0.7)])
+    op = pcshape.laplacian(x, method="robust")
+    eig = eigensystem(op, k=10)
+    lmax = eig.values.max()
+    assert np.all(eig.values >= -1e-8 * lmax)
+    zeros = np.sum(eig.values < 1e-6 * lmax)
+    assert zeros == 2
+    assert eig.values[2] > 0.5  # first non-zero mode (l=1 on the unit sphere is ~2)
+    # each zero mode is constant on each component (a combination of the two indicators)
+    for j in range(2):
+        v = eig.vectors[:, j]
+        assert np.ptp(v[:1200]) < 1e-6 and np.ptp(v[1200:]) < 1e-6
+
+
+@pytest.mark.parametrize("n,k", [(30, 300), (40, 40), (41, 40), (50, 49)])
+def test_k_clamped_and_tiny_clouds(n, k):
+    L = path_operator(n)
+    mass = np.linspace(1, 2, n)
+    with warnings.catch_warnings(record=True) as rec:
+        warnings.simplefilter("always")
+        eig = eigensystem((L, mass), k=k)
+    clamped = k > n
+    assert any(issubclass(w.category, PcshapeWarning) for w in rec) == clamped
+    assert eig.k == min(k, n)
+    assert eig.params["solver"] == "dense"
+    gram = eig.vectors.T @ (mass[:, None] * eig.vectors)
+    np.testing.assert_allclose(gram, np.eye(eig.k), atol=1e-10)
+    res = L @ eig.vectors - (mass[:, None] * eig.vectors) * eig.values
+    assert np.abs(res).max() < 1e-10
+
+
+def test_k_equal_n_minus_one_on_large_cloud_uses_dense_not_arpack():
+    n = 1600  # above the dense threshold, but ARPACK cannot give n-1 pairs
+    eig = eigensystem((path_operator(n), np.ones(n)), k=n - 1)
+    assert eig.params["solver"] == "dense" and eig.k == n - 1
+
+
+def test_bad_arguments():
+    L = path_operator(10)
+    with pytest.raises(ValueError, match="k must be"):
+        eigensystem((L, np.ones(10)), k=0)
+    with pytest.raises(ValueError, match="mass must be positive"):
+        eigensystem((L, np.r_[np.ones(9), 0.0]), k=3)
+    with pytest.raises(ValueError, match="method"):
+        eigensystem((L, np.ones(10)), k=3, method="magic")
+    with pytest.raises(ValueError, match="square"):
+        eigensystem((L, np.ones(9)), k=3)
+
+
+def test_save_load_roundtrip(tmp_path, sphere_op):
+    eig = eigensystem(sphere_op, k=8)
+    path = tmp_path / "e.npz"
+    eig.save(path)
+    back = Eigensystem.load(path)
+    np.testing.assert_array_equal(back.values, eig.values)
+    np.testing.assert_array_equal(back.vectors, eig.vectors)
+    np.testing.assert_array_equal(back.mass, eig.mass)
+    assert back.params["k"] == 8
+    assert [p.name for p in tmp_path.iterdir()] == ["e.npz"]  # no temporary left behind
+
+
+@pytest.mark.parametrize("content", [b"", b"garbage", b"PK\x03\x04 truncated zip"])
+def test_load_garbage_is_input_error(tmp_path, content):
+    path = tmp_path / "bad.npz"
+    path.write_bytes(content)
+    with pytest.raises(InputError, match="bad.npz"):
+        Eigensystem.load(path)
+
+
+def test_load_foreign_npz_is_input_error(tmp_path):
+    path = tmp_path / "other.npz"
+    np.savez(path, values=np.ones(3))
+    with pytest.raises(InputError, match="not a pcshape eigensystem"):
+        Eigensystem.load(path)
+
+
+def _counting_solver(monkeypatch):
+    import pcshape.solvers as solvers
+
+    calls = []
+    real = solvers.shift_invert
+
+    def spy(*a, **kw):
+        calls.append(1)
+        return real(*a, **kw)
+
+    monkeypatch.setattr(solvers, "shift_invert", spy)
+    return calls
+
+
+def test_cache_hit_miss_and_corruption(tmp_path, monkeypatch):
+    n = 2000
+    op = (path_operator(n), np.linspace(1, 2, n))
+    calls = _counting_solver(monkeypatch)
+    a = eigensystem(op, k=10, cache=tmp_path)
+    files = list(tmp_path.glob("eig-*.npz"))
+    assert len(files) == 1 and len(calls) == 1
+    b = eigensystem(op, k=10, cache=tmp_path)
+    assert len(calls) == 1, "second call must come from the cache"
+    np.testing.assert_array_equal(a.vectors, b.vectors)
+    # another k or another operator is another key
+    eigensystem(op, k=11, cache=tmp_path)
+    assert len(calls) == 2
+    op2 = (path_operator(n), np.linspace(1, 2.5, n))
+    assert operator_key(op[0], op[1], {}) != operator_key(op2[0], op2[1], {})
+    # a corrupt cache file: warning, recomputed, replaced
+    files[0].write_bytes(b"not a zip")
+    with pytest.warns(PcshapeWarning, match="bad cache file"):
+        c = eigensystem(op, k=10, cache=tmp_path)
+    assert len(calls) == 3
+    np.testing.assert_allclose(c.values, a.values)
+    Eigensystem.load(files[0])  # rewritten intact
+    # a foreign (other key) file under this name: warning, recomputed
+    other = sorted(tmp_path.glob("eig-*.npz"))
+    other = [p for p in other if p != files[0]][0]
+    shutil.copy(other, files[0])
+    with pytest.warns(PcshapeWarning, match="another operator"):
+        eigensystem(op, k=10, cache=tmp_path)
+    assert len(calls) == 4
+
+
+def test_cache_from_environment(tmp_path, monkeypatch):
+    n = 1800
+    op = (path_operator(n), np.ones(n))
+    monkeypatch.setenv("PCSHAPE_CACHE", str(tmp_path / "c"))
+    eigensystem(op, k=5)
+    assert len(list((tmp_path / "c").glob("eig-*.npz"))) == 1
+    eigensystem(op, k=6, cache=False)
+    assert len(list((tmp_path / "c").glob("eig-*.npz"))) == 1
+
+
+def test_unwritable_cache_warns_not_fails(tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    n = 1700
+    with pytest.warns(PcshapeWarning, match="could not write"):
+        eig = eigensystem((path_operator(n), np.ones(n)), k=4, cache=blocker / "sub")
+    assert eig.k == 4
+
+
+def test_progress_callback_is_called():
+    n = 3000
+    seen = []
+    eigensystem((path_operator(n), np.ones(n)), k=30, progress=lambda d, t: seen.append((d, t)))
+    assert seen and seen[-1][0] == seen[-1][1]
+    assert all(d <= t for d, t in seen)
+
+
+def test_superlu_and_cholmod_agree(sphere_op):
+    from pcshape.solvers import have_cholmod
+
+    a = eigensystem(sphere_op, k=20, backend="superlu")
+    assert a.params["info"]["backend"] == "superlu"
+    if not have_cholmod():
+        pytest.skip("scikit-sparse (CHOLMOD) not installed")
+    b = eigensystem(sphere_op, k=20, backend="cholmod")
+    np.testing.assert_allclose(a.values, b.values, rtol=1e-8, atol=1e-9)
