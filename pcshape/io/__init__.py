@@ -1,8 +1,196 @@
 """Reading and writing point clouds and meshes.
 
-Readers are registered by file extension; each returns plain arrays and raises
-:class:`pcshape.InputError` naming the file and the problem.
+Readers are registered by file extension (after trimesh's ``exchange`` loaders); each
+returns plain arrays in a :class:`RawCloud` and raises :class:`pcshape.InputError` naming
+the file and the problem. :func:`read` adds the checks every format shares: the path is a
+readable file, non-finite points are dropped with a :class:`pcshape.PcshapeWarning`, and at
+least ``min_points`` points remain. Any other exception a parser raises is turned into an
+``InputError`` too, so a caller never sees a parser's traceback.
+
+Formats (see ``docs/io.md``): ``.ply`` (ascii/binary, clouds or meshes), ``.pcd`` (ascii,
+binary, binary_compressed), ``.xyz``/``.txt``/``.csv``/``.pts``, ``.npy``, and meshes
+``.off``, ``.obj``, ``.stl`` (their vertices).
 """
 from __future__ import annotations
 
-# Owned by the I/O work: read(), read_mesh(), write_cloud() and the reader registry.
+import os
+from typing import Any, Callable
+
+import numpy as np
+
+from ..cloud import MIN_POINTS, PointCloud, check_points
+from ..errors import InputError
+from ._raw import RawCloud
+from .mesh import Mesh, MeshSample, sample_mesh
+
+__all__ = ["read", "read_mesh", "write_cloud", "READERS", "MESH_READERS", "register_reader",
+           "Mesh", "MeshSample", "sample_mesh", "RawCloud", "supported_extensions"]
+
+# extension (lower case, with the dot) -> (format name, module, function); imported on use so
+# that reading one format does not import every parser
+_READERS: dict[str, tuple[str, str, str]] = {
+    ".ply": ("PLY", ".ply", "read_ply"),
+    ".pcd": ("PCD", ".pcd", "read_pcd"),
+    ".xyz": ("text", ".text", "read_text"),
+    ".txt": ("text", ".text", "read_text"),
+    ".csv": ("text", ".text", "read_text"),
+    ".pts": ("text", ".text", "read_text"),
+    ".asc": ("text", ".text", "read_text"),
+    ".npy": ("NPY", ".npy", "read_npy"),
+    ".off": ("OFF", ".meshfmt", "read_off"),
+    ".obj": ("OBJ", ".meshfmt", "read_obj"),
+    ".stl": ("STL", ".meshfmt", "read_stl"),
+}
+# formats that can carry faces
+_MESH_EXTENSIONS = {".ply", ".off", ".obj", ".stl"}
+
+READERS: dict[str, Callable[[str], RawCloud]] = {}
+MESH_READERS = _MESH_EXTENSIONS
+
+
+def register_reader(extension: str, function: Callable[[str], RawCloud], *,
+                    name: str | None = None) -> None:
+    """Register ``function(path) -> RawCloud`` for files ending in ``extension``."""
+    ext = extension.lower() if extension.startswith(".") else "." + extension.lower()
+    READERS[ext] = function
+    _READERS.pop(ext, None)
+    _NAMES[ext] = name or ext[1:].upper()
+
+
+_NAMES: dict[str, str] = {}
+
+
+def supported_extensions() -> list[str]:
+    """The file extensions :func:`read` understands."""
+    return sorted(set(_READERS) | set(READERS))
+
+
+def _reader_for(path: str) -> tuple[str, Callable[[str], RawCloud]]:
+    ext = os.path.splitext(path)[1].lower()
+    if ext in READERS:
+        return _NAMES.get(ext, ext[1:].upper()), READERS[ext]
+    if ext not in _READERS:
+        known = " ".join(supported_extensions())
+        what = f"unknown file extension {ext!r}" if ext else "no file extension"
+        raise InputError(f"{what}; supported: {known}", path)
+    import importlib
+
+    fmt, module, func = _READERS[ext]
+    return fmt, getattr(importlib.import_module(module, __name__), func)
+
+
+def _check_file(path: str) -> None:
+    if not os.path.exists(path):
+        raise InputError("no such file", path)
+    if os.path.isdir(path):
+        raise InputError("is a directory, not a file", path)
+    if not os.path.isfile(path):
+        raise InputError("is not a regular file", path)
+    if not os.access(path, os.R_OK):
+        raise InputError("permission denied (file is not readable)", path)
+    if os.path.getsize(path) == 0:
+        raise InputError("file is empty", path)
+
+
+def _one_line(text: Any) -> str:
+    return " ".join(str(text).split())
+
+
+def _parse(path: str) -> tuple[str, RawCloud]:
+    """Run the format's parser, turning every failure into an :class:`InputError`."""
+    path = os.fspath(path)
+    _check_file(path)
+    fmt, reader = _reader_for(path)
+    try:
+        raw = reader(path)
+    except InputError:
+        raise
+    except MemoryError:
+        raise InputError(f"not enough memory to read this {fmt} file", path) from None
+    except PermissionError:
+        raise InputError("permission denied (file is not readable)", path) from None
+    except IsADirectoryError:
+        raise InputError("is a directory, not a file", path) from None
+    except UnicodeDecodeError:
+        raise InputError(f"not a valid {fmt} file (undecodable bytes in a text part)",
+                         path) from None
+    except Exception as exc:  # noqa: BLE001 - any parser failure is bad input, said in one line
+        detail = _one_line(exc) or type(exc).__name__
+        raise InputError(f"not a valid {fmt} file ({detail})", path) from None
+    return fmt, raw
+
+
+def read(path: str | os.PathLike, *, min_points: int = MIN_POINTS) -> PointCloud:
+    """Read a point cloud (or a mesh's vertices) from a file.
+
+    Parameters
+    ----------
+    path : str or path-like
+        A ``.ply``, ``.pcd``, ``.xyz``/``.txt``/``.csv``/``.pts``, ``.npy``, ``.off``,
+        ``.obj`` or ``.stl`` file; the extension picks the reader.
+    min_points : int
+        Fewest finite points accepted (4 by default: the operators need a neighbourhood).
+
+    Returns
+    -------
+    PointCloud
+        ``points`` (n, 3) float64; ``normals``, ``colors`` and other per-point ``fields``
+        when the file has them; ``source`` the path; ``valid_mask`` which of the file's
+        points were kept.
+
+    Raises
+    ------
+    InputError
+        ``"FILE: what is wrong"`` for a missing, unreadable, empty, malformed or truncated
+        file, an unknown extension, or fewer than ``min_points`` finite points.
+
+    Warns
+    -----
+    PcshapeWarning
+        When points with NaN or inf coordinates were dropped (says how many).
+    """
+    path = os.fspath(path)
+    _, raw = _parse(path)
+    points, kept = check_points(raw.points, name="the file", min_points=min_points,
+                                drop_nonfinite=True, path=path)
+    all_kept = bool(kept.all())
+
+    def pick(values: np.ndarray | None) -> np.ndarray | None:
+        if values is None:
+            return None
+        return values if all_kept else values[kept]
+
+    return PointCloud(points, normals=pick(raw.normals), colors=pick(raw.colors),
+                      fields={k: pick(v) for k, v in raw.fields.items()}, source=path,
+                      valid_mask=kept)
+
+
+def read_mesh(path: str | os.PathLike) -> Mesh:
+    """Read a triangle mesh (``.off``, ``.obj``, ``.stl``, or ``.ply`` with faces).
+
+    Polygons are split into triangles (fans). Raises :class:`InputError` for files with no
+    faces, face indices out of range, or non-finite vertices.
+    """
+    path = os.fspath(path)
+    ext = os.path.splitext(path)[1].lower()
+    if ext not in _MESH_EXTENSIONS and ext in _READERS:
+        raise InputError(f"{ext} files hold point clouds, not meshes; "
+                         f"mesh formats: {' '.join(sorted(_MESH_EXTENSIONS))}", path)
+    fmt, raw = _parse(path)
+    if raw.faces is None or len(raw.faces) == 0:
+        raise InputError(f"this {fmt} file has no faces (it is a point cloud, not a mesh)", path)
+    vertices = np.asarray(raw.points, dtype=np.float64)
+    if not np.isfinite(vertices).all():
+        bad = int((~np.isfinite(vertices).all(axis=1)).sum())
+        raise InputError(f"{bad} mesh vertices have NaN or inf coordinates", path)
+    return Mesh(vertices, raw.faces, source=path, normals=raw.normals)
+
+
+def write_cloud(path: str | os.PathLike, cloud: PointCloud | Any, **per_point_fields: Any) -> None:
+    """Write a cloud (plus extra per-point fields) to ``.ply``, ``.xyz``/``.txt`` or ``.npy``.
+
+    See :func:`pcshape.io.write.write_cloud`.
+    """
+    from .write import write_cloud as _write
+
+    _write(path, cloud, **per_point_fields)

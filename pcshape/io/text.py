@@ -1,0 +1,140 @@
+"""Plain-text point lists: ``.xyz``, ``.txt``, ``.csv``, ``.pts``, ``.asc``.
+
+One point per line, values separated by whitespace, commas or semicolons. Lines starting
+with ``#``, ``//``, ``%`` or ``;`` are comments, blank lines are skipped, and non-numeric
+lines *before* the first data line are a header: when the last of them (or the last
+comment line) has one word per column, those words name the columns (``x y z nx ny nz red
+green blue intensity``...; pcshape's own ``.xyz`` writer emits such a comment). A
+non-numeric line after the data has begun is an error (a stray token), as is a line with a
+different number of values.
+
+Unnamed columns: the first three are x, y, z. With six or more, columns 3-5 become normals
+when they are unit vectors (median |n| within 5% of 1), or colours when they are integers in
+0..255; every other column is kept as a field ``col<i>`` (0-based).
+A single-line ``.pts`` header holding just the point count is treated as a header.
+"""
+from __future__ import annotations
+
+import re
+
+import numpy as np
+
+from ..errors import InputError
+from ._raw import RawCloud, split_columns, to_uint8_colors
+
+_SPLIT = re.compile(r"[,;\s]+")
+_COMMENT = ("#", "//", "%", ";")
+
+
+def _is_number(word: str) -> bool:
+    try:
+        float(word)
+    except ValueError:
+        return False
+    return True
+
+
+def read_text(path: str) -> RawCloud:
+    with open(path, "rb") as fh:
+        blob = fh.read()
+    if b"\x00" in blob:
+        raise InputError("not a text file (it contains NUL bytes)", path)
+    try:
+        text = blob.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise InputError(f"not a text file (byte {exc.start} is not UTF-8 text)", path) from None
+    lines = text.splitlines()
+    names: list[str] | None = None
+    candidates: list[list[str]] = []
+    first = None
+    for i, line in enumerate(lines):
+        s = line.strip()
+        if not s:
+            continue
+        if s.startswith(_COMMENT):
+            words = [w for w in _SPLIT.split(s.lstrip("#/%; \t")) if w]
+            if words and not any(_is_number(w) for w in words):
+                candidates.append(words)
+            continue
+        words = [w for w in _SPLIT.split(s) if w]
+        if all(_is_number(w) for w in words):
+            first = i
+            break
+        candidates.append(words)
+    if first is None:
+        raise InputError("no numeric data lines (only a header or comments)", path)
+
+    data_lines = []
+    for j in range(first, len(lines)):
+        s = lines[j].strip()
+        if s and not s.startswith(_COMMENT):
+            data_lines.append((j, s))
+    ncol = len([w for w in _SPLIT.split(data_lines[0][1]) if w])
+    # a one-number first line followed by wider lines is a count header (.pts style)
+    if ncol == 1 and len(data_lines) > 1:
+        data_lines = data_lines[1:]
+        ncol = len([w for w in _SPLIT.split(data_lines[0][1]) if w])
+    if ncol < 3:
+        raise InputError(f"line {data_lines[0][0] + 1} has {ncol} value(s); at least 3 "
+                         "(x y z) are needed per point", path)
+    tokens: list[str] = []
+    for j, s in data_lines:
+        words = [w for w in _SPLIT.split(s) if w]
+        if len(words) != ncol:
+            raise InputError(f"line {j + 1} has {len(words)} values, expected {ncol} like the "
+                             "first data line", path)
+        tokens.extend(words)
+    try:
+        table = np.array(tokens, dtype=np.float64).reshape(-1, ncol)
+    except ValueError:
+        bad_row = next(k for k, (_, s) in enumerate(data_lines)
+                       if not all(_is_number(w) for w in _SPLIT.split(s) if w))
+        j, s = data_lines[bad_row]
+        word = next(w for w in _SPLIT.split(s) if w and not _is_number(w))
+        raise InputError(f"line {j + 1}: non-numeric value {word[:40]!r}", path) from None
+
+    for words in reversed(candidates):
+        if len(words) == ncol:
+            names = words
+            break
+    if names is not None:
+        columns = {}
+        for k, name in enumerate(names):
+            key = name
+            while key in columns:
+                key += "_"
+            columns[key] = table[:, k]
+        lower = {n.lower() for n in names}
+        if {"x", "y", "z"} <= lower:
+            raw = split_columns(columns, path)
+            _integer_fields(raw)
+            return raw
+    return _unnamed(table, path)
+
+
+def _integer_fields(raw: RawCloud) -> None:
+    # text loses the type: integral columns (labels, counts) come back as int64
+    for key, values in list(raw.fields.items()):
+        if values.dtype.kind == "f" and np.isfinite(values).all() and len(values) \
+                and np.all(values == np.rint(values)) and np.abs(values).max() < 2**53:
+            raw.fields[key] = values.astype(np.int64)
+
+
+def _unnamed(table: np.ndarray, path: str) -> RawCloud:
+    points = table[:, :3]
+    normals = colors = None
+    used = 3
+    if table.shape[1] >= 6:
+        extra = table[:, 3:6]
+        finite = np.isfinite(extra).all(axis=1)
+        if finite.any():
+            norms = np.linalg.norm(extra[finite], axis=1)
+            if np.median(np.abs(norms - 1.0)) < 0.05:
+                normals, used = extra, 6
+            elif (np.all(extra[finite] == np.rint(extra[finite]))
+                  and extra[finite].min() >= 0 and extra[finite].max() <= 255):
+                colors, used = to_uint8_colors(extra.astype(np.int64)), 6
+    fields = {f"col{k}": table[:, k] for k in range(used, table.shape[1])}
+    raw = RawCloud(points, normals, colors, fields)
+    _integer_fields(raw)
+    return raw
