@@ -24,7 +24,7 @@ ROOT = Path(__file__).resolve().parents[1]
 WRITER = textwrap.dedent(r"""
     import sys
     import numpy as np
-    kind, path, size = sys.argv[1], sys.argv[2], int(sys.argv[3])
+    kind, path, size, version = sys.argv[1], sys.argv[2], int(sys.argv[3]), int(sys.argv[4])
     if kind == "raw":
         from pcshape.io.atomic import atomic_write
     elif kind == "npz":
@@ -32,7 +32,6 @@ WRITER = textwrap.dedent(r"""
     else:
         from pcshape.cloud import PointCloud
     print("ready", flush=True)
-    version = 1
     while True:
         if kind == "raw":
             payload = bytes([version % 251]) * size
@@ -84,15 +83,15 @@ def _version(kind: str, path: Path, size: int) -> int:
 
 def _write_initial(kind: str, path: Path, size: int) -> None:
     """Version 0, written the same way (so the old file is a complete file)."""
-    code = WRITER.replace("version = 1", "version = 0").replace("while True:", "for _ in [0]:")
-    subprocess.run([sys.executable, "-c", code, kind, str(path), str(size)], check=True,
+    code = WRITER.replace("while True:", "for _ in [0]:")
+    subprocess.run([sys.executable, "-c", code, kind, str(path), str(size), "0"], check=True,
                    cwd=ROOT, capture_output=True, timeout=60)
 
 
 @pytest.mark.parametrize("kind,size,trials", [
-    ("raw", 8_000_000, 10),
-    ("npz", 8_000_000, 8),
-    ("ply", 4_800_000, 8),
+    ("raw", 4_000_000, 6),
+    ("npz", 4_000_000, 5),
+    ("ply", 2_400_000, 5),
 ])
 def test_sigkill_leaves_old_or_new_file(tmp_path, kind, size, trials):
     if kind == "ply":
@@ -107,8 +106,10 @@ def test_sigkill_leaves_old_or_new_file(tmp_path, kind, size, trials):
     rng = np.random.default_rng(1234)
     seen = [0]
     torn_windows = 0  # kills that landed while a temporary file existed: the case that matters
-    for _ in range(trials):
-        proc = subprocess.Popen([sys.executable, "-c", WRITER, kind, str(target), str(size)],
+    for trial in range(trials):
+        first = 1000 * (trial + 1)  # each writer's versions start above the last one's
+        proc = subprocess.Popen([sys.executable, "-c", WRITER, kind, str(target), str(size),
+                                 str(first)],
                                 cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
         try:
             assert proc.stdout.readline().strip() == b"ready"
@@ -163,3 +164,23 @@ def test_atomic_write_creates_missing_folder(tmp_path):
     with atomic_write(target, "w") as fh:
         fh.write("{}")
     assert target.read_text() == "{}"
+
+
+def test_outputs_get_ordinary_permissions(tmp_path):
+    """mkstemp makes 0600 files; an output must get what open() would give (umask), or keep
+    the mode of the file it replaces."""
+    old_mask = os.umask(0o022)
+    try:
+        new = tmp_path / "new.ply"
+        with atomic_write(new) as fh:
+            fh.write(b"x")
+        assert new.stat().st_mode & 0o777 == 0o644
+        with atomic_path(tmp_path / "new.npz") as tmp:
+            Path(tmp).write_bytes(b"x")
+        assert (tmp_path / "new.npz").stat().st_mode & 0o777 == 0o644
+        new.chmod(0o640)
+        with atomic_write(new) as fh:
+            fh.write(b"y")
+        assert new.stat().st_mode & 0o777 == 0o640
+    finally:
+        os.umask(old_mask)

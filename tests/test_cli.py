@@ -240,8 +240,14 @@ def test_progress_only_on_a_terminal_and_never_with_quiet():
     with stages.stage("operator"):
         time.sleep(0.6)
     text = tty.getvalue()
-    assert text.startswith("\roperator... 0.0 s") and text.endswith(" s\n")
+    assert text.startswith("\roperator... 0.0 s") and text.endswith(" s\x1b[K\n")
     assert text.count("\r") >= 2  # the line was refreshed while the stage ran
+    tty = FakeTTY()
+    stages = Stages(Namespace(verbose=0, quiet=False), stream=tty)
+    with stages.stage("eigensystem") as report:
+        report(40, 100)
+        time.sleep(0.3)
+    assert "(40/100)" in tty.getvalue()
     quiet = FakeTTY()
     stages = Stages(Namespace(verbose=0, quiet=True), stream=quiet)
     with stages.stage("operator"):
@@ -306,3 +312,10 @@ def test_console_script_and_module_entry_points(small_cloud):
     r = subprocess.run([sys.executable, "-m", "pcshape", "info", "/no/such.ply"],
                        capture_output=True, text=True, timeout=60, cwd=ROOT)
     assert r.returncode == 2 and r.stderr == "pcshape: error: /no/such.ply: no such file\n"
+
+
+def test_example_offers_every_built_in_shape():
+    from pcshape import datasets
+    from pcshape.cli.example import SHAPES
+
+    assert sorted(SHAPES) == sorted(datasets.names())

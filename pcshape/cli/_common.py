@@ -192,10 +192,10 @@ def check_output_path(path: str | os.PathLike, *, suffixes: tuple[str, ...] = ()
     from ..errors import InputError
 
     path = os.fspath(path)
-    if suffixes and not path.lower().endswith(suffixes):
-        raise InputError(f"output must end with {' or '.join(suffixes)}", path)
     if os.path.isdir(path):
         raise InputError("is a directory; give a file name", path)
+    if suffixes and not path.lower().endswith(suffixes):
+        raise InputError(f"output must end with {' or '.join(suffixes)}", path)
     folder = os.path.dirname(os.path.abspath(path))
     probe = folder
     while not os.path.exists(probe):  # the folder will be created: check its first existing parent
@@ -226,12 +226,13 @@ class Stages:
         self._start = time.perf_counter()
 
     @contextlib.contextmanager
-    def stage(self, name: str) -> Iterator[None]:
+    def stage(self, name: str) -> Iterator[Any]:
+        """Time a stage; yields ``report(done, total)`` for steps that can say how far they are."""
         start = time.perf_counter()
         ticker = _Ticker(name, self.stream, start) if self.show_progress else None
         ok = False
         try:
-            yield
+            yield ticker.report if ticker is not None else _Silent()
             ok = True
         finally:
             elapsed = time.perf_counter() - start
@@ -273,14 +274,19 @@ class _Ticker:
         self.name, self.stream, self.start = name, stream, start
         self._stop = threading.Event()
         self._lock = threading.Lock()
+        self._fraction = ""
         self._write(0.0)
         self._thread = threading.Thread(target=self._loop, daemon=True)
         self._thread.start()
 
     def _write(self, elapsed: float, end: str = "") -> None:
         with self._lock:
-            self.stream.write(f"\r{self.name}... {elapsed:.1f} s{end}")
+            self.stream.write(f"\r{self.name}... {elapsed:.1f} s{self._fraction}\033[K{end}")
             self.stream.flush()
+
+    def report(self, done: int, total: int | None = None) -> None:
+        """Progress reported by the stage itself (e.g. the eigen-solver's iterations)."""
+        self._fraction = f" ({done}/{total})" if total else f" ({done})"
 
     def _loop(self) -> None:
         while not self._stop.wait(0.25):

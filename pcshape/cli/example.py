@@ -22,7 +22,9 @@ DEFAULT_SHAPE = "fused_spheres"
 DEFAULT_N = 3000
 DEFAULT_K = 100
 DEFAULT_TIMES = 8
-SHAPES = ("fused_spheres", "sphere", "torus", "ball_and_cube", "part")
+# pcshape.datasets.names(), spelt out so that --help does not import NumPy (a test keeps them equal)
+SHAPES = ("fused_spheres", "sphere", "fibonacci_sphere", "torus", "ball_and_cube", "cube",
+          "capped_cylinder", "mechanical_part", "square_grid")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -46,7 +48,7 @@ def make_shape(name: str, n: int, seed: int):
 
     if n < 50:
         raise InputError(f"-n {n}: the example needs at least 50 points")
-    shape = getattr(datasets, name)(n=n, seed=seed)
+    shape = datasets.load(name, n=n, seed=seed)
     return shape if isinstance(shape, PointCloud) else PointCloud.from_points(shape)
 
 

@@ -59,12 +59,20 @@ def compute(cloud, *, k: int, t=None, n_times: int | None = None, method: str = 
 
     from .. import eigensystem, hks, hks_times, laplacian
 
-    stage = stages.stage if stages is not None else (lambda name: contextlib.nullcontext())
+    from ..memory import check_budget
+
+    stage = stages.stage if stages is not None else (lambda name: contextlib.nullcontext(None))
+    n = len(cloud)
+    k_used = min(k, n - 1)
+    # refuse before minutes of operator building: the k eigenvectors plus the Lanczos basis
+    # (about 2k vectors) are the largest allocation of the run
+    check_budget(8.0 * n * 3 * k_used, f"the eigensystem of {k_used} eigenpairs on {n} points "
+                 "(with solver workspace)", hint="ask for fewer eigenpairs with -k")
     work = cloud.normalized() if normalize else cloud
     with stage("operator"):
         op = laplacian(work, method=method)
-    with stage("eigensystem"):
-        eig = eigensystem(op, k=k)
+    with stage("eigensystem") as report:
+        eig = eigensystem(op, k=k, progress=report)
     if t is None:
         times = np.asarray(hks_times(eig, n_times or DEFAULT_TIMES), dtype=np.float64)
     else:

@@ -11,6 +11,23 @@ import tempfile
 from typing import IO, Iterator
 
 
+def _umask() -> int:
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+def _output_mode(path: str) -> int:
+    """The permissions a plain ``open(path, "w")`` would give: an existing file's, else umask's.
+
+    (``mkstemp`` creates 0600 files, which would make outputs unreadable to other users.)
+    """
+    try:
+        return os.stat(path).st_mode & 0o7777
+    except OSError:
+        return 0o666 & ~_umask()
+
+
 @contextlib.contextmanager
 def atomic_write(path: str | os.PathLike, mode: str = "wb", **open_kwargs) -> Iterator[IO]:
     """Open a temporary file beside ``path``; on success fsync it and rename it to ``path``."""
@@ -19,6 +36,7 @@ def atomic_write(path: str | os.PathLike, mode: str = "wb", **open_kwargs) -> It
     os.makedirs(folder, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix="." + os.path.basename(path) + ".", suffix=".tmp", dir=folder)
     try:
+        os.fchmod(fd, _output_mode(path))
         with os.fdopen(fd, mode, **open_kwargs) as fh:
             yield fh
             fh.flush()
@@ -48,6 +66,7 @@ def _atomic_path(path: str) -> Iterator[str]:
     try:
         yield tmp
         with open(tmp, "rb+") as fh:
+            os.fchmod(fh.fileno(), _output_mode(path))
             os.fsync(fh.fileno())
         os.replace(tmp, path)
     except BaseException:
