@@ -76,13 +76,38 @@ class PointCloud:
             raise InputError(f"points must have shape (n, 3), got {pts.shape}", self.source)
         object.__setattr__(self, "points", np.ascontiguousarray(pts))
         n = len(pts)
-        for name in ("normals", "colors"):
-            value = getattr(self, name)
-            if value is not None and len(value) != n:
-                raise InputError(f"{name} has {len(value)} rows for {n} points", self.source)
+        if self.normals is not None:
+            normals = np.ascontiguousarray(np.asarray(self.normals, dtype=np.float64))
+            if normals.shape != (n, 3):
+                raise InputError(f"normals must have shape ({n}, 3), got {normals.shape}",
+                                 self.source)
+            object.__setattr__(self, "normals", normals)
+        if self.colors is not None:
+            colors = np.asarray(self.colors)
+            if colors.ndim != 2 or colors.shape != (n, 3):
+                raise InputError(f"colors must have shape ({n}, 3), got {colors.shape}",
+                                 self.source)
+            if colors.dtype != np.uint8:
+                # floats in [0, 1] are scaled; anything else is clipped to 0..255
+                if colors.dtype.kind == "f" and colors.size and np.nanmax(colors) <= 1.0:
+                    colors = colors * 255.0
+                colors = np.clip(np.nan_to_num(np.rint(colors.astype(np.float64))), 0, 255)
+                colors = colors.astype(np.uint8)
+            object.__setattr__(self, "colors", np.ascontiguousarray(colors))
+        fields = {}
         for key, value in self.fields.items():
-            if len(value) != n:
-                raise InputError(f"field {key!r} has {len(value)} rows for {n} points", self.source)
+            arr = np.asarray(value)
+            if arr.ndim == 0 or len(arr) != n:
+                rows = len(arr) if arr.ndim else 0
+                raise InputError(f"field {key!r} has {rows} rows for {n} points", self.source)
+            fields[key] = arr
+        object.__setattr__(self, "fields", fields)
+        if self.valid_mask is not None:
+            mask = np.asarray(self.valid_mask, dtype=bool)
+            if mask.ndim != 1 or int(mask.sum()) != n:
+                raise InputError(f"valid_mask must mark exactly the {n} kept rows, it marks "
+                                 f"{int(mask.sum())}", self.source)
+            object.__setattr__(self, "valid_mask", mask)
 
     # ------------------------------------------------------------------ basics
     @classmethod
@@ -109,6 +134,27 @@ class PointCloud:
         return replace(self, points=self.points[index], normals=pick(self.normals),
                        colors=pick(self.colors),
                        fields={k: v[index] for k, v in self.fields.items()}, valid_mask=None)
+
+    @property
+    def n_input(self) -> int:
+        """Rows in the original input (kept and dropped); ``n_points`` when nothing was dropped."""
+        return len(self.points) if self.valid_mask is None else len(self.valid_mask)
+
+    def to_input_order(self, values: Any, fill: Any = -1) -> np.ndarray:
+        """Per-point ``values`` spread back over the input's rows, ``fill`` where dropped.
+
+        E.g. segment labels written for the original file: ``cloud.to_input_order(labels)``
+        has one row per row of the file, -1 for the NaN points :func:`pcshape.read` dropped.
+        """
+        values = np.asarray(values)
+        if len(values) != len(self.points):
+            raise ValueError(f"values have {len(values)} rows for {len(self.points)} points")
+        if self.valid_mask is None:
+            return values.copy()
+        out_dtype = np.result_type(values.dtype, np.min_scalar_type(fill))
+        out = np.full((len(self.valid_mask),) + values.shape[1:], fill, dtype=out_dtype)
+        out[self.valid_mask] = values
+        return out
 
     # ---------------------------------------------------------------- geometry
     def spacing(self) -> float:

@@ -124,48 +124,61 @@ def _off_faces(flines: list[str], nv: int, path: str) -> np.ndarray:
 
 
 # ------------------------------------------------------------------------------------ OBJ
+_OBJ_V = re.compile(r"^[ \t]*v[ \t]+([^\n#]*)", re.MULTILINE)
+_OBJ_VN = re.compile(r"^[ \t]*vn[ \t]+([^\n#]*)", re.MULTILINE)
+_OBJ_F = re.compile(r"^[ \t]*f[ \t]+([^\n#]*)", re.MULTILINE)
+_OBJ_SLASH = re.compile(r"/\S*")
+
+
 def read_obj(path: str) -> RawCloud:
-    """Wavefront OBJ: ``v x y z [r g b]``, ``vn`` (ignored unless one per vertex) and ``f``."""
-    verts: list[list[str]] = []
-    normals: list[list[str]] = []
-    polys: list[list[str]] = []
-    for k, line in enumerate(_lines(path, "OBJ")):
-        s = line.strip()
-        if not s or s[0] == "#":
-            continue
-        words = s.split()
-        tag = words[0]
-        if tag == "v":
-            if len(words) < 4:
-                raise InputError(f"line {k + 1}: a vertex needs x y z", path)
-            verts.append(words[1:4])
-        elif tag == "vn":
-            normals.append(words[1:4])
-        elif tag == "f":
-            if len(words) < 4:
-                raise InputError(f"line {k + 1}: a face needs at least 3 vertices", path)
-            polys.append([w.split("/")[0] for w in words[1:]])
-    if not verts:
+    """Wavefront OBJ: ``v x y z [r g b]``, ``f a b c ...`` (``a/t/n`` forms, negative indices).
+
+    ``vn`` normals are used only for a cloud without faces that has one per vertex.
+    Negative face indices count back from the last vertex of the file.
+    """
+    text = "\n".join(_lines(path, "OBJ"))
+    vstr = _OBJ_V.findall(text)
+    if not vstr:
         raise InputError("OBJ file has no vertices ('v' lines)", path)
-    nv = len(verts)
-    points = _floats([w for v in verts for w in v], path, "OBJ vertices").reshape(nv, 3)
+    nv = len(vstr)
+    words = " ".join(vstr).split()
+    if len(words) != 3 * nv:  # some lines carry colours (or too few values): go line by line
+        rows = [v.split() for v in vstr]
+        short = next((k for k, r in enumerate(rows) if len(r) < 3), None)
+        if short is not None:
+            raise InputError(f"OBJ vertex {short + 1} has {len(rows[short])} values; x y z are "
+                             "needed", path)
+        words = [w for r in rows for w in r[:3]]
+    points = _floats(words, path, "OBJ vertices").reshape(nv, 3)
     faces = None
-    if polys:
+    fstr = _OBJ_F.findall(text)
+    if fstr:
+        fstr = [_OBJ_SLASH.sub("", f) for f in fstr] if "/" in text else fstr
+        rows = [f.split() for f in fstr]
+        lengths = np.fromiter(map(len, rows), dtype=np.int64, count=len(rows))
+        if lengths.min() < 3:
+            k = int(np.argmin(lengths))
+            raise InputError(f"OBJ face {k + 1} has {int(lengths[k])} vertices; at least 3 are "
+                             "needed", path)
         try:
-            idx = [[int(w) for w in p] for p in polys]
+            if (lengths == 3).all():
+                idx = np.array([w for r in rows for w in r], dtype=np.int64).reshape(-1, 3)
+            else:
+                idx = [np.array(r, dtype=np.int64) for r in rows]
         except ValueError:
             raise InputError("OBJ face lines hold non-integer vertex indices", path) from None
-        # OBJ indices are 1-based; negative ones count back from the last vertex so far
-        if all(len(p) == 3 for p in idx):
-            arr = np.array(idx, dtype=np.int64)
-            arr = np.where(arr < 0, nv + arr, arr - 1)
-            faces = arr
+        # OBJ indices are 1-based; negative ones count back from the last vertex
+        if isinstance(idx, np.ndarray):
+            faces = np.where(idx < 0, nv + idx, idx - 1)
         else:
-            faces = triangulate([[i - 1 if i > 0 else nv + i for i in p] for p in idx])
+            faces = triangulate([np.where(r < 0, nv + r, r - 1).tolist() for r in idx])
         faces = check_faces(faces, nv, path)
     vn = None
-    if len(normals) == nv and not polys:
-        vn = _floats([w for v in normals for w in v], path, "OBJ normals").reshape(nv, 3)
+    if faces is None:
+        nstr = _OBJ_VN.findall(text)
+        if len(nstr) == nv:
+            vn = _floats(" ".join(nstr).split(), path, "OBJ normals")
+            vn = vn.reshape(nv, 3) if vn.size == 3 * nv else None
     return RawCloud(points, vn, None, {}, faces)
 
 

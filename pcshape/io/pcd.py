@@ -57,6 +57,8 @@ def _parse_header(blob: bytes, path: str) -> tuple[dict[str, list[str]], int]:
         words = line.split()
         key = words[0].upper()
         if key not in _KEYWORDS:
+            if not line.isascii() or not line.isprintable():
+                raise InputError("not a PCD file (binary data where the header should be)", path)
             raise InputError(f"unexpected PCD header line {line[:60]!r}", path)
         header[key] = words[1:]
         if key == "DATA":

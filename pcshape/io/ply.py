@@ -64,7 +64,7 @@ def _check_header(path: str) -> None:
     if fmt == "ascii":
         need = max(0, need - 1)  # the last value needs no separator
     if need > body:
-        desc = ", ".join(f"{count} {name}" for name, count, _ in elements)
+        desc = ", ".join(f"{count} {name!r} elements" for name, count, _ in elements)
         raise InputError(f"truncated: the header promises {desc}, which needs at least "
                          f"{need} bytes, but only {max(body, 0)} follow the header", path)
     if not any(name == "vertex" for name, _, _ in elements):
@@ -76,8 +76,7 @@ def read_ply(path: str) -> RawCloud:
     from plyfile import PlyData
 
     _check_header(path)
-    with open(path, "rb") as fh:
-        ply = PlyData.read(fh)
+    ply = PlyData.read(path)
     vertex = ply["vertex"]
     data = vertex.data
     columns: dict[str, np.ndarray] = {}
