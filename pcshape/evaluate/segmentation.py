@@ -1,0 +1,384 @@
+"""The Princeton segmentation benchmark's metrics (Chen, Golovinskiy, Funkhouser 2009).
+
+Two per-face segmentations of one triangle mesh are compared with the benchmark's four
+metrics, following its own C++ evaluation code (``segeval``):
+
+* **Cut Discrepancy** (CD): the cut vertices of a segmentation are the endpoints of the mesh
+  edges whose two faces carry different labels. Distances are shortest paths along mesh edges
+  (Dijkstra, edge lengths) from the other segmentation's cut vertices; CD is the mean of those
+  distances over the cut vertices of *both* segmentations pooled,
+  ``(Σ_{v∈C2} d(v, C1) + Σ_{v∈C1} d(v, C2)) / (|C1| + |C2|)``, divided by the mesh's average
+  radius (area-weighted mean distance of face centroids to the area-weighted centroid).
+  Undefined (``nan``) when either segmentation has no cut; vertices that cannot reach the
+  other cut (disconnected meshes) are left out.
+* **Hamming distance** (HD), area-weighted: each segment of one segmentation is matched to the
+  segment of the other it overlaps most; ``Rm = D_H(S1⇒S2)/‖S‖`` (missing rate, S2 the
+  reference), ``Rf = D_H(S2⇒S1)/‖S‖`` (false-alarm rate), ``HD = (Rm + Rf)/2``.
+* **Rand Index**, over faces, reported as ``1 − RI`` =
+  ``(Σ_i C(a_i,2) + Σ_j C(b_j,2) − 2 Σ_ij C(n_ij,2)) / C(N,2)``. (The C++ divides by
+  ``(N−1)/2`` in integer arithmetic; we use the exact ``C(N,2)``, a difference of O(1/N).)
+* **Consistency Error** over faces (Martin et al. 2001): with
+  ``E(S1,S2,f) = |R(S1,f) \\ R(S2,f)| / |R(S1,f)|``, ``GCE = min(Σ_f E12, Σ_f E21)/N`` and
+  ``LCE = Σ_f min(E12, E21)/N``; both are 0 when either segmentation is trivial (one segment,
+  or one segment per face), as in the benchmark.
+
+The benchmark reads a segmentation as the connected components of equally labelled faces;
+:func:`split_components` does the same, and :func:`score` applies it when
+``split_components=True``.
+"""
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from typing import Any, Sequence
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.csgraph import connected_components, dijkstra
+
+
+# ----------------------------------------------------------------------------- mesh helpers
+def _mesh_arrays(mesh: Any) -> tuple[np.ndarray, np.ndarray]:
+    if isinstance(mesh, tuple) and len(mesh) == 2:
+        v, f = mesh
+    else:
+        v = getattr(mesh, "vertices", None)
+        if v is None:
+            v = getattr(mesh, "points")
+        f = getattr(mesh, "faces")
+    v = np.asarray(v, dtype=np.float64)
+    f = np.asarray(f, dtype=np.int64)
+    if v.ndim != 2 or v.shape[1] != 3 or f.ndim != 2 or f.shape[1] != 3:
+        raise ValueError("mesh must have (n, 3) vertices and (m, 3) triangle faces")
+    return v, f
+
+
+def _face_areas(v: np.ndarray, f: np.ndarray) -> np.ndarray:
+    return 0.5 * np.linalg.norm(np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]]), axis=1)
+
+
+def _edge_faces(f: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Unique undirected edges ``(u, v)`` and the pairs of faces that share an edge.
+
+    Returns ``(edges (E, 2), pair_faces (P, 2), pair_edge (P,))``; a manifold edge gives one
+    pair, an edge with k faces gives k − 1 pairs (a chain), a boundary edge none.
+    """
+    m = len(f)
+    e = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
+    e.sort(axis=1)
+    face_of = np.tile(np.arange(m), 3)
+    edges, inv = np.unique(e, axis=0, return_inverse=True)
+    inv = inv.ravel()
+    order = np.argsort(inv, kind="stable")
+    inv_s, face_s = inv[order], face_of[order]
+    same = inv_s[1:] == inv_s[:-1]
+    pairs = np.stack([face_s[:-1][same], face_s[1:][same]], axis=1)
+    return edges, pairs, inv_s[:-1][same]
+
+
+def _compact(labels: Any, n: int, what: str) -> np.ndarray:
+    lab = np.asarray(labels).ravel()
+    if len(lab) != n:
+        raise ValueError(f"{what} has {len(lab)} labels for {n} faces")
+    return np.unique(lab, return_inverse=True)[1].ravel().astype(np.int64)
+
+
+def split_components(faces: Any, labels: Any) -> np.ndarray:
+    """Relabel so that every segment is one edge-connected component of equally labelled faces."""
+    f = np.asarray(faces, dtype=np.int64)
+    lab = _compact(labels, len(f), "labels")
+    _, pairs, _ = _edge_faces(f)
+    keep = lab[pairs[:, 0]] == lab[pairs[:, 1]]
+    p = pairs[keep]
+    m = len(f)
+    g = sp.csr_matrix((np.ones(len(p)), (p[:, 0], p[:, 1])), shape=(m, m))
+    _, comp = connected_components(g, directed=False)
+    return _compact(comp, m, "components")
+
+
+_split = split_components  # score() has a keyword of the same name
+
+
+# --------------------------------------------------------------------------- labels to faces
+def _fill_unlabelled(f: np.ndarray, labels: np.ndarray) -> np.ndarray:
+    """Give faces labelled −1 the label of an adjacent labelled face, repeatedly."""
+    lab = labels.copy()
+    if (lab >= 0).all() or not (lab >= 0).any():
+        return lab
+    _, pairs, _ = _edge_faces(f)
+    a, b = pairs[:, 0], pairs[:, 1]
+    while True:
+        missing = lab < 0
+        if not missing.any():
+            break
+        ab = missing[a] & ~missing[b]
+        ba = missing[b] & ~missing[a]
+        if not (ab.any() or ba.any()):
+            break  # faces in components with no label at all stay −1
+        lab[a[ab]] = lab[b[ab]]
+        lab[b[ba]] = lab[a[ba]]
+    return lab
+
+
+def point_labels_to_faces(faces: Any, point_labels: Any, *, fill: bool = True) -> np.ndarray:
+    """Each face takes the most common label of its three vertices (Matlab's ``mode``).
+
+    Ties (three different labels) go to the smallest label, as ``mode`` does. Vertex labels
+    −1 (unassigned points) do not vote; a face with no labelled vertex takes an adjacent
+    face's label when ``fill`` is true, else −1.
+    """
+    f = np.asarray(faces, dtype=np.int64)
+    pl = np.asarray(point_labels, dtype=np.int64).ravel()
+    v = pl[f]  # (m, 3)
+    s = np.sort(v, axis=1)
+    out = np.full(len(f), -1, dtype=np.int64)
+    # a label held by two or three vertices wins; otherwise the smallest valid label
+    pair01 = (s[:, 0] == s[:, 1]) & (s[:, 0] >= 0)
+    pair12 = (s[:, 1] == s[:, 2]) & (s[:, 1] >= 0)
+    smallest_valid = np.where(s[:, 0] >= 0, s[:, 0], np.where(s[:, 1] >= 0, s[:, 1], s[:, 2]))
+    out[:] = smallest_valid
+    out[pair12] = s[pair12, 1]
+    out[pair01] = s[pair01, 0]
+    return _fill_unlabelled(f, out) if fill else out
+
+
+def sample_labels_to_faces(faces: Any, face_index: Any, sample_labels: Any, *,
+                           fill: bool = True) -> np.ndarray:
+    """Labels of area samples to faces: the most common label of the samples drawn from each face.
+
+    ``face_index[i]`` is the face sample i came from (as :func:`pcshape.sample_mesh` records).
+    Ties go to the smallest label; faces without a labelled sample take an adjacent face's
+    label when ``fill`` is true, else −1.
+    """
+    f = np.asarray(faces, dtype=np.int64)
+    fi = np.asarray(face_index, dtype=np.int64).ravel()
+    sl = np.asarray(sample_labels, dtype=np.int64).ravel()
+    if len(fi) != len(sl):
+        raise ValueError(f"{len(fi)} face indices for {len(sl)} sample labels")
+    ok = sl >= 0
+    fi, sl = fi[ok], sl[ok]
+    out = np.full(len(f), -1, dtype=np.int64)
+    if len(sl):
+        k = int(sl.max()) + 1
+        counts = sp.csr_matrix((np.ones(len(sl)), (fi, sl)), shape=(len(f), k)).toarray() \
+            if len(f) * k <= 5e7 else None
+        if counts is not None:
+            has = counts.sum(axis=1) > 0
+            out[has] = np.argmax(counts[has], axis=1)  # argmax: first (smallest) on ties
+        else:  # large: sort (face, label) pairs and take the longest run per face
+            key = fi * k + sl
+            uniq, cnt = np.unique(key, return_counts=True)
+            face_u, lab_u = uniq // k, uniq % k
+            order = np.lexsort((lab_u, -cnt, face_u))
+            face_o = face_u[order]
+            first = np.r_[True, face_o[1:] != face_o[:-1]]
+            out[face_o[first]] = lab_u[order][first]
+    return _fill_unlabelled(f, out) if fill else out
+
+
+# ---------------------------------------------------------------------------------- metrics
+def _contingency(a: np.ndarray, b: np.ndarray, weights: np.ndarray | None = None) -> np.ndarray:
+    na, nb = int(a.max()) + 1, int(b.max()) + 1
+    return np.bincount(a * nb + b, weights=weights, minlength=na * nb).reshape(na, nb)
+
+
+def rand_index_error(a: Any, b: Any) -> float:
+    """``1 − RI`` between two labelings of the same faces (counts of faces)."""
+    a = _compact(a, len(np.ravel(a)), "a")
+    b = _compact(b, len(a), "b")
+    n = len(a)
+    if n < 2:
+        return 0.0
+    c2 = lambda x: x * (x - 1) / 2.0  # noqa: E731
+    nij = _contingency(a, b).astype(np.float64)
+    num = c2(nij.sum(axis=1)).sum() + c2(nij.sum(axis=0)).sum() - 2.0 * c2(nij).sum()
+    return float(num / c2(float(n)))
+
+
+def consistency_error(a: Any, b: Any) -> tuple[float, float]:
+    """``(GCE, LCE)`` between two labelings of the same faces (counts of faces)."""
+    a = _compact(a, len(np.ravel(a)), "a")
+    b = _compact(b, len(a), "b")
+    n = len(a)
+    nij = _contingency(a, b).astype(np.float64)
+    s1, s2 = nij.shape
+    if s1 in (1, n) or s2 in (1, n):
+        return 0.0, 0.0
+    size_a = nij.sum(axis=1, keepdims=True)
+    size_b = nij.sum(axis=0, keepdims=True)
+    e12 = 1.0 - nij / size_a
+    e21 = 1.0 - nij / size_b
+    gce = min(float((e12 * nij).sum()), float((e21 * nij).sum())) / n
+    lce = float((np.minimum(e12, e21) * nij).sum()) / n
+    return gce, lce
+
+
+def hamming_distance(mesh: Any, a: Any, b: Any) -> tuple[float, float, float]:
+    """Area-weighted ``(HD, Rm, Rf)`` with ``b`` the reference (Huang & Dom 1995)."""
+    v, f = _mesh_arrays(mesh)
+    a = _compact(a, len(f), "a")
+    b = _compact(b, len(f), "b")
+    area = _face_areas(v, f)
+    inter = _contingency(a, b, area)
+    total = float(area.sum())
+    if total <= 0:
+        return 0.0, 0.0, 0.0
+    # D_H(S1⇒S2): for every reference segment, its area outside its best-matching S1 segment
+    rm = (total - float(inter.max(axis=0).sum())) / total
+    rf = (total - float(inter.max(axis=1).sum())) / total
+    return (rm + rf) / 2.0, rm, rf
+
+
+def average_radius(mesh: Any) -> float:
+    """Area-weighted mean distance from face centroids to the area-weighted centroid."""
+    v, f = _mesh_arrays(mesh)
+    area = _face_areas(v, f)
+    cent = v[f].mean(axis=1)
+    total = area.sum()
+    if total <= 0:
+        return float(np.linalg.norm(v - v.mean(axis=0), axis=1).mean())
+    c = (cent * area[:, None]).sum(axis=0) / total
+    return float((area * np.linalg.norm(cent - c, axis=1)).sum() / total)
+
+
+class _MeshGraph:
+    """Edges, face adjacency and the edge-length graph of a mesh, built once per mesh."""
+
+    def __init__(self, mesh: Any):
+        self.v, self.f = _mesh_arrays(mesh)
+        self.edges, self.pairs, self.pair_edge = _edge_faces(self.f)
+        nv = len(self.v)
+        length = np.linalg.norm(self.v[self.edges[:, 0]] - self.v[self.edges[:, 1]], axis=1)
+        g = sp.csr_matrix((np.maximum(length, 1e-300), (self.edges[:, 0], self.edges[:, 1])),
+                          shape=(nv, nv))
+        self.graph = g.maximum(g.T).tocsr()
+        self.radius = average_radius((self.v, self.f))
+        self.area = _face_areas(self.v, self.f)
+
+        self._cuts: dict[bytes, tuple[np.ndarray, np.ndarray | None]] = {}
+
+    def cuts(self, labels: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+        """Cut vertices of a labeling and every vertex's distance to them (cached per labeling,
+        so scoring against many references runs Dijkstra once per segmentation)."""
+        key = labels.tobytes()
+        hit = self._cuts.get(key)
+        if hit is None:
+            cut = labels[self.pairs[:, 0]] != labels[self.pairs[:, 1]]
+            verts = np.unique(self.edges[np.unique(self.pair_edge[cut])].ravel())
+            dist = (dijkstra(self.graph, directed=False, indices=verts, min_only=True)
+                    if len(verts) else None)
+            hit = self._cuts[key] = (verts, dist)
+        return hit
+
+
+def cut_discrepancy(mesh: Any, a: Any, b: Any, *, _graph: _MeshGraph | None = None) -> float:
+    """Cut Discrepancy between two face labelings (see the module notes); ``nan`` if a has no cut."""
+    g = _graph if _graph is not None else _MeshGraph(mesh)
+    a = _compact(a, len(g.f), "a")
+    b = _compact(b, len(g.f), "b")
+    ca, da = g.cuts(a)  # cut vertices, and every vertex's distance to them
+    cb, db = g.cuts(b)
+    if len(ca) == 0 or len(cb) == 0 or g.radius <= 0:
+        return float("nan")
+    vals = np.concatenate([da[cb], db[ca]])
+    vals = vals[np.isfinite(vals)]
+    if len(vals) == 0:
+        return float("nan")
+    return float(vals.mean() / g.radius)
+
+
+# ----------------------------------------------------------------------------------- scoring
+@dataclass(frozen=True)
+class SegmentationScore:
+    """The benchmark's metrics for one segmentation (averaged over references by :func:`score`).
+
+    ``cd`` Cut Discrepancy, ``hd`` Hamming distance with its ``rm`` (missing rate) and ``rf``
+    (false-alarm rate), ``ri`` the Rand Index error 1 − RI, ``gce``/``lce`` the consistency
+    errors; ``n`` the number of references averaged (``cd`` over those where it is defined).
+    """
+
+    cd: float
+    hd: float
+    rm: float
+    rf: float
+    ri: float
+    gce: float
+    lce: float
+    n: int = 1
+
+    def as_dict(self) -> dict[str, float]:
+        return asdict(self)
+
+
+METRICS = ("cd", "hd", "rm", "rf", "ri", "gce", "lce")
+
+
+def compare(mesh: Any, predicted: Any, reference: Any, *, _graph: _MeshGraph | None = None
+            ) -> SegmentationScore:
+    """All four metrics between one predicted and one reference face labeling."""
+    g = _graph if _graph is not None else _MeshGraph(mesh)
+    a = _compact(predicted, len(g.f), "predicted")
+    b = _compact(reference, len(g.f), "reference")
+    cd = cut_discrepancy(None, a, b, _graph=g)
+    total = float(g.area.sum())
+    inter = _contingency(a, b, g.area)
+    rm = (total - float(inter.max(axis=0).sum())) / total if total > 0 else 0.0
+    rf = (total - float(inter.max(axis=1).sum())) / total if total > 0 else 0.0
+    gce, lce = consistency_error(a, b)
+    return SegmentationScore(cd=cd, hd=(rm + rf) / 2, rm=rm, rf=rf, ri=rand_index_error(a, b),
+                             gce=gce, lce=lce)
+
+
+def _mean(scores: Sequence[SegmentationScore]) -> SegmentationScore:
+    vals = {}
+    for m in METRICS:
+        x = np.array([getattr(s, m) for s in scores], dtype=np.float64)
+        x = x[np.isfinite(x)]
+        vals[m] = float(x.mean()) if len(x) else float("nan")
+    return SegmentationScore(n=len(scores), **vals)
+
+
+def score(mesh: Any, predicted_face_labels: Any, human_segmentations: Sequence[Any], *,
+          split_components: bool = False) -> SegmentationScore:
+    """The benchmark's metrics for one mesh, averaged over all its human segmentations.
+
+    Parameters
+    ----------
+    mesh : Mesh, trimesh.Trimesh or (vertices, faces)
+    predicted_face_labels : (m,) int
+        One label per face (see :func:`point_labels_to_faces`).
+    human_segmentations : sequence of (m,) int
+        The reference segmentations (the benchmark's ``N_K.seg`` files).
+    split_components : bool
+        Split every segment (predicted and human) into edge-connected components first, as
+        the benchmark's own reader does.
+    """
+    g = _MeshGraph(mesh)
+    refs = list(human_segmentations)
+    if not refs:
+        raise ValueError("no human segmentations to score against")
+    pred = np.asarray(predicted_face_labels)
+    if split_components:
+        pred = _split(g.f, pred)
+        refs = [_split(g.f, r) for r in refs]
+    return _mean([compare(None, pred, r, _graph=g) for r in refs])
+
+
+def human_consistency(mesh: Any, human_segmentations: Sequence[Any], *,
+                      split_components: bool = False) -> SegmentationScore:
+    """Humans against each other: each human segmentation scored against all the others
+    (leave one out), then averaged."""
+    refs = list(human_segmentations)
+    if len(refs) < 2:
+        raise ValueError("need at least two human segmentations")
+    g = _MeshGraph(mesh)
+    if split_components:
+        refs = [_split(g.f, r) for r in refs]
+    per = [_mean([compare(None, refs[i], refs[j], _graph=g) for j in range(len(refs)) if j != i])
+           for i in range(len(refs))]
+    out = _mean(per)
+    return SegmentationScore(**{**out.as_dict(), "n": len(refs)})
+
+
+__all__ = ["SegmentationScore", "compare", "score", "human_consistency", "cut_discrepancy",
+           "hamming_distance", "rand_index_error", "consistency_error", "average_radius",
+           "point_labels_to_faces", "sample_labels_to_faces", "split_components", "METRICS"]

@@ -1,0 +1,141 @@
+"""The benchmark metrics on tiny hand-made meshes with answers worked out by hand."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pcshape.evaluate import (compare, consistency_error, cut_discrepancy, hamming_distance,
+                              human_consistency, point_labels_to_faces, rand_index_error,
+                              sample_labels_to_faces, score, split_components)
+
+DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
+
+# two unit squares side by side, two triangles each (all faces of area 1/2)
+#   3---4---5
+#   | / | \ |      f0 = (0,1,4)  f1 = (0,4,3)  f2 = (1,2,5)  f3 = (1,5,4)
+#   0---1---2
+V = np.array([[0, 0, 0], [1, 0, 0], [2, 0, 0], [0, 1, 0], [1, 1, 0], [2, 1, 0]], dtype=float)
+F = np.array([[0, 1, 4], [0, 4, 3], [1, 2, 5], [1, 5, 4]])
+MESH = (V, F)
+A = np.array([0, 0, 1, 1])  # left square | right square
+C = np.array([0, 1, 1, 1])  # f0 alone
+ONE = np.zeros(4, dtype=int)
+
+
+def grid_mesh(m: int = 12) -> tuple[np.ndarray, np.ndarray]:
+    x, y = np.meshgrid(np.arange(m + 1), np.arange(m + 1))
+    v = np.c_[x.ravel(), y.ravel(), np.sin(x.ravel() / 3.0)].astype(float)
+    idx = np.arange((m + 1) ** 2).reshape(m + 1, m + 1)
+    a, b, c, d = idx[:-1, :-1].ravel(), idx[:-1, 1:].ravel(), idx[1:, :-1].ravel(), idx[1:, 1:].ravel()
+    return v, np.r_[np.c_[a, b, d], np.c_[a, d, c]]
+
+
+def test_rand_index_by_hand():
+    assert rand_index_error(A, ONE) == pytest.approx(4 / 6)
+    assert rand_index_error(A, C) == pytest.approx(3 / 6)
+
+
+def test_consistency_error_by_hand():
+    assert consistency_error(A, C) == pytest.approx((0.25, 0.125))
+    # trivial segmentations score 0, as in the benchmark
+    assert consistency_error(A, ONE) == (0.0, 0.0)
+    assert consistency_error(np.arange(4), A) == (0.0, 0.0)
+
+
+def test_hamming_by_hand():
+    hd, rm, rf = hamming_distance(MESH, A, C)
+    assert (hd, rm, rf) == pytest.approx((0.25, 0.25, 0.25))
+    hd, rm, rf = hamming_distance(MESH, A, ONE)  # ONE the reference: A over-segments
+    assert (rm, rf) == pytest.approx((0.5, 0.0))
+    assert hd == pytest.approx(0.25)
+
+
+def test_cut_discrepancy_by_hand():
+    # cuts: A at vertices {1, 4}; C at {0, 1, 4}. Only vertex 0 is off the other cut, at
+    # distance 1 along edge 0-1; pooled mean 1/5, over the area-weighted average radius
+    radius = (np.sqrt(5) + np.sqrt(17)) / 12
+    assert cut_discrepancy(MESH, A, C) == pytest.approx(0.2 / radius)
+    assert np.isnan(cut_discrepancy(MESH, A, ONE))  # no cut: undefined
+
+
+def test_identical_segmentations_score_zero():
+    v, f = grid_mesh()
+    cent = v[f].mean(axis=1)
+    lab = (cent[:, 0] > 5).astype(int) + 2 * (cent[:, 1] > 3)
+    s = compare((v, f), lab, lab)
+    assert s.as_dict() | {"n": 0} == pytest.approx(dict.fromkeys(s.as_dict(), 0.0) | {"n": 0})
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_permutation_invariance(seed):
+    v, f = grid_mesh()
+    rng = np.random.default_rng(seed)
+    cent = v[f].mean(axis=1)
+    a = (cent[:, 0] > rng.uniform(2, 10)).astype(int) + 2 * (cent[:, 1] > rng.uniform(2, 10))
+    b = (cent[:, 0] + cent[:, 1] > rng.uniform(5, 20)).astype(int) + 2 * (cent[:, 1] > 6)
+    perm_a = rng.permutation(10)[:4] * 7 + 3  # arbitrary, non-contiguous ids
+    perm_b = rng.permutation(4)
+    s1 = compare((v, f), a, b)
+    s2 = compare((v, f), perm_a[a], perm_b[b])
+    assert s1.as_dict() == pytest.approx(s2.as_dict())
+    assert 0 < s1.ri < 1 and 0 < s1.hd < 1 and s1.cd > 0
+
+
+def test_rm_rf_swap_with_arguments():
+    v, f = grid_mesh()
+    cent = v[f].mean(axis=1)
+    a = (cent[:, 0] > 4).astype(int)
+    b = (cent[:, 0] > 4).astype(int) + (cent[:, 1] > 8)
+    s_ab, s_ba = compare((v, f), a, b), compare((v, f), b, a)
+    assert s_ab.rm == pytest.approx(s_ba.rf) and s_ab.rf == pytest.approx(s_ba.rm)
+    assert s_ab.ri == pytest.approx(s_ba.ri) and s_ab.cd == pytest.approx(s_ba.cd)
+
+
+def test_split_components():
+    assert len(np.unique(split_components(F, [0, 1, 0, 1]))) == 4
+    assert len(np.unique(split_components(F, [0, 0, 1, 1]))) == 2
+
+
+def test_score_averages_over_humans():
+    s = score(MESH, A, [A, C])
+    c = compare(MESH, A, C)
+    assert s.n == 2
+    assert s.ri == pytest.approx(c.ri / 2) and s.gce == pytest.approx(c.gce / 2)
+    assert s.cd == pytest.approx(c.cd / 2)
+    h = human_consistency(MESH, [A, C])
+    assert h.ri == pytest.approx(c.ri)
+
+
+def test_point_labels_to_faces_mode():
+    assert point_labels_to_faces(F, [0, 0, 1, 0, 1, 1]).tolist() == [0, 0, 1, 1]
+    # three different labels: the smallest (Matlab's mode); -1 does not vote
+    assert point_labels_to_faces(F, [5, 3, 9, 9, 7, 1])[0] == 3
+    assert point_labels_to_faces(F, [-1, 2, 0, 0, -1, 0], fill=False).tolist() == [2, 0, 0, 0]
+    # a face whose vertices are all unassigned takes an adjacent face's label
+    out = point_labels_to_faces(F, [-1, 1, 1, -1, -1, 1])
+    assert out[1] == 1 and (out >= 0).all()
+
+
+def test_sample_labels_to_faces():
+    fi = np.array([0, 0, 0, 1, 1, 3, 3])
+    lab = np.array([2, 2, 1, 1, 0, 4, 4])
+    out = sample_labels_to_faces(F, fi, lab, fill=False)
+    assert out.tolist() == [2, 0, -1, 4]
+    assert sample_labels_to_faces(F, fi, lab)[2] == 4  # f2's only neighbour is f3
+
+
+@pytest.mark.slow
+def test_psb_model_one_baselines():
+    if not (DATA / "psb").is_dir():
+        pytest.skip(f"shared data not found at {DATA}")
+    import trimesh
+
+    tm = trimesh.load(DATA / "psb" / "off" / "1.off", process=False)
+    mesh = (np.asarray(tm.vertices), np.asarray(tm.faces))
+    humans = [np.loadtxt(p, dtype=int) for p in sorted((DATA / "psb" / "seg" / "1").glob("*.seg"))]
+    h = human_consistency(mesh, humans)
+    one = score(mesh, np.zeros(len(mesh[1]), dtype=int), humans)
+    assert h.ri < 0.15 < one.ri
+    assert one.gce == 0 and np.isnan(one.cd)
