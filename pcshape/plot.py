@@ -1,0 +1,489 @@
+"""Static pictures (PNG, headless): clouds coloured by a field, diagrams, curves, result sheets.
+
+Every function builds a :class:`matplotlib.figure.Figure` on the Agg canvas directly (no
+``pyplot``, no global state, no display needed), writes it atomically when ``path`` is given,
+and returns the figure.
+
+Clouds are drawn with our own orthographic projection and ``scatter`` in painter's order (far
+points first), so the far side of a shape never shows through the near side, which
+``mplot3d`` does not guarantee.
+"""
+from __future__ import annotations
+
+import argparse
+import colorsys
+import os
+from typing import Any, Sequence
+
+import numpy as np
+
+from .errors import InputError
+
+#: Default view: (elevation, azimuth) in degrees, camera on the unit sphere around the shape.
+DEFAULT_VIEWS: tuple[tuple[float, float], ...] = ((20.0, 35.0),)
+#: Colour of points whose label is -1 (unassigned) or whose value is NaN.
+UNASSIGNED_RGB = (0.72, 0.72, 0.72)
+#: Colour of a cloud drawn without a field.
+PLAIN_RGB = (0.55, 0.66, 0.80)
+#: Above this many points a plot draws a seeded random subsample (noted in the title):
+#: Agg draws ~1e5 markers per second, and a 15 cm panel cannot show more anyway.
+MAX_PLOT_POINTS = 150_000
+
+# Tableau 10 then the light halves of Tableau 20: 20 colours that stay apart.
+_BASE_PALETTE = np.array([
+    [31, 119, 180], [255, 127, 14], [44, 160, 44], [214, 39, 40], [148, 103, 189],
+    [140, 86, 75], [227, 119, 194], [127, 127, 127], [188, 189, 34], [23, 190, 207],
+    [174, 199, 232], [255, 187, 120], [152, 223, 138], [255, 152, 150], [197, 176, 213],
+    [196, 156, 148], [247, 182, 210], [199, 199, 199], [219, 219, 141], [158, 218, 229],
+], dtype=np.float64) / 255.0
+
+
+def palette(k: int) -> np.ndarray:
+    """``k`` categorical RGB colours in [0, 1], shape ``(k, 3)``.
+
+    The first 20 are Tableau's; beyond that hues follow the golden angle, with lightness
+    alternating, so neighbouring labels stay distinguishable. The HTML viewer uses the same.
+    """
+    if k <= len(_BASE_PALETTE):
+        return _BASE_PALETTE[:k].copy()
+    extra = []
+    for i in range(k - len(_BASE_PALETTE)):
+        hue = (0.13 + i * 0.618033988749895) % 1.0
+        light = (0.45, 0.62, 0.35)[i % 3]
+        extra.append(colorsys.hls_to_rgb(hue, light, 0.75))
+    return np.vstack([_BASE_PALETTE, np.array(extra)])
+
+
+def is_categorical(values: np.ndarray) -> bool:
+    """Whether a field looks like labels: integer/bool dtype, or whole floats with <= 64 values.
+
+    Labels often come back from text files or PLY as floats; a signature never has only a few
+    dozen distinct whole values, so this does not misread one.
+    """
+    values = np.asarray(values)
+    if values.dtype.kind in "biu":
+        return True
+    if values.dtype.kind != "f":
+        return False
+    finite = values[np.isfinite(values)]
+    if len(finite) == 0 or not np.all(finite == np.round(finite)):
+        return False
+    return len(np.unique(finite)) <= 64
+
+
+def label_colors(labels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """RGB per point for integer labels, and the distinct labels present (-1 is grey)."""
+    labels = np.asarray(labels)
+    finite = np.isfinite(labels) if labels.dtype.kind == "f" else np.ones(len(labels), bool)
+    lab = np.where(finite, labels, -1).astype(np.int64)
+    present = np.unique(lab[lab >= 0])
+    rgb = np.empty((len(lab), 3))
+    rgb[:] = UNASSIGNED_RGB
+    if len(present):
+        # colour by rank among the labels present, so sparse ids (e.g. 0, 7, 300) stay distinct
+        rank = np.searchsorted(present, lab[lab >= 0])
+        rgb[lab >= 0] = palette(len(present))[rank]
+    return rgb, np.unique(lab)
+
+
+# ---------------------------------------------------------------------------- geometry
+def view_basis(elev: float, azim: float, up: str = "y") -> np.ndarray:
+    """Rows: screen-right, screen-up and towards-camera unit vectors for a view.
+
+    ``azim`` turns about the ``up`` axis and ``elev`` lifts the camera above the horizontal
+    plane; ``(0, 0)`` looks along the negative third axis after ``up`` (for ``up="y"``: from
+    +z, the usual front of a mesh; for ``up="z"``: from +x, like matplotlib's 3D axes).
+    """
+    axes = {"x": (1, 2, 0), "y": (2, 0, 1), "z": (0, 1, 2)}
+    if up not in axes:
+        raise ValueError(f"up must be 'x', 'y' or 'z', got {up!r}")
+    a, b, c = axes[up]  # horizontal axes a (front), b (side), vertical c
+    e, z = np.radians(elev), np.radians(azim)
+    toward = np.zeros(3)
+    toward[a], toward[b], toward[c] = np.cos(e) * np.cos(z), np.cos(e) * np.sin(z), np.sin(e)
+    upv = np.zeros(3)
+    upv[c] = 1.0
+    right = np.cross(upv, toward)
+    if np.linalg.norm(right) < 1e-9:  # looking straight down/up: any horizontal right will do
+        right = np.zeros(3)
+        right[b] = 1.0
+    right /= np.linalg.norm(right)
+    screen_up = np.cross(toward, right)
+    return np.vstack([right, screen_up, toward])
+
+
+def project(points: np.ndarray, elev: float, azim: float, up: str = "y"
+            ) -> tuple[np.ndarray, np.ndarray]:
+    """Orthographic projection: ``(xy (n, 2), depth (n,))``, larger depth = nearer the camera."""
+    basis = view_basis(elev, azim, up)
+    centred = np.asarray(points, dtype=np.float64) - points.mean(axis=0)
+    proj = centred @ basis.T
+    return proj[:, :2], proj[:, 2]
+
+
+# ---------------------------------------------------------------------------- helpers
+def _figure(width: float, height: float) -> Any:
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(width, height), layout="constrained")
+    FigureCanvasAgg(fig)  # headless Agg, whatever backend the user's matplotlib is set to
+    return fig
+
+
+def _save(fig: Any, path: str | os.PathLike | None, dpi: float) -> None:
+    if path is None:
+        return
+    from .io.atomic import atomic_write
+
+    with atomic_write(path, "wb") as fh:
+        fig.savefig(fh, format="png", dpi=dpi)
+
+
+def _as_points_and_fields(points_or_cloud: Any) -> tuple[np.ndarray, dict[str, np.ndarray], str | None]:
+    from .cloud import PointCloud, check_points
+
+    if isinstance(points_or_cloud, PointCloud):
+        return points_or_cloud.points, points_or_cloud.fields, points_or_cloud.source
+    pts, _ = check_points(points_or_cloud, min_points=1)
+    return pts, {}, None
+
+
+def _resolve_field(field: Any, fields: dict[str, np.ndarray], n: int, source: str | None
+                   ) -> tuple[np.ndarray | None, str | None]:
+    if field is None:
+        return None, None
+    if isinstance(field, str):
+        if field not in fields:
+            have = ", ".join(sorted(fields)) or "none"
+            raise InputError(f"no per-point field {field!r} (fields: {have})", source)
+        return np.asarray(fields[field]), field
+    values = np.asarray(field)
+    if values.ndim != 1 or len(values) != n:
+        raise InputError(f"field has shape {values.shape}, expected ({n},) for {n} points", source)
+    return values, None
+
+
+def default_point_size(n_visible: int, panel_inches: float) -> float:
+    """Marker area (pt²) for ``n_visible`` points of unknown spacing in a panel.
+
+    About half the points face the camera and the shape fills ~40 % of the panel, so each
+    front point owns ~0.8·W²/n of it; markers 1.3x wider than that overlap into a surface.
+    Used where the spacing is not measured (:func:`plot_cloud` measures it).
+    """
+    width_pt = panel_inches * 72.0
+    return float(np.clip(1.35 * width_pt ** 2 / max(n_visible, 1), 0.15, 40.0))
+
+
+def _mean_spacing(points: np.ndarray) -> float:
+    """A generous point spacing: the 90th percentile of nearest-distinct-neighbour distances.
+
+    A high percentile rather than the mean, so sparse regions of an uneven sampling close too
+    (measured on at most 20k sampled points).
+    """
+    from scipy.spatial import cKDTree
+
+    if len(points) < 2:
+        return 0.0
+    sample = points
+    if len(points) > 20_000:
+        sample = points[np.random.default_rng(0).choice(len(points), 20_000, replace=False)]
+    dist, _ = cKDTree(points).query(sample, k=2)
+    d = dist[:, 1]
+    d = d[d > 0]
+    return float(np.percentile(d, 90)) if len(d) else 0.0
+
+
+#: Marker diameter as a multiple of that spacing: random samplings have holes about twice
+#: as wide as the typical spacing; 2 closes them, so the far side cannot show through.
+SPACING_TO_DIAMETER = 2.0
+
+
+def _draw_cloud(ax: Any, points: np.ndarray, rgb: np.ndarray, view: tuple[float, float], *,
+                up: str, point_size: float | None, shade: float, panel: float,
+                spacing: float | None = None) -> None:
+    xy, depth = project(points, view[0], view[1], up)
+    lo, hi = xy.min(axis=0), xy.max(axis=0)
+    pad = 0.04 * float((hi - lo).max() or 1.0)
+    if point_size is None:
+        spacing = _mean_spacing(points) if spacing is None else spacing
+        extent = float((hi - lo).max() + 2 * pad) or 1.0
+        if spacing > 0:
+            # the panel's longer side spans ``extent`` data units (aspect is equal)
+            diameter_pt = SPACING_TO_DIAMETER * spacing * panel * 72.0 * 0.92 / extent
+            point_size = float(np.clip(diameter_pt ** 2, 0.1, 60.0))
+        else:
+            point_size = default_point_size(len(points), panel)
+    order = np.argsort(depth, kind="stable")  # painter's order: far first, near drawn on top
+    colors = rgb[order]
+    if shade > 0 and len(depth) > 1:
+        span = float(depth.max() - depth.min()) or 1.0
+        near = (depth[order] - depth.min()) / span
+        colors = colors * ((1.0 - shade) + shade * near)[:, None]
+    ax.scatter(xy[order, 0], xy[order, 1], c=np.clip(colors, 0, 1), s=point_size,
+               marker="o", linewidths=0, edgecolors="none")
+    ax.set_xlim(lo[0] - pad, hi[0] + pad)
+    ax.set_ylim(lo[1] - pad, hi[1] + pad)
+    ax.set_aspect("equal")
+    ax.set_axis_off()
+
+
+# ---------------------------------------------------------------------------- clouds
+def plot_cloud(points_or_cloud: Any, field: Any = None, *, path: str | os.PathLike | None = None,
+               views: Sequence[tuple[float, float]] = DEFAULT_VIEWS, categorical: bool | None = None,
+               cmap: str = "viridis", vmin: float | None = None, vmax: float | None = None,
+               point_size: float | None = None, shade: float = 0.35, up: str = "y",
+               title: str | None = None, label: str | None = None, panel: float = 3.2,
+               dpi: float = 100, max_points: int = MAX_PLOT_POINTS, seed: int = 0) -> Any:
+    """Render a cloud coloured by a per-point field, from one or several views.
+
+    Parameters
+    ----------
+    points_or_cloud : PointCloud or (n, 3) array
+    field : (n,) array, str or None
+        Per-point values (a signature, labels, types, an edge indicator), or the name of a
+        field of the cloud; ``None`` draws the shape in one colour.
+    path : path, optional
+        Write a PNG there (atomically).
+    views : sequence of (elev, azim) in degrees
+        One panel per view; see :func:`view_basis`.
+    categorical : bool, optional
+        Labels (palette + legend) or a scalar (colour map + colour bar); default guessed by
+        :func:`is_categorical`. Label -1 and NaN values are grey.
+    cmap, vmin, vmax : colour map and its range for scalar fields (default: the data range).
+    point_size : float, optional
+        Marker area in pt²; default: markers ``SPACING_TO_DIAMETER`` times the mean point
+        spacing wide, so the surface closes.
+    shade : float
+        Depth cue in [0, 1]: far points are darkened by up to this fraction.
+    up : {"x", "y", "z"}
+        The shape's vertical axis (meshes from OBJ/OFF are usually y-up).
+    title, label : figure title; the colour bar's (or legend's) label.
+    panel : float
+        Panel size in inches; ``dpi`` the PNG's resolution.
+    max_points : int
+        Larger clouds are drawn from a seeded random subsample of this size (noted in the title).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    points, fields, source = _as_points_and_fields(points_or_cloud)
+    n = len(points)
+    values, field_name = _resolve_field(field, fields, n, source)
+    label = label if label is not None else field_name
+    views = [tuple(map(float, v)) for v in views]
+    if not views:
+        raise ValueError("views must name at least one (elev, azim) pair")
+    if not 0.0 <= shade <= 1.0:
+        raise ValueError(f"shade must be in [0, 1], got {shade}")
+
+    note = None
+    if n > max_points:
+        keep = np.sort(np.random.default_rng(seed).choice(n, size=max_points, replace=False))
+        note = f"{max_points:,} of {n:,} points shown"
+    else:
+        keep = slice(None)
+    pts = points[keep]
+
+    mappable = None
+    legend: list[tuple[int, np.ndarray]] = []
+    if values is None:
+        rgb = np.tile(PLAIN_RGB, (len(pts), 1))
+    else:
+        if categorical is None:
+            categorical = is_categorical(values)
+        if categorical:
+            rgb_all, present = label_colors(values)
+            rgb = rgb_all[keep]
+            pal = palette(int((present >= 0).sum()))
+            legend = [(int(l), pal[i]) for i, l in enumerate(present[present >= 0])]
+            if (present < 0).any():
+                legend.append((-1, np.array(UNASSIGNED_RGB)))
+        else:
+            import matplotlib
+            from matplotlib.colors import Normalize
+            from matplotlib.cm import ScalarMappable
+
+            vals = np.asarray(values, dtype=np.float64)
+            finite = vals[np.isfinite(vals)]
+            lo = vmin if vmin is not None else (float(finite.min()) if len(finite) else 0.0)
+            hi = vmax if vmax is not None else (float(finite.max()) if len(finite) else 1.0)
+            if hi <= lo:
+                hi = lo + 1.0  # a constant field: one colour, but a valid colour bar
+            norm = Normalize(lo, hi)
+            cm = matplotlib.colormaps[cmap]
+            sub = vals[keep]
+            rgb = cm(norm(np.where(np.isfinite(sub), sub, lo)))[:, :3]
+            rgb[~np.isfinite(sub)] = UNASSIGNED_RGB
+            mappable = ScalarMappable(norm=norm, cmap=cm)
+
+    spacing = _mean_spacing(pts) if point_size is None else None
+    extra = 0.9 if (mappable is not None or legend) else 0.0
+    fig = _figure(panel * len(views) + extra, panel + (0.35 if (title or note) else 0.0))
+    axes = fig.subplots(1, len(views), squeeze=False)[0]
+    for ax, view in zip(axes, views):
+        _draw_cloud(ax, pts, rgb, view, up=up, point_size=point_size, shade=shade, panel=panel,
+                    spacing=spacing)
+        if len(views) > 1:
+            ax.set_title(f"elev {view[0]:g}°, azim {view[1]:g}°", fontsize=8)
+    if mappable is not None:
+        cb = fig.colorbar(mappable, ax=list(axes), shrink=0.8, fraction=0.05, pad=0.02)
+        if label:
+            cb.set_label(label)
+    elif legend:
+        from matplotlib.patches import Patch
+
+        shown = legend if len(legend) <= 16 else legend[:15]
+        handles = [Patch(color=c, label=("unassigned" if l < 0 else str(l))) for l, c in shown]
+        if len(legend) > 16:
+            handles.append(Patch(color="white", label=f"... {len(legend)} in all"))
+        fig.legend(handles=handles, loc="outside right center", fontsize=7, frameon=False,
+                   title=label or "label", title_fontsize=8)
+    heading = " — ".join(s for s in (title, note) if s)
+    if heading:
+        fig.suptitle(heading, fontsize=10)
+    _save(fig, path, dpi)
+    return fig
+
+
+# ---------------------------------------------------------------------------- diagrams
+def plot_persistence_diagram(diagram: Any, tau: float | None = None, *,
+                             path: str | os.PathLike | None = None, title: str | None = None,
+                             dpi: float = 100) -> Any:
+    """The 0-dimensional persistence diagram of a superlevel-set filtration.
+
+    Each cluster is a point (birth, death) below the diagonal; clusters that never die
+    (``death = -inf``) sit on the bottom edge as triangles. With ``tau`` the line
+    ``death = birth - tau`` is drawn: clusters below it (lifespan > τ) are the segments kept.
+    """
+    births = np.asarray(diagram.births, dtype=np.float64)
+    deaths = np.asarray(diagram.deaths, dtype=np.float64)
+    finite = np.isfinite(deaths)
+    fig = _figure(4.4, 4.2)
+    ax = fig.subplots()
+    values = np.concatenate([births, deaths[finite]]) if len(births) else np.array([0.0, 1.0])
+    lo, hi = float(values.min()), float(values.max())
+    span = (hi - lo) or 1.0
+    bottom = lo - 0.08 * span
+    ax.plot([bottom, hi + 0.05 * span], [bottom, hi + 0.05 * span], color="0.6", lw=1,
+            label="birth = death")
+    kept = (births - deaths) > tau if tau is not None else np.ones(len(births), bool)
+    for mask, colour, name in ((kept, "C3", "kept"), (~kept, "C0", "merged")):
+        m = mask & finite
+        if m.any():
+            ax.scatter(births[m], deaths[m], s=18, color=colour,
+                       label=name if tau is not None else "cluster", zorder=3)
+    if (~finite).any():
+        ax.scatter(births[~finite], np.full((~finite).sum(), bottom), marker="v", s=40,
+                   color="C3", clip_on=False, zorder=4, label="never dies")
+    if tau is not None:
+        xs = np.array([bottom + tau, hi + 0.05 * span])
+        ax.plot(xs, xs - tau, color="C3", ls="--", lw=1, label=f"τ = {tau:.3g}")
+    ax.set_xlim(bottom, hi + 0.05 * span)
+    ax.set_ylim(bottom, hi + 0.05 * span)
+    ax.set_xlabel("birth (signature value at the peak)")
+    ax.set_ylabel("death (value where it merges)")
+    ax.legend(fontsize=7, loc="upper left")
+    ax.set_title(title or f"persistence diagram ({len(births)} clusters)", fontsize=10)
+    _save(fig, path, dpi)
+    return fig
+
+
+def plot_balance(types: Any, *, path: str | os.PathLike | None = None, title: str | None = None,
+                 dpi: float = 100) -> Any:
+    """The clustering-balance curve of :class:`SegmentTypes`, its minimum marked.
+
+    ``types.balance[k-1]`` is the balance with k types; the number of types chosen is the
+    curve's minimum (Jung et al. 2003).
+    """
+    balance = np.asarray(types.balance, dtype=np.float64)
+    ks = np.arange(1, len(balance) + 1)
+    fig = _figure(4.6, 3.2)
+    ax = fig.subplots()
+    ok = np.isfinite(balance)
+    ax.plot(ks[ok], balance[ok], "o-", color="C0", ms=4)
+    if ok.any():
+        best = int(np.nanargmin(balance))
+        ax.scatter([ks[best]], [balance[best]], s=90, facecolors="none", edgecolors="C3",
+                   linewidths=2, zorder=3, label=f"minimum: {ks[best]} types")
+        ax.legend(fontsize=8)
+    ax.set_xlabel("number of types")
+    ax.set_ylabel("clustering balance")
+    ax.set_title(title or f"{len(balance)} segments → {types.n_types} types", fontsize=10)
+    if len(ks) <= 30:
+        ax.set_xticks(ks)
+    _save(fig, path, dpi)
+    return fig
+
+
+def plot_spectrum(eig: Any, *, path: str | os.PathLike | None = None, title: str | None = None,
+                  dpi: float = 100) -> Any:
+    """Eigenvalues λ_i against i, with Weyl's law λ_i ≈ 4π i / area for comparison.
+
+    The area is the total mass (Σ A_i/3 over the points' triangle areas); a spectrum that
+    bends away from the line early signals too small a neighbourhood or a noisy operator.
+    """
+    values = np.asarray(eig.values, dtype=np.float64)
+    idx = np.arange(len(values))
+    fig = _figure(4.6, 3.2)
+    ax = fig.subplots()
+    ax.plot(idx, values, ".", color="C0", ms=4, label="λ_i")
+    area = float(np.sum(eig.mass))
+    if area > 0:
+        ax.plot(idx, 4 * np.pi * idx / area, "--", color="C3", lw=1,
+                label=f"Weyl 4πi/area (area {area:.3g})")
+    ax.set_xlabel("i")
+    ax.set_ylabel("eigenvalue λ_i")
+    ax.legend(fontsize=8)
+    ax.set_title(title or f"spectrum ({len(values)} eigenpairs)", fontsize=10)
+    _save(fig, path, dpi)
+    return fig
+
+
+def plot_retrieval(query_cloud: Any, matches: Sequence[tuple[str, Any, float]], *,
+                   path: str | os.PathLike | None = None, query_name: str | None = None,
+                   view: tuple[float, float] = DEFAULT_VIEWS[0], up: str = "y",
+                   panel: float = 2.2, title: str | None = None, dpi: float = 100) -> Any:
+    """A retrieval sheet: the query, then each match with its name and distance.
+
+    ``matches`` is a list of ``(name, cloud_or_points, distance)``, best first (the top 5 in
+    the paper's figure). Each shape gets its own panel and scale.
+    """
+    panels = [(f"query{': ' + query_name if query_name else ''}", query_cloud, None)]
+    panels += [(str(name), cloud, float(dist)) for name, cloud, dist in matches]
+    fig = _figure(panel * len(panels), panel + 0.5)
+    axes = fig.subplots(1, len(panels), squeeze=False)[0]
+    for i, (ax, (name, cloud, dist)) in enumerate(zip(axes, panels)):
+        pts, _, _ = _as_points_and_fields(cloud)
+        if len(pts) > MAX_PLOT_POINTS:
+            pts = pts[np.random.default_rng(0).choice(len(pts), MAX_PLOT_POINTS, replace=False)]
+        rgb = np.tile((0.93, 0.55, 0.25) if i == 0 else PLAIN_RGB, (len(pts), 1))
+        _draw_cloud(ax, pts, rgb, view, up=up, point_size=None, shade=0.45, panel=panel)
+        ax.set_title(name if dist is None else f"{i}. {name}\nd = {dist:.4g}", fontsize=8)
+    if title:
+        fig.suptitle(title, fontsize=10)
+    _save(fig, path, dpi)
+    return fig
+
+
+# ---------------------------------------------------------------------------- command line
+def add_png_argument(parser: argparse.ArgumentParser) -> None:
+    """Add ``--png OUT.png`` (a picture of the computed field) to a command's parser."""
+    parser.add_argument("--png", metavar="OUT.png", default=None,
+                        help="also write a picture of the result (the cloud coloured by it)")
+
+
+def save_field_png(args: argparse.Namespace, cloud: Any, field: Any, *,
+                   title: str | None = None, **kwargs: Any) -> str | None:
+    """Write ``args.png`` when the user asked for it; return its path (or None)."""
+    out = getattr(args, "png", None)
+    if not out:
+        return None
+    plot_cloud(cloud, field, path=out, title=title, **kwargs)
+    return os.fspath(out)
+
+
+__all__ = ["plot_cloud", "plot_persistence_diagram", "plot_balance", "plot_spectrum",
+           "plot_retrieval", "add_png_argument", "save_field_png", "palette", "is_categorical",
+           "label_colors", "project", "view_basis", "default_point_size"]

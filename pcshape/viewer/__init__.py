@@ -1,0 +1,263 @@
+"""The interactive viewer: one self-contained HTML file per cloud.
+
+:func:`write_viewer` embeds the points (float32, base64), every per-point field and a small
+WebGL renderer (``viewer.js``, with a 2D-canvas fallback where WebGL is unavailable) into a
+single HTML file that needs no network: open it on an air-gapped machine and orbit, zoom,
+switch fields and pick points.
+
+Data format (the JSON element ``#pcshape-data``)::
+
+    {"title", "note", "up", "n_total", "offset": [x, y, z], "spacing",
+     "points": b64 float32 (m, 3) relative to offset,
+     "index": b64 uint32 (m,) original indices, or null when nothing was subsampled,
+     "fields": [{"name", "kind": "scalar"|"categorical"|"rgb", "data": b64 float32 (m,)
+                 (uint8 (m, 3) for rgb), "min", "max", "labels": [...]}],
+     "palette": [[r, g, b], ...], "colormap": [[r, g, b] x 256], "initial": name}
+"""
+from __future__ import annotations
+
+import base64
+import html
+import json
+import os
+import re
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+
+from ..errors import InputError, PcshapeWarning
+
+#: Clouds larger than this are shown as a seeded random subsample of this many points (the page
+#: says so). Measured in headless Chromium (docs/tutorial.md, "Viewer limits"): 500k points
+#: with 3 fields make a ~26 MB page that is ready in ~2 s; beyond that pages grow slow to open.
+DEFAULT_MAX_POINTS = 500_000
+
+_HERE = Path(__file__).resolve().parent
+
+
+@dataclass(frozen=True)
+class ViewerInfo:
+    """What :func:`write_viewer` wrote."""
+
+    path: str
+    n_points: int
+    n_shown: int
+    fields: tuple[str, ...]
+    bytes: int
+
+
+def _b64(array: np.ndarray) -> str:
+    return base64.b64encode(np.ascontiguousarray(array).tobytes()).decode("ascii")
+
+
+def _field_entry(name: str, values: np.ndarray, keep: Any) -> dict[str, Any]:
+    from ..plot import is_categorical
+
+    values = np.asarray(values)
+    if values.ndim == 2 and values.shape[1] == 3 and values.dtype == np.uint8:
+        return {"name": name, "kind": "rgb", "data": _b64(values[keep]), "min": 0, "max": 255}
+    vals = values.astype(np.float64)
+    finite = vals[np.isfinite(vals)]
+    entry: dict[str, Any] = {
+        "name": name,
+        "min": float(finite.min()) if len(finite) else 0.0,
+        "max": float(finite.max()) if len(finite) else 1.0,
+        "data": _b64(vals[keep].astype(np.float32)),
+    }
+    if is_categorical(values):
+        # the labels of the whole cloud, so colours match plot_cloud's even after subsampling
+        entry["kind"] = "categorical"
+        entry["labels"] = [int(v) for v in np.unique(finite) if v >= 0]
+    else:
+        entry["kind"] = "scalar"
+    return entry
+
+
+def _read_numeric_table(path: Path) -> np.ndarray | None:
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            if path.suffix == ".npy":
+                table = np.load(path, allow_pickle=False)
+            else:
+                table = np.loadtxt(path, ndmin=1, comments="#", delimiter=None)
+    except Exception:  # not a numeric table: not a per-point field file
+        return None
+    if table.dtype.kind not in "biuf" or table.ndim not in (1, 2):
+        return None
+    return table
+
+
+def _fields_of_table(stem: str, table: np.ndarray) -> dict[str, np.ndarray]:
+    if table.ndim == 1:
+        return {stem: table}
+    if table.shape[1] == 1:
+        return {stem: table[:, 0]}
+    if table.shape[1] > 64:
+        return {}
+    return {f"{stem}[{j}]": table[:, j] for j in range(table.shape[1])}
+
+
+def load_folder(folder: str | os.PathLike) -> tuple[Any, dict[str, np.ndarray], list[str]]:
+    """A result folder as ``(cloud, extra_fields, notes)``.
+
+    The cloud is the folder's PLY with the most per-point fields; the per-point fields of its
+    other PLYs with the same number of points are added, and so is every ``.txt``/``.csv``/
+    ``.npy`` table with one row per point (``labels.txt`` becomes the field ``labels``; a table
+    with several columns gives ``name[0]``, ``name[1]``...). Files that do not fit are listed
+    in ``notes``.
+    """
+    from ..io import read
+
+    folder = Path(folder)
+    plys = sorted(p for p in folder.iterdir() if p.suffix.lower() == ".ply" and p.is_file())
+    if not plys:
+        raise InputError("no .ply point cloud in this folder", folder)
+    clouds = [(p, read(p)) for p in plys]
+    clouds.sort(key=lambda pc: (-len(pc[1].fields), -len(pc[1]), pc[0].name))
+    main_path, cloud = clouds[0]
+    n = len(cloud)
+    extra: dict[str, np.ndarray] = {}
+    notes: list[str] = []
+
+    def add(name: str, values: np.ndarray, origin: str) -> None:
+        if name in cloud.fields or name in extra:
+            name = f"{name} ({origin})"
+        extra[name] = values
+
+    for p, other in clouds[1:]:
+        if len(other) != n:
+            notes.append(f"{p.name}: {len(other)} points, not {n}; left out")
+            continue
+        for name, values in other.fields.items():
+            add(name, values, p.name)
+    for p in sorted(folder.iterdir()):
+        if p.suffix.lower() not in (".txt", ".csv", ".npy") or not p.is_file():
+            continue
+        table = _read_numeric_table(p)
+        if table is None or len(table) != n:
+            notes.append(f"{p.name}: not one number per point; left out")
+            continue
+        for name, values in _fields_of_table(p.stem, table).items():
+            add(name, values, p.name)
+    return cloud, extra, notes
+
+
+def write_viewer(source: Any, path: str | os.PathLike, *, fields: Mapping[str, Any] | None = None,
+                 initial: str | None = None, max_points: int = DEFAULT_MAX_POINTS,
+                 title: str | None = None, up: str = "y", seed: int = 0) -> ViewerInfo:
+    """Write a self-contained HTML viewer of a cloud and its per-point fields.
+
+    Parameters
+    ----------
+    source : PointCloud, (n, 3) array, or path
+        A cloud, a cloud file (every PLY scalar property becomes a field), or a result folder
+        (see :func:`load_folder`).
+    path : path
+        The HTML file to write (atomically).
+    fields : mapping name -> (n,) array, optional
+        More per-point fields (a signature, labels, types, an edge indicator).
+    initial : str, optional
+        The field shown first (default: the first; ``#field=NAME`` in the URL overrides).
+    max_points : int
+        Above this, a seeded random subsample is shown and the page says so.
+    up : {"x", "y", "z"}
+        The data's vertical axis.
+
+    Returns
+    -------
+    ViewerInfo
+    """
+    from .. import __version__
+    from ..cloud import PointCloud, check_points
+    from ..io.atomic import atomic_write
+    from ..plot import _mean_spacing, palette
+
+    if max_points < 1:
+        raise ValueError(f"max_points must be >= 1, got {max_points}")
+    if up not in ("x", "y", "z"):
+        raise ValueError(f"up must be 'x', 'y' or 'z', got {up!r}")
+    notes: list[str] = []
+    extra: dict[str, Any] = {}
+    if isinstance(source, PointCloud):
+        cloud = source
+    elif isinstance(source, (str, os.PathLike)):
+        if os.path.isdir(source):
+            cloud, extra, notes = load_folder(source)
+        else:
+            from ..io import read
+
+            cloud = read(source)
+        title = title or os.path.basename(os.path.normpath(os.fspath(source)))
+    else:
+        cloud = PointCloud(check_points(source, min_points=1)[0])
+    n = len(cloud)
+    all_fields: dict[str, np.ndarray] = {}
+    for name, values in list(cloud.fields.items()) + list(extra.items()) + list((fields or {}).items()):
+        values = np.asarray(values)
+        if values.shape[:1] != (n,) or values.ndim > 2:
+            raise InputError(f"field {name!r} has shape {values.shape}, expected ({n},)",
+                             cloud.source)
+        if values.ndim == 2:
+            for j in range(values.shape[1]):
+                all_fields[f"{name}[{j}]"] = values[:, j]
+        else:
+            all_fields[str(name)] = values
+    if cloud.colors is not None:
+        all_fields["colour (file)"] = np.asarray(cloud.colors, dtype=np.uint8)
+
+    if n > max_points:
+        keep = np.sort(np.random.default_rng(seed).choice(n, size=max_points, replace=False))
+        index = _b64(keep.astype(np.uint32))
+        notes.insert(0, f"showing a random {max_points:,} of {n:,} points "
+                        f"(pcshape view --max-points to change)")
+    else:
+        keep, index = slice(None), None
+    pts = cloud.points[keep]
+    lo, hi = cloud.points.min(axis=0), cloud.points.max(axis=0)
+    offset = (lo + hi) / 2  # float32 keeps ~7 digits: store coordinates relative to the centre
+
+    entries = [_field_entry(name, values, keep) for name, values in all_fields.items()]
+    names = tuple(e["name"] for e in entries)
+    if initial is not None and initial not in names:
+        raise InputError(f"no field {initial!r} to show first (fields: {', '.join(names) or 'none'})",
+                         cloud.source)
+    import matplotlib
+
+    lut = (matplotlib.colormaps["viridis"](np.linspace(0, 1, 256))[:, :3] * 255).round()
+    n_labels = max([len(e.get("labels", [])) for e in entries] + [20])
+    data = {
+        "title": title or (os.path.basename(cloud.source) if cloud.source else "point cloud"),
+        "note": "; ".join(notes),
+        "up": up,
+        "n_total": n,
+        "offset": offset.tolist(),
+        # of the points shown: a subsample is sparser, and its points are drawn larger
+        "spacing": _mean_spacing(pts),
+        "points": _b64((pts - offset).astype(np.float32)),
+        "index": index,
+        "fields": entries,
+        "palette": (palette(n_labels) * 255).round().astype(int).tolist(),
+        "colormap": lut.astype(int).tolist(),
+        "initial": initial or (names[0] if names else None),
+    }
+    library = (_HERE / "viewer.js").read_text(encoding="utf-8")
+    if "</script" in library.lower():
+        raise RuntimeError("viewer.js must not contain '</script'")
+    # "</" inside a <script> element would end it early; JSON allows the escaped form
+    payload = json.dumps(data, separators=(",", ":"), allow_nan=False).replace("</", "<\\/")
+    values = {"TITLE": html.escape(data["title"]), "VERSION": __version__, "DATA": payload,
+              "LIBRARY": library}
+    template = (_HERE / "template.html").read_text(encoding="utf-8")
+    page = re.sub(r"__(TITLE|VERSION|DATA|LIBRARY)__", lambda m: values[m.group(1)], template)
+    encoded = page.encode("utf-8")
+    with atomic_write(path, "wb") as fh:
+        fh.write(encoded)
+    return ViewerInfo(path=os.fspath(path), n_points=n, n_shown=len(pts), fields=names,
+                      bytes=len(encoded))
+
+
+__all__ = ["write_viewer", "load_folder", "ViewerInfo", "DEFAULT_MAX_POINTS"]

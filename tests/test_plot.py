@@ -1,0 +1,221 @@
+"""Static pictures: rendered headless, checked by their pixels."""
+from __future__ import annotations
+
+import argparse
+import os
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from pcshape import plot
+from pcshape.cloud import PointCloud
+from pcshape.errors import InputError
+from pcshape.segmentation import PersistenceDiagram, SegmentTypes
+from pcshape.spectrum import Eigensystem
+
+
+def read_png(path) -> np.ndarray:
+    return np.asarray(Image.open(path).convert("RGB")).astype(int)
+
+
+def ink(img: np.ndarray) -> float:
+    """Fraction of pixels that are not (near) white."""
+    return float((np.abs(img - 255).sum(axis=2) > 30).mean())
+
+
+def sphere(n: int = 3000, seed: int = 0) -> np.ndarray:
+    x = np.random.default_rng(seed).normal(size=(n, 3))
+    return x / np.linalg.norm(x, axis=1, keepdims=True)
+
+
+def two_layers(n: int = 4000, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """Two parallel unit squares, z = 0 (label 0) and z = -0.5 (label 1), shuffled together."""
+    rng = np.random.default_rng(seed)
+    xy = rng.uniform(-1, 1, size=(n, 2))
+    z = np.where(np.arange(n) < n // 2, 0.0, -0.5)
+    labels = (z < 0).astype(np.int64)
+    order = rng.permutation(n)
+    return np.c_[xy, z][order], labels[order]
+
+
+def centre_colour(img: np.ndarray) -> np.ndarray:
+    h, w = img.shape[:2]
+    patch = img[h // 2 - 10: h // 2 + 10, w // 2 - 40: w // 2]  # left of centre: clear of a legend
+    return np.median(patch.reshape(-1, 3), axis=0)
+
+
+# ---------------------------------------------------------------------------- geometry
+@pytest.mark.parametrize("up", ["x", "y", "z"])
+@pytest.mark.parametrize("view", [(0, 0), (30, 45), (90, 0), (-90, 10), (10, 200)])
+def test_view_basis_is_a_rotation(up, view):
+    basis = plot.view_basis(*view, up=up)
+    np.testing.assert_allclose(basis @ basis.T, np.eye(3), atol=1e-12)
+    assert np.linalg.det(basis) == pytest.approx(1.0)
+
+
+def test_front_view_of_a_y_up_shape_looks_from_plus_z():
+    basis = plot.view_basis(0, 0, up="y")
+    np.testing.assert_allclose(basis[2], [0, 0, 1], atol=1e-12)  # towards the camera
+    np.testing.assert_allclose(basis[1], [0, 1, 0], atol=1e-12)  # screen up = y
+    _, depth = plot.project(np.array([[0, 0, 1.0], [0, 0, -1.0]]), 0, 0, up="y")
+    assert depth[0] > depth[1]  # larger depth = nearer
+
+
+# ---------------------------------------------------------------------------- clouds
+def test_plot_cloud_writes_a_picture(tmp_path):
+    pts = sphere()
+    out = tmp_path / "sub" / "sphere.png"  # the folder is created
+    fig = plot.plot_cloud(pts, pts[:, 1], path=out, views=((20, 35), (60, 120)), title="height")
+    assert out.exists() and fig is not None
+    img = read_png(out)
+    assert img.shape[1] > img.shape[0]  # two panels side by side plus a colour bar
+    assert 0.1 < ink(img) < 0.9
+    assert len(np.unique(img.reshape(-1, 3), axis=0)) > 50  # a colour map, not one flat colour
+    assert [p for p in os.listdir(out.parent) if p != "sphere.png"] == []  # no temp files left
+
+
+def test_categorical_and_scalar_colourings_differ(tmp_path):
+    pts = sphere()
+    labels = (np.arctan2(pts[:, 2], pts[:, 0]) // (np.pi / 2)).astype(np.int64) + 2
+    plot.plot_cloud(pts, labels, path=tmp_path / "cat.png", shade=0)
+    plot.plot_cloud(pts, labels, path=tmp_path / "sca.png", shade=0, categorical=False)
+    cat, sca = read_png(tmp_path / "cat.png"), read_png(tmp_path / "sca.png")
+    h = min(cat.shape[0], sca.shape[0])
+    w = min(cat.shape[1], sca.shape[1])
+    differs = (np.abs(cat[:h, :w] - sca[:h, :w]).sum(axis=2) > 60).mean()
+    assert differs > 0.05
+    # the categorical picture uses the palette's colours (no shading asked for)
+    pal = (plot.palette(4) * 255).round()
+    colours = cat.reshape(-1, 3)
+    near = np.min(np.abs(colours[:, None, :] - pal[None]).sum(axis=2), axis=1) < 12
+    assert near.mean() > 0.1
+
+
+def test_categorical_is_detected():
+    assert plot.is_categorical(np.array([0, 1, 1, -1]))
+    assert plot.is_categorical(np.array([0.0, 3.0, 3.0, np.nan]))  # labels read back as floats
+    assert not plot.is_categorical(np.linspace(0, 1, 100))
+    assert not plot.is_categorical(np.arange(1000.0))  # too many distinct values for labels
+
+
+def test_label_colours_rank_sparse_ids_and_grey_unassigned():
+    rgb, present = plot.label_colors(np.array([7, 300, -1, 7]))
+    np.testing.assert_array_equal(present, [-1, 7, 300])
+    np.testing.assert_allclose(rgb[0], plot.palette(2)[0])
+    np.testing.assert_allclose(rgb[1], plot.palette(2)[1])
+    np.testing.assert_allclose(rgb[2], plot.UNASSIGNED_RGB)
+
+
+def test_palette_colours_stay_distinct():
+    pal = plot.palette(60)
+    assert pal.shape == (60, 3) and (pal >= 0).all() and (pal <= 1).all()
+    d = np.linalg.norm(pal[:, None] - pal[None], axis=2) + np.eye(60)
+    assert d.min() > 0.02
+
+
+@pytest.mark.parametrize("azim, front_label", [(0, 0), (180, 1)])
+def test_depth_sorting_shows_the_near_layer(tmp_path, azim, front_label):
+    pts, labels = two_layers()
+    out = tmp_path / "layers.png"
+    plot.plot_cloud(pts, labels, path=out, views=((0, azim),), shade=0)
+    expected = plot.palette(2)[front_label] * 255
+    other = plot.palette(2)[1 - front_label] * 255
+    got = centre_colour(read_png(out))
+    assert np.abs(got - expected).sum() < 15, (got, expected)
+    assert np.abs(got - other).sum() > 100
+
+
+def test_named_field_nan_and_constant(tmp_path):
+    pts = sphere(500)
+    values = pts[:, 0].copy()
+    values[:50] = np.nan
+    cloud = PointCloud(pts, fields={"x": values, "flat": np.ones(500)})
+    plot.plot_cloud(cloud, "x", path=tmp_path / "x.png")
+    plot.plot_cloud(cloud, "flat", path=tmp_path / "flat.png", categorical=False)
+    assert ink(read_png(tmp_path / "x.png")) > 0.05
+    assert ink(read_png(tmp_path / "flat.png")) > 0.05
+
+
+def test_bad_fields_are_input_errors(tmp_path):
+    cloud = PointCloud(sphere(100), fields={"a": np.zeros(100)}, source="c.ply")
+    with pytest.raises(InputError, match="c.ply: no per-point field 'b'"):
+        plot.plot_cloud(cloud, "b")
+    with pytest.raises(InputError, match=r"expected \(100,\)"):
+        plot.plot_cloud(cloud, np.zeros(99))
+    with pytest.raises(ValueError, match="views"):
+        plot.plot_cloud(cloud, views=())
+
+
+def test_large_clouds_are_subsampled_with_a_note(tmp_path):
+    fig = plot.plot_cloud(sphere(5000), max_points=1000, path=tmp_path / "s.png")
+    assert "1,000 of 5,000 points shown" in fig._suptitle.get_text()
+    offsets = fig.axes[0].collections[0].get_offsets()
+    assert len(offsets) == 1000
+
+
+# ---------------------------------------------------------------------------- diagrams
+def test_persistence_diagram_with_infinite_deaths_and_tau(tmp_path):
+    births = np.array([1.0, 0.9, 0.5, 0.45, 0.3])
+    deaths = np.array([-np.inf, 0.2, 0.4, 0.1, 0.28])
+    diagram = PersistenceDiagram(births, deaths, np.arange(5))
+    out = tmp_path / "pd.png"
+    fig = plot.plot_persistence_diagram(diagram, tau=0.3, path=out)
+    assert ink(read_png(out)) > 0.02
+    ax = fig.axes[0]
+    y_bottom = ax.get_ylim()[0]
+    # the never-dying cluster is drawn on the bottom edge, inside the plot
+    inf_marks = [c for c in ax.collections if c.get_label() == "never dies"]
+    assert len(inf_marks) == 1
+    np.testing.assert_allclose(inf_marks[0].get_offsets()[:, 1], y_bottom)
+    kept = [c for c in ax.collections if c.get_label() == "kept"][0].get_offsets()
+    np.testing.assert_allclose(sorted(kept[:, 0]), [0.45, 0.9])  # lifespans 0.35 and 0.7 > τ
+
+
+def test_balance_curve_marks_its_minimum(tmp_path):
+    balance = np.array([np.nan, 0.5, 0.2, 0.35, 0.6])
+    types = SegmentTypes(segment_types=np.array([0, 0, 1, 2, 2]), point_types=np.zeros(10, int),
+                         n_types=3, balance=balance)
+    fig = plot.plot_balance(types, path=tmp_path / "b.png")
+    assert ink(read_png(tmp_path / "b.png")) > 0.02
+    marks = [c for c in fig.axes[0].collections if "minimum" in str(c.get_label())]
+    np.testing.assert_allclose(marks[0].get_offsets(), [[3, 0.2]])
+
+
+def test_spectrum_and_retrieval_sheets(tmp_path):
+    values = 4 * np.pi * np.arange(20) / 2.0 * (1 + 0.05 * np.random.default_rng(0).random(20))
+    eig = Eigensystem(values=values, vectors=np.zeros((30, 20)), mass=np.full(30, 2.0 / 30))
+    plot.plot_spectrum(eig, path=tmp_path / "spec.png")
+    assert ink(read_png(tmp_path / "spec.png")) > 0.02
+    matches = [(f"shape{i}", sphere(400, seed=i) * (1 + i * 0.1), 0.1 * i) for i in range(1, 6)]
+    fig = plot.plot_retrieval(sphere(400), matches, path=tmp_path / "ret.png", query_name="q")
+    img = read_png(tmp_path / "ret.png")
+    assert img.shape[1] > 4 * img.shape[0]  # six panels in a row
+    titles = [ax.get_title() for ax in fig.axes]
+    assert titles[0] == "query: q" and titles[1].startswith("1. shape1") and "d = 0.5" in titles[5]
+
+
+# ---------------------------------------------------------------------------- command line
+def test_png_argument_and_save_field_png(tmp_path):
+    parser = argparse.ArgumentParser()
+    plot.add_png_argument(parser)
+    pts = sphere(300)
+    assert plot.save_field_png(parser.parse_args([]), pts, pts[:, 0]) is None
+    out = tmp_path / "f.png"
+    args = parser.parse_args(["--png", str(out)])
+    assert plot.save_field_png(args, pts, pts[:, 0], title="x") == str(out)
+    assert ink(read_png(out)) > 0.05
+
+
+def test_plotting_leaves_pyplot_alone(tmp_path):
+    import matplotlib
+
+    backend = matplotlib.get_backend()
+    plot.plot_cloud(sphere(200), path=tmp_path / "a.png")
+    assert matplotlib.get_backend() == backend
+    import sys
+
+    if "matplotlib.pyplot" in sys.modules:
+        import matplotlib.pyplot as plt
+
+        assert plt.get_fignums() == []

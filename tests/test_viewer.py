@@ -1,0 +1,346 @@
+"""The HTML viewer, in a real browser (headless Chromium driven over the DevTools protocol).
+
+Chromium comes from Debian's ``chromium`` package (``apt-get install -y chromium``); these
+tests skip with that reason when it is absent. The DevTools client below is a minimal
+RFC 6455 websocket over a plain socket, so no browser-automation package is needed.
+"""
+from __future__ import annotations
+
+import base64
+import io
+import json
+import os
+import shutil
+import socket
+import struct
+import subprocess
+import time
+import urllib.request
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pcshape.cloud import PointCloud
+from pcshape.errors import InputError
+from pcshape.viewer import DEFAULT_MAX_POINTS, ViewerInfo, load_folder, write_viewer
+
+CHROMIUM = next((p for p in (os.environ.get("PCSHAPE_CHROMIUM"), shutil.which("chromium"),
+                             shutil.which("chromium-browser"), shutil.which("google-chrome"))
+                 if p), None)
+needs_browser = pytest.mark.skipif(CHROMIUM is None, reason="headless Chromium not installed "
+                                   "(Debian: apt-get install -y chromium)")
+BACKGROUND = np.array([246, 246, 246])
+DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
+
+
+# ------------------------------------------------------------------------ a tiny CDP client
+class DevTools:
+    """Just enough of the Chrome DevTools protocol: send a command, wait for its reply."""
+
+    def __init__(self, ws_url: str, timeout: float = 30.0):
+        rest = ws_url.split("://", 1)[1]
+        hostport, path = rest.split("/", 1)
+        host, port = hostport.split(":")
+        self.sock = socket.create_connection((host, int(port)), timeout=timeout)
+        key = base64.b64encode(os.urandom(16)).decode()
+        self.sock.sendall((f"GET /{path} HTTP/1.1\r\nHost: {hostport}\r\nUpgrade: websocket\r\n"
+                           f"Connection: Upgrade\r\nSec-WebSocket-Key: {key}\r\n"
+                           "Sec-WebSocket-Version: 13\r\n\r\n").encode())
+        response = b""
+        while b"\r\n\r\n" not in response:
+            chunk = self.sock.recv(4096)
+            if not chunk:
+                raise ConnectionError("DevTools closed the connection during the handshake")
+            response += chunk
+        if b" 101 " not in response.split(b"\r\n", 1)[0]:
+            raise ConnectionError(response.split(b"\r\n", 1)[0].decode())
+        self.buffer = response.split(b"\r\n\r\n", 1)[1]
+        self.next_id = 0
+
+    def _recv_exact(self, n: int) -> bytes:
+        while len(self.buffer) < n:
+            chunk = self.sock.recv(1 << 20)
+            if not chunk:
+                raise ConnectionError("DevTools closed the connection")
+            self.buffer += chunk
+        out, self.buffer = self.buffer[:n], self.buffer[n:]
+        return out
+
+    def _send_text(self, text: str) -> None:
+        payload = text.encode()
+        header = bytes([0x81])
+        n = len(payload)
+        if n < 126:
+            header += bytes([0x80 | n])
+        elif n < 1 << 16:
+            header += bytes([0x80 | 126]) + struct.pack(">H", n)
+        else:
+            header += bytes([0x80 | 127]) + struct.pack(">Q", n)
+        mask = os.urandom(4)
+        masked = bytes(b ^ mask[i % 4] for i, b in enumerate(payload))
+        self.sock.sendall(header + mask + masked)
+
+    def _recv_message(self) -> str:
+        parts = []
+        while True:
+            b0, b1 = self._recv_exact(2)
+            n = b1 & 0x7F
+            if n == 126:
+                n = struct.unpack(">H", self._recv_exact(2))[0]
+            elif n == 127:
+                n = struct.unpack(">Q", self._recv_exact(8))[0]
+            data = self._recv_exact(n)
+            opcode = b0 & 0x0F
+            if opcode == 0x8:
+                raise ConnectionError("DevTools closed the websocket")
+            if opcode in (0x9, 0xA):  # ping/pong: ignore
+                continue
+            parts.append(data)
+            if b0 & 0x80:
+                return b"".join(parts).decode()
+
+    def call(self, method: str, **params):
+        self.next_id += 1
+        my_id = self.next_id
+        self._send_text(json.dumps({"id": my_id, "method": method, "params": params}))
+        while True:
+            msg = json.loads(self._recv_message())
+            if msg.get("id") == my_id:
+                if "error" in msg:
+                    raise RuntimeError(f"{method}: {msg['error']}")
+                return msg.get("result", {})
+
+    def evaluate(self, expression: str):
+        result = self.call("Runtime.evaluate", expression=expression, returnByValue=True)
+        if "exceptionDetails" in result:
+            raise RuntimeError(f"{expression}: {result['exceptionDetails']}")
+        return result["result"].get("value")
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+class Browser:
+    """Headless Chromium with remote debugging on a free port, one page."""
+
+    FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+             "--disable-background-networking", "--disable-component-update", "--disable-sync",
+             "--enable-unsafe-swiftshader", "--hide-scrollbars", "--mute-audio",
+             "--remote-debugging-port=0"]
+
+    def __init__(self, profile: Path, width: int = 800, height: int = 600):
+        self.proc = subprocess.Popen(
+            [CHROMIUM, *self.FLAGS, f"--user-data-dir={profile}",
+             f"--window-size={width},{height}", "about:blank"],
+            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        port_file = profile / "DevToolsActivePort"
+        deadline = time.monotonic() + 60
+        while not (port_file.exists() and port_file.read_text().strip()):
+            if self.proc.poll() is not None or time.monotonic() > deadline:
+                self.quit()
+                pytest.fail("Chromium did not start its DevTools server")
+            time.sleep(0.1)
+        port = int(port_file.read_text().split()[0])
+        targets = json.load(urllib.request.urlopen(f"http://127.0.0.1:{port}/json/list", timeout=10))
+        page = next(t for t in targets if t.get("type") == "page")
+        self.cdp = DevTools(page["webSocketDebuggerUrl"])
+        self.cdp.call("Page.enable")
+        self.cdp.call("Runtime.enable")
+        self.cdp.call("Emulation.setDeviceMetricsOverride", width=width, height=height,
+                      deviceScaleFactor=1, mobile=False)
+
+    def open(self, url: str, timeout: float = 60) -> None:
+        self.cdp.call("Page.navigate", url="about:blank")  # so a new #hash loads afresh too
+        self.cdp.call("Page.navigate", url=url)
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            state = self.cdp.evaluate("document.body && document.body.getAttribute('data-ready')")
+            if state == "1":
+                return
+            time.sleep(0.1)
+        raise AssertionError(f"viewer did not become ready: {url}")
+
+    def screenshot(self) -> np.ndarray:
+        from PIL import Image
+
+        # two animation frames, so any requested redraw has reached the screen
+        self.cdp.evaluate("new Promise(r => requestAnimationFrame(() => requestAnimationFrame(r)))")
+        png = base64.b64decode(self.cdp.call("Page.captureScreenshot", format="png")["data"])
+        return np.asarray(Image.open(io.BytesIO(png)).convert("RGB"))
+
+    def quit(self) -> None:
+        try:
+            if hasattr(self, "cdp"):
+                self.cdp.close()
+        finally:
+            self.proc.terminate()
+            try:
+                self.proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+
+
+@pytest.fixture(scope="module")
+def browser(tmp_path_factory):
+    if CHROMIUM is None:
+        pytest.skip("headless Chromium not installed (Debian: apt-get install -y chromium)")
+    b = Browser(tmp_path_factory.mktemp("chromium-profile"))
+    yield b
+    b.quit()
+
+
+# ------------------------------------------------------------------------ test clouds
+def two_colour_torus(n: int = 6000, seed: int = 0) -> PointCloud:
+    """A torus with a smooth scalar field and six labelled sectors."""
+    rng = np.random.default_rng(seed)
+    u, v = rng.uniform(0, 2 * np.pi, (2, n))
+    pts = np.c_[(1 + 0.4 * np.cos(v)) * np.cos(u), 0.4 * np.sin(v), (1 + 0.4 * np.cos(v)) * np.sin(u)]
+    return PointCloud(pts, fields={"wave": np.cos(3 * u), "sector": (u // (np.pi / 3)).astype(np.int64)})
+
+
+def drawn_mask(img: np.ndarray) -> np.ndarray:
+    return np.abs(img.astype(int) - BACKGROUND).sum(axis=2) > 30
+
+
+def canvas_region(img: np.ndarray) -> np.ndarray:
+    """The middle of the page, clear of the panels in the corners."""
+    h, w = img.shape[:2]
+    return img[h // 4: 3 * h // 4, w // 3: 2 * w // 3]
+
+
+# ------------------------------------------------------------------------ file-level tests
+def test_page_is_self_contained(tmp_path):
+    info = write_viewer(two_colour_torus(), tmp_path / "v.html")
+    assert isinstance(info, ViewerInfo)
+    assert info.fields == ("wave", "sector") and info.n_shown == info.n_points == 6000
+    page = (tmp_path / "v.html").read_text()
+    # nothing fetched at view time: no external scripts, styles, images or fetches
+    for needle in ("src=\"http", "href=\"http", "<link", "fetch(", "XMLHttpRequest", "import("):
+        assert needle not in page
+    data = json.loads(page.split('id="pcshape-data">', 1)[1].split("</script>", 1)[0])
+    pts = np.frombuffer(base64.b64decode(data["points"]), np.float32).reshape(-1, 3)
+    np.testing.assert_allclose(pts + np.array(data["offset"]), two_colour_torus().points, atol=1e-6)
+    kinds = {f["name"]: f["kind"] for f in data["fields"]}
+    assert kinds == {"wave": "scalar", "sector": "categorical"}
+    assert data["index"] is None and data["note"] == ""
+
+
+def test_large_cloud_is_subsampled_with_a_note(tmp_path):
+    cloud = two_colour_torus(5000)
+    info = write_viewer(cloud, tmp_path / "v.html", max_points=1000)
+    assert info.n_shown == 1000 and info.n_points == 5000
+    page = (tmp_path / "v.html").read_text()
+    data = json.loads(page.split('id="pcshape-data">', 1)[1].split("</script>", 1)[0])
+    index = np.frombuffer(base64.b64decode(data["index"]), np.uint32)
+    pts = np.frombuffer(base64.b64decode(data["points"]), np.float32).reshape(-1, 3)
+    np.testing.assert_allclose(pts + np.array(data["offset"]), cloud.points[index], atol=1e-6)
+    assert "1,000 of 5,000" in data["note"]
+    assert DEFAULT_MAX_POINTS >= 100_000
+
+
+def test_script_breaking_names_are_escaped(tmp_path):
+    cloud = PointCloud(np.random.default_rng(1).normal(size=(50, 3)),
+                       fields={"</script><b>x": np.arange(50.0)})
+    write_viewer(cloud, tmp_path / "v.html", title="<i>t</i>")
+    page = (tmp_path / "v.html").read_text()
+    assert page.count("</script>") == 2  # the data element's and the library's own
+    assert "<i>t</i>" not in page
+
+
+def test_bad_fields_are_input_errors(tmp_path):
+    cloud = two_colour_torus(100)
+    with pytest.raises(InputError, match="shape"):
+        write_viewer(cloud, tmp_path / "v.html", fields={"short": np.zeros(10)})
+    with pytest.raises(InputError, match="no field 'nope'"):
+        write_viewer(cloud, tmp_path / "v.html", initial="nope")
+    assert not (tmp_path / "v.html").exists()
+
+
+def test_result_folder_collects_every_per_point_field(tmp_path):
+    cloud = two_colour_torus(300)
+    cloud.write(tmp_path / "cloud.ply", hks_t0_01=cloud.fields["wave"] * 2)
+    np.savetxt(tmp_path / "labels.txt", cloud.fields["sector"], fmt="%d")
+    np.save(tmp_path / "hks.npy", np.c_[cloud.fields["wave"], cloud.fields["wave"] ** 2])
+    (tmp_path / "summary.txt").write_text("3 segments\n")
+    loaded, extra, notes = load_folder(tmp_path)
+    assert len(loaded) == 300
+    assert {"labels", "hks[0]", "hks[1]"} <= set(extra)
+    np.testing.assert_array_equal(extra["labels"], cloud.fields["sector"])
+    assert any("summary.txt" in n for n in notes)
+    info = write_viewer(tmp_path, tmp_path / "viewer.html")
+    assert {"labels", "hks[0]", "hks_t0_01"} <= set(info.fields)
+
+
+# ------------------------------------------------------------------------ in the browser
+@needs_browser
+@pytest.mark.parametrize("renderer", ["webgl", "2d"])
+def test_browser_draws_switches_fields_and_picks(browser, tmp_path, renderer):
+    cloud = two_colour_torus()
+    page = tmp_path / "viewer.html"
+    write_viewer(cloud, page, initial="wave")
+    suffix = "#renderer=2d" if renderer == "2d" else ""
+    browser.open(page.as_uri() + suffix)
+    cdp = browser.cdp
+    used = cdp.evaluate("document.body.getAttribute('data-renderer')")
+    if renderer == "webgl" and used != "webgl":
+        pytest.skip("this Chromium offers no WebGL (the 2D fallback is tested separately)")
+    assert used == renderer
+
+    first = browser.screenshot()
+    _save_png(first, tmp_path / f"viewer-{renderer}-wave.png")
+    mask = drawn_mask(canvas_region(first))
+    assert mask.mean() > 0.05, f"the canvas drew almost nothing ({mask.mean():.3f})"
+
+    # switch the field through the menu, as a user would
+    options = cdp.evaluate("Array.from(document.getElementById('field').options).map(o => o.value)")
+    assert options == ["wave", "sector"]
+    cdp.evaluate("var s = document.getElementById('field'); s.value = 'sector';"
+                 "s.dispatchEvent(new Event('change'))")
+    assert cdp.evaluate("document.body.getAttribute('data-field')") == "sector"
+    second = browser.screenshot()
+    _save_png(second, tmp_path / f"viewer-{renderer}-sector.png")
+    region1, region2 = canvas_region(first), canvas_region(second)
+    both = drawn_mask(region1) & drawn_mask(region2)
+    changed = (np.abs(region1.astype(int) - region2.astype(int)).sum(axis=2) > 40)[both].mean()
+    assert changed > 0.3, f"switching the field changed only {changed:.2f} of the drawn pixels"
+    legend = cdp.evaluate("document.getElementById('legend').textContent")
+    assert "sector" in legend and "5" in legend
+
+    # pick: click where a known point is drawn, the panel names a point near it
+    i = int(np.argmax(cloud.points[:, 1]))  # a point on the top rim, in front for this view
+    x, y, depth, w = cdp.evaluate(f"window.pcshapeViewer.project({i})")
+    for kind in ("mousePressed", "mouseReleased"):
+        cdp.call("Input.dispatchMouseEvent", type=kind, x=x, y=y, button="left", clickCount=1)
+    text = cdp.evaluate("document.getElementById('info').textContent")
+    assert text.startswith("point "), text
+    picked = int(text.split()[1])
+    screen = np.array(cdp.evaluate(f"window.pcshapeViewer.project({picked})")[:2])
+    assert np.hypot(*(screen - [x, y])) < 8  # a point drawn under the cursor
+    assert "wave: " in text and "sector: " in text
+    expected = cloud.fields["sector"][picked]
+    assert f"sector: {expected}" in text
+
+
+@needs_browser
+def test_url_hash_selects_field_and_file_colours(browser, tmp_path):
+    cloud = two_colour_torus(2000)
+    rgb = np.zeros((2000, 3), np.uint8)
+    rgb[:, 0] = 230  # all red
+    coloured = PointCloud(cloud.points, colors=rgb, fields=cloud.fields)
+    page = tmp_path / "v.html"
+    write_viewer(coloured, page)
+    browser.open(page.as_uri() + "#field=colour%20(file)")
+    assert browser.cdp.evaluate("document.body.getAttribute('data-field')") == "colour (file)"
+    img = canvas_region(browser.screenshot())
+    drawn = img[drawn_mask(img)]
+    assert len(drawn) > 100
+    # shaded red: red dominates every drawn pixel
+    assert (drawn[:, 0] > drawn[:, 1] + 60).mean() > 0.9
+
+
+def _save_png(img: np.ndarray, path: Path) -> None:
+    from PIL import Image
+
+    Image.fromarray(img).save(path)
