@@ -118,14 +118,36 @@ def check_input_file(path: str | os.PathLike) -> str:
     """Fail early, with the file's name, on a path that cannot be read at all."""
     from ..errors import InputError
 
+    import stat
+
     path = os.fspath(path)
     if not os.path.exists(path):
-        raise InputError("no such file", path)
+        raise InputError("no such file" + (" (a dangling symbolic link)" if os.path.islink(path)
+                                           else ""), path)
     if os.path.isdir(path):
         raise InputError("is a directory, not a point-cloud file", path)
+    if not stat.S_ISREG(os.stat(path).st_mode):  # a FIFO or device would block or never end
+        raise InputError("not a regular file", path)
     if not os.access(path, os.R_OK):
         raise InputError("permission denied", path)
     return path
+
+
+@contextlib.contextmanager
+def about_file(path: str | os.PathLike) -> Iterator[None]:
+    """Name ``path`` in an :class:`InputError` raised inside that does not name a file.
+
+    (The operator, for instance, refuses collinear points without knowing where they came
+    from; the user needs to know which input was refused.)
+    """
+    from ..errors import InputError
+
+    try:
+        yield
+    except InputError as exc:
+        if exc.path is None:
+            raise InputError(exc.reason, path) from None
+        raise
 
 
 def load_cloud(path: str | os.PathLike) -> Any:

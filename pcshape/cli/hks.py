@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import argparse
 
-from ._common import (Stages, check_output_path, load_cloud, parse_positive_float,
+from ._common import (Stages, about_file, check_output_path, load_cloud, parse_positive_float,
                       parse_positive_int)
 
 HELP = "heat kernel signature: SPCL operator, eigensystem, HKS per point, written to a PLY"
@@ -107,9 +107,10 @@ def run(args: argparse.Namespace) -> int:
         check_output_path(args.save_eig, suffixes=(".npz",))
     with stages.stage("read"):
         cloud = load_cloud(args.file)
-    op, eig, times, h = compute(cloud, k=args.k, t=args.t, n_times=args.times,
-                                method=args.method, scale=args.scale,
-                                normalize=args.normalize, stages=stages)
+    with about_file(args.file):
+        op, eig, times, h = compute(cloud, k=args.k, t=args.t, n_times=args.times,
+                                    method=args.method, scale=args.scale,
+                                    normalize=args.normalize, stages=stages)
     with stages.stage("write"):
         colored = replace(cloud, colors=colorize(h[:, 0]))
         colored.write(out, **hks_fields(times, h))

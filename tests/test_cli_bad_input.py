@@ -1,0 +1,157 @@
+"""Issue 8, command-line side: every case of the bad-input corpus (tests/badinput.py) makes
+``pcshape info`` and ``pcshape hks`` exit within 10 s with status 2 and one line
+``pcshape: error: FILE: ...`` or produce a valid result (with a warning where points were
+dropped) — never a traceback, never a hang, never exit status 1 (a failure of ours).
+
+All cases run in-process through :func:`pcshape.cli.main` (fast); a handful also run as real
+processes, where a hang in C code could not hide from the timeout.
+"""
+from __future__ import annotations
+
+import io
+import signal
+import subprocess
+import sys
+import time
+from contextlib import redirect_stderr, redirect_stdout
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from badinput import make_corpus
+from pcshape.cli import main
+
+ROOT = Path(__file__).resolve().parents[1]
+LIMIT_S = 10.0
+
+
+class _Hang(BaseException):
+    """Raised by the alarm; a BaseException so that no ``except Exception`` swallows it."""
+
+
+def _alarm(signum, frame):
+    raise _Hang()
+
+
+def run_inprocess(argv: list[str]) -> tuple[int, str, str, float]:
+    out, err = io.StringIO(), io.StringIO()
+    old = signal.signal(signal.SIGALRM, _alarm)
+    signal.setitimer(signal.ITIMER_REAL, LIMIT_S)
+    start = time.perf_counter()
+    try:
+        with redirect_stdout(out), redirect_stderr(err):
+            rc = main(argv)
+    except _Hang:
+        rc = None
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, old)
+    return rc, out.getvalue(), err.getvalue(), time.perf_counter() - start
+
+
+def judge(case, command: str, rc, out: str, err: str, elapsed: float, output: Path | None):
+    """The problems with one run (an empty list when it behaved)."""
+    problems = []
+    if rc is None or elapsed > LIMIT_S:
+        return [f"did not finish within {LIMIT_S:.0f} s"]
+    if "Traceback" in err or "Traceback" in out:
+        problems.append("printed a traceback")
+    lines = err.splitlines()
+    errors = [ln for ln in lines if ln.startswith("pcshape: error: ")]
+    others = [ln for ln in lines if not ln.startswith(("pcshape: error: ", "pcshape: warning: "))]
+    if others:
+        problems.append(f"unexpected stderr lines {others[:2]}")
+    if rc == 2:
+        if len(errors) != 1:
+            problems.append(f"exit 2 with {len(errors)} error lines")
+        elif not errors[0].startswith(f"pcshape: error: {case.path}: "):
+            problems.append(f"error line does not start with the file name: {errors[0]!r}")
+        if case.must_fail is False and command == "info":
+            problems.append(f"a readable file was refused by info: {errors}")
+    elif rc == 0:
+        if case.must_fail:
+            problems.append("accepted a file that must be refused")
+        if errors:
+            problems.append("exit 0 with an error line")
+        if case.warns and not any(ln.startswith("pcshape: warning: ") for ln in lines):
+            problems.append("points were dropped without a warning")
+        if command == "hks" and output is not None:
+            problems.extend(_check_hks_output(case, output))
+    else:
+        problems.append(f"exit status {rc} (expected 0 or 2): {err.strip()!r}")
+    return problems
+
+
+def _check_hks_output(case, output: Path) -> list[str]:
+    import pcshape
+    from plyfile import PlyData
+
+    if not output.exists():
+        return ["exit 0 but no output written"]
+    import warnings
+
+    v = PlyData.read(str(output))["vertex"].data
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", pcshape.PcshapeWarning)  # the CLI already showed it
+        n = len(pcshape.read(case.path).points)
+    fields = [name for name in v.dtype.names if name.startswith("hks_t")]
+    problems = []
+    if len(v) != n:
+        problems.append(f"output has {len(v)} points, the file {n}")
+    if not fields:
+        problems.append("output has no hks field")
+    for name in fields:
+        if not (np.all(np.isfinite(v[name])) and np.all(v[name] > 0)):
+            problems.append(f"{name} is not finite and positive")
+    return problems
+
+
+@pytest.fixture(scope="module")
+def corpus(tmp_path_factory):
+    cases = make_corpus(tmp_path_factory.mktemp("badinput"))
+    assert len(cases) >= 50
+    return cases
+
+
+@pytest.mark.parametrize("command", ["info", "hks"])
+def test_every_bad_input_gets_one_line_or_a_valid_result(corpus, tmp_path, command, recwarn):
+    failures = []
+    slowest = (0.0, "")
+    for i, case in enumerate(corpus):
+        output = tmp_path / f"out{i}.ply" if command == "hks" else None
+        argv = [command, case.path]
+        if command == "hks":
+            argv += ["-k", "8", "-t", "0.05", "-o", str(output)]
+        rc, out, err, elapsed = run_inprocess(argv)
+        slowest = max(slowest, (elapsed, case.kind))
+        for problem in judge(case, command, rc, out, err, elapsed, output):
+            failures.append(f"{case.kind} ({Path(case.path).name}): {problem}")
+    assert not failures, f"{len(failures)} of {len(corpus)} cases misbehaved:\n" + "\n".join(failures)
+    print(f"\n{command}: {len(corpus)} cases, slowest {slowest[0]:.2f} s ({slowest[1]})")
+
+
+SUBPROCESS_KINDS = ("pcd-lzf-corrupt", "fifo-would-block", "ply-count-1e12", "garbage-ply",
+                    "xyz-mixed-nan-inf", "xyz-collinear (degenerate downstream)")
+
+
+def test_a_handful_as_real_processes(corpus, tmp_path):
+    picked = [c for c in corpus if c.kind in SUBPROCESS_KINDS or c.kind.startswith(SUBPROCESS_KINDS)]
+    # whatever the corpus calls them, run at least a few of its cases as processes
+    if len(picked) < 4:
+        picked = corpus[:: max(1, len(corpus) // 5)]
+    failures = []
+    for i, case in enumerate(picked[:6]):
+        output = tmp_path / f"p{i}.ply"
+        for argv in (["info", case.path],
+                     ["hks", case.path, "-k", "8", "-t", "0.05", "-o", str(output)]):
+            try:
+                r = subprocess.run([sys.executable, "-m", "pcshape", *argv], capture_output=True,
+                                   text=True, timeout=LIMIT_S, cwd=ROOT)
+            except subprocess.TimeoutExpired:
+                failures.append(f"{case.kind}: {argv[0]} did not exit within {LIMIT_S:.0f} s")
+                continue
+            for problem in judge(case, argv[0], r.returncode, r.stdout, r.stderr, 0.0,
+                                 output if argv[0] == "hks" else None):
+                failures.append(f"{case.kind}: {argv[0]}: {problem}")
+    assert not failures, "\n".join(failures)
