@@ -1,0 +1,210 @@
+"""Retrieval benchmark on the 95 PSB meshes: feature vector vs ShapeDNA vs HKS histogram vs D2.
+
+Each mesh (19 classes of 5; the class is read from the model id, see
+``../shared/data/README.md``) becomes a cloud of 5,000 area-uniform samples scaled into
+the unit box. Three conditions:
+
+* ``clean``       the samples as they are;
+* ``noisy``       Gaussian noise σ = 0.5·ε per coordinate (the paper's model-scale noise, p = 0.5);
+* ``incomplete``  30 % of the points removed by a plane cut with a random normal.
+
+For every condition it prints the retrieval metrics of :func:`pcshape.evaluate.retrieval`
+(NN, first tier, second tier, E-measure, DCG, top-5 hit rate) of each descriptor side by
+side, and the run time. Eigensystems are cached (``--cache``), so a rerun costs seconds.
+
+Usage::
+
+    python benchmarks/retrieval.py [--k 100] [--method spcl] [--cache DIR] [--conditions clean,noisy]
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from pathlib import Path
+
+# one BLAS thread: the solves are many and small, and on a shared machine threaded BLAS
+# oversubscribes the cores (measured: 1.4 s instead of 24 s per 5,000-point eigensystem)
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import numpy as np  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+DATA = ROOT.parent / "shared" / "data" / "psb" / "off"
+
+# first id of each class range (the README's table); 261-280 (Spring) is not in the benchmark
+CLASS_STARTS = [1, 21, 41, 61, 81, 101, 121, 141, 161, 181, 201, 221, 241, 281, 301, 321, 341,
+                361, 381]
+CLASS_NAMES = ["Human", "Cup", "Glasses", "Airplane", "Ant", "Chair", "Octopus", "Table", "Teddy",
+               "Hand", "Plier", "Fish", "Bird", "Armadillo", "Bust", "Mech", "Bearing", "Vase",
+               "Fourleg"]
+N_SAMPLES = 5000
+NOISE_P = 0.5
+CUT_FRACTION = 0.3
+
+
+def class_of(model_id: int) -> str:
+    for start, name in zip(CLASS_STARTS, CLASS_NAMES):
+        if start <= model_id < start + 20:
+            return name
+    raise ValueError(f"model id {model_id} is in no PSB class")
+
+
+def mesh_ids() -> list[int]:
+    if not DATA.is_dir():
+        raise SystemExit(f"retrieval benchmark: the PSB meshes are missing ({DATA})")
+    ids = sorted(int(p.stem) for p in DATA.glob("*.off"))
+    if len(ids) != 95:
+        raise SystemExit(f"retrieval benchmark: expected 95 meshes in {DATA}, found {len(ids)}")
+    return ids
+
+
+def sample_points(model_id: int, n: int = N_SAMPLES) -> np.ndarray:
+    """``n`` area-uniform samples of mesh ``model_id`` (seeded by the id)."""
+    from pcshape.io.mesh import sample_mesh
+
+    sample = sample_mesh(DATA / f"{model_id}.off", n, method="area", seed=model_id)
+    return np.asarray(sample.cloud.points, dtype=np.float64)
+
+
+def plane_cut(points: np.ndarray, fraction: float, seed: int) -> np.ndarray:
+    """Remove ``fraction`` of the points on one side of a plane with a random normal."""
+    rng = np.random.default_rng(seed)
+    normal = rng.normal(size=3)
+    normal /= np.linalg.norm(normal)
+    height = points @ normal
+    return points[height > np.quantile(height, fraction)]
+
+
+def make_cloud(model_id: int, condition: str):
+    from pcshape.cloud import PointCloud
+
+    cloud = PointCloud(sample_points(model_id)).normalized()
+    if condition == "noisy":
+        cloud = cloud.with_noise(NOISE_P, seed=model_id).normalized()
+    elif condition == "incomplete":
+        cloud = PointCloud(plane_cut(cloud.points, CUT_FRACTION, seed=1000 + model_id)).normalized()
+    elif condition != "clean":
+        raise ValueError(condition)
+    return cloud
+
+
+def spectrum(model_id: int, condition: str, *, method: str, k: int, cache: Path):
+    """``(cloud, operator, eigensystem)`` of one model in one condition, cached on disk."""
+    import pickle
+
+    import pcshape
+    from pcshape.io.atomic import atomic_write
+
+    path = cache / f"{method}-k{k}-n{N_SAMPLES}" / condition / f"{model_id}.pkl"
+    if path.exists():
+        with open(path, "rb") as fh:
+            return pickle.load(fh)
+    cloud = make_cloud(model_id, condition)
+    op = pcshape.laplacian(cloud, method=method)
+    eig = pcshape.eigensystem(op, k)
+    with atomic_write(path, "wb") as fh:
+        pickle.dump((cloud, op, eig), fh, protocol=pickle.HIGHEST_PROTOCOL)
+    return cloud, op, eig
+
+
+DESCRIPTORS = ("feature_vector", "shapedna", "hks_histogram", "d2")
+METRICS = (("NN", "nearest_neighbor"), ("FT", "first_tier"), ("ST", "second_tier"),
+           ("E", "e_measure"), ("DCG", "dcg"), ("top5", "top5_hit_rate"))
+
+
+def describe_all(items, *, fv_params=None):
+    """The four descriptors of every ``(cloud, op, eig)``, and the seconds each kind took."""
+    from pcshape.similarity import d2_distribution, feature_vector, hks_histogram, shapedna
+
+    fv_params = fv_params or {}
+    out = {name: [] for name in DESCRIPTORS}
+    seconds = dict.fromkeys(DESCRIPTORS, 0.0)
+    for cloud, op, eig in items:
+        for name, fn in (("feature_vector", lambda: feature_vector(eig, op, **fv_params)),
+                         ("shapedna", lambda: shapedna(eig, op=op)),
+                         ("hks_histogram", lambda: hks_histogram(eig, op)),
+                         ("d2", lambda: d2_distribution(cloud))):
+            start = time.perf_counter()
+            out[name].append(fn())
+            seconds[name] += time.perf_counter() - start
+    return out, seconds
+
+
+def distance_matrix(descriptors) -> np.ndarray:
+    from pcshape.similarity import distance_function
+
+    fn = distance_function(descriptors[0].kind)
+    n = len(descriptors)
+    d = np.zeros((n, n))
+    for i in range(n):
+        for j in range(i + 1, n):
+            d[i, j] = d[j, i] = fn(descriptors[i].values, descriptors[j].values)
+    return d
+
+
+def run_condition(condition: str, ids: list[int], *, method: str, k: int, cache: Path,
+                  fv_params=None) -> dict:
+    from pcshape.evaluate.retrieval import retrieval
+
+    labels = [class_of(i) for i in ids]
+    start = time.perf_counter()
+    items = [spectrum(i, condition, method=method, k=k, cache=cache) for i in ids]
+    spectra_s = time.perf_counter() - start
+    descriptors, seconds = describe_all(items, fv_params=fv_params)
+    scores = {}
+    for name in DESCRIPTORS:
+        start = time.perf_counter()
+        d = distance_matrix(descriptors[name])
+        seconds[name] += time.perf_counter() - start
+        scores[name] = retrieval(d, labels)
+    return {"scores": scores, "seconds": seconds, "spectra_s": spectra_s,
+            "n_points": float(np.mean([len(c.points) for c, _, _ in items]))}
+
+
+def print_table(condition: str, result: dict, *, method: str, k: int) -> None:
+    print(f"\n== {condition}: {len(CLASS_STARTS) * 5} clouds, mean {result['n_points']:.0f} points, "
+          f"operator {method}, k = {k}; operators + eigensystems {result['spectra_s']:.1f} s "
+          f"(0 when cached)")
+    header = f"{'descriptor':<16}" + "".join(f"{m:>7}" for m, _ in METRICS) + f"{'time s':>9}"
+    print(header)
+    print("-" * len(header))
+    for name in DESCRIPTORS:
+        s = result["scores"][name]
+        row = f"{name:<16}" + "".join(f"{getattr(s, f):>7.3f}" for _, f in METRICS)
+        print(row + f"{result['seconds'][name]:>9.1f}")
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--method", default="spcl", help="Laplacian (spcl, robust, pcdl)")
+    parser.add_argument("--k", type=int, default=100, help="eigenpairs per cloud")
+    parser.add_argument("--cache", type=Path,
+                        default=Path(os.environ.get("PCSHAPE_BENCH_CACHE",
+                                                    "/tmp/pcshape-retrieval-cache")),
+                        help="folder of cached operators and eigensystems")
+    parser.add_argument("--conditions", default="clean,noisy,incomplete")
+    parser.add_argument("--normalization", default=None,
+                        help="feature-vector normalisation ('max' = the paper's, 'column')")
+    args = parser.parse_args(argv)
+    ids = mesh_ids()
+    fv_params = {} if args.normalization is None else {"normalization": args.normalization}
+    total = time.perf_counter()
+    nn = {}
+    for condition in args.conditions.split(","):
+        result = run_condition(condition, ids, method=args.method, k=args.k, cache=args.cache,
+                               fv_params=fv_params)
+        print_table(condition, result, method=args.method, k=args.k)
+        nn[condition] = result["scores"]
+        sys.stdout.flush()
+    if "clean" in nn and "noisy" in nn:
+        drop = nn["clean"]["feature_vector"].nearest_neighbor - nn["noisy"]["feature_vector"].nearest_neighbor
+        print(f"\nfeature vector NN drop clean -> noisy: {drop:+.3f}")
+    print(f"total {time.perf_counter() - total:.1f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,363 @@
+"""Descriptors of many files on Dask, resumable: the engine of ``pcshape index``.
+
+Every readable cloud or mesh file becomes one descriptor (:func:`pcshape.similarity.describe`),
+computed by Dask workers — a :class:`distributed.LocalCluster` of processes by default, or
+the workers of a running ``dask.distributed`` scheduler (``scheduler="tcp://host:8786"``), so a
+collection too large for one machine runs on many without code changes.
+
+Resumable: each finished file is checkpointed at once, atomically, as
+``DB.parts/<key>.npz`` where ``key`` hashes the file's *content* and the build parameters.
+A rerun (after a crash, Ctrl-C or ``kill -9``) reuses every part whose key matches and
+computes only the rest; the database is assembled from the parts in sorted-name order, so
+an interrupted-then-resumed run ends with the same database as an uninterrupted one.
+A file that cannot be read or described is reported and skipped; the batch goes on.
+"""
+from __future__ import annotations
+
+import contextlib
+import csv
+import glob
+import hashlib
+import json
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Iterator, Sequence
+
+import numpy as np
+
+from .errors import InputError
+
+PART_FORMAT = "pcshape.indexpart/1"
+# file types pcshape can read (pcshape.read's registry; meshes are sampled)
+EXTENSIONS = (".ply", ".pcd", ".xyz", ".txt", ".csv", ".pts", ".asc", ".npy", ".off", ".obj", ".stl")
+
+
+@dataclass(frozen=True, eq=False)
+class BatchReport:
+    """What :func:`index_files` did.
+
+    Attributes
+    ----------
+    index : ShapeIndex
+        The database (also written to ``db``).
+    computed, reused : list[str]
+        Names described in this run, and names taken from checkpoints of an earlier run.
+    failed : list[tuple[str, str]]
+        ``(name, reason)`` of every file that was skipped.
+    seconds : float
+    """
+
+    index: Any
+    computed: list[str] = field(default_factory=list)
+    reused: list[str] = field(default_factory=list)
+    failed: list[tuple[str, str]] = field(default_factory=list)
+    seconds: float = 0.0
+
+
+# ------------------------------------------------------------------------- inputs
+def expand(source: str | os.PathLike | Sequence[str | os.PathLike]) -> list[tuple[str, str]]:
+    """``(name, path)`` of every readable file in a folder (recursively), a glob or a list.
+
+    Names are paths relative to the folder (or to the glob's fixed leading folder), with
+    ``/`` separators; sorted. Files with extensions pcshape cannot read are ignored.
+    """
+    if isinstance(source, (list, tuple)):
+        out = [(Path(p).name, os.fspath(p)) for p in source]
+        return sorted(out)
+    source = os.fspath(source)
+    if os.path.isdir(source):
+        root = source
+        paths = [os.path.join(dirpath, f) for dirpath, _, files in os.walk(source) for f in files]
+    elif glob.has_magic(source):
+        paths = glob.glob(source, recursive=True)
+        root = _fixed_prefix(source)
+    elif os.path.isfile(source):
+        return [(os.path.basename(source), source)]
+    else:
+        raise InputError("no such file or folder, and no file matches it as a pattern", source)
+    paths = [p for p in paths if os.path.isfile(p) and os.path.splitext(p)[1].lower() in EXTENSIONS
+             and not os.path.basename(p).startswith(".")]
+    out = sorted((Path(os.path.relpath(p, root)).as_posix(), p) for p in paths)
+    if not out:
+        raise InputError(f"no readable cloud or mesh files ({' '.join(EXTENSIONS)})", source)
+    return out
+
+
+def _fixed_prefix(pattern: str) -> str:
+    parts = Path(pattern).parts
+    fixed = []
+    for part in parts[:-1]:
+        if glob.has_magic(part):
+            break
+        fixed.append(part)
+    return os.path.join(*fixed) if fixed else "."
+
+
+def read_labels(path: str | os.PathLike) -> dict[str, str]:
+    """Class labels from a CSV of ``name,label`` rows (a header row ``name,label`` is skipped).
+
+    A name matches a file by its name in the index, its base name, or its base name without
+    extension — whichever the CSV uses.
+    """
+    path = os.fspath(path)
+    try:
+        with open(path, newline="", encoding="utf-8") as fh:
+            rows = list(csv.reader(fh))
+    except OSError as exc:
+        raise InputError(f"cannot read labels ({exc.strerror or exc})", path) from None
+    except UnicodeDecodeError:
+        raise InputError("labels file is not UTF-8 text", path) from None
+    labels: dict[str, str] = {}
+    for i, row in enumerate(rows, 1):
+        row = [c.strip() for c in row]
+        if not row or not any(row) or row[0].startswith("#"):
+            continue
+        if len(row) < 2:
+            raise InputError(f"line {i}: expected 'name,label', got {','.join(row)!r}", path)
+        if i == 1 and row[0].lower() == "name" and row[1].lower() == "label":
+            continue
+        labels[row[0]] = row[1]
+    return labels
+
+
+def label_for(name: str, labels: dict[str, str]) -> str | None:
+    base = name.rsplit("/", 1)[-1]
+    for key in (name, base, os.path.splitext(base)[0]):
+        if key in labels:
+            return labels[key]
+    return None
+
+
+def part_key(path: str, build: dict[str, Any]) -> str:
+    """Hash of the file's bytes and the build parameters (names the checkpoint)."""
+    h = hashlib.sha256()
+    h.update(json.dumps(build, sort_keys=True).encode())
+    h.update(b"\0")
+    with open(path, "rb") as fh:
+        for chunk in iter(lambda: fh.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()[:32]
+
+
+# ------------------------------------------------------------------- checkpoints
+def _write_part(path: Path, key: str, descriptor: Any) -> None:
+    from .io.atomic import atomic_write
+
+    with atomic_write(path, "wb") as fh:
+        np.savez(fh, format=np.array(PART_FORMAT), key=np.array(key), kind=np.array(descriptor.kind),
+                 params=np.array(json.dumps(descriptor.params, sort_keys=True)),
+                 values=np.asarray(descriptor.values, dtype=np.float64),
+                 n_valid=np.array(int(getattr(descriptor, "n_valid", 0) or len(descriptor.values))))
+
+
+def _read_part(path: Path, key: str) -> Any | None:
+    """The checkpointed descriptor, or None when missing, foreign or unreadable."""
+    from .similarity.descriptors import Descriptor, FeatureVector
+
+    if not path.exists():
+        return None
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            if str(data["format"]) != PART_FORMAT or str(data["key"]) != key:
+                return None
+            kind = str(data["kind"])
+            params = json.loads(str(data["params"]))
+            values = np.asarray(data["values"], dtype=np.float64)
+            n_valid = int(data["n_valid"])
+    except Exception:  # torn or foreign: recompute it
+        return None
+    if kind == "feature_vector":
+        return FeatureVector(kind=kind, values=values, params=params, n_valid=n_valid)
+    return Descriptor(kind=kind, values=values, params=params)
+
+
+@dataclass(frozen=True)
+class Failure:
+    """A worker's report that one file could not be described."""
+
+    reason: str
+
+
+def describe_file(path: str, build: dict[str, Any]) -> Any:
+    """Worker task: the descriptor of one file, or a :class:`Failure` saying why not.
+
+    Failures are returned rather than raised so that a bad file is one line in the report,
+    not a traceback in every worker's log.
+    """
+    import warnings
+
+    from .errors import PcshapeWarning
+    from .similarity.pipeline import describe
+
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", PcshapeWarning)
+            return describe(path, build)
+    except InputError as exc:
+        return Failure(exc.reason)
+    except MemoryError:
+        return Failure("out of memory")
+    except Exception as exc:  # one bad file never aborts the batch
+        return Failure(f"{type(exc).__name__}: {exc}")
+
+
+# -------------------------------------------------------------------------- Dask
+@contextlib.contextmanager
+def dask_client(jobs: int | None = None, scheduler: str | None = None) -> Iterator[Any]:
+    """A ``distributed.Client``: to ``scheduler`` when given, else to a new LocalCluster of
+    ``jobs`` single-threaded worker processes (default: the number of CPUs)."""
+    import logging
+
+    from distributed import Client, LocalCluster
+
+    if scheduler:
+        try:
+            client = Client(scheduler, timeout="20s")
+        except (OSError, TimeoutError) as exc:
+            raise InputError(f"cannot reach the Dask scheduler ({exc})", scheduler) from None
+        try:
+            yield client
+        finally:
+            client.close()
+        return
+    n = max(1, int(jobs or os.cpu_count() or 1))
+    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                           dashboard_address=None, silence_logs=logging.ERROR)
+    client = Client(cluster)
+    try:
+        yield client
+    finally:
+        client.close()
+        cluster.close()
+
+
+# -------------------------------------------------------------------------- main
+def index_files(source: Any, db: str | os.PathLike, *, build: dict[str, Any] | None = None,
+                labels: str | os.PathLike | dict[str, str] | None = None, jobs: int | None = None,
+                scheduler: str | None = None,
+                progress: Callable[[int, int], Any] | None = None,
+                on_error: Callable[[str, str], Any] | None = None) -> BatchReport:
+    """Describe every readable file of ``source`` and write the database ``db`` (``.npz``).
+
+    Parameters
+    ----------
+    source : folder, glob pattern, file, or list of paths
+    db : path
+        The :class:`~pcshape.ShapeIndex` file to write; checkpoints go to ``DB.parts/``
+        (kept after the run, so adding files later only computes the new ones).
+    build : dict, optional
+        Build parameters (:func:`pcshape.similarity.build_params`): descriptor, its
+        parameters, Laplacian, k, mesh sampling.
+    labels : CSV path or dict, optional
+        Class label of each file (:func:`read_labels`).
+    jobs : int, optional
+        Worker processes of the local cluster (default: the CPU count). ``jobs=0`` computes
+        in this process without Dask (debugging, tiny batches).
+    scheduler : str, optional
+        Address of a running ``dask.distributed`` scheduler; its workers must be able to read
+        the files (same paths) and import pcshape.
+    progress : callable ``progress(done, total)``, optional
+    on_error : callable ``on_error(name, reason)``, optional
+        Called for each skipped file (they are also listed in the report).
+    """
+    from .similarity.index import ShapeIndex
+    from .similarity.pipeline import build_params
+
+    start = time.perf_counter()
+    build = build_params(**(build or {}))
+    files = expand(source)
+    if isinstance(labels, (str, os.PathLike)):  # a labels CSV inside the folder is not a shape
+        own = os.path.abspath(labels)
+        files = [(n, p) for n, p in files if os.path.abspath(p) != own]
+    label_map = read_labels(labels) if isinstance(labels, (str, os.PathLike)) else dict(labels or {})
+    db = Path(db)
+    parts = Path(os.fspath(db) + ".parts")
+    parts.mkdir(parents=True, exist_ok=True)
+
+    failed: list[tuple[str, str]] = []
+
+    def fail(name: str, reason: str) -> None:
+        failed.append((name, reason))
+        if on_error is not None:
+            on_error(name, reason)
+
+    keys: dict[str, str] = {}
+    results: dict[str, Any] = {}
+    reused: list[str] = []
+    todo: list[tuple[str, str]] = []
+    for name, path in files:
+        try:
+            keys[name] = part_key(path, build)
+        except OSError as exc:
+            fail(name, f"cannot read ({exc.strerror or exc})")
+            continue
+        found = _read_part(parts / f"{keys[name]}.npz", keys[name])
+        if found is not None:
+            results[name] = found
+            reused.append(name)
+        else:
+            todo.append((name, path))
+    total = len(files)
+    done = len(reused) + len(failed)
+    if progress is not None:
+        progress(done, total)
+
+    computed: list[str] = []
+
+    def done_one(name: str, outcome: Any) -> None:
+        nonlocal done
+        if isinstance(outcome, Failure):
+            fail(name, outcome.reason)
+        else:  # checkpoint at once: a crash after this line loses nothing
+            _write_part(parts / f"{keys[name]}.npz", keys[name], outcome)
+            results[name] = outcome
+            computed.append(name)
+        done += 1
+        if progress is not None:
+            progress(done, total)
+
+    if todo and jobs == 0 and not scheduler:
+        for name, path in todo:
+            done_one(name, describe_file(path, build))
+    elif todo:
+        from distributed import as_completed
+
+        with dask_client(jobs, scheduler) as client:
+            futures = {client.submit(describe_file, os.path.abspath(path), build, pure=False,
+                                     key=f"pcshape-describe-{keys[name]}-{i}"): name
+                       for i, (name, path) in enumerate(todo)}
+            for future in as_completed(futures):
+                name = futures[future]
+                try:
+                    outcome = future.result()
+                except Exception as exc:  # a worker died, or the task could not run
+                    outcome = Failure(f"{type(exc).__name__}: {exc}")
+                done_one(name, outcome)
+                future.release()
+
+    index = _assemble(files, results, build, label_map, fail)
+    index.save(db)
+    return BatchReport(index=index, computed=sorted(computed), reused=sorted(reused),
+                       failed=sorted(failed), seconds=time.perf_counter() - start)
+
+
+def _assemble(files, results, build, label_map, fail) -> Any:
+    """The index of every described file, in sorted-name order (so reruns agree)."""
+    from .similarity.index import ShapeIndex
+
+    index = ShapeIndex(build["descriptor"], build=build)
+    for name, _ in files:
+        descriptor = results.get(name)
+        if descriptor is None:
+            continue
+        try:
+            index.add(name, descriptor, label_for(name, label_map))
+        except ValueError as exc:  # e.g. a cloud too small for k eigenpairs
+            fail(name, str(exc))
+    return index
+
+
+__all__ = ["BatchReport", "EXTENSIONS", "dask_client", "describe_file", "expand", "index_files",
+           "part_key", "read_labels"]

@@ -1,0 +1,92 @@
+"""``pcshape index DIR_OR_GLOB -o DB``: a shape database of many files, on Dask, resumable."""
+from __future__ import annotations
+
+import argparse
+import sys
+
+from ._common import Stages, check_output_path, parse_positive_int
+
+HELP = "shape database: a descriptor of every cloud/mesh file, on Dask, resumable (kill -9 safe)"
+EXAMPLE = """\
+pcshape index scans/ -o shapes.npz --labels classes.csv --jobs 4
+    # every readable file under scans/ (meshes: 5,000 area samples), 4 local worker processes;
+    # checkpoints in shapes.npz.parts/ - rerunning after a crash computes only what is missing
+pcshape index 'data/**/*.ply' -o shapes.npz --scheduler tcp://10.0.0.5:8786
+    # the same on the workers of a running dask.distributed scheduler
+pcshape index models/ -o dna.npz --descriptor shapedna -k 200
+"""
+
+DESCRIPTORS = ("feature_vector", "shapedna", "hks_histogram", "d2")
+
+
+def _non_negative_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be at least 0, got {value}")
+    return value
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("source", metavar="DIR_OR_GLOB",
+                        help="a folder (searched recursively), a quoted glob pattern, or one file")
+    parser.add_argument("-o", "--output", metavar="DB", required=True,
+                        help="the database to write (.npz); checkpoints go to DB.parts/")
+    parser.add_argument("--labels", metavar="CSV", default=None,
+                        help="class labels: CSV rows 'name,label' (name with or without extension)")
+    parser.add_argument("--jobs", type=_non_negative_int, default=None, metavar="N",
+                        help="worker processes of the local Dask cluster (default: CPU count; "
+                             "0: no Dask, compute in this process)")
+    parser.add_argument("--scheduler", metavar="ADDRESS", default=None,
+                        help="address of a running dask.distributed scheduler "
+                             "(e.g. tcp://host:8786) instead of a local cluster")
+    parser.add_argument("--descriptor", choices=DESCRIPTORS, default="feature_vector",
+                        help="descriptor (default: the paper's feature vector)")
+    parser.add_argument("--method", choices=("spcl", "pcdl", "robust"), default="spcl",
+                        help="Laplace operator (default spcl)")
+    parser.add_argument("-k", type=parse_positive_int, default=100,
+                        help="eigenpairs per shape (default 100)")
+    parser.add_argument("--mesh-points", choices=("area", "vertices"), default="area",
+                        help="meshes: area-uniform samples (default) or their vertices")
+    parser.add_argument("--mesh-samples", type=parse_positive_int, default=5000, metavar="N",
+                        help="area samples per mesh (default 5000)")
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..batch import index_files
+
+    check_output_path(args.output, suffixes=(".npz",))
+    stages = Stages(args)
+    bar = None
+
+    def progress(done: int, total: int) -> None:
+        nonlocal bar
+        if bar is None:
+            bar = stages.progress(total=total, desc="describing")
+            bar.update(done)
+            progress.last = done
+            return
+        bar.update(done - progress.last)
+        progress.last = done
+
+    progress.last = 0
+
+    def on_error(name: str, reason: str) -> None:
+        print(f"pcshape: warning: skipped {name}: {reason}", file=sys.stderr)
+
+    build = {"descriptor": args.descriptor, "method": args.method, "k": args.k,
+             "mesh_points": args.mesh_points, "mesh_samples": args.mesh_samples}
+    try:
+        report = index_files(args.source, args.output, build=build, labels=args.labels,
+                             jobs=args.jobs, scheduler=args.scheduler, progress=progress,
+                             on_error=on_error)
+    finally:
+        if bar is not None:
+            bar.close()
+    stages.note(f"{args.output}: {len(report.index)} shapes ({len(report.computed)} computed, "
+                f"{len(report.reused)} from checkpoints, {len(report.failed)} skipped) "
+                f"in {report.seconds:.1f} s")
+    stages.done()
+    return 0 if len(report.index) else 1

@@ -1,0 +1,422 @@
+"""Shape descriptors and their distances.
+
+* :func:`feature_vector` — the paper's persistent-HKS feature vector (section "Feature Points
+  and Feature Vectors", after Dey et al. 2010), compared by :func:`shape_distance`;
+* :func:`shapedna` — the area-normalised spectrum (Reuter et al. 2006);
+* :func:`hks_histogram` — histograms of the scale-normalised HKS at a few times;
+* :func:`d2_distribution` — the D2 shape distribution (Osada et al. 2002), no Laplacian.
+
+Every descriptor is a :class:`Descriptor` (``kind``, ``values``, ``params``); two descriptors
+are comparable only when kind and params agree (:func:`descriptor_distance` refuses the
+rest). Scale: eigenvalues are rescaled as if the cloud had been normalised to the unit
+bounding box (``λ · s²``, s the box's longest side), so ``t = 0.001`` means what it means in
+the paper whatever the cloud's units. See ``docs/similarity.md`` for the measurements that
+chose the defaults.
+"""
+from __future__ import annotations
+
+import json
+import warnings
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ..errors import PcshapeWarning
+
+FEATURE_VECTOR = "feature_vector"
+SHAPEDNA = "shapedna"
+HKS_HISTOGRAM = "hks_histogram"
+D2 = "d2"
+KINDS = (FEATURE_VECTOR, SHAPEDNA, HKS_HISTOGRAM, D2)
+
+
+def _plain(params: dict[str, Any]) -> dict[str, Any]:
+    """``params`` as plain JSON types (what an index stores and compares)."""
+    return json.loads(json.dumps(params, sort_keys=True, default=_to_json))
+
+
+def _to_json(value: Any) -> Any:
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    return str(value)
+
+
+@dataclass(frozen=True, eq=False)
+class Descriptor:
+    """A whole-shape descriptor.
+
+    Attributes
+    ----------
+    kind : str
+        ``"feature_vector"``, ``"shapedna"``, ``"hks_histogram"`` or ``"d2"``.
+    values : ndarray
+        The descriptor itself (shape fixed by ``params``).
+    params : dict
+        Everything that determined it (descriptor parameters and the operator / eigensystem
+        it came from); descriptors are comparable only when their params are equal.
+    """
+
+    kind: str
+    values: np.ndarray
+    params: dict[str, Any] = field(default_factory=dict)
+
+    def distance(self, other: "Descriptor") -> float:
+        """:func:`descriptor_distance` to ``other``."""
+        return descriptor_distance(self, other)
+
+
+@dataclass(frozen=True, eq=False)
+class FeatureVector(Descriptor):
+    """The paper's feature vector: HKS of the persistent feature points at several times.
+
+    Attributes
+    ----------
+    values : (n_points, n_times) float64
+        Row i: the HKS of feature point i at ``times``; rows ordered by persistence (most
+        persistent first); the whole array scaled to a maximum of 1. Rows ``n_valid:`` are
+        padding (zeros) for shapes with fewer than ``n_points`` persistent maxima.
+    n_valid : int
+        Number of genuine feature points.
+    peaks : (n_valid,) int64
+        Index (into the cloud) of each feature point: the maximum of the HKS at ``t`` in its
+        persistent cluster.
+    persistence : (n_valid,) float64
+        Lifespan of each feature point's cluster in the superlevel-set filtration of the
+        HKS at ``t`` (``inf`` for the global maximum), relative to the HKS range.
+    times : (n_times,) float64
+        The times (unit-box scale) of the columns.
+    """
+
+    n_valid: int = 0
+    peaks: np.ndarray | None = None
+    persistence: np.ndarray | None = None
+    times: np.ndarray | None = None
+
+
+# ----------------------------------------------------------------------------- helpers
+def _box_scale(points: np.ndarray) -> float:
+    """s: the longest side of the bounding box (1 for a cloud already in the unit box)."""
+    points = np.asarray(points, dtype=np.float64)
+    s = float((points.max(axis=0) - points.min(axis=0)).max())
+    if not np.isfinite(s) or s <= 0:
+        raise ValueError("the cloud's bounding box has zero size")
+    return s
+
+
+def _unit_box_spectrum(eig: Any, points: np.ndarray | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(λ, φ, mass)`` rescaled to the unit-box normalisation of ``points``.
+
+    Scaling a surface by 1/s multiplies λ by s², areas (mass) by 1/s² and, to keep
+    ``Φᵀ M Φ = I``, the eigenvectors by s.
+    """
+    s = 1.0 if points is None else _box_scale(points)
+    values = np.clip(np.asarray(eig.values, dtype=np.float64), 0.0, None) * s * s
+    return values, np.asarray(eig.vectors, dtype=np.float64) * s, np.asarray(eig.mass) / (s * s)
+
+
+def _eig_source(eig: Any, op: Any = None) -> dict[str, Any]:
+    params = getattr(eig, "params", {}) or {}
+    operator = params.get("operator", {}) if isinstance(params, dict) else {}
+    method = getattr(op, "method", None) or (operator.get("method") if isinstance(operator, dict) else None)
+    return {"operator": method, "k": int(len(eig.values))}
+
+
+def _hks_rows(values: np.ndarray, vectors: np.ndarray, times: np.ndarray,
+              rows: np.ndarray | slice = slice(None)) -> np.ndarray:
+    """``k_t(x, x) = Σ_i exp(-λ_i t) φ_i(x)²`` (the paper's HKS equation) for ``x`` in rows;
+    shape ``(len(rows), len(times))``."""
+    phi2 = vectors[rows] ** 2
+    return phi2 @ np.exp(-np.outer(values, times))
+
+
+def _check_positive(name: str, value: float) -> float:
+    value = float(value)
+    if not np.isfinite(value) or value <= 0:
+        raise ValueError(f"{name} must be a positive number, got {value}")
+    return value
+
+
+def _check_count(name: str, value: int, minimum: int = 1) -> int:
+    if int(value) != value or value < minimum:
+        raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
+    return int(value)
+
+
+# ----------------------------------------------------------------------- feature vector
+def feature_vector(eig: Any, op: Any, *, n_points: int = 15, n_times: int = 15, t: float = 0.001,
+                   t_max: float = 0.1, nu: int = 10, normalization: str = "max") -> FeatureVector:
+    """The persistent-HKS feature vector of a shape (paper: "Feature Points and Feature Vectors").
+
+    1. HKS ``k_t(x, x) = Σ exp(-λ_i t) φ_i(x)²`` at the small time ``t``;
+    2. its ``n_points`` most persistent clusters (:func:`pcshape.persistence_segmentation`
+       with ``n_segments=n_points``) and, in each, the point of maximum HKS (the analogue of
+       Dey et al.'s "central triangle");
+    3. the HKS of those points at ``n_times`` log-spaced times from ``t`` to ``t_max``;
+    4. the ``(n_points, n_times)`` array scaled to a maximum of 1, rows ordered by persistence.
+
+    Parameters
+    ----------
+    eig : Eigensystem
+        Eigenpairs of ``op`` (``L φ = λ M φ``).
+    op : LaplaceOperator
+        The operator (its points set the scale; its neighbour graph the clusters).
+    n_points, n_times : int
+        Size of the vector (the paper: 15 × 15).
+    t : float
+        Time of the clustering HKS, **in unit-box units**: eigenvalues are rescaled by s²
+        (s = the bounding box's longest side), which is exactly what normalising the cloud
+        to the unit box (as the paper does) would give; a cloud already in the unit box is
+        unchanged.
+    t_max : float
+        Largest time of the columns (unit-box units); default chosen on the PSB benchmark
+        (``docs/similarity.md``).
+    nu : int
+        Neighbours per point of the clustering graph (the paper's ν).
+    normalization : {"max", "column"}
+        ``"max"``: the paper's — divide the array by its maximum. ``"column"``: first divide
+        each column by the mean HKS at that time over the surface (``Σ_i e^{-λ_i t} / A``, the
+        scale-normalised HKS of Sun et al. 2009), so that every time contributes, then scale
+        the array to a maximum of 1.
+
+    Returns
+    -------
+    FeatureVector
+        Fewer than ``n_points`` persistent maxima (e.g. a sphere-like shape): the genuine
+        rows come first and the rest are zero rows; ``n_valid`` counts the genuine ones.
+        :func:`shape_distance` treats a zero row as "no feature point".
+    """
+    n_points = _check_count("n_points", n_points)
+    n_times = _check_count("n_times", n_times)
+    t = _check_positive("t", t)
+    t_max = _check_positive("t_max", t_max)
+    if t_max < t:
+        raise ValueError(f"t_max ({t_max}) must be >= t ({t})")
+    if normalization not in ("max", "column"):
+        raise ValueError(f"normalization must be 'max' or 'column', got {normalization!r}")
+    points = getattr(op, "points", None)
+    values, vectors, mass = _unit_box_spectrum(eig, points)
+    f = _hks_rows(values, vectors, np.array([t]))[:, 0]
+
+    from ..segmentation.persistence import persistence_segmentation
+
+    with warnings.catch_warnings():
+        # fewer maxima than n_points is expected (e.g. a sphere) and handled by padding
+        warnings.simplefilter("ignore", PcshapeWarning)
+        seg = persistence_segmentation(op, f, n_segments=n_points, nu=nu)
+    labels = np.asarray(seg.labels)
+    peaks, lifespans = _cluster_maxima(f, labels, seg)
+    order = np.lexsort((-f[peaks], -lifespans))[:n_points]
+    peaks, lifespans = peaks[order], lifespans[order]
+
+    times = np.geomspace(t, t_max, n_times)
+    rows = _hks_rows(values, vectors, times, peaks)
+    if normalization == "column":
+        area = float(mass.sum())
+        rows = rows * area / np.exp(-np.outer(values, times)).sum(axis=0)
+    out = np.zeros((n_points, n_times))
+    out[:len(peaks)] = rows
+    peak_max = out.max()
+    if peak_max > 0:
+        out /= peak_max
+    span = float(f.max() - f.min()) or 1.0
+    params = {"n_points": n_points, "n_times": n_times, "t": t, "t_max": t_max, "nu": nu,
+              "normalization": normalization, **_eig_source(eig, op)}
+    return FeatureVector(kind=FEATURE_VECTOR, values=out, params=_plain(params),
+                         n_valid=len(peaks), peaks=peaks.astype(np.int64),
+                         persistence=lifespans / span, times=times)
+
+
+def _cluster_maxima(f: np.ndarray, labels: np.ndarray, seg: Any) -> tuple[np.ndarray, np.ndarray]:
+    """The HKS maximum of every cluster and the cluster's lifespan (from the diagram)."""
+    valid = labels >= 0
+    ids = np.unique(labels[valid])
+    peaks = np.empty(len(ids), dtype=np.int64)
+    idx = np.nonzero(valid)[0]
+    lab = labels[valid]
+    # argmax per label, vectorised: sort by (label, -f) and take each label's first entry
+    order = np.lexsort((-f[idx], lab))
+    first = np.r_[0, np.nonzero(np.diff(lab[order]))[0] + 1]
+    peaks[:] = idx[order[first]]
+    lifespans = np.zeros(len(peaks))
+    diagram = getattr(seg, "diagram", None)
+    if diagram is not None and len(diagram.peaks):
+        life = dict(zip(np.asarray(diagram.peaks).tolist(), np.asarray(diagram.lifespans).tolist()))
+        lifespans = np.array([life.get(int(p), 0.0) for p in peaks], dtype=np.float64)
+    else:  # no diagram: rank by height, the best available proxy
+        lifespans = f[peaks] - f.min()
+    return peaks, lifespans
+
+
+def shape_distance(a: FeatureVector, b: FeatureVector) -> float:
+    """Distance between two feature vectors, invariant to the order of their feature points.
+
+    The rows (feature points) of ``a`` and ``b`` are matched one-to-one by an optimal
+    assignment (Hungarian method, :func:`scipy.optimize.linear_sum_assignment`) minimising the
+    total Euclidean distance between matched rows; the distance is the mean matched cost::
+
+        d(a, b) = min_π (1/n) Σ_i ‖a_i − b_π(i)‖₂
+
+    It is symmetric, zero for identical vectors (in any row order) and satisfies the triangle
+    inequality (a minimum-cost matching metric). Padding rows are zeros, so a feature point
+    that one shape lacks costs the norm of the other shape's row.
+    """
+    _check_comparable(a, b)
+    return _assignment_distance(np.asarray(a.values), np.asarray(b.values))
+
+
+def _assignment_distance(a: np.ndarray, b: np.ndarray) -> float:
+    from scipy.optimize import linear_sum_assignment
+    from scipy.spatial.distance import cdist
+
+    cost = cdist(a, b)
+    r, c = linear_sum_assignment(cost)
+    return float(cost[r, c].sum() / len(a))
+
+
+# ---------------------------------------------------------------------------- ShapeDNA
+def shapedna(eig: Any, *, k: int = 50, op: Any = None) -> Descriptor:
+    """ShapeDNA (Reuter et al. 2006): the first ``k`` non-zero eigenvalues normalised by area.
+
+    ``values[i] = λ_{i+1} · A / (4π (i+1))`` for i = 0..k-1, with A = Σ mass the surface
+    area. ``λ A`` is scale invariant; dividing by ``4π i`` (Weyl's law ``λ_i ≈ 4π i / A``)
+    makes every entry ≈ 1 on any surface, so the distance (Euclidean) weighs low and high
+    eigenvalues alike instead of being dominated by the last, least accurate ones. The
+    constant eigenvalue λ_0 = 0 is skipped. ``k`` is clamped to the eigenpairs available
+    (``eig.k - 1``) and the clamped value is part of ``params``.
+    """
+    k = _check_count("k", k)
+    values = np.clip(np.sort(np.asarray(eig.values, dtype=np.float64)), 0.0, None)
+    k = min(k, len(values) - 1)
+    if k < 1:
+        raise ValueError("shapedna needs at least 2 eigenpairs")
+    area = float(np.sum(eig.mass))
+    i = np.arange(1, k + 1)
+    dna = values[1:k + 1] * area / (4.0 * np.pi * i)
+    params = {"k": k, **_eig_source(eig, op)}
+    return Descriptor(kind=SHAPEDNA, values=dna, params=_plain(params))
+
+
+def shapedna_distance(a: Descriptor, b: Descriptor) -> float:
+    """Euclidean distance between two ShapeDNA vectors (see :func:`shapedna`)."""
+    _check_comparable(a, b)
+    return float(np.linalg.norm(np.asarray(a.values) - np.asarray(b.values)))
+
+
+# ------------------------------------------------------------------------ HKS histogram
+def hks_histogram(eig: Any, op: Any = None, *, n_times: int = 8, t_min: float = 0.001,
+                  t_max: float = 0.1, bins: int = 32, upper: float = 4.0) -> Descriptor:
+    """Histograms of the scale-normalised HKS at ``n_times`` log-spaced times.
+
+    At each time t the HKS is divided by its area mean (``Σ e^{-λ_i t} / A``; Sun et al.'s
+    scaling, so the values have mean 1 on any shape) and histogrammed over ``[0, upper]``
+    into ``bins`` bins weighted by the points' areas (values above ``upper`` count in the last
+    bin). ``values`` is ``(n_times, bins)``, each row summing to 1. Times are in unit-box
+    units (eigenvalues rescaled by s², s the box's longest side of ``op.points``; pass
+    ``op=None`` for a cloud already in the unit box).
+    """
+    n_times = _check_count("n_times", n_times)
+    bins = _check_count("bins", bins)
+    t_min, t_max = _check_positive("t_min", t_min), _check_positive("t_max", t_max)
+    upper = _check_positive("upper", upper)
+    if t_max < t_min:
+        raise ValueError(f"t_max ({t_max}) must be >= t_min ({t_min})")
+    points = getattr(op, "points", None)
+    values, vectors, mass = _unit_box_spectrum(eig, points)
+    times = np.geomspace(t_min, t_max, n_times)
+    h = _hks_rows(values, vectors, times)
+    area = float(mass.sum())
+    h = h * area / np.exp(-np.outer(values, times)).sum(axis=0)
+    weights = mass / area
+    edges = np.linspace(0.0, upper, bins + 1)
+    hist = np.empty((n_times, bins))
+    for j in range(n_times):  # n_times histograms; each is vectorised
+        hist[j] = np.histogram(np.clip(h[:, j], 0.0, upper), bins=edges, weights=weights)[0]
+    hist /= hist.sum(axis=1, keepdims=True)
+    params = {"n_times": n_times, "t_min": t_min, "t_max": t_max, "bins": bins, "upper": upper,
+              **_eig_source(eig, op)}
+    return Descriptor(kind=HKS_HISTOGRAM, values=hist, params=_plain(params))
+
+
+def hks_histogram_distance(a: Descriptor, b: Descriptor) -> float:
+    """Mean over times of the L1 distance between the HKS histograms (in [0, 2])."""
+    _check_comparable(a, b)
+    return float(np.abs(np.asarray(a.values) - np.asarray(b.values)).sum(axis=-1).mean())
+
+
+# ---------------------------------------------------------------------------------- D2
+def d2_distribution(cloud: Any, *, n_pairs: int = 200_000, bins: int = 64, upper: float = 3.0,
+                    seed: int = 0) -> Descriptor:
+    """The D2 shape distribution (Osada et al. 2002): distances between random point pairs.
+
+    ``n_pairs`` pairs of points are drawn (seeded, so the descriptor is reproducible); their
+    distances, divided by the mean distance (Osada's scale normalisation), are histogrammed
+    over ``[0, upper]`` into ``bins`` bins (larger values count in the last bin); ``values`` is
+    the normalised histogram (sums to 1). Needs no Laplacian. ``cloud`` is a PointCloud or an
+    ``(n, 3)`` array.
+    """
+    from ..cloud import PointCloud, check_points
+
+    n_pairs = _check_count("n_pairs", n_pairs)
+    bins = _check_count("bins", bins)
+    upper = _check_positive("upper", upper)
+    pts = cloud.points if isinstance(cloud, PointCloud) else check_points(cloud, min_points=2)[0]
+    rng = np.random.default_rng(seed)
+    i = rng.integers(0, len(pts), n_pairs)
+    j = rng.integers(0, len(pts), n_pairs)
+    keep = i != j
+    d = np.linalg.norm(pts[i[keep]] - pts[j[keep]], axis=1)
+    mean = float(d.mean())
+    if mean <= 0:
+        raise ValueError("all points coincide: D2 is undefined")
+    hist = np.histogram(np.clip(d / mean, 0.0, upper), bins=bins, range=(0.0, upper))[0]
+    params = {"n_pairs": n_pairs, "bins": bins, "upper": upper, "seed": seed}
+    return Descriptor(kind=D2, values=hist / hist.sum(), params=_plain(params))
+
+
+def d2_distance(a: Descriptor, b: Descriptor) -> float:
+    """L1 distance between two D2 histograms (Osada et al.'s recommended L1 of the PDFs)."""
+    _check_comparable(a, b)
+    return float(np.abs(np.asarray(a.values) - np.asarray(b.values)).sum())
+
+
+# ------------------------------------------------------------------------- dispatching
+_DISTANCES = {FEATURE_VECTOR: shape_distance, SHAPEDNA: shapedna_distance,
+              HKS_HISTOGRAM: hks_histogram_distance, D2: d2_distance}
+
+
+def _check_comparable(a: Descriptor, b: Descriptor) -> None:
+    if a.kind != b.kind:
+        raise ValueError(f"cannot compare a {a.kind!r} descriptor with a {b.kind!r} descriptor")
+    pa, pb = _plain(a.params), _plain(b.params)
+    if pa != pb:
+        diff = sorted(k for k in set(pa) | set(pb) if pa.get(k) != pb.get(k))
+        shown = ", ".join(f"{k}: {pa.get(k)!r} vs {pb.get(k)!r}" for k in diff)
+        raise ValueError(f"incompatible {a.kind} descriptors (different parameters: {shown})")
+    if np.shape(a.values) != np.shape(b.values):
+        raise ValueError(f"incompatible {a.kind} descriptors: shapes {np.shape(a.values)} "
+                         f"and {np.shape(b.values)}")
+
+
+def descriptor_distance(a: Descriptor, b: Descriptor) -> float:
+    """The distance of the descriptors' kind (refuses descriptors that are not comparable)."""
+    try:
+        fn = _DISTANCES[a.kind]
+    except KeyError:
+        raise ValueError(f"unknown descriptor kind {a.kind!r}; known: {', '.join(KINDS)}") from None
+    return fn(a, b)
+
+
+def distance_function(kind: str):
+    """The distance of descriptors of ``kind`` on raw value arrays: ``f(values_a, values_b)``."""
+    if kind == FEATURE_VECTOR:
+        return _assignment_distance
+    if kind == SHAPEDNA:
+        return lambda a, b: float(np.linalg.norm(a - b))
+    if kind == HKS_HISTOGRAM:
+        return lambda a, b: float(np.abs(a - b).sum(axis=-1).mean())
+    if kind == D2:
+        return lambda a, b: float(np.abs(a - b).sum())
+    raise ValueError(f"unknown descriptor kind {kind!r}; known: {', '.join(KINDS)}")

@@ -1,0 +1,252 @@
+"""A shape database: descriptors with names and class labels, nearest-shape queries, ``.npz`` files."""
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass
+from typing import Any, Iterable
+
+import numpy as np
+
+from ..errors import InputError
+from .descriptors import KINDS, Descriptor, FeatureVector, _plain, distance_function
+
+FORMAT = "pcshape.shapeindex/1"
+
+
+@dataclass(frozen=True, eq=False)
+class QueryResult:
+    """The ``top`` closest shapes of a query, closest first.
+
+    Attributes
+    ----------
+    names : list[str]
+    distances : (top,) float64
+    labels : list[str or None]
+    indices : (top,) int64
+        Positions in the index.
+    """
+
+    names: list[str]
+    distances: np.ndarray
+    labels: list[str | None]
+    indices: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.names)
+
+    def __iter__(self):
+        return iter(zip(self.names, self.distances.tolist(), self.labels))
+
+
+class ShapeIndex:
+    """Descriptors of named shapes, all of one kind and built with the same parameters.
+
+    Parameters
+    ----------
+    kind : str
+        The descriptor kind (``"feature_vector"``, ``"shapedna"``, ``"hks_histogram"``, ``"d2"``).
+    params : dict, optional
+        The descriptor parameters every entry must have (``Descriptor.params``); taken from
+        the first descriptor added when not given.
+    build : dict, optional
+        How a shape becomes a descriptor (:func:`pcshape.similarity.pipeline.build_params`);
+        needed to query with a shape or a file rather than a descriptor.
+
+    Notes
+    -----
+    A descriptor whose kind or params differ from the index's is refused (``ValueError``)
+    by :meth:`add` and :meth:`query`: distances between descriptors built differently
+    (another t, another operator, another k) mean nothing. The file format is described in
+    ``docs/similarity.md``.
+    """
+
+    def __init__(self, kind: str, params: dict[str, Any] | None = None,
+                 build: dict[str, Any] | None = None):
+        if kind not in KINDS:
+            raise ValueError(f"unknown descriptor kind {kind!r}; choose one of {', '.join(KINDS)}")
+        self.kind = kind
+        self.params = None if params is None else _plain(params)
+        self.build = None if build is None else _plain(build)
+        self._names: list[str] = []
+        self._labels: list[str | None] = []
+        self._values: list[np.ndarray] = []
+        self._n_valid: list[int] = []
+        self._stacked: np.ndarray | None = None
+
+    # --------------------------------------------------------------------- contents
+    def __len__(self) -> int:
+        return len(self._names)
+
+    def __contains__(self, name: str) -> bool:
+        return name in self._names
+
+    @property
+    def names(self) -> list[str]:
+        return list(self._names)
+
+    @property
+    def labels(self) -> list[str | None]:
+        return list(self._labels)
+
+    @property
+    def values(self) -> np.ndarray:
+        """All descriptors stacked, ``(n, *descriptor_shape)``."""
+        if self._stacked is None:
+            self._stacked = (np.stack(self._values) if self._values
+                             else np.zeros((0,)))
+        return self._stacked
+
+    def descriptor(self, name: str) -> Descriptor:
+        """The stored descriptor of ``name``."""
+        try:
+            i = self._names.index(name)
+        except ValueError:
+            raise KeyError(f"no shape named {name!r} in the index") from None
+        return self._make(self._values[i], self._n_valid[i])
+
+    def _make(self, values: np.ndarray, n_valid: int) -> Descriptor:
+        if self.kind == "feature_vector":
+            return FeatureVector(kind=self.kind, values=values, params=dict(self.params or {}),
+                                 n_valid=int(n_valid))
+        return Descriptor(kind=self.kind, values=values, params=dict(self.params or {}))
+
+    def check(self, descriptor: Descriptor) -> None:
+        """Raise ``ValueError`` unless ``descriptor`` is comparable with the index's entries."""
+        if not isinstance(descriptor, Descriptor):
+            raise TypeError(f"expected a Descriptor, got {type(descriptor).__name__}")
+        if descriptor.kind != self.kind:
+            raise ValueError(f"this index holds {self.kind!r} descriptors; got a "
+                             f"{descriptor.kind!r} descriptor")
+        if self.params is not None:
+            got = _plain(descriptor.params)
+            if got != self.params:
+                diff = sorted(k for k in set(got) | set(self.params)
+                              if got.get(k) != self.params.get(k))
+                shown = "; ".join(f"{k}={got.get(k)!r} (index: {self.params.get(k)!r})" for k in diff)
+                raise ValueError(f"descriptor built with incompatible parameters: {shown}")
+        if self._values and np.shape(descriptor.values) != self._values[0].shape:
+            raise ValueError(f"descriptor shape {np.shape(descriptor.values)} differs from the "
+                             f"index's {self._values[0].shape}")
+
+    def add(self, name: str, descriptor: Descriptor, label: str | None = None) -> None:
+        """Add a named shape (names are unique) with an optional class label."""
+        name = str(name)
+        if not name:
+            raise ValueError("a shape name must not be empty")
+        if name in self._names:
+            raise ValueError(f"a shape named {name!r} is already in the index")
+        self.check(descriptor)
+        if self.params is None:
+            self.params = _plain(descriptor.params)
+        values = np.array(descriptor.values, dtype=np.float64)
+        self._names.append(name)
+        self._labels.append(None if label is None else str(label))
+        self._values.append(values)
+        self._n_valid.append(int(getattr(descriptor, "n_valid", 0) or len(values)))
+        self._stacked = None
+
+    # ---------------------------------------------------------------------- queries
+    def distances(self, descriptor: Descriptor) -> np.ndarray:
+        """Distance from ``descriptor`` to every entry, in index order."""
+        self.check(descriptor)
+        fn = distance_function(self.kind)
+        q = np.asarray(descriptor.values, dtype=np.float64)
+        return np.array([fn(q, v) for v in self._values], dtype=np.float64)
+
+    def query(self, shape: Any, top: int = 5) -> QueryResult:
+        """The ``top`` closest shapes to ``shape``, closest first (ties: index order).
+
+        ``shape`` is a :class:`Descriptor` or — when the index records its build
+        parameters — a PointCloud, an ``(n, 3)`` array or a file path, described with them.
+        """
+        if int(top) != top or top < 1:
+            raise ValueError(f"top must be a positive integer, got {top!r}")
+        if len(self) == 0:
+            raise ValueError("the index is empty")
+        if not isinstance(shape, Descriptor):
+            if self.build is None:
+                raise ValueError("this index does not record how its descriptors were built; "
+                                 "query it with a descriptor")
+            from .pipeline import describe
+
+            shape = describe(shape, self.build)
+        d = self.distances(shape)
+        order = np.argsort(d, kind="stable")[: int(top)]
+        return QueryResult(names=[self._names[i] for i in order], distances=d[order],
+                           labels=[self._labels[i] for i in order], indices=order.astype(np.int64))
+
+    def distance_matrix(self) -> np.ndarray:
+        """All pairwise distances, ``(n, n)``, symmetric with a zero diagonal."""
+        fn = distance_function(self.kind)
+        n = len(self)
+        d = np.zeros((n, n))
+        for i in range(n):
+            for j in range(i + 1, n):
+                d[i, j] = d[j, i] = fn(self._values[i], self._values[j])
+        return d
+
+    # ------------------------------------------------------------------------ files
+    def save(self, path: str | os.PathLike) -> None:
+        """Write the index to one ``.npz`` file (atomically).
+
+        Arrays: ``format``, ``kind``, ``params`` and ``build`` (JSON strings), ``names``,
+        ``labels`` (``""`` where ``has_label`` is false), ``has_label``, ``values``
+        ``(n, *shape)`` and ``n_valid`` — readable by any NumPy, no pickles.
+        """
+        from ..io.atomic import atomic_write
+
+        labels = ["" if lab is None else lab for lab in self._labels]
+        shape = self._values[0].shape if self._values else (0,)
+        values = self.values if self._values else np.zeros((0, *shape))
+        with atomic_write(path, "wb") as fh:
+            np.savez(fh, format=np.array(FORMAT), kind=np.array(self.kind),
+                     params=np.array(json.dumps(self.params, sort_keys=True)),
+                     build=np.array(json.dumps(self.build, sort_keys=True)),
+                     names=np.array(self._names, dtype=str),
+                     labels=np.array(labels, dtype=str),
+                     has_label=np.array([lab is not None for lab in self._labels], dtype=bool),
+                     values=values, n_valid=np.array(self._n_valid, dtype=np.int64))
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> "ShapeIndex":
+        """Read an index written by :meth:`save` (``InputError`` for anything else)."""
+        path = os.fspath(path)
+        if not os.path.exists(path):
+            raise InputError("no such shape index", path)
+        try:
+            with np.load(path, allow_pickle=False) as data:
+                if "format" not in data or str(data["format"]) != FORMAT:
+                    raise InputError("not a pcshape shape index (.npz written by 'pcshape index')", path)
+                index = cls(str(data["kind"]), json.loads(str(data["params"])),
+                            json.loads(str(data["build"])))
+                names = [str(s) for s in data["names"]]
+                labels = [str(s) if has else None
+                          for s, has in zip(data["labels"], data["has_label"])]
+                values = np.asarray(data["values"], dtype=np.float64)
+                n_valid = np.asarray(data["n_valid"], dtype=np.int64)
+        except InputError:
+            raise
+        except Exception as exc:  # zip errors, missing arrays, bad JSON
+            raise InputError(f"cannot read shape index ({type(exc).__name__}: {exc})", path) from None
+        if not (len(names) == len(labels) == len(values) == len(n_valid)):
+            raise InputError("corrupt shape index: array lengths disagree", path)
+        index._names, index._labels = names, labels
+        index._values = [values[i] for i in range(len(values))]
+        index._n_valid = n_valid.tolist()
+        return index
+
+    @classmethod
+    def from_descriptors(cls, items: Iterable[tuple[str, Descriptor, str | None]],
+                         build: dict[str, Any] | None = None) -> "ShapeIndex":
+        """An index of ``(name, descriptor, label)`` triples (kind from the first)."""
+        items = list(items)
+        if not items:
+            raise ValueError("no descriptors given")
+        index = cls(items[0][1].kind, build=build)
+        for name, descriptor, label in items:
+            index.add(name, descriptor, label)
+        return index
+
+    def __repr__(self) -> str:
+        return f"ShapeIndex({self.kind!r}, {len(self)} shapes)"

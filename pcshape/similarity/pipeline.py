@@ -1,0 +1,130 @@
+"""From a file or a cloud to a descriptor: read, unit box, operator, eigensystem, descriptor.
+
+The *build parameters* (:data:`DEFAULT_BUILD`) say how a shape becomes a descriptor; a
+:class:`~pcshape.similarity.ShapeIndex` stores them so that a query shape is described
+exactly like the shapes in the index.
+"""
+from __future__ import annotations
+
+import os
+from typing import Any
+
+import numpy as np
+
+from .descriptors import D2, FEATURE_VECTOR, HKS_HISTOGRAM, KINDS, SHAPEDNA, Descriptor, _plain
+
+# how a shape becomes a descriptor (stored in every index)
+DEFAULT_BUILD: dict[str, Any] = {
+    "descriptor": FEATURE_VECTOR,
+    "descriptor_params": {},
+    "method": "spcl",        # Laplacian (pcshape.laplacian)
+    "k": 100,                # eigenpairs (the PSB retrieval benchmark's choice, docs/similarity.md)
+    "mesh_points": "area",   # meshes: "area" samples or their "vertices"
+    "mesh_samples": 5000,    # number of area samples per mesh
+    "seed": 0,               # sampling seed (meshes) and eigen-solver start vector
+}
+
+MESH_ONLY = {".off", ".obj", ".stl"}
+
+
+def build_params(**overrides: Any) -> dict[str, Any]:
+    """:data:`DEFAULT_BUILD` with ``overrides`` applied, checked, as plain JSON types."""
+    unknown = set(overrides) - set(DEFAULT_BUILD)
+    if unknown:
+        raise ValueError(f"unknown build parameter(s): {', '.join(sorted(unknown))}; "
+                         f"known: {', '.join(DEFAULT_BUILD)}")
+    build = {**DEFAULT_BUILD, **{k: v for k, v in overrides.items() if v is not None}}
+    if build["descriptor"] not in KINDS:
+        raise ValueError(f"unknown descriptor {build['descriptor']!r}; choose one of {', '.join(KINDS)}")
+    if build["mesh_points"] not in ("area", "vertices"):
+        raise ValueError(f"mesh_points must be 'area' or 'vertices', got {build['mesh_points']!r}")
+    if int(build["k"]) < 2:
+        raise ValueError(f"k must be >= 2, got {build['k']}")
+    if int(build["mesh_samples"]) < 4:
+        raise ValueError(f"mesh_samples must be >= 4, got {build['mesh_samples']}")
+    return _plain(build)
+
+
+def load_shape(path: str | os.PathLike, *, mesh_points: str = "area", mesh_samples: int = 5000,
+               seed: int = 0) -> Any:
+    """Read a cloud file, or sample a mesh file, into a :class:`~pcshape.PointCloud`.
+
+    ``.off``/``.obj``/``.stl`` files, and ``.ply`` files with faces, are meshes: they give
+    ``mesh_samples`` area-uniform samples (:func:`pcshape.sample_mesh`, seeded) or, with
+    ``mesh_points="vertices"``, their vertices. Anything else goes through :func:`pcshape.read`.
+    Bad files raise :class:`~pcshape.InputError` naming the file.
+    """
+    from ..io import read, read_mesh
+    from ..io.mesh import sample_mesh
+
+    path = os.fspath(path)
+    ext = os.path.splitext(path)[1].lower()
+    mesh = None
+    if ext in MESH_ONLY:
+        mesh = read_mesh(path)
+    elif ext == ".ply" and _ply_has_faces(path):
+        mesh = read_mesh(path)
+    if mesh is None:
+        return read(path)
+    if mesh_points == "vertices":
+        return sample_mesh(mesh, None, method="vertices").cloud
+    return sample_mesh(mesh, int(mesh_samples), method="area", seed=seed).cloud
+
+
+def _ply_has_faces(path: str) -> bool:
+    """True when a PLY header declares a non-empty face element (reads the header only)."""
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(4096)
+    except OSError:
+        return False  # let read() report it
+    end = head.find(b"end_header")
+    for line in head[: end if end >= 0 else len(head)].splitlines():
+        parts = line.split()
+        if len(parts) == 3 and parts[0] == b"element" and parts[1] == b"face":
+            return parts[2] != b"0"
+    return False
+
+
+def describe(shape: Any, build: dict[str, Any] | None = None, *, cache: Any = False) -> Descriptor:
+    """The descriptor of ``shape`` (PointCloud, ``(n, 3)`` array or file path) under ``build``.
+
+    The cloud is first normalised to the unit bounding box (as the paper does), so the
+    descriptors' times and histograms mean the same on every shape; then the operator
+    (``build["method"]``), ``build["k"]`` eigenpairs and the descriptor are computed.
+    ``cache`` is passed to :func:`pcshape.eigensystem`.
+    """
+    from ..cloud import PointCloud
+
+    build = build_params(**(build or {}))
+    if isinstance(shape, (str, os.PathLike)):
+        cloud = load_shape(shape, mesh_points=build["mesh_points"],
+                           mesh_samples=build["mesh_samples"], seed=build["seed"])
+    elif isinstance(shape, PointCloud):
+        cloud = shape
+    else:
+        cloud = PointCloud.from_points(np.asarray(shape))
+    cloud = cloud.normalized()
+    kind, params = build["descriptor"], dict(build["descriptor_params"])
+    if kind == D2:
+        from .descriptors import d2_distribution
+
+        return d2_distribution(cloud, **params)
+    from ..operator import laplacian
+    from ..spectrum import eigensystem
+
+    op = laplacian(cloud, method=build["method"])
+    eig = eigensystem(op, int(build["k"]), seed=int(build["seed"]), cache=cache)
+    if kind == FEATURE_VECTOR:
+        from .descriptors import feature_vector
+
+        return feature_vector(eig, op, **params)
+    if kind == SHAPEDNA:
+        from .descriptors import shapedna
+
+        return shapedna(eig, op=op, **params)
+    if kind == HKS_HISTOGRAM:
+        from .descriptors import hks_histogram
+
+        return hks_histogram(eig, op, **params)
+    raise AssertionError(kind)  # build_params checked it
