@@ -211,6 +211,7 @@ def eigensystem(op: Any, k: int = 300, *, method: Literal["exact", "fast"] = "ex
         k = n
     if method not in ("exact", "fast"):
         raise ValueError(f"unknown eigensystem method {method!r}; choose 'exact' or 'fast'")
+    _warn_components(L, k)
     dense = k >= n - 1 or n <= DENSE_MAX_POINTS
     op_params = dict(getattr(op, "params", {}) or {})
     solver = "dense" if dense else ("shift-invert" if method == "exact" else "fast")
@@ -264,6 +265,25 @@ def eigensystem(op: Any, k: int = 300, *, method: Literal["exact", "fast"] = "ex
             warnings.warn(f"could not write the eigensystem cache {path}: {exc}",
                           PcshapeWarning, stacklevel=2)
     return result
+
+
+def _warn_components(L: sp.csr_matrix, k: int) -> None:
+    """Say how many connected components the operator's graph has, when more than one.
+
+    (Issue 8: each component contributes one zero eigenvalue, its constant vector; the
+    signatures stay defined per component, but the user should know the cloud is in pieces.)
+    """
+    from scipy.sparse.csgraph import connected_components
+
+    n_comp, labels = connected_components(L, directed=False)
+    if n_comp > 1:
+        sizes = np.sort(np.bincount(labels))[::-1]
+        shown = ", ".join(map(str, sizes[:6])) + (", ..." if n_comp > 6 else "")
+        more = (f"; only {k} eigenpairs were asked for, so every one is zero: ask for more "
+                "than the number of components" if k <= n_comp else "")
+        warnings.warn(f"the operator's graph has {n_comp} connected components (sizes {shown}): "
+                      f"the spectrum has one zero eigenvalue per component{more}",
+                      PcshapeWarning, stacklevel=3)
 
 
 def dense_solve(L: sp.csr_matrix, mass: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
