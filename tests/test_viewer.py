@@ -344,3 +344,28 @@ def _save_png(img: np.ndarray, path: Path) -> None:
     from PIL import Image
 
     Image.fromarray(img).save(path)
+
+
+def test_view_command(tmp_path, capsys):
+    from pcshape.cli import main
+
+    cloud = two_colour_torus(400)
+    cloud.write(tmp_path / "c.ply")
+    np.savetxt(tmp_path / "labels.txt", cloud.fields["sector"], fmt="%d")
+    np.savetxt(tmp_path / "eigenvalues.txt", np.arange(10.0))
+    assert main(["view", str(tmp_path), "--field", "labels"]) == 0
+    out = capsys.readouterr().out
+    assert "eigenvalues.txt: not one number per point" in out
+    assert (tmp_path / "viewer.html").exists() and "labels" in out
+    page = (tmp_path / "viewer.html").read_text()
+    assert '"initial":"labels"' in page and "eigenvalues" not in page.split("pcshape-data")[1][:3000]
+    assert main(["view", str(tmp_path / "c.ply"), "-o", str(tmp_path / "c.html"),
+                 "--max-points", "100"]) == 0
+    assert "100 of 400 points" in capsys.readouterr().out
+    # bad input: one line, exit status 2
+    assert main(["view", str(tmp_path / "missing.ply")]) == 2
+    assert main(["view", str(tmp_path / "c.ply"), "-o", str(tmp_path / "c.png")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 2 and "missing.ply: no such file" in err and "must end with .html" in err
+    (tmp_path / "bad.ply").write_text("not a ply\n")
+    assert main(["view", str(tmp_path / "bad.ply"), "-o", str(tmp_path / "b.html")]) == 2

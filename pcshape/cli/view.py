@@ -26,7 +26,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--up", choices=("x", "y", "z"), default="y",
                         help="the data's vertical axis (default y, as in most OBJ/OFF/PLY meshes)")
     parser.add_argument("--max-points", type=parse_positive_int, default=None, metavar="N",
-                        help="above N points show a random subsample of N (default 500000; the "
+                        help="above N points show a random subsample of N (default 250000; the "
                              "page says so)")
 
 
@@ -53,6 +53,8 @@ def run(args: argparse.Namespace) -> int:
                             max_points=args.max_points or DEFAULT_MAX_POINTS)
     shown = (f"{info.n_points:,} points" if info.n_shown == info.n_points
              else f"{info.n_shown:,} of {info.n_points:,} points (random subsample)")
+    for note in info.notes:
+        stages.note(f"  {note}")
     stages.note(f"wrote {out}: {shown}, {len(info.fields)} field(s) "
                 f"({', '.join(info.fields) or 'none'}), {info.bytes / 1e6:.1f} MB")
     stages.done()

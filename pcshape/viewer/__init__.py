@@ -31,9 +31,10 @@ import numpy as np
 from ..errors import InputError, PcshapeWarning
 
 #: Clouds larger than this are shown as a seeded random subsample of this many points (the page
-#: says so). Measured in headless Chromium (docs/tutorial.md, "Viewer limits"): 500k points
-#: with 3 fields make a ~26 MB page that is ready in ~2 s; beyond that pages grow slow to open.
-DEFAULT_MAX_POINTS = 500_000
+#: says so). Measured in headless Chromium with software WebGL (docs/tutorial.md, "Viewer
+#: limits"): 250k points with 3 fields make an 8 MB page, ready in ~1 s, a field switch redraws
+#: in ~1 s; at 500k both double. A GPU draws millions; raise it with ``max_points``.
+DEFAULT_MAX_POINTS = 250_000
 
 _HERE = Path(__file__).resolve().parent
 
@@ -47,6 +48,7 @@ class ViewerInfo:
     n_shown: int
     fields: tuple[str, ...]
     bytes: int
+    notes: tuple[str, ...] = ()  # files of a result folder that were left out, and why
 
 
 def _b64(array: np.ndarray) -> str:
@@ -209,11 +211,12 @@ def write_viewer(source: Any, path: str | os.PathLike, *, fields: Mapping[str, A
     if cloud.colors is not None:
         all_fields["colour (file)"] = np.asarray(cloud.colors, dtype=np.uint8)
 
+    page_note = ""
     if n > max_points:
         keep = np.sort(np.random.default_rng(seed).choice(n, size=max_points, replace=False))
         index = _b64(keep.astype(np.uint32))
-        notes.insert(0, f"showing a random {max_points:,} of {n:,} points "
-                        f"(pcshape view --max-points to change)")
+        page_note = (f"showing a random {max_points:,} of {n:,} points "
+                     f"(pcshape view --max-points to change)")
     else:
         keep, index = slice(None), None
     pts = cloud.points[keep]
@@ -231,7 +234,7 @@ def write_viewer(source: Any, path: str | os.PathLike, *, fields: Mapping[str, A
     n_labels = max([len(e.get("labels", [])) for e in entries] + [20])
     data = {
         "title": title or (os.path.basename(cloud.source) if cloud.source else "point cloud"),
-        "note": "; ".join(notes),
+        "note": page_note,
         "up": up,
         "n_total": n,
         "offset": offset.tolist(),
@@ -257,7 +260,7 @@ def write_viewer(source: Any, path: str | os.PathLike, *, fields: Mapping[str, A
     with atomic_write(path, "wb") as fh:
         fh.write(encoded)
     return ViewerInfo(path=os.fspath(path), n_points=n, n_shown=len(pts), fields=names,
-                      bytes=len(encoded))
+                      bytes=len(encoded), notes=tuple(notes))
 
 
 __all__ = ["write_viewer", "load_folder", "ViewerInfo", "DEFAULT_MAX_POINTS"]
