@@ -1,0 +1,231 @@
+"""Bad input through the Python API: the generated corpus, and property-based fuzzing.
+
+Every malformed input must give :class:`pcshape.InputError` (a ``ValueError``) with the
+file in a one-line message, or a valid cloud; never another exception, never a hang.
+"""
+from __future__ import annotations
+
+import os
+import tempfile
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from hypothesis.extra import numpy as hnp
+
+import pcshape
+from pcshape import InputError, PcshapeWarning, PointCloud, check_points
+
+from badinput import Case, make_corpus
+
+_KINDS = [c.kind for c in make_corpus(tempfile.mkdtemp(prefix="pcshape-corpus-"))]
+
+
+@pytest.fixture(scope="module")
+def corpus(tmp_path_factory) -> dict[str, Case]:
+    root = tmp_path_factory.mktemp("corpus")
+    cases = make_corpus(root)
+    yield {c.kind: c for c in cases}
+    locked = root / "unreadable.xyz"
+    if locked.exists():
+        locked.chmod(0o644)  # let pytest clean the folder up
+
+
+def check_valid_cloud(cloud: PointCloud) -> None:
+    assert isinstance(cloud, PointCloud)
+    assert cloud.points.dtype == np.float64 and cloud.points.ndim == 2
+    assert cloud.points.shape[1] == 3 and len(cloud) >= 4
+    assert np.isfinite(cloud.points).all()
+    if cloud.valid_mask is not None:
+        assert int(cloud.valid_mask.sum()) == len(cloud)
+    for value in [cloud.normals, cloud.colors, *cloud.fields.values()]:
+        assert value is None or len(value) == len(cloud)
+
+
+def check_error(exc: InputError, path: str) -> None:
+    message = str(exc)
+    assert isinstance(exc, ValueError)
+    assert message.startswith(f"{path}: ") and len(message) > len(path) + 5
+    assert "\n" not in message and "Traceback" not in message
+
+
+def test_corpus_is_large_and_covers_issue_8():
+    assert len(_KINDS) >= 50 and len(set(_KINDS)) == len(_KINDS)
+    text = " ".join(_KINDS)
+    for needle in ["empty-", "ply-ascii-fewer", "ply-binary-cut", "pcd-ascii-fewer",
+                   "pcd-binary-cut", "off-fewer", "wrong-uncompressed", "width-height",
+                   "pcd-unknown-field-type", "lzf-corrupt", "lzf-random", "garbage-", "stray-token",
+                   "only-nan", "-1-points", "-2-points", "-3-points", "all-identical", "collinear",
+                   "1e12", "1e-12", "mixed-nan-inf", "directory", "unreadable", "count-1e12"]:
+        assert needle in text, needle
+
+
+@pytest.mark.timeout(10)
+@pytest.mark.parametrize("kind", _KINDS)
+def test_read_bad_input(corpus, kind):
+    case = corpus[kind]
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        try:
+            cloud = pcshape.read(case.path)
+        except InputError as exc:
+            assert case.must_fail is not False, f"{kind} should read: {exc}"
+            check_error(exc, case.path)
+            return
+    assert case.must_fail is not True, f"{kind} should have been refused"
+    check_valid_cloud(cloud)
+    ours = [w for w in caught if issubclass(w.category, PcshapeWarning)]
+    assert bool(ours) == case.warns, [str(w.message) for w in ours]
+    if ours:
+        assert "dropped" in str(ours[0].message) and case.path in str(ours[0].message)
+
+
+def test_read_mesh_bad_input(corpus):
+    # read_mesh shares the parsers: the same files fail the same way, or give a valid mesh
+    for case in corpus.values():
+        if os.path.splitext(case.path)[1] not in (".off", ".obj", ".stl", ".ply"):
+            continue
+        try:
+            mesh = pcshape.read_mesh(case.path)
+        except InputError as exc:
+            check_error(exc, case.path)
+        else:
+            assert mesh.faces.max() < mesh.n_vertices and np.isfinite(mesh.vertices).all()
+
+
+def test_huge_and_tiny_coordinates_keep_their_values(corpus):
+    big = pcshape.read(corpus["xyz-coordinates-1e12"].path)
+    tiny = pcshape.read(corpus["xyz-coordinates-1e-12"].path)
+    np.testing.assert_allclose(big.points / 1e12, tiny.points / 1e-12, rtol=1e-12)
+    assert 1e11 < np.abs(big.points).max() < 1e13
+
+
+# ---------------------------------------------------------------------- Hypothesis
+EXTENSIONS = [".ply", ".pcd", ".xyz", ".off", ".npy", ".obj", ".stl", ".csv"]
+FUZZ = settings(max_examples=60, deadline=None, database=None,
+                suppress_health_check=[HealthCheck.function_scoped_fixture,
+                                       HealthCheck.too_slow])
+
+
+def _read_any(path: str) -> None:
+    try:
+        cloud = pcshape.read(path)
+    except InputError as exc:
+        check_error(exc, path)
+    else:
+        check_valid_cloud(cloud)
+
+
+@FUZZ
+@given(blob=st.binary(max_size=2048), ext=st.sampled_from(EXTENSIONS))
+def test_random_bytes(tmp_path, blob, ext):
+    path = tmp_path / f"fuzz{ext}"
+    path.write_bytes(blob)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", PcshapeWarning)
+        _read_any(str(path))
+
+
+def _seed_files() -> dict[str, bytes]:
+    """Small valid files of every format, to be mutated (deeper than random bytes)."""
+    root = Path(tempfile.mkdtemp(prefix="pcshape-seed-"))
+    cloud = pcshape.datasets.sphere(30, seed=1)
+    out = {}
+    for ext in (".ply", ".xyz", ".npy"):
+        cloud.write(root / f"s{ext}", label=np.arange(30))
+        out[ext] = (root / f"s{ext}").read_bytes()
+    for case in make_corpus(root / "c"):
+        if case.kind in ("good-pcd-ascii", "good-pcd-binary-compressed", "good-off"):
+            out[case.kind] = Path(case.path).read_bytes()
+    return out
+
+
+SEEDS = _seed_files()
+
+
+@FUZZ
+@given(name=st.sampled_from(sorted(SEEDS)), data=st.data())
+def test_mutated_valid_files(tmp_path, name, data):
+    blob = bytearray(SEEDS[name])
+    action = data.draw(st.sampled_from(["truncate", "flip", "insert", "replace-digit"]))
+    pos = data.draw(st.integers(0, len(blob) - 1))
+    if action == "truncate":
+        blob = blob[:pos]
+    elif action == "flip":
+        for _ in range(data.draw(st.integers(1, 8))):
+            blob[data.draw(st.integers(0, len(blob) - 1))] ^= data.draw(st.integers(1, 255))
+    elif action == "insert":
+        blob[pos:pos] = data.draw(st.binary(min_size=1, max_size=16))
+    else:
+        digits = [i for i, b in enumerate(blob) if chr(b).isdigit()]
+        if digits:
+            blob[data.draw(st.sampled_from(digits))] = ord(data.draw(st.sampled_from("x-.e9 ")))
+    ext = name if name.startswith(".") else {"good-pcd-ascii": ".pcd", "good-off": ".off",
+                                             "good-pcd-binary-compressed": ".pcd"}[name]
+    path = tmp_path / f"mut{ext}"
+    path.write_bytes(bytes(blob))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", PcshapeWarning)
+        _read_any(str(path))
+
+
+finite_or_not = st.floats(allow_nan=True, allow_infinity=True, width=64)
+wild = st.one_of(finite_or_not, st.sampled_from([0.0, 1e12, -1e12, 1e-12, 1e300, -1e308]))
+
+
+@FUZZ
+@given(arr=hnp.arrays(dtype=st.sampled_from([np.float64, np.float32, np.int32]),
+                      shape=hnp.array_shapes(min_dims=0, max_dims=3, min_side=0, max_side=12),
+                      elements=None))
+def test_check_points_random_arrays(arr):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        for drop in (False, True):
+            try:
+                points, kept = check_points(arr, drop_nonfinite=drop)
+            except InputError as exc:
+                assert "\n" not in str(exc)
+                continue
+            assert points.shape == (int(kept.sum()), 3) and len(points) >= 4
+            assert np.isfinite(points).all() and points.dtype == np.float64
+
+
+@FUZZ
+@given(arr=hnp.arrays(np.float64, st.tuples(st.integers(0, 40), st.sampled_from([2, 3, 4])),
+                      elements=wild))
+def test_point_cloud_random_arrays(arr):
+    try:
+        cloud = PointCloud.from_points(arr)
+    except InputError:
+        return
+    check_valid_cloud(cloud)
+
+
+@settings(FUZZ, max_examples=30)
+@given(arr=hnp.arrays(np.float64, st.tuples(st.integers(4, 30), st.just(3)),
+                      elements=st.floats(-1e6, 1e6, allow_nan=False, width=32)),
+       dup=st.integers(0, 3))
+def test_spcl_random_arrays(arr, dup):
+    """spcl on random (often degenerate) arrays: an InputError or a valid operator."""
+    if dup:  # repeated, coplanar and collinear points are common in real scans
+        arr = np.concatenate([arr, arr[: dup * 3]])
+        if dup == 2:
+            arr[:, 2] = 0.0
+        if dup == 3:
+            arr[:, 1:] = arr[:, :1] * np.array([2.0, -1.0])
+    try:
+        op = pcshape.spcl(arr)
+    except InputError as exc:
+        assert "\n" not in str(exc)
+        return
+    n = len(arr)
+    w = op.stiffness
+    assert w.shape == (n, n)
+    assert np.isfinite(w.data).all() and np.isfinite(op.mass).all()
+    assert abs(w - w.T).max() <= 1e-9 * max(1.0, abs(w).max())
+    np.testing.assert_allclose(np.asarray(w.sum(axis=1)).ravel(), 0.0,
+                               atol=1e-8 * max(1.0, abs(w).max()))
+    assert (op.mass > 0).all()
