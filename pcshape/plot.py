@@ -347,6 +347,57 @@ def plot_cloud(points_or_cloud: Any, field: Any = None, *, path: str | os.PathLi
     return fig
 
 
+def plot_panels(panels: Sequence[tuple[Any, Any, str]], *, path: str | os.PathLike | None = None,
+                view: tuple[float, float] = DEFAULT_VIEWS[0], up: str = "y",
+                cmap: str = "viridis", shade: float = 0.35, panel: float = 2.6,
+                colorbar: bool = True, title: str | None = None, dpi: float = 100) -> Any:
+    """Several clouds or fields side by side: ``panels`` is a list of ``(cloud, field, title)``.
+
+    For comparisons such as the HKS at several t, or a clean and a noisy cloud. Each panel has
+    its own colour range (and a small colour bar, for scalar fields); labels get the palette.
+    """
+    if not panels:
+        raise ValueError("panels must not be empty")
+    fig = _figure(panel * len(panels), panel + (0.45 if colorbar else 0.2) + (0.3 if title else 0))
+    axes = fig.subplots(1, len(panels), squeeze=False)[0]
+    import matplotlib
+    from matplotlib.cm import ScalarMappable
+    from matplotlib.colors import Normalize
+
+    for ax, (cloud, field, name) in zip(axes, panels):
+        pts, fields, source = _as_points_and_fields(cloud)
+        values, _ = _resolve_field(field, fields, len(pts), source)
+        if len(pts) > MAX_PLOT_POINTS:
+            keep = np.sort(np.random.default_rng(0).choice(len(pts), MAX_PLOT_POINTS, replace=False))
+            pts, values = pts[keep], (None if values is None else values[keep])
+        mappable = None
+        if values is None:
+            rgb = np.tile(PLAIN_RGB, (len(pts), 1))
+        elif is_categorical(values):
+            rgb, _ = label_colors(values)
+        else:
+            vals = np.asarray(values, dtype=np.float64)
+            finite = vals[np.isfinite(vals)]
+            lo, hi = (float(finite.min()), float(finite.max())) if len(finite) else (0.0, 1.0)
+            norm = Normalize(lo, hi if hi > lo else lo + 1.0)
+            cm = matplotlib.colormaps[cmap]
+            rgb = cm(norm(np.where(np.isfinite(vals), vals, lo)))[:, :3]
+            rgb[~np.isfinite(vals)] = UNASSIGNED_RGB
+            mappable = ScalarMappable(norm=norm, cmap=cm)
+        _draw_cloud(ax, pts, rgb, view, up=up, point_size=None, shade=shade, panel=panel)
+        ax.set_title(name, fontsize=9)
+        if colorbar and mappable is not None:
+            cb = fig.colorbar(mappable, ax=ax, orientation="horizontal", fraction=0.05, pad=0.02,
+                              shrink=0.8)
+            cb.ax.tick_params(labelsize=6)
+            cb.formatter.set_powerlimits((-2, 3))
+            cb.update_ticks()
+    if title:
+        fig.suptitle(title, fontsize=10)
+    _save(fig, path, dpi)
+    return fig
+
+
 # ---------------------------------------------------------------------------- diagrams
 def plot_persistence_diagram(diagram: Any, tau: float | None = None, *,
                              path: str | os.PathLike | None = None, title: str | None = None,
@@ -484,6 +535,6 @@ def save_field_png(args: argparse.Namespace, cloud: Any, field: Any, *,
     return os.fspath(out)
 
 
-__all__ = ["plot_cloud", "plot_persistence_diagram", "plot_balance", "plot_spectrum",
+__all__ = ["plot_cloud", "plot_panels", "plot_persistence_diagram", "plot_balance", "plot_spectrum",
            "plot_retrieval", "add_png_argument", "save_field_png", "palette", "is_categorical",
            "label_colors", "project", "view_basis", "default_point_size"]

@@ -219,3 +219,16 @@ def test_plotting_leaves_pyplot_alone(tmp_path):
         import matplotlib.pyplot as plt
 
         assert plt.get_fignums() == []
+
+
+def test_panels_side_by_side(tmp_path):
+    pts = sphere(800)
+    labels = (pts[:, 0] > 0).astype(int)
+    cloud = PointCloud(pts, fields={"x": pts[:, 0]})
+    fig = plot.plot_panels([(cloud, "x", "x"), (pts, labels, "labels"), (pts + 0.01, None, "plain")],
+                           path=tmp_path / "p.png", title="three")
+    img = read_png(tmp_path / "p.png")
+    assert img.shape[1] > 2 * img.shape[0] and ink(img) > 0.05
+    assert [ax.get_title() for ax in fig.axes[:3]] == ["x", "labels", "plain"]
+    with pytest.raises(ValueError):
+        plot.plot_panels([])
