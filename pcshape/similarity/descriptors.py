@@ -121,7 +121,7 @@ def _eig_source(eig: Any, op: Any = None) -> dict[str, Any]:
     params = getattr(eig, "params", {}) or {}
     operator = params.get("operator", {}) if isinstance(params, dict) else {}
     method = getattr(op, "method", None) or (operator.get("method") if isinstance(operator, dict) else None)
-    return {"operator": method, "k": int(len(eig.values))}
+    return {"operator": method, "eigenpairs": int(len(eig.values))}
 
 
 def _hks_rows(values: np.ndarray, vectors: np.ndarray, times: np.ndarray,

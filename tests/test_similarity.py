@@ -1,0 +1,266 @@
+"""Descriptors, their distances, and the ShapeIndex."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import pcshape
+from pcshape import datasets
+from pcshape.errors import InputError
+from pcshape.similarity import (Descriptor, FeatureVector, ShapeIndex, d2_distance,
+                                d2_distribution, describe, descriptor_distance, feature_vector,
+                                hks_histogram, hks_histogram_distance, shape_distance, shapedna,
+                                shapedna_distance)
+
+BUILD = {"method": "robust", "k": 30}
+
+
+@pytest.fixture(scope="module")
+def torus_spectrum():
+    cloud = datasets.torus(n=700, seed=1).normalized()
+    op = pcshape.laplacian(cloud, method="robust")
+    return cloud, op, pcshape.eigensystem(op, 40)
+
+
+def _fv(values: np.ndarray, **params) -> FeatureVector:
+    return FeatureVector(kind="feature_vector", values=np.asarray(values, float),
+                         params={"t": 0.001, **params}, n_valid=len(values))
+
+
+# ---------------------------------------------------------------- feature vector
+def test_feature_vector_shape_scale_and_order(torus_spectrum):
+    _, op, eig = torus_spectrum
+    fv = feature_vector(eig, op)
+    assert isinstance(fv, FeatureVector)
+    assert fv.values.shape == (15, 15)
+    assert fv.values.max() == pytest.approx(1.0)
+    assert 1 <= fv.n_valid <= 15
+    assert np.all(fv.values[: fv.n_valid] > 0)
+    # rows by persistence, most persistent (the never-dying global maximum) first
+    assert np.isinf(fv.persistence[0])
+    assert np.all(np.diff(fv.persistence[1:]) <= 0)
+    # each feature point is the HKS maximum of its cluster: HKS at t of the peaks
+    f = pcshape.hks(eig, 0.001)
+    assert f[fv.peaks[0]] == pytest.approx(f.max())
+    assert np.allclose(np.geomspace(0.001, 0.1, 15), fv.times)
+
+
+def test_feature_vector_times_are_unit_box_units(torus_spectrum):
+    """The same surface 10x larger (λ/100, mass·100, φ/10) gives the same vector."""
+    from dataclasses import replace
+
+    _, op, eig = torus_spectrum
+    s = 10.0
+    big_op = replace(op, points=op.points * s + 3.0, mass=op.mass * s * s)
+    big_eig = pcshape.Eigensystem(eig.values / s**2, eig.vectors / s, eig.mass * s * s, eig.params)
+    fv, fv_big = feature_vector(eig, op), feature_vector(big_eig, big_op)
+    assert np.array_equal(fv.peaks, fv_big.peaks)
+    assert np.allclose(fv.values, fv_big.values, atol=1e-9)
+    assert shape_distance(fv, fv_big) < 1e-9
+
+
+def test_fewer_maxima_are_padded_with_zero_rows(torus_spectrum):
+    """More feature points asked than the HKS has maxima: the rest are zero rows."""
+    from pcshape.segmentation.persistence import persistence_segmentation
+
+    _, op, eig = torus_spectrum
+    f = pcshape.hks(eig, 0.001)
+    n_maxima = persistence_segmentation(op, f, n_segments=1).params["n_maxima"]
+    assert n_maxima < 300
+    fv = feature_vector(eig, op, n_points=300, n_times=4)
+    assert fv.n_valid == n_maxima
+    assert fv.values.shape == (300, 4)
+    assert np.all(fv.values[n_maxima:] == 0) and np.all(fv.values[:n_maxima] > 0)
+    # the genuine rows are those of the full feature vector with as many points
+    full = feature_vector(eig, op, n_points=n_maxima, n_times=4)
+    assert np.allclose(fv.values[:n_maxima], full.values)
+    assert shape_distance(fv, fv) == 0.0
+
+
+def test_column_normalization_keeps_every_time(torus_spectrum):
+    _, op, eig = torus_spectrum
+    paper = feature_vector(eig, op)
+    column = feature_vector(eig, op, normalization="column")
+    assert column.values.max() == pytest.approx(1.0)
+    # with the paper's max scaling the largest time is tiny next to the smallest;
+    # scale-normalised columns are all of order one
+    assert paper.values[0, -1] / paper.values[0, 0] < 0.2
+    assert column.values[0, -1] / column.values[0, 0] > 0.2
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    ({"n_points": 0}, "n_points"), ({"t": -1.0}, "positive"), ({"t": 0.5, "t_max": 0.1}, "t_max"),
+    ({"normalization": "l2"}, "normalization"), ({"n_times": 2.5}, "n_times"),
+])
+def test_feature_vector_bad_arguments(torus_spectrum, kwargs, match):
+    _, op, eig = torus_spectrum
+    with pytest.raises(ValueError, match=match):
+        feature_vector(eig, op, **kwargs)
+
+
+# ----------------------------------------------------------------- shape distance
+def test_shape_distance_is_order_invariant_metric():
+    rng = np.random.default_rng(3)
+    a, b, c = (rng.random((15, 15)) for _ in range(3))
+    fa, fb, fc = _fv(a), _fv(b), _fv(c)
+    assert shape_distance(fa, fa) == 0.0
+    assert shape_distance(fa, _fv(a[rng.permutation(15)])) == pytest.approx(0.0, abs=1e-12)
+    assert shape_distance(fa, fb) == pytest.approx(shape_distance(fb, fa))
+    assert shape_distance(fa, fc) <= shape_distance(fa, fb) + shape_distance(fb, fc) + 1e-12
+    # the optimal matching is never worse than the identity matching
+    assert shape_distance(fa, fb) <= np.linalg.norm(a - b, axis=1).mean() + 1e-12
+
+
+def test_shape_distance_hand_case():
+    a = np.array([[1.0, 0.0], [0.0, 1.0]])
+    b = np.array([[0.0, 1.0], [1.0, 0.5]])  # best match: swap rows; costs 0 and 0.5
+    assert shape_distance(_fv(a), _fv(b)) == pytest.approx(0.25)
+    # a missing feature point (zero row) costs the norm of the other row
+    assert shape_distance(_fv(a), _fv(np.array([[1.0, 0.0], [0.0, 0.0]]))) == pytest.approx(0.5)
+
+
+def test_incompatible_descriptors_refused():
+    a = _fv(np.ones((3, 3)))
+    b = _fv(np.ones((3, 3)), t=0.01)
+    with pytest.raises(ValueError, match="incompatible.*t"):
+        shape_distance(a, b)
+    dna = Descriptor(kind="shapedna", values=np.ones(3), params={})
+    with pytest.raises(ValueError, match="cannot compare"):
+        descriptor_distance(a, dna)
+
+
+# ---------------------------------------------------------------- global descriptors
+class _Eig:
+    def __init__(self, values, mass):
+        self.values, self.mass = np.asarray(values, float), np.asarray(mass, float)
+        self.params = {}
+
+
+def test_shapedna_of_the_analytic_sphere_spectrum():
+    # unit sphere: λ = l(l+1) with multiplicity 2l+1, area 4π
+    values = np.concatenate([[l * (l + 1)] * (2 * l + 1) for l in range(6)])
+    eig = _Eig(values, np.full(100, 4 * np.pi / 100))
+    dna = shapedna(eig, k=8)
+    i = np.arange(1, 9)
+    assert np.allclose(dna.values, values[1:9] * 4 * np.pi / (4 * np.pi * i))
+    assert dna.params["k"] == 8
+    # scale invariance: a sphere of radius 3 (λ / 9, area · 9) gives the same ShapeDNA
+    big = shapedna(_Eig(values / 9, np.full(100, 36 * np.pi / 100)), k=8)
+    assert shapedna_distance(dna, big) == pytest.approx(0.0, abs=1e-12)
+    # k is clamped to the available eigenpairs
+    assert len(shapedna(eig, k=500).values) == len(values) - 1
+
+
+def test_shapedna_of_a_sphere_cloud_follows_weyl(torus_spectrum):
+    cloud = datasets.fibonacci_sphere(n=800)
+    op = pcshape.laplacian(cloud, method="robust")
+    dna = shapedna(pcshape.eigensystem(op, 30), k=24, op=op)
+    exact = np.concatenate([[l * (l + 1)] * (2 * l + 1) for l in range(6)])[1:25] / np.arange(1, 25)
+    assert np.allclose(dna.values, exact, rtol=0.1)
+
+
+def test_hks_histogram(torus_spectrum):
+    cloud, op, eig = torus_spectrum
+    h = hks_histogram(eig, op)
+    assert h.values.shape == (8, 32)
+    assert np.allclose(h.values.sum(axis=1), 1.0)
+    assert hks_histogram_distance(h, h) == 0.0
+    big = pcshape.laplacian(cloud.points * 7.0, method="robust")
+    h_big = hks_histogram(pcshape.eigensystem(big, 40), big)
+    assert hks_histogram_distance(h, h_big) < 1e-6
+    sphere = pcshape.laplacian(datasets.sphere(n=700).normalized(), method="robust")
+    h_sphere = hks_histogram(pcshape.eigensystem(sphere, 40), sphere)
+    assert hks_histogram_distance(h, h_sphere) > 0.2
+
+
+def test_d2_distribution_invariances():
+    sphere = datasets.sphere(n=2000, seed=0)
+    d = d2_distribution(sphere)
+    assert d.values.shape == (64,) and d.values.sum() == pytest.approx(1.0)
+    q, _ = np.linalg.qr(np.random.default_rng(0).normal(size=(3, 3)))
+    moved = d2_distribution(sphere.points @ q.T * 5.0 + 2.0)
+    other = d2_distribution(datasets.sphere(n=2000, seed=1))
+    cube = d2_distribution(datasets.cube(n=2000, seed=0))
+    assert d2_distance(d, moved) < 1e-9  # same points, same pairs: rigid motion and scale
+    assert d2_distance(d, other) < 0.3 * d2_distance(d, cube)
+
+
+# ------------------------------------------------------------------------ ShapeIndex
+def _vector(v) -> Descriptor:
+    return Descriptor(kind="shapedna", values=np.asarray(v, float), params={"k": 2})
+
+
+def test_index_query_save_load(tmp_path):
+    index = ShapeIndex("shapedna")
+    index.add("a", _vector([0, 0]), "x")
+    index.add("b", _vector([1, 0]), "y")
+    index.add("c", _vector([3, 0]))
+    result = index.query(_vector([0.9, 0]), top=2)
+    assert result.names == ["b", "a"]
+    assert np.allclose(result.distances, [0.1, 0.9])
+    assert result.labels == ["y", "x"]
+    path = tmp_path / "db.npz"
+    index.save(path)
+    back = ShapeIndex.load(path)
+    assert back.names == index.names and back.labels == ["x", "y", None]
+    assert np.array_equal(back.values, index.values)
+    assert back.params == index.params
+    assert back.query(_vector([2.9, 0]), top=1).names == ["c"]
+    assert np.allclose(back.distance_matrix(), [[0, 1, 3], [1, 0, 2], [3, 2, 0]])
+    # readable without pcshape
+    with np.load(path, allow_pickle=False) as data:
+        assert data["values"].shape == (3, 2)
+
+
+def test_index_refuses_incompatible_and_duplicates():
+    index = ShapeIndex("shapedna")
+    index.add("a", _vector([0, 0]))
+    with pytest.raises(ValueError, match="incompatible parameters.*k=3"):
+        index.query(Descriptor(kind="shapedna", values=np.ones(2), params={"k": 3}))
+    with pytest.raises(ValueError, match="holds 'shapedna'"):
+        index.add("b", Descriptor(kind="d2", values=np.ones(2), params={"k": 2}))
+    with pytest.raises(ValueError, match="already"):
+        index.add("a", _vector([1, 1]))
+    with pytest.raises(ValueError, match="shape"):
+        index.add("z", _vector([1, 1, 1]))
+    with pytest.raises(ValueError, match="does not record"):
+        index.query(np.zeros((10, 3)))
+    with pytest.raises(ValueError, match="top"):
+        index.query(_vector([0, 0]), top=0)
+
+
+def test_load_refuses_other_files(tmp_path):
+    other = tmp_path / "other.npz"
+    np.savez(other, x=np.ones(3))
+    with pytest.raises(InputError, match="other.npz: not a pcshape shape index"):
+        ShapeIndex.load(other)
+    torn = tmp_path / "torn.npz"
+    torn.write_bytes(b"PK\x03\x04 not really a zip")
+    with pytest.raises(InputError, match="torn.npz: cannot read"):
+        ShapeIndex.load(torn)
+    with pytest.raises(InputError, match="no such"):
+        ShapeIndex.load(tmp_path / "missing.npz")
+
+
+def test_query_with_a_cloud_uses_the_build_parameters(tmp_path):
+    clouds = {"torus": datasets.torus(n=500, seed=0), "sphere": datasets.sphere(n=500, seed=0),
+              "cube": datasets.cube(n=500, seed=0)}
+    index = ShapeIndex("feature_vector", build=BUILD)
+    for name, cloud in clouds.items():
+        index.add(name, describe(cloud, BUILD), name)
+    index.save(tmp_path / "db.npz")
+    back = ShapeIndex.load(tmp_path / "db.npz")
+    # a fresh sample of the torus, rotated and scaled: closest is the torus
+    q, _ = np.linalg.qr(np.random.default_rng(5).normal(size=(3, 3)))
+    result = back.query(datasets.torus(n=500, seed=9).points @ q.T * 4.0, top=3)
+    assert result.names[0] == "torus"
+    # a descriptor built with another t is refused
+    other = describe(clouds["torus"], {**BUILD, "descriptor_params": {"t": 0.01}})
+    with pytest.raises(ValueError, match="incompatible"):
+        back.query(other)
+
+
+def test_public_names():
+    for name in ("FeatureVector", "feature_vector", "shape_distance", "ShapeIndex", "shapedna",
+                 "hks_histogram", "d2_distribution"):
+        assert getattr(pcshape, name) is getattr(pcshape.similarity, name)
