@@ -1,0 +1,152 @@
+"""The Symmetric Point Cloud Laplacian (SPCL) of the paper.
+
+Paper, section "Symmetrizing the Point Cloud Data Laplacian", equations (Weq) and
+(W-hat)::
+
+    W_ij = -S · A_i A_j / 9 · exp(-|p_i - p_j|² / 4t)      (j ≠ i),   W_ii = -Σ_j W_ij
+    Ŵ = (W + Wᵀ) / 2,        Ŵ φ = λ · diag(A / 3) · φ
+
+with S = 1 / (4π t²) (the paper writes t = ε², S = 4 / (π (2ε)⁴)) and A_i the total area
+of the triangles at p_i in the 2D Delaunay triangulation of its neighbourhood projected
+onto the neighbourhood's PCA tangent plane. See ``docs/operator.md`` for the conventions,
+the measured defaults and the cause of (and cure for) spurious localised modes.
+"""
+from __future__ import annotations
+
+import math
+import warnings
+from typing import Any
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.spatial import cKDTree
+
+from ..errors import InputError, PcshapeWarning
+from . import LaplaceOperator
+from .local import knn, local_geometry
+
+# Defaults (chosen by measurement: docs/operator.md, benchmarks/operator_accuracy.py)
+N_NEIGHBORS = 12
+KERNEL_WIDTH = 1.0
+CUTOFF = 4.5
+
+
+def _as_points(cloud: Any) -> tuple[np.ndarray, str | None]:
+    from ..cloud import PointCloud, check_points
+
+    if isinstance(cloud, PointCloud):
+        return check_points(cloud.points, path=cloud.source)[0], cloud.source
+    return check_points(cloud)[0], None
+
+
+def truncation_factor(cutoff_over_sqrt_t: float) -> float:
+    """Share of the Gaussian's second moment inside the cut-off radius R.
+
+    In 2D, ∫_{r<R} r² e^{-r²/4t} dA / ∫ r² e^{-r²/4t} dA = 1 - e^{-u}(1 + u) with
+    u = R²/4t. The first-order (odd) terms of the Taylor expansion cancel for any radial
+    cut-off, so the truncated estimator converges to this factor times Δ; dividing by it
+    removes the bias of the cut-off without fitting anything.
+    """
+    u = cutoff_over_sqrt_t ** 2 / 4.0
+    return 1.0 - math.exp(-u) * (1.0 + u)
+
+
+def kernel_pairs(points: np.ndarray, radius: float, *, expected: float | None = None
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """All pairs (i, j), i ≠ j, with |p_i - p_j| < radius, both orders, and their distances.
+
+    Uses a k-nearest query bounded by ``radius`` (fixed-size arrays, all cores); rows that
+    fill the bound are re-queried with a larger k, so no pair within ``radius`` is lost.
+    """
+    n = len(points)
+    tree = cKDTree(points)
+    k = int(min(n, max(16, 2.0 * (expected or 32) + 8)))
+    rows_all, cols_all, d_all = [], [], []
+    todo = np.arange(n)
+    while len(todo):
+        dist, idx = tree.query(points[todo], k=k, distance_upper_bound=radius, workers=-1)
+        if dist.ndim == 1:
+            dist, idx = dist[:, None], idx[:, None]
+        full = np.isfinite(dist[:, -1]) & (k < n)
+        done = ~full
+        d, j = dist[done], idx[done]
+        r = np.broadcast_to(todo[done][:, None], d.shape)
+        ok = np.isfinite(d) & (j != r)
+        rows_all.append(r[ok]); cols_all.append(j[ok]); d_all.append(d[ok])
+        todo = todo[full]
+        k = min(n, 2 * k)
+    return (np.concatenate(rows_all).astype(np.int64), np.concatenate(cols_all).astype(np.int64),
+            np.concatenate(d_all))
+
+
+def spcl(cloud: Any, *, n_neighbors: int = N_NEIGHBORS, kernel_width: float = KERNEL_WIDTH,
+         cutoff: float = CUTOFF, epsilon: float | None = None,
+         truncation_correction: bool = True) -> LaplaceOperator:
+    """The Symmetric Point Cloud Laplacian (paper eqs. Weq and W-hat).
+
+    Parameters
+    ----------
+    cloud : PointCloud or (n, 3) array
+    n_neighbors : int
+        k of the k-nearest neighbourhood used for the PCA tangent plane and the local
+        Delaunay triangulation (areas A_i and normals).
+    kernel_width : float
+        √t in units of ε: the heat-kernel time is t = (kernel_width · ε)².
+        The paper's literal reading is 1 (t = ε²).
+    cutoff : float
+        Radius of the kernel's support in units of √t (pairs farther apart get no weight).
+        Sets the non-zeros per row (≈ π·cutoff²·kernel_width² on an even sampling).
+    epsilon : float, optional
+        ε, the sampling scale. Default: √(mean local area per point) = √(Σ(A_i/3)/n), the
+        spacing of an even sampling of the same density (it does not shrink, as the mean
+        nearest-neighbour distance does, when the sampling is random).
+    truncation_correction : bool
+        Divide by the share of the kernel's second moment kept inside the cut-off
+        (:func:`truncation_factor`), a derived constant, so that a short cut-off does not
+        scale the eigenvalues.
+
+    Returns
+    -------
+    LaplaceOperator
+        ``stiffness`` = Ŵ (symmetric positive semi-definite, rows summing to zero),
+        ``mass`` = A/3.
+    """
+    pts, source = _as_points(cloud)
+    n = len(pts)
+    if n_neighbors < 3:
+        raise ValueError(f"n_neighbors must be >= 3, got {n_neighbors}")
+    if not (kernel_width > 0 and cutoff > 0):
+        raise ValueError(f"kernel_width and cutoff must be > 0, got {kernel_width}, {cutoff}")
+    geo = local_geometry(pts, n_neighbors, source=source)
+    areas = geo.areas
+    mass = areas / 3.0
+    epsilon_given = epsilon is not None
+    if epsilon is None:
+        epsilon = math.sqrt(float(mass.sum()) / n)
+    elif not epsilon > 0:
+        raise ValueError(f"epsilon must be > 0, got {epsilon}")
+    t = (kernel_width * epsilon) ** 2
+    radius = cutoff * math.sqrt(t)
+    scale = 1.0 / (4.0 * math.pi * t * t)
+    if truncation_correction:
+        scale /= truncation_factor(cutoff)
+    expected = math.pi * radius ** 2 / max(float(np.median(mass)), 1e-300)
+    rows, cols, d = kernel_pairs(pts, radius, expected=expected)
+    w = scale * mass[rows] * mass[cols] * np.exp(-d * d / (4.0 * t))
+    W = sp.csr_matrix((w, (rows, cols)), shape=(n, n))
+    W = (W + W.T) * 0.5  # Ŵ; the 3D kernel is symmetric already, up to round-off
+    deg = np.asarray(W.sum(axis=1)).ravel()
+    L = (sp.diags(deg) - W).tocsr()
+    L.sort_indices()
+    isolated = int((deg == 0).sum())
+    if isolated:
+        warnings.warn(f"{isolated} point(s) have no neighbour within the kernel's cut-off "
+                      f"({radius:.3g}); each is its own connected component",
+                      PcshapeWarning, stacklevel=2)
+    params = {"method": "spcl", "n_neighbors": int(n_neighbors), "kernel_width": float(kernel_width),
+              "cutoff": float(cutoff), "epsilon": float(epsilon),
+              "epsilon_given": epsilon_given, "t": t,
+              "truncation_correction": bool(truncation_correction)}
+    return LaplaceOperator(points=pts, stiffness=L, mass=mass, areas=areas, normals=geo.normals,
+                           epsilon=float(epsilon), neighbors=geo.neighbors, method="spcl",
+                           params=params)
