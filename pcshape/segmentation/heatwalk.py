@@ -1,0 +1,351 @@
+"""Heat Walks (Benjamin, Polk, Vishwanathan, Ramani 2011), the paper's point-cloud version.
+
+The paper's steps (Section "Heat Walks"):
+
+1-3. from the operator's eigensystem, the heat potential ``s¹(x) = k_t(x, x)`` (the HKS);
+4.   each point's exemplar ``e^{m+1}(x) = argmax_{y ∈ E^m} min(k_t(x, y), s^m(y))``;
+5.   ``s^{m+1}(x) = max_{y ∈ E^m} min(k_t(x, y), s^m(y))``;
+6.   repeat until the exemplar set ``E`` stops changing: the accumulator regions;
+7-8. split off the dissipator: ``p_x(y) = k_t(x, y) / Σ_y k_t(x, y)``, ``p_U = 1/n``,
+     ``p_i`` the mean distribution of region i; x goes to the dissipator when
+     ``KLD(p_x ‖ p_U) < KLD(p_x ‖ p_{i(x)})``.
+
+The n×n heat kernel is never held: rows ``k_t(x, ·) = Σ_i e^{-λ_i t} φ_i(x) φ_i(·)`` are made
+from the eigenvectors a block at a time and reduced at once (a max-min over the columns of the
+current exemplars, or a dot product with a region's log-density). Memory is O(n·k + b·n) for
+k eigenpairs and blocks of b rows; the measurements that set the block size are in
+``docs/heatwalk.md``.
+"""
+from __future__ import annotations
+
+import time
+from typing import Any, Iterator
+
+import numpy as np
+
+from . import Segmentation
+
+# Target size of one block of kernel rows. 32 MB keeps the block in a few cache-friendly GEMMs
+# and the peak memory low; larger blocks were not faster (docs/heatwalk.md).
+BLOCK_BYTES = 32 * 2**20
+# p_i is floored at this fraction of the uniform density 1/n before its logarithm is taken:
+# truncating the spectrum makes far kernel values slightly negative, where the exact kernel is
+# positive but negligible.
+DENSITY_FLOOR = 1e-6
+# Slack on a point's own heat capacity in the vote (see heat_walk's ``tol``; docs/heatwalk.md)
+TOL = 0.02
+
+
+def _auto_block(n_cols: int, block_size: int | None) -> int:
+    if block_size is not None:
+        if int(block_size) < 1:
+            raise ValueError(f"block_size must be >= 1, got {block_size}")
+        return int(block_size)
+    return max(1, int(BLOCK_BYTES // (8 * max(n_cols, 1))))
+
+
+def _row_blocks(n: int, block: int) -> Iterator[slice]:
+    for start in range(0, n, block):
+        yield slice(start, min(n, start + block))
+
+
+def _check_eig(eig: Any, t: float) -> tuple[np.ndarray, np.ndarray]:
+    values = np.asarray(getattr(eig, "values", None), dtype=np.float64)
+    vectors = np.asarray(getattr(eig, "vectors", None), dtype=np.float64)
+    if vectors.ndim != 2 or values.ndim != 1 or vectors.shape[1] != len(values):
+        raise ValueError("eig must be an Eigensystem with values (k,) and vectors (n, k)")
+    if not np.isfinite(t) or t <= 0:
+        raise ValueError(f"t must be a positive number, got {t}")
+    return values, vectors
+
+
+def farthest_point_sample(points: np.ndarray, m: int) -> np.ndarray:
+    """Indices of ``m`` farthest-point samples of ``points`` (deterministic).
+
+    Starts from the point farthest from the centroid, then repeatedly adds the point farthest
+    from the samples chosen so far (Gonzalez's 2-approximation of the k-centre cover).
+    """
+    pts = np.asarray(points, dtype=np.float64)
+    n = len(pts)
+    m = int(min(max(m, 1), n))
+    chosen = np.empty(m, dtype=np.int64)
+    chosen[0] = int(np.argmax(((pts - pts.mean(axis=0)) ** 2).sum(axis=1)))
+    dist = ((pts - pts[chosen[0]]) ** 2).sum(axis=1)
+    for j in range(1, m):
+        nxt = int(np.argmax(dist))
+        chosen[j] = nxt
+        np.minimum(dist, ((pts - pts[nxt]) ** 2).sum(axis=1), out=dist)
+    return chosen
+
+
+def propagate_labels(op: Any, samples: np.ndarray, sample_labels: np.ndarray) -> np.ndarray:
+    """Carry labels from ``samples`` to every point through the operator's neighbour graph.
+
+    Each point takes the label of the sample nearest to it along the k-nearest-neighbour graph
+    (multi-source Dijkstra with Euclidean edge lengths), so labels do not jump across thin gaps
+    the way a plain nearest-sample rule would. Points in a graph component without a sample
+    fall back to the Euclidean nearest sample.
+    """
+    import scipy.sparse as sp
+    from scipy.sparse.csgraph import dijkstra
+    from scipy.spatial import cKDTree
+
+    pts = np.asarray(op.points, dtype=np.float64)
+    nbr = np.asarray(op.neighbors, dtype=np.int64)
+    n, k = nbr.shape
+    rows = np.repeat(np.arange(n), k)
+    cols = nbr.ravel()
+    w = np.linalg.norm(pts[rows] - pts[cols], axis=1)
+    w = np.maximum(w, 1e-300)  # csgraph reads explicit zeros as missing edges
+    graph = sp.csr_matrix((w, (rows, cols)), shape=(n, n))
+    graph = graph.maximum(graph.T)
+    _, _, sources = dijkstra(graph, directed=False, indices=samples, min_only=True,
+                             return_predecessors=True)
+    index_of = np.full(n, -1, dtype=np.int64)
+    index_of[samples] = np.arange(len(samples))
+    labels = np.full(n, -1, dtype=np.int64)
+    reached = sources >= 0
+    labels[reached] = sample_labels[index_of[sources[reached]]]
+    if not reached.all():
+        _, nearest = cKDTree(pts[samples]).query(pts[~reached])
+        labels[~reached] = sample_labels[nearest]
+    return labels
+
+
+def _roots(link: dict[int, int]) -> dict[int, int]:
+    """Roots of a functional graph ``y -> link[y]``; a cycle's root is its smallest member."""
+    root_of: dict[int, int] = {}
+    for y in link:
+        path: list[int] = []
+        z = y
+        while z not in root_of and link[z] != z and z not in path:
+            path.append(z)
+            z = link[z]
+        if z in root_of:
+            r = root_of[z]
+        elif link[z] == z:
+            r = z
+        else:  # z closes a cycle (equal capacities): its smallest member becomes the root
+            r = min(path[path.index(z):])
+        for p in path:
+            root_of[p] = r
+        root_of.setdefault(z, r)
+    return root_of
+
+
+def _vote(scaled: np.ndarray, vectors: np.ndarray, s: np.ndarray, exemplars: np.ndarray,
+          tol: float, block: int | None) -> tuple[np.ndarray, np.ndarray]:
+    """Steps 4-5 for every point: ``argmax_{y∈E} min(k_t(x, y), s(y))`` and its value.
+
+    A point's own entry (when it is an exemplar) is discounted by ``1 - tol``.
+    """
+    n = len(s)
+    cols = vectors[exemplars]               # (|E|, k)
+    s_cols = s[exemplars]
+    b = _auto_block(len(exemplars), block)
+    choice = np.empty(n, dtype=np.int64)
+    value = np.empty(n)
+    for rows in _row_blocks(n, b):
+        kb = scaled[rows] @ cols.T          # k_t(x, y) for x in the block, y in E
+        np.minimum(kb, s_cols, out=kb)
+        if tol > 0:
+            xs = np.arange(rows.start, rows.stop)
+            pos = np.minimum(np.searchsorted(exemplars, xs), len(exemplars) - 1)
+            own = exemplars[pos] == xs
+            kb[np.nonzero(own)[0], pos[own]] *= 1.0 - tol
+        j = np.argmax(kb, axis=1)
+        choice[rows] = exemplars[j]
+        value[rows] = kb[np.arange(len(j)), j]
+    return choice, value
+
+
+def _accumulate(scaled: np.ndarray, vectors: np.ndarray, s1: np.ndarray, max_iter: int,
+                block: int | None, tol: float) -> tuple[np.ndarray, int, bool]:
+    """Steps 4-6: iterate the exemplar vote to a fixed exemplar set.
+
+    Every point votes among the current exemplars E (step 4) and takes the vote's value as
+    its new heat potential (step 5). The next exemplar set is what the exemplars themselves
+    chose, with each cycle of mutual choices (equal capacities, e.g. two points on a flat
+    top) collapsed to one member; the walk stops when that set no longer changes (step 6).
+    Returns ``(root exemplar of each point, iterations, converged)``.
+    """
+    n = len(s1)
+    exemplars = np.arange(n)
+    s = s1.copy()
+    converged = False
+    it = 0
+    root_of: dict[int, int] = {}
+    choice = exemplars
+    for it in range(1, max_iter + 1):
+        choice, s = _vote(scaled, vectors, s, exemplars, tol, block)
+        root_of = _roots(dict(zip(exemplars.tolist(), choice[exemplars].tolist())))
+        new_exemplars = np.unique(np.fromiter(root_of.values(), dtype=np.int64))
+        if np.array_equal(new_exemplars, exemplars):
+            converged = True
+            break
+        exemplars = new_exemplars
+    keys = np.fromiter(root_of.keys(), dtype=np.int64)
+    vals = np.fromiter(root_of.values(), dtype=np.int64)
+    order = np.argsort(keys)
+    keys, vals = keys[order], vals[order]
+    # every choice is one of the round's exemplars, i.e. a key of root_of
+    return vals[np.searchsorted(keys, choice)], it, converged
+
+
+def _dissipators(scaled: np.ndarray, vectors: np.ndarray, labels: np.ndarray, n_regions: int,
+                 block: int | None) -> np.ndarray:
+    """Steps 7-8: which points are closer to uniform heat than to their region's mean.
+
+    ``KLD(p_x‖p_U) - KLD(p_x‖p_i) = Σ_y p_x(y) log(n p_i(y))``, so a point is a dissipator
+    exactly when that sum is negative; log p_x cancels and never has to be formed. Truncation
+    can make kernel values non-positive: ``p_x`` uses ``max(k_t, 0)`` (renormalised), and
+    ``p_i`` is floored at ``DENSITY_FLOOR / n``.
+    """
+    n = len(labels)
+    is_dissipator = np.zeros(n, dtype=bool)
+    order = np.argsort(labels, kind="stable")
+    bounds = np.searchsorted(labels[order], np.arange(n_regions + 1))
+    b = _auto_block(n, block)
+    for i in range(n_regions):
+        members = order[bounds[i]:bounds[i + 1]]
+        if len(members) == 0:
+            continue
+        # Σ_{x∈i} k_t(x, ·) without the rows: the region's summed spectral coefficients
+        region_sum = scaled[members].sum(axis=0) @ vectors.T
+        total = region_sum.sum()
+        if total <= 0:
+            continue
+        log_q = np.log(n * np.maximum(region_sum / total, DENSITY_FLOOR / n))
+        for rows in _row_blocks(len(members), b):
+            x = members[rows]
+            kb = scaled[x] @ vectors.T
+            np.maximum(kb, 0.0, out=kb)
+            # Σ_y max(k_t, 0) log(n p_i): the sign of the KLD difference (p_x's normaliser > 0)
+            score = kb @ log_q
+            is_dissipator[x] = (score < 0) | (kb.sum(axis=1) <= 0)
+    return is_dissipator
+
+
+def heat_walk(eig: Any, t: float, *, max_iter: int = 100, dissipator: bool = True,
+              tol: float = TOL, block_size: int | None = None, decimate: int | None = None,
+              op: Any = None, max_points: int = 150_000) -> Segmentation:
+    """Heat Walk segmentation of a point cloud from its Laplacian eigensystem.
+
+    Parameters
+    ----------
+    eig : Eigensystem
+        Eigenpairs of the cloud's Laplacian (``k`` of them: the heat kernel is truncated to
+        ``k_t(x, y) = Σ_{i<k} e^{-λ_i t} φ_i(x) φ_i(y)``, the paper's Equation (HK)).
+    t : float
+        Diffusion time.
+    max_iter : int
+        Most exemplar votes (steps 4-6); ``params["converged"]`` says whether the exemplar
+        set reached a fixed point before that.
+    tol : float
+        Slack on a point's vote for itself: its own capacity ``k_t(x, x)`` counts as
+        ``(1 - tol) k_t(x, x)``. With ``tol = 0`` (the paper's rule read literally) a point
+        stays its own exemplar whenever no other kernel value in its row exceeds its
+        diagonal, which on a sampled surface is decided by the percent-level noise of the
+        discrete HKS and leaves hundreds of tiny regions; the default was measured on the
+        fused spheres (``docs/heatwalk.md``).
+    dissipator : bool
+        Split off the dissipator region (steps 7-8). It gets the last label.
+    block_size : int, optional
+        Kernel rows per block; default: as many as fit in 32 MB. The result does not depend
+        on it (up to round-off in ties).
+    decimate : int, optional
+        Run on this many farthest-point samples and carry the labels back to every point
+        through the neighbour graph of ``op`` (needed then). The kernel among the samples is
+        the full cloud's kernel restricted to them, so no new eigensystem is solved.
+    op : LaplaceOperator, optional
+        The operator the eigensystem came from (its points and neighbours); needed for
+        ``decimate``.
+    max_points : int
+        Clouds larger than this are refused up front (without ``decimate``): the walk's time
+        grows as n²·k.
+
+    Returns
+    -------
+    Segmentation
+        ``labels`` in 0..n_segments-1 (accumulator regions first, then the dissipator);
+        ``peak`` the exemplar of each accumulator region (for the dissipator, its point whose
+        HKS is closest to the region's mean HKS); ``peak_value`` the heat potential s¹ = HKS
+        at the exemplar (for the dissipator: the mean HKS of its points);
+        ``params`` holds ``t``, ``iterations``, ``converged``, ``dissipator`` (its label or
+        None), ``n_accumulators``, ``decimate``, ``seconds``.
+    """
+    from ..errors import InputError
+
+    start = time.perf_counter()
+    values, vectors = _check_eig(eig, t)
+    n = vectors.shape[0]
+    if not 0.0 <= tol < 1.0:
+        raise ValueError(f"tol must be in [0, 1), got {tol}")
+    if max_iter < 1:
+        raise ValueError(f"max_iter must be >= 1, got {max_iter}")
+    samples = None
+    if decimate is not None:
+        if op is None:
+            raise ValueError("decimate= needs op= (the operator, for its points and neighbour "
+                             "graph)")
+        if len(op.points) != n:
+            raise ValueError(f"op has {len(op.points)} points but the eigensystem {n}")
+        m = int(decimate)
+        if m < 2:
+            raise ValueError(f"decimate must be >= 2 samples, got {decimate}")
+        if m < n:
+            samples = farthest_point_sample(op.points, m)
+    n_walk = n if samples is None else len(samples)
+    if n_walk > max_points:
+        raise InputError(
+            f"heat walk on {n_walk} points would take O(n²·k) = {n_walk**2 * len(values):.1e} "
+            f"operations; run it on farthest-point samples, e.g. decimate=30000 "
+            f"(or raise max_points)")
+
+    coef = np.exp(-values * float(t))
+    vec = vectors if samples is None else np.ascontiguousarray(vectors[samples])
+    scaled = vec * coef                      # rows A_x with k_t(x, y) = A_x · φ(y)
+    s1 = np.einsum("ij,ij->i", scaled, vec)  # step 3: s¹(x) = k_t(x, x), the HKS
+
+    root, iterations, converged = _accumulate(scaled, vec, s1, max_iter, block_size, tol)
+    exemplars, labels = np.unique(root, return_inverse=True)
+    labels = labels.astype(np.int64)
+    n_acc = len(exemplars)
+    peak = exemplars.astype(np.int64)
+    peak_value = s1[exemplars]
+
+    diss_label = None
+    if dissipator and n_acc >= 1:
+        is_diss = _dissipators(scaled, vec, labels, n_acc, block_size)
+        is_diss[exemplars] = False  # an exemplar represents its region by definition
+        if is_diss.any():
+            # drop regions the dissipator emptied; renumber the rest in exemplar order
+            labels = np.where(is_diss, -1, labels)
+            kept = np.unique(labels[labels >= 0])
+            remap = np.full(n_acc, -1, dtype=np.int64)
+            remap[kept] = np.arange(len(kept))
+            labels = np.where(labels >= 0, remap[np.maximum(labels, 0)], len(kept))
+            peak, peak_value = peak[kept], peak_value[kept]
+            n_acc = len(kept)
+            diss_label = n_acc
+            d_members = np.nonzero(is_diss)[0]
+            mean_hks = float(s1[d_members].mean())
+            d_peak = d_members[int(np.argmin(np.abs(s1[d_members] - mean_hks)))]
+            peak = np.append(peak, d_peak)
+            peak_value = np.append(peak_value, mean_hks)
+
+    if samples is not None:
+        peak = samples[peak]
+        labels = propagate_labels(op, samples, labels)
+
+    n_segments = n_acc + (1 if diss_label is not None else 0)
+    params = {"t": float(t), "tol": float(tol), "k": int(len(values)), "iterations": int(iterations),
+              "converged": bool(converged), "dissipator": diss_label,
+              "n_accumulators": int(n_acc), "decimate": None if samples is None else int(n_walk),
+              "block_size": block_size, "seconds": time.perf_counter() - start}
+    return Segmentation(labels=labels, n_segments=int(n_segments), peak=np.asarray(peak, np.int64),
+                        peak_value=np.asarray(peak_value, np.float64), diagram=None,
+                        method="heatwalk", params=params)
+
+
+__all__ = ["heat_walk", "farthest_point_sample", "propagate_labels"]

@@ -1,0 +1,165 @@
+"""Heat Walks on point clouds (pcshape.segmentation.heatwalk)."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from sklearn.metrics import rand_score
+
+import pcshape
+from pcshape import datasets
+from pcshape.errors import InputError
+from pcshape.segmentation.heatwalk import (farthest_point_sample, heat_walk,
+                                           propagate_labels)
+from pcshape.spectrum import Eigensystem
+
+
+@pytest.fixture(scope="module")
+def spheres():
+    cloud = datasets.fused_spheres(n=3000).normalized()
+    op = pcshape.laplacian(cloud.points, method="robust")
+    eig = pcshape.eigensystem(op, 80)
+    return cloud, op, eig
+
+
+def _dense_kernel(eig, t):
+    return (eig.vectors * np.exp(-eig.values * t)) @ eig.vectors.T
+
+
+def test_spheres_get_their_own_regions(spheres):
+    cloud, _, eig = spheres
+    part = cloud.fields["part"]
+    seg = heat_walk(eig, 0.01)
+    assert seg.labels.shape == part.shape and seg.labels.min() >= 0
+    assert seg.n_segments == len(seg.peak) == len(seg.peak_value)
+    majority = []
+    for i in np.unique(part):
+        lab, cnt = np.unique(seg.labels[part == i], return_counts=True)
+        majority.append(lab[np.argmax(cnt)])
+    # no two spheres share their main region
+    assert len(set(majority)) == len(majority)
+    # and regions stay on one sphere (size-weighted purity)
+    purity = [np.bincount(part[seg.labels == r]).max() for r in range(seg.n_segments)]
+    assert sum(purity) / len(part) >= 0.9
+
+
+def test_exemplars_and_values(spheres):
+    _, _, eig = spheres
+    seg = heat_walk(eig, 0.01, dissipator=False)
+    hks = np.einsum("ij,ij->i", eig.vectors * np.exp(-eig.values * 0.01), eig.vectors)
+    # each region's exemplar lies in that region and carries its s¹ = HKS value
+    assert np.array_equal(seg.labels[seg.peak], np.arange(seg.n_segments))
+    assert np.allclose(seg.peak_value, hks[seg.peak])
+    assert seg.params["converged"] and seg.params["dissipator"] is None
+
+
+def test_block_size_does_not_change_the_result(spheres):
+    _, _, eig = spheres
+    a = heat_walk(eig, 0.01, block_size=7)
+    b = heat_walk(eig, 0.01, block_size=1000)
+    assert rand_score(a.labels, b.labels) >= 0.95
+
+
+def test_literal_rule_oversegments(spheres):
+    # tol=0 is the paper's rule read literally; on a sampled surface it leaves many more
+    # regions (docs/heatwalk.md) -- the reason for the default slack
+    _, _, eig = spheres
+    assert heat_walk(eig, 0.01, tol=0.0, dissipator=False).n_segments > \
+        2 * heat_walk(eig, 0.01, dissipator=False).n_segments
+
+
+def _two_blob_eig():
+    """A hand-made eigensystem whose kernel has two accumulators and a flat middle."""
+    x = np.linspace(0, 1, 60)
+    # a dumbbell-like 1-D "surface": heat collects at both ends, the middle dissipates
+    lam = np.array([0.0, 2.0, 40.0])
+    phi = np.column_stack([np.ones_like(x), np.cos(np.pi * x) * 1.4, np.cos(2 * np.pi * x)])
+    return Eigensystem(lam, phi, np.full(len(x), 1.0 / len(x)))
+
+
+def test_dissipator_on_a_flat_middle():
+    eig = _two_blob_eig()
+    seg = heat_walk(eig, 0.05, tol=0.0)
+    d = seg.params["dissipator"]
+    lab = seg.labels
+    # the two ends are accumulators of their own
+    assert lab[0] != lab[-1]
+    if d is not None:
+        assert d == seg.n_segments - 1
+        assert lab[0] != d and lab[-1] != d
+        members = lab == d
+        hks = np.einsum("ij,ij->i", eig.vectors * np.exp(-eig.values * 0.05), eig.vectors)
+        assert np.isclose(seg.peak_value[d], hks[members].mean())
+
+
+def test_dissipator_criterion_matches_dense_kld():
+    eig = _two_blob_eig()
+    t = 0.05
+    seg = heat_walk(eig, t, tol=0.0, dissipator=False)
+    seg_d = heat_walk(eig, t, tol=0.0, dissipator=True)
+    K = np.maximum(_dense_kernel(eig, t), 0)
+    n = len(K)
+    P = K / K.sum(axis=1, keepdims=True)
+    expected = np.zeros(n, dtype=bool)
+    for i in range(seg.n_segments):
+        m = seg.labels == i
+        pi = _dense_kernel(eig, t)[m].sum(axis=0)
+        pi = np.maximum(pi / pi.sum(), 1e-6 / n)
+        for x in np.nonzero(m)[0]:
+            p = P[x]
+            nz = p > 0
+            kl_u = np.sum(p[nz] * np.log(p[nz] * n))
+            kl_i = np.sum(p[nz] * np.log(p[nz] / pi[nz]))
+            expected[x] = kl_u < kl_i
+    expected[seg.peak] = False
+    got = seg_d.labels == seg_d.params["dissipator"] if seg_d.params["dissipator"] is not None \
+        else np.zeros(n, dtype=bool)
+    assert np.array_equal(got, expected)
+
+
+def test_decimate_carries_labels_to_every_point(spheres):
+    cloud, op, eig = spheres
+    part = cloud.fields["part"]
+    seg = heat_walk(eig, 0.01, decimate=800, op=op)
+    assert seg.labels.shape == (len(part),) and (seg.labels >= 0).all()
+    assert seg.params["decimate"] == 800
+    full = heat_walk(eig, 0.01)
+    # the decimated walk sees the same kernel (restricted), so the parts come out alike
+    assert rand_score(part, seg.labels) >= 0.8
+    assert rand_score(full.labels, seg.labels) >= 0.8
+
+
+def test_farthest_point_sample_is_spread_and_deterministic():
+    rng = np.random.default_rng(1)
+    pts = rng.random((500, 3))
+    a = farthest_point_sample(pts, 50)
+    assert np.array_equal(a, farthest_point_sample(pts, 50))
+    assert len(np.unique(a)) == 50
+    from scipy.spatial import cKDTree
+    cover = cKDTree(pts[a]).query(pts)[0].max()
+    rand_cover = cKDTree(pts[rng.choice(500, 50, replace=False)]).query(pts)[0].max()
+    assert cover < rand_cover
+
+
+def test_propagate_labels_follows_graph(spheres):
+    cloud, op, _ = spheres
+    samples = farthest_point_sample(op.points, 1000)
+    lab = propagate_labels(op, samples, cloud.fields["part"][samples])
+    assert np.array_equal(lab[samples], cloud.fields["part"][samples])
+    assert (lab == cloud.fields["part"]).mean() > 0.95
+
+
+def test_refuses_huge_clouds_up_front():
+    eig = Eigensystem(np.zeros(2), np.zeros((10, 2)), np.ones(10))
+    with pytest.raises(InputError, match="decimate="):
+        heat_walk(eig, 0.1, max_points=5)
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    ({"t": -1.0}, "t must be"), ({"t": 0.1, "tol": 1.5}, "tol"),
+    ({"t": 0.1, "max_iter": 0}, "max_iter"), ({"t": 0.1, "decimate": 10}, "op="),
+    ({"t": 0.1, "block_size": 0}, "block_size"),
+])
+def test_bad_arguments(kwargs, match):
+    eig = _two_blob_eig()
+    with pytest.raises(ValueError, match=match):
+        heat_walk(eig, **kwargs)
