@@ -1,0 +1,116 @@
+"""The whole segmentation pipeline in one call: operator → eigensystem → signature → segments.
+
+The default diffusion time is ``t = T_FACTOR / λ_1`` (λ_1 the first non-zero eigenvalue):
+relative to the shape's own slowest mode, so it does not depend on the cloud's scale or
+sampling, and it is the same for every model. ``T_FACTOR`` was chosen by measurement on the
+Princeton benchmark (``benchmarks/psb.py --t-factors``; figures in ``docs/segmentation.md``).
+"""
+from __future__ import annotations
+
+import importlib
+from typing import Any, Literal
+
+import numpy as np
+
+from . import Segmentation
+
+#: t = T_FACTOR / λ_1 (see docs/segmentation.md for the measurement that chose it)
+T_FACTOR = 0.1
+
+Method = Literal["persistence", "heatwalk", "curvature"]
+
+
+def default_t(eig: Any, factor: float = T_FACTOR) -> float:
+    """The documented default diffusion time ``factor / λ_1``."""
+    from ..signatures import zero_threshold
+
+    values = np.asarray(eig.values, dtype=np.float64)
+    nz = values[values > zero_threshold(values)]
+    if len(nz) == 0:
+        raise ValueError("the eigensystem has no non-zero eigenvalue: compute more eigenpairs")
+    return float(factor / nz.min())
+
+
+def _as_cloud(cloud: Any):
+    from ..cloud import PointCloud
+
+    if isinstance(cloud, PointCloud):
+        return cloud
+    return PointCloud.from_points(cloud)
+
+
+def segment(cloud: Any, method: Method = "persistence", *, n_segments: int | None = None,
+            tau: float | str | None = None, t: float | None = None, k: int = 300,
+            types: int | str | None = None, operator: str = "spcl", nu: int = 10,
+            neighbors: Literal["spcl", "knn"] = "spcl", op: Any = None, eig: Any = None,
+            **kwargs: Any) -> Segmentation:
+    """Segment a point cloud in one call.
+
+    Parameters
+    ----------
+    cloud : PointCloud or (n, 3) array
+    method : {"persistence", "heatwalk", "curvature"}
+        ``"persistence"``: Algorithm 1 on the HKS (:func:`pcshape.persistence_segmentation`);
+        ``"heatwalk"``: :func:`pcshape.heat_walk` (``eig``, ``t``); ``"curvature"``:
+        :func:`pcshape.curvature_segmentation` (``op``). Extra ``kwargs`` go to the method.
+    n_segments, tau :
+        The number of segments, or τ (a number or ``"auto"``); neither: automatic.
+    t : float, optional
+        Diffusion time of the HKS; default ``T_FACTOR / λ_1`` (:func:`default_t`).
+    k : int
+        Eigenpairs to compute (clamped to the cloud's size).
+    types : int or "auto", optional
+        Also group the segments into types (:func:`pcshape.group_segments`); the result is
+        stored as ``params["types"]`` (a :class:`SegmentTypes`).
+    operator : str
+        Laplacian method (``"spcl"``, ``"robust"``, ``"pcdl"``).
+    nu, neighbors :
+        The neighbour graph of Algorithm 1.
+    op, eig : optional
+        A precomputed operator and/or eigensystem of this cloud (re-segmenting then costs
+        no new eigenvectors).
+
+    Returns
+    -------
+    Segmentation
+        ``params`` also records ``t``, ``k`` and ``operator``.
+    """
+    from ..operator import laplacian
+    from ..spectrum import eigensystem
+
+    if method not in ("persistence", "heatwalk", "curvature"):
+        raise ValueError(f"unknown segmentation method {method!r}; "
+                         "choose 'persistence', 'heatwalk' or 'curvature'")
+    if op is None:
+        op = laplacian(_as_cloud(cloud), method=operator)
+    need_eig = method in ("persistence", "heatwalk")
+    if need_eig and eig is None:
+        eig = eigensystem(op, k)
+    extra: dict[str, Any] = {"operator": getattr(op, "method", operator)}
+    if need_eig:
+        t = default_t(eig) if t is None else float(t)
+        extra.update(t=t, k=int(eig.k))
+    if method == "persistence":
+        from ..signatures import hks
+        from .persistence import persistence_segmentation
+
+        f = hks(eig, t)
+        seg = persistence_segmentation(op, f, tau=tau, n_segments=n_segments, nu=nu,
+                                       neighbors=neighbors, **kwargs)
+    elif method == "heatwalk":
+        heat_walk = importlib.import_module(".heatwalk", __package__).heat_walk
+        seg = heat_walk(eig, t, **kwargs)
+    else:
+        curvature_segmentation = importlib.import_module(".curvature", __package__).curvature_segmentation
+        if n_segments is not None:
+            kwargs["n_segments"] = n_segments
+        seg = curvature_segmentation(op, **kwargs)
+    seg.params.update(extra)
+    if types is not None:
+        from .types import group_segments
+
+        seg.params["types"] = group_segments(seg, n_types=types)
+    return seg
+
+
+__all__ = ["segment", "default_t", "T_FACTOR"]
