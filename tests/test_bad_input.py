@@ -105,7 +105,9 @@ def test_huge_and_tiny_coordinates_keep_their_values(corpus):
 
 # ---------------------------------------------------------------------- Hypothesis
 EXTENSIONS = [".ply", ".pcd", ".xyz", ".off", ".npy", ".obj", ".stl", ".csv"]
-FUZZ = settings(max_examples=60, deadline=None, database=None,
+# PCSHAPE_FUZZ_EXAMPLES=2000 for a deeper run than the suite's quick one
+FUZZ_EXAMPLES = int(os.environ.get("PCSHAPE_FUZZ_EXAMPLES", "60"))
+FUZZ = settings(max_examples=FUZZ_EXAMPLES, deadline=None, database=None,
                 suppress_health_check=[HealthCheck.function_scoped_fixture,
                                        HealthCheck.too_slow])
 
@@ -204,7 +206,7 @@ def test_point_cloud_random_arrays(arr):
     check_valid_cloud(cloud)
 
 
-@settings(FUZZ, max_examples=30)
+@settings(FUZZ, max_examples=max(30, FUZZ_EXAMPLES // 2))
 @given(arr=hnp.arrays(np.float64, st.tuples(st.integers(4, 30), st.just(3)),
                       elements=st.floats(-1e6, 1e6, allow_nan=False, width=32)),
        dup=st.integers(0, 3))
