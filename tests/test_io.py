@@ -218,6 +218,12 @@ def test_text_unnamed_extra_columns(tmp_path):
     assert c.normals is None and c.colors is None and sorted(c.fields) == ["col3", "col4", "col5"]
 
 
+def test_text_byte_order_mark_and_crlf(tmp_path):
+    body = "\r\n".join(" ".join(repr(float(v)) for v in p) for p in PTS)
+    path = _write(tmp_path, "bom.xyz", b"\xef\xbb\xbf" + body.encode())
+    np.testing.assert_array_equal(pcshape.read(path).points, PTS)  # first point not lost
+
+
 def test_pts_count_line_is_a_header(tmp_path):
     body = "\n".join(" ".join(repr(float(v)) for v in p) for p in PTS)
     path = _write(tmp_path, "p.pts", f"{len(PTS)}\n{body}\n".encode())

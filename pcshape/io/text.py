@@ -40,7 +40,7 @@ def read_text(path: str) -> RawCloud:
     if b"\x00" in blob:
         raise InputError("not a text file (it contains NUL bytes)", path)
     try:
-        text = blob.decode("utf-8")
+        text = blob.decode("utf-8-sig")  # -sig: a byte-order mark must not hide the first line
     except UnicodeDecodeError as exc:
         raise InputError(f"not a text file (byte {exc.start} is not UTF-8 text)", path) from None
     lines = text.splitlines()
