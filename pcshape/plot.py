@@ -164,6 +164,28 @@ def _resolve_field(field: Any, fields: dict[str, np.ndarray], n: int, source: st
     return values, None
 
 
+def _colour_range(values: np.ndarray, clip: float | None) -> tuple[float, float]:
+    finite = values[np.isfinite(values)]
+    if len(finite) == 0:
+        return 0.0, 1.0
+    if clip:
+        if not 0 < clip < 50:
+            raise ValueError(f"clip must be a percentage in (0, 50), got {clip}")
+        lo, hi = np.percentile(finite, [clip, 100 - clip])
+        return float(lo), float(hi)
+    return float(finite.min()), float(finite.max())
+
+
+def _extend(values: Any, norm: Any) -> str:
+    vals = np.asarray(values, dtype=np.float64)
+    finite = vals[np.isfinite(vals)]
+    if len(finite) == 0:
+        return "neither"
+    below, above = finite.min() < norm.vmin, finite.max() > norm.vmax
+    return {(False, False): "neither", (True, False): "min", (False, True): "max"}.get(
+        (bool(below), bool(above)), "both")
+
+
 def default_point_size(n_visible: int, panel_inches: float) -> float:
     """Marker area (pt²) for ``n_visible`` points of unknown spacing in a panel.
 
@@ -232,6 +254,7 @@ def _draw_cloud(ax: Any, points: np.ndarray, rgb: np.ndarray, view: tuple[float,
 def plot_cloud(points_or_cloud: Any, field: Any = None, *, path: str | os.PathLike | None = None,
                views: Sequence[tuple[float, float]] = DEFAULT_VIEWS, categorical: bool | None = None,
                cmap: str = "viridis", vmin: float | None = None, vmax: float | None = None,
+               clip: float | None = None,
                point_size: float | None = None, shade: float = 0.35, up: str = "y",
                title: str | None = None, label: str | None = None, panel: float = 3.2,
                dpi: float = 100, max_points: int = MAX_PLOT_POINTS, seed: int = 0) -> Any:
@@ -251,6 +274,10 @@ def plot_cloud(points_or_cloud: Any, field: Any = None, *, path: str | os.PathLi
         Labels (palette + legend) or a scalar (colour map + colour bar); default guessed by
         :func:`is_categorical`. Label -1 and NaN values are grey.
     cmap, vmin, vmax : colour map and its range for scalar fields (default: the data range).
+    clip : float, optional
+        Percent clipped at each end of the colour range (e.g. 1: the 1st to 99th percentile),
+        for signatures whose few extreme values would flatten the rest; the colour bar then
+        shows arrows.
     point_size : float, optional
         Marker area in pt²; default: markers ``SPACING_TO_DIAMETER`` times the mean point
         spacing wide, so the surface closes.
@@ -306,12 +333,12 @@ def plot_cloud(points_or_cloud: Any, field: Any = None, *, path: str | os.PathLi
             from matplotlib.cm import ScalarMappable
 
             vals = np.asarray(values, dtype=np.float64)
-            finite = vals[np.isfinite(vals)]
-            lo = vmin if vmin is not None else (float(finite.min()) if len(finite) else 0.0)
-            hi = vmax if vmax is not None else (float(finite.max()) if len(finite) else 1.0)
+            lo, hi = _colour_range(vals, clip)
+            lo = vmin if vmin is not None else lo
+            hi = vmax if vmax is not None else hi
             if hi <= lo:
                 hi = lo + 1.0  # a constant field: one colour, but a valid colour bar
-            norm = Normalize(lo, hi)
+            norm = Normalize(lo, hi, clip=True)
             cm = matplotlib.colormaps[cmap]
             sub = vals[keep]
             rgb = cm(norm(np.where(np.isfinite(sub), sub, lo)))[:, :3]
@@ -328,7 +355,8 @@ def plot_cloud(points_or_cloud: Any, field: Any = None, *, path: str | os.PathLi
         if len(views) > 1:
             ax.set_title(f"elev {view[0]:g}°, azim {view[1]:g}°", fontsize=8)
     if mappable is not None:
-        cb = fig.colorbar(mappable, ax=list(axes), shrink=0.8, fraction=0.05, pad=0.02)
+        cb = fig.colorbar(mappable, ax=list(axes), shrink=0.8, fraction=0.05, pad=0.02,
+                          extend=_extend(values, mappable.norm))
         if label:
             cb.set_label(label)
     elif legend:
@@ -349,12 +377,14 @@ def plot_cloud(points_or_cloud: Any, field: Any = None, *, path: str | os.PathLi
 
 def plot_panels(panels: Sequence[tuple[Any, Any, str]], *, path: str | os.PathLike | None = None,
                 view: tuple[float, float] = DEFAULT_VIEWS[0], up: str = "y",
-                cmap: str = "viridis", shade: float = 0.35, panel: float = 2.6,
-                colorbar: bool = True, title: str | None = None, dpi: float = 100) -> Any:
+                cmap: str = "viridis", clip: float | None = None, shade: float = 0.35,
+                panel: float = 2.6, colorbar: bool = True, title: str | None = None,
+                dpi: float = 100) -> Any:
     """Several clouds or fields side by side: ``panels`` is a list of ``(cloud, field, title)``.
 
     For comparisons such as the HKS at several t, or a clean and a noisy cloud. Each panel has
     its own colour range (and a small colour bar, for scalar fields); labels get the palette.
+    ``clip`` is as in :func:`plot_cloud`.
     """
     if not panels:
         raise ValueError("panels must not be empty")
@@ -377,9 +407,8 @@ def plot_panels(panels: Sequence[tuple[Any, Any, str]], *, path: str | os.PathLi
             rgb, _ = label_colors(values)
         else:
             vals = np.asarray(values, dtype=np.float64)
-            finite = vals[np.isfinite(vals)]
-            lo, hi = (float(finite.min()), float(finite.max())) if len(finite) else (0.0, 1.0)
-            norm = Normalize(lo, hi if hi > lo else lo + 1.0)
+            lo, hi = _colour_range(vals, clip)
+            norm = Normalize(lo, hi if hi > lo else lo + 1.0, clip=True)
             cm = matplotlib.colormaps[cmap]
             rgb = cm(norm(np.where(np.isfinite(vals), vals, lo)))[:, :3]
             rgb[~np.isfinite(vals)] = UNASSIGNED_RGB
@@ -388,7 +417,7 @@ def plot_panels(panels: Sequence[tuple[Any, Any, str]], *, path: str | os.PathLi
         ax.set_title(name, fontsize=9)
         if colorbar and mappable is not None:
             cb = fig.colorbar(mappable, ax=ax, orientation="horizontal", fraction=0.05, pad=0.02,
-                              shrink=0.8)
+                              shrink=0.8, extend=_extend(vals, mappable.norm))
             cb.ax.tick_params(labelsize=6)
             cb.formatter.set_powerlimits((-2, 3))
             cb.update_ticks()

@@ -232,3 +232,15 @@ def test_panels_side_by_side(tmp_path):
     assert [ax.get_title() for ax in fig.axes[:3]] == ["x", "labels", "plain"]
     with pytest.raises(ValueError):
         plot.plot_panels([])
+
+
+def test_clip_spreads_the_colours_of_a_peaked_field(tmp_path):
+    pts = sphere(2000)
+    values = pts[:, 1].copy()
+    values[0] = 1e3  # one extreme value, like an HKS peak
+    plain = plot.plot_cloud(pts, values, path=tmp_path / "a.png", shade=0)
+    clipped = plot.plot_cloud(pts, values, clip=1, path=tmp_path / "b.png", shade=0)
+    colours = lambda fig: np.unique(np.round(fig.axes[0].collections[0].get_facecolors()[:, :3], 2), axis=0)
+    assert len(colours(plain)) < 10 < len(colours(clipped))
+    with pytest.raises(ValueError, match="clip"):
+        plot.plot_cloud(pts, values, clip=60)
