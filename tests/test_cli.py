@@ -287,11 +287,12 @@ def test_example_writes_its_results_and_says_where(capsys, tmp_path):
     assert len(v) == 1200 and any(n.startswith("hks_t") for n in v.dtype.names)
     vals = np.loadtxt(out_dir / "eigenvalues.txt")
     assert len(vals) == 40 and np.all(np.diff(vals) >= -1e-9) and abs(vals[0]) < 1e-6 * vals[-1]
-    if (out_dir / "labels.txt").exists():
-        labels = np.loadtxt(out_dir / "labels.txt", dtype=int)
-        summary = json.loads((out_dir / "segments.json").read_text())
-        assert len(labels) == 1200 and summary["n_segments"] == len(np.unique(labels[labels >= 0]))
-        assert len(read_ply(out_dir / "segmented.ply")) == 1200
+    labels = np.loadtxt(out_dir / "labels.txt", dtype=int)
+    summary = json.loads((out_dir / "segments.json").read_text())
+    assert len(labels) == 1200 and summary["n_segments"] == len(np.unique(labels[labels >= 0]))
+    assert summary["sizes"] == np.bincount(labels[labels >= 0]).tolist()
+    seg_ply = read_ply(out_dir / "segmented.ply")
+    assert len(seg_ply) == 1200 and np.array_equal(seg_ply["label"], labels)
     for name, _ in [line.split(None, 1) for line in out.splitlines()[1:]]:
         assert (out_dir / name).exists(), name
 

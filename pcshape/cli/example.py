@@ -86,22 +86,20 @@ def run(args: argparse.Namespace) -> int:
             np.savetxt(fh, eig.values, fmt="%.10g")
         written.append(("eigenvalues.txt", f"{eig.k} eigenvalues, ascending"))
 
-    seg = _segment(op, eig, h, times, stages)
-    if seg is not None:
-        labels, summary = seg
-        with stages.stage("write segmentation"):
-            with atomic_write(path("labels.txt"), "w") as fh:
-                np.savetxt(fh, labels, fmt="%d")
-            palette = _label_colors(labels)
-            cloud.__class__(cloud.points, colors=palette).write(path("segmented.ply"),
-                                                                label=labels.astype(np.int32))
-            with atomic_write(path("segments.json"), "w") as fh:
-                json.dump(summary, fh, indent=2)
-                fh.write("\n")
-        written.append(("labels.txt", f"segment label of each point "
-                                      f"({summary['n_segments']} segments)"))
-        written.append(("segmented.ply", "the points coloured by segment (property 'label')"))
-        written.append(("segments.json", "segment sizes, peaks and parameters"))
+    labels, summary = _segment(op, eig, stages)
+    with stages.stage("write segmentation"):
+        with atomic_write(path("labels.txt"), "w") as fh:
+            np.savetxt(fh, labels, fmt="%d")
+        palette = _label_colors(labels)
+        cloud.__class__(cloud.points, colors=palette).write(path("segmented.ply"),
+                                                            label=labels.astype(np.int32))
+        with atomic_write(path("segments.json"), "w") as fh:
+            json.dump(summary, fh, indent=2)
+            fh.write("\n")
+    written.append(("labels.txt", f"segment label of each point "
+                                  f"({summary['n_segments']} segments)"))
+    written.append(("segmented.ply", "the points coloured by segment (property 'label')"))
+    written.append(("segments.json", "segment sizes, peaks, types and parameters"))
 
     stages.note(f"pcshape example: {args.shape}, {len(cloud)} points, k = {eig.k}; "
                 f"results in {os.path.abspath(outdir)}/")
@@ -112,27 +110,30 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _segment(op, eig, h, times, stages):
-    """Persistence segmentation of the HKS, when the segmentation stage is installed."""
-    try:
-        from ..segmentation.pipeline import segment
-    except ImportError:
-        return None
+def _segment(op, eig, stages):
+    """Persistence segmentation of the HKS (automatic τ), segments grouped into types."""
     import json
 
     import numpy as np
 
+    from ..segmentation.pipeline import segment
+
     with stages.stage("segmentation"):
-        seg = segment(op, eig)
+        seg = segment(op.points, op=op, eig=eig, types="auto")
     labels = np.asarray(seg.labels, dtype=np.int64)
+    params = dict(seg.params)
+    types = params.pop("types", None)
     summary = {
         "n_segments": int(seg.n_segments),
         "sizes": [int(s) for s in seg.sizes],
         "peaks": [int(p) for p in seg.peak],
         "peak_values": [float(v) for v in seg.peak_value],
         "method": seg.method,
-        "params": seg.params,
+        "params": params,
     }
+    if types is not None:
+        summary["n_types"] = int(types.n_types)
+        summary["segment_types"] = [int(v) for v in types.segment_types]
     return labels, json.loads(json.dumps(summary, default=_jsonable))
 
 
