@@ -182,6 +182,37 @@ def test_ply_mesh_quads_are_split_into_triangles(tmp_path):
     np.testing.assert_array_equal(read_mesh(path).faces, [[0, 1, 2], [0, 1, 4], [0, 4, 3]])
 
 
+@pytest.mark.parametrize("text", [True, False])
+def test_ply_fast_paths_agree_with_plyfile(tmp_path, text):
+    from plyfile import PlyData, PlyElement
+
+    from pcshape.io import ply as plymod
+
+    n, m = 300, 500
+    v = np.empty(n, dtype=[("x", "f4"), ("y", "f4"), ("z", "f4"), ("red", "u1"), ("green", "u1"),
+                           ("blue", "u1"), ("label", "i2")])
+    for c in "xyz":
+        v[c] = RNG.normal(size=n)
+    for c in ("red", "green", "blue"):
+        v[c] = RNG.integers(0, 256, n)
+    v["label"] = RNG.integers(-5, 5, n)
+    f = np.empty(m, dtype=[("vertex_indices", "i4", (3,))])
+    f["vertex_indices"] = RNG.integers(0, n, (m, 3))
+    path = str(tmp_path / "m.ply")
+    PlyData([PlyElement.describe(v, "vertex"), PlyElement.describe(f, "face")], text=text).write(path)
+    header = plymod._parse_header(path)
+    if text:
+        assert plymod._fast_ascii(path, header) is not None  # the fast path is taken
+    general = plymod._plyfile(path, plymod._Header(header.fmt, header.elements, header.body_start))
+    fast = pcshape.read_mesh(path)
+    np.testing.assert_array_equal(fast.faces, general[1])
+    np.testing.assert_array_equal(fast.faces, f["vertex_indices"])
+    cloud = pcshape.read(path)
+    np.testing.assert_array_equal(cloud.fields["label"], v["label"])
+    np.testing.assert_array_equal(cloud.colors[:, 0], v["red"])
+    np.testing.assert_array_equal(cloud.points[:, 1], v["y"])
+
+
 # ------------------------------------------------------------------------------ text
 def test_text_separators_header_and_comments(tmp_path):
     rows = "\n".join(f"{a},{b} ;{c}" for a, b, c in PTS)
