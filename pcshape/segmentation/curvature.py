@@ -1,0 +1,407 @@
+"""Curvature-aware segmentation and sharp edges from the operator's normals.
+
+The paper (Section "Curvature-Aware Segmentation") reformulates the seeded segmentation of
+Lavoué, Dupont & Baskurt (2005, "A new CAD mesh segmentation method, based on curvature
+tensor analysis") on the normals that the SPCL computes as a by-product (the least PCA axis
+of each neighbourhood, Section "Normals at no additional computational cost"):
+
+1. curvature of a point = the largest angle between its normal and its neighbours' normals;
+2. sharp-edge points = where that angle jumps past ``edge_angle`` (:func:`sharp_edges`);
+3. k-means on the curvature; neighbouring points of the same class form seed regions;
+4. seeds grow over the neighbour graph without crossing sharp-edge points, which are then
+   given to the nearest region;
+5. a region adjacency graph (mean curvature of each region and of each shared boundary)
+   is merged across the most similar adjacent pair until ``n_segments`` regions remain or
+   no pair is closer than ``threshold``.
+
+Angles are orientation-free (``arccos |n_i · n_j|``): PCA normals have no sign. How the
+defaults were chosen, with the measurements: ``docs/curvature.md``.
+"""
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import scipy.sparse as sp
+
+from . import Segmentation
+
+# Defaults (measured: docs/curvature.md)
+EDGE_ANGLE = 30.0      # degrees: normals that differ by more meet at a sharp edge
+EDGE_RADIUS = 2.0      # × spacing: how far from a normal jump a point is flagged
+BARRIER_RADIUS = 3.0   # × spacing: the wider band that region growing may not cross
+N_CLASSES = 3          # k-means classes of curvature (flat, curved, crease)
+THRESHOLD = 6.0        # degrees: stop merging when the most similar pair differs by more
+MIN_SEED = 10          # points: smaller same-class patches do not seed a region
+
+
+def _points_neighbors(op: Any) -> tuple[np.ndarray, np.ndarray]:
+    pts = np.asarray(op.points, dtype=np.float64)
+    nbr = np.asarray(op.neighbors, dtype=np.int64)
+    if nbr.ndim != 2 or len(nbr) != len(pts):
+        raise ValueError("op.neighbors must be an (n, k) array of neighbour indices")
+    return pts, nbr
+
+
+def _spacing(pts: np.ndarray, nbr: np.ndarray) -> float:
+    d = np.linalg.norm(pts[nbr[:, 0]] - pts, axis=1)
+    d = d[d > 0]
+    return float(d.mean()) if len(d) else 1.0
+
+
+def _angles(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Orientation-free angle in degrees between unit vectors (broadcast over rows)."""
+    c = np.abs(np.einsum("...i,...i->...", a, b))
+    return np.degrees(np.arccos(np.clip(c, 0.0, 1.0)))
+
+
+def refined_normals(op: Any) -> np.ndarray:
+    """Normals from each point's most planar neighbourhood that contains it.
+
+    A PCA normal of a point within a neighbourhood radius of a crease averages the two
+    sides, so the operator's normals turn smoothly across a band several spacings wide.
+    Every point also belongs to its neighbours' neighbourhoods ("shifted" neighbourhoods);
+    the one with the least surface variation ``λ0 / (λ0 + λ1 + λ2)`` usually lies on one
+    side of the crease, and its normal is that side's. This makes the normal field jump at
+    the crease, which is what lets :func:`sharp_edges` flag a thin band. Cost: one PCA per
+    point (the operator's neighbourhoods) and a sort of the n·k memberships.
+    """
+    from ..operator.local import pca_frames
+
+    pts, nbr = _points_neighbors(op)
+    n, k = nbr.shape
+    _, _, normals, evals = pca_frames(pts, nbr)
+    variation = evals[:, 0] / np.maximum(evals.sum(axis=1), 1e-300)
+    # memberships: point x belongs to neighbourhood j when x == j or x in nbr[j]
+    owner = np.concatenate([np.arange(n), np.repeat(np.arange(n), k)])
+    member = np.concatenate([np.arange(n), nbr.ravel()])
+    order = np.lexsort((owner, variation[owner], member))
+    member, owner = member[order], owner[order]
+    first = np.ones(len(member), dtype=bool)
+    first[1:] = member[1:] != member[:-1]
+    best = np.empty(n, dtype=np.int64)
+    best[member[first]] = owner[first]
+    return normals[best]
+
+
+def normal_deviation(op: Any, normals: np.ndarray | None = None, *,
+                     radius: float | None = None, below: float | None = None) -> np.ndarray:
+    """Step 1: the largest angle (degrees) between a point's normal and its neighbours'.
+
+    ``radius`` (absolute) restricts the neighbours to those closer than it; default: the
+    operator's whole neighbourhood. ``below`` ignores angles above it (jumps across a sharp
+    edge), leaving the smooth part of the deviation. ``normals`` default to the operator's.
+    """
+    pts, nbr = _points_neighbors(op)
+    nrm = np.asarray(op.normals if normals is None else normals, dtype=np.float64)
+    ang = _angles(nrm[:, None, :], nrm[nbr])
+    if radius is not None:
+        far = np.linalg.norm(pts[nbr] - pts[:, None, :], axis=2) > radius
+        ang[far] = 0.0
+    if below is not None:
+        ang[ang > below] = 0.0
+    return ang.max(axis=1)
+
+
+def curvature(op: Any, *, edge_angle: float = EDGE_ANGLE, refine: bool = True) -> np.ndarray:
+    """The curvature proxy of step 1, in degrees, per point.
+
+    The largest normal deviation in each neighbourhood, leaving out jumps larger than
+    ``edge_angle`` (those are sharp edges, step 2, and would otherwise make a band a
+    neighbourhood wide look highly curved), then averaged over the neighbourhood: the
+    maximum of a few noisy angles is itself noisy, and k-means on it (step 3) splits a
+    uniformly curved face into speckles (docs/curvature.md).
+    """
+    _, nbr = _points_neighbors(op)
+    nrm = refined_normals(op) if refine else np.asarray(op.normals, dtype=np.float64)
+    dev = normal_deviation(op, nrm, below=edge_angle)
+    return 0.5 * (dev + dev[nbr].mean(axis=1))
+
+
+def sharp_edges(op: Any, angle: float = EDGE_ANGLE, *, radius: float = EDGE_RADIUS,
+                refine: bool = True) -> np.ndarray:
+    """Points on sharp edges: where the normals within ``radius`` differ by more than ``angle``.
+
+    Parameters
+    ----------
+    op : LaplaceOperator
+        Its ``normals`` and ``neighbors`` are used (no new neighbour search).
+    angle : float
+        Degrees; a crease whose faces' normals differ by more is sharp (orientation-free).
+    radius : float
+        Half-width of the flagged band, in units of the point spacing (mean distance to
+        the nearest neighbour).
+    refine : bool
+        Use :func:`refined_normals` (default). With ``False`` the operator's PCA normals are
+        compared as they are, which flags a band as wide as a neighbourhood.
+
+    Returns
+    -------
+    (n,) bool
+    """
+    if not 0 < angle < 90:
+        raise ValueError(f"angle must be between 0 and 90 degrees, got {angle}")
+    if radius <= 0:
+        raise ValueError(f"radius must be positive, got {radius}")
+    pts, nbr = _points_neighbors(op)
+    nrm = refined_normals(op) if refine else np.asarray(op.normals, dtype=np.float64)
+    n, k = nbr.shape
+    rows = np.repeat(np.arange(n), k)
+    cols = nbr.ravel()
+    close = np.linalg.norm(pts[rows] - pts[cols], axis=1) <= radius * _spacing(pts, nbr)
+    jump = close & (_angles(nrm[rows], nrm[cols]) > angle)
+    # both ends of a jump: a k-nearest list is not symmetric, and flagging only the point
+    # whose list holds the pair leaves gaps in the band that let regions leak (step 4)
+    edge = np.zeros(n, dtype=bool)
+    edge[rows[jump]] = True
+    edge[cols[jump]] = True
+    return edge
+
+
+def _graph(nbr: np.ndarray, pts: np.ndarray, keep: np.ndarray | None = None,
+           edge_ok: np.ndarray | None = None) -> sp.csr_matrix:
+    """The symmetric kNN graph with Euclidean edge lengths.
+
+    ``keep`` restricts it to those points; ``edge_ok`` (one flag per entry of ``nbr``,
+    row-major) drops the other graph edges.
+    """
+    n, k = nbr.shape
+    rows = np.repeat(np.arange(n), k)
+    cols = nbr.ravel()
+    ok = np.ones(len(rows), dtype=bool) if edge_ok is None else np.asarray(edge_ok).ravel()
+    if keep is not None:
+        ok = ok & keep[rows] & keep[cols]
+    rows, cols = rows[ok], cols[ok]
+    w = np.maximum(np.linalg.norm(pts[rows] - pts[cols], axis=1), 1e-300)
+    g = sp.csr_matrix((w, (rows, cols)), shape=(n, n))
+    return g.maximum(g.T).tocsr()
+
+
+def _grow(graph: sp.csr_matrix, seeds: np.ndarray, seed_labels: np.ndarray, n: int
+          ) -> np.ndarray:
+    """Each point takes the label of its graph-nearest seed (-1 when none is reachable)."""
+    from scipy.sparse.csgraph import dijkstra
+
+    labels = np.full(n, -1, dtype=np.int64)
+    if len(seeds) == 0:
+        return labels
+    _, _, src = dijkstra(graph, directed=False, indices=seeds, min_only=True,
+                         return_predecessors=True)
+    index_of = np.full(n, -1, dtype=np.int64)
+    index_of[seeds] = np.arange(len(seeds))
+    ok = src >= 0
+    labels[ok] = seed_labels[index_of[src[ok]]]
+    return labels
+
+
+def _kmeans_1d(values: np.ndarray, k: int, seed: int = 0) -> np.ndarray:
+    from scipy.cluster.vq import kmeans2
+
+    v = values.reshape(-1, 1).astype(np.float64)
+    k = int(min(k, len(np.unique(values))))
+    if k <= 1:
+        return np.zeros(len(values), dtype=np.int64)
+    # deterministic start: centres at evenly spaced quantiles
+    init = np.quantile(values, (np.arange(k) + 0.5) / k).reshape(-1, 1)
+    _, lab = kmeans2(v, init, minit="matrix", iter=50, seed=seed)
+    return lab.astype(np.int64)
+
+
+def _merge(labels: np.ndarray, curv: np.ndarray, jump: np.ndarray, nbr: np.ndarray,
+           n_segments: int | None, threshold: float, min_size: int) -> np.ndarray:
+    """Step 5: greedy merging on the region adjacency graph.
+
+    A region carries its mean curvature ``curv`` and the mean normal turn ``jump`` (degrees,
+    one value per entry of ``nbr``) over its inner graph edges; a shared boundary carries the
+    mean turn over the graph edges that cross it. Two regions are alike when their
+    curvatures agree and their boundary turns no more than their insides do (no crease).
+    """
+    n, k = nbr.shape
+    r = int(labels.max()) + 1
+    size = np.bincount(labels, minlength=r).astype(np.float64)
+    csum = np.bincount(labels, weights=curv, minlength=r)
+    rows = np.repeat(np.arange(n), k)
+    cols = nbr.ravel()
+    jump = np.asarray(jump, dtype=np.float64).ravel()
+    a, b = labels[rows], labels[cols]
+    inner = a == b
+    isum = np.bincount(a[inner], weights=jump[inner], minlength=r)
+    icnt = np.bincount(a[inner], minlength=r).astype(np.float64)
+    cross = ~inner
+    lo, hi = np.minimum(a[cross], b[cross]), np.maximum(a[cross], b[cross])
+    key = lo * r + hi
+    ukey, inv = np.unique(key, return_inverse=True)
+    bsum = dict(zip(ukey.tolist(), np.bincount(inv, weights=jump[cross]).tolist()))
+    bcnt = dict(zip(ukey.tolist(), np.bincount(inv).astype(float).tolist()))
+    adj: dict[int, set[int]] = {i: set() for i in range(r)}
+    for kk in ukey.tolist():
+        i, j = divmod(kk, r)
+        adj[i].add(j)
+        adj[j].add(i)
+    parent = np.arange(r)
+    alive = set(range(r))
+
+    def pair(i: int, j: int) -> int:
+        return min(i, j) * r + max(i, j)
+
+    def inside(i: int) -> float:
+        return isum[i] / icnt[i] if icnt[i] > 0 else 0.0
+
+    def dissimilarity(i: int, j: int) -> float:
+        ki, kj = csum[i] / size[i], csum[j] / size[j]
+        turn = bsum[pair(i, j)] / bcnt[pair(i, j)]
+        return max(abs(ki - kj), turn - 0.5 * (inside(i) + inside(j)))
+
+    while len(alive) > 1:
+        best, bi, bj = np.inf, -1, -1
+        small = [i for i in alive if size[i] < min_size and adj[i]]
+        candidates = small if small else alive
+        for i in candidates:
+            for j in adj[i]:
+                d = dissimilarity(i, j)
+                if d < best:
+                    best, bi, bj = d, i, j
+        if bi < 0:
+            break
+        if not small:
+            if n_segments is not None and len(alive) <= n_segments:
+                break
+            if n_segments is None and best > threshold:
+                break
+        # merge bj into bi; their shared boundary becomes inner edges
+        parent[bj] = bi
+        alive.discard(bj)
+        size[bi] += size[bj]
+        csum[bi] += csum[bj]
+        pij = pair(bi, bj)
+        isum[bi] += isum[bj] + bsum.pop(pij, 0.0)
+        icnt[bi] += icnt[bj] + bcnt.pop(pij, 0.0)
+        for kk in adj.pop(bj):
+            if kk == bi:
+                continue
+            pj, pi = pair(bj, kk), pair(bi, kk)
+            bsum[pi] = bsum.get(pi, 0.0) + bsum.pop(pj)
+            bcnt[pi] = bcnt.get(pi, 0.0) + bcnt.pop(pj)
+            adj[kk].discard(bj)
+            adj[kk].add(bi)
+            adj[bi].add(kk)
+        adj[bi].discard(bj)
+    # resolve merge chains and renumber by size (largest first)
+    root = parent.copy()
+    while True:
+        nxt = root[root]
+        if np.array_equal(nxt, root):
+            break
+        root = nxt
+    _, lab = np.unique(root[labels], return_inverse=True)
+    counts = np.bincount(lab)
+    order = np.argsort(-counts, kind="stable")
+    rank = np.empty_like(order)
+    rank[order] = np.arange(len(order))
+    return rank[lab].astype(np.int64)
+
+
+def curvature_segmentation(op: Any, *, n_segments: int | None = None,
+                           edge_angle: float = EDGE_ANGLE, n_classes: int = N_CLASSES,
+                           threshold: float = THRESHOLD, min_seed: int = MIN_SEED,
+                           min_size: int | None = None, refine: bool = True,
+                           barrier_radius: float = BARRIER_RADIUS) -> Segmentation:
+    """Curvature-aware segmentation (after Lavoué, Dupont, Baskurt 2005) of a point cloud.
+
+    Parameters
+    ----------
+    op : LaplaceOperator
+        The operator (its points, normals and neighbourhoods).
+    n_segments : int, optional
+        Merge regions until this many remain; default: merge while the most similar
+        adjacent pair differs by at most ``threshold``.
+    edge_angle : float
+        Degrees; see :func:`sharp_edges`.
+    n_classes : int
+        k-means classes of the curvature (step 3).
+    threshold : float
+        Degrees of curvature difference (step 5) below which adjacent regions merge.
+    min_seed : int
+        Smallest same-class patch that seeds a region.
+    min_size : int, optional
+        Regions smaller than this are always merged into their most similar neighbour;
+        default ``max(min_seed, n // 200)``.
+    refine : bool
+        Use :func:`refined_normals` for the curvature and the edges.
+    barrier_radius : float
+        Half-width (in spacings) of the sharp-edge band that growing may not cross; wider
+        than :func:`sharp_edges`' default so that the band has no gaps (its points are given
+        to the nearest region afterwards, so the width costs no accuracy).
+
+    Returns
+    -------
+    Segmentation
+        Labels ordered by region size (0 the largest); ``peak`` the flattest point of each
+        region, ``peak_value`` its mean curvature in degrees; ``params["sharp"]`` the number
+        of sharp-edge points.
+    """
+    from scipy.sparse.csgraph import connected_components
+
+    if n_segments is not None and int(n_segments) < 1:
+        raise ValueError(f"n_segments must be >= 1, got {n_segments}")
+    if n_classes < 1:
+        raise ValueError(f"n_classes must be >= 1, got {n_classes}")
+    pts, nbr = _points_neighbors(op)
+    n = len(pts)
+    if min_size is None:
+        min_size = max(int(min_seed), n // 200)
+    curv = curvature(op, edge_angle=edge_angle, refine=refine)             # step 1
+    nrm = refined_normals(op) if refine else np.asarray(op.normals, dtype=np.float64)
+    edge = sharp_edges(op, edge_angle, radius=barrier_radius, refine=refine)  # step 2
+    smooth = ~edge
+    cls = np.full(n, -1, dtype=np.int64)
+    if smooth.any():
+        cls[smooth] = _kmeans_1d(curv[smooth], n_classes)                  # step 3
+    # seeds: connected patches of one class among the smooth points
+    rows = np.repeat(np.arange(n), nbr.shape[1])
+    cols = nbr.ravel()
+    # a graph edge whose ends' normals differ by more than edge_angle crosses a crease: a
+    # k-nearest edge can be longer than the flagged band is wide, so such edges are cut too
+    turn = _angles(nrm[rows], nrm[cols])
+    no_jump = turn <= edge_angle
+    same = smooth[rows] & smooth[cols] & (cls[rows] == cls[cols]) & no_jump
+    g_same = sp.csr_matrix((np.ones(same.sum()), (rows[same], cols[same])), shape=(n, n))
+    _, comp = connected_components(g_same, directed=False)
+    comp = np.where(smooth, comp, -1)
+    counts = np.bincount(comp[comp >= 0], minlength=comp.max() + 1 if smooth.any() else 0)
+    seed_mask = smooth & (counts[np.maximum(comp, 0)] >= min_seed)
+    if not seed_mask.any():  # nothing seeds: everything is one region
+        seed_mask = np.zeros(n, dtype=bool)
+        seed_mask[int(np.argmin(curv))] = True
+    seeds = np.nonzero(seed_mask)[0]
+    _, seed_lab = np.unique(comp[seeds], return_inverse=True)
+    # step 4: grow over smooth points only, then hand edge points to the nearest region
+    labels = _grow(_graph(nbr, pts, smooth, no_jump), seeds, seed_lab, n)
+    labels[~smooth] = -1
+    done = labels >= 0
+    if not done.all():
+        rest = _grow(_graph(nbr, pts), np.nonzero(done)[0], labels[done], n)
+        labels = np.where(done, labels, rest)
+    if (labels < 0).any():  # parts of the graph without a seed become their own regions
+        _, comp_all = connected_components(_graph(nbr, pts), directed=False)
+        free = labels < 0
+        _, extra = np.unique(comp_all[free], return_inverse=True)
+        labels[free] = labels.max() + 1 + extra
+    _, labels = np.unique(labels, return_inverse=True)
+    labels = _merge(labels.astype(np.int64), curv, turn, nbr, n_segments,         # step 5
+                    threshold, int(min_size))
+    r = int(labels.max()) + 1
+    mean_curv = np.bincount(labels, weights=curv, minlength=r) / np.bincount(labels, minlength=r)
+    order = np.lexsort((curv, labels))
+    first = np.searchsorted(labels[order], np.arange(r))
+    peak = order[first]
+    params = {"edge_angle": float(edge_angle), "n_classes": int(n_classes),
+              "threshold": float(threshold), "min_seed": int(min_seed),
+              "min_size": int(min_size), "refine": bool(refine), "n_segments": n_segments,
+              "sharp": int(edge.sum()), "n_seeds": int(len(seed_lab) and seed_lab.max() + 1)}
+    return Segmentation(labels=labels, n_segments=r, peak=peak.astype(np.int64),
+                        peak_value=mean_curv, diagram=None, method="curvature", params=params)
+
+
+__all__ = ["curvature_segmentation", "sharp_edges", "refined_normals", "normal_deviation",
+           "curvature"]
