@@ -77,8 +77,23 @@ def run_model(model: int, args, factors: list[float]) -> dict:
     out: dict = {"model": model, "category": category(model), "n_points": len(cloud),
                  "k_segments": k_seg, "humans": len(humans), "spectrum_s": t_spec, "runs": {}}
     t1 = time.perf_counter()
+    from pcshape.evaluate import rand_index_error
+    from pcshape.graph import neighbor_graph
+
+    graph = neighbor_graph(op)
+    out["ri_by_k"], out["lifespans"] = {}, {}
     for c in factors:
         t = default_t(eig, c)
+        if args.sweep:  # 1-RI for K = 1..sweep (cheap; lets auto-K rules be compared offline)
+            f = pcshape.hks(eig, t)
+            seg = pcshape.persistence_segmentation(None, f, n_segments=1, graph=graph)
+            out["lifespans"][f"{c:g}"] = seg.diagram.lifespans.tolist()
+            ris = []
+            for kk in range(1, args.sweep + 1):
+                lab = pcshape.persistence_segmentation(None, f, n_segments=kk, graph=graph).labels
+                fl = point_labels_to_faces(faces, lab)
+                ris.append(float(np.mean([rand_index_error(fl, h) for h in humans])))
+            out["ri_by_k"][f"{c:g}"] = ris
         seg = pcshape.segment(cloud, n_segments=k_seg, t=t, op=op, eig=eig)
         out["runs"][f"count t={c:g}"] = sc(seg.labels) | {"segments": seg.n_segments}
         if args.auto:
@@ -128,6 +143,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--no-baselines", action="store_true", help="skip humans / one / k-means")
     p.add_argument("--split", action="store_true",
                    help="split every segment into connected components before scoring")
+    p.add_argument("--sweep", type=int, default=0,
+                   help="also record mean 1-RI for every K = 1..SWEEP (for choosing auto rules)")
     p.add_argument("--cache", default=None, help="on-disk eigensystem cache folder (re-runs are fast)")
     p.add_argument("--json", default=None, help="also write the per-model results here")
     args = p.parse_args(argv)

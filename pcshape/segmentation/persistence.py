@@ -143,21 +143,24 @@ def tau_for_segments(diagram: PersistenceDiagram, n_segments: int) -> tuple[floa
     return tau, n_ess + int((p > tau).sum())
 
 
-def auto_segments(diagram: PersistenceDiagram, f: np.ndarray) -> int:
+def auto_segments(diagram: PersistenceDiagram, f: np.ndarray | None = None) -> int:
     """The number of segments at the widest gap of the sorted lifespans.
 
-    The lifespans (births − deaths; for the never-dying clusters, birth − min f, i.e. the
-    bar clipped at the end of the filtration) are sorted decreasingly, ``L_1 >= L_2 >= ...``
-    with ``L_{m+1} = 0``; the count K (at least the number of never-dying clusters) maximises
-    the absolute gap ``L_K - L_{K+1}``: the clusters before the gap stand out from the rest.
+    The finite lifespans (birth − death) are sorted decreasingly, ``L_1 >= L_2 >= ... >= L_m``
+    with ``L_{m+1} = 0``; the j maximising the absolute gap ``L_j - L_{j+1}`` (j >= 1) keeps
+    the j clusters that stand out from the rest, plus the never-dying ones (one per connected
+    component of the graph): K = n_essential + j. With no finite lifespan, K = n_essential.
+    The never-dying clusters take no part in the gap search: their bars (clipped at min f)
+    span the whole range of f and would always make the first gap the widest.
+    ``f`` is accepted for symmetry with the other helpers and not used.
     """
-    fmin = float(np.min(f))
-    life = np.where(np.isfinite(diagram.deaths), diagram.lifespans, diagram.births - fmin)
-    L = np.append(np.sort(life)[::-1], 0.0)
-    n_ess = max(1, int((~np.isfinite(diagram.deaths)).sum()))
-    gaps = L[:-1] - L[1:]
-    gaps[: n_ess - 1] = -np.inf
-    return int(np.argmax(gaps)) + 1
+    finite = np.isfinite(diagram.deaths)
+    n_ess = int((~finite).sum())
+    life = np.sort(diagram.lifespans[finite])[::-1]
+    if len(life) == 0:
+        return max(n_ess, 1)
+    gaps = life - np.append(life[1:], 0.0)
+    return n_ess + int(np.argmax(gaps)) + 1
 
 
 def persistence_segmentation(op: Any, f: Any, *, tau: float | str | None = None,

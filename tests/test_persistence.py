@@ -1,0 +1,148 @@
+"""Persistence segmentation (Algorithm 1): agreement with GUDHI's ToMATo, τ and K semantics."""
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+
+import pcshape
+from pcshape import datasets
+from pcshape.graph import neighbor_graph, neighbor_lists
+from pcshape.segmentation.persistence import auto_segments, persistence_segmentation
+
+gudhi_tomato = pytest.importorskip("gudhi.clustering.tomato")
+
+
+def same_partition(a: np.ndarray, b: np.ndarray) -> bool:
+    """Equal up to a permutation of the labels."""
+    pairs = set(zip(a.tolist(), b.tolist()))
+    return len(pairs) == len(set(a.tolist())) == len(set(b.tolist()))
+
+
+@pytest.fixture(scope="module")
+def clouds():
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        out = {}
+        for name, cloud in [("sphere", datasets.sphere(1500, seed=1)),
+                            ("torus", datasets.torus(1500, seed=2)),
+                            ("fused", datasets.fused_spheres(1500, seed=3))]:
+            out[name] = (cloud, pcshape.laplacian(cloud, method="robust"))
+        return out
+
+
+def wavy(points: np.ndarray, seed: int) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    w = rng.normal(size=(3, 3)) * 3
+    return np.sin(points @ w).sum(axis=1) + 0.05 * rng.normal(size=len(points))
+
+
+@pytest.mark.parametrize("name", ["sphere", "torus", "fused"])
+@pytest.mark.parametrize("kind", ["spcl", "knn"])
+def test_equals_tomato(clouds, name, kind):
+    cloud, op = clouds[name]
+    graph = neighbor_graph(op, nu=10, kind=kind)
+    f = wavy(cloud.points, seed=len(name))
+    lists = neighbor_lists(graph)
+    for tau in (0.05, 0.3, 1.0):
+        seg = persistence_segmentation(op, f, tau=tau, neighbors=kind)
+        ref = gudhi_tomato.Tomato(graph_type="manual", density_type="manual", merge_threshold=tau)
+        ref.fit(lists, weights=f)
+        assert seg.n_segments == ref.n_clusters_
+        assert same_partition(seg.labels, ref.labels_)
+    ref = gudhi_tomato.Tomato(graph_type="manual", density_type="manual")
+    ref.fit(lists, weights=f)
+    assert len(seg.diagram.births) == ref.n_leaves_
+    for k in (1, 3, 6):
+        seg = persistence_segmentation(op, f, n_segments=k, neighbors=kind)
+        ref.n_clusters_ = k  # ToMATo re-cuts its hierarchy without refitting
+        assert seg.n_segments == ref.n_clusters_ == k
+        assert same_partition(seg.labels, ref.labels_)
+
+
+def test_tie_semantics_lifespan_equal_to_tau_merges():
+    # a path graph 0-1-2 with f = 3, 1, 2: the lower peak (2) has prominence 2 - 1 = 1
+    g = sp.csr_matrix(np.array([[0, 1, 0], [1, 0, 1], [0, 1, 0]], dtype=float))
+    f = np.array([3.0, 1.0, 2.0])
+    assert persistence_segmentation(None, f, tau=1.0, graph=g).n_segments == 1  # <= merges
+    assert persistence_segmentation(None, f, tau=0.999, graph=g).n_segments == 2
+    seg = persistence_segmentation(None, f, tau=0.5, graph=g)
+    assert seg.labels.tolist() == [0, 0, 1]  # point 1 joins its highest neighbour
+    assert seg.peak.tolist() == [0, 2] and seg.peak_value.tolist() == [3.0, 2.0]
+    d = seg.diagram
+    assert d.births.tolist() == [3.0, 2.0] and d.deaths[1] == 1.0 and d.deaths[0] == -np.inf
+    # the paper's literal rule compares the two maxima: 3 - 2 = 1
+    assert persistence_segmentation(None, f, tau=1.0, rule="peaks", graph=g).n_segments == 1
+    assert persistence_segmentation(None, f, tau=0.9, rule="peaks", graph=g).n_segments == 2
+
+
+def test_disconnected_components_never_merge():
+    g = sp.block_diag([sp.csr_matrix(np.ones((3, 3)) - np.eye(3))] * 2).tocsr()
+    f = np.array([1.0, 2.0, 3.0, 0.5, 0.2, 0.1])
+    seg = persistence_segmentation(None, f, tau=100.0, graph=g)
+    assert seg.n_segments == 2 and (~np.isfinite(seg.diagram.deaths)).sum() == 2
+    with pytest.warns(pcshape.PcshapeWarning):
+        assert persistence_segmentation(None, f, n_segments=1, graph=g).n_segments == 2
+
+
+def test_n_segments_and_leaves(clouds):
+    cloud, op = clouds["fused"]
+    f = wavy(cloud.points, seed=7)
+    for k in (2, 5, 9):
+        seg = persistence_segmentation(op, f, n_segments=k)
+        assert seg.n_segments == k
+        assert seg.sizes.sum() == len(f) and (seg.sizes > 0).all()
+        assert np.all(np.diff(seg.peak_value) <= 0)  # numbered by decreasing peak
+        assert np.array_equal(f[seg.peak], seg.peak_value)
+        assert seg.leaves.sum() == len(seg.diagram.births)
+        # every point's segment is the one whose peak it flows to: peaks label themselves
+        assert np.array_equal(seg.labels[seg.peak], np.arange(k))
+
+
+def test_auto_is_the_widest_lifespan_gap():
+    from pcshape.segmentation import PersistenceDiagram
+
+    d = PersistenceDiagram(births=np.array([10.0, 9, 8, 3, 2.5]),
+                           deaths=np.array([-np.inf, 1, 2, 2.9, 2.4]),
+                           peaks=np.arange(5))
+    # finite lifespans 8, 6, 0.1, 0.1 -> widest gap after the second: 1 + 2 segments
+    assert auto_segments(d) == 3
+    g = sp.diags([np.ones(49), np.ones(49)], [-1, 1]).tocsr()  # a path
+    x = np.linspace(0, 1, 50, endpoint=False)
+    f = np.sin(6 * np.pi * x) + 0.001 * np.cos(50 * x)
+    seg = persistence_segmentation(None, f, graph=g)  # neither tau nor n_segments: auto
+    assert seg.params["auto"] and seg.n_segments == 3  # the three humps of the sine
+
+
+def test_bad_arguments(clouds):
+    cloud, op = clouds["sphere"]
+    f = wavy(cloud.points, 0)
+    with pytest.raises(ValueError, match="at most one"):
+        persistence_segmentation(op, f, tau=0.1, n_segments=3)
+    with pytest.raises(ValueError, match="values"):
+        persistence_segmentation(op, f[:-1], tau=0.1)
+    with pytest.raises(ValueError, match="NaN"):
+        persistence_segmentation(op, np.where(np.arange(len(f)) == 3, np.nan, f), tau=0.1)
+    with pytest.raises(ValueError, match="tau"):
+        persistence_segmentation(op, f, tau="widest")
+    with pytest.raises(ValueError, match="explicit"):
+        persistence_segmentation(op, f, n_segments=3, rule="peaks")
+    with pytest.raises(ValueError, match="kind"):
+        neighbor_graph(op, kind="delaunay")
+
+
+def test_neighbor_graph_is_symmetric_with_nu_per_row(clouds):
+    _, op = clouds["torus"]
+    for kind in ("spcl", "knn"):
+        g = neighbor_graph(op, nu=10, kind=kind)
+        assert (abs(g - g.T)).nnz == 0 and g.diagonal().sum() == 0
+        deg = np.diff(g.indptr)
+        assert deg.min() >= 10 or kind == "spcl"
+        # symmetrising only adds edges: each row keeps its own nu best
+        w = op.weights() if kind == "spcl" else None
+        if w is not None:
+            row = w.getrow(5)
+            best = row.indices[np.argsort(-row.data)[:10]]
+            assert set(best) <= set(g.getrow(5).indices)
