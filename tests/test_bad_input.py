@@ -74,6 +74,8 @@ def test_read_bad_input(corpus, kind):
         except InputError as exc:
             assert case.must_fail is not False, f"{kind} should read: {exc}"
             check_error(exc, case.path)
+            # an error comes alone (no "dropped" warning first): the CLI prints one line
+            assert not [w for w in caught if issubclass(w.category, PcshapeWarning)]
             return
     assert case.must_fail is not True, f"{kind} should have been refused"
     check_valid_cloud(cloud)

@@ -151,6 +151,16 @@ def read(path: str | os.PathLike, *, min_points: int = MIN_POINTS) -> PointCloud
     """
     path = os.fspath(path)
     _, raw = _parse(path)
+    # too few usable points is an error on its own: no "dropped" warning before it, so the
+    # command line prints exactly one line
+    coords = np.asarray(raw.points, dtype=np.float64)
+    if coords.ndim == 2 and coords.shape[1] == 3:
+        n_finite = int(np.isfinite(coords).all(axis=1).sum())
+        if n_finite < min_points:
+            dropped = len(coords) - n_finite
+            why = f" ({dropped} with NaN/inf coordinates)" if dropped else ""
+            raise InputError(f"the file has {n_finite} valid point(s){why}; at least "
+                             f"{min_points} are needed", path)
     points, kept = check_points(raw.points, name="the file", min_points=min_points,
                                 drop_nonfinite=True, path=path)
     all_kept = bool(kept.all())
