@@ -107,6 +107,17 @@ def test_pcd_all_type_sizes_and_count(tmp_path, data):
         np.testing.assert_array_equal(cloud.fields[f"hist_{j}"], np.arange(n) * 3 + j)
 
 
+def test_pcd_maximally_compressed_lzf_is_accepted(tmp_path):
+    # constant columns compress ~88:1, LZF's limit; the corruption guard must let them through
+    n = 200_000
+    cols = {"x": np.zeros(n), "y": np.zeros(n), "z": np.ones(n)}
+    blob = pcd_bytes(cols, "FFF", [4, 4, 4], data="binary_compressed")
+    comp, raw = struct.unpack("<II", blob[blob.index(b"DATA binary_compressed\n") + 23:][:8])
+    assert raw / comp > 85
+    cloud = pcshape.read(_write(tmp_path, "z.pcd", blob))
+    assert len(cloud) == n and (cloud.points[:, 2] == 1).all()
+
+
 def test_pcd_organised_with_nan_pixels(tmp_path):
     w, h = 8, 5
     pts = RNG.normal(size=(w * h, 3))
