@@ -28,7 +28,7 @@ from . import Segmentation
 
 # Defaults (measured: docs/curvature.md)
 EDGE_ANGLE = 30.0      # degrees: normals that differ by more meet at a sharp edge
-EDGE_RADIUS = 2.0      # × spacing: how far from a normal jump a point is flagged
+EDGE_RADIUS = 2.5      # × spacing: how far from a normal jump a point is flagged
 BARRIER_RADIUS = 3.0   # × spacing: the wider band that region growing may not cross
 N_CLASSES = 3          # k-means classes of curvature (flat, curved, crease)
 THRESHOLD = 6.0        # degrees: stop merging when the most similar pair differs by more

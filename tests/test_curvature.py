@@ -1,0 +1,93 @@
+"""Curvature-aware segmentation (pcshape.segmentation.curvature)."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.optimize import linear_sum_assignment
+from sklearn.metrics import rand_score
+
+import pcshape
+from pcshape import datasets
+from pcshape.segmentation.curvature import curvature, curvature_segmentation, refined_normals
+
+from _meshgt import DATA, dihedral_components
+
+
+def best_match_accuracy(truth: np.ndarray, labels: np.ndarray) -> float:
+    """Fraction of points whose segment is matched to their part (Hungarian matching)."""
+    c = np.zeros((truth.max() + 1, labels.max() + 1))
+    np.add.at(c, (truth, labels), 1)
+    r, k = linear_sum_assignment(-c)
+    return c[r, k].sum() / len(truth)
+
+
+@pytest.fixture(scope="module")
+def noisy_cube():
+    cloud = datasets.cube(n=6000).with_noise(0.1)
+    return cloud, pcshape.laplacian(cloud.points, method="spcl")
+
+
+def test_cube_splits_into_its_six_faces(noisy_cube):
+    cloud, op = noisy_cube
+    seg = curvature_segmentation(op)
+    assert seg.n_segments == 6
+    assert best_match_accuracy(cloud.fields["face"], seg.labels) >= 0.95
+    assert seg.method == "curvature" and seg.params["sharp"] > 0
+
+
+def test_capped_cylinder_splits_into_caps_and_side():
+    cloud = datasets.capped_cylinder(n=6000).with_noise(0.1)
+    seg = curvature_segmentation(pcshape.laplacian(cloud.points, method="spcl"))
+    assert seg.n_segments == 3
+    assert best_match_accuracy(cloud.fields["part"], seg.labels) >= 0.95
+
+
+def test_n_segments_is_honoured(noisy_cube):
+    _, op = noisy_cube
+    assert curvature_segmentation(op, n_segments=3).n_segments == 3
+
+
+def test_refined_normals_fix_the_band_near_edges(noisy_cube):
+    cloud, op = noisy_cube
+    err = lambda nrm: np.degrees(np.arccos(np.clip(np.abs((nrm * cloud.normals).sum(1)), 0, 1)))
+    near = (0.5 - np.sort(np.abs(cloud.points), axis=1)[:, 1]) < 2 * cloud.spacing()
+    # the PCA normals tilt towards the other face near an edge; refined ones do not
+    assert np.median(err(op.normals)[near]) > 10
+    assert np.median(err(refined_normals(op))[near]) < 3
+
+
+def test_curvature_is_higher_on_the_cylinder_side():
+    cloud = datasets.capped_cylinder(n=4000)
+    op = pcshape.laplacian(cloud.points, method="robust")
+    c = curvature(op)
+    part = cloud.fields["part"]
+    assert np.median(c[part == 0]) > 3 * np.median(c[part > 0])
+
+
+def test_segments_are_labelled_by_size_with_flat_peaks(noisy_cube):
+    _, op = noisy_cube
+    seg = curvature_segmentation(op)
+    assert (np.diff(seg.sizes) <= 0).all()
+    assert np.array_equal(seg.labels[seg.peak], np.arange(seg.n_segments))
+
+
+@pytest.mark.parametrize("kwargs", [{"n_segments": 0}, {"n_classes": 0}])
+def test_bad_arguments(noisy_cube, kwargs):
+    _, op = noisy_cube
+    with pytest.raises(ValueError):
+        curvature_segmentation(op, **kwargs)
+
+
+@pytest.mark.slow
+def test_fandisk_follows_the_cad_faces():
+    path = DATA / "models" / "fandisk.off"
+    if not path.exists():
+        pytest.skip(f"{path} not available")
+    mesh = pcshape.read_mesh(path)
+    sample = pcshape.sample_mesh(mesh, 20000, method="area", seed=0)
+    truth = dihedral_components(mesh.vertices, mesh.faces)[sample.face_index]
+    seg = curvature_segmentation(pcshape.laplacian(sample.cloud.points, method="spcl"))
+    ri = rand_score(truth, seg.labels)
+    print(f"fandisk 20000 area samples: {seg.n_segments} segments "
+          f"({len(np.unique(truth))} dihedral components), Rand index {ri:.4f}")
+    assert ri >= 0.9

@@ -1,0 +1,67 @@
+"""Sharp edges (pcshape.sharp_edges) and the ``pcshape edges`` command."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.spatial import cKDTree
+
+import pcshape
+from pcshape import datasets
+from pcshape.segmentation.curvature import sharp_edges
+
+from _meshgt import DATA, distance_to_sharp_edges
+
+
+def _cube_edge_distance(points: np.ndarray) -> np.ndarray:
+    # on the cube's surface, the distance to the nearest edge is 1/2 minus the middle |coord|
+    return 0.5 - np.sort(np.abs(points), axis=1)[:, 1]
+
+
+def test_cube_edges_are_a_thin_band():
+    cloud = datasets.cube(n=6000).with_noise(0.1)
+    op = pcshape.laplacian(cloud.points, method="spcl")
+    flagged = sharp_edges(op)
+    eps = cKDTree(cloud.points).query(cloud.points, k=2)[0][:, 1].mean()
+    d = _cube_edge_distance(cloud.points)
+    assert (d[flagged] <= 3 * eps).mean() >= 0.95
+    assert flagged[d <= eps].mean() >= 0.8
+    assert not flagged[d > 4 * eps].any()
+
+
+def test_smooth_shapes_have_no_sharp_edges():
+    cloud = datasets.sphere(n=3000)
+    assert not sharp_edges(pcshape.laplacian(cloud.points, method="robust")).any()
+
+
+def test_orientation_of_normals_does_not_matter():
+    cloud = datasets.cube(n=3000)
+    op = pcshape.laplacian(cloud.points, method="robust")
+    flip = np.where(np.arange(len(op.normals))[:, None] % 2 == 0, -op.normals, op.normals)
+    from dataclasses import replace
+    a = sharp_edges(op, refine=False)
+    b = sharp_edges(replace(op, normals=flip), refine=False)
+    assert np.array_equal(a, b)
+
+
+@pytest.mark.parametrize("kwargs", [{"angle": 0}, {"angle": 95}, {"radius": 0}])
+def test_bad_arguments(kwargs):
+    op = pcshape.laplacian(datasets.sphere(n=500).points, method="robust")
+    with pytest.raises(ValueError):
+        sharp_edges(op, **kwargs)
+
+
+@pytest.mark.slow
+def test_fandisk_precision_and_recall():
+    path = DATA / "models" / "fandisk.off"
+    if not path.exists():
+        pytest.skip(f"{path} not available")
+    mesh = pcshape.read_mesh(path)
+    pts = pcshape.sample_mesh(mesh, 20000, method="area", seed=0).cloud.points
+    # ε: mean distance to the nearest other sample; step of the edge sampling ε/8
+    eps = cKDTree(pts).query(pts, k=2)[0][:, 1].mean()
+    dist = distance_to_sharp_edges(mesh.vertices, mesh.faces, pts, 30.0, step=eps / 8)
+    flagged = sharp_edges(pcshape.laplacian(pts, method="spcl"), angle=30.0)
+    precision = (dist[flagged] <= 2 * eps).mean()   # flagged points within 2ε of a sharp edge
+    recall = flagged[dist <= eps].mean()             # points within 1ε of one that are flagged
+    print(f"fandisk sharp edges: precision {precision:.3f}, recall {recall:.3f}")
+    assert precision >= 0.8 and recall >= 0.8
