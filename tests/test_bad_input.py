@@ -176,6 +176,31 @@ def test_mutated_valid_files(tmp_path, name, data):
         _read_any(str(path))
 
 
+@FUZZ
+@given(arr=hnp.arrays(np.float64, st.tuples(st.integers(0, 30), st.just(3)),
+                      elements=st.one_of(st.floats(allow_nan=True, allow_infinity=True),
+                                         st.sampled_from([1e12, -1e-12, 5e-324, 1.7e308]))),
+       ext=st.sampled_from([".ply", ".xyz", ".npy"]))
+def test_random_arrays_through_writers_and_readers(tmp_path, arr, ext):
+    """Whatever points are written, reading gives back exactly the finite rows, or refuses."""
+    path = tmp_path / f"arr{ext}"
+    pcshape.io.write_cloud(path, PointCloud(arr), value=np.arange(len(arr)))
+    finite = np.isfinite(arr).all(axis=1)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        try:
+            cloud = pcshape.read(path)
+        except InputError as exc:
+            check_error(exc, str(path))
+            assert finite.sum() < 4
+            return
+    assert finite.sum() >= 4
+    np.testing.assert_array_equal(cloud.points, arr[finite])
+    np.testing.assert_array_equal(cloud.fields["value"], np.flatnonzero(finite))
+    np.testing.assert_array_equal(cloud.valid_mask, finite)
+    assert any(issubclass(w.category, PcshapeWarning) for w in caught) == (not finite.all())
+
+
 finite_or_not = st.floats(allow_nan=True, allow_infinity=True, width=64)
 wild = st.one_of(finite_or_not, st.sampled_from([0.0, 1e12, -1e12, 1e-12, 1e300, -1e308]))
 
