@@ -474,6 +474,23 @@ def test_min_points_is_a_parameter(tmp_path):
     assert len(pcshape.read(tmp_path / "two.xyz", min_points=1)) == 2
 
 
+def test_unreadable_file_even_as_root(tmp_path, monkeypatch):
+    # chmod 000 does not stop root, so simulate both ways a permission problem shows up
+    np.savetxt(tmp_path / "u.xyz", PTS)
+    monkeypatch.setattr(os, "access", lambda path, mode: False)
+    with pytest.raises(InputError, match=r"u\.xyz: permission denied"):
+        pcshape.read(tmp_path / "u.xyz")
+    monkeypatch.undo()
+    import pcshape.io.text as text
+
+    def denied(path):
+        raise PermissionError(13, "Permission denied", path)
+
+    monkeypatch.setattr(text, "read_text", denied)
+    with pytest.raises(InputError, match=r"u\.xyz: permission denied"):
+        pcshape.read(tmp_path / "u.xyz")
+
+
 def test_register_reader(tmp_path):
     from pcshape.io import RawCloud, register_reader, supported_extensions
 
