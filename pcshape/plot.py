@@ -216,9 +216,10 @@ def _mean_spacing(points: np.ndarray) -> float:
     return float(np.percentile(d, 90)) if len(d) else 0.0
 
 
-#: Marker diameter as a multiple of that spacing: random samplings have holes about twice
-#: as wide as the typical spacing; 2 closes them, so the far side cannot show through.
-SPACING_TO_DIAMETER = 2.0
+#: Marker diameter as a multiple of that spacing: random (area-uniform) samplings have holes
+#: several spacings wide. On the tutorial's 8k-point armadillo 2.0 left holes through which the
+#: far side showed, 2.5 a few, 3.0 none without visible blur (docs/tutorial.md, Measurements).
+SPACING_TO_DIAMETER = 3.0
 
 
 def _draw_cloud(ax: Any, points: np.ndarray, rgb: np.ndarray, view: tuple[float, float], *,
@@ -388,7 +389,14 @@ def plot_panels(panels: Sequence[tuple[Any, Any, str]], *, path: str | os.PathLi
     """
     if not panels:
         raise ValueError("panels must not be empty")
-    fig = _figure(panel * len(panels), panel + (0.45 if colorbar else 0.2) + (0.3 if title else 0))
+    # elongated shapes (a chain of spheres from the side) get shorter panels, not white bands
+    aspect = 0.0
+    for cloud, _, _ in panels:
+        xy, _ = project(_as_points_and_fields(cloud)[0], view[0], view[1], up)
+        ext = xy.max(axis=0) - xy.min(axis=0)
+        aspect = max(aspect, float(ext[1] / ext[0]) if ext[0] > 0 else 1.0)
+    height = panel * float(np.clip(aspect, 0.35, 1.3))
+    fig = _figure(panel * len(panels), height + (0.45 if colorbar else 0.2) + (0.3 if title else 0))
     axes = fig.subplots(1, len(panels), squeeze=False)[0]
     import matplotlib
     from matplotlib.cm import ScalarMappable
@@ -415,12 +423,18 @@ def plot_panels(panels: Sequence[tuple[Any, Any, str]], *, path: str | os.PathLi
             mappable = ScalarMappable(norm=norm, cmap=cm)
         _draw_cloud(ax, pts, rgb, view, up=up, point_size=None, shade=shade, panel=panel)
         ax.set_title(name, fontsize=9)
-        if colorbar and mappable is not None:
-            cb = fig.colorbar(mappable, ax=ax, orientation="horizontal", fraction=0.05, pad=0.02,
-                              shrink=0.8, extend=_extend(vals, mappable.norm))
-            cb.ax.tick_params(labelsize=6)
-            cb.formatter.set_powerlimits((-2, 3))
-            cb.update_ticks()
+        if colorbar:
+            # every panel gets a colour bar's room (hidden for labels) so all keep one size
+            shown = mappable if mappable is not None else ScalarMappable(cmap=cmap)
+            extend = _extend(vals, mappable.norm) if mappable is not None else "neither"
+            cb = fig.colorbar(shown, ax=ax, orientation="horizontal", fraction=0.05, pad=0.02,
+                              shrink=0.8, extend=extend)
+            if mappable is None:
+                cb.ax.set_visible(False)
+            else:
+                cb.ax.tick_params(labelsize=6)
+                cb.formatter.set_powerlimits((-2, 3))
+                cb.update_ticks()
     if title:
         fig.suptitle(title, fontsize=10)
     _save(fig, path, dpi)

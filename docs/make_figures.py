@@ -1,0 +1,298 @@
+"""Make the pictures of docs/tutorial.md by running the tutorial's own commands.
+
+    python docs/make_figures.py                 # every section
+    python docs/make_figures.py hks noise       # some sections
+    python docs/make_figures.py --list          # the sections and what each needs
+
+Run from anywhere; commands run in the repository root, exactly as the tutorial prints them
+(shell commands through ``pcshape``, Python snippets with ``exec``), writing to build/tutorial/.
+The pictures are then copied to docs/img/ as palette PNGs (a few tens of KB each). At the end
+every command and snippet is checked to appear verbatim in docs/tutorial.md, so the
+tutorial shows exactly what made its pictures.
+
+Needs ``../shared/data`` (the models and the PSB subset). Clouds are kept to <= 10k points and
+k <= 100 eigenpairs, so the whole run takes minutes on two cores.
+"""
+from __future__ import annotations
+
+import argparse
+import shlex
+import shutil
+import subprocess
+import sys
+import textwrap
+import time
+import traceback
+from pathlib import Path
+from typing import Callable
+
+ROOT = Path(__file__).resolve().parents[1]
+DOCS = ROOT / "docs"
+IMG = DOCS / "img"
+WORK = ROOT / "build" / "tutorial"
+DATA = ROOT.parent / "shared" / "data"
+MAX_IMAGE_BYTES = 150_000
+
+SECTIONS: dict[str, Callable[["Run"], None]] = {}
+NEEDS: dict[str, str] = {}
+
+
+def section(name: str, needs: str = ""):
+    def register(fn):
+        SECTIONS[name] = fn
+        NEEDS[name] = needs
+        return fn
+    return register
+
+
+class Run:
+    """Runs one section's commands and snippets, recording them for the check."""
+
+    def __init__(self) -> None:
+        self.shown: list[str] = []
+        self.namespace: dict = {}
+
+    def sh(self, command: str) -> None:
+        print(f"$ {command}", flush=True)
+        self.shown.append(command)
+        start = time.perf_counter()
+        subprocess.run(shlex.split(command), cwd=ROOT, check=True)
+        print(f"  ({time.perf_counter() - start:.1f} s)", flush=True)
+
+    def py(self, code: str) -> None:
+        code = textwrap.dedent(code).strip("\n")
+        print(textwrap.indent(code, ">>> "), flush=True)
+        self.shown.append(code)
+        start = time.perf_counter()
+        import os
+
+        here = os.getcwd()
+        os.chdir(ROOT)
+        try:
+            exec(compile(code, "<tutorial>", "exec"), self.namespace)
+        finally:
+            os.chdir(here)
+        print(f"  ({time.perf_counter() - start:.1f} s)", flush=True)
+
+    def image(self, produced: str, name: str) -> None:
+        """Copy build/tutorial/<produced> to docs/img/<name>, as a small palette PNG."""
+        from PIL import Image
+
+        src = ROOT / produced
+        IMG.mkdir(parents=True, exist_ok=True)
+        dst = IMG / name
+        img = Image.open(src).convert("RGB")
+        # 128 colours keep colour maps smooth to the eye and cut PNG sizes ~3x
+        img.quantize(colors=128, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE) \
+           .save(dst, optimize=True)
+        size = dst.stat().st_size
+        if size > MAX_IMAGE_BYTES:
+            img.resize((int(img.width * 0.8), int(img.height * 0.8)), Image.LANCZOS) \
+               .quantize(colors=96, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE) \
+               .save(dst, optimize=True)
+            size = dst.stat().st_size
+        print(f"  -> docs/img/{name} ({size / 1000:.0f} KB)", flush=True)
+
+
+# ------------------------------------------------------------------------ sections
+@section("clouds", "the models in ../shared/data/models")
+def clouds(r: Run) -> None:
+    r.py("""
+        import pcshape
+        for name in ("camel_b.obj", "armadillo.obj"):
+            sample = pcshape.sample_mesh(f"../shared/data/models/{name}", 8000, seed=0)
+            sample.cloud.write(f"build/tutorial/{name.split('.')[0]}.ply")
+        pcshape.read("../shared/data/models/fandisk.off").write("build/tutorial/fandisk.ply")
+    """)
+
+
+@section("hks", "pcshape hks")
+def hks(r: Run) -> None:
+    r.sh("pcshape hks build/tutorial/camel_b.ply -k 100 -t 0.005 0.02 0.1 "
+         "-o build/tutorial/camel-hks.ply --save-eig build/tutorial/camel-eig.npz")
+    r.sh("pcshape hks build/tutorial/armadillo.ply -k 100 -t 0.005 0.02 0.1 "
+         "-o build/tutorial/armadillo-hks.ply --save-eig build/tutorial/armadillo-eig.npz")
+    r.py("""
+        from pcshape import plot, read
+        for name, view in (("camel", (15, 60)), ("armadillo", (10, 20))):
+            c = read(f"build/tutorial/{name}-hks.ply")
+            panels = [(c, f, f.replace("hks_t", "HKS, t = ")) for f in c.fields if f.startswith("hks_t")]
+            plot.plot_panels(panels, view=view, clip=1, path=f"build/tutorial/{name}-hks.png")
+    """)
+    r.image("build/tutorial/camel-hks.png", "camel-hks.png")
+    r.image("build/tutorial/armadillo-hks.png", "armadillo-hks.png")
+
+
+@section("noise", "pcshape hks, PointCloud.with_noise")
+def noise(r: Run) -> None:
+    r.py("""
+        import pcshape
+        camel = pcshape.read("build/tutorial/camel_b.ply")
+        for p in (0.5, 1.0):
+            camel.with_noise(p, seed=0).write(f"build/tutorial/camel-p{p}.ply")
+    """)
+    r.sh("pcshape hks build/tutorial/camel-p0.5.ply -k 100 -t 0.02 -o build/tutorial/camel-p0.5-hks.ply")
+    r.sh("pcshape hks build/tutorial/camel-p1.0.ply -k 100 -t 0.02 -o build/tutorial/camel-p1.0-hks.ply")
+    r.py("""
+        from pcshape import plot, read
+        panels = [(read(f"build/tutorial/camel{s}-hks.ply"), "hks_t0.02", title)
+                  for s, title in (("", "clean"), ("-p0.5", "noise p = 0.5"), ("-p1.0", "noise p = 1.0"))]
+        plot.plot_panels(panels, view=(15, 60), path="build/tutorial/camel-noise.png")
+    """)
+    r.image("build/tutorial/camel-noise.png", "camel-noise.png")
+
+
+@section("segment", "persistence_segmentation")
+def segment(r: Run) -> None:
+    r.py("""
+        import pcshape
+        from pcshape import plot
+        camel = pcshape.read("build/tutorial/camel_b.ply")
+        op = pcshape.laplacian(camel.normalized())           # as pcshape hks did
+        eig = pcshape.Eigensystem.load("build/tutorial/camel-eig.npz")
+        f = pcshape.hks(eig, 0.02)
+        seg = pcshape.persistence_segmentation(op, f, n_segments=7)
+        print(seg.n_segments, "segments, tau =", seg.params["tau"], "sizes", seg.sizes)
+        plot.plot_cloud(camel, seg.labels, views=((15, 60), (15, 240)), label="segment",
+                        path="build/tutorial/camel-segments.png")
+        plot.plot_persistence_diagram(seg.diagram, tau=seg.params["tau"],
+                                      path="build/tutorial/camel-diagram.png")
+    """)
+    r.image("build/tutorial/camel-segments.png", "camel-segments.png")
+    r.image("build/tutorial/camel-diagram.png", "camel-diagram.png")
+
+
+@section("types", "persistence_segmentation, group_segments")
+def types(r: Run) -> None:
+    r.py("""
+        import pcshape
+        from pcshape import datasets, plot
+        spheres = datasets.fused_spheres(n=6000, seed=0).with_noise(0.125, seed=0)
+        op = pcshape.laplacian(spheres.normalized())
+        eig = pcshape.eigensystem(op, 100)
+        f = pcshape.hks(eig, 0.01 / eig.values[1])
+        seg = pcshape.persistence_segmentation(op, f)         # tau="auto"
+        types = pcshape.group_segments(seg)                  # n_types: the balance's minimum
+        print(seg.n_segments, "segments ->", types.n_types, "types")
+        plot.plot_panels([(spheres, f, "HKS"), (spheres, seg.labels, f"{seg.n_segments} segments"),
+                          (spheres, types.point_types, f"{types.n_types} types")],
+                         view=(20, 90), up="z", path="build/tutorial/spheres-types.png")
+        plot.plot_balance(types, path="build/tutorial/spheres-balance.png")
+    """)
+    r.image("build/tutorial/spheres-types.png", "spheres-types.png")
+    r.image("build/tutorial/spheres-balance.png", "spheres-balance.png")
+
+
+@section("heatwalk", "heat_walk")
+def heatwalk(r: Run) -> None:
+    r.py("""
+        import pcshape
+        from pcshape import plot
+        arm = pcshape.read("build/tutorial/armadillo.ply")
+        eig = pcshape.Eigensystem.load("build/tutorial/armadillo-eig.npz")
+        walk = pcshape.heat_walk(eig, 0.1)
+        print(walk.n_segments, "regions (the last one the dissipator)", walk.sizes)
+        plot.plot_panels([(arm, pcshape.hks(eig, 0.1), "HKS, t = 0.1"),
+                          (arm, walk.labels, f"heat walk: {walk.n_segments} regions")],
+                         view=(10, 20), path="build/tutorial/armadillo-heatwalk.png")
+    """)
+    r.image("build/tutorial/armadillo-heatwalk.png", "armadillo-heatwalk.png")
+
+
+@section("edges", "sharp_edges, curvature_segmentation")
+def edges(r: Run) -> None:
+    r.py("""
+        import pcshape
+        from pcshape import plot
+        fandisk = pcshape.read("build/tutorial/fandisk.ply")
+        op = pcshape.laplacian(fandisk.normalized())
+        edges = pcshape.sharp_edges(op)
+        curv = pcshape.curvature_segmentation(op)
+        hks_seg = pcshape.segment(fandisk.normalized(), n_segments=curv.n_segments, k=100, op=op)
+        plot.plot_panels([(fandisk, edges.astype(int), "sharp edges"),
+                          (fandisk, hks_seg.labels, f"HKS only: {hks_seg.n_segments} segments"),
+                          (fandisk, curv.labels, f"with curvature: {curv.n_segments} segments")],
+                         view=(25, 35), path="build/tutorial/fandisk.png")
+    """)
+    r.image("build/tutorial/fandisk.png", "fandisk.png")
+
+
+@section("retrieval", "pcshape index / query")
+def retrieval(r: Run) -> None:
+    r.py("""
+        import os
+        os.makedirs("build/tutorial/psb", exist_ok=True)
+        # four categories of the PSB subset: Human 1-5, Cup 21-25, Airplane 61-65, Ant 81-85
+        for i in [*range(1, 6), *range(21, 26), *range(61, 66), *range(81, 86)]:
+            dst = f"build/tutorial/psb/{i}.off"
+            if not os.path.exists(dst):
+                os.symlink(os.path.abspath(f"../shared/data/psb/off/{i}.off"), dst)
+    """)
+    r.sh("pcshape index build/tutorial/psb -o build/tutorial/psb.npz -k 100 --mesh-samples 2000 --jobs 0")
+    r.sh("pcshape query build/tutorial/psb/21.off build/tutorial/psb.npz --top 5 "
+         "--png build/tutorial/query-21.png")
+    r.image("build/tutorial/query-21.png", "query-21.png")
+
+
+@section("viewer", "pcshape view (and Chromium, for the screenshot)")
+def viewer(r: Run) -> None:
+    r.sh("pcshape view build/tutorial/armadillo-hks.ply -o build/tutorial/armadillo.html")
+    chromium = shutil.which("chromium") or shutil.which("chromium-browser")
+    if chromium is None:
+        print("  (no Chromium: no screenshot of the viewer)")
+        return
+    out = WORK / "viewer-screenshot.png"
+    profile = WORK / "chromium-profile"
+    url = (WORK / "armadillo.html").as_uri() + "#field=hks_t0.02"
+    subprocess.run([chromium, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
+                    "--no-first-run", "--disable-background-networking",
+                    "--disable-component-update", "--disable-sync", "--enable-unsafe-swiftshader",
+                    "--hide-scrollbars", f"--user-data-dir={profile}", "--window-size=900,620",
+                    f"--screenshot={out}", url], check=True, capture_output=True, timeout=120)
+    r.image(str(out.relative_to(ROOT)), "viewer.png")
+
+
+# ------------------------------------------------------------------------ main
+def check_doc(shown: list[str]) -> list[str]:
+    """The commands and snippets that docs/tutorial.md does not show verbatim."""
+    text = (DOCS / "tutorial.md").read_text(encoding="utf-8") if (DOCS / "tutorial.md").exists() else ""
+    return [s for s in shown if s not in text]
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("sections", nargs="*", help=f"sections to run (default all: {' '.join(SECTIONS)})")
+    parser.add_argument("--list", action="store_true", help="list the sections and exit")
+    args = parser.parse_args(argv)
+    if args.list:
+        for name, needs in NEEDS.items():
+            print(f"{name:10s} needs {needs}")
+        return 0
+    if not DATA.is_dir():
+        print(f"make_figures: {DATA} is missing (the shared data)", file=sys.stderr)
+        return 2
+    unknown = [s for s in args.sections if s not in SECTIONS]
+    if unknown:
+        parser.error(f"unknown section(s) {' '.join(unknown)}; choose from {' '.join(SECTIONS)}")
+    WORK.mkdir(parents=True, exist_ok=True)
+    shown: list[str] = []
+    failed: list[str] = []
+    for name in args.sections or list(SECTIONS):
+        print(f"\n=== {name}", flush=True)
+        run = Run()
+        try:
+            SECTIONS[name](run)
+        except Exception:  # one missing feature must not stop the other pictures
+            traceback.print_exc()
+            failed.append(name)
+        shown += run.shown
+    missing = check_doc(shown)
+    for s in missing:
+        print(f"\nnot in docs/tutorial.md verbatim:\n{s}", file=sys.stderr)
+    if failed:
+        print(f"\nsections that failed: {' '.join(failed)}", file=sys.stderr)
+    return 1 if failed or missing else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
