@@ -33,16 +33,18 @@ def test_feature_vector_shape_scale_and_order(torus_spectrum):
     fv = feature_vector(eig, op)
     assert isinstance(fv, FeatureVector)
     assert fv.values.shape == (15, 15)
-    assert fv.values.max() == pytest.approx(1.0)
     assert 1 <= fv.n_valid <= 15
-    assert np.all(fv.values[: fv.n_valid] > 0)
+    paper = feature_vector(eig, op, normalization="max")
+    assert paper.values.max() == pytest.approx(1.0)
+    assert np.all(paper.values[: paper.n_valid] > 0)
+    assert np.array_equal(paper.peaks, fv.peaks)
     # rows by persistence, most persistent (the never-dying global maximum) first
     assert np.isinf(fv.persistence[0])
     assert np.all(np.diff(fv.persistence[1:]) <= 0)
     # each feature point is the HKS maximum of its cluster: HKS at t of the peaks
     f = pcshape.hks(eig, 0.001)
     assert f[fv.peaks[0]] == pytest.approx(f.max())
-    assert np.allclose(np.geomspace(0.001, 0.1, 15), fv.times)
+    assert np.allclose(np.geomspace(0.001, 1.0, 15), fv.times)
 
 
 def test_feature_vector_times_are_unit_box_units(torus_spectrum):
@@ -70,27 +72,30 @@ def test_fewer_maxima_are_padded_with_zero_rows(torus_spectrum):
     fv = feature_vector(eig, op, n_points=300, n_times=4)
     assert fv.n_valid == n_maxima
     assert fv.values.shape == (300, 4)
-    assert np.all(fv.values[n_maxima:] == 0) and np.all(fv.values[:n_maxima] > 0)
+    assert np.all(fv.values[n_maxima:] == 0) and np.all(fv.values[:n_maxima].any(axis=1))
     # the genuine rows are those of the full feature vector with as many points
     full = feature_vector(eig, op, n_points=n_maxima, n_times=4)
     assert np.allclose(fv.values[:n_maxima], full.values)
     assert shape_distance(fv, fv) == 0.0
 
 
-def test_column_normalization_keeps_every_time(torus_spectrum):
+def test_log_normalization_is_the_log_of_the_scale_normalised_hks(torus_spectrum):
     _, op, eig = torus_spectrum
-    paper = feature_vector(eig, op)
-    column = feature_vector(eig, op, normalization="column")
-    assert column.values.max() == pytest.approx(1.0)
-    # with the paper's max scaling the largest time is tiny next to the smallest;
-    # scale-normalised columns are all of order one
-    assert paper.values[0, -1] / paper.values[0, 0] < 0.2
-    assert column.values[0, -1] / column.values[0, 0] > 0.2
+    fv = feature_vector(eig, op)
+    paper = feature_vector(eig, op, normalization="max")
+    h = pcshape.hks(eig, fv.times)[fv.peaks]
+    mean_heat = np.exp(-np.outer(eig.values, fv.times)).sum(axis=0) / eig.mass.sum()
+    assert np.allclose(fv.values[: fv.n_valid], np.log(h / mean_heat))
+    assert np.allclose(paper.values[: paper.n_valid], h / h.max())
+    # with the paper's max scaling the largest time is tiny next to the smallest, while the
+    # log-scaled feature points at the largest time tend to the average point (0)
+    assert paper.values[0, -1] / paper.values[0, 0] < 0.05
+    assert abs(fv.values[0, -1]) < 0.5 * fv.values[0, 0]
 
 
 @pytest.mark.parametrize("kwargs, match", [
     ({"n_points": 0}, "n_points"), ({"t": -1.0}, "positive"), ({"t": 0.5, "t_max": 0.1}, "t_max"),
-    ({"normalization": "l2"}, "normalization"), ({"n_times": 2.5}, "n_times"),
+    ({"normalization": "column"}, "normalization"), ({"n_times": 2.5}, "n_times"),
 ])
 def test_feature_vector_bad_arguments(torus_spectrum, kwargs, match):
     _, op, eig = torus_spectrum

@@ -75,9 +75,10 @@ class FeatureVector(Descriptor):
     Attributes
     ----------
     values : (n_points, n_times) float64
-        Row i: the HKS of feature point i at ``times``; rows ordered by persistence (most
-        persistent first); the whole array scaled to a maximum of 1. Rows ``n_valid:`` are
-        padding (zeros) for shapes with fewer than ``n_points`` persistent maxima.
+        Row i: the HKS of feature point i at ``times`` (log-scaled, or scaled to a maximum
+        of 1: see :func:`feature_vector`); rows ordered by persistence (most persistent
+        first). Rows ``n_valid:`` are padding (zeros) for shapes with fewer than
+        ``n_points`` persistent maxima.
     n_valid : int
         Number of genuine feature points.
     peaks : (n_valid,) int64
@@ -147,7 +148,7 @@ def _check_count(name: str, value: int, minimum: int = 1) -> int:
 
 # ----------------------------------------------------------------------- feature vector
 def feature_vector(eig: Any, op: Any, *, n_points: int = 15, n_times: int = 15, t: float = 0.001,
-                   t_max: float = 0.1, nu: int = 10, normalization: str = "max") -> FeatureVector:
+                   t_max: float = 1.0, nu: int = 10, normalization: str = "log") -> FeatureVector:
     """The persistent-HKS feature vector of a shape (paper: "Feature Points and Feature Vectors").
 
     1. HKS ``k_t(x, x) = Σ exp(-λ_i t) φ_i(x)²`` at the small time ``t``;
@@ -155,7 +156,8 @@ def feature_vector(eig: Any, op: Any, *, n_points: int = 15, n_times: int = 15, 
        with ``n_segments=n_points``) and, in each, the point of maximum HKS (the analogue of
        Dey et al.'s "central triangle");
     3. the HKS of those points at ``n_times`` log-spaced times from ``t`` to ``t_max``;
-    4. the ``(n_points, n_times)`` array scaled to a maximum of 1, rows ordered by persistence.
+    4. the ``(n_points, n_times)`` array, rows ordered by persistence, scaled to a maximum
+       of 1 (the paper, ``normalization="max"``) or log-scaled (the default, see below).
 
     Parameters
     ----------
@@ -172,21 +174,26 @@ def feature_vector(eig: Any, op: Any, *, n_points: int = 15, n_times: int = 15, 
         unchanged.
     t_max : float
         Largest time of the columns (unit-box units); default chosen on the PSB benchmark
-        (``docs/similarity.md``).
+        (``docs/similarity.md``: 0.3 to 4 score alike, 0.1 worse).
     nu : int
         Neighbours per point of the clustering graph (the paper's ν).
-    normalization : {"max", "column"}
-        ``"max"``: the paper's — divide the array by its maximum. ``"column"``: first divide
-        each column by the mean HKS at that time over the surface (``Σ_i e^{-λ_i t} / A``, the
-        scale-normalised HKS of Sun et al. 2009), so that every time contributes, then scale
-        the array to a maximum of 1.
+    normalization : {"log", "max"}
+        ``"max"``: the paper's — the array divided by its maximum. Then the smallest time
+        dominates every distance (HKS values fall by orders of magnitude from ``t`` to
+        ``t_max``) and the overall scale depends on the single sharpest feature point.
+        ``"log"`` (default, measured better on the PSB benchmark, ``docs/similarity.md``):
+        each column divided by the mean HKS over the surface at that time
+        (``Σ_i e^{-λ_i t} / A``; Sun et al. 2009's scale-normalised HKS), then the natural
+        log, so every time contributes and 0 means "as much heat as the average point".
 
     Returns
     -------
     FeatureVector
         Fewer than ``n_points`` persistent maxima (e.g. a sphere-like shape): the genuine
         rows come first and the rest are zero rows; ``n_valid`` counts the genuine ones.
-        :func:`shape_distance` treats a zero row as "no feature point".
+        For ``"max"`` a zero row is "no heat"; for ``"log"`` it is "the average point". Either
+        way it is an ordinary row for :func:`shape_distance`, so a missing feature point
+        costs its partner row's distance to that neutral row.
     """
     n_points = _check_count("n_points", n_points)
     n_times = _check_count("n_times", n_times)
@@ -194,8 +201,8 @@ def feature_vector(eig: Any, op: Any, *, n_points: int = 15, n_times: int = 15, 
     t_max = _check_positive("t_max", t_max)
     if t_max < t:
         raise ValueError(f"t_max ({t_max}) must be >= t ({t})")
-    if normalization not in ("max", "column"):
-        raise ValueError(f"normalization must be 'max' or 'column', got {normalization!r}")
+    if normalization not in ("log", "max"):
+        raise ValueError(f"normalization must be 'log' or 'max', got {normalization!r}")
     points = getattr(op, "points", None)
     values, vectors, mass = _unit_box_spectrum(eig, points)
     f = _hks_rows(values, vectors, np.array([t]))[:, 0]
@@ -213,14 +220,16 @@ def feature_vector(eig: Any, op: Any, *, n_points: int = 15, n_times: int = 15, 
 
     times = np.geomspace(t, t_max, n_times)
     rows = _hks_rows(values, vectors, times, peaks)
-    if normalization == "column":
-        area = float(mass.sum())
-        rows = rows * area / np.exp(-np.outer(values, times)).sum(axis=0)
     out = np.zeros((n_points, n_times))
-    out[:len(peaks)] = rows
-    peak_max = out.max()
-    if peak_max > 0:
-        out /= peak_max
+    if normalization == "log":
+        mean_heat = np.exp(-np.outer(values, times)).sum(axis=0) / float(mass.sum())
+        # HKS > 0 always (the constant mode); the floor only guards round-off
+        out[:len(peaks)] = np.log(np.maximum(rows / mean_heat, 1e-300))
+    else:
+        out[:len(peaks)] = rows
+        peak_max = out.max()
+        if peak_max > 0:
+            out /= peak_max
     span = float(f.max() - f.min()) or 1.0
     params = {"n_points": n_points, "n_times": n_times, "t": t, "t_max": t_max, "nu": nu,
               "normalization": normalization, **_eig_source(eig, op)}

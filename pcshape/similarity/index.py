@@ -215,7 +215,10 @@ class ShapeIndex:
         if not os.path.exists(path):
             raise InputError("no such shape index", path)
         try:
-            with np.load(path, allow_pickle=False) as data:
+            loaded = np.load(path, allow_pickle=False)
+            if not isinstance(loaded, np.lib.npyio.NpzFile):  # a plain .npy array
+                raise InputError("not a pcshape shape index (.npz written by 'pcshape index')", path)
+            with loaded as data:
                 if "format" not in data or str(data["format"]) != FORMAT:
                     raise InputError("not a pcshape shape index (.npz written by 'pcshape index')", path)
                 index = cls(str(data["kind"]), json.loads(str(data["params"])),

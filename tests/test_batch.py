@@ -1,0 +1,217 @@
+"""Batch indexing: folders and globs, labels, bad files skipped, Dask (local and a given
+scheduler), checkpoints surviving kill -9, and the index/query commands."""
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pcshape import datasets
+from pcshape.batch import expand, index_files, part_key, read_labels
+from pcshape.cli import main
+from pcshape.errors import InputError
+from pcshape.similarity import ShapeIndex, build_params
+
+BUILD = {"method": "robust", "k": 20}
+SHAPES = {"sphere": datasets.sphere, "torus": datasets.torus, "cube": datasets.cube}
+
+
+@pytest.fixture()
+def collection(tmp_path):
+    """Two samples of three shapes (clouds in .npy and .xyz), a bad file, a labels CSV."""
+    folder = tmp_path / "shapes"
+    (folder / "sub").mkdir(parents=True)
+    for name, make in SHAPES.items():
+        for seed in range(2):
+            pts = make(n=300, seed=seed).points
+            if seed == 0:
+                np.save(folder / f"{name}{seed}.npy", pts)
+            else:
+                np.savetxt(folder / "sub" / f"{name}{seed}.xyz", pts)
+    (folder / "broken.ply").write_text("this is not a ply file\n")
+    (folder / "notes.md").write_text("ignored: not a cloud format\n")
+    labels = tmp_path / "labels.csv"
+    labels.write_text("name,label\n" + "".join(f"{n}{s},{n}\n" for n in SHAPES for s in range(2)))
+    return folder, labels
+
+
+def _same_index(a: ShapeIndex, b: ShapeIndex) -> None:
+    assert a.names == b.names
+    assert a.labels == b.labels
+    assert a.params == b.params and a.build == b.build
+    assert np.allclose(a.values, b.values, rtol=1e-7, atol=1e-10)
+
+
+def test_expand_and_labels(collection, tmp_path):
+    folder, labels = collection
+    names = [n for n, _ in expand(folder)]
+    assert names == sorted(["broken.ply", "cube0.npy", "sphere0.npy", "torus0.npy",
+                            "sub/cube1.xyz", "sub/sphere1.xyz", "sub/torus1.xyz"])
+    assert [n for n, _ in expand(str(folder / "**" / "*.xyz"))] == [
+        "sub/cube1.xyz", "sub/sphere1.xyz", "sub/torus1.xyz"]
+    assert read_labels(labels)["torus1"] == "torus"
+    with pytest.raises(InputError, match="no such file"):
+        expand(tmp_path / "nowhere")
+    bad = tmp_path / "bad.csv"
+    bad.write_text("just-a-name\n")
+    with pytest.raises(InputError, match="bad.csv: line 1"):
+        read_labels(bad)
+
+
+def test_in_process_batch_skips_bad_files_and_resumes(collection, tmp_path):
+    folder, labels = collection
+    db = tmp_path / "db.npz"
+    errors = []
+    report = index_files(folder, db, build=BUILD, labels=labels, jobs=0,
+                         on_error=lambda name, why: errors.append(name))
+    assert errors == ["broken.ply"] and [n for n, _ in report.failed] == ["broken.ply"]
+    assert len(report.computed) == 6 and report.reused == []
+    index = ShapeIndex.load(db)
+    assert len(index) == 6
+    assert index.labels[index.names.index("sub/torus1.xyz")] == "torus"
+    assert len(list(Path(str(db) + ".parts").glob("*.npz"))) == 6
+    # a rerun reuses every checkpoint and writes the same database
+    rerun = index_files(folder, db, build=BUILD, labels=labels, jobs=0)
+    assert rerun.computed == [] and len(rerun.reused) == 6
+    _same_index(ShapeIndex.load(db), index)
+    # checkpoints are keyed by content and build parameters, not by name
+    path = folder / "cube0.npy"
+    full = build_params(**BUILD)
+    assert part_key(path, full) != part_key(path, build_params(**{**BUILD, "k": 12}))
+    copy = tmp_path / "renamed.npy"
+    copy.write_bytes(path.read_bytes())
+    assert part_key(copy, full) == part_key(path, full)
+    # each shape's closest other shape is its second sample
+    d = index.distance_matrix()
+    np.fill_diagonal(d, np.inf)
+    nearest = [index.labels[j] for j in d.argmin(axis=1)]
+    assert nearest == index.labels
+
+
+def test_torn_checkpoint_is_recomputed(collection, tmp_path):
+    folder, _ = collection
+    db = tmp_path / "db.npz"
+    index_files(folder, db, build=BUILD, jobs=0)
+    part = sorted(Path(str(db) + ".parts").glob("*.npz"))[0]
+    part.write_bytes(part.read_bytes()[:100])  # what a crash could leave without atomic writes
+    report = index_files(folder, db, build=BUILD, jobs=0)
+    assert len(report.computed) == 1 and len(report.reused) == 5
+
+
+@pytest.mark.slow
+def test_dask_scheduler_address(collection, tmp_path):
+    """--scheduler: a running dask.distributed scheduler, here a LocalCluster started by the test."""
+    from distributed import LocalCluster
+    from distributed.diagnostics.plugin import SchedulerPlugin
+
+    class Finished(SchedulerPlugin):
+        def __init__(self):
+            self.keys = set()
+
+        def transition(self, key, start, finish, *args, **kwargs):
+            if finish == "memory":
+                self.keys.add(str(key))
+
+    folder, labels = collection
+    seen = Finished()
+    with LocalCluster(n_workers=1, threads_per_worker=2, processes=False, protocol="tcp",
+                      dashboard_address=None) as cluster:
+        cluster.scheduler.add_plugin(seen)
+        report = index_files(folder, tmp_path / "db.npz", build=BUILD, labels=labels,
+                             scheduler=cluster.scheduler_address)
+    # every file (the broken one too) went through that scheduler
+    assert len([k for k in seen.keys if k.startswith("pcshape-describe-")]) == 7
+    assert len(report.computed) == 6 and [n for n, _ in report.failed] == ["broken.ply"]
+    reference = index_files(folder, tmp_path / "ref.npz", build=BUILD, labels=labels, jobs=0)
+    _same_index(report.index, reference.index)
+
+
+def _index_command(folder, db, labels, jobs=1):
+    return [sys.executable, "-m", "pcshape", "index", str(folder), "-o", str(db), "--labels",
+            str(labels), "--jobs", str(jobs), "--method", "robust", "-k", "20"]
+
+
+@pytest.mark.slow
+def test_kill_9_then_resume_gives_the_same_database(tmp_path):
+    """SIGKILL the whole ``pcshape index`` process group mid-run; the rerun skips the
+    checkpointed files and ends with the database of an uninterrupted run."""
+    folder = tmp_path / "many"
+    folder.mkdir()
+    names = []
+    for i in range(12):
+        make = list(SHAPES.values())[i % 3]
+        np.save(folder / f"s{i:02d}.npy", make(n=800, seed=i).points)
+        names.append(f"s{i:02d},{list(SHAPES)[i % 3]}")
+    labels = tmp_path / "labels.csv"
+    labels.write_text("\n".join(names) + "\n")
+    db = tmp_path / "db.npz"
+    parts = Path(str(db) + ".parts")
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    proc = subprocess.Popen(_index_command(folder, db, labels), env=env, start_new_session=True,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 240
+        while time.monotonic() < deadline and proc.poll() is None:
+            if len(list(parts.glob("*.npz"))) >= 3:
+                break
+            time.sleep(0.05)
+        assert proc.poll() is None, "the run finished before it could be killed"
+        os.killpg(proc.pid, signal.SIGKILL)  # the command and its Dask workers, at once
+        proc.wait(timeout=30)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    done = len(list(parts.glob("*.npz")))
+    assert 3 <= done < 12
+    assert not db.exists()
+    rerun = subprocess.run(_index_command(folder, db, labels, jobs=1), env=env,
+                           capture_output=True, text=True, timeout=300)
+    assert rerun.returncode == 0, rerun.stderr
+    assert f"{done} from checkpoints" in rerun.stdout
+    # the uninterrupted run (in this process: the same code path per file, without Dask)
+    reference = index_files(folder, tmp_path / "ref.npz", build=BUILD, labels=labels, jobs=0)
+    assert len(reference.computed) == 12
+    _same_index(ShapeIndex.load(db), reference.index)
+
+
+def test_index_and_query_commands(collection, tmp_path, capsys):
+    folder, labels = collection
+    db = tmp_path / "db.npz"
+    code = main(["index", str(folder), "-o", str(db), "--labels", str(labels), "--jobs", "0",
+                 "--method", "robust", "-k", "20"])
+    out, err = capsys.readouterr()
+    assert code == 0
+    assert "6 shapes (6 computed, 0 from checkpoints, 1 skipped)" in out
+    assert "skipped broken.ply: " in err
+    code = main(["query", str(folder / "sub" / "torus1.xyz"), "--db", str(db), "--top", "3"])
+    out, _ = capsys.readouterr()
+    assert code == 0
+    lines = out.strip().splitlines()
+    assert lines[0].split() == ["rank", "distance", "name", "label"]
+    assert len(lines) == 4
+    first = lines[1].split()
+    assert first[2] == "sub/torus1.xyz" and float(first[1]) == pytest.approx(0.0, abs=1e-9)
+    assert lines[2].split()[3] == "torus"
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["query", "{missing}", "--db", "{db}"], "no such file"),
+    (["query", "{cloud}", "--db", "{cloud}"], "not a pcshape shape index"),
+    (["index", "{nowhere}", "-o", "{out}"], "no such file or folder"),
+    (["index", "{folder}", "-o", "{tmp}/out.txt"], "must end with .npz"),
+])
+def test_command_errors_are_one_line(collection, tmp_path, capsys, argv, message):
+    folder, _ = collection
+    subs = {"missing": tmp_path / "missing.ply", "db": tmp_path / "db.npz",
+            "cloud": folder / "cube0.npy", "nowhere": tmp_path / "nowhere",
+            "out": tmp_path / "o.npz", "folder": folder, "tmp": tmp_path}
+    argv = [a.format(**subs) for a in argv]
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("pcshape: error: ") and message in err[0]
