@@ -94,10 +94,10 @@ def run_model(model: int, args, factors: list[float]) -> dict:
                 fl = point_labels_to_faces(faces, lab)
                 ris.append(float(np.mean([rand_index_error(fl, h) for h in humans])))
             out["ri_by_k"][f"{c:g}"] = ris
-        seg = pcshape.segment(cloud, n_segments=k_seg, t=t, op=op, eig=eig)
+        seg = pcshape.segment(cloud, n_segments=k_seg, t=t, op=op, eig=eig, graph=graph)
         out["runs"][f"count t={c:g}"] = sc(seg.labels) | {"segments": seg.n_segments}
         if args.auto:
-            seg = pcshape.segment(cloud, tau="auto", t=t, op=op, eig=eig)
+            seg = pcshape.segment(cloud, tau="auto", t=t, op=op, eig=eig, graph=graph)
             out["runs"][f"auto t={c:g}"] = sc(seg.labels) | {"segments": seg.n_segments}
     out["segment_s"] = time.perf_counter() - t1
     if not args.no_baselines:

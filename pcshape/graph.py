@@ -8,30 +8,46 @@ ring neighbourhoods) can run on the very same graph as the segmentation.
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any, Literal
 
 import numpy as np
 import scipy.sparse as sp
+from numba import njit
 
 GraphKind = Literal["spcl", "knn"]
+
+
+@njit(cache=True)
+def _top_kernel(indptr, indices, data, nu):
+    n = len(indptr) - 1
+    keep = np.zeros(len(data), dtype=np.bool_)
+    for i in range(n):
+        lo, hi = indptr[i], indptr[i + 1]
+        if hi - lo == 0:
+            continue
+        # stable sort by decreasing weight: ties keep the lower column (indices are sorted)
+        order = np.argsort(-data[lo:hi], kind="mergesort")
+        taken = 0
+        for o in order:
+            if taken >= nu:
+                break
+            if data[lo + o] > 0:
+                keep[lo + o] = True
+                taken += 1
+    return keep
 
 
 def _top_per_row(w: sp.csr_matrix, nu: int) -> sp.csr_matrix:
     """Keep the ``nu`` largest positive entries of every row of ``w`` (ties: lower column first)."""
     w = sp.csr_matrix(w)
     w.sum_duplicates()
+    w.sort_indices()
     n = w.shape[0]
+    keep = _top_kernel(w.indptr.astype(np.int64), w.indices.astype(np.int64),
+                       w.data.astype(np.float64), int(nu))
     rows = np.repeat(np.arange(n), np.diff(w.indptr))
-    cols, vals = w.indices, w.data
-    positive = vals > 0
-    rows, cols, vals = rows[positive], cols[positive], vals[positive]
-    # sort each row by decreasing weight, then rank within the row
-    order = np.lexsort((cols, -vals, rows))
-    rows, cols, vals = rows[order], cols[order], vals[order]
-    starts = np.searchsorted(rows, np.arange(n))
-    rank = np.arange(len(rows)) - starts[rows]
-    keep = rank < nu
-    return sp.csr_matrix((vals[keep], (rows[keep], cols[keep])), shape=(n, n))
+    return sp.csr_matrix((w.data[keep], (rows[keep], w.indices[keep])), shape=(n, n))
 
 
 def neighbor_graph(op: Any, nu: int = 10, kind: GraphKind = "spcl", *,
@@ -100,3 +116,160 @@ def neighbor_lists(graph: sp.csr_matrix) -> list[np.ndarray]:
 
 
 # Ring neighbourhoods and local maxima (heat-walk / curvature work) live below.
+
+
+@dataclass(frozen=True, eq=False)
+class Rings:
+    """Estimated mesh-like ring neighbourhoods of one point (indices, ascending, self excluded).
+
+    ``one`` ⊂ ``two`` ⊂ ``six`` approximate the 1-, 2- and 6-ring of the point in a good mesh
+    through the cloud (paper, Section "Feature Points and Feature Vectors" and "From Mesh
+    Clustering to Point Cloud Clustering").
+    """
+
+    one: np.ndarray
+    two: np.ndarray
+    six: np.ndarray
+
+
+RingMethod = Literal["delaunay", "kmeans"]
+
+
+def _row(w: sp.csr_matrix, i: int) -> tuple[np.ndarray, np.ndarray]:
+    lo, hi = w.indptr[i], w.indptr[i + 1]
+    cols, vals = w.indices[lo:hi], w.data[lo:hi]
+    keep = (cols != i) & (vals > 0)
+    return cols[keep], vals[keep]
+
+
+def _kmeans_rings(cols: np.ndarray, vals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The paper's rule: k-means (3 clusters) on a row's values; largest values = 1-ring."""
+    from scipy.cluster.vq import kmeans2
+
+    if len(cols) < 3:
+        return cols, cols
+    v = vals.reshape(-1, 1)
+    # deterministic start at the row's sextiles: no random restarts, same answer every time
+    init = np.quantile(vals, [1 / 6, 1 / 2, 5 / 6]).reshape(-1, 1)
+    _, lab = kmeans2(v, init, minit="matrix", iter=50)
+    cent = np.array([vals[lab == c].mean() if (lab == c).any() else -np.inf for c in range(3)])
+    order = np.argsort(-cent)
+    one = cols[lab == order[0]]
+    two = cols[(lab == order[0]) | (lab == order[1])]
+    return one, two
+
+
+def _tangent_coords(points: np.ndarray, center: np.ndarray, normal: np.ndarray) -> np.ndarray:
+    u = np.cross(normal, [1.0, 0.0, 0.0])
+    if np.linalg.norm(u) < 0.1:
+        u = np.cross(normal, [0.0, 1.0, 0.0])
+    u /= np.linalg.norm(u)
+    v = np.cross(normal, u)
+    d = points - center
+    return np.column_stack([d @ u, d @ v])
+
+
+def _delaunay_rings(op: Any, i: int, cols: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """1- and 2-ring of i in the Delaunay triangulation of its neighbourhood's projection.
+
+    The same local triangulation the SPCL builds its areas from (paper, Section "Construction
+    of the PCDL/Matrix"): the neighbourhood projected into i's tangent plane and triangulated;
+    i's neighbours in it are the estimated 1-ring, those within two triangle edges the 2-ring.
+    """
+    from scipy.spatial import Delaunay, QhullError
+
+    pts = op.points
+    nbr = np.asarray(op.neighbors)
+    cand = np.unique(np.concatenate([cols, nbr[i], nbr[nbr[i]].ravel()]))
+    cand = cand[cand != i]
+    local = np.concatenate([[i], cand])
+    normal = np.asarray(op.normals[i], dtype=np.float64)
+    xy = _tangent_coords(pts[local], pts[i], normal / max(np.linalg.norm(normal), 1e-300))
+    try:
+        tri = Delaunay(xy)
+    except (QhullError, ValueError):  # degenerate (collinear) neighbourhood
+        return np.sort(nbr[i][:6]), np.sort(cand)
+    ptr, ind = tri.vertex_neighbor_vertices
+    first = ind[ptr[0]:ptr[1]]
+    second = np.concatenate([first] + [ind[ptr[j]:ptr[j + 1]] for j in first])
+    second = second[second != 0]
+    return np.sort(local[first]), np.sort(local[np.unique(second)])
+
+
+def ring_neighborhoods(op: Any, i: int, *, method: RingMethod = "delaunay") -> Rings:
+    """Estimated 1-, 2- and 6-ring of point ``i`` from the Laplace operator.
+
+    Parameters
+    ----------
+    op : LaplaceOperator
+    i : int
+        The point.
+    method : {"delaunay", "kmeans"}
+        ``"kmeans"``: the paper's rule, k-means with 3 clusters on the values of the SPCL row
+        of ``i`` (largest values the 1-ring, the two largest clusters the 2-ring).
+        ``"delaunay"`` (default): the rings of ``i`` in the Delaunay triangulation of its
+        neighbourhood projected into its tangent plane. Measured against the true rings of
+        mesh vertices (``docs/heatwalk.md``, section "Rings"), the k-means rule reaches a mean
+        1-ring Jaccard index of about 0.5 and the triangulation about 0.68.
+
+    Returns
+    -------
+    Rings
+        ``six`` is the support of the operator's row (the paper: the SPCL's ε-ball holds
+        the 6-ring); ``one`` and ``two`` as above.
+    """
+    w = sp.csr_matrix(op.stiffness)
+    n = w.shape[0]
+    i = int(i)
+    if not 0 <= i < n:
+        raise IndexError(f"point {i} out of range for {n} points")
+    cols, vals = _row(-w, i)
+    if method == "kmeans":
+        one, two = _kmeans_rings(cols, vals)
+    elif method == "delaunay":
+        one, two = _delaunay_rings(op, i, cols)
+    else:
+        raise ValueError(f"unknown ring method {method!r}; choose 'delaunay' or 'kmeans'")
+    six = np.union1d(cols, two)
+    return Rings(one=np.asarray(np.sort(one), np.int64), two=np.asarray(np.sort(two), np.int64),
+                 six=np.asarray(six, np.int64))
+
+
+def local_maxima(op: Any, f: Any, rings: int = 2, *, method: RingMethod = "delaunay"
+                 ) -> np.ndarray:
+    """Feature points of a signature: points maximal within their estimated ring.
+
+    Parameters
+    ----------
+    op : LaplaceOperator
+    f : (n,) array
+        The signature (e.g. one HKS column).
+    rings : {1, 2, 6}
+        Which estimated ring a point must dominate (the HKS paper: the 2-ring).
+    method : {"delaunay", "kmeans"}
+        See :func:`ring_neighborhoods`.
+
+    Returns
+    -------
+    (m,) int64
+        Indices of the points with ``f[i] > f[j]`` for every j of their ring (ties go to
+        the lower index), in decreasing order of ``f``.
+    """
+    f = np.asarray(f, dtype=np.float64).ravel()
+    n = sp.csr_matrix(op.stiffness).shape[0]
+    if len(f) != n:
+        raise ValueError(f"f has {len(f)} values for {n} points")
+    if rings not in (1, 2, 6):
+        raise ValueError(f"rings must be 1, 2 or 6, got {rings}")
+    pick = {1: "one", 2: "two", 6: "six"}[rings]
+    out = []
+    for i in range(n):
+        ring = getattr(ring_neighborhoods(op, int(i), method=method), pick)
+        if ring.size == 0:
+            out.append(i)
+            continue
+        fr = f[ring]
+        if ((f[i] > fr) | ((f[i] == fr) & (i < ring))).all():
+            out.append(i)
+    out = np.asarray(out, dtype=np.int64)
+    return out[np.argsort(-f[out], kind="stable")]

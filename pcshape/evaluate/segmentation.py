@@ -79,6 +79,11 @@ def _compact(labels: Any, n: int, what: str) -> np.ndarray:
     lab = np.asarray(labels).ravel()
     if len(lab) != n:
         raise ValueError(f"{what} has {len(lab)} labels for {n} faces")
+    lab = lab.astype(np.int64, copy=False)
+    if len(lab) and lab.min() >= 0 and lab.max() < 4 * len(lab) + 1024:
+        # small non-negative ids (the usual case): O(n) relabelling instead of a sort
+        present = np.bincount(lab) > 0
+        return (np.cumsum(present) - 1)[lab]
     return np.unique(lab, return_inverse=True)[1].ravel().astype(np.int64)
 
 

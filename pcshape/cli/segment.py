@@ -1,0 +1,192 @@
+"""``pcshape segment FILE -o OUTDIR``: segment a point cloud and write labels, a PLY and a summary."""
+from __future__ import annotations
+
+import argparse
+
+from ._common import Stages, about_file, check_output_path, load_cloud, parse_positive_float, parse_positive_int
+
+HELP = "segment a point cloud (persistence of HKS maxima, heat walk or curvature) into parts"
+EXAMPLE = """\
+pcshape segment camel.ply --segments 7 -o camel-seg
+    # camel-seg/labels.txt (one label per input point, -1 for dropped points),
+    # camel-seg/segments.ply (coloured by segment), camel-seg/segments.json (sizes, peaks, τ,
+    # the persistence diagram)
+pcshape segment parts.pcd --auto --types auto -o parts-seg
+    # number of segments at the widest gap of the persistence diagram, then segment types by
+    # the minimum of the clustering balance
+pcshape segment scan.xyz --tau 0.02 -t 0.001 --remove-outliers -o scan-seg
+"""
+
+DEFAULT_K = 300
+METHODS = ("persistence", "heatwalk", "curvature")
+
+
+def _types_arg(text: str):
+    if text == "auto":
+        return "auto"
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected 'auto' or a positive integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected 'auto' or a positive integer, got {text!r}")
+    return value
+
+
+def _tau_arg(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not value == value or value < 0:  # NaN or negative
+        raise argparse.ArgumentTypeError(f"τ must be a number >= 0, got {text!r}")
+    return value
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("file", metavar="FILE", help="point cloud (or mesh: its vertices) to segment")
+    parser.add_argument("-o", "--output", metavar="OUTDIR", required=True,
+                        help="folder to write labels.txt, segments.ply and segments.json into")
+    parser.add_argument("--method", choices=METHODS, default="persistence",
+                        help="persistence (default; the paper's Algorithm 1 on the HKS), heatwalk "
+                             "or curvature")
+    how = parser.add_mutually_exclusive_group()
+    how.add_argument("--segments", type=parse_positive_int, metavar="K",
+                     help="number of segments (τ chosen from the sorted lifespans)")
+    how.add_argument("--tau", type=_tau_arg, metavar="X",
+                     help="merge threshold τ in HKS units (a segment survives if its lifespan > τ)")
+    how.add_argument("--auto", action="store_true",
+                     help="choose the number of segments at the widest lifespan gap (the default)")
+    parser.add_argument("--types", type=_types_arg, metavar="auto|N", default=None,
+                        help="also group segments into types: N, or auto (clustering balance)")
+    parser.add_argument("-t", "--t", dest="t", type=parse_positive_float, metavar="T", default=None,
+                        help="HKS diffusion time in unit-box units (default T_FACTOR/λ_1, see "
+                             "docs/segmentation.md)")
+    parser.add_argument("-k", type=parse_positive_int, default=DEFAULT_K,
+                        help=f"number of eigenpairs (default {DEFAULT_K}; clamped to the cloud)")
+    parser.add_argument("--operator", choices=("spcl", "robust", "pcdl"), default="spcl",
+                        help="Laplace operator (default spcl)")
+    parser.add_argument("--nu", type=parse_positive_int, default=10,
+                        help="neighbours per point in the segmentation graph (default 10)")
+    parser.add_argument("--remove-outliers", action="store_true",
+                        help="drop never-merged segments under 1%% of the points (label -1)")
+    parser.add_argument("--cache", metavar="DIR", default=None,
+                        help="reuse eigensystems from (and store them in) this folder")
+
+
+def _palette(n: int):
+    import colorsys
+
+    import numpy as np
+
+    # golden-ratio hues: consecutive ids get far-apart colours, for any number of segments
+    rgb = [colorsys.hsv_to_rgb((i * 0.618033988749895) % 1.0, 0.65, 0.95) for i in range(n)]
+    return (np.array(rgb).reshape(n, 3) * 255).round().astype(np.uint8)
+
+
+def _json_float(x: float):
+    import math
+
+    return None if not math.isfinite(x) else float(x)
+
+
+def run(args: argparse.Namespace) -> int:
+    import json
+    import os
+    from dataclasses import replace
+
+    import numpy as np
+
+    from .. import eigensystem, laplacian
+    from ..io.atomic import atomic_write
+    from ..memory import check_budget
+    from ..segmentation.outliers import remove_small_segments
+    from ..segmentation.pipeline import segment
+    from ..segmentation.types import group_segments
+
+    stages = Stages(args)
+    outdir = os.fspath(args.output)
+    if os.path.exists(outdir) and not os.path.isdir(outdir):
+        from ..errors import InputError
+
+        raise InputError("exists and is not a folder", outdir)
+    for name in ("labels.txt", "segments.ply", "segments.json"):
+        check_output_path(os.path.join(outdir, name))
+    with stages.stage("read"):
+        cloud = load_cloud(args.file)
+    n = len(cloud)
+    with about_file(args.file):
+        work = cloud.normalized()
+        need_eig = args.method in ("persistence", "heatwalk")
+        if need_eig:
+            k_used = min(args.k, n - 1)
+            check_budget(8.0 * n * 3 * k_used, f"the eigensystem of {k_used} eigenpairs on {n} points "
+                         "(with solver workspace)", hint="ask for fewer eigenpairs with -k")
+        with stages.stage("operator"):
+            op = laplacian(work, method=args.operator)
+        eig = None
+        if need_eig:
+            with stages.stage("eigensystem") as report:
+                eig = eigensystem(op, k=args.k, progress=report, cache=args.cache)
+        with stages.stage("segmentation"):
+            kwargs = {}
+            if args.method == "persistence":
+                kwargs.update(nu=args.nu, tau="auto" if args.tau is None and args.segments is None
+                              else args.tau)
+            elif args.tau is not None:
+                from ..errors import InputError
+
+                raise InputError(f"--tau applies to --method persistence only, not {args.method}")
+            seg = segment(work, method=args.method, n_segments=args.segments, t=args.t, op=op,
+                          eig=eig, **kwargs)
+            if args.remove_outliers:
+                _, seg = remove_small_segments(seg)
+            types = group_segments(seg, n_types=args.types) if args.types is not None else None
+
+    labels = seg.labels
+    with stages.stage("write"):
+        os.makedirs(outdir, exist_ok=True)
+        input_labels = cloud.to_input_order(labels, fill=-1)
+        with atomic_write(os.path.join(outdir, "labels.txt"), mode="w") as fh:
+            np.savetxt(fh, input_labels, fmt="%d")
+        colors = np.full((n, 3), 128, dtype=np.uint8)
+        pal = _palette(max(seg.n_segments, 1))
+        colors[labels >= 0] = pal[labels[labels >= 0]]
+        fields = {"segment": labels.astype(np.int32)}
+        if types is not None:
+            fields["type"] = types.point_types.astype(np.int32)
+        replace(cloud, colors=colors).write(os.path.join(outdir, "segments.ply"), **fields)
+        to_input = (np.arange(n) if cloud.valid_mask is None
+                    else np.nonzero(np.asarray(cloud.valid_mask))[0])
+        summary = {
+            "file": os.fspath(args.file), "n_points": n,
+            "n_input_points": int(len(input_labels)), "method": seg.method,
+            "n_segments": int(seg.n_segments),
+            "unassigned_points": int((labels < 0).sum()),
+            "tau": _json_float(seg.params.get("tau", float("nan"))),
+            "t": _json_float(seg.params.get("t", float("nan"))),
+            "k": seg.params.get("k"), "operator": seg.params.get("operator"),
+            "segments": [
+                {"id": i, "size": int(seg.sizes[i]), "peak": int(to_input[seg.peak[i]]),
+                 "peak_value": float(seg.peak_value[i]),
+                 **({"leaves": int(seg.leaves[i])} if seg.leaves is not None else {}),
+                 **({"type": int(types.segment_types[i])} if types is not None else {})}
+                for i in range(seg.n_segments)],
+        }
+        if seg.diagram is not None:
+            d = seg.diagram
+            summary["diagram"] = {"births": [float(b) for b in d.births],
+                                  "deaths": [_json_float(x) for x in d.deaths],
+                                  "peaks": [int(to_input[p]) for p in d.peaks],
+                                  "note": "deaths null: never merged (one per connected component)"}
+        if types is not None:
+            summary["types"] = {"n_types": int(types.n_types),
+                                "balance": [_json_float(x) for x in types.balance]}
+        with atomic_write(os.path.join(outdir, "segments.json"), mode="w") as fh:
+            json.dump(summary, fh, indent=1)
+    extra = f", {types.n_types} types" if types is not None else ""
+    tau = summary["tau"]
+    stages.note(f"wrote {outdir}: {seg.n_segments} segments{extra} of {n} points"
+                + (f" (τ = {tau:.4g})" if tau is not None else ""))
+    stages.done()
+    return 0

@@ -1,0 +1,89 @@
+"""``pcshape segment``: outputs in input order, summary contents, argument errors."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from pcshape import datasets
+from pcshape.cli import main
+
+
+@pytest.fixture(scope="module")
+def xyz_with_nan(tmp_path_factory):
+    pts = datasets.fused_spheres(600, seed=4).points
+    pts = np.insert(pts, [5, 300], np.nan, axis=0)  # rows 5 and 301 of the file are invalid
+    path = tmp_path_factory.mktemp("in") / "spheres.xyz"
+    np.savetxt(path, pts)
+    return path, len(pts)
+
+
+def run_cli(args, capsys):
+    rc = main([str(a) for a in args])
+    cap = capsys.readouterr()
+    return rc, cap.out, cap.err
+
+
+def test_segment_writes_labels_in_input_order(xyz_with_nan, tmp_path, capsys):
+    path, n_rows = xyz_with_nan
+    out = tmp_path / "seg"
+    rc, stdout, err = run_cli([ "segment", path, "--segments", "4", "--types", "2", "-k", "15",
+                               "-q", "-o", out], capsys)
+    assert rc == 0, err
+    labels = np.loadtxt(out / "labels.txt", dtype=int)
+    assert len(labels) == n_rows
+    assert labels[5] == -1 and labels[301] == -1
+    assert set(np.unique(labels[labels >= 0])) == {0, 1, 2, 3}
+    summary = json.loads((out / "segments.json").read_text())
+    assert summary["n_segments"] == 4 and summary["n_input_points"] == n_rows
+    assert summary["n_points"] == n_rows - 2
+    sizes = [s["size"] for s in summary["segments"]]
+    assert sum(sizes) == n_rows - 2
+    assert sorted(np.bincount(labels[labels >= 0]).tolist()) == sorted(sizes)
+    for s in summary["segments"]:  # peaks are indices into the input file
+        assert labels[s["peak"]] == s["id"]
+    assert summary["types"]["n_types"] == 2 and len(summary["types"]["balance"]) == 4
+    d = summary["diagram"]
+    assert len(d["births"]) == len(d["deaths"]) >= 4 and d["deaths"][0] is None
+    assert summary["tau"] is not None and summary["t"] > 0
+    assert (out / "segments.ply").stat().st_size > 0
+
+
+def test_segment_auto_and_tau(xyz_with_nan, tmp_path, capsys):
+    path, _ = xyz_with_nan
+    rc, _, err = run_cli(["segment", path, "--auto", "-k", "15", "-q", "-o", tmp_path / "a"], capsys)
+    assert rc == 0, err
+    auto = json.loads((tmp_path / "a" / "segments.json").read_text())
+    # with τ just below the auto τ, at least as many segments survive
+    tau = auto["tau"] * 0.999
+    rc, _, err = run_cli(["segment", path, "--tau", tau, "-k", "15", "-q", "-o", tmp_path / "b"], capsys)
+    assert rc == 0, err
+    b = json.loads((tmp_path / "b" / "segments.json").read_text())
+    assert b["n_segments"] >= auto["n_segments"] >= 1
+
+
+def test_segment_errors(xyz_with_nan, tmp_path, capsys):
+    path, _ = xyz_with_nan
+    rc, _, err = run_cli(["segment", path, "--segments", "3", "--tau", "0.1", "-o", tmp_path / "x"],
+                         capsys)  # argparse: mutually exclusive
+    assert rc == 2 and "not allowed" in err
+    missing = tmp_path / "missing.ply"
+    rc, _, err = run_cli(["segment", missing, "-o", tmp_path / "y"], capsys)
+    assert rc == 2 and err.count("\n") == 1 and "missing.ply" in err
+    bad = tmp_path / "bad.xyz"
+    bad.write_text("1 2\n3 4\n")
+    rc, _, err = run_cli(["segment", bad, "-o", tmp_path / "z"], capsys)
+    assert rc == 2 and err.startswith("pcshape: error:") and "Traceback" not in err
+    afile = tmp_path / "afile"
+    afile.write_text("")
+    rc, _, err = run_cli(["segment", path, "-o", afile], capsys)
+    assert rc == 2 and "folder" in err
+
+
+def test_help_has_example(capsys):
+    try:
+        main(["segment", "--help"])
+    except SystemExit:
+        pass
+    assert "example:" in capsys.readouterr().out
