@@ -213,6 +213,11 @@ def eigensystem(op: Any, k: int = 300, *, method: Literal["exact", "fast"] = "ex
         raise ValueError(f"unknown eigensystem method {method!r}; choose 'exact' or 'fast'")
     _warn_components(L, k)
     dense = k >= n - 1 or n <= DENSE_MAX_POINTS
+    from .memory import check_budget  # issue 8: refuse up front, never meet the OOM killer
+
+    basis = n if dense else k + (ncv or 2 * k + 1)  # dense: the n×n matrix; else Ritz + Lanczos
+    check_budget(8.0 * n * basis + 8.0 * n * k, f"the eigensystem of {k} eigenpairs on {n} points",
+                 hint="ask for fewer eigenpairs (k)")
     op_params = dict(getattr(op, "params", {}) or {})
     solver = "dense" if dense else ("shift-invert" if method == "exact" else "fast")
     params: dict[str, Any] = {"operator": op_params, "k": k, "method": method,

@@ -45,10 +45,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "bounding box (the written coordinates are the file's either way)")
     parser.add_argument("--save-eig", metavar="EIG.npz", default=None,
                         help="also save the eigensystem (reload with pcshape.Eigensystem.load)")
+    parser.add_argument("--cache", metavar="DIR", default=None,
+                        help="reuse eigensystems from (and store them in) this folder, keyed by "
+                             "the operator and every parameter; default $PCSHAPE_CACHE if set. "
+                             "A corrupt or foreign cache file is recomputed")
 
 
 def compute(cloud, *, k: int, t=None, n_times: int | None = None, method: str = "spcl",
-            scale: str = "none", normalize: bool = True, stages: Stages | None = None):
+            scale: str = "none", normalize: bool = True, stages: Stages | None = None,
+            cache=None):
     """Operator, eigensystem and HKS of ``cloud``: returns ``(op, eig, times, hks (n, len(t)))``.
 
     Shared by ``pcshape hks`` and ``pcshape example`` so that both run exactly one code path.
@@ -72,7 +77,7 @@ def compute(cloud, *, k: int, t=None, n_times: int | None = None, method: str = 
     with stage("operator"):
         op = laplacian(work, method=method)
     with stage("eigensystem") as report:
-        eig = eigensystem(op, k=k, progress=report)
+        eig = eigensystem(op, k=k, progress=report, cache=cache)
     if t is None:
         times = np.asarray(hks_times(eig, n_times or DEFAULT_TIMES), dtype=np.float64)
     else:
@@ -110,7 +115,8 @@ def run(args: argparse.Namespace) -> int:
     with about_file(args.file):
         op, eig, times, h = compute(cloud, k=args.k, t=args.t, n_times=args.times,
                                     method=args.method, scale=args.scale,
-                                    normalize=args.normalize, stages=stages)
+                                    normalize=args.normalize, stages=stages,
+                                    cache=args.cache)
     with stages.stage("write"):
         colored = replace(cloud, colors=colorize(h[:, 0]))
         colored.write(out, **hks_fields(times, h))

@@ -1,0 +1,152 @@
+"""Reliability (issue 8): memory guards, the eigensystem cache under corruption, interruptions."""
+from __future__ import annotations
+
+import io
+import signal
+import subprocess
+import sys
+import time
+from contextlib import redirect_stderr, redirect_stdout
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pcshape import MemoryBudgetError, PcshapeWarning
+from pcshape.cli import main
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def run_cli(*argv) -> tuple[int, str, str]:
+    out, err = io.StringIO(), io.StringIO()
+    with redirect_stdout(out), redirect_stderr(err):
+        rc = main([str(a) for a in argv])
+    return rc, out.getvalue(), err.getvalue()
+
+
+@pytest.fixture(scope="module")
+def small():
+    from pcshape import datasets, eigensystem, spcl
+
+    cloud = datasets.load("sphere", n=600, seed=1)
+    op = spcl(cloud)
+    return cloud, op, eigensystem(op, k=20)
+
+
+@pytest.fixture
+def cloud_file(tmp_path, small) -> Path:
+    path = tmp_path / "sphere.npy"
+    np.save(path, small[0].points)
+    return path
+
+
+# ---------------------------------------------------------------------- memory guards
+def test_dense_heat_kernel_refused_up_front(small, monkeypatch):
+    from pcshape import heat_kernel
+
+    _, _, eig = small
+    monkeypatch.setenv("PCSHAPE_MEMORY_BUDGET", "1MB")  # 600² doubles = 2.9 MB
+    with pytest.raises(MemoryBudgetError) as exc:
+        heat_kernel(eig, 0.1)
+    msg = str(exc.value)
+    assert "1 MB" in msg and "2.88 MB" in msg  # the budget and the size asked for
+    assert "rows=" in msg and "PCSHAPE_MEMORY_BUDGET" in msg  # the ways out
+    assert heat_kernel(eig, 0.1, rows=[0, 1]).shape == (2, 600)  # the way out works
+    monkeypatch.setenv("PCSHAPE_MEMORY_BUDGET", "none")
+    assert heat_kernel(eig, 0.1).shape == (600, 600)
+
+
+def test_oversized_eigensystem_refused_before_solving(small, monkeypatch):
+    from pcshape import eigensystem
+
+    _, op, _ = small
+    monkeypatch.setenv("PCSHAPE_MEMORY_BUDGET", "100kB")
+    start = time.perf_counter()
+    with pytest.raises(MemoryBudgetError, match=r"eigensystem of 20 eigenpairs on 600 points.*"
+                                                r"fewer eigenpairs"):
+        eigensystem(op, k=20)
+    assert time.perf_counter() - start < 1.0  # refused, not attempted
+
+
+def test_default_budget_is_half_the_machine(monkeypatch):
+    import psutil
+
+    from pcshape.memory import memory_budget
+
+    monkeypatch.delenv("PCSHAPE_MEMORY_BUDGET", raising=False)
+    assert memory_budget() == psutil.virtual_memory().total // 2
+
+
+def test_cli_memory_budget_option_and_environment(cloud_file, tmp_path, monkeypatch):
+    out = tmp_path / "o.ply"
+    rc, _, err = run_cli("hks", cloud_file, "-k", "20", "-o", out, "--memory-budget", "50kB")
+    assert rc == 1 and not out.exists()
+    assert err.startswith("pcshape: error: the eigensystem of 20 eigenpairs on 600 points")
+    assert "50 kB" in err and "-k" in err and err.count("\n") == 1
+    monkeypatch.setenv("PCSHAPE_MEMORY_BUDGET", "50kB")
+    rc, _, err = run_cli("hks", cloud_file, "-k", "20", "-o", out)
+    assert rc == 1 and "50 kB" in err
+    rc, _, err = run_cli("hks", cloud_file, "-k", "20", "-o", out, "-q", "--memory-budget", "4GB")
+    assert rc == 0 and out.exists(), err
+
+
+# ----------------------------------------------------------------- eigensystem cache
+def test_corrupt_or_foreign_cache_is_recomputed(cloud_file, tmp_path):
+    cache = tmp_path / "cache"
+    a, b, c = tmp_path / "a.ply", tmp_path / "b.ply", tmp_path / "c.ply"
+    assert run_cli("hks", cloud_file, "-k", "20", "-t", "0.1", "-o", a, "--cache", cache)[0] == 0
+    (entry,) = list(cache.glob("*.npz"))
+    # truncated (a crash mid-copy, a full disk)
+    entry.write_bytes(entry.read_bytes()[: entry.stat().st_size // 2])
+    rc, _, err = run_cli("hks", cloud_file, "-k", "20", "-t", "0.1", "-o", b, "--cache", cache)
+    assert rc == 0 and "pcshape: warning:" in err and "recomputing" in err
+    assert a.read_bytes() == b.read_bytes()
+    # foreign: a valid npz that is not an eigensystem
+    np.savez(entry, values=np.arange(3.0))
+    rc, _, err = run_cli("hks", cloud_file, "-k", "20", "-t", "0.1", "-o", c, "--cache", cache)
+    assert rc == 0 and "recomputing" in err
+    assert a.read_bytes() == c.read_bytes()
+    # and the cache was repaired: the next run is a silent hit
+    rc, _, err = run_cli("hks", cloud_file, "-k", "20", "-t", "0.1", "-o", c, "--cache", cache)
+    assert rc == 0 and err == ""
+
+
+def test_bad_eigensystem_file_is_an_input_error(tmp_path):
+    from pcshape import Eigensystem, InputError
+
+    bad = tmp_path / "eig.npz"
+    bad.write_bytes(b"PK\x03\x04 not really a zip")
+    with pytest.raises(InputError, match=str(bad)):
+        Eigensystem.load(bad)
+
+
+# --------------------------------------------------------------------- interruptions
+def test_ctrl_c_is_one_line_and_leaves_no_output(tmp_path):
+    """SIGINT mid-computation: exit 130, one line, no traceback, no partial output file."""
+    from pcshape import datasets
+
+    big = tmp_path / "big.npy"
+    np.save(big, datasets.load("torus", n=20000, seed=0).points)
+    out = tmp_path / "o.ply"
+    proc = subprocess.Popen([sys.executable, "-m", "pcshape", "hks", str(big), "-k", "200",
+                             "-o", str(out), "-v"], cwd=ROOT, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    try:
+        # wait until the work has started (the read stage is reported with -v)
+        deadline = time.monotonic() + 60
+        line = ""
+        while "pcshape: read:" not in line and time.monotonic() < deadline:
+            line = proc.stderr.readline()
+        time.sleep(0.5)
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    # 130, or death by SIGINT itself (what `python -m` does after a caught Ctrl-C): a shell
+    # shows both as $? = 130, and both tell a calling loop to stop
+    assert proc.returncode in (130, -signal.SIGINT), err
+    assert err.strip().splitlines()[-1] == "pcshape: error: interrupted"
+    assert "Traceback" not in err
+    assert not out.exists() and list(tmp_path.glob(".o*")) == []
