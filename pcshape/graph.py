@@ -136,9 +136,10 @@ RingMethod = Literal["delaunay", "kmeans"]
 
 
 def _row(w: sp.csr_matrix, i: int) -> tuple[np.ndarray, np.ndarray]:
+    """Off-diagonal entries of row i of the stiffness with a negative value (an affinity)."""
     lo, hi = w.indptr[i], w.indptr[i + 1]
     cols, vals = w.indices[lo:hi], w.data[lo:hi]
-    keep = (cols != i) & (vals > 0)
+    keep = (cols != i) & (vals < 0)
     return cols[keep], vals[keep]
 
 
@@ -223,7 +224,12 @@ def ring_neighborhoods(op: Any, i: int, *, method: RingMethod = "delaunay") -> R
     i = int(i)
     if not 0 <= i < n:
         raise IndexError(f"point {i} out of range for {n} points")
-    cols, vals = _row(-w, i)
+    return _rings(op, w, i, method)
+
+
+def _rings(op: Any, w: sp.csr_matrix, i: int, method: str) -> Rings:
+    cols, vals = _row(w, i)
+    vals = -vals  # affinities -Ŵ_ij > 0
     if method == "kmeans":
         one, two = _kmeans_rings(cols, vals)
     elif method == "delaunay":
@@ -256,15 +262,18 @@ def local_maxima(op: Any, f: Any, rings: int = 2, *, method: RingMethod = "delau
         the lower index), in decreasing order of ``f``.
     """
     f = np.asarray(f, dtype=np.float64).ravel()
-    n = sp.csr_matrix(op.stiffness).shape[0]
+    n = op.stiffness.shape[0]
     if len(f) != n:
         raise ValueError(f"f has {len(f)} values for {n} points")
     if rings not in (1, 2, 6):
         raise ValueError(f"rings must be 1, 2 or 6, got {rings}")
+    if method not in ("delaunay", "kmeans"):
+        raise ValueError(f"unknown ring method {method!r}; choose 'delaunay' or 'kmeans'")
     pick = {1: "one", 2: "two", 6: "six"}[rings]
+    w = sp.csr_matrix(op.stiffness)
     out = []
     for i in range(n):
-        ring = getattr(ring_neighborhoods(op, int(i), method=method), pick)
+        ring = getattr(_rings(op, w, i, method), pick)
         if ring.size == 0:
             out.append(i)
             continue

@@ -1,0 +1,100 @@
+"""Mesh-like ring neighbourhoods and local maxima (pcshape.graph)."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+
+import pcshape
+from pcshape import datasets
+from pcshape.graph import local_maxima, ring_neighborhoods
+
+from _meshgt import DATA
+
+
+def mesh_rings(faces: np.ndarray, n: int) -> tuple[sp.csr_matrix, sp.csr_matrix]:
+    e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
+    a = sp.csr_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n))
+    a = ((a + a.T) > 0).astype(np.float64).tocsr()
+    a2 = ((a @ a + a) > 0).astype(np.float64).tocsr()
+    a2.setdiag(0)
+    a2.eliminate_zeros()
+    return a, a2
+
+
+def jaccard(a, b) -> float:
+    a, b = set(np.asarray(a).tolist()), set(np.asarray(b).tolist())
+    return len(a & b) / max(1, len(a | b))
+
+
+def mean_jaccards(name: str, method: str, m: int = 300) -> tuple[float, float]:
+    path = DATA / "models" / name
+    if not path.exists():
+        pytest.skip(f"{path} not available")
+    mesh = pcshape.read_mesh(path)
+    n = len(mesh.vertices)
+    a1, a2 = mesh_rings(np.asarray(mesh.faces), n)
+    op = pcshape.laplacian(mesh.vertices, method="spcl")
+    pick = np.random.default_rng(0).choice(n, m, replace=False)
+    j1, j2 = [], []
+    for i in pick:
+        r = ring_neighborhoods(op, int(i), method=method)
+        j1.append(jaccard(r.one, a1.indices[a1.indptr[i]:a1.indptr[i + 1]]))
+        j2.append(jaccard(r.two, a2.indices[a2.indptr[i]:a2.indptr[i + 1]]))
+    return float(np.mean(j1)), float(np.mean(j2))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["bunny.off", "fertility.off"])
+def test_rings_match_mesh_rings(name):
+    one, two = mean_jaccards(name, "delaunay")
+    k_one, k_two = mean_jaccards(name, "kmeans")
+    print(f"{name}: mean Jaccard 1-ring {one:.3f}, 2-ring {two:.3f} (delaunay); "
+          f"{k_one:.3f}, {k_two:.3f} (paper's k-means)")
+    assert one >= 0.5 and two >= 0.5
+    assert one > k_one  # the reason for the default
+
+
+@pytest.fixture(scope="module")
+def sphere_op():
+    return pcshape.laplacian(datasets.fibonacci_sphere(n=1500).points, method="spcl")
+
+
+@pytest.mark.parametrize("method", ["delaunay", "kmeans"])
+def test_rings_are_nested_and_local(sphere_op, method):
+    op = sphere_op
+    for i in (0, 100, 1000):
+        r = ring_neighborhoods(op, i, method=method)
+        assert set(r.one) <= set(r.two) <= set(r.six) and i not in set(r.six)
+        assert 3 <= len(r.one) <= 12 and len(r.two) > len(r.one)
+        d = np.linalg.norm(op.points - op.points[i], axis=1)
+        assert d[r.one].max() < d[r.two].max() + 1e-12
+        assert d[r.two].max() <= d[r.six].max() + 1e-12
+
+
+def test_fibonacci_sphere_rings_are_hexagonal(sphere_op):
+    sizes = [len(ring_neighborhoods(sphere_op, i).one) for i in range(0, 1500, 50)]
+    assert 5.5 <= np.mean(sizes) <= 6.5
+
+
+def test_local_maxima_of_height():
+    op = pcshape.laplacian(datasets.fibonacci_sphere(n=600).points, method="spcl")
+    top = local_maxima(op, op.points[:, 2])
+    # the height on a sphere has one maximum: the north pole
+    assert len(top) == 1 and op.points[top[0], 2] == op.points[:, 2].max()
+    # two bumps -> two maxima, listed by decreasing value
+    f = np.exp(-8 * np.linalg.norm(op.points - [0, 0, 1], axis=1) ** 2) + \
+        0.5 * np.exp(-8 * np.linalg.norm(op.points - [0, 0, -1], axis=1) ** 2)
+    m = local_maxima(op, f)
+    assert len(m) == 2 and f[m[0]] > f[m[1]]
+
+
+def test_local_maxima_arguments(sphere_op):
+    with pytest.raises(ValueError, match="rings"):
+        local_maxima(sphere_op, np.zeros(1500), rings=3)
+    with pytest.raises(ValueError, match="values"):
+        local_maxima(sphere_op, np.zeros(3))
+    with pytest.raises(ValueError, match="method"):
+        ring_neighborhoods(sphere_op, 0, method="nope")
+    with pytest.raises(IndexError):
+        ring_neighborhoods(sphere_op, 1500)
