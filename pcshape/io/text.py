@@ -16,6 +16,7 @@ A single-line ``.pts`` header holding just the point count is treated as a heade
 from __future__ import annotations
 
 import re
+import warnings
 
 import numpy as np
 
@@ -24,6 +25,8 @@ from ._raw import RawCloud, split_columns, to_uint8_colors
 
 _SPLIT = re.compile(r"[,;\s]+")
 _COMMENT = ("#", "//", "%", ";")
+_COMMENT_LINE = re.compile(r"^[ \t]*(#|//|%|;)", re.MULTILINE)
+_TO_SPACE = str.maketrans({",": " ", ";": " "})
 
 
 def _is_number(word: str) -> bool:
@@ -64,6 +67,57 @@ def read_text(path: str) -> RawCloud:
     if first is None:
         raise InputError("no numeric data lines (only a header or comments)", path)
 
+    table, ncol = _fast_table(lines[first:])
+    if table is None:
+        table, ncol = _slow_table(lines, first, path)
+
+    for words in reversed(candidates):
+        if len(words) == ncol:
+            names = words
+            break
+    if names is not None:
+        columns = {}
+        for k, name in enumerate(names):
+            key = name
+            while key in columns:
+                key += "_"
+            columns[key] = table[:, k]
+        lower = {n.lower() for n in names}
+        if {"x", "y", "z"} <= lower:
+            raw = split_columns(columns, path)
+            _integer_fields(raw)
+            return raw
+    return _unnamed(table, path)
+
+
+def _fast_table(rest: list[str]) -> tuple[np.ndarray | None, int]:
+    """NumPy's C tokenizer on the data lines; None when anything is irregular."""
+    import io
+
+    joined = "\n".join(rest)
+    if _COMMENT_LINE.search(joined):  # blank lines NumPy skips itself; comments it must not see
+        joined = "\n".join(ln for ln in rest if not ln.lstrip().startswith(_COMMENT))
+    joined = joined.translate(_TO_SPACE).strip()
+    head, _, tail = joined.partition("\n")
+    ncol = len(head.split())
+    if ncol == 1 and tail:  # a count line (.pts style)
+        joined = tail
+        ncol = len(tail.partition("\n")[0].split())
+    if ncol < 3:
+        return None, ncol
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            table = np.loadtxt(io.StringIO(joined), dtype=np.float64, ndmin=2, comments=None)
+    except ValueError:
+        return None, ncol
+    if table.shape[1] != ncol:
+        return None, ncol
+    return table, ncol
+
+
+def _slow_table(lines: list[str], first: int, path: str) -> tuple[np.ndarray, int]:
+    """Line by line: slower, but says which line is wrong and how."""
     data_lines = []
     for j in range(first, len(lines)):
         s = lines[j].strip()
@@ -92,24 +146,7 @@ def read_text(path: str) -> RawCloud:
         j, s = data_lines[bad_row]
         word = next(w for w in _SPLIT.split(s) if w and not _is_number(w))
         raise InputError(f"line {j + 1}: non-numeric value {word[:40]!r}", path) from None
-
-    for words in reversed(candidates):
-        if len(words) == ncol:
-            names = words
-            break
-    if names is not None:
-        columns = {}
-        for k, name in enumerate(names):
-            key = name
-            while key in columns:
-                key += "_"
-            columns[key] = table[:, k]
-        lower = {n.lower() for n in names}
-        if {"x", "y", "z"} <= lower:
-            raw = split_columns(columns, path)
-            _integer_fields(raw)
-            return raw
-    return _unnamed(table, path)
+    return table, ncol
 
 
 def _integer_fields(raw: RawCloud) -> None:

@@ -79,7 +79,7 @@ def write_cloud(path: str | os.PathLike, cloud: Any, **per_point_fields: Any) ->
         ``.ply`` (binary little-endian: x y z as double, normals nx ny nz, colours as
         red green blue uchar, every field as a scalar property typed by its values),
         ``.xyz``/``.txt`` (a ``# x y z ...`` header comment naming the columns, one point per
-        line, floats with 17 significant digits), or ``.npy`` (an ``(n, 3)`` float64 array
+        line, floats in their shortest exact form), or ``.npy`` (an ``(n, 3)`` float64 array
         when there is nothing but points, else a structured array with named fields).
     cloud : PointCloud or (n, 3) array
     **per_point_fields : (n,) or (n, k) arrays
@@ -139,14 +139,19 @@ def _write_ply(path: str, cloud: PointCloud, fields, colors) -> None:
 def _write_xyz(path: str, cloud: PointCloud, fields, colors) -> None:
     table = _table(cloud, fields, colors, ply=False)
     names = table.dtype.names
-    fmts = []
+    # %r of a Python float is the shortest text that reads back to the same double;
+    # formatting Python lists row by row is ~5x faster than np.savetxt on a structured array
+    columns = []
     for name in names:
-        kind = table.dtype[name].kind
-        fmts.append("%d" if kind in "iu" else "%.17g")
+        col = table[name]
+        columns.append(col.tolist() if col.dtype.kind in "iu" else col.astype(np.float64).tolist())
+    fmt = " ".join("%d" if table.dtype[name].kind in "iu" else "%r" for name in names) + "\n"
     with atomic_write(path, "w", encoding="ascii", newline="\n") as fh:
         fh.write("# " + " ".join(names) + "\n")
-        if len(table):
-            np.savetxt(fh, table, fmt=" ".join(fmts))
+        chunk = 65536
+        for start in range(0, len(table), chunk):
+            rows = zip(*(c[start:start + chunk] for c in columns))
+            fh.write("".join(map(fmt.__mod__, rows)))
 
 
 def _write_npy(path: str, cloud: PointCloud, fields, colors) -> None:
