@@ -65,3 +65,30 @@ def test_fandisk_precision_and_recall():
     recall = flagged[dist <= eps].mean()             # points within 1ε of one that are flagged
     print(f"fandisk sharp edges: precision {precision:.3f}, recall {recall:.3f}")
     assert precision >= 0.8 and recall >= 0.8
+
+
+def test_edges_command_writes_a_ply(tmp_path):
+    from pcshape.cli import main
+
+    src = tmp_path / "cube.ply"
+    datasets.cube(n=3000).write(src)
+    out = tmp_path / "sub" / "edges.ply"
+    assert main(["edges", str(src), "--angle", "40", "-o", str(out), "-q"]) == 0
+    back = pcshape.read(out)
+    assert len(back) == 3000
+    sharp = back.fields["sharp"].astype(bool)
+    assert 0 < sharp.sum() < 3000
+    assert (back.colors[sharp] == [220, 40, 40]).all()
+    d = _cube_edge_distance(back.points)
+    assert d[sharp].mean() < d[~sharp].mean() / 4
+
+
+def test_edges_command_bad_input(tmp_path, capsys):
+    from pcshape.cli import main
+
+    assert main(["edges", str(tmp_path / "none.ply"), "-o", str(tmp_path / "o.ply")]) == 2
+    assert "no such file" in capsys.readouterr().err
+    src = tmp_path / "c.ply"
+    datasets.cube(n=500).write(src)
+    assert main(["edges", str(src), "--angle", "120", "-o", str(tmp_path / "o.ply")]) == 2
+    assert main(["edges", str(src), "-o", str(tmp_path / "o.txt")]) == 2

@@ -1,0 +1,65 @@
+"""``pcshape edges FILE -o OUT.ply``: sharp-edge points from the operator's normals."""
+from __future__ import annotations
+
+import argparse
+
+from ._common import Stages, about_file, check_output_path, load_cloud, parse_positive_float
+
+HELP = "sharp edges: points where the SPCL normals jump by more than an angle, written to a PLY"
+EXAMPLE = """\
+pcshape edges fandisk.off -o fandisk-edges.ply
+    # property sharp (1 on an edge), curvature (degrees); edge points red, others grey
+pcshape edges part.ply --angle 45 -o part-edges.ply
+    # only creases sharper than 45 degrees
+"""
+
+EDGE_COLOR = (220, 40, 40)
+OTHER_COLOR = (190, 190, 190)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from ..segmentation.curvature import EDGE_ANGLE, EDGE_RADIUS
+
+    parser.add_argument("file", metavar="FILE", help="point cloud or mesh to analyse")
+    parser.add_argument("-o", "--output", metavar="OUT.ply", required=True,
+                        help="PLY to write: the points with properties sharp (0/1) and "
+                             "curvature (degrees), edge points coloured red")
+    parser.add_argument("--angle", type=parse_positive_float, default=EDGE_ANGLE, metavar="A",
+                        help=f"degrees between normals that make a sharp edge (default "
+                             f"{EDGE_ANGLE:g}; must be below 90)")
+    parser.add_argument("--radius", type=parse_positive_float, default=EDGE_RADIUS,
+                        metavar="R", help=f"half-width of the flagged band in point spacings "
+                                          f"(default {EDGE_RADIUS:g})")
+    parser.add_argument("--method", choices=("spcl", "pcdl", "robust"), default="spcl",
+                        help="Laplace operator whose normals are used (default spcl)")
+
+
+def run(args: argparse.Namespace) -> int:
+    from dataclasses import replace
+
+    import numpy as np
+
+    from ..errors import InputError
+    from ..operator import laplacian
+    from ..segmentation.curvature import curvature, sharp_edges
+
+    if not args.angle < 90:
+        raise InputError(f"--angle must be below 90 degrees, got {args.angle:g}")
+    stages = Stages(args)
+    out = check_output_path(args.output, suffixes=(".ply",))
+    with stages.stage("read"):
+        cloud = load_cloud(args.file)
+    with about_file(args.file):
+        with stages.stage("operator"):
+            op = laplacian(cloud.normalized(), method=args.method)
+        with stages.stage("edges"):
+            sharp = sharp_edges(op, args.angle, radius=args.radius)
+            curv = curvature(op, edge_angle=args.angle)
+    with stages.stage("write"):
+        colors = np.where(sharp[:, None], np.array(EDGE_COLOR, np.uint8),
+                          np.array(OTHER_COLOR, np.uint8)).astype(np.uint8)
+        replace(cloud, colors=colors).write(out, sharp=sharp.astype(np.uint8), curvature=curv)
+    stages.note(f"wrote {out}: {len(cloud)} points, {int(sharp.sum())} on sharp edges "
+                f"(angle {args.angle:g} degrees)")
+    stages.done()
+    return 0
