@@ -45,7 +45,14 @@ def _unavailable(name: str, exc: BaseException) -> None:
           file=sys.stderr)
 
 
-def build_parser() -> tuple[argparse.ArgumentParser, dict[str, object]]:
+def build_parser(argv: Sequence[str] | None = None
+                 ) -> tuple[argparse.ArgumentParser, dict[str, object]]:
+    """The parser and the command modules.
+
+    With ``argv``, only the command it names gets its full set of arguments: a command's
+    ``add_arguments`` may import what its defaults come from, and ``pcshape info`` must not
+    pay for ``pcshape edges``'s imports (start-up time, issue 7).
+    """
     from ._common import add_common_arguments
 
     parser = argparse.ArgumentParser(
@@ -59,12 +66,15 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict[str, object]]:
     parser.add_argument("--version", action="version", version=f"pcshape {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     modules = _load_commands()
+    # the top-level parser has no options that take a value: the first word is the command
+    wanted = None if argv is None else next((a for a in argv if not a.startswith("-")), "")
     for name, module in modules.items():
         p = sub.add_parser(name, help=module.HELP, description=module.HELP,
                            epilog="example:\n  " + module.EXAMPLE.strip().replace("\n", "\n  "),
                            formatter_class=argparse.RawDescriptionHelpFormatter)
-        add_common_arguments(p)
-        module.add_arguments(p)
+        if wanted is None or name == wanted:
+            add_common_arguments(p)
+            module.add_arguments(p)
     return parser, modules
 
 
@@ -73,7 +83,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     from ._common import EXIT_FAILURE, error, run_command
 
     try:
-        parser, modules = build_parser()
+        argv = sys.argv[1:] if argv is None else [str(a) for a in argv]
+        parser, modules = build_parser(argv)
         args = parser.parse_args(argv)
     except KeyboardInterrupt:
         error("interrupted")
