@@ -320,3 +320,10 @@ def test_example_offers_every_built_in_shape():
     from pcshape.cli.example import SHAPES
 
     assert sorted(SHAPES) == sorted(datasets.names())
+
+
+def test_readme_opens_with_the_two_set_up_commands():
+    text = (ROOT / "README.md").read_text()
+    block = text.split("```bash\n", 1)[1].split("```", 1)[0]
+    assert block.splitlines() == ['pip install . && pcshape example -o pcshape-example',
+                                  'pip install ".[test]" && python -m pytest -q']

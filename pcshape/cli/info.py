@@ -7,11 +7,15 @@ from ._common import Stages, load_cloud, parse_positive_int
 
 HELP = "summarise a point-cloud file: points, dropped points, bounding box, spacing ε, components"
 EXAMPLE = """\
-pcshape info ../shared/data/scans/bun0.pcd
-    file: ../shared/data/scans/bun0.pcd
-    points: 397 (0 dropped)
-    ...
-pcshape info scan.ply --json          # the same as one JSON object
+pcshape info ../shared/data/scans/milk_cartoon_all_small_clorox.pcd
+    file: ../shared/data/scans/milk_cartoon_all_small_clorox.pcd
+    points: 241407 (65793 dropped of 307200 in the file)
+    bounding box: [-1.0608, -0.869233, 0.501] .. [1.15249, 0.219669, 2.063] (size 2.21329 x ...)
+    spacing ε (mean nearest-neighbour distance): 0.00178733
+    connected components: 3 of the symmetrised 10-nearest-neighbour graph (sizes 239674, 978, 755)
+    fields: colors, alpha
+    pcshape: warning: ...: dropped 65793 of 307200 points with NaN/inf coordinates
+pcshape info scan.ply --json          # the same facts as one JSON object
 """
 
 DEFAULT_NEIGHBORS = 10
