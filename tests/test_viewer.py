@@ -308,6 +308,15 @@ def test_browser_draws_switches_fields_and_picks(browser, tmp_path, renderer):
     legend = cdp.evaluate("document.getElementById('legend').textContent")
     assert "sector" in legend and "5" in legend
 
+    # the scalar field's colours are clipped at the percentiles until "full range" is ticked
+    cdp.evaluate("window.pcshapeViewer.setField('wave')")
+    assert "clipped" in cdp.evaluate("document.getElementById('legend').textContent")
+    cdp.evaluate("var c = document.getElementById('full'); c.checked = true;"
+                 "c.dispatchEvent(new Event('change'))")
+    legend = cdp.evaluate("document.getElementById('legend').textContent")
+    assert "clipped" not in legend and "-1" in legend
+    cdp.evaluate("window.pcshapeViewer.setField('sector')")
+
     # pick: click where a known point is drawn, the panel names a point near it
     i = int(np.argmax(cloud.points[:, 1]))  # a point on the top rim, in front for this view
     x, y, depth, w = cdp.evaluate(f"window.pcshapeViewer.project({i})")

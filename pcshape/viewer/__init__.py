@@ -11,8 +11,9 @@ Data format (the JSON element ``#pcshape-data``)::
      "points": b64 float32 (m, 3) relative to offset,
      "index": b64 uint32 (m,) original indices, or null when nothing was subsampled,
      "fields": [{"name", "kind": "scalar"|"categorical"|"rgb", "data": b64 float32 (m,)
-                 (uint8 (m, 3) for rgb), "min", "max", "labels": [...]}],
-     "palette": [[r, g, b], ...], "colormap": [[r, g, b] x 256], "initial": name}
+                 (uint8 (m, 3) for rgb), "min", "max", "lo", "hi" (the clipped
+                 colour range), "labels": [...]}],
+     "palette": [[r, g, b], ...], "colormap": [[r, g, b] x 256], "initial": name, "clip"}
 """
 from __future__ import annotations
 
@@ -35,6 +36,9 @@ from ..errors import InputError, PcshapeWarning
 #: limits"): 250k points with 3 fields make an 8 MB page, ready in ~1 s, a field switch redraws
 #: in ~1 s; at 500k both double. A GPU draws millions; raise it with ``max_points``.
 DEFAULT_MAX_POINTS = 250_000
+
+#: Scalar fields are coloured from this percentile to 100 minus it unless "full range" is ticked.
+CLIP_PERCENT = 1.0
 
 _HERE = Path(__file__).resolve().parent
 
@@ -69,6 +73,10 @@ def _field_entry(name: str, values: np.ndarray, keep: Any) -> dict[str, Any]:
         "max": float(finite.max()) if len(finite) else 1.0,
         "data": _b64(vals[keep].astype(np.float32)),
     }
+    # the colour range shown by default: signatures have a few extreme peaks that would
+    # otherwise flatten every other value into one colour ("full range" in the page undoes it)
+    lo, hi = np.percentile(finite, [CLIP_PERCENT, 100 - CLIP_PERCENT]) if len(finite) else (0.0, 1.0)
+    entry["lo"], entry["hi"] = float(lo), float(hi)
     if is_categorical(values):
         # the labels of the whole cloud, so colours match plot_cloud's even after subsampling
         entry["kind"] = "categorical"
@@ -246,6 +254,7 @@ def write_viewer(source: Any, path: str | os.PathLike, *, fields: Mapping[str, A
         "palette": (palette(n_labels) * 255).round().astype(int).tolist(),
         "colormap": lut.astype(int).tolist(),
         "initial": initial or (names[0] if names else None),
+        "clip": CLIP_PERCENT,
     }
     library = (_HERE / "viewer.js").read_text(encoding="utf-8")
     if "</script" in library.lower():

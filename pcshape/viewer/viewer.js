@@ -5,7 +5,7 @@
  * #pcshape-data (see pcshape/viewer/__init__.py for the format).
  *
  * URL hash options (also for tests and shared links):
- *   #field=NAME&renderer=2d|webgl&yaw=DEG&pitch=DEG&zoom=F&size=F
+ *   #field=NAME&renderer=2d|webgl&yaw=DEG&pitch=DEG&zoom=F&size=F&range=full
  */
 (function () {
   "use strict";
@@ -58,7 +58,7 @@
   }
 
   // ------------------------------------------------------------------ colours
-  function fieldColors(field, n, palette, lut) {
+  function fieldColors(field, n, palette, lut, full) {
     var out = new Uint8Array(n * 3), i, v;
     if (field.kind === "rgb") { out.set(field.values); return out; }
     if (field.kind === "categorical") {
@@ -72,7 +72,8 @@
       }
       return out;
     }
-    var lo = field.min, span = (field.max - field.min) || 1, last = lut.length - 1;
+    var lo = full ? field.min : field.lo, hi = full ? field.max : field.hi;
+    var span = (hi - lo) || 1, last = lut.length - 1;
     for (i = 0; i < n; i++) {
       v = field.values[i];
       var col = GREY;
@@ -203,7 +204,8 @@
     var pos = decode(data.points, Float32Array), n = pos.length / 3;
     var index = data.index ? decode(data.index, Uint32Array) : null;
     var fields = data.fields.map(function (f) {
-      return {name: f.name, kind: f.kind, min: f.min, max: f.max, labels: f.labels || [],
+      return {name: f.name, kind: f.kind, min: f.min, max: f.max, lo: f.lo, hi: f.hi,
+              labels: f.labels || [],
               values: f.kind === "rgb" ? decode(f.data, Uint8Array) : decode(f.data, Float32Array)};
     });
 
@@ -243,7 +245,8 @@
                size: parseFloat(opts.size || "1")};
     var state = {field: -1, picked: -1, mvp: null, sizePx: 1, frames: 0};
     var sel = document.getElementById("field"), legend = document.getElementById("legend");
-    var info = document.getElementById("info");
+    var info = document.getElementById("info"), fullRange = document.getElementById("full");
+    fullRange.checked = opts.range === "full";
 
     fields.forEach(function (f, k) {
       var o = document.createElement("option");
@@ -270,12 +273,12 @@
                  mul(view, model));
     }
 
-    // point diameter: 1.7x the (generous) point spacing measured at write time, so the surface
+    // point diameter: 2.4x the (generous) point spacing measured at write time, so the surface
     // closes and the far side does not show through; the slider scales it
     var spacing = data.spacing * modelScale;
     function pointSize() {
       var pxPerUnit = canvas.height / (2 * cam.dist * Math.tan(FOV / 2));
-      var base = spacing > 0 ? 1.7 * spacing * pxPerUnit
+      var base = spacing > 0 ? 2.4 * spacing * pxPerUnit
                              : 0.7 * canvas.height / Math.sqrt(Math.max(n, 1)) * (DIST0 / cam.dist);
       return Math.max(base, 1.5) * cam.size;
     }
@@ -330,7 +333,16 @@
         legend.appendChild(bar);
         var ticks = document.createElement("div");
         ticks.className = "ticks";
-        ticks.innerHTML = "<span>" + fmt(f.min) + "</span><span>" + fmt(f.max) + "</span>";
+        var full = fullRange.checked || (f.lo <= f.min && f.hi >= f.max);
+        ticks.innerHTML = "<span>" + (full ? fmt(f.min) : "&le; " + fmt(f.lo)) + "</span><span>" +
+                          (full ? fmt(f.max) : "&ge; " + fmt(f.hi)) + "</span>";
+        if (!full) {
+          var cap = document.createElement("div");
+          cap.className = "cap";
+          cap.textContent = "colours: " + data.clip + "% clipped at each end; values " + fmt(f.min) +
+                            " to " + fmt(f.max);
+          legend.appendChild(ticks); legend.appendChild(cap); return;
+        }
         legend.appendChild(ticks);
       } else if (f.kind === "categorical") {
         var shown = f.labels.slice(0, 24);
@@ -366,7 +378,7 @@
         fields[k].unassigned = false;
         if (fields[k].kind === "categorical")
           for (var q = 0; q < n; q++) if (fields[k].values[q] < 0) { fields[k].unassigned = true; break; }
-        rgb = fieldColors(fields[k], n, data.palette, data.colormap);
+        rgb = fieldColors(fields[k], n, data.palette, data.colormap, fullRange.checked);
         sel.value = fields[k].name;
       } else {
         rgb = new Uint8Array(n * 3);
@@ -441,6 +453,7 @@
       schedule();
     }, {passive: false});
     sel.addEventListener("change", function () { setField(sel.value); });
+    fullRange.addEventListener("change", function () { setField(sel.value); });
     document.getElementById("size").addEventListener("input", function (e) {
       cam.size = parseFloat(e.target.value); schedule();
     });
