@@ -110,7 +110,9 @@ def spectrum(model_id: int, condition: str, *, method: str, k: int, cache: Path)
     return cloud, op, eig
 
 
-DESCRIPTORS = ("feature_vector", "shapedna", "hks_histogram", "d2")
+# "fv_paper": the paper's feature vector exactly (array scaled to a maximum of 1);
+# "feature_vector": pcshape's default, the same feature points with log-scaled columns
+DESCRIPTORS = ("feature_vector", "fv_paper", "shapedna", "hks_histogram", "d2")
 METRICS = (("NN", "nearest_neighbor"), ("FT", "first_tier"), ("ST", "second_tier"),
            ("E", "e_measure"), ("DCG", "dcg"), ("top5", "top5_hit_rate"))
 
@@ -124,6 +126,7 @@ def describe_all(items, *, fv_params=None):
     seconds = dict.fromkeys(DESCRIPTORS, 0.0)
     for cloud, op, eig in items:
         for name, fn in (("feature_vector", lambda: feature_vector(eig, op, **fv_params)),
+                         ("fv_paper", lambda: feature_vector(eig, op, normalization="max")),
                          ("shapedna", lambda: shapedna(eig, op=op)),
                          ("hks_histogram", lambda: hks_histogram(eig, op)),
                          ("d2", lambda: d2_distribution(cloud))):
@@ -186,11 +189,13 @@ def main(argv=None) -> int:
                                                     "/tmp/pcshape-retrieval-cache")),
                         help="folder of cached operators and eigensystems")
     parser.add_argument("--conditions", default="clean,noisy,incomplete")
-    parser.add_argument("--normalization", default=None,
-                        help="feature-vector normalisation ('max' = the paper's, 'column')")
+    parser.add_argument("--fv", default=None, metavar="JSON",
+                        help="extra feature_vector parameters, e.g. '{\"t\": 0.01}'")
     args = parser.parse_args(argv)
     ids = mesh_ids()
-    fv_params = {} if args.normalization is None else {"normalization": args.normalization}
+    import json
+
+    fv_params = {} if args.fv is None else json.loads(args.fv)
     total = time.perf_counter()
     nn = {}
     for condition in args.conditions.split(","):
