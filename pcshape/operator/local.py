@@ -95,7 +95,7 @@ def _clip(vx, vy, lab, m, ax, ay, c, gen, ox, oy, olab):
 
 
 @_nb.njit(cache=True, nogil=True)
-def _star_one(u, v, tri_a, tri_b, vx, vy, lab, ox, oy, olab):
+def _star_one(u, v, r3, tri_a, tri_b, vx, vy, lab, ox, oy, olab):
     """Delaunay star of the origin among the 2D points (u, v) (sorted nearest first).
 
     The origin's Voronoi cell is built by clipping a large box with the bisector of every
@@ -115,7 +115,7 @@ def _star_one(u, v, tri_a, tri_b, vx, vy, lab, ox, oy, olab):
             rmax = r
     rmax = np.sqrt(rmax)
     if rmax <= 0.0:
-        return 0, 0.0, True, np.inf
+        return 0, 0.0, 0.0, True, np.inf
     tiny = 1e-12 * rmax
     big = 1e3 * rmax
     vx[0] = -big; vy[0] = -big
@@ -135,7 +135,7 @@ def _star_one(u, v, tri_a, tri_b, vx, vy, lab, ox, oy, olab):
             continue
         m = _clip(vx, vy, lab, m, u[j], v[j], 0.5 * q2, j, ox, oy, olab)
         if m == 0:
-            return 0, 0.0, True, np.inf
+            return 0, 0.0, 0.0, True, np.inf
         maxr2 = 0.0
         for e in range(m):
             vx[e] = ox[e]
@@ -153,6 +153,7 @@ def _star_one(u, v, tri_a, tri_b, vx, vy, lab, ox, oy, olab):
     area = 0.0
     is_open = False
     reach2 = 0.0
+    area3 = 0.0
     cx = np.empty(k + 1)
     cy = np.empty(k + 1)
     ang = np.empty(k + 1)
@@ -192,6 +193,14 @@ def _star_one(u, v, tri_a, tri_b, vx, vy, lab, ox, oy, olab):
         for j in range(k):
             d2 = (u[j] - wx) ** 2 + (v[j] - wy) ** 2
             if abs(d2 - r2) <= rtol:
+                if u[j] * u[j] + v[j] * v[j] <= tiny * tiny:
+                    continue  # a duplicate of the centre
+                dup = False
+                for t in range(1, nc):
+                    if abs(cx[t] - u[j]) <= tiny and abs(cy[t] - v[j]) <= tiny:
+                        dup = True
+                if dup:
+                    continue  # duplicates are one vertex of the cocircular polygon
                 cx[nc] = u[j]; cy[nc] = v[j]
                 ang[nc] = np.arctan2(v[j] - wy, u[j] - wx)
                 idx[nc] = j
@@ -210,20 +219,27 @@ def _star_one(u, v, tri_a, tri_b, vx, vy, lab, ox, oy, olab):
         for t in range(nc):
             if idx[order[t]] < 0:
                 z = t
+        fan3 = 0.0
         for t in range(1, nc - 1):
             p0 = idx[order[(z + t) % nc]]
             p1 = idx[order[(z + t + 1) % nc]]
+            c0 = r3[p0, 1] * r3[p1, 2] - r3[p0, 2] * r3[p1, 1]
+            c1 = r3[p0, 2] * r3[p1, 0] - r3[p0, 0] * r3[p1, 2]
+            c2 = r3[p0, 0] * r3[p1, 1] - r3[p0, 1] * r3[p1, 0]
+            fan3 += 0.5 * np.sqrt(c0 * c0 + c1 * c1 + c2 * c2)
             if nt < tri_a.shape[0]:
                 tri_a[nt] = p0
                 tri_b[nt] = p1
                 nt += 1
-    return nt, area, is_open, 2.0 * np.sqrt(reach2)
+        area3 += 3.0 * fan3 / nc
+    return nt, area, area3, is_open, 2.0 * np.sqrt(reach2)
 
 
 @_nb.njit(cache=True, nogil=True)
-def _stars(uv, max_tri):
+def _stars(uv, r3, max_tri):
     n, k = uv.shape[0], uv.shape[1]
     areas = np.zeros(n)
+    areas3 = np.zeros(n)
     ntri = np.zeros(n, dtype=np.int64)
     is_open = np.zeros(n, dtype=np.bool_)
     reach = np.zeros(n)
@@ -233,8 +249,10 @@ def _stars(uv, max_tri):
     ox = np.empty(cap); oy = np.empty(cap); olab = np.empty(cap, dtype=np.int64)
     ta = np.empty(cap, dtype=np.int64); tb = np.empty(cap, dtype=np.int64)
     for i in range(n):
-        nt, a, op, rc = _star_one(uv[i, :, 0], uv[i, :, 1], ta, tb, vx, vy, lab, ox, oy, olab)
+        nt, a, a3, op, rc = _star_one(uv[i, :, 0], uv[i, :, 1], r3[i], ta, tb, vx, vy, lab,
+                                      ox, oy, olab)
         areas[i] = a
+        areas3[i] = a3
         reach[i] = rc
         is_open[i] = op
         nt2 = min(nt, max_tri)
@@ -242,10 +260,10 @@ def _stars(uv, max_tri):
         for t in range(nt2):
             tris[i, t, 0] = ta[t]
             tris[i, t, 1] = tb[t]
-    return areas, ntri, tris, is_open, reach
+    return areas, areas3, ntri, tris, is_open, reach
 
 
-def local_stars(uv: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def local_stars(uv: np.ndarray, rel: np.ndarray) -> tuple[np.ndarray, ...]:
     """Delaunay star of every centre in its own projected neighbourhood.
 
     Parameters
@@ -253,17 +271,21 @@ def local_stars(uv: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.
     uv : (n, k, 2) float64
         Tangent-plane coordinates of each point's k neighbours relative to the point
         (nearest first).
+    rel : (n, k, 3) float64
+        The same neighbours in 3D, relative to the point.
 
     Returns
     -------
-    areas : (n,) total area of the local Delaunay triangles at the centre (the paper's A_i)
+    areas : (n,) total area of the local Delaunay triangles at the centre, in the plane
+    areas3d : (n,) the same triangles' area measured in 3D (between the points themselves)
     n_triangles : (n,) number of those triangles
     triangles : (n, k, 2) the triangles' two other vertices (columns of ``uv``), -1 padded
     is_open : (n,) the centre lies on the hull of its projected neighbourhood
     reach : (n,) diameter of the largest circumcircle of the star (see ``_star_one``)
     """
     uv = np.ascontiguousarray(uv, dtype=np.float64)
-    return _stars(uv, uv.shape[1])
+    rel = np.ascontiguousarray(rel, dtype=np.float64)
+    return _stars(uv, rel, uv.shape[1])
 
 
 @_nb.njit(cache=True)
@@ -295,6 +317,7 @@ class LocalGeometry:
     normals : (n, 3) unit normals (least PCA axis), oriented consistently where possible
     uv : (n, k, 2) the neighbours' tangent-plane coordinates relative to the point
     areas : (n,) A_i, the total area of the local Delaunay triangles at the point
+    areas3d : (n,) the same triangles measured in 3D
     n_triangles : (n,) how many triangles
     triangles : (n, k, 2) their other two vertices as columns of ``neighbors`` (-1 padded)
     is_open : (n,) the point lies on the hull of its projected neighbourhood
@@ -306,6 +329,7 @@ class LocalGeometry:
     normals: np.ndarray
     uv: np.ndarray
     areas: np.ndarray
+    areas3d: np.ndarray
     n_triangles: np.ndarray
     triangles: np.ndarray
     is_open: np.ndarray
@@ -395,7 +419,7 @@ def local_geometry(points: np.ndarray, k: int, *, source: str | None = None,
     _, tangents, normals, _ = pca_frames(points, neighbors)
     rel = points[neighbors] - points[:, None, :]
     uv = np.einsum("nkd,ncd->nkc", rel, tangents)
-    areas, n_tri, tris, is_open, reach = local_stars(uv)
+    areas, areas3, n_tri, tris, is_open, reach = local_stars(uv, rel)
     # A star is exact when no unseen point can lie in its circumcircles; where the k
     # nearest do not certify that (random samplings have far Delaunay neighbours), redo
     # the star with more neighbours in the same tangent plane.
@@ -406,8 +430,9 @@ def local_geometry(points: np.ndarray, k: int, *, source: str | None = None,
         nb2, d2 = knn_of(points, todo, kk)
         rel2 = points[nb2] - points[todo, None, :]
         uv2 = np.einsum("nkd,ncd->nkc", rel2, tangents[todo])
-        a2, nt2, tr2, op2, re2 = local_stars(uv2)
+        a2, a32, nt2, tr2, op2, re2 = local_stars(uv2, rel2)
         areas[todo] = a2
+        areas3[todo] = a32
         is_open[todo] = op2
         # triangles index the first k columns only: drop those that use farther points
         keep = (tr2[:, :k] < k).all(axis=2) & (tr2[:, :k, 0] >= 0)
@@ -417,5 +442,5 @@ def local_geometry(points: np.ndarray, k: int, *, source: str | None = None,
     if orient:
         normals = orient_normals(points, normals, neighbors)
     return LocalGeometry(neighbors=neighbors, distances=distances, tangents=tangents,
-                         normals=normals, uv=uv, areas=areas, n_triangles=n_tri,
+                         normals=normals, uv=uv, areas=areas, areas3d=areas3, n_triangles=n_tri,
                          triangles=tris, is_open=is_open)

@@ -81,7 +81,7 @@ def kernel_pairs(points: np.ndarray, radius: float, *, expected: float | None = 
 
 def spcl(cloud: Any, *, n_neighbors: int = N_NEIGHBORS, kernel_width: float = KERNEL_WIDTH,
          cutoff: float = CUTOFF, epsilon: float | None = None,
-         truncation_correction: bool = True) -> LaplaceOperator:
+         truncation_correction: bool = True, area: str = "3d") -> LaplaceOperator:
     """The Symmetric Point Cloud Laplacian (paper eqs. Weq and W-hat).
 
     Parameters
@@ -104,6 +104,11 @@ def spcl(cloud: Any, *, n_neighbors: int = N_NEIGHBORS, kernel_width: float = KE
         Divide by the share of the kernel's second moment kept inside the cut-off
         (:func:`truncation_factor`), a derived constant, so that a short cut-off does not
         scale the eigenvalues.
+    area : {"3d", "plane"}
+        How A_i measures the local Delaunay triangles at p_i: ``"3d"`` (default) takes
+        the triangles between the points themselves; ``"plane"`` their projections onto
+        the PCA plane, which foreshortens them wherever the surface curves or is thin at
+        the sampling scale and causes spurious localised modes (docs/operator.md).
 
     Returns
     -------
@@ -117,8 +122,10 @@ def spcl(cloud: Any, *, n_neighbors: int = N_NEIGHBORS, kernel_width: float = KE
         raise ValueError(f"n_neighbors must be >= 3, got {n_neighbors}")
     if not (kernel_width > 0 and cutoff > 0):
         raise ValueError(f"kernel_width and cutoff must be > 0, got {kernel_width}, {cutoff}")
+    if area not in ("3d", "plane"):
+        raise ValueError(f"area must be '3d' or 'plane', got {area!r}")
     geo = local_geometry(pts, n_neighbors, source=source)
-    areas = geo.areas
+    areas = geo.areas3d if area == "3d" else geo.areas
     mass = areas / 3.0
     epsilon_given = epsilon is not None
     if epsilon is None:
@@ -146,7 +153,7 @@ def spcl(cloud: Any, *, n_neighbors: int = N_NEIGHBORS, kernel_width: float = KE
     params = {"method": "spcl", "n_neighbors": int(n_neighbors), "kernel_width": float(kernel_width),
               "cutoff": float(cutoff), "epsilon": float(epsilon),
               "epsilon_given": epsilon_given, "t": t,
-              "truncation_correction": bool(truncation_correction)}
+              "truncation_correction": bool(truncation_correction), "area": area}
     return LaplaceOperator(points=pts, stiffness=L, mass=mass, areas=areas, normals=geo.normals,
                            epsilon=float(epsilon), neighbors=geo.neighbors, method="spcl",
                            params=params)

@@ -1,0 +1,111 @@
+"""Belkin, Sun and Wang's (2009) Point Cloud Data Laplacian: the asymmetric baseline.
+
+Paper, equation (Ltp)::
+
+    L f(p) = 1/(4π t²) · Σ_{σ ∈ K_p} A_σ/3 · Σ_{q ∈ V(σ)} exp(-|p - Φ(q)|²/4t) · (f(p) - f(q))
+
+where Φ projects onto p's own PCA tangent plane and K_p is the 2D Delaunay triangulation
+of p's projected neighbourhood. Every row has its own triangulation, its own areas and its
+own tangent-plane distances, so the matrix is not symmetric; the SPCL (:func:`pcshape.spcl`)
+is its symmetrisation. Meant for comparison on small and medium clouds (one 2D Delaunay
+triangulation of all rows' neighbourhoods at once, ~n·60 points).
+"""
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.spatial import Delaunay
+
+from . import LaplaceOperator
+from .local import local_geometry
+from .spcl import CUTOFF, KERNEL_WIDTH, N_NEIGHBORS, _as_points, kernel_pairs, truncation_factor
+
+
+def row_triangulation_weights(uv: np.ndarray, rows: np.ndarray, n_rows: int) -> np.ndarray:
+    """Σ_{σ ∋ q} A_σ / 3 for every (row, q) pair, in each row's own 2D Delaunay triangulation.
+
+    ``uv`` (m, 2) are the pairs' tangent-plane coordinates relative to their row's point
+    and ``rows`` (m,) the row of each pair, sorted. The rows' neighbourhoods (plus each row's
+    centre at the origin) are laid out on a grid of tiles far apart and triangulated in one
+    call: a triangle with all three corners in one tile is a triangle of that row's own
+    Delaunay triangulation unless its circumcircle reaches another tile, which only hull
+    slivers of negligible area can do at this tile spacing.
+    """
+    m = len(uv)
+    if m == 0:
+        return np.zeros(0)
+    extent = float(np.abs(uv).max()) or 1.0
+    gap = 1e3 * extent
+    ncol = int(math.ceil(math.sqrt(n_rows)))
+    tile = np.concatenate([rows, np.arange(n_rows)])
+    local = np.concatenate([uv, np.zeros((n_rows, 2))])
+    offset = np.stack([tile % ncol, tile // ncol], axis=1) * gap
+    tri = Delaunay(local + offset).simplices
+    own = tile[tri]
+    inside = (own[:, 0] == own[:, 1]) & (own[:, 1] == own[:, 2])
+    tri = tri[inside]
+    p = local[tri]
+    area = 0.5 * np.abs((p[:, 1, 0] - p[:, 0, 0]) * (p[:, 2, 1] - p[:, 0, 1])
+                        - (p[:, 2, 0] - p[:, 0, 0]) * (p[:, 1, 1] - p[:, 0, 1]))
+    corners = tri.ravel()
+    share = np.repeat(area / 3.0, 3)
+    is_pair = corners < m  # the centres (index >= m) multiply f(p) - f(p) = 0
+    return np.bincount(corners[is_pair], weights=share[is_pair], minlength=m)[:m]
+
+
+def pcdl(cloud: Any, *, n_neighbors: int = N_NEIGHBORS, kernel_width: float = KERNEL_WIDTH,
+         cutoff: float = CUTOFF, epsilon: float | None = None,
+         truncation_correction: bool = True) -> LaplaceOperator:
+    """The PCD Laplacian of Belkin, Sun and Wang 2009 (paper eq. Ltp), asymmetric.
+
+    Parameters are those of :func:`pcshape.spcl` (same meaning, same defaults): the
+    neighbourhood of row p is every point within ``cutoff·√t`` of p, projected onto p's
+    PCA plane (fitted to its ``n_neighbors`` nearest) and triangulated there.
+
+    Returns
+    -------
+    LaplaceOperator
+        ``symmetric=False``. ``stiffness`` = diag(m)·L with ``mass`` m = A/3 (the point's
+        own local-Delaunay area, as in the SPCL), so that ``stiffness / mass`` row by row is
+        the PCDL of eq. (Ltp) and the matrix is directly comparable with the SPCL's W:
+        off-diagonal ``-S·m_p·w_pq·exp(-d_T(p,q)²/4t)`` with ``w_pq`` q's share of the
+        area in p's own triangulation and ``d_T`` the distance in p's tangent plane.
+        Rows sum to zero; the matrix is not symmetric.
+    """
+    pts, source = _as_points(cloud)
+    n = len(pts)
+    if n_neighbors < 3:
+        raise ValueError(f"n_neighbors must be >= 3, got {n_neighbors}")
+    if not (kernel_width > 0 and cutoff > 0):
+        raise ValueError(f"kernel_width and cutoff must be > 0, got {kernel_width}, {cutoff}")
+    geo = local_geometry(pts, n_neighbors, source=source)
+    mass = geo.areas3d / 3.0
+    epsilon_given = epsilon is not None
+    if epsilon is None:
+        epsilon = math.sqrt(float(mass.sum()) / n)
+    t = (kernel_width * epsilon) ** 2
+    radius = cutoff * math.sqrt(t)
+    scale = 1.0 / (4.0 * math.pi * t * t)
+    if truncation_correction:
+        scale /= truncation_factor(cutoff)
+    expected = math.pi * radius ** 2 / max(float(np.median(mass)), 1e-300)
+    rows, cols, _ = kernel_pairs(pts, radius, expected=expected)
+    order = np.lexsort((cols, rows))
+    rows, cols = rows[order], cols[order]
+    uv = np.einsum("md,mcd->mc", pts[cols] - pts[rows], geo.tangents[rows])
+    w_area = row_triangulation_weights(uv, rows, n)
+    d2 = np.einsum("mc,mc->m", uv, uv)
+    w = scale * mass[rows] * w_area * np.exp(-d2 / (4.0 * t))
+    W = sp.csr_matrix((w, (rows, cols)), shape=(n, n))
+    deg = np.asarray(W.sum(axis=1)).ravel()
+    L = (sp.diags(deg) - W).tocsr()
+    L.sort_indices()
+    params = {"method": "pcdl", "n_neighbors": int(n_neighbors), "kernel_width": float(kernel_width),
+              "cutoff": float(cutoff), "epsilon": float(epsilon), "epsilon_given": epsilon_given,
+              "t": t, "truncation_correction": bool(truncation_correction)}
+    return LaplaceOperator(points=pts, stiffness=L, mass=mass, areas=geo.areas3d,
+                           normals=geo.normals, epsilon=float(epsilon), neighbors=geo.neighbors,
+                           method="pcdl", params=params, symmetric=False)

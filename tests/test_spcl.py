@@ -1,0 +1,171 @@
+"""Known answers and invariants of the SPCL (pcshape/operator/spcl.py, issue 2)."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from pcshape import InputError, PointCloud, eigensystem, spcl
+from pcshape.operator.spcl import truncation_factor
+
+DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
+SPHERE_TRUTH = np.concatenate([[l * (l + 1)] * (2 * l + 1) for l in range(1, 6)])  # 35 values
+
+
+def random_sphere(n: int, seed: int = 0) -> np.ndarray:
+    x = np.random.default_rng(seed).normal(size=(n, 3))
+    return x / np.linalg.norm(x, axis=1, keepdims=True)
+
+
+def fibonacci_sphere(n: int) -> np.ndarray:
+    i = np.arange(n) + 0.5
+    z = 1 - 2 * i / n
+    phi = np.pi * (1 + 5 ** 0.5) * i
+    r = np.sqrt(1 - z * z)
+    return np.c_[r * np.cos(phi), r * np.sin(phi), z]
+
+
+def sphere_errors(op) -> np.ndarray:
+    vals = eigensystem(op, k=36).values
+    assert abs(vals[0]) <= 1e-8 * vals[-1]
+    return np.abs(vals[1:36] - SPHERE_TRUTH) / SPHERE_TRUTH
+
+
+@pytest.fixture(scope="module")
+def sphere_op():
+    return spcl(random_sphere(10_000))
+
+
+# ------------------------------------------------------------------ known answers
+def test_random_sphere_eigenvalues(sphere_op):
+    """10,000 random points: l(l+1), l = 1..5, mean error ≤ 3%, max ≤ 6% (defaults)."""
+    err = sphere_errors(sphere_op)
+    assert err.mean() <= 0.03, err.mean()
+    assert err.max() <= 0.06, err.max()
+
+
+def test_fibonacci_sphere_eigenvalues():
+    err = sphere_errors(spcl(fibonacci_sphere(10_000)))
+    assert err.mean() <= 0.02, err.mean()
+
+
+def test_literal_reading_is_off_by_the_truncation_factor():
+    """t = ε², cut-off 3ε and no correction: eigenvalues scale by the share of the
+    kernel's second moment inside the cut-off, 1 - e^{-9/4}(1 + 9/4) ≈ 0.657 (the '1.5×')."""
+    x = fibonacci_sphere(10_000)
+    literal = eigensystem(spcl(x, kernel_width=1.0, cutoff=3.0, truncation_correction=False), k=9)
+    ratio = literal.values[1:9] / SPHERE_TRUTH[:8]
+    assert truncation_factor(3.0) == pytest.approx(0.657, abs=1e-3)
+    np.testing.assert_allclose(ratio, truncation_factor(3.0), rtol=0.05)
+
+
+def test_unit_square_grid_neumann_eigenvalues():
+    g = np.linspace(0.0, 1.0, 100)
+    gx, gy = np.meshgrid(g, g)
+    op = spcl(np.c_[gx.ravel(), gy.ravel(), np.zeros(gx.size)])
+    vals = eigensystem(op, k=5).values
+    np.testing.assert_allclose(vals[1:4] / np.pi ** 2, [1.0, 1.0, 2.0], rtol=0.05)
+    # boundary points own half (edges) or a quarter (corners) of an interior point's area
+    a = op.areas.reshape(100, 100)
+    assert a[50, 50] == pytest.approx(3.0 * (1 / 99) ** 2, rel=1e-6)
+    assert a[0, 50] == pytest.approx(a[50, 50] / 2, rel=1e-6)
+    assert a[0, 0] == pytest.approx(a[50, 50] / 4, rel=1e-6)
+    assert op.mass.sum() == pytest.approx(1.0, rel=1e-6)
+
+
+# --------------------------------------------------------------------- invariants
+def test_operator_invariants(sphere_op):
+    op = sphere_op
+    L = op.stiffness
+    assert sp.isspmatrix_csr(L) and op.symmetric and op.method == "spcl"
+    assert abs(L - L.T).max() == 0.0
+    assert np.abs(np.asarray(L.sum(axis=1))).max() <= 1e-10 * L.diagonal().max()
+    assert np.all(L.diagonal() > 0)
+    off = L - sp.diags(L.diagonal())
+    assert off.max() <= 0.0
+    np.testing.assert_allclose(op.mass, op.areas / 3.0)
+    assert np.all(op.mass > 0)
+    assert op.neighbors.shape == (10_000, op.params["n_neighbors"])
+    assert not np.any(op.neighbors == np.arange(10_000)[:, None])
+    for key in ("n_neighbors", "kernel_width", "cutoff", "epsilon", "truncation_correction", "area"):
+        assert key in op.params
+    # Σ A_i/3 is a quadrature of the sphere's area
+    assert op.mass.sum() == pytest.approx(4 * np.pi, rel=0.01)
+
+
+def test_psd_and_one_zero_eigenvalue_per_component():
+    a = random_sphere(1500, 1)
+    b = random_sphere(1200, 2) * 0.7 + [4.0, 0.0, 0.0]
+    op = spcl(np.vstack([a, b]))
+    with pytest.warns(Warning):  # eigensystem names the two components
+        vals = eigensystem(op, k=10).values
+    lam_max = spla.eigsh(op.stiffness, k=1, M=sp.diags(op.mass), which="LA",
+                         return_eigenvectors=False)[0]
+    assert np.all(vals >= -1e-8 * lam_max)
+    assert np.sum(np.abs(vals) <= 1e-8 * lam_max) == 2
+    assert vals[2] > 1.0
+
+
+def test_normals_sphere_accurate_and_outward(sphere_op):
+    x = sphere_op.points
+    cos = np.einsum("ij,ij->i", sphere_op.normals, x)
+    angle = np.degrees(np.arccos(np.clip(np.abs(cos), 0, 1)))
+    assert angle.mean() < 2.0
+    assert np.all(cos > 0), "normals are not consistently oriented outward"
+    np.testing.assert_allclose(np.linalg.norm(sphere_op.normals, axis=1), 1.0)
+
+
+@pytest.mark.skipif(not (DATA / "models" / "fandisk.off").exists(), reason="shared data absent")
+def test_normals_fandisk_away_from_sharp_edges():
+    """fandisk vertices whose neighbourhood holds no vertex of a sharp edge (dihedral
+    angle > 30°, from the mesh): mean angle to the mesh's vertex normal < 3°."""
+    trimesh = pytest.importorskip("trimesh")
+    mesh = trimesh.load(DATA / "models" / "fandisk.off", process=False)
+    v = np.asarray(mesh.vertices)
+    sharp = mesh.face_adjacency_edges[mesh.face_adjacency_angles > np.radians(30)]
+    on_edge = np.zeros(len(v), bool)
+    on_edge[sharp.ravel()] = True
+    op = spcl(v)
+    away = ~(on_edge | on_edge[op.neighbors].any(axis=1))
+    assert away.sum() > len(v) / 3
+    cos = np.abs(np.einsum("ij,ij->i", op.normals, mesh.vertex_normals))
+    assert np.degrees(np.arccos(np.clip(cos[away], 0, 1))).mean() < 3.0
+
+
+def test_accepts_point_cloud_and_does_not_modify_input():
+    x = random_sphere(800, 3)
+    before = x.copy()
+    a = spcl(x)
+    b = spcl(PointCloud(x))
+    np.testing.assert_array_equal(x, before)
+    assert abs(a.stiffness - b.stiffness).max() == 0.0
+
+
+def test_epsilon_parameter_sets_the_kernel():
+    x = random_sphere(800, 4)
+    op = spcl(x, epsilon=0.2, kernel_width=1.0)
+    assert op.epsilon == 0.2 and op.params["t"] == pytest.approx(0.04)
+    assert op.params["epsilon_given"] is True
+
+
+# --------------------------------------------------------------------- bad input
+@pytest.mark.parametrize("points, match", [
+    (np.zeros((3, 3)), "at least 4"),
+    (np.ones((20, 3)), "identical"),
+    (np.c_[np.linspace(0, 1, 30), 2 * np.linspace(0, 1, 30), np.zeros(30)], "collinear"),
+    (np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [np.nan, 0, 0], [1, 1, 0.0]]), "NaN"),
+    (np.zeros((10, 2)), "shape"),
+])
+def test_bad_input_is_an_input_error(points, match):
+    with pytest.raises(InputError, match=match):
+        spcl(points)
+
+
+@pytest.mark.parametrize("kwargs", [dict(n_neighbors=2), dict(kernel_width=0.0), dict(cutoff=-1.0),
+                                    dict(epsilon=-1.0), dict(area="mesh")])
+def test_bad_parameters(kwargs):
+    with pytest.raises(ValueError):
+        spcl(random_sphere(100, 5), **kwargs)
