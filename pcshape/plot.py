@@ -159,9 +159,16 @@ def _resolve_field(field: Any, fields: dict[str, np.ndarray], n: int, source: st
             raise InputError(f"no per-point field {field!r} (fields: {have})", source)
         return np.asarray(fields[field]), field
     values = np.asarray(field)
-    if values.ndim != 1 or len(values) != n:
-        raise InputError(f"field has shape {values.shape}, expected ({n},) for {n} points", source)
+    if len(values) != n or not (values.ndim == 1 or (values.ndim == 2 and values.shape[1] == 3)):
+        raise InputError(f"field has shape {values.shape}, expected ({n},) for {n} points "
+                         f"(or ({n}, 3) colours)", source)
     return values, None
+
+
+def _rgb_of(values: np.ndarray) -> np.ndarray:
+    """An ``(n, 3)`` colour field as floats in [0, 1] (uint8 colours are divided by 255)."""
+    rgb = values.astype(np.float64)
+    return rgb / 255.0 if values.dtype.kind in "ui" or rgb.max() > 1.0 else np.clip(rgb, 0, 1)
 
 
 def _colour_range(values: np.ndarray, clip: float | None) -> tuple[float, float]:
@@ -264,9 +271,10 @@ def plot_cloud(points_or_cloud: Any, field: Any = None, *, path: str | os.PathLi
     Parameters
     ----------
     points_or_cloud : PointCloud or (n, 3) array
-    field : (n,) array, str or None
-        Per-point values (a signature, labels, types, an edge indicator), or the name of a
-        field of the cloud; ``None`` draws the shape in one colour.
+    field : (n,) array, (n, 3) colours, str or None
+        Per-point values (a signature, labels, types, an edge indicator), colours (uint8, or
+        floats in [0, 1]; e.g. ``cloud.colors``), or the name of a field of the cloud;
+        ``None`` draws the shape in one colour.
     path : path, optional
         Write a PNG there (atomically).
     views : sequence of (elev, azim) in degrees
@@ -318,6 +326,8 @@ def plot_cloud(points_or_cloud: Any, field: Any = None, *, path: str | os.PathLi
     legend: list[tuple[int, np.ndarray]] = []
     if values is None:
         rgb = np.tile(PLAIN_RGB, (len(pts), 1))
+    elif values.ndim == 2:
+        rgb = _rgb_of(values)[keep]
     else:
         if categorical is None:
             categorical = is_categorical(values)
@@ -411,6 +421,8 @@ def plot_panels(panels: Sequence[tuple[Any, Any, str]], *, path: str | os.PathLi
         mappable = None
         if values is None:
             rgb = np.tile(PLAIN_RGB, (len(pts), 1))
+        elif values.ndim == 2:
+            rgb = _rgb_of(values)
         elif is_categorical(values):
             rgb, _ = label_colors(values)
         else:

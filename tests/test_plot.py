@@ -244,3 +244,15 @@ def test_clip_spreads_the_colours_of_a_peaked_field(tmp_path):
     assert len(colours(plain)) < 10 < len(colours(clipped))
     with pytest.raises(ValueError, match="clip"):
         plot.plot_cloud(pts, values, clip=60)
+
+
+def test_colour_fields_are_drawn_as_they_are(tmp_path):
+    pts, labels = two_layers(2000)
+    rgb = np.zeros((2000, 3), np.uint8)
+    rgb[:] = (200, 30, 30)
+    out = tmp_path / "rgb.png"
+    plot.plot_cloud(pts, rgb, path=out, views=((0, 0),), shade=0)
+    np.testing.assert_allclose(centre_colour(read_png(out)), [200, 30, 30], atol=3)
+    plot.plot_panels([(pts, rgb / 255.0, "floats")], path=tmp_path / "p.png", shade=0)
+    with pytest.raises(InputError, match="colours"):
+        plot.plot_cloud(pts, np.zeros((2000, 2)))
