@@ -262,7 +262,6 @@ def index_files(source: Any, db: str | os.PathLike, *, build: dict[str, Any] | N
     on_error : callable ``on_error(name, reason)``, optional
         Called for each skipped file (they are also listed in the report).
     """
-    from .similarity.index import ShapeIndex
     from .similarity.pipeline import build_params
 
     start = time.perf_counter()

@@ -269,3 +269,51 @@ def test_public_names():
     for name in ("FeatureVector", "feature_vector", "shape_distance", "ShapeIndex", "shapedna",
                  "hks_histogram", "d2_distribution"):
         assert getattr(pcshape, name) is getattr(pcshape.similarity, name)
+
+
+# ------------------------------------------------------------------ files to clouds
+_CUBE_V = [(x, y, z) for x in (0, 1) for y in (0, 1) for z in (0, 1)]
+_CUBE_F = [(0, 1, 3), (0, 3, 2), (4, 6, 7), (4, 7, 5), (0, 4, 5), (0, 5, 1),
+           (2, 3, 7), (2, 7, 6), (0, 2, 6), (0, 6, 4), (1, 5, 7), (1, 7, 3)]
+
+
+def test_load_shape_samples_meshes_and_reads_clouds(tmp_path):
+    from pcshape.similarity import load_shape
+
+    off = tmp_path / "cube.off"
+    off.write_text("OFF\n8 12 0\n" + "".join(f"{x} {y} {z}\n" for x, y, z in _CUBE_V)
+                   + "".join(f"3 {a} {b} {c}\n" for a, b, c in _CUBE_F))
+    area = load_shape(off, mesh_samples=200, seed=3)
+    assert area.points.shape == (200, 3)
+    # on the cube's surface: one coordinate is 0 or 1
+    assert np.all(np.isclose(area.points, 0).any(axis=1) | np.isclose(area.points, 1).any(axis=1))
+    assert np.array_equal(area.points, load_shape(off, mesh_samples=200, seed=3).points)
+    assert len(load_shape(off, mesh_points="vertices").points) == 8
+    header = "ply\nformat ascii 1.0\nelement vertex 8\nproperty float x\nproperty float y\nproperty float z\n"
+    ply_mesh = tmp_path / "mesh.ply"
+    ply_mesh.write_text(header + "element face 12\nproperty list uchar int vertex_indices\nend_header\n"
+                        + "".join(f"{x} {y} {z}\n" for x, y, z in _CUBE_V)
+                        + "".join(f"3 {a} {b} {c}\n" for a, b, c in _CUBE_F))
+    assert len(load_shape(ply_mesh, mesh_samples=100).points) == 100
+    ply_cloud = tmp_path / "cloud.ply"
+    ply_cloud.write_text(header + "end_header\n" + "".join(f"{x} {y} {z}\n" for x, y, z in _CUBE_V))
+    assert len(load_shape(ply_cloud, mesh_samples=100).points) == 8
+
+
+PSB = __import__("pathlib").Path(__file__).resolve().parents[2] / "shared" / "data" / "psb" / "off"
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not PSB.is_dir(), reason="../shared/data/psb is absent")
+def test_psb_meshes_index_and_query(tmp_path):
+    """Real meshes through the batch path (area samples): the query finds itself first."""
+    from pcshape.batch import index_files
+
+    paths = [PSB / f"{i}.off" for i in (1, 21, 22)]
+    report = index_files(paths, tmp_path / "db.npz", jobs=0,
+                         build={"method": "robust", "k": 30, "mesh_samples": 800},
+                         labels={"1": "human", "21": "cup", "22": "cup"})
+    assert report.failed == [] and len(report.index) == 3
+    result = report.index.query(PSB / "21.off", top=3)
+    assert result.names[0] == "21.off" and result.distances[0] == pytest.approx(0.0, abs=1e-9)
+    assert result.labels[0] == "cup"
