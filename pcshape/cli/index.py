@@ -43,7 +43,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="address of a running dask.distributed scheduler "
                              "(e.g. tcp://host:8786) instead of a local cluster")
     parser.add_argument("--descriptor", choices=DESCRIPTORS, default="feature_vector",
-                        help="descriptor (default: the paper's feature vector)")
+                        help="descriptor (default: feature_vector, the paper's persistent-HKS "
+                             "feature vector; see docs/similarity.md)")
     parser.add_argument("--method", choices=("spcl", "pcdl", "robust"), default="spcl",
                         help="Laplace operator (default spcl)")
     parser.add_argument("-k", type=parse_positive_int, default=100,
