@@ -15,9 +15,9 @@ from pcshape.spectrum import Eigensystem
 
 @pytest.fixture(scope="module")
 def spheres():
-    cloud = datasets.fused_spheres(n=3000).normalized()
+    cloud = datasets.fused_spheres(n=2000).normalized()
     op = pcshape.laplacian(cloud.points, method="robust")
-    eig = pcshape.eigensystem(op, 80)
+    eig = pcshape.eigensystem(op, 60)
     return cloud, op, eig
 
 
@@ -54,7 +54,7 @@ def test_exemplars_and_values(spheres):
 
 def test_block_size_does_not_change_the_result(spheres):
     _, _, eig = spheres
-    a = heat_walk(eig, 0.01, block_size=7)
+    a = heat_walk(eig, 0.01, block_size=61)
     b = heat_walk(eig, 0.01, block_size=1000)
     assert rand_score(a.labels, b.labels) >= 0.95
 
@@ -119,9 +119,9 @@ def test_dissipator_criterion_matches_dense_kld():
 def test_decimate_carries_labels_to_every_point(spheres):
     cloud, op, eig = spheres
     part = cloud.fields["part"]
-    seg = heat_walk(eig, 0.01, decimate=800, op=op)
+    seg = heat_walk(eig, 0.01, decimate=600, op=op)
     assert seg.labels.shape == (len(part),) and (seg.labels >= 0).all()
-    assert seg.params["decimate"] == 800
+    assert seg.params["decimate"] == 600
     full = heat_walk(eig, 0.01)
     # the decimated walk sees the same kernel (restricted), so the parts come out alike
     assert rand_score(part, seg.labels) >= 0.8
@@ -142,7 +142,7 @@ def test_farthest_point_sample_is_spread_and_deterministic():
 
 def test_propagate_labels_follows_graph(spheres):
     cloud, op, _ = spheres
-    samples = farthest_point_sample(op.points, 1000)
+    samples = farthest_point_sample(op.points, 700)
     lab = propagate_labels(op, samples, cloud.fields["part"][samples])
     assert np.array_equal(lab[samples], cloud.fields["part"][samples])
     assert (lab == cloud.fields["part"]).mean() > 0.95

@@ -34,6 +34,8 @@ BLOCK_BYTES = 32 * 2**20
 DENSITY_FLOOR = 1e-6
 # Slack on a point's own heat capacity in the vote (see heat_walk's ``tol``; docs/heatwalk.md)
 TOL = 0.02
+# Larger walks are refused up front: time grows as n²·k (docs/heatwalk.md has the figures)
+MAX_POINTS = 50_000
 
 
 def _auto_block(n_cols: int, block_size: int | None) -> int:
@@ -228,7 +230,7 @@ def _dissipators(scaled: np.ndarray, vectors: np.ndarray, labels: np.ndarray, n_
 
 def heat_walk(eig: Any, t: float, *, max_iter: int = 100, dissipator: bool = True,
               tol: float = TOL, block_size: int | None = None, decimate: int | None = None,
-              op: Any = None, max_points: int = 150_000) -> Segmentation:
+              op: Any = None, max_points: int = MAX_POINTS) -> Segmentation:
     """Heat Walk segmentation of a point cloud from its Laplacian eigensystem.
 
     Parameters
@@ -261,8 +263,9 @@ def heat_walk(eig: Any, t: float, *, max_iter: int = 100, dissipator: bool = Tru
         The operator the eigensystem came from (its points and neighbours); needed for
         ``decimate``.
     max_points : int
-        Clouds larger than this are refused up front (without ``decimate``): the walk's time
-        grows as n²·k.
+        Walks on more points than this are refused up front with an
+        :class:`~pcshape.errors.InputError` that suggests ``decimate=``: the time grows as
+        n²·k (memory does not: it stays O(n·k + block)).
 
     Returns
     -------
