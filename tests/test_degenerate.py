@@ -66,9 +66,6 @@ def test_exact_duplicates_share_the_signature_and_keep_the_spectrum(clean):
     assert rel_change(eig.values, eig0.values).max() <= 0.03
 
 
-@pytest.mark.xfail(strict=True, reason="spcl's ε = sqrt(mean mass) counts duplicates: a fully "
-                   "doubled cloud halves the mass per point, shrinks ε by √2 and moves the "
-                   "eigenvalues by 7.5% mean / 10.6% max (reported to the lead)")
 def test_every_point_doubled_keeps_the_spectrum(clean):
     """A duplicate carries no geometry: doubling every point must not change the spectrum
     beyond round-off-level sampling effects (≤ 2%)."""
@@ -77,9 +74,6 @@ def test_every_point_doubled_keeps_the_spectrum(clean):
     assert rel_change(eig.values, eig0.values).max() <= 0.02
 
 
-@pytest.mark.xfail(strict=True, reason="near-duplicates (1e-9·ε apart) are not merged like exact "
-                   "ones: they get slivers of local area (mass down to 5e-7 vs median 5e-3) "
-                   "and λ_1 falls from 1.96 to 1.58 (-19%) (reported to the lead)")
 def test_near_duplicates_behave_like_exact_duplicates(clean):
     """Points within 1e-9·ε of another are duplicates up to round-off: same expectations as
     exact duplicates (same HKS as their twin, spectrum within 3%)."""
@@ -149,9 +143,6 @@ def test_far_outliers_are_isolated_with_a_warning():
     assert_valid_operator(op)
 
 
-@pytest.mark.xfail(strict=True, reason="spcl's ε = sqrt(mean mass) is dominated by the outliers' "
-                   "huge local areas (mass 2e4 vs median 7e-3): ε goes from 0.091 to 6.9 and "
-                   "the sphere's eigenvalues collapse to ~5e-4 (reported to the lead)")
 def test_far_outliers_leave_the_main_spectrum_alone(clean):
     """The sphere's own non-zero eigenvalues must not move (≤ 2%) when 5 far outliers are
     added (0.3% of the points)."""
@@ -165,10 +156,9 @@ def test_far_outliers_leave_the_main_spectrum_alone(clean):
 
 
 # ---------------------------------------------------------------------- anisotropy
-@pytest.mark.xfail(strict=True, reason="with 12 neighbours on a grid 10x denser in x, every "
-                   "neighbourhood is collinear: local Delaunay areas are 0 for 1,176 of 4,000 "
-                   "points, spcl warns they are isolated and eigensystem then raises ValueError "
-                   "'the mass must be positive' (CLI: exit 1) (reported to the lead)")
+@pytest.mark.xfail(strict=True, reason="every point now gets a positive area (PCA and stars "
+                   "widen degenerate neighbourhoods), but the global kernel width √t = ε = 0.016 "
+                   "is below the 0.053 line gap: λ_1/π² = 0.64 across the lines (operator helper)")
 def test_anisotropic_grid_ten_times_denser_in_one_direction():
     """Scan-line-like sampling (200 x 20 grid on the unit square: 10x denser along x) is
     still a surface sample: valid operator and π², π², 2π²... within 15% (the grid's own
@@ -179,8 +169,6 @@ def test_anisotropic_grid_ten_times_denser_in_one_direction():
     np.testing.assert_allclose(eig.values[1] / np.pi ** 2, 1.0, rtol=0.15)
 
 
-@pytest.mark.xfail(strict=True, reason="same cause as the grid: 672 of 3,000 points on 20 scan "
-                   "lines get zero area (reported to the lead)")
 def test_random_scan_lines():
     """3,000 points on 20 lines across the unit square (random along each line): every point
     must get a positive mass (its line neighbours plus the adjacent lines)."""

@@ -32,17 +32,20 @@ def knn(points: np.ndarray, k: int, *, workers: int = -1) -> tuple[np.ndarray, n
     return out_idx.astype(np.int64), out_dist
 
 
-def pca_frames(points: np.ndarray, neighbors: np.ndarray, *, include_self: bool = True
+def pca_frames(points: np.ndarray, neighbors: np.ndarray, *, include_self: bool = True,
+               centers: np.ndarray | None = None
                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """PCA of each neighbourhood about its centroid.
 
     Returns ``(centroids (n, 3), tangents (n, 2, 3), normals (n, 3), eigenvalues (n, 3))``:
     the two largest principal axes span the tangent plane, the least one is the normal;
-    eigenvalues ascending.
+    eigenvalues ascending. ``centers`` (default: all points) names the point of each
+    row of ``neighbors``.
     """
     nbr_pts = points[neighbors]
     if include_self:
-        nbr_pts = np.concatenate([points[:, None, :], nbr_pts], axis=1)
+        own = points if centers is None else points[centers]
+        nbr_pts = np.concatenate([own[:, None, :], nbr_pts], axis=1)
     centroids = nbr_pts.mean(axis=1)
     centred = nbr_pts - centroids[:, None, :]
     cov = np.einsum("nki,nkj->nij", centred, centred) / nbr_pts.shape[1]
@@ -384,9 +387,10 @@ def orient_normals(points: np.ndarray, normals: np.ndarray, neighbors: np.ndarra
     return out
 
 
-def knn_of(points: np.ndarray, which: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+def knn_of(points: np.ndarray, which: np.ndarray, k: int, *, tree: cKDTree | None = None
+           ) -> tuple[np.ndarray, np.ndarray]:
     """The ``k`` nearest neighbours (self excluded) of the points ``which``."""
-    tree = cKDTree(points)
+    tree = cKDTree(points) if tree is None else tree
     dist, idx = tree.query(points[which], k=k + 1, workers=-1)
     self_hit = idx == which[:, None]
     # drop self (normally column 0), else the last column
@@ -415,8 +419,20 @@ def local_geometry(points: np.ndarray, k: int, *, source: str | None = None,
     sv = np.linalg.svd(centred[:: max(1, n // 20000)], compute_uv=False)
     if sv[1] <= 1e-9 * sv[0]:
         raise InputError("the points are collinear: they span no surface", source)
+    tree = cKDTree(points)
     neighbors, distances = knn(points, k)
-    _, tangents, normals, _ = pca_frames(points, neighbors)
+    _, tangents, normals, evals = pca_frames(points, neighbors)
+    # A neighbourhood with no second principal direction (scan lines, a grid much denser
+    # along one axis, a wire) has no tangent plane: widen it until it has one.
+    flat_tol = 1e-6
+    todo = np.nonzero(evals[:, 1] <= flat_tol * evals[:, 2])[0]
+    kk = k
+    while len(todo) and kk < min(n - 1, max_star_neighbors):
+        kk = min(n - 1, 2 * kk, max_star_neighbors)
+        nb2, _ = knn_of(points, todo, kk, tree=tree)
+        _, t2, n2, e2 = pca_frames(points, nb2, centers=todo)
+        tangents[todo], normals[todo] = t2, n2
+        todo = todo[e2[:, 1] <= flat_tol * e2[:, 2]]
     rel = points[neighbors] - points[:, None, :]
     uv = np.einsum("nkd,ncd->nkc", rel, tangents)
     areas, areas3, n_tri, tris, is_open, reach = local_stars(uv, rel)
@@ -427,16 +443,17 @@ def local_geometry(points: np.ndarray, k: int, *, source: str | None = None,
     todo = np.nonzero((reach > distances[:, -1]) | is_open)[0]
     while len(todo) and kk < min(n - 1, max_star_neighbors):
         kk = min(n - 1, 2 * kk, max_star_neighbors)
-        nb2, d2 = knn_of(points, todo, kk)
+        nb2, d2 = knn_of(points, todo, kk, tree=tree)
         rel2 = points[nb2] - points[todo, None, :]
         uv2 = np.einsum("nkd,ncd->nkc", rel2, tangents[todo])
         a2, a32, nt2, tr2, op2, re2 = local_stars(uv2, rel2)
         areas[todo] = a2
         areas3[todo] = a32
         is_open[todo] = op2
-        # triangles index the first k columns only: drop those that use farther points
-        keep = (tr2[:, :k] < k).all(axis=2) & (tr2[:, :k, 0] >= 0)
-        tris[todo] = np.where(keep[:, :, None], tr2[:, :k], -1)
+        # ``triangles`` index the first k neighbours only: drop those using farther ones
+        tr2 = tr2[:, :k]
+        keep = (tr2 >= 0).all(axis=2) & (tr2 < k).all(axis=2)
+        tris[todo] = np.where(keep[:, :, None], tr2, -1)
         n_tri[todo] = keep.sum(axis=1)
         todo = todo[(re2 > d2[:, -1]) | op2]
     if orient:
@@ -444,3 +461,32 @@ def local_geometry(points: np.ndarray, k: int, *, source: str | None = None,
     return LocalGeometry(neighbors=neighbors, distances=distances, tangents=tangents,
                          normals=normals, uv=uv, areas=areas, areas3d=areas3, n_triangles=n_tri,
                          triangles=tris, is_open=is_open)
+
+
+def duplicate_groups(points: np.ndarray, *, rel_tol: float = 1e-8
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Group points closer than ``rel_tol`` × the bounding-box diagonal (duplicates).
+
+    Returns ``(group (n,), first (g,), counts (g,))``: the group of every point, the first
+    point of every group and the group sizes. Points that close carry no geometry of their
+    own (a float32 scanner cannot tell them apart), so the operators give a group one
+    point's local geometry and split its area between the members.
+    """
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    n = len(points)
+    diag = float(np.linalg.norm(np.ptp(points, axis=0)))
+    pairs = cKDTree(points).query_pairs(rel_tol * diag, output_type="ndarray")
+    if len(pairs) == 0:
+        idx = np.arange(n)
+        return idx, idx, np.ones(n, dtype=np.int64)
+    G = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
+    _, labels = connected_components(G, directed=False)
+    # number the groups in order of their first point, so a cloud without duplicates is unchanged
+    _, first, inverse, counts = np.unique(labels, return_index=True, return_inverse=True,
+                                          return_counts=True)
+    order = np.argsort(first)
+    rank = np.empty_like(order)
+    rank[order] = np.arange(len(order))
+    return rank[inverse].ravel(), first[order], counts[order]

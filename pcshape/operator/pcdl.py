@@ -20,8 +20,7 @@ import scipy.sparse as sp
 from scipy.spatial import Delaunay
 
 from . import LaplaceOperator
-from .local import local_geometry
-from .spcl import CUTOFF, KERNEL_WIDTH, N_NEIGHBORS, _as_points, kernel_pairs, truncation_factor
+from .spcl import CUTOFF, KERNEL_WIDTH, N_NEIGHBORS, _as_points, _geometry, kernel_pairs, truncation_factor
 
 
 def row_triangulation_weights(uv: np.ndarray, rows: np.ndarray, n_rows: int) -> np.ndarray:
@@ -81,11 +80,11 @@ def pcdl(cloud: Any, *, n_neighbors: int = N_NEIGHBORS, kernel_width: float = KE
         raise ValueError(f"n_neighbors must be >= 3, got {n_neighbors}")
     if not (kernel_width > 0 and cutoff > 0):
         raise ValueError(f"kernel_width and cutoff must be > 0, got {kernel_width}, {cutoff}")
-    geo = local_geometry(pts, n_neighbors, source=source)
-    mass = geo.areas3d / 3.0
+    geo = _geometry(pts, n_neighbors, source)
+    mass = geo.mass
     epsilon_given = epsilon is not None
     if epsilon is None:
-        epsilon = math.sqrt(float(mass.sum()) / n)
+        epsilon = geo.epsilon
     t = (kernel_width * epsilon) ** 2
     radius = cutoff * math.sqrt(t)
     scale = 1.0 / (4.0 * math.pi * t * t)
@@ -106,6 +105,6 @@ def pcdl(cloud: Any, *, n_neighbors: int = N_NEIGHBORS, kernel_width: float = KE
     params = {"method": "pcdl", "n_neighbors": int(n_neighbors), "kernel_width": float(kernel_width),
               "cutoff": float(cutoff), "epsilon": float(epsilon), "epsilon_given": epsilon_given,
               "t": t, "truncation_correction": bool(truncation_correction)}
-    return LaplaceOperator(points=pts, stiffness=L, mass=mass, areas=geo.areas3d,
+    return LaplaceOperator(points=pts, stiffness=L, mass=mass, areas=geo.areas,
                            normals=geo.normals, epsilon=float(epsilon), neighbors=geo.neighbors,
                            method="pcdl", params=params, symmetric=False)

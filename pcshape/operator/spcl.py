@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import math
 import warnings
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 import scipy.sparse as sp
@@ -23,7 +23,7 @@ from scipy.spatial import cKDTree
 
 from ..errors import InputError, PcshapeWarning
 from . import LaplaceOperator
-from .local import knn, local_geometry
+from .local import duplicate_groups, local_geometry
 
 # Defaults (chosen by measurement: docs/operator.md, benchmarks/operator_accuracy.py)
 N_NEIGHBORS = 12
@@ -79,6 +79,51 @@ def kernel_pairs(points: np.ndarray, radius: float, *, expected: float | None = 
             np.concatenate(d_all))
 
 
+class _Geometry(NamedTuple):
+    areas: np.ndarray
+    mass: np.ndarray
+    normals: np.ndarray
+    neighbors: np.ndarray
+    tangents: np.ndarray
+    epsilon: float
+    n_duplicates: int
+
+
+def _geometry(pts: np.ndarray, n_neighbors: int, source: str | None, area: str = "3d") -> _Geometry:
+    """Local geometry shared by the SPCL and the PCDL, duplicate-safe.
+
+    Duplicates (see :func:`~pcshape.operator.local.duplicate_groups`) share one local
+    geometry and split its area, so doubling points changes neither Σ A nor the spectrum.
+    A point whose neighbourhood has no area even after widening (a degenerate spot) gets
+    1e-3 × the median area, with a warning, so the mass matrix stays positive definite.
+    ε = √(trimmed mean of A/3 over distinct points): 2% trimmed at each end, so a few
+    far outliers (whose local "triangles" span the whole cloud) cannot inflate it.
+    """
+    from scipy.stats import trim_mean
+
+    group, first, counts = duplicate_groups(pts)
+    upts = pts[first]
+    if len(upts) == 1:
+        raise InputError("all points are identical: they span no surface", source)
+    if len(upts) < 4:
+        raise InputError(f"{len(upts)} distinct point(s): at least 4 are needed for a surface", source)
+    geo = local_geometry(upts, n_neighbors, source=source)
+    a = (geo.areas3d if area == "3d" else geo.areas).copy()
+    positive = a > 0
+    if not positive.any():
+        raise InputError("the points span no surface: every local triangulation has zero area", source)
+    bad = int((~positive).sum())
+    if bad:
+        a[~positive] = 1e-3 * float(np.median(a[positive]))
+        warnings.warn(f"{bad} point(s) have degenerate neighbourhoods with no local area; "
+                      f"they get 1e-3 x the median area", PcshapeWarning, stacklevel=3)
+    epsilon = math.sqrt(float(trim_mean(a / 3.0, 0.02)))
+    areas = a[group] / counts[group]
+    return _Geometry(areas=areas, mass=areas / 3.0, normals=geo.normals[group],
+                     neighbors=first[geo.neighbors][group], tangents=geo.tangents[group],
+                     epsilon=epsilon, n_duplicates=int(len(pts) - len(upts)))
+
+
 def spcl(cloud: Any, *, n_neighbors: int = N_NEIGHBORS, kernel_width: float = KERNEL_WIDTH,
          cutoff: float = CUTOFF, epsilon: float | None = None,
          truncation_correction: bool = True, area: str = "3d") -> LaplaceOperator:
@@ -97,9 +142,10 @@ def spcl(cloud: Any, *, n_neighbors: int = N_NEIGHBORS, kernel_width: float = KE
         Radius of the kernel's support in units of √t (pairs farther apart get no weight).
         Sets the non-zeros per row (≈ π·cutoff²·kernel_width² on an even sampling).
     epsilon : float, optional
-        ε, the sampling scale. Default: √(mean local area per point) = √(Σ(A_i/3)/n), the
-        spacing of an even sampling of the same density (it does not shrink, as the mean
-        nearest-neighbour distance does, when the sampling is random).
+        ε, the sampling scale. Default: √(mean local area per point) = √(Σ(A_i/3)/n)
+        (2%-trimmed, over distinct points), the spacing of an even sampling of the same
+        density: unlike the mean nearest-neighbour distance it does not shrink by half
+        when the sampling is random rather than even.
     truncation_correction : bool
         Divide by the share of the kernel's second moment kept inside the cut-off
         (:func:`truncation_factor`), a derived constant, so that a short cut-off does not
@@ -124,12 +170,11 @@ def spcl(cloud: Any, *, n_neighbors: int = N_NEIGHBORS, kernel_width: float = KE
         raise ValueError(f"kernel_width and cutoff must be > 0, got {kernel_width}, {cutoff}")
     if area not in ("3d", "plane"):
         raise ValueError(f"area must be '3d' or 'plane', got {area!r}")
-    geo = local_geometry(pts, n_neighbors, source=source)
-    areas = geo.areas3d if area == "3d" else geo.areas
-    mass = areas / 3.0
+    geo = _geometry(pts, n_neighbors, source, area)
+    areas, mass = geo.areas, geo.mass
     epsilon_given = epsilon is not None
     if epsilon is None:
-        epsilon = math.sqrt(float(mass.sum()) / n)
+        epsilon = geo.epsilon
     elif not epsilon > 0:
         raise ValueError(f"epsilon must be > 0, got {epsilon}")
     t = (kernel_width * epsilon) ** 2
@@ -154,6 +199,8 @@ def spcl(cloud: Any, *, n_neighbors: int = N_NEIGHBORS, kernel_width: float = KE
               "cutoff": float(cutoff), "epsilon": float(epsilon),
               "epsilon_given": epsilon_given, "t": t,
               "truncation_correction": bool(truncation_correction), "area": area}
+    if geo.n_duplicates:
+        params["duplicates_merged"] = geo.n_duplicates
     return LaplaceOperator(points=pts, stiffness=L, mass=mass, areas=areas, normals=geo.normals,
                            epsilon=float(epsilon), neighbors=geo.neighbors, method="spcl",
                            params=params)
