@@ -199,39 +199,51 @@ def heatwalk(r: Run) -> None:
     r.image("build/tutorial/armadillo-heatwalk.png", "armadillo-heatwalk.png")
 
 
-@section("edges", "sharp_edges, curvature_segmentation")
+@section("edges", "pcshape edges, pcshape segment --method curvature")
 def edges(r: Run) -> None:
+    r.sh("pcshape edges build/tutorial/fandisk.ply -o build/tutorial/fandisk-edges.ply")
+    r.sh("pcshape segment build/tutorial/fandisk.ply --method curvature -o build/tutorial/fandisk-curv")
+    r.sh("pcshape segment build/tutorial/fandisk.ply --segments 18 -k 100 -o build/tutorial/fandisk-hks")
     r.py("""
-        import pcshape
-        from pcshape import plot
-        fandisk = pcshape.read("build/tutorial/fandisk.ply")
-        op = pcshape.laplacian(fandisk.normalized())
-        edges = pcshape.sharp_edges(op)
-        curv = pcshape.curvature_segmentation(op)
-        hks_seg = pcshape.segment(fandisk.normalized(), n_segments=curv.n_segments, k=100, op=op)
-        plot.plot_panels([(fandisk, edges.astype(int), "sharp edges"),
-                          (fandisk, hks_seg.labels, f"HKS only: {hks_seg.n_segments} segments"),
-                          (fandisk, curv.labels, f"with curvature: {curv.n_segments} segments")],
-                         view=(25, 35), path="build/tutorial/fandisk.png")
+        import numpy as np
+        from pcshape import plot, read
+        fandisk = read("build/tutorial/fandisk-edges.ply")  # coloured: edges red, the rest grey
+        curv = np.loadtxt("build/tutorial/fandisk-curv/labels.txt", dtype=int)
+        hks = np.loadtxt("build/tutorial/fandisk-hks/labels.txt", dtype=int)
+        plot.plot_panels([(fandisk, fandisk.colors, "sharp edges"),
+                          (fandisk, hks, f"HKS only: {hks.max() + 1} segments"),
+                          (fandisk, curv, f"with curvature: {curv.max() + 1} segments")],
+                         view=(25, 215), path="build/tutorial/fandisk.png")
     """)
     r.image("build/tutorial/fandisk.png", "fandisk.png")
 
 
-@section("retrieval", "pcshape index / query")
+@section("retrieval", "pcshape index / query, pcshape.similarity")
 def retrieval(r: Run) -> None:
     r.py("""
         import os
         os.makedirs("build/tutorial/psb", exist_ok=True)
-        # four categories of the PSB subset: Human 1-5, Cup 21-25, Airplane 61-65, Ant 81-85
-        for i in [*range(1, 6), *range(21, 26), *range(61, 66), *range(81, 86)]:
-            dst = f"build/tutorial/psb/{i}.off"
-            if not os.path.exists(dst):
-                os.symlink(os.path.abspath(f"../shared/data/psb/off/{i}.off"), dst)
+        # four of each: Human 1-4, Cup 21-24, Airplane 61-64, Ant 81-84; cup 25 is the query
+        for i in [*range(1, 5), *range(21, 25), *range(61, 65), *range(81, 85)]:
+            if not os.path.exists(f"build/tutorial/psb/{i}.off"):
+                os.symlink(os.path.abspath(f"../shared/data/psb/off/{i}.off"), f"build/tutorial/psb/{i}.off")
     """)
     r.sh("pcshape index build/tutorial/psb -o build/tutorial/psb.npz -k 100 --mesh-samples 2000 --jobs 0")
-    r.sh("pcshape query build/tutorial/psb/21.off build/tutorial/psb.npz --top 5 "
-         "--png build/tutorial/query-21.png")
-    r.image("build/tutorial/query-21.png", "query-21.png")
+    r.sh("pcshape query ../shared/data/psb/off/25.off --db build/tutorial/psb.npz --top 5")
+    r.py("""
+        import os
+        from pcshape import plot
+        from pcshape.similarity import ShapeIndex
+        from pcshape.similarity.pipeline import describe, load_shape
+        index = ShapeIndex.load("build/tutorial/psb.npz")
+        result = index.query(describe("../shared/data/psb/off/25.off", index.build), top=5)
+        shape = lambda path: load_shape(path, mesh_points="area", mesh_samples=2000, seed=0)
+        matches = [(name, shape(f"build/tutorial/psb/{os.path.basename(name)}"), d)
+                   for name, d, _ in result]
+        plot.plot_retrieval(shape("../shared/data/psb/off/25.off"), matches, query_name="cup 25",
+                            path="build/tutorial/query-25.png")
+    """)
+    r.image("build/tutorial/query-25.png", "query-25.png")
 
 
 @section("viewer", "pcshape view (and Chromium, for the screenshot)")

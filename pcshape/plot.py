@@ -137,7 +137,8 @@ def _save(fig: Any, path: str | os.PathLike | None, dpi: float) -> None:
     from .io.atomic import atomic_write
 
     with atomic_write(path, "wb") as fh:
-        fig.savefig(fh, format="png", dpi=dpi)
+        # "tight" keeps titles that an equal-aspect panel pushed past the edge in the picture
+        fig.savefig(fh, format="png", dpi=dpi, bbox_inches="tight", pad_inches=0.05)
 
 
 def _as_points_and_fields(points_or_cloud: Any) -> tuple[np.ndarray, dict[str, np.ndarray], str | None]:
