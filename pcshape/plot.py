@@ -205,7 +205,7 @@ def default_point_size(n_visible: int, panel_inches: float) -> float:
     return float(np.clip(1.35 * width_pt ** 2 / max(n_visible, 1), 0.15, 40.0))
 
 
-def _mean_spacing(points: np.ndarray) -> float:
+def _display_spacing(points: np.ndarray) -> float:
     """A generous point spacing: the 90th percentile of nearest-distinct-neighbour distances.
 
     A high percentile rather than the mean, so sparse regions of an uneven sampling close too
@@ -237,7 +237,7 @@ def _draw_cloud(ax: Any, points: np.ndarray, rgb: np.ndarray, view: tuple[float,
     lo, hi = xy.min(axis=0), xy.max(axis=0)
     pad = 0.04 * float((hi - lo).max() or 1.0)
     if point_size is None:
-        spacing = _mean_spacing(points) if spacing is None else spacing
+        spacing = _display_spacing(points) if spacing is None else spacing
         extent = float((hi - lo).max() + 2 * pad) or 1.0
         if spacing > 0:
             # the panel's longer side spans ``extent`` data units (aspect is equal)
@@ -357,7 +357,7 @@ def plot_cloud(points_or_cloud: Any, field: Any = None, *, path: str | os.PathLi
             rgb[~np.isfinite(sub)] = UNASSIGNED_RGB
             mappable = ScalarMappable(norm=norm, cmap=cm)
 
-    spacing = _mean_spacing(pts) if point_size is None else None
+    spacing = _display_spacing(pts) if point_size is None else None
     extra = 0.9 if (mappable is not None or legend) else 0.0
     fig = _figure(panel * len(views) + extra, panel + (0.35 if (title or note) else 0.0))
     axes = fig.subplots(1, len(views), squeeze=False)[0]

@@ -184,7 +184,7 @@ def write_viewer(source: Any, path: str | os.PathLike, *, fields: Mapping[str, A
     from .. import __version__
     from ..cloud import PointCloud, check_points
     from ..io.atomic import atomic_write
-    from ..plot import _mean_spacing, palette
+    from ..plot import _display_spacing, palette
 
     if max_points < 1:
         raise ValueError(f"max_points must be >= 1, got {max_points}")
@@ -247,7 +247,7 @@ def write_viewer(source: Any, path: str | os.PathLike, *, fields: Mapping[str, A
         "n_total": n,
         "offset": offset.tolist(),
         # of the points shown: a subsample is sparser, and its points are drawn larger
-        "spacing": _mean_spacing(pts),
+        "spacing": _display_spacing(pts),
         "points": _b64((pts - offset).astype(np.float32)),
         "index": index,
         "fields": entries,
