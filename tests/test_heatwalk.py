@@ -81,14 +81,13 @@ def test_dissipator_on_a_flat_middle():
     seg = heat_walk(eig, 0.05, tol=0.0)
     d = seg.params["dissipator"]
     lab = seg.labels
-    # the two ends are accumulators of their own
-    assert lab[0] != lab[-1]
-    if d is not None:
-        assert d == seg.n_segments - 1
-        assert lab[0] != d and lab[-1] != d
-        members = lab == d
-        hks = np.einsum("ij,ij->i", eig.vectors * np.exp(-eig.values * 0.05), eig.vectors)
-        assert np.isclose(seg.peak_value[d], hks[members].mean())
+    # two accumulators at the ends, the flat middle dissipates
+    assert seg.params["n_accumulators"] == 2 and d == 2 and seg.n_segments == 3
+    assert lab[0] != lab[-1] and d not in (lab[0], lab[-1])
+    assert (lab[25:36] == d).all()
+    hks = np.einsum("ij,ij->i", eig.vectors * np.exp(-eig.values * 0.05), eig.vectors)
+    assert np.isclose(seg.peak_value[d], hks[lab == d].mean())
+    assert lab[seg.peak[d]] == d
 
 
 def test_dissipator_criterion_matches_dense_kld():
