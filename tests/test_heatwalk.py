@@ -118,7 +118,10 @@ def test_dissipator_criterion_matches_dense_kld():
 def test_decimate_carries_labels_to_every_point(spheres):
     cloud, op, eig = spheres
     part = cloud.fields["part"]
-    seg = heat_walk(eig, 0.01, decimate=600, op=op)
+    # more points than max_points: refused without decimate, runs with it
+    with pytest.raises(InputError, match="decimate="):
+        heat_walk(eig, 0.01, max_points=1000)
+    seg = heat_walk(eig, 0.01, decimate=600, op=op, max_points=1000)
     assert seg.labels.shape == (len(part),) and (seg.labels >= 0).all()
     assert seg.params["decimate"] == 600
     full = heat_walk(eig, 0.01)
