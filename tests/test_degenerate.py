@@ -55,15 +55,18 @@ def rel_change(values: np.ndarray, reference: np.ndarray) -> np.ndarray:
 # ------------------------------------------------------------------------- duplicates
 def test_exact_duplicates_share_the_signature_and_keep_the_spectrum(clean):
     """300 exact duplicates among 1,500 points: valid operator; each duplicate gets exactly
-    its original's HKS; the spectrum moves by no more than the sampling noise (≤ 3% on the
-    first 15 non-zero eigenvalues; measured 1.5% mean, 2.9% max)."""
+    its original's HKS. A duplicate carries no geometry (the operator merges duplicates and
+    splits their area), so the spectrum and the HKS of the original points are those of the
+    clean cloud up to round-off (measured 2e-14 on the eigenvalues; before the operator
+    merged duplicates: 1.5% mean, 2.9% max)."""
     pts, _, eig0 = clean
     dup = np.vstack([pts, pts[:300]])
     _, eig = spectrum(dup)
     h = hks(eig, [0.01, 0.1])
     assert np.all(np.isfinite(h)) and np.all(h > 0)
     np.testing.assert_allclose(h[1500:], h[:300], rtol=1e-9)
-    assert rel_change(eig.values, eig0.values).max() <= 0.03
+    assert rel_change(eig.values, eig0.values).max() <= 1e-8
+    np.testing.assert_allclose(h[:1500], hks(eig0, [0.01, 0.1]), rtol=1e-6)
 
 
 def test_every_point_doubled_keeps_the_spectrum(clean):
