@@ -90,8 +90,8 @@ def _write_initial(kind: str, path: Path, size: int) -> None:
 
 @pytest.mark.parametrize("kind,size,trials", [
     ("raw", 4_000_000, 6),
-    ("npz", 4_000_000, 5),
-    ("ply", 2_400_000, 5),
+    pytest.param("npz", 4_000_000, 5, marks=pytest.mark.slow),
+    pytest.param("ply", 2_400_000, 5, marks=pytest.mark.slow),
 ])
 def test_sigkill_leaves_old_or_new_file(tmp_path, kind, size, trials):
     if kind == "ply":

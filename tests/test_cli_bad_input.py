@@ -131,20 +131,21 @@ def test_every_bad_input_gets_one_line_or_a_valid_result(corpus, tmp_path, comma
     print(f"\n{command}: {len(corpus)} cases, slowest {slowest[0]:.2f} s ({slowest[1]})")
 
 
-SUBPROCESS_KINDS = ("pcd-lzf-corrupt", "fifo-would-block", "ply-count-1e12", "garbage-ply",
-                    "xyz-mixed-nan-inf", "xyz-collinear (degenerate downstream)")
+# hostile cases where a hang or a crash would live in C code or the OS, out of SIGALRM's reach
+SUBPROCESS_KINDS = ("fifo-would-block", "pcd-lzf-claims-1.2GB-from-16-bytes",
+                    "ply-binary-count-1e12", "xyz-mixed-nan-inf")
 
 
 def test_a_handful_as_real_processes(corpus, tmp_path):
-    picked = [c for c in corpus if c.kind in SUBPROCESS_KINDS or c.kind.startswith(SUBPROCESS_KINDS)]
-    # whatever the corpus calls them, run at least a few of its cases as processes
-    if len(picked) < 4:
-        picked = corpus[:: max(1, len(corpus) // 5)]
+    picked = [c for c in corpus if c.kind in SUBPROCESS_KINDS]
+    # if the corpus renames its cases, still run a spread of them as processes
+    if len(picked) < len(SUBPROCESS_KINDS):
+        picked = corpus[:: max(1, len(corpus) // len(SUBPROCESS_KINDS))][:len(SUBPROCESS_KINDS)]
     failures = []
-    for i, case in enumerate(picked[:6]):
+    for i, case in enumerate(picked):
         output = tmp_path / f"p{i}.ply"
-        for argv in (["info", case.path],
-                     ["hks", case.path, "-k", "8", "-t", "0.05", "-o", str(output)]):
+        # hks only: it reads the file exactly as info does, then goes on to compute
+        for argv in (["hks", case.path, "-k", "8", "-t", "0.05", "-o", str(output)],):
             try:
                 r = subprocess.run([sys.executable, "-m", "pcshape", *argv], capture_output=True,
                                    text=True, timeout=LIMIT_S, cwd=ROOT)

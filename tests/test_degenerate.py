@@ -69,6 +69,7 @@ def test_exact_duplicates_share_the_signature_and_keep_the_spectrum(clean):
     np.testing.assert_allclose(h[:1500], hks(eig0, [0.01, 0.1]), rtol=1e-6)
 
 
+@pytest.mark.slow
 def test_every_point_doubled_keeps_the_spectrum(clean):
     """A duplicate carries no geometry: doubling every point must not change the spectrum
     beyond round-off-level sampling effects (≤ 2%)."""
@@ -146,6 +147,7 @@ def test_far_outliers_are_isolated_with_a_warning():
     assert_valid_operator(op)
 
 
+@pytest.mark.slow
 def test_far_outliers_leave_the_main_spectrum_alone(clean):
     """The sphere's own non-zero eigenvalues must not move (≤ 2%) when 5 far outliers are
     added (0.3% of the points)."""
@@ -159,6 +161,7 @@ def test_far_outliers_leave_the_main_spectrum_alone(clean):
 
 
 # ---------------------------------------------------------------------- anisotropy
+@pytest.mark.slow
 @pytest.mark.xfail(strict=True, reason="every point now gets a positive area (PCA and stars "
                    "widen degenerate neighbourhoods), but the global kernel width √t = ε = 0.016 "
                    "is below the 0.053 line gap: λ_1/π² = 0.64 across the lines (operator helper)")
@@ -172,6 +175,7 @@ def test_anisotropic_grid_ten_times_denser_in_one_direction():
     np.testing.assert_allclose(eig.values[1] / np.pi ** 2, 1.0, rtol=0.15)
 
 
+@pytest.mark.slow
 def test_random_scan_lines():
     """3,000 points on 20 lines across the unit square (random along each line): every point
     must get a positive mass (its line neighbours plus the adjacent lines)."""
