@@ -35,6 +35,16 @@ def test_hks_cli_twice_gives_identical_bytes(cloud_file, tmp_path):
     assert a.read_bytes() == b.read_bytes()
 
 
+def test_segment_cli_twice_gives_identical_bytes(cloud_file, tmp_path):
+    a, b = tmp_path / "a", tmp_path / "b"
+    for out in (a, b):
+        cli("segment", cloud_file, "-k", "20", "--types", "auto", "-o", out, "-q")
+    names = sorted(p.name for p in a.iterdir())
+    assert "labels.txt" in names and names == sorted(p.name for p in b.iterdir())
+    for name in names:
+        assert (a / name).read_bytes() == (b / name).read_bytes(), name
+
+
 @pytest.mark.slow
 def test_example_twice_gives_identical_results(tmp_path):
     """The whole pipeline, segmentation included (labels.txt, segmented.ply, segments.json)."""
