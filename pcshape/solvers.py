@@ -42,7 +42,8 @@ def dense_eigh(L: sp.spmatrix, mass: np.ndarray, k: int) -> tuple[np.ndarray, np
     C *= s[:, None]
     C *= s[None, :]
     C = 0.5 * (C + C.T)
-    vals, vecs = sla.eigh(C, subset_by_index=[0, min(k, n) - 1], driver="evr")
+    with _single_threaded_blas():
+        vals, vecs = sla.eigh(C, subset_by_index=[0, min(k, n) - 1], driver="evr")
     return vals, vecs * s[:, None]
 
 
@@ -90,11 +91,16 @@ def default_shift(L: sp.spmatrix, mass: np.ndarray) -> float:
     return -1e-3 * scale
 
 
-def shift_invert(L: sp.spmatrix, mass: np.ndarray, k: int, *, sigma: float, tol: float = 0.0,
-                 ncv: int | None = None, backend: str = "auto", seed: int = 0,
-                 maxiter: int | None = None, progress: Progress | None = None
-                 ) -> tuple[np.ndarray, np.ndarray, dict]:
-    """k eigenpairs nearest σ by shift-invert Lanczos; returns ``(values, vectors, info)``."""
+def shift_invert(L: sp.spmatrix, mass: np.ndarray, k: int, *, sigma: float, tol: float = 1e-10,
+                 ncv: int | None = None, backend: str = "auto", solver: str = "krylov",
+                 block: int | None = None, seed: int = 0, maxiter: int | None = None,
+                 progress: Progress | None = None) -> tuple[np.ndarray, np.ndarray, dict]:
+    """k eigenpairs nearest σ of ``L φ = λ M φ`` by shift-invert; returns ``(values, vectors, info)``.
+
+    ``L - σM`` is factorised once; ``solver="krylov"`` runs :func:`block_krylov` (default,
+    chosen by measurement) and falls back to ARPACK if it does not converge within its
+    basis limit; ``solver="arpack"`` runs ``scipy.sparse.linalg.eigsh`` (Lanczos, ncv=2k+1).
+    """
     import scipy.sparse.linalg as spla
 
     n = L.shape[0]
@@ -102,7 +108,21 @@ def shift_invert(L: sp.spmatrix, mass: np.ndarray, k: int, *, sigma: float, tol:
     t0 = time.perf_counter()
     A = (sp.csr_matrix(L) - sigma * M).tocsc()
     factor = Factor(A, backend)
+    del A
     t_factor = time.perf_counter() - t0
+    info: dict[str, Any] = {"backend": factor.backend, "factor_s": t_factor,
+                            "nnz_factor": factor.nnz_factor}
+    if solver not in ("krylov", "arpack"):
+        raise ValueError(f"unknown solver {solver!r}; choose 'krylov' or 'arpack'")
+    if solver == "krylov":
+        out = block_krylov(factor.solve, mass, k, sigma=sigma, tol=max(tol, 1e-13), block=block,
+                           seed=seed, progress=progress)
+        if out is not None:
+            vals, vecs, extra = out
+            info.update(extra)
+            info["eigen_s"] = time.perf_counter() - t0 - t_factor
+            return vals, vecs, info
+        info["krylov"] = "no convergence within the basis limit; ARPACK used"
     if ncv is None:
         ncv = min(n, max(2 * k + 1, 20))
     ncv = int(min(max(ncv, k + 2), n))
@@ -122,10 +142,123 @@ def shift_invert(L: sp.spmatrix, mass: np.ndarray, k: int, *, sigma: float, tol:
                             ncv=ncv, v0=v0, maxiter=maxiter)
     if progress is not None:
         progress(total, total)
-    info = {"backend": factor.backend, "factor_s": t_factor, "solves": count[0],
-            "nnz_factor": factor.nnz_factor, "ncv": ncv,
-            "eigsh_s": time.perf_counter() - t0 - t_factor}
+    info.update({"solver": "arpack", "solves": count[0], "ncv": ncv,
+                 "eigen_s": time.perf_counter() - t0 - t_factor})
     return vals, vecs, info
 
 
-__all__ = ["dense_eigh", "shift_invert", "default_shift", "Factor", "have_cholmod"]
+def _single_threaded_blas():
+    """LAPACK's symmetric eigensolver on the small (≤ a few thousand) projected matrix gains
+    little from threads and, on a loaded machine, OpenBLAS threads spin-wait: measured 24 s
+    instead of 0.5 s for a 1000×1000 ``eigh`` (docs/performance.md). Limit it to one thread."""
+    try:
+        from threadpoolctl import threadpool_limits
+
+        return threadpool_limits(limits=1, user_api="blas")
+    except Exception:  # threadpoolctl absent: run as is
+        import contextlib
+
+        return contextlib.nullcontext()
+
+
+def _m_orthonormalise(R: np.ndarray, mass: np.ndarray, drop: float = 1e-12
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """``R = Q B`` with ``Qᵀ M Q = I`` (eigen-decomposition of the Gram matrix, so a
+    rank-deficient block loses its null directions instead of failing)."""
+    G = R.T @ (mass[:, None] * R)
+    w, V = np.linalg.eigh(0.5 * (G + G.T))
+    keep = w > drop * max(float(w.max()), 1e-300)
+    root = np.sqrt(w[keep])
+    return (R @ V[:, keep]) / root, root[:, None] * V[:, keep].T
+
+
+def block_krylov(solve: Callable[[np.ndarray], np.ndarray], mass: np.ndarray, k: int, *,
+                 sigma: float, tol: float = 1e-10, block: int | None = None,
+                 max_basis: int | None = None,
+                 seed: int = 0, progress: Progress | None = None
+                 ) -> tuple[np.ndarray, np.ndarray, dict] | None:
+    """k eigenpairs nearest σ by a block Krylov method on ``S = (L - σM)^{-1} M``.
+
+    The basis grows by blocks of ``block`` vectors ``S Q_j``, M-orthonormalised against the
+    whole basis by classical Gram–Schmidt done twice (BLAS-3 matrix products, unlike
+    ARPACK's vector-at-a-time Lanczos whose ``n·ncv²`` memory-bound work dominates
+    at k = 300). The projection ``T = Qᵀ M S Q`` is accumulated from the Gram–Schmidt
+    coefficients; its largest eigenvalues θ give ``λ = σ + 1/θ`` (Rayleigh–Ritz). A Ritz
+    pair is converged when its residual ``‖B_{j+1} y_j‖`` is ≤ ``tol·θ`` (ARPACK's
+    criterion). Multiple eigenvalues up to the block size are found directly.
+
+    Returns ``None`` (the caller falls back to ARPACK) if ``max_basis`` is reached first.
+    """
+    n = len(mass)
+    if block is None:
+        # measured (docs/performance.md): k=300 needs a basis of 3.2k with blocks of 16 and
+        # 3.8k with 32; k=60 needs 4.7k with 8 and 9k with 32 — a block of ~k/16 is the balance
+        # between Krylov degree (small blocks) and BLAS-3 efficiency of the solves (large ones)
+        block = max(8, min(32, k // 16))
+    p = int(min(block, max(1, n // 4)))
+    if max_basis is None:
+        # np.empty below only reserves address space: pages are used as the basis grows
+        max_basis = 8 * k + 4 * p
+    max_basis = int(min(max_basis, n - p))
+    if max_basis < k + 2 * p:
+        return None
+    rng = np.random.default_rng(seed)
+    Q = np.empty((n, max_basis + p))
+    T = np.zeros((max_basis + p, max_basis + p))
+    Qn, _ = _m_orthonormalise(rng.standard_normal((n, p)), mass)
+    m = solves = checks = 0
+    # measured: converging k pairs needs a basis of 3.2k-4.7k vectors (docs/performance.md), so
+    # the first O(m³) Rayleigh–Ritz check waits for 3k and later ones come every ~12% of growth
+    check_at = min(int(3.0 * k), max_basis)
+    t_solve = 0.0
+    while True:
+        r = Qn.shape[1]
+        Q[:, m:m + r] = Qn
+        cur = slice(m, m + r)
+        m += r
+        t = time.perf_counter()
+        W = solve(mass[:, None] * Qn)
+        t_solve += time.perf_counter() - t
+        solves += r
+        if progress is not None:
+            progress(min(m, check_at), check_at + p)
+        Qm = Q[:, :m]
+        C = Qm.T @ (mass[:, None] * W)
+        W -= Qm @ C
+        C2 = Qm.T @ (mass[:, None] * W)
+        W -= Qm @ C2
+        C += C2
+        T[:m, cur] = C
+        T[cur, :m] = C.T
+        Qn, B = _m_orthonormalise(W, mass)
+        del W
+        if m >= check_at or m + Qn.shape[1] > max_basis or Qn.shape[1] == 0:
+            import scipy.linalg as sla
+
+            checks += 1
+            Tm = T[:m, :m]
+            with _single_threaded_blas():
+                theta, Y = sla.eigh(0.5 * (Tm + Tm.T), subset_by_index=[m - k, m - 1])
+            theta, Y = theta[::-1], Y[:, ::-1]
+            res = np.linalg.norm(B @ Y[cur, :], axis=0) if Qn.shape[1] else np.zeros(k)
+            conv = res <= tol * np.abs(theta)
+            if conv.all():
+                break
+            if m + p > max_basis:
+                return None
+            check_at = m + max(p, -(-int(0.12 * m) // p) * p)
+        if Qn.shape[1] == 0:  # exhausted invariant subspace without convergence: restart fresh
+            Qn, _ = _m_orthonormalise(rng.standard_normal((n, p)), mass)
+            Qn -= Q[:, :m] @ (Q[:, :m].T @ (mass[:, None] * Qn))
+            Qn, _ = _m_orthonormalise(Qn, mass)
+    if progress is not None:
+        progress(check_at + p, check_at + p)
+    vecs = Q[:, :m] @ Y
+    del Q
+    vals = sigma + 1.0 / theta
+    info = {"solver": "block-krylov", "block": p, "basis": m, "solves": solves,
+            "rr_checks": checks, "solve_s": t_solve}
+    return vals, vecs, info
+
+
+__all__ = ["dense_eigh", "shift_invert", "block_krylov", "default_shift", "Factor", "have_cholmod"]

@@ -159,7 +159,8 @@ def _canonical_signs(vecs: np.ndarray) -> np.ndarray:
 
 def eigensystem(op: Any, k: int = 300, *, method: Literal["exact", "fast"] = "exact",
                 cache: str | os.PathLike | bool | None = None, sigma: float | None = None,
-                tol: float = 1e-10, backend: str = "auto", ncv: int | None = None,
+                tol: float = 1e-10, backend: str = "auto", solver: str = "krylov",
+                ncv: int | None = None,
                 seed: int = 0, progress: Callable[[int, int | None], Any] | None = None
                 ) -> Eigensystem:
     """The ``k`` smallest eigenpairs of ``op.stiffness φ = λ diag(op.mass) φ``.
@@ -189,8 +190,11 @@ def eigensystem(op: Any, k: int = 300, *, method: Literal["exact", "fast"] = "ex
         ARPACK's relative tolerance on the Ritz values (0 = machine precision).
     backend : {"auto", "cholmod", "superlu"}
         Sparse factorisation; ``"auto"`` takes CHOLMOD (scikit-sparse) when installed.
+    solver : {"krylov", "arpack"}
+        ``"krylov"``: block Krylov with BLAS-3 Gram–Schmidt (default, by measurement);
+        ``"arpack"``: SciPy's ``eigsh`` (implicitly restarted Lanczos).
     ncv : int, optional
-        Lanczos basis size (default ``2k + 1``).
+        ARPACK's Lanczos basis size (default ``2k + 1``).
     seed : int
         Seed of the Lanczos starting vector (results are reproducible).
     progress : callable ``progress(done, total)``, optional
@@ -209,6 +213,8 @@ def eigensystem(op: Any, k: int = 300, *, method: Literal["exact", "fast"] = "ex
         warnings.warn(f"k={k} eigenpairs asked of a {n}-point cloud; using k={n}",
                       PcshapeWarning, stacklevel=2)
         k = n
+    if solver not in ("krylov", "arpack"):
+        raise ValueError(f"unknown solver {solver!r}; choose 'krylov' or 'arpack'")
     if method not in ("exact", "fast"):
         raise ValueError(f"unknown eigensystem method {method!r}; choose 'exact' or 'fast'")
     _warn_components(L, k)
@@ -219,11 +225,12 @@ def eigensystem(op: Any, k: int = 300, *, method: Literal["exact", "fast"] = "ex
     check_budget(8.0 * n * basis + 8.0 * n * k, f"the eigensystem of {k} eigenpairs on {n} points",
                  hint="ask for fewer eigenpairs (k)")
     op_params = dict(getattr(op, "params", {}) or {})
-    solver = "dense" if dense else ("shift-invert" if method == "exact" else "fast")
-    params: dict[str, Any] = {"operator": op_params, "k": k, "method": method,
-                              "solver": solver}
+    kind = "dense" if dense else ("shift-invert" if method == "exact" else "fast")
+    params: dict[str, Any] = {"operator": op_params, "k": k, "method": method, "solver": kind}
     if not dense:
-        params.update({"sigma": sigma, "tol": tol, "ncv": ncv, "seed": seed})
+        params.update({"sigma": sigma, "tol": tol, "seed": seed})
+        if method == "exact":
+            params.update({"eig_solver": solver, "ncv": ncv})
 
     folder = _cache_folder(cache)
     path = key = None
@@ -249,7 +256,7 @@ def eigensystem(op: Any, k: int = 300, *, method: Literal["exact", "fast"] = "ex
         if s >= 0:
             raise ValueError(f"sigma must be negative (got {s}): L - σM must be positive definite")
         vals, vecs, info = shift_invert(L, mass, k, sigma=s, tol=tol, ncv=ncv, backend=backend,
-                                        seed=seed, progress=progress)
+                                        solver=solver, seed=seed, progress=progress)
         info["sigma"] = s
     else:
         from .solvers import fast_subspace

@@ -31,7 +31,7 @@ def path_operator(n: int, seed: int = 0):
 @pytest.fixture(scope="module")
 def sphere_op():
     pytest.importorskip("robust_laplacian")
-    return pcshape.laplacian(sphere(2500), method="robust")
+    return pcshape.laplacian(sphere(1800), method="robust")
 
 
 def test_path_graph_closed_form():
@@ -106,8 +106,11 @@ def test_k_clamped_and_tiny_clouds(n, k):
     assert np.abs(res).max() < 1e-10
 
 
-def test_k_equal_n_minus_one_on_large_cloud_uses_dense_not_arpack():
-    n = 1600  # above the dense threshold, but ARPACK cannot give n-1 pairs
+def test_k_equal_n_minus_one_on_large_cloud_uses_dense_not_arpack(monkeypatch):
+    import pcshape.spectrum as spectrum
+
+    monkeypatch.setattr(spectrum, "DENSE_MAX_POINTS", 100)
+    n = 300  # above the (lowered) dense threshold, but ARPACK cannot give n-1 pairs
     eig = eigensystem((path_operator(n), np.ones(n)), k=n - 1)
     assert eig.params["solver"] == "dense" and eig.k == n - 1
 
@@ -221,6 +224,27 @@ def test_progress_callback_is_called():
     eigensystem((path_operator(n), np.ones(n)), k=30, progress=lambda d, t: seen.append((d, t)))
     assert seen and seen[-1][0] == seen[-1][1]
     assert all(d <= t for d, t in seen)
+
+
+@pytest.mark.parametrize("solver", ["krylov", "arpack"])
+def test_solvers_agree_with_closed_form(solver):
+    n = 4000
+    L = path_operator(n)
+    eig = eigensystem((L, np.ones(n)), k=25, solver=solver)
+    np.testing.assert_allclose(eig.values, 2 - 2 * np.cos(np.pi * np.arange(25) / n),
+                               rtol=1e-7, atol=1e-12)
+
+
+def test_block_krylov_on_surface_operator(sphere_op):
+    eig = eigensystem(sphere_op, k=60, solver="krylov")
+    info = eig.params["info"]
+    assert info["solver"] == "block-krylov" and info["block"] == 8
+    ref = eigensystem(sphere_op, k=60, solver="arpack")
+    np.testing.assert_allclose(eig.values, ref.values, rtol=1e-9, atol=1e-9)
+    # same invariant subspaces (eigenvectors up to rotations within multiplets)
+    overlap = eig.vectors.T @ (eig.mass[:, None] * ref.vectors)
+    sv = np.linalg.svd(overlap[:50, :], compute_uv=False)
+    assert sv.min() > 1 - 1e-6
 
 
 def test_superlu_and_cholmod_agree(sphere_op):
