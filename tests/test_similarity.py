@@ -317,3 +317,26 @@ def test_psb_meshes_index_and_query(tmp_path):
     result = report.index.query(PSB / "21.off", top=3)
     assert result.names[0] == "21.off" and result.distances[0] == pytest.approx(0.0, abs=1e-9)
     assert result.labels[0] == "cup"
+
+
+def test_stray_points_give_no_feature_points(torus_spectrum):
+    """A few points far from the surface (a separate component under 1 % of the cloud)
+    would be a never-dying cluster with a huge HKS; they are left out."""
+    import scipy.sparse as sp
+    from dataclasses import replace
+
+    cloud, main, _ = torus_spectrum
+    stray = np.array([[1.2, 1.2, 1.2]]) + 0.01 * np.random.default_rng(0).normal(size=(6, 3))
+    island = pcshape.laplacian(stray, method="robust", n_neighbors=4, normal_neighbors=4)
+    pts = np.vstack([cloud.points, stray])
+    # a kernel operator (the SPCL) leaves such an island unconnected: one operator, two blocks
+    op = replace(main, points=pts, stiffness=sp.block_diag([main.stiffness, island.stiffness]).tocsr(),
+                 mass=np.r_[main.mass, island.mass], areas=np.r_[main.areas, island.areas],
+                 normals=np.vstack([main.normals, island.normals]),
+                 neighbors=np.zeros((len(pts), 1), dtype=np.int64))
+    eig = pcshape.eigensystem(op, 40)
+    strays = set(range(len(cloud.points), len(pts)))
+    fv = feature_vector(eig, op)
+    assert fv.n_valid == 15 and not strays & set(fv.peaks.tolist())
+    kept = feature_vector(eig, op, min_component=0.0)
+    assert strays & set(kept.peaks.tolist())

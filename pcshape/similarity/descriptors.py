@@ -148,7 +148,8 @@ def _check_count(name: str, value: int, minimum: int = 1) -> int:
 
 # ----------------------------------------------------------------------- feature vector
 def feature_vector(eig: Any, op: Any, *, n_points: int = 15, n_times: int = 15, t: float = 0.001,
-                   t_max: float = 1.0, nu: int = 10, normalization: str = "log") -> FeatureVector:
+                   t_max: float = 1.0, nu: int = 10, normalization: str = "log",
+                   min_component: float = 0.01) -> FeatureVector:
     """The persistent-HKS feature vector of a shape (paper: "Feature Points and Feature Vectors").
 
     1. HKS ``k_t(x, x) = Σ exp(-λ_i t) φ_i(x)²`` at the small time ``t``;
@@ -186,6 +187,13 @@ def feature_vector(eig: Any, op: Any, *, n_points: int = 15, n_times: int = 15, 
         (``Σ_i e^{-λ_i t} / A``; Sun et al. 2009's scale-normalised HKS), then the natural
         log, so every time contributes and 0 means "as much heat as the average point".
 
+    min_component : float
+        Feature points are taken only on connected parts (of the ν-neighbour graph) holding
+        at least this fraction of the points: the paper's 1 % rule for outlier segments.
+        Without it a few stray points cut off by a hole or a plane cut each become a
+        never-dying cluster with a huge HKS (heat has nowhere to go) and take the first rows.
+        The mean heat of ``"log"`` is taken over the same points.
+
     Returns
     -------
     FeatureVector
@@ -203,18 +211,27 @@ def feature_vector(eig: Any, op: Any, *, n_points: int = 15, n_times: int = 15, 
         raise ValueError(f"t_max ({t_max}) must be >= t ({t})")
     if normalization not in ("log", "max"):
         raise ValueError(f"normalization must be 'log' or 'max', got {normalization!r}")
+    min_component = float(min_component)
+    if not 0.0 <= min_component < 1.0:
+        raise ValueError(f"min_component must be in [0, 1), got {min_component}")
     points = getattr(op, "points", None)
     values, vectors, mass = _unit_box_spectrum(eig, points)
     f = _hks_rows(values, vectors, np.array([t]))[:, 0]
 
+    from ..graph import neighbor_graph
     from ..segmentation.persistence import persistence_segmentation
 
+    graph = neighbor_graph(op, nu=nu)
+    main, n_stray = _large_components(graph, min_component)
     with warnings.catch_warnings():
         # fewer maxima than n_points is expected (e.g. a sphere) and handled by padding
         warnings.simplefilter("ignore", PcshapeWarning)
-        seg = persistence_segmentation(op, f, n_segments=n_points, nu=nu)
+        # each stray component keeps a never-dying cluster: ask for that many more
+        seg = persistence_segmentation(op, f, n_segments=n_points + n_stray, nu=nu, graph=graph)
     labels = np.asarray(seg.labels)
     peaks, lifespans = _cluster_maxima(f, labels, seg)
+    keep = main[peaks]
+    peaks, lifespans = peaks[keep], lifespans[keep]
     order = np.lexsort((-f[peaks], -lifespans))[:n_points]
     peaks, lifespans = peaks[order], lifespans[order]
 
@@ -222,7 +239,10 @@ def feature_vector(eig: Any, op: Any, *, n_points: int = 15, n_times: int = 15, 
     rows = _hks_rows(values, vectors, times, peaks)
     out = np.zeros((n_points, n_times))
     if normalization == "log":
-        mean_heat = np.exp(-np.outer(values, times)).sum(axis=0) / float(mass.sum())
+        # the area-weighted mean HKS over the kept points; on a connected cloud this is the
+        # heat trace over the area, Σ e^{-λ_i t} / A (since Σ_x m_x φ_i(x)² = 1)
+        w = mass * main
+        mean_heat = (w @ _hks_rows(values, vectors, times)) / float(w.sum())
         # HKS > 0 always (the constant mode); the floor only guards round-off
         out[:len(peaks)] = np.log(np.maximum(rows / mean_heat, 1e-300))
     else:
@@ -232,10 +252,24 @@ def feature_vector(eig: Any, op: Any, *, n_points: int = 15, n_times: int = 15, 
             out /= peak_max
     span = float(f.max() - f.min()) or 1.0
     params = {"n_points": n_points, "n_times": n_times, "t": t, "t_max": t_max, "nu": nu,
-              "normalization": normalization, **_eig_source(eig, op)}
+              "normalization": normalization, "min_component": min_component,
+              **_eig_source(eig, op)}
     return FeatureVector(kind=FEATURE_VECTOR, values=out, params=_plain(params),
                          n_valid=len(peaks), peaks=peaks.astype(np.int64),
                          persistence=lifespans / span, times=times)
+
+
+def _large_components(graph: Any, min_fraction: float) -> tuple[np.ndarray, int]:
+    """``(mask, n_small)``: the points whose connected component holds at least
+    ``min_fraction`` of the points (the largest always counts), and how many components
+    are smaller."""
+    from scipy.sparse.csgraph import connected_components
+
+    _, comp = connected_components(graph, directed=False)
+    sizes = np.bincount(comp)
+    big = sizes >= min_fraction * len(comp)
+    big[np.argmax(sizes)] = True
+    return big[comp], int((~big).sum())
 
 
 def _cluster_maxima(f: np.ndarray, labels: np.ndarray, seg: Any) -> tuple[np.ndarray, np.ndarray]:
