@@ -1,0 +1,123 @@
+"""Clustering the clusters (segment types) and the outlier removal."""
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+
+import pcshape
+from pcshape import datasets
+from pcshape.segmentation import Segmentation
+from pcshape.segmentation.outliers import remove_small_segments
+from pcshape.segmentation.types import clustering_balance, group_segments
+
+
+def fake_segmentation(values, sizes, leaves=None) -> Segmentation:
+    labels = np.repeat(np.arange(len(sizes)), sizes)
+    peak = np.cumsum(sizes) - np.asarray(sizes)
+    return Segmentation(labels=labels, n_segments=len(sizes), peak=peak,
+                        peak_value=np.asarray(values, dtype=float), method="test",
+                        leaves=None if leaves is None else np.asarray(leaves))
+
+
+def test_two_obvious_groups():
+    seg = fake_segmentation([1.0, 1.1, 1.05, 5.0, 5.2, 4.9], [10] * 6)
+    ty = group_segments(seg, n_types="auto")
+    assert ty.n_types == 2
+    assert ty.segment_types.tolist() == [1, 1, 1, 0, 0, 0]  # type 0: highest values
+    assert np.array_equal(ty.point_types, ty.segment_types[seg.labels])
+    assert len(ty.balance) == 6 and np.argmin(ty.balance) == 1
+    # ε(1) = ε(m) = Λ(1)/2 with α = 1/2
+    v = seg.peak_value
+    assert ty.balance[0] == pytest.approx(ty.balance[-1])
+    assert ty.balance[0] == pytest.approx(0.5 * ((v - v.mean()) ** 2).sum())
+
+
+def test_three_groups_and_fixed_count():
+    v = [0.0, 0.1, 0.05, 4.0, 4.1, 4.05, 10.0, 10.1, 10.05]
+    seg = fake_segmentation(v, [5] * 9)
+    assert group_segments(seg).n_types == 3
+    ty = group_segments(seg, n_types=2)  # the widest gap (4.1 -> 10.0) is cut first
+    assert ty.segment_types.tolist() == [1] * 6 + [0] * 3
+    assert group_segments(seg, n_types=9).n_types == 9
+    # the unweighted inter-type term penalises many types: a small third group far from the
+    # mean is not worth its own type (0, 0.1 | 3.0, 3.1, 3.05 | 9, 9.2 -> two types)
+    seg = fake_segmentation([0.0, 0.1, 3.0, 3.1, 3.05, 9.0, 9.2], [5] * 7)
+    assert group_segments(seg).n_types == 2
+
+
+def test_values_override_and_unassigned_points():
+    seg = fake_segmentation([1.0, 2.0, 3.0], [4, 4, 4])
+    labels = seg.labels.copy()
+    labels[0] = -1
+    from dataclasses import replace
+
+    seg = replace(seg, labels=labels)
+    ty = group_segments(seg, values=[0.0, 0.01, 10.0], n_types="auto")
+    assert ty.n_types == 2 and ty.segment_types.tolist() == [1, 1, 0]
+    assert ty.point_types[0] == -1
+    assert np.array_equal(ty.values, [0.0, 0.01, 10.0])
+
+
+def test_single_segment_and_errors():
+    seg = fake_segmentation([1.0], [7])
+    assert group_segments(seg).n_types == 1
+    seg = fake_segmentation([1.0, 2.0], [3, 3])
+    with pytest.raises(ValueError, match="values"):
+        group_segments(seg, values=[1.0])
+    with pytest.raises(ValueError, match="n_types"):
+        group_segments(seg, n_types=3)
+    with pytest.raises(ValueError, match="auto"):
+        group_segments(seg, n_types="balance")
+
+
+def test_balance_is_scale_and_shift_invariant_in_its_minimum():
+    rng = np.random.default_rng(0)
+    v = np.r_[rng.normal(0, 0.1, 5), rng.normal(3, 0.1, 4), rng.normal(7, 0.1, 3)]
+    b = clustering_balance(v)
+    assert np.argmin(b) == np.argmin(clustering_balance(5 * v + 2)) == 2
+
+
+def test_remove_small_segments():
+    # 1000 points: segment 2 (5 points, never merged) goes; segment 3 (5 points, merged) stays
+    seg = fake_segmentation([4.0, 3.0, 2.0, 1.0], [600, 390, 5, 5], leaves=[3, 1, 1, 2])
+    keep, clean = remove_small_segments(seg, min_fraction=0.01)
+    assert keep.sum() == 995 and not keep[990:995].any()
+    assert clean.n_segments == 3
+    assert clean.peak_value.tolist() == [4.0, 3.0, 1.0] and clean.leaves.tolist() == [3, 1, 2]
+    assert (clean.labels[keep] >= 0).all() and (clean.labels[~keep] == -1).all()
+    assert clean.sizes.tolist() == [600, 390, 5]
+    assert clean.params["outliers_removed"] == 5
+    # without a merge record every small segment is removed
+    seg = fake_segmentation([4.0, 3.0, 2.0, 1.0], [600, 390, 5, 5])
+    assert remove_small_segments(seg)[1].n_segments == 2
+    with pytest.raises(ValueError):
+        remove_small_segments(seg, min_fraction=1.5)
+
+
+def spectrum(cloud, k=60):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        op = pcshape.laplacian(cloud)
+        return op, pcshape.eigensystem(op, k)
+
+
+@pytest.mark.slow
+def test_fused_spheres_two_types():
+    cloud = datasets.fused_spheres(3000)
+    op, eig = spectrum(cloud)
+    # the paper's figure: eight segments, re-clustered into two types
+    seg = pcshape.segment(cloud, n_segments=8, op=op, eig=eig)
+    ty = group_segments(seg, n_types="auto")
+    assert seg.n_segments == 8 and ty.n_types == 2
+
+
+@pytest.mark.slow
+def test_ball_and_cube_two_types():
+    cloud = datasets.ball_and_cube(3000)
+    op, eig = spectrum(cloud)
+    seg = pcshape.segment(cloud, op=op, eig=eig)  # automatic number of segments
+    _, seg = remove_small_segments(seg)
+    ty = group_segments(seg, n_types="auto")
+    assert ty.n_types == 2
