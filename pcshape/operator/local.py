@@ -58,6 +58,8 @@ def pca_frames(points: np.ndarray, neighbors: np.ndarray, *, include_self: bool 
 # ----------------------------------------------------------------------------------------
 # local 2D Delaunay star of each centre point (numba)
 # ----------------------------------------------------------------------------------------
+import heapq
+
 import numba as _nb
 
 _MAXV = 256  # vertex capacity of a clipped Voronoi polygon (k half-planes add <= k vertices)
@@ -161,6 +163,7 @@ def _star_one(u, v, r3, tri_a, tri_b, vx, vy, lab, ox, oy, olab):
     cy = np.empty(k + 1)
     ang = np.empty(k + 1)
     idx = np.empty(k + 1, dtype=np.int64)
+    ordbuf = np.empty(k + 1, dtype=np.int64)
     for e in range(m):
         f = e + 1 if e + 1 < m else 0
         dx = vx[f] - vx[e]
@@ -210,7 +213,15 @@ def _star_one(u, v, r3, tri_a, tri_b, vx, vy, lab, ox, oy, olab):
                 nc += 1
         if nc < 3:
             continue
-        order = np.argsort(ang[:nc])
+        order = ordbuf[:nc]
+        for t in range(nc):  # insertion sort: nc is 3 but for cocircular points
+            order[t] = t
+            q = t
+            while q > 0 and ang[order[q - 1]] > ang[order[q]]:
+                tmp = order[q - 1]
+                order[q - 1] = order[q]
+                order[q] = tmp
+                q -= 1
         poly = 0.0
         for t in range(nc):
             p0 = order[t]
@@ -291,17 +302,6 @@ def local_stars(uv: np.ndarray, rel: np.ndarray) -> tuple[np.ndarray, ...]:
     return _stars(uv, rel, uv.shape[1])
 
 
-@_nb.njit(cache=True)
-def _propagate_signs(order, pred, nbr_of_pred_dot):
-    sign = np.ones(order.shape[0], dtype=np.float64)
-    for t in range(order.shape[0]):
-        i = order[t]
-        p = pred[i]
-        if p >= 0:
-            sign[i] = sign[p] if nbr_of_pred_dot[i] >= 0 else -sign[p]
-    return sign
-
-
 # ----------------------------------------------------------------------------------------
 # the local geometry the operators share
 # ----------------------------------------------------------------------------------------
@@ -318,78 +318,160 @@ class LocalGeometry:
     distances : (n, k) float64
     tangents : (n, 2, 3) the PCA tangent-plane axes
     normals : (n, 3) unit normals (least PCA axis), oriented consistently where possible
-    uv : (n, k, 2) the neighbours' tangent-plane coordinates relative to the point
-    areas : (n,) A_i, the total area of the local Delaunay triangles at the point
-    areas3d : (n,) the same triangles measured in 3D
-    n_triangles : (n,) how many triangles
-    triangles : (n, k, 2) their other two vertices as columns of ``neighbors`` (-1 padded)
-    is_open : (n,) the point lies on the hull of its projected neighbourhood
+    areas : (n,) A_i, the total area of the local Delaunay triangles at the point, measured
+        in the tangent plane (the triangles' projections)
+    areas3d : (n,) the same triangles measured in 3D (between the points themselves)
+    star_size : (n,) how many nearest neighbours the star needed to be certified exact
+    is_open : (n,) the point lies on the hull of its projected neighbourhood (a boundary)
     """
 
     neighbors: np.ndarray
     distances: np.ndarray
     tangents: np.ndarray
     normals: np.ndarray
-    uv: np.ndarray
     areas: np.ndarray
     areas3d: np.ndarray
-    n_triangles: np.ndarray
-    triangles: np.ndarray
+    star_size: np.ndarray
     is_open: np.ndarray
+
+
+@_nb.njit(cache=True, nogil=True)
+def _frame(points, i, idx_row, m):
+    """PCA of point i and its first m neighbours about their centroid: (t1, t2, normal, evals)."""
+    c = points[i].copy()
+    for j in range(m):
+        c += points[idx_row[j]]
+    c /= m + 1
+    cov = np.zeros((3, 3))
+    for j in range(-1, m):
+        q = points[i] if j < 0 else points[idx_row[j]]
+        d0 = q[0] - c[0]; d1 = q[1] - c[1]; d2 = q[2] - c[2]
+        cov[0, 0] += d0 * d0; cov[0, 1] += d0 * d1; cov[0, 2] += d0 * d2
+        cov[1, 1] += d1 * d1; cov[1, 2] += d1 * d2; cov[2, 2] += d2 * d2
+    cov[1, 0] = cov[0, 1]; cov[2, 0] = cov[0, 2]; cov[2, 1] = cov[1, 2]
+    cov /= m + 1
+    w, v = np.linalg.eigh(cov)
+    return v[:, 2].copy(), v[:, 1].copy(), v[:, 0].copy(), w
+
+
+@_nb.njit(cache=True, parallel=True)
+def _geometry_kernel(points, centers, idx, dist, k, kmax, flat_tol):
+    """Per row r (point ``centers[r]``, neighbours ``idx[r]`` nearest first): PCA frame
+    (widened while degenerate), projection, and the local Delaunay star, widened until
+    certified exact (no unseen point can enter a circumcircle) or ``kmax`` is reached."""
+    n, K = idx.shape
+    kmax = min(kmax, K)
+    normals = np.empty((n, 3))
+    tangents = np.empty((n, 2, 3))
+    a2 = np.zeros(n)
+    a3 = np.zeros(n)
+    opn = np.zeros(n, dtype=np.bool_)
+    certified = np.zeros(n, dtype=np.bool_)
+    size = np.zeros(n, dtype=np.int64)
+    for r in _nb.prange(n):
+        i = centers[r]
+        row = idx[r]
+        m = min(k, K)
+        t1, t2, nr, w = _frame(points, i, row, m)
+        while w[1] <= flat_tol * w[2] and m < kmax:
+            m = min(2 * m, kmax)
+            t1, t2, nr, w = _frame(points, i, row, m)
+        normals[r] = nr
+        tangents[r, 0] = t1
+        tangents[r, 1] = t2
+        cap = kmax + 8
+        u = np.empty(kmax); v = np.empty(kmax); r3 = np.empty((kmax, 3))
+        vx = np.empty(cap); vy = np.empty(cap); lab = np.empty(cap, dtype=np.int64)
+        ox = np.empty(cap); oy = np.empty(cap); olab = np.empty(cap, dtype=np.int64)
+        ta = np.empty(cap, dtype=np.int64); tb = np.empty(cap, dtype=np.int64)
+        done = 0
+        ks = min(k, K)
+        while True:
+            for j in range(done, ks):
+                q = points[row[j]]
+                d0 = q[0] - points[i, 0]; d1 = q[1] - points[i, 1]; d2 = q[2] - points[i, 2]
+                r3[j, 0] = d0; r3[j, 1] = d1; r3[j, 2] = d2
+                u[j] = d0 * t1[0] + d1 * t1[1] + d2 * t1[2]
+                v[j] = d0 * t2[0] + d1 * t2[1] + d2 * t2[2]
+            done = ks
+            nt, ar, ar3, op, reach = _star_one(u[:ks], v[:ks], r3[:ks], ta, tb, vx, vy, lab,
+                                               ox, oy, olab)
+            ok = reach <= dist[r, ks - 1] and not op
+            if ok or ks >= kmax:
+                break
+            ks = min(2 * ks, kmax)
+        a2[r] = ar
+        a3[r] = ar3
+        opn[r] = op
+        certified[r] = ok and w[1] > flat_tol * w[2]
+        size[r] = ks
+    return normals, tangents, a2, a3, opn, size, certified
+
+
+@_nb.njit(cache=True)
+def _prim_orient(normals, indptr, adj):
+    """Hoppe's orientation: grow a minimum spanning tree (weights 1 - |n_i·n_j|) from each
+    unvisited point and flip every normal to agree with its tree parent."""
+    n = normals.shape[0]
+    out = normals.copy()
+    visited = np.zeros(n, dtype=np.bool_)
+    comp = np.full(n, -1, dtype=np.int64)
+    nc = 0
+    for root in range(n):
+        if visited[root]:
+            continue
+        heap = [(0.0, root, -1)]
+        while len(heap):
+            _, u, p = heapq.heappop(heap)
+            if visited[u]:
+                continue
+            visited[u] = True
+            comp[u] = nc
+            if p >= 0:
+                d = out[u, 0] * out[p, 0] + out[u, 1] * out[p, 1] + out[u, 2] * out[p, 2]
+                if d < 0:
+                    out[u, 0] = -out[u, 0]; out[u, 1] = -out[u, 1]; out[u, 2] = -out[u, 2]
+            for e in range(indptr[u], indptr[u + 1]):
+                x = adj[e]
+                if not visited[x]:
+                    d = abs(out[u, 0] * out[x, 0] + out[u, 1] * out[x, 1] + out[u, 2] * out[x, 2])
+                    heapq.heappush(heap, (1.0 - d, x, u))
+        nc += 1
+    return out, comp, nc
 
 
 def orient_normals(points: np.ndarray, normals: np.ndarray, neighbors: np.ndarray,
                    *, n_graph: int = 8) -> np.ndarray:
     """Orient normals consistently (Hoppe et al. 1992).
 
-    Signs are propagated along a minimum spanning tree of the kNN graph weighted by
-    1 - |n_i·n_j| (so orientation flows across flat parts first, where it is
-    unambiguous); then each connected component is flipped so its normals point away
-    from its centroid on average (outward, for a closed surface).
+    Signs are propagated along a minimum spanning tree of the (symmetrised) kNN graph
+    weighted by 1 - |n_i·n_j|, so orientation flows across flat parts first, where it is
+    unambiguous; then each tree (a connected part) is flipped so that its normals point
+    away from its centroid on average (outward, for a closed surface).
     """
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import breadth_first_order, connected_components, minimum_spanning_tree
-
     n, k = neighbors.shape
     kk = min(k, n_graph)
-    rows = np.repeat(np.arange(n), kk)
-    cols = neighbors[:, :kk].ravel()
-    dots = np.abs(np.einsum("ij,ij->i", normals[rows], normals[cols]))
-    w = 1.0 - dots + 1e-9  # strictly positive: zero weights vanish from sparse graphs
-    G = coo_matrix((w, (rows, cols)), shape=(n, n)).tocsr()
-    G = G.maximum(G.T)
-    T = minimum_spanning_tree(G)
-    T = T + T.T
-    ncomp, labels = connected_components(T, directed=False)
-    out = normals.copy()
-    sign = np.ones(n)
-    seen = np.zeros(n, dtype=bool)
-    order_all, pred_all = [], []
-    for c in range(ncomp):
-        root = int(np.argmax(labels == c))
-        order, pred = breadth_first_order(T, root, directed=False, return_predecessors=True)
-        seen[order] = True
-        order_all.append(order)
-        pred_all.append(pred[order])
-    order = np.concatenate(order_all)
-    pred = np.full(n, -1, dtype=np.int64)
-    pp = np.concatenate(pred_all)
-    pred[order] = np.where(pp < 0, -1, pp)
-    dot_pred = np.where(pred >= 0, np.einsum("ij,ij->i", normals, normals[np.maximum(pred, 0)]), 1.0)
-    sign = _propagate_signs(order.astype(np.int64), pred, dot_pred)
-    out *= sign[:, None]
-    # outward on average, per component
-    for c in range(ncomp):
-        sel = labels == c
-        centre = points[sel].mean(axis=0)
-        if np.einsum("ij,ij->", out[sel], points[sel] - centre) < 0:
-            out[sel] *= -1.0
+    rows = np.repeat(np.arange(n, dtype=np.int64), kk)
+    cols = neighbors[:, :kk].ravel().astype(np.int64)
+    src = np.concatenate([rows, cols])
+    dst = np.concatenate([cols, rows])
+    order = np.argsort(src, kind="stable")
+    adj = dst[order]
+    indptr = np.zeros(n + 1, dtype=np.int64)
+    np.cumsum(np.bincount(src, minlength=n), out=indptr[1:])
+    out, comp, nc = _prim_orient(np.ascontiguousarray(normals, dtype=np.float64), indptr, adj)
+    centre = np.zeros((nc, 3))
+    np.add.at(centre, comp, points)
+    centre /= np.bincount(comp, minlength=nc)[:, None]
+    score = np.bincount(comp, weights=np.einsum("ij,ij->i", out, points - centre[comp]),
+                        minlength=nc)
+    out[score[comp] < 0] *= -1.0
     return out
 
 
 def knn_of(points: np.ndarray, which: np.ndarray, k: int, *, tree: cKDTree | None = None
            ) -> tuple[np.ndarray, np.ndarray]:
-    """The ``k`` nearest neighbours (self excluded) of the points ``which``."""
+    """The ``k`` nearest neighbours (self excluded) of the points ``which``, nearest first."""
     tree = cKDTree(points) if tree is None else tree
     dist, idx = tree.query(points[which], k=k + 1, workers=-1)
     self_hit = idx == which[:, None]
@@ -397,12 +479,19 @@ def knn_of(points: np.ndarray, which: np.ndarray, k: int, *, tree: cKDTree | Non
     drop = np.where(self_hit.any(axis=1), np.argmax(self_hit, axis=1), k)
     keep = np.ones_like(idx, dtype=bool)
     keep[np.arange(len(which)), drop] = False
-    return idx[keep].reshape(len(which), k).astype(np.int64), dist[keep].reshape(len(which), k)
+    return (idx[keep].reshape(len(which), k).astype(np.int64),
+            np.ascontiguousarray(dist[keep].reshape(len(which), k)))
 
 
 def local_geometry(points: np.ndarray, k: int, *, source: str | None = None,
-                   orient: bool = True, max_star_neighbors: int = 96) -> LocalGeometry:
-    """Neighbourhoods, PCA tangent planes, projections and local Delaunay stars.
+                   orient: bool = True, max_star_neighbors: int = 96,
+                   table: tuple[np.ndarray, np.ndarray] | None = None) -> LocalGeometry:
+    """Neighbourhoods, PCA tangent planes, projections and certified local Delaunay stars.
+
+    ``table`` = ``(idx, dist)`` (n, K ≥ k), nearest first, self excluded, when the caller
+    already queried more neighbours (the SPCL does, for its kernel): the star and the
+    widening of degenerate neighbourhoods then use those columns (at most
+    ``max_star_neighbors``) instead of querying again.
 
     Raises :class:`~pcshape.errors.InputError` when the points span no surface (all
     identical, collinear) — there is then no tangent plane and no area.
@@ -419,48 +508,28 @@ def local_geometry(points: np.ndarray, k: int, *, source: str | None = None,
     sv = np.linalg.svd(centred[:: max(1, n // 20000)], compute_uv=False)
     if sv[1] <= 1e-9 * sv[0]:
         raise InputError("the points are collinear: they span no surface", source)
-    tree = cKDTree(points)
-    neighbors, distances = knn(points, k)
-    _, tangents, normals, evals = pca_frames(points, neighbors)
-    # A neighbourhood with no second principal direction (scan lines, a grid much denser
-    # along one axis, a wire) has no tangent plane: widen it until it has one.
-    flat_tol = 1e-6
-    todo = np.nonzero(evals[:, 1] <= flat_tol * evals[:, 2])[0]
-    kk = k
-    while len(todo) and kk < min(n - 1, max_star_neighbors):
-        kk = min(n - 1, 2 * kk, max_star_neighbors)
-        nb2, _ = knn_of(points, todo, kk, tree=tree)
-        _, t2, n2, e2 = pca_frames(points, nb2, centers=todo)
-        tangents[todo], normals[todo] = t2, n2
-        todo = todo[e2[:, 1] <= flat_tol * e2[:, 2]]
-    rel = points[neighbors] - points[:, None, :]
-    uv = np.einsum("nkd,ncd->nkc", rel, tangents)
-    areas, areas3, n_tri, tris, is_open, reach = local_stars(uv, rel)
-    # A star is exact when no unseen point can lie in its circumcircles; where the k
-    # nearest do not certify that (random samplings have far Delaunay neighbours), redo
-    # the star with more neighbours in the same tangent plane.
-    kk = k
-    todo = np.nonzero((reach > distances[:, -1]) | is_open)[0]
-    while len(todo) and kk < min(n - 1, max_star_neighbors):
-        kk = min(n - 1, 2 * kk, max_star_neighbors)
-        nb2, d2 = knn_of(points, todo, kk, tree=tree)
-        rel2 = points[nb2] - points[todo, None, :]
-        uv2 = np.einsum("nkd,ncd->nkc", rel2, tangents[todo])
-        a2, a32, nt2, tr2, op2, re2 = local_stars(uv2, rel2)
-        areas[todo] = a2
-        areas3[todo] = a32
-        is_open[todo] = op2
-        # ``triangles`` index the first k neighbours only: drop those using farther ones
-        tr2 = tr2[:, :k]
-        keep = (tr2 >= 0).all(axis=2) & (tr2 < k).all(axis=2)
-        tris[todo] = np.where(keep[:, :, None], tr2, -1)
-        n_tri[todo] = keep.sum(axis=1)
-        todo = todo[(re2 > d2[:, -1]) | op2]
+    k = int(min(k, n - 1))
+    kmax = int(min(n - 1, max(k, max_star_neighbors)))
+    if table is None:
+        idx, dist = knn(points, int(min(n - 1, max(2 * k, 24))))
+    else:
+        idx, dist = table
+    pts = np.ascontiguousarray(points, dtype=np.float64)
+    normals, tangents, a2, a3, is_open, size, ok = _geometry_kernel(
+        pts, np.arange(n, dtype=np.int64), np.ascontiguousarray(idx, dtype=np.int64),
+        np.ascontiguousarray(dist), k, kmax, 1e-6)
+    redo = np.nonzero(~ok)[0]
+    if len(redo) and idx.shape[1] < kmax:  # the few stars the table did not certify
+        nb2, d2 = knn_of(points, redo, kmax)
+        out = _geometry_kernel(pts, redo.astype(np.int64), nb2, d2, k, kmax, 1e-6)
+        for full, part in zip((normals, tangents, a2, a3, is_open, size), out[:6]):
+            full[redo] = part
+    neighbors = np.ascontiguousarray(idx[:, :k])
     if orient:
         normals = orient_normals(points, normals, neighbors)
-    return LocalGeometry(neighbors=neighbors, distances=distances, tangents=tangents,
-                         normals=normals, uv=uv, areas=areas, areas3d=areas3, n_triangles=n_tri,
-                         triangles=tris, is_open=is_open)
+    return LocalGeometry(neighbors=neighbors, distances=np.ascontiguousarray(dist[:, :k]),
+                         tangents=tangents, normals=normals, areas=a2, areas3d=a3,
+                         star_size=size, is_open=is_open)
 
 
 def duplicate_groups(points: np.ndarray, *, rel_tol: float = 1e-8
@@ -490,3 +559,176 @@ def duplicate_groups(points: np.ndarray, *, rel_tol: float = 1e-8
     rank = np.empty_like(order)
     rank[order] = np.arange(len(order))
     return rank[inverse].ravel(), first[order], counts[order]
+
+
+# ----------------------------------------------------------------------------------------
+# kernel matrix assembly (numba)
+# ----------------------------------------------------------------------------------------
+@_nb.njit(cache=True, parallel=True)
+def _assemble(points, mass, idx, cnt, scale, inv4t, r2):
+    n = idx.shape[0]
+    counts = np.zeros(n, dtype=np.int64)
+    for i in _nb.prange(n):
+        c = 0
+        for j in range(cnt[i]):
+            q = idx[i, j]
+            d = ((points[i, 0] - points[q, 0]) ** 2 + (points[i, 1] - points[q, 1]) ** 2
+                 + (points[i, 2] - points[q, 2]) ** 2)
+            if d < r2 and q != i:
+                c += 1
+        counts[i] = c + 1
+    indptr = np.zeros(n + 1, dtype=np.int64)
+    for i in range(n):
+        indptr[i + 1] = indptr[i] + counts[i]
+    indices = np.empty(indptr[n], dtype=np.int64)
+    data = np.empty(indptr[n])
+    deg = np.zeros(n)
+    for i in _nb.prange(n):
+        s = indptr[i]
+        cols = np.empty(counts[i], dtype=np.int64)
+        vals = np.empty(counts[i])
+        c = 0
+        tot = 0.0
+        for j in range(cnt[i]):
+            q = idx[i, j]
+            # the same expression in row i and row q: W is symmetric to the last bit
+            d = ((points[i, 0] - points[q, 0]) ** 2 + (points[i, 1] - points[q, 1]) ** 2
+                 + (points[i, 2] - points[q, 2]) ** 2)
+            if d < r2 and q != i:
+                w = scale * (mass[i] * mass[q]) * np.exp(-d * inv4t)
+                cols[c] = q
+                vals[c] = -w
+                tot += w
+                c += 1
+        cols[c] = i
+        vals[c] = tot
+        deg[i] = tot
+        order = np.argsort(cols)
+        for t in range(counts[i]):
+            indices[s + t] = cols[order[t]]
+            data[s + t] = vals[order[t]]
+    return indptr, indices, data, deg
+
+
+def kernel_matrix(points: np.ndarray, mass: np.ndarray, idx: np.ndarray, cnt: np.ndarray,
+                  *, scale: float, t: float, radius: float):
+    """The SPCL's Ŵ from candidate neighbours: ``idx[i, :cnt[i]]`` must hold every point
+    within ``radius`` of point i (more are dropped). Returns ``(csr, degree)``."""
+    import scipy.sparse as sp
+
+    n = len(points)
+    indptr, indices, data, deg = _assemble(np.ascontiguousarray(points, dtype=np.float64),
+                                           np.ascontiguousarray(mass, dtype=np.float64),
+                                           np.ascontiguousarray(idx, dtype=np.int64),
+                                           np.ascontiguousarray(cnt, dtype=np.int64),
+                                           float(scale), 1.0 / (4.0 * t), float(radius) ** 2)
+    L = sp.csr_matrix((data, indices, indptr), shape=(n, n))
+    L.has_sorted_indices = True
+    return L, deg
+
+
+# ----------------------------------------------------------------------------------------
+# fixed-radius neighbours on a cell grid (numba): the kernel's support
+# ----------------------------------------------------------------------------------------
+@_nb.njit(cache=True, nogil=True)
+def _row_scan(i, points, mass, cell, order, ukeys, starts, ends, dims, scale, inv4t, r2,
+              fill, cols, vals):
+    """Point i's neighbours closer than √r2 in the 27 surrounding cells: their count, and
+    (when ``fill``) their columns and weights -scale·m_i·m_q·exp(-d²/4t); returns the
+    count and the weights' sum."""
+    c = 0
+    tot = 0.0
+    for dx in range(-1, 2):
+        cx = cell[i, 0] + dx
+        if cx < 0 or cx >= dims[0]:
+            continue
+        for dy in range(-1, 2):
+            cy = cell[i, 1] + dy
+            if cy < 0 or cy >= dims[1]:
+                continue
+            for dz in range(-1, 2):
+                cz = cell[i, 2] + dz
+                if cz < 0 or cz >= dims[2]:
+                    continue
+                key = (cx * dims[1] + cy) * dims[2] + cz
+                h = np.searchsorted(ukeys, key)
+                if h >= ukeys.shape[0] or ukeys[h] != key:
+                    continue
+                for s in range(starts[h], ends[h]):
+                    q = order[s]
+                    if q == i:
+                        continue
+                    # the same expression in rows i and q: W symmetric to the last bit
+                    d = ((points[i, 0] - points[q, 0]) ** 2 + (points[i, 1] - points[q, 1]) ** 2
+                         + (points[i, 2] - points[q, 2]) ** 2)
+                    if d < r2:
+                        if fill:
+                            w = scale * (mass[i] * mass[q]) * np.exp(-d * inv4t)
+                            cols[c] = q
+                            vals[c] = -w
+                            tot += w
+                        c += 1
+    return c, tot
+
+
+@_nb.njit(cache=True, parallel=True)
+def _grid_assemble(points, mass, cell, order, ukeys, starts, ends, dims, scale, inv4t, r2):
+    n = points.shape[0]
+    counts = np.zeros(n, dtype=np.int64)
+    dummy_c = np.empty(0, dtype=np.int64)
+    dummy_v = np.empty(0)
+    for i in _nb.prange(n):
+        c, _ = _row_scan(i, points, mass, cell, order, ukeys, starts, ends, dims, scale, inv4t,
+                         r2, False, dummy_c, dummy_v)
+        counts[i] = c + 1
+    indptr = np.zeros(n + 1, dtype=np.int64)
+    for i in range(n):
+        indptr[i + 1] = indptr[i] + counts[i]
+    indices = np.empty(indptr[n], dtype=np.int64)
+    data = np.empty(indptr[n])
+    deg = np.zeros(n)
+    for i in _nb.prange(n):
+        cols = np.empty(counts[i], dtype=np.int64)
+        vals = np.empty(counts[i])
+        c, tot = _row_scan(i, points, mass, cell, order, ukeys, starts, ends, dims, scale, inv4t,
+                           r2, True, cols, vals)
+        cols[c] = i
+        vals[c] = tot
+        deg[i] = tot
+        srt = np.argsort(cols)
+        b = indptr[i]
+        for t in range(c + 1):
+            indices[b + t] = cols[srt[t]]
+            data[b + t] = vals[srt[t]]
+    return indptr, indices, data, deg
+
+
+def radius_kernel_matrix(points: np.ndarray, mass: np.ndarray, *, scale: float, t: float,
+                         radius: float):
+    """Ŵ (paper eq. Weq, positive semi-definite form) over every pair closer than ``radius``:
+    off-diagonal ``-scale·m_i·m_j·exp(-|p_i - p_j|²/4t)``, diagonal the negated row sum.
+
+    Pairs are found on a grid of cells of side ``radius`` (27 cells per point), rows are
+    built in parallel with sorted columns. Returns ``(csr, degree)`` or ``None`` when the
+    grid would need too many cells to index (a cloud with far outliers), for the caller
+    to fall back on a KD-tree.
+    """
+    import scipy.sparse as sp
+
+    n = len(points)
+    lo = points.min(axis=0)
+    cell = np.floor((points - lo) / radius).astype(np.int64)
+    dims = cell.max(axis=0) + 1
+    if float(dims[0]) * float(dims[1]) * float(dims[2]) > 2.0 ** 62:
+        return None
+    key = (cell[:, 0] * dims[1] + cell[:, 1]) * dims[2] + cell[:, 2]
+    order = np.argsort(key, kind="stable")
+    ukeys, starts = np.unique(key[order], return_index=True)
+    ends = np.append(starts[1:], n)
+    indptr, indices, data, deg = _grid_assemble(
+        np.ascontiguousarray(points, dtype=np.float64), np.ascontiguousarray(mass, dtype=np.float64),
+        cell, order.astype(np.int64), ukeys, starts.astype(np.int64), ends.astype(np.int64),
+        dims.astype(np.int64), float(scale), 1.0 / (4.0 * t), float(radius) ** 2)
+    L = sp.csr_matrix((data, indices, indptr), shape=(n, n))
+    L.has_sorted_indices = True
+    return L, deg

@@ -23,7 +23,7 @@ from scipy.spatial import cKDTree
 
 from ..errors import InputError, PcshapeWarning
 from . import LaplaceOperator
-from .local import duplicate_groups, local_geometry
+from .local import duplicate_groups, kernel_matrix, knn, local_geometry, radius_kernel_matrix
 
 # Defaults (chosen by measurement: docs/operator.md, benchmarks/operator_accuracy.py)
 N_NEIGHBORS = 12
@@ -79,6 +79,54 @@ def kernel_pairs(points: np.ndarray, radius: float, *, expected: float | None = 
             np.concatenate(d_all))
 
 
+def _query_size(n_neighbors: int, kernel_width: float, cutoff: float, epsilon: float | None) -> int:
+    """Neighbours to query for the local geometry: twice the neighbourhood covers almost
+    every star (random samplings have far Delaunay neighbours); stars that these do not
+    certify are redone with up to 96 (see :func:`local_geometry`)."""
+    return int(max(24, 2 * n_neighbors))
+
+
+def _kernel(pts: np.ndarray, mass: np.ndarray, table: tuple[np.ndarray, np.ndarray] | None,
+            *, scale: float, t: float, radius: float):
+    """Ŵ over all pairs closer than ``radius``, from the geometry's neighbour table when it
+    covers them, else from a bounded KD-tree query of the rows it does not."""
+    n = len(pts)
+    out = radius_kernel_matrix(pts, mass, scale=scale, t=t, radius=radius)
+    if out is not None:
+        return out
+    slack = radius * (1.0 + 1e-9)  # candidates; the exact cut is made on recomputed distances
+    if table is None:
+        rows, cols, _ = kernel_pairs(pts, slack)
+        order = np.argsort(rows, kind="stable")
+        cnt = np.bincount(rows, minlength=n)
+        width = int(cnt.max()) if n else 0
+        idx = np.zeros((n, max(width, 1)), dtype=np.int64)
+        start = np.concatenate([[0], np.cumsum(cnt)[:-1]])
+        pos = np.arange(len(rows)) - np.repeat(start, cnt)
+        idx[rows[order], pos] = cols[order]
+        return kernel_matrix(pts, mass, idx, cnt, scale=scale, t=t, radius=radius)
+    idx, dist = table
+    cnt = (dist < slack).sum(axis=1)
+    full = np.nonzero((cnt == idx.shape[1]) & (idx.shape[1] < n - 1))[0]
+    if len(full):  # denser than expected somewhere: fetch those rows' whole discs
+        tree = cKDTree(pts)
+        k = idx.shape[1]
+        while len(full):
+            k = min(n - 1, 2 * k)
+            d2, i2 = tree.query(pts[full], k=k + 1, distance_upper_bound=slack, workers=-1)
+            ok = np.isfinite(d2) & (i2 != full[:, None])
+            c2 = ok.sum(axis=1)
+            grow = np.zeros((n, max(k, idx.shape[1])), dtype=np.int64)
+            grow[:, :idx.shape[1]] = idx
+            idx = grow
+            for r, (row, mask) in enumerate(zip(full, ok)):  # few rows: the dense spots
+                sel = i2[r][mask]
+                idx[row, :len(sel)] = sel
+                cnt[row] = len(sel)
+            full = full[(c2 >= k) & (k < n - 1)]
+    return kernel_matrix(pts, mass, idx, cnt, scale=scale, t=t, radius=radius)
+
+
 class _Geometry(NamedTuple):
     areas: np.ndarray
     mass: np.ndarray
@@ -87,9 +135,11 @@ class _Geometry(NamedTuple):
     tangents: np.ndarray
     epsilon: float
     n_duplicates: int
+    table: tuple[np.ndarray, np.ndarray] | None  # (idx, dist) of the distinct points, if no duplicates
 
 
-def _geometry(pts: np.ndarray, n_neighbors: int, source: str | None, area: str = "3d") -> _Geometry:
+def _geometry(pts: np.ndarray, n_neighbors: int, source: str | None, area: str = "3d",
+              n_query: int = 96) -> _Geometry:
     """Local geometry shared by the SPCL and the PCDL, duplicate-safe.
 
     Duplicates (see :func:`~pcshape.operator.local.duplicate_groups`) share one local
@@ -107,7 +157,10 @@ def _geometry(pts: np.ndarray, n_neighbors: int, source: str | None, area: str =
         raise InputError("all points are identical: they span no surface", source)
     if len(upts) < 4:
         raise InputError(f"{len(upts)} distinct point(s): at least 4 are needed for a surface", source)
-    geo = local_geometry(upts, n_neighbors, source=source)
+    if len(upts) == 1:
+        raise InputError("all points are identical: they span no surface", source)
+    table = knn(upts, min(len(upts) - 1, max(n_neighbors, n_query)))
+    geo = local_geometry(upts, n_neighbors, source=source, table=table)
     a = (geo.areas3d if area == "3d" else geo.areas).copy()
     positive = a > 0
     if not positive.any():
@@ -121,7 +174,8 @@ def _geometry(pts: np.ndarray, n_neighbors: int, source: str | None, area: str =
     areas = a[group] / counts[group]
     return _Geometry(areas=areas, mass=areas / 3.0, normals=geo.normals[group],
                      neighbors=first[geo.neighbors][group], tangents=geo.tangents[group],
-                     epsilon=epsilon, n_duplicates=int(len(pts) - len(upts)))
+                     epsilon=epsilon, n_duplicates=int(len(pts) - len(upts)),
+                     table=table if len(upts) == len(pts) else None)
 
 
 def spcl(cloud: Any, *, n_neighbors: int = N_NEIGHBORS, kernel_width: float = KERNEL_WIDTH,
@@ -170,7 +224,8 @@ def spcl(cloud: Any, *, n_neighbors: int = N_NEIGHBORS, kernel_width: float = KE
         raise ValueError(f"kernel_width and cutoff must be > 0, got {kernel_width}, {cutoff}")
     if area not in ("3d", "plane"):
         raise ValueError(f"area must be '3d' or 'plane', got {area!r}")
-    geo = _geometry(pts, n_neighbors, source, area)
+    geo = _geometry(pts, n_neighbors, source, area,
+                    n_query=_query_size(n_neighbors, kernel_width, cutoff, epsilon))
     areas, mass = geo.areas, geo.mass
     epsilon_given = epsilon is not None
     if epsilon is None:
@@ -182,14 +237,7 @@ def spcl(cloud: Any, *, n_neighbors: int = N_NEIGHBORS, kernel_width: float = KE
     scale = 1.0 / (4.0 * math.pi * t * t)
     if truncation_correction:
         scale /= truncation_factor(cutoff)
-    expected = math.pi * radius ** 2 / max(float(np.median(mass)), 1e-300)
-    rows, cols, d = kernel_pairs(pts, radius, expected=expected)
-    w = scale * mass[rows] * mass[cols] * np.exp(-d * d / (4.0 * t))
-    W = sp.csr_matrix((w, (rows, cols)), shape=(n, n))
-    W = (W + W.T) * 0.5  # Ŵ; the 3D kernel is symmetric already, up to round-off
-    deg = np.asarray(W.sum(axis=1)).ravel()
-    L = (sp.diags(deg) - W).tocsr()
-    L.sort_indices()
+    L, deg = _kernel(pts, mass, geo.table, scale=scale, t=t, radius=radius)
     isolated = int((deg == 0).sum())
     if isolated:
         warnings.warn(f"{isolated} point(s) have no neighbour within the kernel's cut-off "
