@@ -112,7 +112,10 @@ def test_sigkill_leaves_old_or_new_file(tmp_path, kind, size, trials):
                                  str(first)],
                                 cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
         try:
-            assert proc.stdout.readline().strip() == b"ready"
+            ready = proc.stdout.readline().strip()
+            if ready != b"ready":  # the writer died before writing: show why
+                proc.wait(timeout=30)
+                pytest.fail(f"writer did not start: {proc.stderr.read().decode()[-2000:]}")
             time.sleep(float(rng.uniform(0.0, 0.4)))
         finally:
             proc.send_signal(signal.SIGKILL)
