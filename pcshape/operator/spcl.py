@@ -138,6 +138,14 @@ class _Geometry(NamedTuple):
     table: tuple[np.ndarray, np.ndarray] | None  # (idx, dist) of the distinct points, if no duplicates
 
 
+def _trim_mean(a: np.ndarray, cut: float) -> float:
+    """scipy.stats.trim_mean, same algorithm and bits, without importing scipy.stats (0.65 s
+    of CPU at every cold start of the command line)."""
+    lo = int(cut * len(a))
+    hi = len(a) - lo
+    return float(np.mean(np.partition(a, (lo, hi - 1))[lo:hi]))
+
+
 def _geometry(pts: np.ndarray, n_neighbors: int, source: str | None, area: str = "3d",
               n_query: int = 96) -> _Geometry:
     """Local geometry shared by the SPCL and the PCDL, duplicate-safe.
@@ -149,8 +157,6 @@ def _geometry(pts: np.ndarray, n_neighbors: int, source: str | None, area: str =
     ε = √(trimmed mean of A/3 over distinct points): 2% trimmed at each end, so a few
     far outliers (whose local "triangles" span the whole cloud) cannot inflate it.
     """
-    from scipy.stats import trim_mean
-
     group, first, counts = duplicate_groups(pts)
     upts = pts[first]
     if len(upts) == 1:
@@ -170,7 +176,7 @@ def _geometry(pts: np.ndarray, n_neighbors: int, source: str | None, area: str =
         a[~positive] = 1e-3 * float(np.median(a[positive]))
         warnings.warn(f"{bad} point(s) have degenerate neighbourhoods with no local area; "
                       f"they get 1e-3 x the median area", PcshapeWarning, stacklevel=3)
-    epsilon = math.sqrt(float(trim_mean(a / 3.0, 0.02)))
+    epsilon = math.sqrt(_trim_mean(a / 3.0, 0.02))
     areas = a[group] / counts[group]
     return _Geometry(areas=areas, mass=areas / 3.0, normals=geo.normals[group],
                      neighbors=first[geo.neighbors][group], tangents=geo.tangents[group],
