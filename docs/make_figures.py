@@ -3,6 +3,7 @@
     python docs/make_figures.py                 # every section
     python docs/make_figures.py hks noise       # some sections
     python docs/make_figures.py --list          # the sections and what each needs
+    python docs/make_figures.py --dry-run       # only check that the tutorial shows them all
 
 Run from anywhere; commands run in the repository root, exactly as the tutorial prints them
 (shell commands through ``pcshape``, Python snippets with ``exec``), writing to build/tutorial/.
@@ -48,13 +49,16 @@ def section(name: str, needs: str = ""):
 class Run:
     """Runs one section's commands and snippets, recording them for the check."""
 
-    def __init__(self) -> None:
+    def __init__(self, dry: bool = False) -> None:
         self.shown: list[str] = []
         self.namespace: dict = {}
+        self.dry = dry
 
     def sh(self, command: str) -> None:
         print(f"$ {command}", flush=True)
         self.shown.append(command)
+        if self.dry:
+            return
         start = time.perf_counter()
         subprocess.run(shlex.split(command), cwd=ROOT, check=True)
         print(f"  ({time.perf_counter() - start:.1f} s)", flush=True)
@@ -63,6 +67,8 @@ class Run:
         code = textwrap.dedent(code).strip("\n")
         print(textwrap.indent(code, ">>> "), flush=True)
         self.shown.append(code)
+        if self.dry:
+            return
         start = time.perf_counter()
         import os
 
@@ -78,6 +84,8 @@ class Run:
         """Copy build/tutorial/<produced> to docs/img/<name>, as a small palette PNG."""
         from PIL import Image
 
+        if self.dry:
+            return
         src = ROOT / produced
         IMG.mkdir(parents=True, exist_ok=True)
         dst = IMG / name
@@ -157,9 +165,11 @@ def segment(r: Run) -> None:
                         path="build/tutorial/camel-segments.png")
         plot.plot_persistence_diagram(seg.diagram, tau=seg.params["tau"],
                                       path="build/tutorial/camel-diagram.png")
+        plot.plot_spectrum(eig, path="build/tutorial/camel-spectrum.png")
     """)
     r.image("build/tutorial/camel-segments.png", "camel-segments.png")
     r.image("build/tutorial/camel-diagram.png", "camel-diagram.png")
+    r.image("build/tutorial/camel-spectrum.png", "camel-spectrum.png")
 
 
 @section("types", "persistence_segmentation, group_segments")
@@ -171,7 +181,7 @@ def types(r: Run) -> None:
         op = pcshape.laplacian(spheres.normalized())
         eig = pcshape.eigensystem(op, 100)
         f = pcshape.hks(eig, 0.01 / eig.values[1])
-        seg = pcshape.persistence_segmentation(op, f)         # tau="auto"
+        seg = pcshape.persistence_segmentation(op, f, n_segments=8)  # the paper's eight
         types = pcshape.group_segments(seg)                  # n_types: the balance's minimum
         print(seg.n_segments, "segments ->", types.n_types, "types")
         plot.plot_panels([(spheres, f, "HKS"), (spheres, seg.labels, f"{seg.n_segments} segments"),
@@ -181,6 +191,31 @@ def types(r: Run) -> None:
     """)
     r.image("build/tutorial/spheres-types.png", "spheres-types.png")
     r.image("build/tutorial/spheres-balance.png", "spheres-balance.png")
+
+
+@section("types_t", "persistence_segmentation, group_segments (the measurement behind section 4's t)")
+def types_t(r: Run) -> None:
+    r.py("""
+        import numpy as np
+        import pcshape
+        from pcshape import datasets
+        spheres = datasets.fused_spheres(n=6000, seed=0).with_noise(0.125, seed=0)
+        part, kind = spheres.fields["part"], spheres.fields["kind"]
+        op = pcshape.laplacian(spheres.normalized())
+        eig = pcshape.eigensystem(op, 100)
+        print("| t·λ_1 | asked | segments | purity | types | big/small agreement |")
+        print("|---|---|---|---|---|---|")
+        for factor in (0.005, 0.01, 0.02, 0.05, 0.1):
+            f = pcshape.hks(eig, factor / eig.values[1])
+            for asked in ("auto", 8):
+                seg = pcshape.persistence_segmentation(op, f, **({} if asked == "auto" else {"n_segments": 8}))
+                types = pcshape.group_segments(seg)
+                major = np.array([np.bincount(part[seg.labels == s]).argmax() for s in range(seg.n_segments)])
+                purity = (major[seg.labels] == part).mean()  # points whose segment is mostly their sphere
+                agree = (max((types.point_types == kind).mean(), (types.point_types == 1 - kind).mean())
+                         if types.n_types == 2 else float("nan"))
+                print(f"| {factor} | {asked} | {seg.n_segments} | {purity:.2f} | {types.n_types} | {agree:.2f} |")
+    """)
 
 
 @section("heatwalk", "heat_walk")
@@ -275,12 +310,14 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("sections", nargs="*", help=f"sections to run (default all: {' '.join(SECTIONS)})")
     parser.add_argument("--list", action="store_true", help="list the sections and exit")
+    parser.add_argument("--dry-run", action="store_true",
+                        help="run nothing; only check that docs/tutorial.md shows every command")
     args = parser.parse_args(argv)
     if args.list:
         for name, needs in NEEDS.items():
             print(f"{name:10s} needs {needs}")
         return 0
-    if not DATA.is_dir():
+    if not DATA.is_dir() and not args.dry_run:
         print(f"make_figures: {DATA} is missing (the shared data)", file=sys.stderr)
         return 2
     unknown = [s for s in args.sections if s not in SECTIONS]
@@ -291,7 +328,7 @@ def main(argv: list[str] | None = None) -> int:
     failed: list[str] = []
     for name in args.sections or list(SECTIONS):
         print(f"\n=== {name}", flush=True)
-        run = Run()
+        run = Run(dry=args.dry_run)
         try:
             SECTIONS[name](run)
         except Exception:  # one missing feature must not stop the other pictures
