@@ -256,3 +256,28 @@ def test_colour_fields_are_drawn_as_they_are(tmp_path):
     plot.plot_panels([(pts, rgb / 255.0, "floats")], path=tmp_path / "p.png", shade=0)
     with pytest.raises(InputError, match="colours"):
         plot.plot_cloud(pts, np.zeros((2000, 2)))
+
+
+def test_tutorial_shows_every_command_and_its_pictures_exist():
+    """docs/make_figures.py runs exactly what docs/tutorial.md shows; the pictures are small."""
+    import importlib.util
+    import re
+    from pathlib import Path
+
+    docs = Path(__file__).resolve().parents[1] / "docs"
+    spec = importlib.util.spec_from_file_location("make_figures", docs / "make_figures.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    shown = []
+    for fn in module.SECTIONS.values():
+        run = module.Run(dry=True)
+        fn(run)
+        shown += run.shown
+    assert len(shown) > 15
+    assert module.check_doc(shown) == []
+    text = (docs / "tutorial.md").read_text()
+    pictures = re.findall(r"\]\((img/[^)]+\.png)\)", text)
+    assert len(pictures) >= 12
+    for pic in pictures:
+        size = (docs / pic).stat().st_size
+        assert 2_000 < size < 150_000, (pic, size)
