@@ -108,7 +108,7 @@ def run_model(model: int, args, factors: list[float]) -> dict:
 
 
 def fmt(x: float) -> str:
-    return "   -  " if not np.isfinite(x) else f"{x:6.3f}"
+    return "   -  " if not np.isfinite(x) else f"{round(x, 3) + 0.0:6.3f}"
 
 
 def print_tables(results: list[dict]) -> None:
@@ -147,7 +147,11 @@ def main(argv: list[str] | None = None) -> int:
                    help="also record mean 1-RI for every K = 1..SWEEP (for choosing auto rules)")
     p.add_argument("--cache", default=None, help="on-disk eigensystem cache folder (re-runs are fast)")
     p.add_argument("--json", default=None, help="also write the per-model results here")
+    p.add_argument("--from-json", default=None, help="only print the tables of a saved run")
     args = p.parse_args(argv)
+    if args.from_json:
+        print_tables(json.loads(Path(args.from_json).read_text()))
+        return 0
     if not (DATA / "off").is_dir():
         raise SystemExit(f"psb.py: the benchmark data are missing: {DATA}")
     from pcshape.segmentation.pipeline import T_FACTOR
