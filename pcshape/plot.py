@@ -55,14 +55,18 @@ def palette(k: int) -> np.ndarray:
 
 
 def is_categorical(values: np.ndarray) -> bool:
-    """Whether a field looks like labels: integer/bool dtype, or whole floats with <= 64 values.
+    """Whether a field looks like labels: integer/bool dtype with <= 1024 distinct values, or
+    whole floats with <= 64 distinct values.
 
     Labels often come back from text files or PLY as floats; a signature never has only a few
-    dozen distinct whole values, so this does not misread one.
+    dozen distinct whole values, so this does not misread one. Integers with more distinct
+    values are ids or counts (a ``vertex`` index), better shown as a scalar.
     """
     values = np.asarray(values)
-    if values.dtype.kind in "biu":
+    if values.dtype.kind == "b":
         return True
+    if values.dtype.kind in "iu":
+        return len(np.unique(values)) <= 1024
     if values.dtype.kind != "f":
         return False
     finite = values[np.isfinite(values)]

@@ -97,6 +97,8 @@ def test_categorical_is_detected():
     assert plot.is_categorical(np.array([0.0, 3.0, 3.0, np.nan]))  # labels read back as floats
     assert not plot.is_categorical(np.linspace(0, 1, 100))
     assert not plot.is_categorical(np.arange(1000.0))  # too many distinct values for labels
+    assert plot.is_categorical(np.arange(1000) % 300)
+    assert not plot.is_categorical(np.arange(5000))  # vertex ids, not labels
 
 
 def test_label_colours_rank_sparse_ids_and_grey_unassigned():
