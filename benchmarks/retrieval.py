@@ -110,8 +110,8 @@ def spectrum(model_id: int, condition: str, *, method: str, k: int, cache: Path)
     return cloud, op, eig
 
 
-# "fv_paper": the paper's feature vector exactly (array scaled to a maximum of 1);
-# "feature_vector": pcshape's default, the same feature points with log-scaled columns
+# "fv_paper": the paper's feature vector exactly (t = 0.001, array scaled to a maximum of 1);
+# "feature_vector": what `pcshape index` builds (log-scaled columns, t = 0.005 for k = 100)
 DESCRIPTORS = ("feature_vector", "fv_paper", "shapedna", "hks_histogram", "d2")
 METRICS = (("NN", "nearest_neighbor"), ("FT", "first_tier"), ("ST", "second_tier"),
            ("E", "e_measure"), ("DCG", "dcg"), ("top5", "top5_hit_rate"))
@@ -119,9 +119,10 @@ METRICS = (("NN", "nearest_neighbor"), ("FT", "first_tier"), ("ST", "second_tier
 
 def describe_all(items, *, fv_params=None):
     """The four descriptors of every ``(cloud, op, eig)``, and the seconds each kind took."""
-    from pcshape.similarity import d2_distribution, feature_vector, hks_histogram, shapedna
+    from pcshape.similarity import (DEFAULT_BUILD, d2_distribution, feature_vector, hks_histogram,
+                                    shapedna)
 
-    fv_params = fv_params or {}
+    fv_params = {**DEFAULT_BUILD["descriptor_params"], **(fv_params or {})}
     out = {name: [] for name in DESCRIPTORS}
     seconds = dict.fromkeys(DESCRIPTORS, 0.0)
     for cloud, op, eig in items:

@@ -18,7 +18,8 @@ from pcshape.cli import main
 from pcshape.errors import InputError
 from pcshape.similarity import ShapeIndex, build_params
 
-BUILD = {"method": "robust", "k": 20}
+# 20 eigenpairs of 300-point clouds: the HKS converges for t >~ 4 ln10 / λ_20 ≈ 0.1
+BUILD = {"method": "robust", "k": 20, "descriptor_params": {"t": 0.1}}
 SHAPES = {"sphere": datasets.sphere, "torus": datasets.torus, "cube": datasets.cube}
 
 
@@ -134,7 +135,7 @@ def test_dask_scheduler_address(collection, tmp_path):
 
 def _index_command(folder, db, labels, jobs=1):
     return [sys.executable, "-m", "pcshape", "index", str(folder), "-o", str(db), "--labels",
-            str(labels), "--jobs", str(jobs), "--method", "robust", "-k", "20"]
+            str(labels), "--jobs", str(jobs), "--method", "robust", "-k", "20", "-t", "0.1"]
 
 
 @pytest.mark.slow
@@ -184,7 +185,7 @@ def test_index_and_query_commands(collection, tmp_path, capsys):
     folder, labels = collection
     db = tmp_path / "db.npz"
     code = main(["index", str(folder), "-o", str(db), "--labels", str(labels), "--jobs", "0",
-                 "--method", "robust", "-k", "20"])
+                 "--method", "robust", "-k", "20", "-t", "0.1"])
     out, err = capsys.readouterr()
     assert code == 0
     assert "6 shapes (6 computed, 0 from checkpoints, 1 skipped)" in out

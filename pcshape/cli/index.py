@@ -4,7 +4,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from ._common import Stages, check_output_path, parse_positive_int
+from ._common import Stages, check_output_path, parse_positive_float, parse_positive_int
 
 HELP = "shape database: a descriptor of every cloud/mesh file, on Dask, resumable (kill -9 safe)"
 EXAMPLE = """\
@@ -45,6 +45,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--descriptor", choices=DESCRIPTORS, default="feature_vector",
                         help="descriptor (default: feature_vector, the paper's persistent-HKS "
                              "feature vector; see docs/similarity.md)")
+    parser.add_argument("-t", "--t", dest="t", type=parse_positive_float, default=None,
+                        help="feature vector: HKS time of the feature points, unit-box units "
+                             "(default 0.005, where the HKS of 100 eigenpairs has converged; "
+                             "about 0.5/k for other k)")
     parser.add_argument("--method", choices=("spcl", "pcdl", "robust"), default="spcl",
                         help="Laplace operator (default spcl)")
     parser.add_argument("-k", type=parse_positive_int, default=100,
@@ -79,6 +83,12 @@ def run(args: argparse.Namespace) -> int:
 
     build = {"descriptor": args.descriptor, "method": args.method, "k": args.k,
              "mesh_points": args.mesh_points, "mesh_samples": args.mesh_samples}
+    if args.t is not None:
+        if args.descriptor != "feature_vector":
+            from ..errors import InputError
+
+            raise InputError("-t applies to --descriptor feature_vector only", args.source)
+        build["descriptor_params"] = {"t": args.t}
     try:
         report = index_files(args.source, args.output, build=build, labels=args.labels,
                              jobs=args.jobs, scheduler=args.scheduler, progress=progress,

@@ -16,7 +16,10 @@ from .descriptors import D2, FEATURE_VECTOR, HKS_HISTOGRAM, KINDS, SHAPEDNA, Des
 # how a shape becomes a descriptor (stored in every index)
 DEFAULT_BUILD: dict[str, Any] = {
     "descriptor": FEATURE_VECTOR,
-    "descriptor_params": {},
+    # feature vectors from k = 100 eigenpairs: t = 0.005 rather than the paper's 0.001, the
+    # smallest t at which the truncated HKS has converged (4 ln 10 / λ_max, Sun et al. 2009,
+    # with λ_100 ≈ 2000-2350 on unit-box PSB clouds); docs/similarity.md
+    "descriptor_params": {"t": 0.005},
     "method": "spcl",        # Laplacian (pcshape.laplacian)
     "k": 100,                # eigenpairs (the PSB retrieval benchmark's choice, docs/similarity.md)
     "mesh_points": "area",   # meshes: "area" samples or their "vertices"
@@ -34,6 +37,8 @@ def build_params(**overrides: Any) -> dict[str, Any]:
         raise ValueError(f"unknown build parameter(s): {', '.join(sorted(unknown))}; "
                          f"known: {', '.join(DEFAULT_BUILD)}")
     build = {**DEFAULT_BUILD, **{k: v for k, v in overrides.items() if v is not None}}
+    if overrides.get("descriptor_params") is None and build["descriptor"] != FEATURE_VECTOR:
+        build["descriptor_params"] = {}  # the default parameters are the feature vector's
     if build["descriptor"] not in KINDS:
         raise ValueError(f"unknown descriptor {build['descriptor']!r}; choose one of {', '.join(KINDS)}")
     if build["mesh_points"] not in ("area", "vertices"):
