@@ -59,7 +59,7 @@ def kmeans_labels(points: np.ndarray, k: int, seed: int = 0) -> np.ndarray:
 
 def run_model(model: int, args, factors: list[float]) -> dict:
     import pcshape
-    from pcshape.evaluate import human_consistency, point_labels_to_faces, score
+    from pcshape.evaluate import MeshScorer, point_labels_to_faces
     from pcshape.segmentation.pipeline import default_t
 
     mesh = pcshape.read_mesh(DATA / "off" / f"{model}.off")
@@ -72,8 +72,8 @@ def run_model(model: int, args, factors: list[float]) -> dict:
     op = pcshape.laplacian(cloud, method=args.operator)
     eig = pcshape.eigensystem(op, args.k, cache=args.cache)
     t_spec = time.perf_counter() - t0
-    sc = lambda lab: score(mesh, point_labels_to_faces(faces, lab), humans,  # noqa: E731
-                           split_components=args.split).as_dict()
+    scorer = MeshScorer(mesh, humans, split_components=args.split)
+    sc = lambda lab: scorer.score(point_labels_to_faces(faces, lab)).as_dict()  # noqa: E731
     out: dict = {"model": model, "category": category(model), "n_points": len(cloud),
                  "k_segments": k_seg, "humans": len(humans), "spectrum_s": t_spec, "runs": {}}
     t1 = time.perf_counter()
@@ -101,7 +101,7 @@ def run_model(model: int, args, factors: list[float]) -> dict:
             out["runs"][f"auto t={c:g}"] = sc(seg.labels) | {"segments": seg.n_segments}
     out["segment_s"] = time.perf_counter() - t1
     if not args.no_baselines:
-        out["runs"]["humans (LOO)"] = human_consistency(mesh, humans, split_components=args.split).as_dict()
+        out["runs"]["humans (LOO)"] = scorer.human_consistency().as_dict()
         out["runs"]["one segment"] = sc(np.zeros(len(cloud), dtype=np.int64))
         out["runs"]["k-means xyz"] = sc(kmeans_labels(cloud.points, k_seg))
     return out

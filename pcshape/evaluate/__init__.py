@@ -9,7 +9,7 @@ import importlib
 from typing import Any
 
 from . import segmentation
-from .segmentation import (METRICS, SegmentationScore, compare, consistency_error, cut_discrepancy,
+from .segmentation import (METRICS, MeshScorer, SegmentationScore, compare, consistency_error, cut_discrepancy,
                            hamming_distance, human_consistency, point_labels_to_faces,
                            rand_index_error, sample_labels_to_faces, score, split_components)
 
@@ -31,7 +31,7 @@ def __getattr__(name: str) -> Any:
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
-__all__ = ["segmentation", "retrieval", "METRICS", "SegmentationScore", "compare", "score",
+__all__ = ["segmentation", "retrieval", "METRICS", "MeshScorer", "SegmentationScore", "compare", "score",
            "human_consistency", "cut_discrepancy", "hamming_distance", "rand_index_error",
            "consistency_error", "point_labels_to_faces", "sample_labels_to_faces",
            "split_components"]

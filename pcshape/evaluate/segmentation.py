@@ -342,6 +342,41 @@ def _mean(scores: Sequence[SegmentationScore]) -> SegmentationScore:
     return SegmentationScore(n=len(scores), **vals)
 
 
+class MeshScorer:
+    """Scores many segmentations of one mesh against the same human segmentations.
+
+    The mesh's edge graph and every human segmentation's cut distances are computed once and
+    reused by each :meth:`score` call (the benchmark scores several methods per mesh).
+    """
+
+    def __init__(self, mesh: Any, human_segmentations: Sequence[Any], *,
+                 split_components: bool = False):
+        self.graph = _MeshGraph(mesh)
+        self.split = split_components
+        refs = [np.asarray(r) for r in human_segmentations]
+        if not refs:
+            raise ValueError("no human segmentations to score against")
+        if split_components:
+            refs = [_split(self.graph.f, r) for r in refs]
+        self.humans = [_compact(r, len(self.graph.f), "human segmentation") for r in refs]
+
+    def score(self, predicted_face_labels: Any) -> SegmentationScore:
+        """The metrics of one face labeling, averaged over the human segmentations."""
+        pred = np.asarray(predicted_face_labels)
+        if self.split:
+            pred = _split(self.graph.f, pred)
+        return _mean([compare(None, pred, r, _graph=self.graph) for r in self.humans])
+
+    def human_consistency(self) -> SegmentationScore:
+        """Each human segmentation scored against all the others (leave one out), averaged."""
+        refs = self.humans
+        if len(refs) < 2:
+            raise ValueError("need at least two human segmentations")
+        per = [_mean([compare(None, refs[i], refs[j], _graph=self.graph)
+                      for j in range(len(refs)) if j != i]) for i in range(len(refs))]
+        return SegmentationScore(**{**_mean(per).as_dict(), "n": len(refs)})
+
+
 def score(mesh: Any, predicted_face_labels: Any, human_segmentations: Sequence[Any], *,
           split_components: bool = False) -> SegmentationScore:
     """The benchmark's metrics for one mesh, averaged over all its human segmentations.
@@ -357,33 +392,18 @@ def score(mesh: Any, predicted_face_labels: Any, human_segmentations: Sequence[A
         Split every segment (predicted and human) into edge-connected components first, as
         the benchmark's own reader does.
     """
-    g = _MeshGraph(mesh)
-    refs = list(human_segmentations)
-    if not refs:
-        raise ValueError("no human segmentations to score against")
-    pred = np.asarray(predicted_face_labels)
-    if split_components:
-        pred = _split(g.f, pred)
-        refs = [_split(g.f, r) for r in refs]
-    return _mean([compare(None, pred, r, _graph=g) for r in refs])
+    return MeshScorer(mesh, human_segmentations, split_components=split_components).score(
+        predicted_face_labels)
 
 
 def human_consistency(mesh: Any, human_segmentations: Sequence[Any], *,
                       split_components: bool = False) -> SegmentationScore:
     """Humans against each other: each human segmentation scored against all the others
     (leave one out), then averaged."""
-    refs = list(human_segmentations)
-    if len(refs) < 2:
-        raise ValueError("need at least two human segmentations")
-    g = _MeshGraph(mesh)
-    if split_components:
-        refs = [_split(g.f, r) for r in refs]
-    per = [_mean([compare(None, refs[i], refs[j], _graph=g) for j in range(len(refs)) if j != i])
-           for i in range(len(refs))]
-    out = _mean(per)
-    return SegmentationScore(**{**out.as_dict(), "n": len(refs)})
+    return MeshScorer(mesh, human_segmentations,
+                      split_components=split_components).human_consistency()
 
 
-__all__ = ["SegmentationScore", "compare", "score", "human_consistency", "cut_discrepancy",
+__all__ = ["SegmentationScore", "MeshScorer", "compare", "score", "human_consistency", "cut_discrepancy",
            "hamming_distance", "rand_index_error", "consistency_error", "average_radius",
            "point_labels_to_faces", "sample_labels_to_faces", "split_components", "METRICS"]
