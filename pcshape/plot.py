@@ -148,6 +148,10 @@ def _save(fig: Any, path: str | os.PathLike | None, dpi: float) -> None:
 def _as_points_and_fields(points_or_cloud: Any) -> tuple[np.ndarray, dict[str, np.ndarray], str | None]:
     from .cloud import PointCloud, check_points
 
+    if isinstance(points_or_cloud, (str, os.PathLike)):
+        from .io import read
+
+        points_or_cloud = read(points_or_cloud)
     if isinstance(points_or_cloud, PointCloud):
         return points_or_cloud.points, points_or_cloud.fields, points_or_cloud.source
     pts, _ = check_points(points_or_cloud, min_points=1)
@@ -275,7 +279,7 @@ def plot_cloud(points_or_cloud: Any, field: Any = None, *, path: str | os.PathLi
 
     Parameters
     ----------
-    points_or_cloud : PointCloud or (n, 3) array
+    points_or_cloud : PointCloud, (n, 3) array, or a file to read
     field : (n,) array, (n, 3) colours, str or None
         Per-point values (a signature, labels, types, an edge indicator), colours (uint8, or
         floats in [0, 1]; e.g. ``cloud.colors``), or the name of a field of the cloud;
@@ -558,8 +562,9 @@ def plot_retrieval(query_cloud: Any, matches: Sequence[tuple[str, Any, float]], 
                    panel: float = 2.2, title: str | None = None, dpi: float = 100) -> Any:
     """A retrieval sheet: the query, then each match with its name and distance.
 
-    ``matches`` is a list of ``(name, cloud_or_points, distance)``, best first (the top 5 in
-    the paper's figure). Each shape gets its own panel and scale.
+    ``matches`` is a list of ``(name, cloud, distance)``, best first (the top 5 in the paper's
+    figure); a cloud is a PointCloud, an ``(n, 3)`` array or a file to read. Each shape gets
+    its own panel and scale.
     """
     panels = [(f"query{': ' + query_name if query_name else ''}", query_cloud, None)]
     panels += [(str(name), cloud, float(dist)) for name, cloud, dist in matches]

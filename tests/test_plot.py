@@ -195,6 +195,9 @@ def test_spectrum_and_retrieval_sheets(tmp_path):
     assert img.shape[1] > 4 * img.shape[0]  # six panels in a row
     titles = [ax.get_title() for ax in fig.axes]
     assert titles[0] == "query: q" and titles[1].startswith("1. shape1") and "d = 0.5" in titles[5]
+    PointCloud(sphere(300)).write(tmp_path / "s.ply")  # files are read
+    fig = plot.plot_retrieval(tmp_path / "s.ply", [("s", str(tmp_path / "s.ply"), 0.0)])
+    assert len(fig.axes[1].collections[0].get_offsets()) == 300
 
 
 # ---------------------------------------------------------------------------- command line
