@@ -172,7 +172,11 @@ def feature_vector(eig: Any, op: Any, *, n_points: int = 15, n_times: int = 15, 
         Time of the clustering HKS, **in unit-box units**: eigenvalues are rescaled by s²
         (s = the bounding box's longest side), which is exactly what normalising the cloud
         to the unit box (as the paper does) would give; a cloud already in the unit box is
-        unchanged.
+        unchanged. The paper's 0.001 needs enough eigenpairs for the truncated HKS sum to
+        converge, ``t >= 4 ln 10 / λ_max`` (Sun et al. 2009): about 460 eigenpairs on a
+        unit-box PSB cloud, where λ_k ≈ 20 k.
+        With k = 100 (λ_max ≈ 2000) use t ≈ 0.005 — what :func:`pcshape.similarity.describe`
+        and ``pcshape index`` do (``docs/similarity.md``).
     t_max : float
         Largest time of the columns (unit-box units); default chosen on the PSB benchmark
         (``docs/similarity.md``: 0.3 to 4 score alike, 0.1 worse).
