@@ -133,6 +133,9 @@ class Rings:
 
 
 RingMethod = Literal["delaunay", "kmeans"]
+# points triangulated around a point for its rings: a hexagonal 3-ring (6 + 12 + 18), i.e. the
+# estimated 2-ring and the ring that closes it (measurements: docs/heatwalk.md, "Rings")
+LOCAL_POINTS = 36
 
 
 def _row(w: sp.csr_matrix, i: int) -> tuple[np.ndarray, np.ndarray]:
@@ -183,6 +186,9 @@ def _delaunay_rings(op: Any, i: int, cols: np.ndarray) -> tuple[np.ndarray, np.n
     nbr = np.asarray(op.neighbors)
     cand = np.unique(np.concatenate([cols, nbr[i], nbr[nbr[i]].ravel()]))
     cand = cand[cand != i]
+    # the nearest LOCAL_POINTS only: enough for rings up to 2 and their boundary, while farther
+    # points, projected onto a tangent plane they no longer lie near, distort the triangulation
+    cand = cand[np.argsort(np.linalg.norm(pts[cand] - pts[i], axis=1), kind="stable")[:LOCAL_POINTS]]
     local = np.concatenate([[i], cand])
     normal = np.asarray(op.normals[i], dtype=np.float64)
     xy = _tangent_coords(pts[local], pts[i], normal / max(np.linalg.norm(normal), 1e-300))
@@ -211,7 +217,7 @@ def ring_neighborhoods(op: Any, i: int, *, method: RingMethod = "delaunay") -> R
         ``"delaunay"`` (default): the rings of ``i`` in the Delaunay triangulation of its
         neighbourhood projected into its tangent plane. Measured against the true rings of
         mesh vertices (``docs/heatwalk.md``, section "Rings"), the k-means rule reaches a mean
-        1-ring Jaccard index of about 0.5 and the triangulation about 0.68.
+        1-ring Jaccard index of about 0.5 and the triangulation about 0.75.
 
     Returns
     -------
