@@ -334,7 +334,8 @@ def test_stray_points_give_no_feature_points(torus_spectrum):
                  mass=np.r_[main.mass, island.mass], areas=np.r_[main.areas, island.areas],
                  normals=np.vstack([main.normals, island.normals]),
                  neighbors=np.zeros((len(pts), 1), dtype=np.int64))
-    eig = pcshape.eigensystem(op, 40)
+    with pytest.warns(pcshape.PcshapeWarning, match="2 connected components"):
+        eig = pcshape.eigensystem(op, 40)
     strays = set(range(len(cloud.points), len(pts)))
     fv = feature_vector(eig, op)
     assert fv.n_valid == 15 and not strays & set(fv.peaks.tolist())
