@@ -341,3 +341,11 @@ def test_stray_points_give_no_feature_points(torus_spectrum):
     assert fv.n_valid == 15 and not strays & set(fv.peaks.tolist())
     kept = feature_vector(eig, op, min_component=0.0)
     assert strays & set(kept.peaks.tolist())
+
+
+def test_describe_refuses_clouds_smaller_than_k(tmp_path):
+    path = tmp_path / "tiny.xyz"
+    np.savetxt(path, datasets.sphere(n=12).points)
+    with pytest.raises(InputError, match=r"tiny.xyz: the cloud has 12 points; .*k=30"):
+        describe(path, BUILD)
+    assert describe(path, {"descriptor": "d2"}).kind == "d2"

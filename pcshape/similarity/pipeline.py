@@ -109,8 +109,15 @@ def describe(shape: Any, build: dict[str, Any] | None = None, *, cache: Any = Fa
         cloud = shape
     else:
         cloud = PointCloud.from_points(np.asarray(shape))
-    cloud = cloud.normalized()
     kind, params = build["descriptor"], dict(build["descriptor_params"])
+    if kind != D2 and len(cloud.points) < int(build["k"]):
+        from ..errors import InputError
+
+        # fewer eigenpairs would give a descriptor no index built with k can compare
+        raise InputError(f"the cloud has {len(cloud.points)} points; descriptors built with "
+                         f"k={build['k']} eigenpairs need at least {build['k']}",
+                         shape if isinstance(shape, (str, os.PathLike)) else cloud.source)
+    cloud = cloud.normalized()
     if kind == D2:
         from .descriptors import d2_distribution
 
