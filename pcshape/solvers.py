@@ -261,4 +261,143 @@ def block_krylov(solve: Callable[[np.ndarray], np.ndarray], mass: np.ndarray, k:
     return vals, vecs, info
 
 
-__all__ = ["dense_eigh", "shift_invert", "block_krylov", "default_shift", "Factor", "have_cholmod"]
+# parameters of an operator that are measured from the data (its point spacing and what
+# follows from it) and must be re-measured on a subsample rather than copied
+_DATA_DEPENDENT = {"epsilon", "epsilon_given", "t", "radius", "h", "method", "area_scale"}
+
+
+def voxel_subsample(points: np.ndarray, n_target: int, *, iterations: int = 24) -> np.ndarray:
+    """Indices of about ``n_target`` points, one per occupied cell of a cubic grid.
+
+    The cell size is found by a few secant steps on the number of occupied cells (which
+    grows like 1/h² on a surface); the result is a near-uniform subsample of the surface.
+    """
+    n = len(points)
+    if n_target >= n:
+        return np.arange(n)
+    lo = points.min(axis=0)
+    extent = float((points.max(axis=0) - lo).max()) or 1.0
+    h = extent / np.sqrt(n_target)
+    best = None
+    for _ in range(iterations):
+        key = np.floor((points - lo) / h).astype(np.int64)
+        key = (key[:, 0] << 42) + (key[:, 1] << 21) + key[:, 2]
+        _, idx = np.unique(key, return_index=True)
+        if best is None or abs(len(idx) - n_target) < abs(len(best) - n_target):
+            best = idx
+        if abs(len(idx) - n_target) <= 0.05 * n_target:
+            break
+        h *= np.sqrt(len(idx) / n_target)
+    return np.sort(best)
+
+
+def _sub_operator(op: Any, idx: np.ndarray) -> Any:
+    import inspect
+
+    from .operator import laplacian
+
+    method = getattr(op, "method", None)
+    points = getattr(op, "points", None)
+    if method is None or points is None:
+        raise ValueError("method='fast' needs a LaplaceOperator (it rebuilds the operator on a "
+                         "subsample of op.points); use method='exact' for bare matrices")
+    if method == "spcl":
+        from .operator.spcl import spcl as builder
+    elif method == "pcdl":
+        from .operator.pcdl import pcdl as builder
+    elif method == "robust":
+        from .operator.robust import robust_laplacian as builder
+    else:
+        raise ValueError(f"method='fast' cannot rebuild a {method!r} operator")
+    accepted = inspect.signature(builder).parameters
+    kwargs = {k: v for k, v in dict(op.params).items()
+              if k in accepted and k not in _DATA_DEPENDENT}
+    import warnings
+
+    with warnings.catch_warnings():
+        # the subsample's own notes (e.g. its components) repeat what the full operator said
+        warnings.simplefilter("ignore")
+        return laplacian(points[idx], method=method, **kwargs)
+
+
+def fast_subspace(op: Any, L: sp.csr_matrix, mass: np.ndarray, k: int, *,
+                  n_sub: int | None = None, extra: float = 1.3, smoothing_steps: int = 1,
+                  sweeps: int = 6, omega: float = 0.7, seed: int = 0, progress: Progress | None = None
+                  ) -> tuple[np.ndarray, np.ndarray, dict]:
+    """Approximate k smallest eigenpairs: solve on a subsample, extend, smooth, Rayleigh–Ritz.
+
+    1. A near-uniform voxel subsample of ``n_sub`` points (default ``max(20·k', n/10)``
+       with ``k' = extra·k``) gets its own operator, built by the same method and
+       parameters as ``op``; its k' lowest eigenvectors are solved exactly.
+    2. They are extended to all points by inverse-squared-distance weights of the 4
+       nearest subsample points, giving a basis ``X`` (n × k').
+    3. ``smoothing_steps`` times: ``sweeps`` damped Jacobi steps on each Ritz vector's
+       residual, ``x ← x − ω D⁻¹ (L x − θ M x)`` (D = diag L), which remove the
+       interpolation's rough high-frequency error (sparse products only), then one
+       Rayleigh–Ritz of ``(L, M)`` on span(X) (the dense, O(n·k'²) part).
+
+    The eigenvalues are Rayleigh quotients of the full operator (upper bounds, by the
+    min–max principle). Accuracy and speed against the exact solve: docs/performance.md.
+    """
+    from scipy.spatial import cKDTree
+
+    from .spectrum import eigensystem
+
+    t0 = time.perf_counter()
+    n = L.shape[0]
+    kx = int(min(max(k + 8, round(extra * k)), n - 2))
+    if n_sub is None:
+        n_sub = max(20 * kx, n // 10)
+    idx = voxel_subsample(np.asarray(op.points), int(min(n, n_sub)))
+    if len(idx) < kx + 2:
+        idx = np.arange(n)
+    sub = _sub_operator(op, idx)
+    t_op = time.perf_counter() - t0
+    if progress is not None:
+        progress(1, smoothing_steps + 3)
+    es = eigensystem(sub, kx, method="exact", tol=1e-6, seed=seed, cache=False)
+    t_sub = time.perf_counter() - t0 - t_op
+    if progress is not None:
+        progress(2, smoothing_steps + 3)
+    dist, nb = cKDTree(sub.points).query(op.points, k=min(4, len(idx)), workers=-1)
+    if dist.ndim == 1:
+        dist, nb = dist[:, None], nb[:, None]
+    w = 1.0 / np.maximum(dist, 1e-12 * (float(dist.max()) or 1.0)) ** 2
+    w /= w.sum(axis=1, keepdims=True)
+    X = np.einsum("ij,ijk->ik", w, es.vectors[nb])
+    theta_sub = es.values.copy()
+    del es, w, nb, dist
+    D = L.diagonal()
+
+    def rayleigh_ritz(X: np.ndarray, LX: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        G = X.T @ (mass[:, None] * X)
+        g, V = np.linalg.eigh(0.5 * (G + G.T))
+        keep = g > 1e-10 * g.max()
+        V = V[:, keep] / np.sqrt(g[keep])
+        H = V.T @ (X.T @ LX) @ V
+        with _single_threaded_blas():
+            theta, Y = np.linalg.eigh(0.5 * (H + H.T))
+        C = V @ Y
+        return theta, X @ C, LX @ C
+
+    # the subsample's eigenvalues stand in for the Ritz values of the first sweeps: a
+    # Rayleigh–Ritz costs ~3 sparse products' worth of dense work, so it is spent only
+    # after each group of sweeps
+    theta = theta_sub
+    LX = L @ X
+    for step in range(smoothing_steps):
+        for sweep in range(sweeps):
+            X = X - omega * (LX - mass[:, None] * X * theta[None, :]) / D[:, None]
+            LX = L @ X
+        theta, X, LX = rayleigh_ritz(X, LX)
+        if progress is not None:
+            progress(3 + step, smoothing_steps + 3)
+    info = {"solver": "fast-subspace", "n_sub": int(len(idx)), "k_sub": kx,
+            "smoothing_steps": smoothing_steps, "sweeps": sweeps, "sub_operator_s": t_op, "sub_eigen_s": t_sub,
+            "extend_refine_s": time.perf_counter() - t0 - t_op - t_sub}
+    if progress is not None:
+        progress(smoothing_steps + 3, smoothing_steps + 3)
+    return theta[:k], X[:, :k], info
+
+
+__all__ = ["dense_eigh", "shift_invert", "block_krylov", "fast_subspace", "voxel_subsample", "default_shift", "Factor", "have_cholmod"]

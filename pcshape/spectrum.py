@@ -261,7 +261,7 @@ def eigensystem(op: Any, k: int = 300, *, method: Literal["exact", "fast"] = "ex
     else:
         from .solvers import fast_subspace
 
-        vals, vecs, info = fast_subspace(L, mass, k, seed=seed, progress=progress)
+        vals, vecs, info = fast_subspace(op, L, mass, k, seed=seed, progress=progress)
     order = np.argsort(vals)
     vals, vecs = np.asarray(vals[order], dtype=np.float64), vecs[:, order]
     # re-normalise in the M-norm: ARPACK's vectors are M-orthonormal only to round-off

@@ -256,3 +256,46 @@ def test_superlu_and_cholmod_agree(sphere_op):
         pytest.skip("scikit-sparse (CHOLMOD) not installed")
     b = eigensystem(sphere_op, k=20, backend="cholmod")
     np.testing.assert_allclose(a.values, b.values, rtol=1e-8, atol=1e-9)
+
+
+def test_fast_mode_close_to_exact():
+    pytest.importorskip("robust_laplacian")
+    # an ellipsoid: its HKS varies with curvature (on a sphere it is constant and any
+    # correlation would measure noise)
+    op = pcshape.laplacian(sphere(4000, seed=5) * [1.0, 0.6, 0.35], method="robust")
+    exact = eigensystem(op, k=40)
+    fast = eigensystem(op, k=40, method="fast")
+    info = fast.params["info"]
+    assert info["solver"] == "fast-subspace" and info["n_sub"] < 4000
+    assert fast.k == 40
+    gram = fast.vectors.T @ (fast.mass[:, None] * fast.vectors)
+    np.testing.assert_allclose(gram, np.eye(40), atol=1e-8)
+    # Rayleigh quotients of the full operator: upper bounds, and close
+    assert np.all(fast.values[1:] >= exact.values[1:] * (1 - 1e-8))
+    rel = (fast.values[1:] - exact.values[1:]) / exact.values[1:]
+    assert rel.mean() < 0.01 and rel.max() < 0.03
+    from pcshape.signatures import hks
+
+    # (the t = 0.001 check on 150k armadillo points is in benchmarks/runtime.py)
+    r = np.corrcoef(hks(fast, 0.1), hks(exact, 0.1))[0, 1]
+    assert r > 0.99, r
+
+
+def test_fast_mode_needs_an_operator():
+    n = 3000
+    with pytest.raises(ValueError, match="fast"):
+        eigensystem((path_operator(n), np.ones(n)), k=10, method="fast")
+
+
+def test_voxel_subsample_is_near_uniform():
+    from pcshape.solvers import voxel_subsample
+
+    x = sphere(20000, seed=9)
+    idx = voxel_subsample(x, 2000)
+    assert abs(len(idx) - 2000) <= 100 and len(np.unique(idx)) == len(idx)
+    from scipy.spatial import cKDTree
+
+    d, _ = cKDTree(x[idx]).query(x[idx], k=2)
+    # nearest-neighbour spacing much more regular than a random subset's
+    dr, _ = cKDTree(x[:2000]).query(x[:2000], k=2)
+    assert d[:, 1].std() / d[:, 1].mean() < 0.8 * dr[:, 1].std() / dr[:, 1].mean()
