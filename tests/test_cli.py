@@ -327,3 +327,14 @@ def test_readme_opens_with_the_two_set_up_commands():
     block = text.split("```bash\n", 1)[1].split("```", 1)[0]
     assert block.splitlines() == ['pip install . && pcshape example -o pcshape-example',
                                   'pip install ".[test]" && python -m pytest -q']
+
+
+def test_a_bar_inside_a_stage_takes_the_line():
+    tty = FakeTTY()
+    stages = Stages(Namespace(verbose=0, quiet=False), stream=tty)
+    with stages.stage("indexing"):
+        with stages.progress(total=3, desc="files") as bar:
+            bar.update(3)
+        paused = tty.getvalue()
+    assert paused.startswith("\rindexing... 0.0 s") and "files" in paused
+    assert tty.getvalue().endswith(" s\x1b[K\n")  # the stage's final time, on its own line

@@ -252,6 +252,7 @@ class Stages:
         """Time a stage; yields ``report(done, total)`` for steps that can say how far they are."""
         start = time.perf_counter()
         ticker = _Ticker(name, self.stream, start) if self.show_progress else None
+        self._ticker = ticker
         ok = False
         try:
             yield ticker.report if ticker is not None else _Silent()
@@ -261,6 +262,7 @@ class Stages:
             self.timings[name] = self.timings.get(name, 0.0) + elapsed
             if ticker is not None:
                 ticker.stop(elapsed, ok)
+            self._ticker = None
             if self.verbose and not self.show_progress:
                 print(f"pcshape: {name}: {elapsed:.2f} s", file=self.stream)
 
@@ -268,6 +270,9 @@ class Stages:
         """A tqdm bar when on a terminal, otherwise a silent stand-in with the same API."""
         if self.show_progress:
             from tqdm import tqdm
+
+            if getattr(self, "_ticker", None) is not None:  # one live line at a time
+                self._ticker.pause()
             return tqdm(total=total, desc=desc, file=self.stream, leave=False)
         return _Silent()
 
@@ -313,6 +318,15 @@ class _Ticker:
     def _loop(self) -> None:
         while not self._stop.wait(0.25):
             self._write(time.perf_counter() - self.start)
+
+    def pause(self) -> None:
+        """Stop refreshing (a tqdm bar takes the line); the final time is still written."""
+        if not self._stop.is_set():
+            self._stop.set()
+            self._thread.join()
+            with self._lock:
+                self.stream.write("\n")
+                self.stream.flush()
 
     def stop(self, elapsed: float, ok: bool) -> None:
         self._stop.set()
