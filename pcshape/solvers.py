@@ -343,6 +343,9 @@ def fast_subspace(op: Any, L: sp.csr_matrix, mass: np.ndarray, k: int, *,
 
     from .spectrum import eigensystem
 
+    if getattr(op, "points", None) is None or getattr(op, "method", None) is None:
+        raise ValueError("method='fast' needs a LaplaceOperator (it rebuilds the operator on a "
+                         "subsample of op.points); use method='exact' for bare matrices")
     t0 = time.perf_counter()
     n = L.shape[0]
     kx = int(min(max(k + 8, round(extra * k)), n - 2))
