@@ -63,8 +63,10 @@ def test_literal_rule_oversegments(spheres):
     # tol=0 is the paper's rule read literally; on a sampled surface it leaves many more
     # regions (docs/heatwalk.md) -- the reason for the default slack
     _, _, eig = spheres
-    assert heat_walk(eig, 0.01, tol=0.0, dissipator=False).n_segments > \
-        2 * heat_walk(eig, 0.01, dissipator=False).n_segments
+    literal = heat_walk(eig, 0.01, tol=0.0, dissipator=False, merge=0)
+    assert literal.n_segments > 2 * heat_walk(eig, 0.01, dissipator=False, merge=0).n_segments
+    # the plateau merge alone already collapses most of them
+    assert heat_walk(eig, 0.01, tol=0.0, dissipator=False).n_segments < literal.n_segments / 10
 
 
 def _two_blob_eig():

@@ -34,6 +34,9 @@ BLOCK_BYTES = 32 * 2**20
 DENSITY_FLOOR = 1e-6
 # Slack on a point's own heat capacity in the vote (see heat_walk's ``tol``; docs/heatwalk.md)
 TOL = 0.02
+# Regions merge when the heat between them is within this many HKS noise levels of the higher
+# exemplar (two standard deviations: docs/heatwalk.md)
+MERGE = 2.0
 # Larger walks are refused up front: time grows as n²·k (docs/heatwalk.md has the figures)
 MAX_POINTS = 50_000
 
@@ -61,23 +64,52 @@ def _check_eig(eig: Any, t: float) -> tuple[np.ndarray, np.ndarray]:
     return values, vectors
 
 
+def _fps_kernel():
+    import numba
+
+    @numba.njit(cache=True, nogil=True)
+    def fps(pts, first, m):  # pragma: no cover - compiled
+        n = pts.shape[0]
+        chosen = np.empty(m, dtype=np.int64)
+        dist = np.empty(n)
+        chosen[0] = first
+        for i in range(n):
+            d = 0.0
+            for c in range(3):
+                e = pts[i, c] - pts[first, c]
+                d += e * e
+            dist[i] = d
+        for j in range(1, m):
+            best = 0
+            for i in range(n):
+                if dist[i] > dist[best]:
+                    best = i
+            chosen[j] = best
+            for i in range(n):
+                d = 0.0
+                for c in range(3):
+                    e = pts[i, c] - pts[best, c]
+                    d += e * e
+                if d < dist[i]:
+                    dist[i] = d
+        return chosen
+
+    return fps
+
+
 def farthest_point_sample(points: np.ndarray, m: int) -> np.ndarray:
     """Indices of ``m`` farthest-point samples of ``points`` (deterministic).
 
     Starts from the point farthest from the centroid, then repeatedly adds the point farthest
-    from the samples chosen so far (Gonzalez's 2-approximation of the k-centre cover).
+    from the samples chosen so far (Gonzalez's 2-approximation of the k-centre cover). The
+    O(n·m) loop is compiled with numba: in NumPy each of the m steps allocates n-vectors, 117 s
+    for 10,000 of 100,000 points on the loaded development machine (docs/heatwalk.md).
     """
-    pts = np.asarray(points, dtype=np.float64)
+    pts = np.ascontiguousarray(np.asarray(points, dtype=np.float64)[:, :3])
     n = len(pts)
     m = int(min(max(m, 1), n))
-    chosen = np.empty(m, dtype=np.int64)
-    chosen[0] = int(np.argmax(((pts - pts.mean(axis=0)) ** 2).sum(axis=1)))
-    dist = ((pts - pts[chosen[0]]) ** 2).sum(axis=1)
-    for j in range(1, m):
-        nxt = int(np.argmax(dist))
-        chosen[j] = nxt
-        np.minimum(dist, ((pts - pts[nxt]) ** 2).sum(axis=1), out=dist)
-    return chosen
+    first = int(np.argmax(((pts - pts.mean(axis=0)) ** 2).sum(axis=1)))
+    return _fps_kernel()(pts, first, m)
 
 
 def propagate_labels(op: Any, samples: np.ndarray, sample_labels: np.ndarray) -> np.ndarray:
@@ -228,9 +260,74 @@ def _dissipators(scaled: np.ndarray, vectors: np.ndarray, labels: np.ndarray, n_
     return is_dissipator
 
 
-def heat_walk(eig: Any, t: float, *, max_iter: int = 100, dissipator: bool = True,
+def _flows_and_noise(scaled: np.ndarray, vectors: np.ndarray, s1: np.ndarray,
+                     labels: np.ndarray, n_regions: int,
+                     block: int | None) -> tuple[np.ndarray, float]:
+    """Region-to-region heat flow and the HKS noise level, in one pass over kernel rows.
+
+    ``flow[a, b] = max_{x∈a, y∈b} k_t(x, y)``: the most heat that crosses between two
+    accumulator regions (attained across their common boundary). The noise level is a robust
+    standard deviation of the relative HKS difference between each point and its
+    kernel-nearest point ``argmax_{y≠x} k_t(x, y)``: ``median|Δ| / (0.6745·√2)``, the √2
+    because both values are noisy. Smooth variation of the HKS between neighbours is counted
+    too, so the estimate errs on the large side.
+    """
+    n = len(s1)
+    flow = np.full((n_regions, n_regions), -np.inf)
+    order = np.argsort(labels, kind="stable")
+    bounds = np.searchsorted(labels[order], np.arange(n_regions))
+    nearest = np.empty(n, dtype=np.int64)
+    b = _auto_block(n, block)
+    v_sorted = np.ascontiguousarray(vectors[order])
+    pos = np.empty(n, dtype=np.int64)
+    pos[order] = np.arange(n)
+    for rows in _row_blocks(n, b):
+        kb = scaled[rows] @ v_sorted.T                    # columns in label order
+        r = np.arange(rows.stop - rows.start)
+        kb[r, pos[rows]] = -np.inf                         # exclude k_t(x, x)
+        nearest[rows] = order[np.argmax(kb, axis=1)]
+        np.maximum.at(flow, labels[rows], np.maximum.reduceat(kb, bounds, axis=1))
+    rel = np.abs(s1 - s1[nearest]) / np.maximum(np.maximum(s1, s1[nearest]), 1e-300)
+    noise = float(np.median(rel) / (0.6745 * np.sqrt(2.0)))
+    flow = np.maximum(flow, flow.T)
+    return flow, noise
+
+
+def _merge_plateaus(flow: np.ndarray, potential: np.ndarray, delta: float) -> np.ndarray:
+    """Merge accumulator regions that one heat plateau connects; returns each region's group.
+
+    Pairs are visited by decreasing flow (as a persistence sweep would); two groups merge when
+    the flow between them is within ``delta`` (relative) of the *higher* of their exemplars'
+    potentials: heat then passes between the two exemplars with no drop that the noise does
+    not explain, so neither exemplar dominates a region of its own. A region below a real
+    drop (a neck, or a lower sphere next to a higher one) keeps its exemplar.
+    """
+    r = len(potential)
+    parent = np.arange(r)
+    best = potential.astype(np.float64).copy()      # the highest exemplar of each group
+
+    def find(a: int) -> int:
+        while parent[a] != a:
+            parent[a] = parent[parent[a]]
+            a = parent[a]
+        return a
+
+    iu, ju = np.triu_indices(r, 1)
+    f = flow[iu, ju]
+    for p in np.argsort(-f, kind="stable"):
+        a, b = find(int(iu[p])), find(int(ju[p]))
+        if a == b or not np.isfinite(f[p]):
+            continue
+        if f[p] >= (1.0 - delta) * max(best[a], best[b]):
+            keep, drop = (a, b) if best[a] >= best[b] else (b, a)
+            parent[drop] = keep
+    return np.array([find(a) for a in range(r)], dtype=np.int64)
+
+
+def heat_walk(eig: Any, t: float | None, *, max_iter: int = 100, dissipator: bool = True,
               tol: float = TOL, block_size: int | None = None, decimate: int | None = None,
-              op: Any = None, max_points: int = MAX_POINTS) -> Segmentation:
+              op: Any = None, max_points: int = MAX_POINTS,
+              merge: float = MERGE, k: int = 100) -> Segmentation:
     """Heat Walk segmentation of a point cloud from its Laplacian eigensystem.
 
     Parameters
@@ -280,8 +377,9 @@ def heat_walk(eig: Any, t: float, *, max_iter: int = 100, dissipator: bool = Tru
     from ..errors import InputError
 
     start = time.perf_counter()
-    values, vectors = _check_eig(eig, t)
-    n = vectors.shape[0]
+    if eig is not None:
+        values, vectors = _check_eig(eig, 1.0 if t is None else t)
+        n = vectors.shape[0]
     if not 0.0 <= tol < 1.0:
         raise ValueError(f"tol must be in [0, 1), got {tol}")
     if max_iter < 1:
@@ -291,28 +389,60 @@ def heat_walk(eig: Any, t: float, *, max_iter: int = 100, dissipator: bool = Tru
         if op is None:
             raise ValueError("decimate= needs op= (the operator, for its points and neighbour "
                              "graph)")
-        if len(op.points) != n:
-            raise ValueError(f"op has {len(op.points)} points but the eigensystem {n}")
         m = int(decimate)
         if m < 2:
             raise ValueError(f"decimate must be >= 2 samples, got {decimate}")
-        if m < n:
+        if eig is not None and len(op.points) != n:
+            raise ValueError(f"op has {len(op.points)} points but the eigensystem {n}")
+        if m < len(op.points):
             samples = farthest_point_sample(op.points, m)
-    n_walk = n if samples is None else len(samples)
+    elif eig is None and op is None:
+        raise ValueError("heat_walk needs eig=, or op= to solve an eigensystem itself")
+    n_walk = len(op.points) if eig is None and samples is None else (
+        n if samples is None else len(samples))
     if n_walk > max_points:
         raise InputError(
-            f"heat walk on {n_walk} points would take O(n²·k) = {n_walk**2 * len(values):.1e} "
+            f"heat walk on {n_walk} points would take O(n²·k) = "
+            f"{n_walk**2 * (k if eig is None else len(values)):.1e} "
             f"operations; run it on farthest-point samples, e.g. decimate=30000 "
             f"(or raise max_points)")
+    if eig is None:
+        # solve on the samples: an operator of the same kind on m points and its eigenpairs,
+        # instead of the full cloud's eigensystem (the 100,000-point solve alone took 700 s)
+        from ..operator import laplacian
+        from ..spectrum import eigensystem
+
+        pts = np.asarray(op.points, dtype=np.float64)
+        sub = pts if samples is None else pts[samples]
+        sub_eig = eigensystem(laplacian(sub, method=getattr(op, "method", "spcl")),
+                              min(int(k), len(sub) - 1))
+        values, vec = _check_eig(sub_eig, 1.0 if t is None else t)
+        n = len(pts)
+    else:
+        vec = vectors if samples is None else np.ascontiguousarray(vectors[samples])
+    if t is None:
+        from .pipeline import default_t
+
+        t = default_t(type("E", (), {"values": values})())
+    if not np.isfinite(t) or t <= 0:
+        raise ValueError(f"t must be a positive number, got {t}")
 
     coef = np.exp(-values * float(t))
-    vec = vectors if samples is None else np.ascontiguousarray(vectors[samples])
     scaled = vec * coef                      # rows A_x with k_t(x, y) = A_x · φ(y)
     s1 = np.einsum("ij,ij->i", scaled, vec)  # step 3: s¹(x) = k_t(x, x), the HKS
 
     root, iterations, converged = _accumulate(scaled, vec, s1, max_iter, block_size, tol)
     exemplars, labels = np.unique(root, return_inverse=True)
     labels = labels.astype(np.int64)
+    noise = None
+    n_before = len(exemplars)
+    if merge > 0 and len(exemplars) > 1:
+        flow, noise = _flows_and_noise(scaled, vec, s1, labels, len(exemplars), block_size)
+        group = _merge_plateaus(flow, s1[exemplars], merge * noise)
+        # each group is represented by its highest exemplar (the merge keeps that root)
+        kept, group_label = np.unique(group, return_inverse=True)
+        exemplars = exemplars[kept]
+        labels = group_label[labels].astype(np.int64)
     n_acc = len(exemplars)
     peak = exemplars.astype(np.int64)
     peak_value = s1[exemplars]
@@ -345,7 +475,8 @@ def heat_walk(eig: Any, t: float, *, max_iter: int = 100, dissipator: bool = Tru
     params = {"t": float(t), "tol": float(tol), "k": int(len(values)), "iterations": int(iterations),
               "converged": bool(converged), "dissipator": diss_label,
               "n_accumulators": int(n_acc), "decimate": None if samples is None else int(n_walk),
-              "block_size": block_size, "seconds": time.perf_counter() - start}
+              "block_size": block_size, "merge": float(merge),
+              "noise": noise, "n_walk_regions": int(n_before), "seconds": time.perf_counter() - start}
     return Segmentation(labels=labels, n_segments=int(n_segments), peak=np.asarray(peak, np.int64),
                         peak_value=np.asarray(peak_value, np.float64), diagram=None,
                         method="heatwalk", params=params)

@@ -83,7 +83,9 @@ def segment(cloud: Any, method: Method = "persistence", *, n_segments: int | Non
                          "choose 'persistence', 'heatwalk' or 'curvature'")
     if op is None:
         op = laplacian(_as_cloud(cloud), method=operator)
-    need_eig = method in ("persistence", "heatwalk")
+    # a decimated heat walk solves its own eigensystem on the samples (heatwalk.py)
+    need_eig = method == "persistence" or (method == "heatwalk" and
+                                           (kwargs.get("decimate") is None or eig is not None))
     if need_eig and eig is None:
         eig = eigensystem(op, k)
     extra: dict[str, Any] = {"operator": getattr(op, "method", operator)}
@@ -99,7 +101,7 @@ def segment(cloud: Any, method: Method = "persistence", *, n_segments: int | Non
                                        neighbors=neighbors, **kwargs)
     elif method == "heatwalk":
         heat_walk = importlib.import_module(".heatwalk", __package__).heat_walk
-        seg = heat_walk(eig, t, **kwargs)
+        seg = heat_walk(eig, t, op=op, k=k, **kwargs)
     else:
         curvature_segmentation = importlib.import_module(".curvature", __package__).curvature_segmentation
         if n_segments is not None:
