@@ -107,11 +107,15 @@ def test_auto_is_the_widest_lifespan_gap():
     d = PersistenceDiagram(births=np.array([10.0, 9, 8, 3, 2.5]),
                            deaths=np.array([-np.inf, 1, 2, 2.9, 2.4]),
                            peaks=np.arange(5))
-    # finite lifespans 8, 6, 0.1, 0.1 -> widest gap after the second: 1 + 2 segments
+    # finite lifespans 8, 6, 0.1, 0.1 -> widest (relative) gap after the second: 1 + 2 segments
     assert auto_segments(d) == 3
+    # the gap is relative: 100, 50 | 1 beats 1000 | 100, 50 ... only on a log scale
+    d = PersistenceDiagram(births=np.r_[2000.0, 1001, 101, 51, 2], deaths=np.r_[-np.inf, 1, 1, 1, 1],
+                           peaks=np.arange(5))
+    assert auto_segments(d) == 2  # (1000+δ)/(100+δ) = 9.2 beats (50+δ)/(1+δ) = 5.5, δ = 10
     g = sp.diags([np.ones(49), np.ones(49)], [-1, 1]).tocsr()  # a path
     x = np.linspace(0, 1, 50, endpoint=False)
-    f = np.sin(6 * np.pi * x) + 0.001 * np.cos(50 * x)
+    f = -np.cos(6 * np.pi * x) + 0.001 * np.cos(50 * x)
     seg = persistence_segmentation(None, f, graph=g)  # neither tau nor n_segments: auto
     assert seg.params["auto"] and seg.n_segments == 3  # the three humps of the sine
 

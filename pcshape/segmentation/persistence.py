@@ -143,24 +143,33 @@ def tau_for_segments(diagram: PersistenceDiagram, n_segments: int) -> tuple[floa
     return tau, n_ess + int((p > tau).sum())
 
 
-def auto_segments(diagram: PersistenceDiagram, f: np.ndarray | None = None) -> int:
-    """The number of segments at the widest gap of the sorted lifespans.
+#: δ of the automatic rule, as a fraction of the largest finite lifespan (chosen on the PSB)
+AUTO_FLOOR = 0.01
+
+
+def auto_segments(diagram: PersistenceDiagram, f: np.ndarray | None = None, *,
+                  floor: float = AUTO_FLOOR) -> int:
+    """The number of segments at the widest (relative) gap of the sorted lifespans.
 
     The finite lifespans (birth − death) are sorted decreasingly, ``L_1 >= L_2 >= ... >= L_m``
-    with ``L_{m+1} = 0``; the j maximising the absolute gap ``L_j - L_{j+1}`` (j >= 1) keeps
-    the j clusters that stand out from the rest, plus the never-dying ones (one per connected
-    component of the graph): K = n_essential + j. With no finite lifespan, K = n_essential.
-    The never-dying clusters take no part in the gap search: their bars (clipped at min f)
-    span the whole range of f and would always make the first gap the widest.
-    ``f`` is accepted for symmetry with the other helpers and not used.
+    with ``L_{m+1} = 0``; the j >= 1 maximising the ratio ``(L_j + δ) / (L_{j+1} + δ)``, with
+    ``δ = floor · L_1``, keeps the j clusters that stand out from the rest, plus the never-dying
+    ones (one per connected component of the graph): K = n_essential + j. The gap is measured
+    on a log scale because lifespans span decades; δ keeps the tiny noise maxima at the bottom
+    from making huge ratios among themselves. With no finite lifespan, K = n_essential.
+    The never-dying clusters take no part in the gap search: their bars span the whole range of
+    f and would always make "one segment" win. ``f`` is accepted for symmetry and not used.
     """
     finite = np.isfinite(diagram.deaths)
     n_ess = int((~finite).sum())
     life = np.sort(diagram.lifespans[finite])[::-1]
     if len(life) == 0:
         return max(n_ess, 1)
-    gaps = life - np.append(life[1:], 0.0)
-    return n_ess + int(np.argmax(gaps)) + 1
+    delta = float(floor) * float(life[0])
+    if delta <= 0:
+        return n_ess + 1
+    ratio = (life + delta) / (np.append(life[1:], 0.0) + delta)
+    return n_ess + int(np.argmax(ratio)) + 1
 
 
 def persistence_segmentation(op: Any, f: Any, *, tau: float | str | None = None,
@@ -178,7 +187,7 @@ def persistence_segmentation(op: Any, f: Any, *, tau: float | str | None = None,
         The signature, e.g. the HKS at one t (paper eq. :eq:`hks:def`).
     tau : float or "auto", optional
         τ: merge threshold (see the module notes for ``<=`` and the rule). ``"auto"``:
-        the widest gap of the lifespans (:func:`auto_segments`).
+        the widest relative gap of the lifespans (:func:`auto_segments`).
     n_segments : int, optional
         K: choose τ from the sorted lifespans so that exactly K segments survive (the
         paper's practice). Give at most one of ``tau`` and ``n_segments``; neither means
@@ -258,4 +267,5 @@ def persistence_segmentation(op: Any, f: Any, *, tau: float | str | None = None,
                         params=params, leaves=leaves)
 
 
-__all__ = ["persistence_segmentation", "persistence_diagram", "tau_for_segments", "auto_segments"]
+__all__ = ["persistence_segmentation", "persistence_diagram", "tau_for_segments", "auto_segments",
+           "AUTO_FLOOR"]
