@@ -1,0 +1,93 @@
+"""``pcshape.segment``: the one-call pipeline, its defaults, reuse of stages, other methods."""
+from __future__ import annotations
+
+import importlib.util
+import warnings
+
+import numpy as np
+import pytest
+
+import pcshape
+from pcshape import datasets
+from pcshape.evaluate import rand_index_error
+from pcshape.segmentation.pipeline import T_FACTOR, default_t
+
+
+@pytest.fixture(scope="module")
+def prepared():
+    cloud = datasets.torus(1200, seed=3)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        op = pcshape.laplacian(cloud)
+        eig = pcshape.eigensystem(op, 30)
+    return cloud, op, eig
+
+
+def test_segment_end_to_end_from_an_array():
+    pts = datasets.fused_spheres(800, seed=2).points
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        seg = pcshape.segment(pts, n_segments=3, k=20)
+    assert isinstance(seg, pcshape.Segmentation)
+    assert seg.n_segments == 3 and len(seg.labels) == len(pts)
+    assert seg.method == "persistence" and seg.params["k"] == 20
+    assert seg.params["operator"] == "spcl" and seg.params["t"] > 0
+
+
+def test_default_t_is_relative_to_lambda_1(prepared):
+    cloud, op, eig = prepared
+    seg = pcshape.segment(cloud, op=op, eig=eig, n_segments=4)
+    lam1 = eig.values[eig.values > 1e-8 * eig.values.max()].min()
+    assert seg.params["t"] == pytest.approx(T_FACTOR / lam1)
+    assert default_t(eig, 2.0) == pytest.approx(2.0 / lam1)
+
+
+def test_reuse_gives_the_same_segmentation(prepared):
+    cloud, op, eig = prepared
+    a = pcshape.segment(cloud, op=op, eig=eig, n_segments=5)
+    b = pcshape.segment(cloud, op=op, eig=eig, tau=a.params["tau"])
+    assert np.array_equal(a.labels, b.labels)
+    f = pcshape.hks(eig, a.params["t"])
+    c = pcshape.persistence_segmentation(op, f, n_segments=5)
+    assert np.array_equal(a.labels, c.labels)
+
+
+def test_types_and_auto(prepared):
+    cloud, op, eig = prepared
+    seg = pcshape.segment(cloud, op=op, eig=eig, types="auto")
+    assert seg.params["auto"] and seg.n_segments >= 1
+    ty = seg.params["types"]
+    assert 1 <= ty.n_types <= seg.n_segments and len(ty.point_types) == len(cloud)
+
+
+def test_bad_method(prepared):
+    cloud, op, eig = prepared
+    with pytest.raises(ValueError, match="method"):
+        pcshape.segment(cloud, method="watershed", op=op, eig=eig)
+
+
+@pytest.mark.skipif(importlib.util.find_spec("pcshape.segmentation.heatwalk") is None,
+                    reason="heat walk not built yet")
+def test_heatwalk_plugs_in(prepared):
+    cloud, op, eig = prepared
+    seg = pcshape.segment(cloud, method="heatwalk", op=op, eig=eig)
+    assert isinstance(seg, pcshape.Segmentation) and len(seg.labels) == len(cloud)
+    assert seg.params["t"] == pytest.approx(default_t(eig))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("shape", [
+    "fused_spheres", "mechanical_part",
+    pytest.param("ball_and_cube", marks=pytest.mark.xfail(
+        strict=True, reason="known limitation: the automatic count on the flat-faced cube "
+        "follows noise-level maxima (docs/segmentation.md)"))])
+def test_stable_under_noise(shape):
+    # the same points with σ = 0.5 ε Gaussian noise: same count, Rand index >= 0.9
+    clean = getattr(datasets, shape)(3000, seed=0)
+    noisy = clean.with_noise(0.5, seed=1)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        a = pcshape.segment(clean, k=60)
+        b = pcshape.segment(noisy, k=60)
+    assert a.n_segments == b.n_segments
+    assert 1 - rand_index_error(a.labels, b.labels) >= 0.9
