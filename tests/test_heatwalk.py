@@ -25,21 +25,70 @@ def _dense_kernel(eig, t):
     return (eig.vectors * np.exp(-eig.values * t)) @ eig.vectors.T
 
 
+def _parts_and_regions(part, labels):
+    """Main region of each part, and each part's share of its points in it."""
+    main, share = [], []
+    for i in np.unique(part):
+        lab, cnt = np.unique(labels[part == i], return_counts=True)
+        main.append(lab[np.argmax(cnt)])
+        share.append(cnt.max() / cnt.sum())
+    return np.array(main), np.array(share)
+
+
 def test_spheres_get_their_own_regions(spheres):
     cloud, _, eig = spheres
     part = cloud.fields["part"]
     seg = heat_walk(eig, 0.01)
     assert seg.labels.shape == part.shape and seg.labels.min() >= 0
     assert seg.n_segments == len(seg.peak) == len(seg.peak_value)
-    majority = []
-    for i in np.unique(part):
-        lab, cnt = np.unique(seg.labels[part == i], return_counts=True)
-        majority.append(lab[np.argmax(cnt)])
-    # no two spheres share their main region
-    assert len(set(majority)) == len(majority)
-    # and regions stay on one sphere (size-weighted purity)
+    # the walk alone leaves the big spheres in several pieces; the plateau merge unites them
+    assert seg.params["n_walk_regions"] > 8
+    # exactly one accumulator per sphere (plus, possibly, a dissipator)
+    assert seg.params["n_accumulators"] == 8
+    main, share = _parts_and_regions(part, seg.labels)
+    # no region is the main region of two spheres
+    assert len(set(main.tolist())) == 8
+    # ... and each accumulator is dominated by its own sphere
+    for r in range(seg.params["n_accumulators"]):
+        assert np.bincount(part[seg.labels == r]).argmax() == np.nonzero(main == r)[0][0]
     purity = [np.bincount(part[seg.labels == r]).max() for r in range(seg.n_segments)]
     assert sum(purity) / len(part) >= 0.9
+    assert share.min() >= 0.85
+
+
+@pytest.mark.xfail(strict=True, reason="the big sphere next to the hot end sphere gives 11-16% "
+                   "of its points (the cap facing it) to that sphere's region: the HKS rises "
+                   "monotonically across that neck (docs/heatwalk.md)")
+def test_each_sphere_mostly_in_its_region(spheres):
+    cloud, _, eig = spheres
+    _, share = _parts_and_regions(cloud.fields["part"], heat_walk(eig, 0.01).labels)
+    assert share.min() >= 0.9
+
+
+def test_merge_plateaus_rule():
+    from pcshape.segmentation.heatwalk import _merge_plateaus
+    # regions 0 and 1 on one plateau (10.0, 10.1, flow 9.9); region 2 a lower bump (8.0)
+    # whose boundary with 0 carries more heat (8.5) than its exemplar: kept apart, since the
+    # flow is far below the higher exemplar
+    flow = np.array([[-np.inf, 9.9, 8.5], [9.9, -np.inf, 2.0], [8.5, 2.0, -np.inf]])
+    group = _merge_plateaus(flow, np.array([10.0, 10.1, 8.0]), 0.03)
+    assert group[0] == group[1] == 1 and group[2] == 2
+    assert np.array_equal(_merge_plateaus(flow, np.array([10.0, 10.1, 8.0]), 0.001),
+                          [0, 1, 2])
+
+
+@pytest.mark.slow
+def test_balls_of_ball_and_cube_separate():
+    # a second shape, so the merge is not fitted to the fused spheres: six balls on a cube
+    cloud = datasets.ball_and_cube(n=3000, balls=6).normalized()
+    part = cloud.fields["part"]
+    eig = pcshape.eigensystem(pcshape.laplacian(cloud.points, method="robust"), 100)
+    seg = heat_walk(eig, 0.05)
+    without = heat_walk(eig, 0.05, merge=0)
+    main, share = _parts_and_regions(part, seg.labels)
+    assert len(set(main.tolist())) == 7                      # cube and every ball apart
+    assert seg.params["n_accumulators"] == 7 < without.params["n_accumulators"]
+    assert share[1:].min() >= 0.75
 
 
 def test_exemplars_and_values(spheres):
@@ -130,6 +179,20 @@ def test_decimate_carries_labels_to_every_point(spheres):
     # the decimated walk sees the same kernel (restricted), so the parts come out alike
     assert rand_score(part, seg.labels) >= 0.8
     assert rand_score(full.labels, seg.labels) >= 0.8
+
+
+def test_decimate_solves_on_the_samples(spheres):
+    cloud, op, _ = spheres
+    part = cloud.fields["part"]
+    seg = heat_walk(None, 0.01, decimate=800, op=op, k=60)
+    assert seg.labels.shape == (len(part),) and seg.params["decimate"] == 800
+    assert seg.params["k"] == 60
+    assert rand_score(part, seg.labels) >= 0.9
+    # the same through pcshape.segment, which then solves no full eigensystem
+    seg2 = pcshape.segment(cloud, method="heatwalk", op=op, t=0.01, k=60, decimate=800)
+    assert np.array_equal(seg2.labels, seg.labels)
+    with pytest.raises(ValueError, match="op="):
+        heat_walk(None, 0.01)
 
 
 def test_farthest_point_sample_is_spread_and_deterministic():

@@ -190,6 +190,15 @@ def _vote(scaled: np.ndarray, vectors: np.ndarray, s: np.ndarray, exemplars: np.
         j = np.argmax(kb, axis=1)
         choice[rows] = exemplars[j]
         value[rows] = kb[np.arange(len(j)), j]
+        if tol > 0:
+            # the slack only decides the vote; an exemplar that stays keeps its potential
+            # (step 5's value min(k_t(x,x), s(x)) = s(x)). Storing the discounted value
+            # instead would shrink every staying exemplar by (1 - tol) per round, so far
+            # kernel values would win after enough rounds and the result would depend on
+            # how long the walk runs.
+            stay = np.zeros(len(j), dtype=bool)
+            stay[own] = j[own] == pos[own]
+            value[rows.start + np.nonzero(stay)[0]] = s_cols[j[stay]]
     return choice, value
 
 
@@ -270,13 +279,17 @@ def _flows_and_noise(scaled: np.ndarray, vectors: np.ndarray, s1: np.ndarray,
     standard deviation of the relative HKS difference between each point and its
     kernel-nearest point ``argmax_{y≠x} k_t(x, y)``: ``median|Δ| / (0.6745·√2)``, the √2
     because both values are noisy. Smooth variation of the HKS between neighbours is counted
-    too, so the estimate errs on the large side.
+    too, so the estimate errs on the large side. Also returned: the median relative decay of
+    the normalised kernel to that point, ``1 - k_t(x, y)/sqrt(k_t(x,x) k_t(y,y))``, the drop
+    that even a perfectly flat plateau shows between neighbouring samples.
+    Returns ``(flow, noise, decay)``.
     """
     n = len(s1)
     flow = np.full((n_regions, n_regions), -np.inf)
     order = np.argsort(labels, kind="stable")
     bounds = np.searchsorted(labels[order], np.arange(n_regions))
     nearest = np.empty(n, dtype=np.int64)
+    k_near = np.empty(n)
     b = _auto_block(n, block)
     v_sorted = np.ascontiguousarray(vectors[order])
     pos = np.empty(n, dtype=np.int64)
@@ -285,22 +298,28 @@ def _flows_and_noise(scaled: np.ndarray, vectors: np.ndarray, s1: np.ndarray,
         kb = scaled[rows] @ v_sorted.T                    # columns in label order
         r = np.arange(rows.stop - rows.start)
         kb[r, pos[rows]] = -np.inf                         # exclude k_t(x, x)
-        nearest[rows] = order[np.argmax(kb, axis=1)]
+        jn = np.argmax(kb, axis=1)
+        nearest[rows] = order[jn]
+        k_near[rows] = kb[r, jn]
         np.maximum.at(flow, labels[rows], np.maximum.reduceat(kb, bounds, axis=1))
     rel = np.abs(s1 - s1[nearest]) / np.maximum(np.maximum(s1, s1[nearest]), 1e-300)
     noise = float(np.median(rel) / (0.6745 * np.sqrt(2.0)))
+    hx, hy = np.maximum(s1, 1e-300), np.maximum(s1[nearest], 1e-300)
+    decay = float(np.median(1.0 - k_near / np.sqrt(hx * hy)))
     flow = np.maximum(flow, flow.T)
-    return flow, noise
+    return flow, noise, max(decay, 0.0)
 
 
 def _merge_plateaus(flow: np.ndarray, potential: np.ndarray, delta: float) -> np.ndarray:
     """Merge accumulator regions that one heat plateau connects; returns each region's group.
 
     Pairs are visited by decreasing flow (as a persistence sweep would); two groups merge when
-    the flow between them is within ``delta`` (relative) of the *higher* of their exemplars'
-    potentials: heat then passes between the two exemplars with no drop that the noise does
-    not explain, so neither exemplar dominates a region of its own. A region below a real
-    drop (a neck, or a lower sphere next to a higher one) keeps its exemplar.
+    the flow between them is within ``delta`` (relative) of the *higher* of their best
+    exemplars' potentials: heat then passes between the two exemplars with no drop that the
+    noise does not explain, so neither exemplar's potential is dominated by a region of its
+    own. A region below a real drop (a neck, or a lower sphere next to a higher one) keeps
+    its exemplar. ``delta = merge·σ + d``: σ the HKS noise level and d the median kernel
+    decay to the kernel-nearest point (both from :func:`_flows_and_noise`).
     """
     r = len(potential)
     parent = np.arange(r)
@@ -318,6 +337,9 @@ def _merge_plateaus(flow: np.ndarray, potential: np.ndarray, delta: float) -> np
         a, b = find(int(iu[p])), find(int(ju[p]))
         if a == b or not np.isfinite(f[p]):
             continue
+        # against the groups' best exemplars, not the pair's own: comparing only neighbours
+        # would chain small steps down a slope into one region (measured: the 6 balls of
+        # ball_and_cube at t = 0.03 keep distinct regions this way, not pairwise)
         if f[p] >= (1.0 - delta) * max(best[a], best[b]):
             keep, drop = (a, b) if best[a] >= best[b] else (b, a)
             parent[drop] = keep
@@ -332,11 +354,14 @@ def heat_walk(eig: Any, t: float | None, *, max_iter: int = 100, dissipator: boo
 
     Parameters
     ----------
-    eig : Eigensystem
+    eig : Eigensystem or None
         Eigenpairs of the cloud's Laplacian (``k`` of them: the heat kernel is truncated to
-        ``k_t(x, y) = Σ_{i<k} e^{-λ_i t} φ_i(x) φ_i(y)``, the paper's Equation (HK)).
-    t : float
-        Diffusion time.
+        ``k_t(x, y) = Σ_{i<k} e^{-λ_i t} φ_i(x) φ_i(y)``, the paper's Equation (HK)). None:
+        solve ``k`` eigenpairs of an operator of ``op``'s kind (``op.method``) on the walked
+        points -- the ``decimate`` samples, or all of ``op``'s points.
+    t : float or None
+        Diffusion time; None: :func:`pcshape.segmentation.pipeline.default_t` of the
+        eigensystem used.
     max_iter : int
         Most exemplar votes (steps 4-6); ``params["converged"]`` says whether the exemplar
         set reached a fixed point before that.
@@ -354,11 +379,21 @@ def heat_walk(eig: Any, t: float | None, *, max_iter: int = 100, dissipator: boo
         on it (up to round-off in ties).
     decimate : int, optional
         Run on this many farthest-point samples and carry the labels back to every point
-        through the neighbour graph of ``op`` (needed then). The kernel among the samples is
-        the full cloud's kernel restricted to them, so no new eigensystem is solved.
+        through the neighbour graph of ``op`` (needed then). With ``eig`` of the full cloud,
+        the walk uses its eigenvectors restricted to the samples (the full kernel among
+        them); with ``eig=None`` it builds the operator and ``k`` eigenpairs on the samples
+        only, which is what makes 100,000 points practical (docs/heatwalk.md).
     op : LaplaceOperator, optional
         The operator the eigensystem came from (its points and neighbours); needed for
         ``decimate``.
+    merge : float
+        After the walk, merge accumulator regions joined by a heat plateau: when the largest
+        kernel value between two regions is within ``merge`` HKS-noise levels (plus the
+        kernel's own decay between neighbours) of the higher exemplar's potential. Both
+        levels are estimated from the data in the same pass (``params["noise"]``,
+        ``params["decay"]``); 0 switches the merge off. See docs/heatwalk.md.
+    k : int
+        Eigenpairs to solve when ``eig`` is None.
     max_points : int
         Walks on more points than this are refused up front with an
         :class:`~pcshape.errors.InputError` that suggests ``decimate=``: the time grows as
@@ -372,7 +407,8 @@ def heat_walk(eig: Any, t: float | None, *, max_iter: int = 100, dissipator: boo
         HKS is closest to the region's mean HKS); ``peak_value`` the heat potential s¹ = HKS
         at the exemplar (for the dissipator: the mean HKS of its points);
         ``params`` holds ``t``, ``iterations``, ``converged``, ``dissipator`` (its label or
-        None), ``n_accumulators``, ``decimate``, ``seconds``.
+        None), ``n_accumulators``, ``decimate``, ``noise``, ``decay``, ``n_walk_regions``
+        (accumulators before the merge), ``seconds``.
     """
     from ..errors import InputError
 
@@ -434,11 +470,12 @@ def heat_walk(eig: Any, t: float | None, *, max_iter: int = 100, dissipator: boo
     root, iterations, converged = _accumulate(scaled, vec, s1, max_iter, block_size, tol)
     exemplars, labels = np.unique(root, return_inverse=True)
     labels = labels.astype(np.int64)
-    noise = None
+    noise = decay = None
     n_before = len(exemplars)
     if merge > 0 and len(exemplars) > 1:
-        flow, noise = _flows_and_noise(scaled, vec, s1, labels, len(exemplars), block_size)
-        group = _merge_plateaus(flow, s1[exemplars], merge * noise)
+        flow, noise, decay = _flows_and_noise(scaled, vec, s1, labels, len(exemplars),
+                                              block_size)
+        group = _merge_plateaus(flow, s1[exemplars], merge * noise + decay)
         # each group is represented by its highest exemplar (the merge keeps that root)
         kept, group_label = np.unique(group, return_inverse=True)
         exemplars = exemplars[kept]
@@ -476,7 +513,7 @@ def heat_walk(eig: Any, t: float | None, *, max_iter: int = 100, dissipator: boo
               "converged": bool(converged), "dissipator": diss_label,
               "n_accumulators": int(n_acc), "decimate": None if samples is None else int(n_walk),
               "block_size": block_size, "merge": float(merge),
-              "noise": noise, "n_walk_regions": int(n_before), "seconds": time.perf_counter() - start}
+              "noise": noise, "decay": decay, "n_walk_regions": int(n_before), "seconds": time.perf_counter() - start}
     return Segmentation(labels=labels, n_segments=int(n_segments), peak=np.asarray(peak, np.int64),
                         peak_value=np.asarray(peak_value, np.float64), diagram=None,
                         method="heatwalk", params=params)
