@@ -25,6 +25,9 @@ CACHE_ENV = "PCSHAPE_CACHE"
 # Below this many points LAPACK on the dense matrix is faster than shift-invert Lanczos
 # (measured: docs/spectrum.md) and it is always used when k >= n - 1, where ARPACK cannot run.
 DENSE_MAX_POINTS = 1500
+# From this many eigenpairs on, the block Krylov solver beats ARPACK (ARPACK's n·ncv²
+# vector-at-a-time orthogonalisation grows with k²; measured: docs/performance.md).
+KRYLOV_MIN_K = 150
 
 
 @dataclass(frozen=True, eq=False)
@@ -159,7 +162,7 @@ def _canonical_signs(vecs: np.ndarray) -> np.ndarray:
 
 def eigensystem(op: Any, k: int = 300, *, method: Literal["exact", "fast"] = "exact",
                 cache: str | os.PathLike | bool | None = None, sigma: float | None = None,
-                tol: float = 1e-10, backend: str = "auto", solver: str = "krylov",
+                tol: float = 1e-10, backend: str = "auto", solver: str = "auto",
                 ncv: int | None = None,
                 seed: int = 0, progress: Callable[[int, int | None], Any] | None = None
                 ) -> Eigensystem:
@@ -190,9 +193,10 @@ def eigensystem(op: Any, k: int = 300, *, method: Literal["exact", "fast"] = "ex
         ARPACK's relative tolerance on the Ritz values (0 = machine precision).
     backend : {"auto", "cholmod", "superlu"}
         Sparse factorisation; ``"auto"`` takes CHOLMOD (scikit-sparse) when installed.
-    solver : {"krylov", "arpack"}
-        ``"krylov"``: block Krylov with BLAS-3 Gram–Schmidt (default, by measurement);
-        ``"arpack"``: SciPy's ``eigsh`` (implicitly restarted Lanczos).
+    solver : {"auto", "krylov", "arpack"}
+        ``"krylov"``: block Krylov with BLAS-3 Gram–Schmidt; ``"arpack"``: SciPy's ``eigsh``
+        (implicitly restarted Lanczos). ``"auto"``: Krylov from k = 150 on, ARPACK below
+        (measured: docs/performance.md).
     ncv : int, optional
         ARPACK's Lanczos basis size (default ``2k + 1``).
     seed : int
@@ -213,8 +217,10 @@ def eigensystem(op: Any, k: int = 300, *, method: Literal["exact", "fast"] = "ex
         warnings.warn(f"k={k} eigenpairs asked of a {n}-point cloud; using k={n}",
                       PcshapeWarning, stacklevel=2)
         k = n
-    if solver not in ("krylov", "arpack"):
-        raise ValueError(f"unknown solver {solver!r}; choose 'krylov' or 'arpack'")
+    if solver not in ("auto", "krylov", "arpack"):
+        raise ValueError(f"unknown solver {solver!r}; choose 'auto', 'krylov' or 'arpack'")
+    if solver == "auto":
+        solver = "krylov" if k >= KRYLOV_MIN_K else "arpack"
     if method not in ("exact", "fast"):
         raise ValueError(f"unknown eigensystem method {method!r}; choose 'exact' or 'fast'")
     _warn_components(L, k)

@@ -47,6 +47,7 @@ def test_shift_invert_matches_dense_and_is_mass_orthonormal(sphere_op):
     k = 40
     eig = eigensystem(sphere_op, k=k)
     assert eig.params["solver"] == "shift-invert"
+    assert eig.params["info"]["solver"] == "arpack"  # auto: small k
     assert eig.vectors.shape == (sphere_op.n_points, k)
     assert np.all(np.diff(eig.values) >= 0), "eigenvalues must be ascending"
     gram = eig.vectors.T @ (eig.mass[:, None] * eig.vectors)
