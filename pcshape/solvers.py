@@ -203,7 +203,9 @@ def block_krylov(solve: Callable[[np.ndarray], np.ndarray], mass: np.ndarray, k:
     if max_basis < k + 2 * p:
         return None
     rng = np.random.default_rng(seed)
-    Q = np.empty((n, max_basis + p))
+    # column-major, so that the growing basis Q[:, :m] is one contiguous block that BLAS
+    # reads in place (a C-ordered slice would be copied at every step: n·m·8 bytes)
+    Q = np.empty((n, max_basis + p), order="F")
     T = np.zeros((max_basis + p, max_basis + p))
     Qn, _ = _m_orthonormalise(rng.standard_normal((n, p)), mass)
     m = solves = checks = 0
