@@ -90,7 +90,7 @@ def decimated(n: int, m: int) -> None:
     start = time.perf_counter()
     seg = pcshape.heat_walk(None, T, decimate=m, op=op, k=K)
     out.update(seconds=time.perf_counter() - start, segments=seg.n_segments,
-               iterations=seg.params["iterations"],
+               iterations=seg.params["iterations"], stages=seg.params["stage_seconds"],
                peak_rss_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0)
     print(json.dumps(out))
 
@@ -115,6 +115,8 @@ def main(sizes: list[int]) -> None:
                       f"{r['iterations']} iterations; eigensystem on the samples inside the "
                       f"walk time; operator of all {n} points {r['op_seconds']:.1f} s",
                       flush=True)
+                print("          stages (s): " + ", ".join(f"{k} {v:.1f}"
+                                                       for k, v in r["stages"].items()))
                 continue
             path = os.path.join(tmp, f"eig{n}.npz")
             prep = _run("--prepare", str(n), path)

@@ -421,6 +421,7 @@ def heat_walk(eig: Any, t: float | None, *, max_iter: int = 100, dissipator: boo
     if max_iter < 1:
         raise ValueError(f"max_iter must be >= 1, got {max_iter}")
     samples = None
+    stages: dict[str, float] = {}
     if decimate is not None:
         if op is None:
             raise ValueError("decimate= needs op= (the operator, for its points and neighbour "
@@ -432,6 +433,7 @@ def heat_walk(eig: Any, t: float | None, *, max_iter: int = 100, dissipator: boo
             raise ValueError(f"op has {len(op.points)} points but the eigensystem {n}")
         if m < len(op.points):
             samples = farthest_point_sample(op.points, m)
+            stages["sample"] = time.perf_counter() - start
     elif eig is None and op is None:
         raise ValueError("heat_walk needs eig=, or op= to solve an eigensystem itself")
     n_walk = len(op.points) if eig is None and samples is None else (
@@ -440,7 +442,7 @@ def heat_walk(eig: Any, t: float | None, *, max_iter: int = 100, dissipator: boo
         raise InputError(
             f"heat walk on {n_walk} points would take O(n²·k) = "
             f"{n_walk**2 * (k if eig is None else len(values)):.1e} "
-            f"operations; run it on farthest-point samples, e.g. decimate=30000 "
+            f"operations; run it on farthest-point samples, e.g. decimate=10000 "
             f"(or raise max_points)")
     if eig is None:
         # solve on the samples: an operator of the same kind on m points and its eigenpairs,
@@ -450,9 +452,11 @@ def heat_walk(eig: Any, t: float | None, *, max_iter: int = 100, dissipator: boo
 
         pts = np.asarray(op.points, dtype=np.float64)
         sub = pts if samples is None else pts[samples]
+        mark = time.perf_counter()
         sub_eig = eigensystem(laplacian(sub, method=getattr(op, "method", "spcl")),
                               min(int(k), len(sub) - 1))
         values, vec = _check_eig(sub_eig, 1.0 if t is None else t)
+        stages["eigensystem"] = time.perf_counter() - mark
         n = len(pts)
     else:
         vec = vectors if samples is None else np.ascontiguousarray(vectors[samples])
@@ -467,11 +471,14 @@ def heat_walk(eig: Any, t: float | None, *, max_iter: int = 100, dissipator: boo
     scaled = vec * coef                      # rows A_x with k_t(x, y) = A_x · φ(y)
     s1 = np.einsum("ij,ij->i", scaled, vec)  # step 3: s¹(x) = k_t(x, x), the HKS
 
+    mark = time.perf_counter()
     root, iterations, converged = _accumulate(scaled, vec, s1, max_iter, block_size, tol)
     exemplars, labels = np.unique(root, return_inverse=True)
     labels = labels.astype(np.int64)
     noise = decay = None
     n_before = len(exemplars)
+    stages["walk"] = time.perf_counter() - mark
+    mark = time.perf_counter()
     if merge > 0 and len(exemplars) > 1:
         flow, noise, decay = _flows_and_noise(scaled, vec, s1, labels, len(exemplars),
                                               block_size)
@@ -484,6 +491,8 @@ def heat_walk(eig: Any, t: float | None, *, max_iter: int = 100, dissipator: boo
     peak = exemplars.astype(np.int64)
     peak_value = s1[exemplars]
 
+    stages["merge"] = time.perf_counter() - mark
+    mark = time.perf_counter()
     diss_label = None
     if dissipator and n_acc >= 1:
         is_diss = _dissipators(scaled, vec, labels, n_acc, block_size)
@@ -506,13 +515,16 @@ def heat_walk(eig: Any, t: float | None, *, max_iter: int = 100, dissipator: boo
 
     if samples is not None:
         peak = samples[peak]
+        stages["dissipator"] = time.perf_counter() - mark
+        mark = time.perf_counter()
         labels = propagate_labels(op, samples, labels)
+        stages["propagate"] = time.perf_counter() - mark
 
     n_segments = n_acc + (1 if diss_label is not None else 0)
     params = {"t": float(t), "tol": float(tol), "k": int(len(values)), "iterations": int(iterations),
               "converged": bool(converged), "dissipator": diss_label,
               "n_accumulators": int(n_acc), "decimate": None if samples is None else int(n_walk),
-              "block_size": block_size, "merge": float(merge),
+              "block_size": block_size, "merge": float(merge), "stage_seconds": stages,
               "noise": noise, "decay": decay, "n_walk_regions": int(n_before), "seconds": time.perf_counter() - start}
     return Segmentation(labels=labels, n_segments=int(n_segments), peak=np.asarray(peak, np.int64),
                         peak_value=np.asarray(peak_value, np.float64), diagram=None,
