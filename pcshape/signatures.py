@@ -215,10 +215,10 @@ def heat_kernel_rows(eig: Any, t: float, *, block: int = 1024, rows: Any = None
     check_budget(8.0 * min(block, len(idx)) * n, f"a heat-kernel block of {block}×{n}",
                  hint="use a smaller block=")
     weights = np.exp(-values * t)
-    vt = np.ascontiguousarray(vectors.T)
     for s in range(0, len(idx), block):
         r = idx[s:s + block]
-        yield r, (vectors[r] * weights[None, :]) @ vt
+        # vectors.T is a transposed view: BLAS reads it in place, no n×k copy
+        yield r, (vectors[r] * weights[None, :]) @ vectors.T
 
 
 def wks(eig: Any, energies: Sequence[float] | np.ndarray | None = None, *, n: int = 100,
