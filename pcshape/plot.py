@@ -1,5 +1,8 @@
 """Static pictures (PNG, headless): clouds coloured by a field, diagrams, curves, result sheets.
 
+NumPy and matplotlib are imported inside the functions, so that the commands' argument
+parsers (:func:`add_png_argument`) stay as quick to build as the rest of the CLI.
+
 Every function builds a :class:`matplotlib.figure.Figure` on the Agg canvas directly (no
 ``pyplot``, no global state, no display needed), writes it atomically when ``path`` is given,
 and returns the figure.
@@ -15,8 +18,6 @@ import colorsys
 import os
 from typing import Any, Sequence
 
-import numpy as np
-
 from .errors import InputError
 
 #: Default view: (elevation, azimuth) in degrees, camera on the unit sphere around the shape.
@@ -30,12 +31,12 @@ PLAIN_RGB = (0.55, 0.66, 0.80)
 MAX_PLOT_POINTS = 150_000
 
 # Tableau 10 then the light halves of Tableau 20: 20 colours that stay apart.
-_BASE_PALETTE = np.array([
-    [31, 119, 180], [255, 127, 14], [44, 160, 44], [214, 39, 40], [148, 103, 189],
-    [140, 86, 75], [227, 119, 194], [127, 127, 127], [188, 189, 34], [23, 190, 207],
-    [174, 199, 232], [255, 187, 120], [152, 223, 138], [255, 152, 150], [197, 176, 213],
-    [196, 156, 148], [247, 182, 210], [199, 199, 199], [219, 219, 141], [158, 218, 229],
-], dtype=np.float64) / 255.0
+_BASE_PALETTE = (
+    (31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189),
+    (140, 86, 75), (227, 119, 194), (127, 127, 127), (188, 189, 34), (23, 190, 207),
+    (174, 199, 232), (255, 187, 120), (152, 223, 138), (255, 152, 150), (197, 176, 213),
+    (196, 156, 148), (247, 182, 210), (199, 199, 199), (219, 219, 141), (158, 218, 229),
+)  # 0-255
 
 
 def palette(k: int) -> np.ndarray:
@@ -44,14 +45,16 @@ def palette(k: int) -> np.ndarray:
     The first 20 are Tableau's; beyond that hues follow the golden angle, with lightness
     alternating, so neighbouring labels stay distinguishable. The HTML viewer uses the same.
     """
-    if k <= len(_BASE_PALETTE):
-        return _BASE_PALETTE[:k].copy()
+    import numpy as np
+    base = np.array(_BASE_PALETTE, dtype=np.float64) / 255.0
+    if k <= len(base):
+        return base[:k]
     extra = []
     for i in range(k - len(_BASE_PALETTE)):
         hue = (0.13 + i * 0.618033988749895) % 1.0
         light = (0.45, 0.62, 0.35)[i % 3]
         extra.append(colorsys.hls_to_rgb(hue, light, 0.75))
-    return np.vstack([_BASE_PALETTE, np.array(extra)])
+    return np.vstack([base, np.array(extra)])
 
 
 def is_categorical(values: np.ndarray) -> bool:
@@ -62,6 +65,7 @@ def is_categorical(values: np.ndarray) -> bool:
     dozen distinct whole values, so this does not misread one. Integers with more distinct
     values are ids or counts (a ``vertex`` index), better shown as a scalar.
     """
+    import numpy as np
     values = np.asarray(values)
     if values.dtype.kind == "b":
         return True
@@ -77,6 +81,7 @@ def is_categorical(values: np.ndarray) -> bool:
 
 def label_colors(labels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """RGB per point for integer labels, and the distinct labels present (-1 is grey)."""
+    import numpy as np
     labels = np.asarray(labels)
     finite = np.isfinite(labels) if labels.dtype.kind == "f" else np.ones(len(labels), bool)
     lab = np.where(finite, labels, -1).astype(np.int64)
@@ -98,6 +103,7 @@ def view_basis(elev: float, azim: float, up: str = "y") -> np.ndarray:
     plane; ``(0, 0)`` looks along the negative third axis after ``up`` (for ``up="y"``: from
     +z, the usual front of a mesh; for ``up="z"``: from +x, like matplotlib's 3D axes).
     """
+    import numpy as np
     axes = {"x": (1, 2, 0), "y": (2, 0, 1), "z": (0, 1, 2)}
     if up not in axes:
         raise ValueError(f"up must be 'x', 'y' or 'z', got {up!r}")
@@ -119,6 +125,7 @@ def view_basis(elev: float, azim: float, up: str = "y") -> np.ndarray:
 def project(points: np.ndarray, elev: float, azim: float, up: str = "y"
             ) -> tuple[np.ndarray, np.ndarray]:
     """Orthographic projection: ``(xy (n, 2), depth (n,))``, larger depth = nearer the camera."""
+    import numpy as np
     basis = view_basis(elev, azim, up)
     centred = np.asarray(points, dtype=np.float64) - points.mean(axis=0)
     proj = centred @ basis.T
@@ -146,6 +153,7 @@ def _save(fig: Any, path: str | os.PathLike | None, dpi: float) -> None:
 
 
 def _as_points_and_fields(points_or_cloud: Any) -> tuple[np.ndarray, dict[str, np.ndarray], str | None]:
+    import numpy as np
     from .cloud import PointCloud, check_points
 
     if isinstance(points_or_cloud, (str, os.PathLike)):
@@ -160,6 +168,7 @@ def _as_points_and_fields(points_or_cloud: Any) -> tuple[np.ndarray, dict[str, n
 
 def _resolve_field(field: Any, fields: dict[str, np.ndarray], n: int, source: str | None
                    ) -> tuple[np.ndarray | None, str | None]:
+    import numpy as np
     if field is None:
         return None, None
     if isinstance(field, str):
@@ -176,11 +185,13 @@ def _resolve_field(field: Any, fields: dict[str, np.ndarray], n: int, source: st
 
 def _rgb_of(values: np.ndarray) -> np.ndarray:
     """An ``(n, 3)`` colour field as floats in [0, 1] (uint8 colours are divided by 255)."""
+    import numpy as np
     rgb = values.astype(np.float64)
     return rgb / 255.0 if values.dtype.kind in "ui" or rgb.max() > 1.0 else np.clip(rgb, 0, 1)
 
 
 def _colour_range(values: np.ndarray, clip: float | None) -> tuple[float, float]:
+    import numpy as np
     finite = values[np.isfinite(values)]
     if len(finite) == 0:
         return 0.0, 1.0
@@ -193,6 +204,7 @@ def _colour_range(values: np.ndarray, clip: float | None) -> tuple[float, float]
 
 
 def _extend(values: Any, norm: Any) -> str:
+    import numpy as np
     vals = np.asarray(values, dtype=np.float64)
     finite = vals[np.isfinite(vals)]
     if len(finite) == 0:
@@ -209,6 +221,7 @@ def default_point_size(n_visible: int, panel_inches: float) -> float:
     front point owns ~0.8·W²/n of it; markers 1.3x wider than that overlap into a surface.
     Used where the spacing is not measured (:func:`plot_cloud` measures it).
     """
+    import numpy as np
     width_pt = panel_inches * 72.0
     return float(np.clip(1.35 * width_pt ** 2 / max(n_visible, 1), 0.15, 40.0))
 
@@ -219,6 +232,7 @@ def _display_spacing(points: np.ndarray) -> float:
     A high percentile rather than the mean, so sparse regions of an uneven sampling close too
     (measured on at most 20k sampled points).
     """
+    import numpy as np
     from scipy.spatial import cKDTree
 
     if len(points) < 2:
@@ -241,6 +255,7 @@ SPACING_TO_DIAMETER = 3.0
 def _draw_cloud(ax: Any, points: np.ndarray, rgb: np.ndarray, view: tuple[float, float], *,
                 up: str, point_size: float | None, shade: float, panel: float,
                 spacing: float | None = None) -> None:
+    import numpy as np
     xy, depth = project(points, view[0], view[1], up)
     lo, hi = xy.min(axis=0), xy.max(axis=0)
     pad = 0.04 * float((hi - lo).max() or 1.0)
@@ -313,6 +328,7 @@ def plot_cloud(points_or_cloud: Any, field: Any = None, *, path: str | os.PathLi
     -------
     matplotlib.figure.Figure
     """
+    import numpy as np
     points, fields, source = _as_points_and_fields(points_or_cloud)
     n = len(points)
     values, field_name = _resolve_field(field, fields, n, source)
@@ -406,6 +422,7 @@ def plot_panels(panels: Sequence[tuple[Any, Any, str]], *, path: str | os.PathLi
     its own colour range (and a small colour bar, for scalar fields); labels get the palette.
     ``clip`` is as in :func:`plot_cloud`.
     """
+    import numpy as np
     if not panels:
         raise ValueError("panels must not be empty")
     # elongated shapes (a chain of spheres from the side) get shorter panels, not white bands
@@ -472,6 +489,7 @@ def plot_persistence_diagram(diagram: Any, tau: float | None = None, *,
     (``death = -inf``) sit on the bottom edge as triangles. With ``tau`` the line
     ``death = birth - tau`` is drawn: clusters below it (lifespan > τ) are the segments kept.
     """
+    import numpy as np
     births = np.asarray(diagram.births, dtype=np.float64)
     deaths = np.asarray(diagram.deaths, dtype=np.float64)
     finite = np.isfinite(deaths)
@@ -512,6 +530,7 @@ def plot_balance(types: Any, *, path: str | os.PathLike | None = None, title: st
     ``types.balance[k-1]`` is the balance with k types; the number of types chosen is the
     curve's minimum (Jung et al. 2003).
     """
+    import numpy as np
     balance = np.asarray(types.balance, dtype=np.float64)
     ks = np.arange(1, len(balance) + 1)
     fig = _figure(4.6, 3.2)
@@ -539,6 +558,7 @@ def plot_spectrum(eig: Any, *, path: str | os.PathLike | None = None, title: str
     The area is the total mass (Σ A_i/3 over the points' triangle areas); a spectrum that
     bends away from the line early signals too small a neighbourhood or a noisy operator.
     """
+    import numpy as np
     values = np.asarray(eig.values, dtype=np.float64)
     idx = np.arange(len(values))
     fig = _figure(4.6, 3.2)
@@ -566,6 +586,7 @@ def plot_retrieval(query_cloud: Any, matches: Sequence[tuple[str, Any, float]], 
     figure); a cloud is a PointCloud, an ``(n, 3)`` array or a file to read. Each shape gets
     its own panel and scale.
     """
+    import numpy as np
     panels = [(f"query{': ' + query_name if query_name else ''}", query_cloud, None)]
     panels += [(str(name), cloud, float(dist)) for name, cloud, dist in matches]
     fig = _figure(panel * len(panels), panel + 0.5)
