@@ -632,7 +632,7 @@ def kernel_matrix(points: np.ndarray, mass: np.ndarray, idx: np.ndarray, cnt: np
 # ----------------------------------------------------------------------------------------
 @_nb.njit(cache=True, nogil=True)
 def _row_scan(i, points, mass, cell, order, ukeys, starts, ends, dims, scale, inv4t, r2,
-              fill, cols, vals):
+              fill, cols, vals, normals, max_slope, keep_d2):
     """Point i's neighbours closer than √r2 in the 27 surrounding cells: their count, and
     (when ``fill``) their columns and weights -scale·m_i·m_q·exp(-d²/4t); returns the
     count and the weights' sum."""
@@ -661,6 +661,16 @@ def _row_scan(i, points, mass, cell, order, ukeys, starts, ends, dims, scale, in
                     # the same expression in rows i and q: W symmetric to the last bit
                     d = ((points[i, 0] - points[q, 0]) ** 2 + (points[i, 1] - points[q, 1]) ** 2
                          + (points[i, 2] - points[q, 2]) ** 2)
+                    if d < r2 and max_slope < 1.0 and d > keep_d2:
+                        # a chord steeper than max_slope against either tangent plane
+                        # leaves the surface (across a thin part, over a tip): no weight
+                        ex = points[q, 0] - points[i, 0]
+                        ey = points[q, 1] - points[i, 1]
+                        ez = points[q, 2] - points[i, 2]
+                        si = abs(ex * normals[i, 0] + ey * normals[i, 1] + ez * normals[i, 2])
+                        sq = abs(ex * normals[q, 0] + ey * normals[q, 1] + ez * normals[q, 2])
+                        if max(si, sq) > max_slope * np.sqrt(d):
+                            continue
                     if d < r2:
                         if fill:
                             w = scale * (mass[i] * mass[q]) * np.exp(-d * inv4t)
@@ -672,14 +682,15 @@ def _row_scan(i, points, mass, cell, order, ukeys, starts, ends, dims, scale, in
 
 
 @_nb.njit(cache=True, parallel=True)
-def _grid_assemble(points, mass, cell, order, ukeys, starts, ends, dims, scale, inv4t, r2):
+def _grid_assemble(points, mass, cell, order, ukeys, starts, ends, dims, scale, inv4t, r2,
+                   normals, max_slope, keep_d2):
     n = points.shape[0]
     counts = np.zeros(n, dtype=np.int64)
     dummy_c = np.empty(0, dtype=np.int64)
     dummy_v = np.empty(0)
     for i in _nb.prange(n):
         c, _ = _row_scan(i, points, mass, cell, order, ukeys, starts, ends, dims, scale, inv4t,
-                         r2, False, dummy_c, dummy_v)
+                         r2, False, dummy_c, dummy_v, normals, max_slope, keep_d2)
         counts[i] = c + 1
     indptr = np.zeros(n + 1, dtype=np.int64)
     for i in range(n):
@@ -691,7 +702,7 @@ def _grid_assemble(points, mass, cell, order, ukeys, starts, ends, dims, scale, 
         cols = np.empty(counts[i], dtype=np.int64)
         vals = np.empty(counts[i])
         c, tot = _row_scan(i, points, mass, cell, order, ukeys, starts, ends, dims, scale, inv4t,
-                           r2, True, cols, vals)
+                           r2, True, cols, vals, normals, max_slope, keep_d2)
         cols[c] = i
         vals[c] = tot
         deg[i] = tot
@@ -704,7 +715,8 @@ def _grid_assemble(points, mass, cell, order, ukeys, starts, ends, dims, scale, 
 
 
 def radius_kernel_matrix(points: np.ndarray, mass: np.ndarray, *, scale: float, t: float,
-                         radius: float):
+                         radius: float, normals: np.ndarray | None = None,
+                         max_slope: float = 1.0, keep_radius: float = 0.0):
     """Ŵ (paper eq. Weq, positive semi-definite form) over every pair closer than ``radius``:
     off-diagonal ``-scale·m_i·m_j·exp(-|p_i - p_j|²/4t)``, diagonal the negated row sum.
 
@@ -728,7 +740,9 @@ def radius_kernel_matrix(points: np.ndarray, mass: np.ndarray, *, scale: float, 
     indptr, indices, data, deg = _grid_assemble(
         np.ascontiguousarray(points, dtype=np.float64), np.ascontiguousarray(mass, dtype=np.float64),
         cell, order.astype(np.int64), ukeys, starts.astype(np.int64), ends.astype(np.int64),
-        dims.astype(np.int64), float(scale), 1.0 / (4.0 * t), float(radius) ** 2)
+        dims.astype(np.int64), float(scale), 1.0 / (4.0 * t), float(radius) ** 2,
+        np.zeros((n, 3)) if normals is None else np.ascontiguousarray(normals, dtype=np.float64),
+        float(max_slope) if normals is not None else 1.0, float(keep_radius) ** 2)
     L = sp.csr_matrix((data, indices, indptr), shape=(n, n))
     L.has_sorted_indices = True
     return L, deg

@@ -29,6 +29,8 @@ from .local import duplicate_groups, kernel_matrix, knn, local_geometry, radius_
 N_NEIGHBORS = 12
 KERNEL_WIDTH = 1.0
 CUTOFF = 4.5
+MAX_SLOPE = 0.6
+SLOPE_KEEP = 2.5
 
 
 def _as_points(cloud: Any) -> tuple[np.ndarray, str | None]:
@@ -87,11 +89,13 @@ def _query_size(n_neighbors: int, kernel_width: float, cutoff: float, epsilon: f
 
 
 def _kernel(pts: np.ndarray, mass: np.ndarray, table: tuple[np.ndarray, np.ndarray] | None,
-            *, scale: float, t: float, radius: float):
+            *, scale: float, t: float, radius: float, normals: np.ndarray | None = None,
+            max_slope: float = 1.0, keep_radius: float = 0.0):
     """Ŵ over all pairs closer than ``radius``, from the geometry's neighbour table when it
     covers them, else from a bounded KD-tree query of the rows it does not."""
     n = len(pts)
-    out = radius_kernel_matrix(pts, mass, scale=scale, t=t, radius=radius)
+    out = radius_kernel_matrix(pts, mass, scale=scale, t=t, radius=radius, normals=normals,
+                               max_slope=max_slope, keep_radius=keep_radius)
     if out is not None:
         return out
     slack = radius * (1.0 + 1e-9)  # candidates; the exact cut is made on recomputed distances
@@ -186,7 +190,8 @@ def _geometry(pts: np.ndarray, n_neighbors: int, source: str | None, area: str =
 
 def spcl(cloud: Any, *, n_neighbors: int = N_NEIGHBORS, kernel_width: float = KERNEL_WIDTH,
          cutoff: float = CUTOFF, epsilon: float | None = None,
-         truncation_correction: bool = True, area: str = "3d") -> LaplaceOperator:
+         truncation_correction: bool = True, area: str = "3d",
+         max_slope: float = MAX_SLOPE, slope_keep: float = SLOPE_KEEP) -> LaplaceOperator:
     """The Symmetric Point Cloud Laplacian (paper eqs. Weq and W-hat).
 
     Parameters
@@ -216,6 +221,15 @@ def spcl(cloud: Any, *, n_neighbors: int = N_NEIGHBORS, kernel_width: float = KE
         the PCA plane, which foreshortens them wherever the surface curves or is thin at
         the sampling scale and causes spurious localised modes (docs/operator.md).
 
+    max_slope : float
+        A pair whose chord rises above either point's tangent plane by more than this
+        (the sine of the angle) gets no weight, unless the points are closer than
+        ``slope_keep·ε``: such chords leave the surface (across a thin part, around a tip
+        smaller than the kernel) and short-circuit it. 1 disables the test.
+    slope_keep : float
+        Radius, in units of ε, within which pairs are never cut (no point loses its
+        immediate neighbours, which would isolate it and create a localised mode).
+
     Returns
     -------
     LaplaceOperator
@@ -243,7 +257,8 @@ def spcl(cloud: Any, *, n_neighbors: int = N_NEIGHBORS, kernel_width: float = KE
     scale = 1.0 / (4.0 * math.pi * t * t)
     if truncation_correction:
         scale /= truncation_factor(cutoff)
-    L, deg = _kernel(pts, mass, geo.table, scale=scale, t=t, radius=radius)
+    L, deg = _kernel(pts, mass, geo.table, scale=scale, t=t, radius=radius, normals=geo.normals,
+                     max_slope=max_slope, keep_radius=slope_keep * epsilon)
     isolated = int((deg == 0).sum())
     if isolated:
         warnings.warn(f"{isolated} point(s) have no neighbour within the kernel's cut-off "
@@ -252,7 +267,8 @@ def spcl(cloud: Any, *, n_neighbors: int = N_NEIGHBORS, kernel_width: float = KE
     params = {"method": "spcl", "n_neighbors": int(n_neighbors), "kernel_width": float(kernel_width),
               "cutoff": float(cutoff), "epsilon": float(epsilon),
               "epsilon_given": epsilon_given, "t": t,
-              "truncation_correction": bool(truncation_correction), "area": area}
+              "truncation_correction": bool(truncation_correction), "area": area,
+              "max_slope": float(max_slope), "slope_keep": float(slope_keep)}
     if geo.n_duplicates:
         params["duplicates_merged"] = geo.n_duplicates
     return LaplaceOperator(points=pts, stiffness=L, mass=mass, areas=areas, normals=geo.normals,

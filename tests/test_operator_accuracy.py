@@ -1,0 +1,94 @@
+"""Slow accuracy checks of the SPCL (issue 2): convergence in n, and the armadillo checks
+of spurious localised modes and of the HKS's agreement and noise robustness.
+
+The armadillo checks share one module fixture: 15,000 area samples of armadillo.obj in the
+unit box, the SPCL's 300 eigenpairs on the clean cloud and on its p = 0.5 noisy copy,
+robust_laplacian's 300 on the clean cloud, and 60 on the p = 1.0 copy (HKS at t = 0.1 only
+needs the modes with λt ≲ 30; t = 0.001 uses all 300, as the paper's feature vectors do).
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import pcshape
+from pcshape import PointCloud, eigensystem, spcl
+
+DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
+ARMADILLO = DATA / "models" / "armadillo.obj"
+TRUTH = np.concatenate([[l * (l + 1)] * (2 * l + 1) for l in range(1, 6)])
+
+pytestmark = pytest.mark.slow
+
+
+def random_sphere(n: int, seed: int = 0) -> np.ndarray:
+    x = np.random.default_rng(seed).normal(size=(n, 3))
+    return x / np.linalg.norm(x, axis=1, keepdims=True)
+
+
+def test_sphere_error_falls_as_n_grows():
+    errs = []
+    for n in (2_000, 10_000, 50_000):
+        vals = eigensystem(spcl(random_sphere(n)), k=36).values[1:]
+        errs.append(float(np.mean(np.abs(vals - TRUTH) / TRUTH)))
+    print("mean relative error at n = 2k, 10k, 50k:", errs)
+    assert errs[0] > errs[1] > errs[2]
+
+
+def ipr(eig) -> np.ndarray:
+    """Inverse participation ratio (Σ m)·Σ m φ⁴ of each mass-normalised mode: 1 for a
+    constant, ~n for a mode on a single point."""
+    m = eig.mass
+    return m.sum() * (m[:, None] * eig.vectors ** 4).sum(axis=0)
+
+
+def hks(eig, t: float) -> np.ndarray:
+    return (np.exp(-eig.values * t)[None, :] * eig.vectors ** 2).sum(axis=1)
+
+
+def pearson(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.corrcoef(a, b)[0, 1])
+
+
+@pytest.fixture(scope="module")
+def armadillo():
+    if not ARMADILLO.exists():
+        pytest.skip(f"shared data absent: {ARMADILLO}")
+    cloud = pcshape.sample_mesh(ARMADILLO, 15_000, method="area", seed=0).cloud
+    cloud = PointCloud(cloud.points).normalized()
+    noisy05 = cloud.with_noise(0.5, seed=1)
+    noisy10 = cloud.with_noise(1.0, seed=1)
+    return {
+        "spcl": eigensystem(spcl(cloud), k=300),
+        "robust": eigensystem(pcshape.laplacian(cloud, method="robust"), k=300),
+        "spcl@0.5": eigensystem(spcl(noisy05), k=300),
+        "spcl@1.0": eigensystem(spcl(noisy10), k=60),
+    }
+
+
+def test_armadillo_no_spurious_localised_modes(armadillo):
+    r = ipr(armadillo["spcl"])
+    print(f"IPR of the first 300 modes: max {r.max():.1f}, >50: {(r > 50).sum()}; "
+          f"robust_laplacian max {ipr(armadillo['robust']).max():.1f}")
+    assert r.max() <= 50
+
+
+def test_armadillo_hks_fine_scale_agrees_with_robust_laplacian(armadillo):
+    c = pearson(hks(armadillo["spcl"], 0.001), hks(armadillo["robust"], 0.001))
+    print(f"HKS t=0.001 Pearson spcl vs robust: {c:.3f}")
+    assert c >= 0.9
+
+
+def test_armadillo_hks_fine_scale_survives_noise(armadillo):
+    c = pearson(hks(armadillo["spcl"], 0.001), hks(armadillo["spcl@0.5"], 0.001))
+    print(f"HKS t=0.001 Pearson clean vs p=0.5: {c:.3f}")
+    assert c >= 0.9
+
+
+@pytest.mark.parametrize("noisy, bound", [("spcl@0.5", 0.95), ("spcl@1.0", 0.9)])
+def test_armadillo_hks_noise_robustness(armadillo, noisy, bound):
+    c = pearson(hks(armadillo["spcl"], 0.1), hks(armadillo[noisy], 0.1))
+    print(f"HKS t=0.1 Pearson clean vs {noisy}: {c:.3f}")
+    assert c >= bound
