@@ -78,7 +78,10 @@ def decimated(n: int, m: int) -> None:
     from pcshape import datasets
     from pcshape.errors import InputError
 
+    import numpy as np
+
     cloud = datasets.fused_spheres(n=n).normalized()
+    part = cloud.fields["part"]
     start = time.perf_counter()
     op = pcshape.laplacian(cloud, method="spcl")
     out: dict = {"n": n, "op_seconds": time.perf_counter() - start}
@@ -91,6 +94,10 @@ def decimated(n: int, m: int) -> None:
     seg = pcshape.heat_walk(None, T, decimate=m, op=op, k=K)
     out.update(seconds=time.perf_counter() - start, segments=seg.n_segments,
                iterations=seg.params["iterations"], stages=seg.params["stage_seconds"],
+               accumulators=seg.params["n_accumulators"],
+               # share of each sphere in its main region (the fused-spheres check)
+               share=[float(np.bincount(seg.labels[part == i]).max() / (part == i).sum())
+                      for i in np.unique(part)],
                peak_rss_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0)
     print(json.dumps(out))
 
@@ -117,6 +124,8 @@ def main(sizes: list[int]) -> None:
                       flush=True)
                 print("          stages (s): " + ", ".join(f"{k} {v:.1f}"
                                                        for k, v in r["stages"].items()))
+                print(f"          {r['accumulators']} accumulators; share of each sphere in "
+                      f"its main region: " + " ".join(f"{v:.2f}" for v in r["share"]))
                 continue
             path = os.path.join(tmp, f"eig{n}.npz")
             prep = _run("--prepare", str(n), path)
