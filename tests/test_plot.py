@@ -286,3 +286,25 @@ def test_tutorial_shows_every_command_and_its_pictures_exist():
     for pic in pictures:
         size = (docs / pic).stat().st_size
         assert 2_000 < size < 150_000, (pic, size)
+
+
+@pytest.mark.parametrize("command", [
+    ["hks", "-k", "20", "-t", "0.05", "-o", "{out}/h.ply"],
+    ["segment", "--method", "curvature", "-o", "{out}/seg"],
+    ["edges", "-o", "{out}/e.ply"],
+])
+def test_commands_draw_their_field_with_png(tmp_path, command, capsys):
+    from pcshape import datasets
+    from pcshape.cli import main
+
+    cloud = tmp_path / "c.ply"
+    datasets.load("capped_cylinder", n=700, seed=0).write(cloud)
+    argv = [command[0], str(cloud)] + [a.format(out=tmp_path) for a in command[1:]]
+    png = tmp_path / "pic.png"
+    assert main(argv + ["--png", str(png)]) == 0
+    assert f"wrote {png}" in capsys.readouterr().out
+    img = read_png(png)
+    assert ink(img) > 0.05 and len(np.unique(img.reshape(-1, 3), axis=0)) > 3
+    # a bad picture name is refused up front, in one line, with exit status 2
+    assert main(argv + ["--png", str(tmp_path / "pic.jpg")]) == 2
+    assert "must end with .png" in capsys.readouterr().err

@@ -32,6 +32,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                                           f"(default {EDGE_RADIUS:g})")
     parser.add_argument("--method", choices=("spcl", "pcdl", "robust"), default="spcl",
                         help="Laplace operator whose normals are used (default spcl)")
+    from ..plot import add_png_argument
+
+    add_png_argument(parser)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -47,6 +50,8 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"--angle must be below 90 degrees, got {args.angle:g}")
     stages = Stages(args)
     out = check_output_path(args.output, suffixes=(".ply",))
+    if args.png is not None:
+        check_output_path(args.png, suffixes=(".png",))
     with stages.stage("read"):
         cloud = load_cloud(args.file)
     with about_file(args.file):
@@ -61,5 +66,12 @@ def run(args: argparse.Namespace) -> int:
         replace(cloud, colors=colors).write(out, sharp=sharp.astype(np.uint8), curvature=curv)
     stages.note(f"wrote {out}: {len(cloud)} points, {int(sharp.sum())} on sharp edges "
                 f"(angle {args.angle:g} degrees)")
+    if args.png is not None:
+        from ..plot import save_field_png
+
+        with stages.stage("picture"):
+            save_field_png(args, cloud, colors, title=f"{int(sharp.sum())} points on sharp edges "
+                           f"(red; angle {args.angle:g}°)")
+        stages.note(f"wrote {args.png}")
     stages.done()
     return 0

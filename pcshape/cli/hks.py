@@ -49,6 +49,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="reuse eigensystems from (and store them in) this folder, keyed by "
                              "the operator and every parameter; default $PCSHAPE_CACHE if set. "
                              "A corrupt or foreign cache file is recomputed")
+    from ..plot import add_png_argument
+
+    add_png_argument(parser)
 
 
 def compute(cloud, *, k: int, t=None, n_times: int | None = None, method: str = "spcl",
@@ -110,6 +113,8 @@ def run(args: argparse.Namespace) -> int:
     out = check_output_path(args.output, suffixes=(".ply",))
     if args.save_eig is not None:
         check_output_path(args.save_eig, suffixes=(".npz",))
+    if args.png is not None:
+        check_output_path(args.png, suffixes=(".png",))
     with stages.stage("read"):
         cloud = load_cloud(args.file)
     with about_file(args.file):
@@ -126,5 +131,11 @@ def run(args: argparse.Namespace) -> int:
                 f"(t = {', '.join(f'{t:.3g}' for t in times)}), k = {eig.k}, operator {op.method}")
     if args.save_eig is not None:
         stages.note(f"wrote {args.save_eig}: {eig.k} eigenpairs")
+    if args.png is not None:
+        from ..plot import save_field_png
+
+        with stages.stage("picture"):
+            save_field_png(args, cloud, h[:, 0], title=f"HKS, t = {times[0]:.3g}", label="HKS", clip=1)
+        stages.note(f"wrote {args.png}")
     stages.done()
     return 0

@@ -72,6 +72,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="drop never-merged segments under 1%% of the points (label -1)")
     parser.add_argument("--cache", metavar="DIR", default=None,
                         help="reuse eigensystems from (and store them in) this folder")
+    from ..plot import add_png_argument
+
+    add_png_argument(parser)
 
 
 def _palette(n: int):
@@ -112,6 +115,8 @@ def run(args: argparse.Namespace) -> int:
         raise InputError("exists and is not a folder", outdir)
     for name in ("labels.txt", "segments.ply", "segments.json"):
         check_output_path(os.path.join(outdir, name))
+    if args.png is not None:
+        check_output_path(args.png, suffixes=(".png",))
     with stages.stage("read"):
         cloud = load_cloud(args.file)
     n = len(cloud)
@@ -188,5 +193,12 @@ def run(args: argparse.Namespace) -> int:
     tau = summary["tau"]
     stages.note(f"wrote {outdir}: {seg.n_segments} segments{extra} of {n} points"
                 + (f" (τ = {tau:.4g})" if tau is not None else ""))
+    if args.png is not None:
+        from ..plot import save_field_png
+
+        with stages.stage("picture"):
+            save_field_png(args, cloud, labels, categorical=True, label="segment",
+                           title=f"{seg.method}: {seg.n_segments} segments")
+        stages.note(f"wrote {args.png}")
     stages.done()
     return 0
