@@ -224,7 +224,7 @@ def test_refuses_huge_clouds_up_front():
 @pytest.mark.parametrize("kwargs, match", [
     ({"t": -1.0}, "t must be"), ({"t": 0.1, "tol": 1.5}, "tol"),
     ({"t": 0.1, "max_iter": 0}, "max_iter"), ({"t": 0.1, "decimate": 10}, "op="),
-    ({"t": 0.1, "block_size": 0}, "block_size"),
+    ({"t": 0.1, "block_size": 0}, "block_size"), ({"t": 0.1, "merge": -1.0}, "merge"),
 ])
 def test_bad_arguments(kwargs, match):
     eig = _two_blob_eig()

@@ -420,6 +420,8 @@ def heat_walk(eig: Any, t: float | None, *, max_iter: int = 100, dissipator: boo
         raise ValueError(f"tol must be in [0, 1), got {tol}")
     if max_iter < 1:
         raise ValueError(f"max_iter must be >= 1, got {max_iter}")
+    if not merge >= 0:
+        raise ValueError(f"merge must be >= 0 (HKS noise levels), got {merge}")
     samples = None
     stages: dict[str, float] = {}
     if decimate is not None:
@@ -513,9 +515,9 @@ def heat_walk(eig: Any, t: float | None, *, max_iter: int = 100, dissipator: boo
             peak = np.append(peak, d_peak)
             peak_value = np.append(peak_value, mean_hks)
 
+    stages["dissipator"] = time.perf_counter() - mark
     if samples is not None:
         peak = samples[peak]
-        stages["dissipator"] = time.perf_counter() - mark
         mark = time.perf_counter()
         labels = propagate_labels(op, samples, labels)
         stages["propagate"] = time.perf_counter() - mark
@@ -525,7 +527,8 @@ def heat_walk(eig: Any, t: float | None, *, max_iter: int = 100, dissipator: boo
               "converged": bool(converged), "dissipator": diss_label,
               "n_accumulators": int(n_acc), "decimate": None if samples is None else int(n_walk),
               "block_size": block_size, "merge": float(merge), "stage_seconds": stages,
-              "noise": noise, "decay": decay, "n_walk_regions": int(n_before), "seconds": time.perf_counter() - start}
+              "noise": noise, "decay": decay, "n_walk_regions": int(n_before),
+              "seconds": time.perf_counter() - start}
     return Segmentation(labels=labels, n_segments=int(n_segments), peak=np.asarray(peak, np.int64),
                         peak_value=np.asarray(peak_value, np.float64), diagram=None,
                         method="heatwalk", params=params)
