@@ -100,6 +100,14 @@ def run(args: argparse.Namespace) -> int:
                                   f"({summary['n_segments']} segments)"))
     written.append(("segmented.ply", "the points coloured by segment (property 'label')"))
     written.append(("segments.json", "segment sizes, peaks, types and parameters"))
+    with stages.stage("picture"):
+        from ..plot import plot_panels
+
+        plot_panels([(cloud, h[:, 0], f"HKS, t = {times[0]:.3g}"),
+                     (cloud, labels, f"{summary['n_segments']} segments")],
+                    clip=1, up="z", view=(20, 70), path=path("example.png"))
+    written.append(("example.png", "picture of the HKS and the segments "
+                                   "(pcshape view OUTDIR: an interactive one)"))
 
     stages.note(f"pcshape example: {args.shape}, {len(cloud)} points, k = {eig.k}; "
                 f"results in {os.path.abspath(outdir)}/")
