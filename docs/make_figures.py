@@ -86,19 +86,20 @@ class Run:
 
         if self.dry:
             return
+        import numpy as np
+
         src = ROOT / produced
         IMG.mkdir(parents=True, exist_ok=True)
         dst = IMG / name
         img = Image.open(src).convert("RGB")
-        # 128 colours keep colour maps smooth to the eye and cut PNG sizes ~3x
-        img.quantize(colors=128, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE) \
-           .save(dst, optimize=True)
+        # a 256-colour palette (max-coverage keeps rare colours, e.g. a small segment's) cuts
+        # PNG sizes 3-5x; if any pixel would change visibly, keep full colour instead
+        small = img.quantize(colors=256, method=Image.Quantize.MAXCOVERAGE, dither=Image.Dither.NONE)
+        error = np.abs(np.asarray(img, int) - np.asarray(small.convert("RGB"), int)).sum(axis=2)
+        (small if error.max() <= 40 else img).save(dst, optimize=True)
         size = dst.stat().st_size
         if size > MAX_IMAGE_BYTES:
-            img.resize((int(img.width * 0.8), int(img.height * 0.8)), Image.LANCZOS) \
-               .quantize(colors=96, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE) \
-               .save(dst, optimize=True)
-            size = dst.stat().st_size
+            raise RuntimeError(f"docs/img/{name} is {size / 1000:.0f} KB; make the figure smaller")
         print(f"  -> docs/img/{name} ({size / 1000:.0f} KB)", flush=True)
 
 
@@ -279,6 +280,13 @@ def retrieval(r: Run) -> None:
                             path="build/tutorial/query-25.png")
     """)
     r.image("build/tutorial/query-25.png", "query-25.png")
+
+
+@section("cli", "pcshape segment --png")
+def cli(r: Run) -> None:
+    r.sh("pcshape segment build/tutorial/camel_b.ply --segments 7 -t 0.02 -k 100 "
+         "-o build/tutorial/camel-seg --png build/tutorial/camel-seg.png")
+    r.image("build/tutorial/camel-seg.png", "camel-seg-cli.png")
 
 
 @section("viewer", "pcshape view (and Chromium, for the screenshot)")
