@@ -71,6 +71,7 @@ _EXPORTS: dict[str, str] = {
     # evaluation and pictures (modules)
     "evaluate": ".evaluate",
     "plot": ".plot",
+    "write_viewer": ".viewer",
 }
 
 # names exported as the module itself rather than an attribute of it
