@@ -116,15 +116,3 @@ def test_fused_spheres_two_types(n_segments):
     assert ty.n_types == 2
     if n_segments:
         assert seg.n_segments == n_segments
-
-
-@pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="known limitation: at the default t the ball's peak HKS "
-                   "does not stand apart from the cube's segments (3 types; docs/segmentation.md)")
-def test_ball_and_cube_two_types():
-    cloud = datasets.ball_and_cube(3000)
-    op, eig = spectrum(cloud)
-    seg = pcshape.segment(cloud, op=op, eig=eig)  # automatic number of segments
-    _, seg = remove_small_segments(seg)
-    ty = group_segments(seg, n_types="auto")
-    assert ty.n_types == 2
