@@ -12,7 +12,7 @@ pcshape segment camel.ply --segments 7 -o camel-seg
     # camel-seg/segments.ply (coloured by segment), camel-seg/segments.json (sizes, peaks, τ,
     # the persistence diagram)
 pcshape segment parts.pcd --auto --types auto -o parts-seg
-    # number of segments at the widest gap of the persistence diagram, then segment types by
+    # number of segments at the widest relative gap of the lifespans, then segment types by
     # the minimum of the clustering balance
 pcshape segment scan.xyz --tau 0.02 -t 0.001 --remove-outliers -o scan-seg
 """
@@ -56,7 +56,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     how.add_argument("--tau", type=_tau_arg, metavar="X",
                      help="merge threshold τ in HKS units (a segment survives if its lifespan > τ)")
     how.add_argument("--auto", action="store_true",
-                     help="choose the number of segments at the widest lifespan gap (the default)")
+                     help="choose the number of segments at the widest relative lifespan gap (the default)")
     parser.add_argument("--types", type=_types_arg, metavar="auto|N", default=None,
                         help="also group segments into types: N, or auto (clustering balance)")
     parser.add_argument("-t", "--t", dest="t", type=parse_positive_float, metavar="T", default=None,
