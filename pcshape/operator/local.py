@@ -100,7 +100,7 @@ def _clip(vx, vy, lab, m, ax, ay, c, gen, ox, oy, olab):
 
 
 @_nb.njit(cache=True, nogil=True)
-def _star_one(u, v, r3, tri_a, tri_b, vx, vy, lab, ox, oy, olab):
+def _star_one(u, v, r3, tri_a, tri_b, vx, vy, lab, ox, oy, olab, cx, cy, ang, idx, ordbuf):
     """Delaunay star of the origin among the 2D points (u, v) (sorted nearest first).
 
     The origin's Voronoi cell is built by clipping a large box with the bisector of every
@@ -159,11 +159,6 @@ def _star_one(u, v, r3, tri_a, tri_b, vx, vy, lab, ox, oy, olab):
     is_open = False
     reach2 = 0.0
     area3 = 0.0
-    cx = np.empty(k + 1)
-    cy = np.empty(k + 1)
-    ang = np.empty(k + 1)
-    idx = np.empty(k + 1, dtype=np.int64)
-    ordbuf = np.empty(k + 1, dtype=np.int64)
     for e in range(m):
         f = e + 1 if e + 1 < m else 0
         dx = vx[f] - vx[e]
@@ -262,9 +257,11 @@ def _stars(uv, r3, max_tri):
     vx = np.empty(cap); vy = np.empty(cap); lab = np.empty(cap, dtype=np.int64)
     ox = np.empty(cap); oy = np.empty(cap); olab = np.empty(cap, dtype=np.int64)
     ta = np.empty(cap, dtype=np.int64); tb = np.empty(cap, dtype=np.int64)
+    cx = np.empty(cap); cy = np.empty(cap); ang = np.empty(cap)
+    ib = np.empty(cap, dtype=np.int64); ordbuf = np.empty(cap, dtype=np.int64)
     for i in range(n):
         nt, a, a3, op, rc = _star_one(uv[i, :, 0], uv[i, :, 1], r3[i], ta, tb, vx, vy, lab,
-                                      ox, oy, olab)
+                                      ox, oy, olab, cx, cy, ang, ib, ordbuf)
         areas[i] = a
         areas3[i] = a3
         reach[i] = rc
@@ -335,6 +332,12 @@ class LocalGeometry:
     is_open: np.ndarray
 
 
+def _chunks() -> int:
+    """Work chunks for the parallel kernels (each allocates its scratch buffers once);
+    passed in, as numba cannot cache a function that reads the thread count itself."""
+    return 8 * int(_nb.get_num_threads())
+
+
 @_nb.njit(cache=True, nogil=True)
 def _frame(points, i, idx_row, m):
     """PCA of point i and its first m neighbours about their centroid: (t1, t2, normal, evals)."""
@@ -355,7 +358,7 @@ def _frame(points, i, idx_row, m):
 
 
 @_nb.njit(cache=True, parallel=True)
-def _geometry_kernel(points, centers, idx, dist, k, kmax, flat_tol):
+def _geometry_kernel(points, centers, idx, dist, k, kmax, flat_tol, nchunk):
     """Per row r (point ``centers[r]``, neighbours ``idx[r]`` nearest first): PCA frame
     (widened while degenerate), projection, and the local Delaunay star, widened until
     certified exact (no unseen point can enter a circumcircle) or ``kmax`` is reached."""
@@ -368,43 +371,48 @@ def _geometry_kernel(points, centers, idx, dist, k, kmax, flat_tol):
     opn = np.zeros(n, dtype=np.bool_)
     certified = np.zeros(n, dtype=np.bool_)
     size = np.zeros(n, dtype=np.int64)
-    for r in _nb.prange(n):
-        i = centers[r]
-        row = idx[r]
-        m = min(k, K)
-        t1, t2, nr, w = _frame(points, i, row, m)
-        while w[1] <= flat_tol * w[2] and m < kmax:
-            m = min(2 * m, kmax)
-            t1, t2, nr, w = _frame(points, i, row, m)
-        normals[r] = nr
-        tangents[r, 0] = t1
-        tangents[r, 1] = t2
-        cap = kmax + 8
+    nchunk = max(1, min(n, nchunk))
+    cap = kmax + 8
+    for c in _nb.prange(nchunk):
+        # scratch buffers once per chunk: allocation per point dominated the kernel
         u = np.empty(kmax); v = np.empty(kmax); r3 = np.empty((kmax, 3))
         vx = np.empty(cap); vy = np.empty(cap); lab = np.empty(cap, dtype=np.int64)
         ox = np.empty(cap); oy = np.empty(cap); olab = np.empty(cap, dtype=np.int64)
         ta = np.empty(cap, dtype=np.int64); tb = np.empty(cap, dtype=np.int64)
-        done = 0
-        ks = min(k, K)
-        while True:
-            for j in range(done, ks):
-                q = points[row[j]]
-                d0 = q[0] - points[i, 0]; d1 = q[1] - points[i, 1]; d2 = q[2] - points[i, 2]
-                r3[j, 0] = d0; r3[j, 1] = d1; r3[j, 2] = d2
-                u[j] = d0 * t1[0] + d1 * t1[1] + d2 * t1[2]
-                v[j] = d0 * t2[0] + d1 * t2[1] + d2 * t2[2]
-            done = ks
-            nt, ar, ar3, op, reach = _star_one(u[:ks], v[:ks], r3[:ks], ta, tb, vx, vy, lab,
-                                               ox, oy, olab)
-            ok = reach <= dist[r, ks - 1] and not op
-            if ok or ks >= kmax:
-                break
-            ks = min(2 * ks, kmax)
-        a2[r] = ar
-        a3[r] = ar3
-        opn[r] = op
-        certified[r] = ok and w[1] > flat_tol * w[2]
-        size[r] = ks
+        cx = np.empty(cap); cy = np.empty(cap); ang = np.empty(cap)
+        ib = np.empty(cap, dtype=np.int64); ordbuf = np.empty(cap, dtype=np.int64)
+        for r in range(c * n // nchunk, (c + 1) * n // nchunk):
+            i = centers[r]
+            row = idx[r]
+            m = min(k, K)
+            t1, t2, nr, w = _frame(points, i, row, m)
+            while w[1] <= flat_tol * w[2] and m < kmax:
+                m = min(2 * m, kmax)
+                t1, t2, nr, w = _frame(points, i, row, m)
+            normals[r] = nr
+            tangents[r, 0] = t1
+            tangents[r, 1] = t2
+            done = 0
+            ks = min(k, K)
+            while True:
+                for j in range(done, ks):
+                    q = points[row[j]]
+                    d0 = q[0] - points[i, 0]; d1 = q[1] - points[i, 1]; d2 = q[2] - points[i, 2]
+                    r3[j, 0] = d0; r3[j, 1] = d1; r3[j, 2] = d2
+                    u[j] = d0 * t1[0] + d1 * t1[1] + d2 * t1[2]
+                    v[j] = d0 * t2[0] + d1 * t2[1] + d2 * t2[2]
+                done = ks
+                nt, ar, ar3, op, reach = _star_one(u[:ks], v[:ks], r3[:ks], ta, tb, vx, vy, lab,
+                                                   ox, oy, olab, cx, cy, ang, ib, ordbuf)
+                ok = reach <= dist[r, ks - 1] and not op
+                if ok or ks >= kmax:
+                    break
+                ks = min(2 * ks, kmax)
+            a2[r] = ar
+            a3[r] = ar3
+            opn[r] = op
+            certified[r] = ok and w[1] > flat_tol * w[2]
+            size[r] = ks
     return normals, tangents, a2, a3, opn, size, certified
 
 
@@ -517,11 +525,11 @@ def local_geometry(points: np.ndarray, k: int, *, source: str | None = None,
     pts = np.ascontiguousarray(points, dtype=np.float64)
     normals, tangents, a2, a3, is_open, size, ok = _geometry_kernel(
         pts, np.arange(n, dtype=np.int64), np.ascontiguousarray(idx, dtype=np.int64),
-        np.ascontiguousarray(dist), k, kmax, 1e-6)
+        np.ascontiguousarray(dist), k, kmax, 1e-6, _chunks())
     redo = np.nonzero(~ok)[0]
     if len(redo) and idx.shape[1] < kmax:  # the few stars the table did not certify
         nb2, d2 = knn_of(points, redo, kmax)
-        out = _geometry_kernel(pts, redo.astype(np.int64), nb2, d2, k, kmax, 1e-6)
+        out = _geometry_kernel(pts, redo.astype(np.int64), nb2, d2, k, kmax, 1e-6, _chunks())
         for full, part in zip((normals, tangents, a2, a3, is_open, size), out[:6]):
             full[redo] = part
     neighbors = np.ascontiguousarray(idx[:, :k])
@@ -683,7 +691,7 @@ def _row_scan(i, points, mass, cell, order, ukeys, starts, ends, dims, scale, in
 
 @_nb.njit(cache=True, parallel=True)
 def _grid_assemble(points, mass, cell, order, ukeys, starts, ends, dims, scale, inv4t, r2,
-                   normals, max_slope, keep_d2):
+                   normals, max_slope, keep_d2, nchunk):
     n = points.shape[0]
     counts = np.zeros(n, dtype=np.int64)
     dummy_c = np.empty(0, dtype=np.int64)
@@ -698,19 +706,24 @@ def _grid_assemble(points, mass, cell, order, ukeys, starts, ends, dims, scale, 
     indices = np.empty(indptr[n], dtype=np.int64)
     data = np.empty(indptr[n])
     deg = np.zeros(n)
-    for i in _nb.prange(n):
-        cols = np.empty(counts[i], dtype=np.int64)
-        vals = np.empty(counts[i])
-        c, tot = _row_scan(i, points, mass, cell, order, ukeys, starts, ends, dims, scale, inv4t,
-                           r2, True, cols, vals, normals, max_slope, keep_d2)
-        cols[c] = i
-        vals[c] = tot
-        deg[i] = tot
-        srt = np.argsort(cols)
-        b = indptr[i]
-        for t in range(c + 1):
-            indices[b + t] = cols[srt[t]]
-            data[b + t] = vals[srt[t]]
+    nchunk = max(1, min(n, nchunk))
+    width = 0
+    for i in range(n):
+        width = max(width, counts[i])
+    for ch in _nb.prange(nchunk):
+        cols = np.empty(width, dtype=np.int64)
+        vals = np.empty(width)
+        for i in range(ch * n // nchunk, (ch + 1) * n // nchunk):
+            c, tot = _row_scan(i, points, mass, cell, order, ukeys, starts, ends, dims, scale,
+                               inv4t, r2, True, cols, vals, normals, max_slope, keep_d2)
+            cols[c] = i
+            vals[c] = tot
+            deg[i] = tot
+            srt = np.argsort(cols[:c + 1])
+            b = indptr[i]
+            for t in range(c + 1):
+                indices[b + t] = cols[srt[t]]
+                data[b + t] = vals[srt[t]]
     return indptr, indices, data, deg
 
 
@@ -742,7 +755,7 @@ def radius_kernel_matrix(points: np.ndarray, mass: np.ndarray, *, scale: float, 
         cell, order.astype(np.int64), ukeys, starts.astype(np.int64), ends.astype(np.int64),
         dims.astype(np.int64), float(scale), 1.0 / (4.0 * t), float(radius) ** 2,
         np.zeros((n, 3)) if normals is None else np.ascontiguousarray(normals, dtype=np.float64),
-        float(max_slope) if normals is not None else 1.0, float(keep_radius) ** 2)
+        float(max_slope) if normals is not None else 1.0, float(keep_radius) ** 2, _chunks())
     L = sp.csr_matrix((data, indices, indptr), shape=(n, n))
     L.has_sorted_indices = True
     return L, deg
