@@ -639,91 +639,119 @@ def kernel_matrix(points: np.ndarray, mass: np.ndarray, idx: np.ndarray, cnt: np
 # fixed-radius neighbours on a cell grid (numba): the kernel's support
 # ----------------------------------------------------------------------------------------
 @_nb.njit(cache=True, nogil=True)
-def _row_scan(i, points, mass, cell, order, ukeys, starts, ends, dims, scale, inv4t, r2,
-              fill, cols, vals, normals, max_slope, keep_d2):
-    """Point i's neighbours closer than √r2 in the 27 surrounding cells: their count, and
-    (when ``fill``) their columns and weights -scale·m_i·m_q·exp(-d²/4t); returns the
-    count and the weights' sum."""
-    c = 0
-    tot = 0.0
+def _near_cells(h, ukeys, cellc, dims, near):
+    """Occupied neighbour cells (indices into ``ukeys``) of occupied cell h, 27 at most."""
+    nc = 0
     for dx in range(-1, 2):
-        cx = cell[i, 0] + dx
+        cx = cellc[h, 0] + dx
         if cx < 0 or cx >= dims[0]:
             continue
         for dy in range(-1, 2):
-            cy = cell[i, 1] + dy
+            cy = cellc[h, 1] + dy
             if cy < 0 or cy >= dims[1]:
                 continue
             for dz in range(-1, 2):
-                cz = cell[i, 2] + dz
+                cz = cellc[h, 2] + dz
                 if cz < 0 or cz >= dims[2]:
                     continue
                 key = (cx * dims[1] + cy) * dims[2] + cz
-                h = np.searchsorted(ukeys, key)
-                if h >= ukeys.shape[0] or ukeys[h] != key:
+                g = np.searchsorted(ukeys, key)
+                if g < ukeys.shape[0] and ukeys[g] == key:
+                    near[nc] = g
+                    nc += 1
+    return nc
+
+
+@_nb.njit(cache=True, nogil=True)
+def _row_scan(i, points, mass, order, starts, ends, near, nnear, scale, inv4t, r2,
+              fill, cols, vals, normals, max_slope, keep_d2):
+    """Point i's neighbours closer than √r2 among the cells ``near[:nnear]``: their count,
+    and (when ``fill``) their columns (sorted) and weights -scale·m_i·m_q·exp(-d²/4t);
+    returns the count and the weights' sum."""
+    c = 0
+    tot = 0.0
+    px = points[i, 0]; py = points[i, 1]; pz = points[i, 2]
+    for a in range(nnear):
+        g = near[a]
+        for s in range(starts[g], ends[g]):
+            q = order[s]
+            if q == i:
+                continue
+            ex = points[q, 0] - px
+            ey = points[q, 1] - py
+            ez = points[q, 2] - pz
+            # the same expression in rows i and q: W is symmetric to the last bit
+            d = ex * ex + ey * ey + ez * ez
+            if d >= r2:
+                continue
+            if max_slope < 1.0 and d > keep_d2:
+                # a chord steeper than max_slope against either tangent plane leaves the
+                # surface (across a thin part, over a tip): no weight
+                si = abs(ex * normals[i, 0] + ey * normals[i, 1] + ez * normals[i, 2])
+                sq = abs(ex * normals[q, 0] + ey * normals[q, 1] + ez * normals[q, 2])
+                if max(si, sq) > max_slope * np.sqrt(d):
                     continue
-                for s in range(starts[h], ends[h]):
-                    q = order[s]
-                    if q == i:
-                        continue
-                    # the same expression in rows i and q: W symmetric to the last bit
-                    d = ((points[i, 0] - points[q, 0]) ** 2 + (points[i, 1] - points[q, 1]) ** 2
-                         + (points[i, 2] - points[q, 2]) ** 2)
-                    if d < r2 and max_slope < 1.0 and d > keep_d2:
-                        # a chord steeper than max_slope against either tangent plane
-                        # leaves the surface (across a thin part, over a tip): no weight
-                        ex = points[q, 0] - points[i, 0]
-                        ey = points[q, 1] - points[i, 1]
-                        ez = points[q, 2] - points[i, 2]
-                        si = abs(ex * normals[i, 0] + ey * normals[i, 1] + ez * normals[i, 2])
-                        sq = abs(ex * normals[q, 0] + ey * normals[q, 1] + ez * normals[q, 2])
-                        if max(si, sq) > max_slope * np.sqrt(d):
-                            continue
-                    if d < r2:
-                        if fill:
-                            w = scale * (mass[i] * mass[q]) * np.exp(-d * inv4t)
-                            cols[c] = q
-                            vals[c] = -w
-                            tot += w
-                        c += 1
+            if fill:
+                w = scale * (mass[i] * mass[q]) * np.exp(-d * inv4t)
+                t = c  # insertion by column keeps the row sorted
+                while t > 0 and cols[t - 1] > q:
+                    cols[t] = cols[t - 1]
+                    vals[t] = vals[t - 1]
+                    t -= 1
+                cols[t] = q
+                vals[t] = -w
+                tot += w
+            c += 1
     return c, tot
 
 
 @_nb.njit(cache=True, parallel=True)
-def _grid_assemble(points, mass, cell, order, ukeys, starts, ends, dims, scale, inv4t, r2,
+def _grid_assemble(points, mass, order, ukeys, starts, ends, cellc, dims, scale, inv4t, r2,
                    normals, max_slope, keep_d2, nchunk):
+    """Rows of Ŵ, cell by cell: a cell's 27 neighbour cells are looked up once and shared
+    by its points."""
     n = points.shape[0]
+    ncell = ukeys.shape[0]
     counts = np.zeros(n, dtype=np.int64)
-    dummy_c = np.empty(0, dtype=np.int64)
-    dummy_v = np.empty(0)
-    for i in _nb.prange(n):
-        c, _ = _row_scan(i, points, mass, cell, order, ukeys, starts, ends, dims, scale, inv4t,
-                         r2, False, dummy_c, dummy_v, normals, max_slope, keep_d2)
-        counts[i] = c + 1
+    for h in _nb.prange(ncell):
+        near = np.empty(27, dtype=np.int64)
+        nn = _near_cells(h, ukeys, cellc, dims, near)
+        dc = np.empty(0, dtype=np.int64)
+        dv = np.empty(0)
+        for s in range(starts[h], ends[h]):
+            i = order[s]
+            c, _ = _row_scan(i, points, mass, order, starts, ends, near, nn, scale, inv4t, r2,
+                             False, dc, dv, normals, max_slope, keep_d2)
+            counts[i] = c + 1
     indptr = np.zeros(n + 1, dtype=np.int64)
+    width = 0
     for i in range(n):
         indptr[i + 1] = indptr[i] + counts[i]
+        width = max(width, counts[i])
     indices = np.empty(indptr[n], dtype=np.int64)
     data = np.empty(indptr[n])
     deg = np.zeros(n)
-    nchunk = max(1, min(n, nchunk))
-    width = 0
-    for i in range(n):
-        width = max(width, counts[i])
-    for ch in _nb.prange(nchunk):
-        cols = np.empty(width, dtype=np.int64)
-        vals = np.empty(width)
-        for i in range(ch * n // nchunk, (ch + 1) * n // nchunk):
-            c, tot = _row_scan(i, points, mass, cell, order, ukeys, starts, ends, dims, scale,
-                               inv4t, r2, True, cols, vals, normals, max_slope, keep_d2)
-            cols[c] = i
-            vals[c] = tot
+    for h in _nb.prange(ncell):
+        near = np.empty(27, dtype=np.int64)
+        nn = _near_cells(h, ukeys, cellc, dims, near)
+        cols = np.empty(width + 1, dtype=np.int64)
+        vals = np.empty(width + 1)
+        for s in range(starts[h], ends[h]):
+            i = order[s]
+            c, tot = _row_scan(i, points, mass, order, starts, ends, near, nn, scale, inv4t, r2,
+                               True, cols, vals, normals, max_slope, keep_d2)
+            t = c  # the diagonal, in its sorted place
+            while t > 0 and cols[t - 1] > i:
+                cols[t] = cols[t - 1]
+                vals[t] = vals[t - 1]
+                t -= 1
+            cols[t] = i
+            vals[t] = tot
             deg[i] = tot
-            srt = np.argsort(cols[:c + 1])
             b = indptr[i]
-            for t in range(c + 1):
-                indices[b + t] = cols[srt[t]]
-                data[b + t] = vals[srt[t]]
+            for u in range(c + 1):
+                indices[b + u] = cols[u]
+                data[b + u] = vals[u]
     return indptr, indices, data, deg
 
 
@@ -750,10 +778,12 @@ def radius_kernel_matrix(points: np.ndarray, mass: np.ndarray, *, scale: float, 
     order = np.argsort(key, kind="stable")
     ukeys, starts = np.unique(key[order], return_index=True)
     ends = np.append(starts[1:], n)
+    cellc = cell[order[starts]]
     indptr, indices, data, deg = _grid_assemble(
         np.ascontiguousarray(points, dtype=np.float64), np.ascontiguousarray(mass, dtype=np.float64),
-        cell, order.astype(np.int64), ukeys, starts.astype(np.int64), ends.astype(np.int64),
-        dims.astype(np.int64), float(scale), 1.0 / (4.0 * t), float(radius) ** 2,
+        order.astype(np.int64), ukeys, starts.astype(np.int64), ends.astype(np.int64),
+        np.ascontiguousarray(cellc), dims.astype(np.int64), float(scale), 1.0 / (4.0 * t),
+        float(radius) ** 2,
         np.zeros((n, 3)) if normals is None else np.ascontiguousarray(normals, dtype=np.float64),
         float(max_slope) if normals is not None else 1.0, float(keep_radius) ** 2, _chunks())
     L = sp.csr_matrix((data, indices, indptr), shape=(n, n))
