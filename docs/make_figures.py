@@ -147,6 +147,12 @@ def noise(r: Run) -> None:
         panels = [(read(f"build/tutorial/camel{s}-hks.ply"), "hks_t0.02", title)
                   for s, title in (("", "clean"), ("-p0.5", "noise p = 0.5"), ("-p1.0", "noise p = 1.0"))]
         plot.plot_panels(panels, view=(15, 60), path="build/tutorial/camel-noise.png")
+        import numpy as np
+        clean = panels[0][0].fields["hks_t0.02"]
+        for cloud, field, title in panels:
+            f = cloud.fields[field]
+            print(f"{title}: median {np.median(f):.2f}, 99th percentile {np.percentile(f, 99):.1f}, "
+                  f"correlation with clean {np.corrcoef(f, clean)[0, 1]:.3f}")
     """)
     r.image("build/tutorial/camel-noise.png", "camel-noise.png")
 
