@@ -165,7 +165,8 @@ def test_bad_input_is_an_input_error(points, match):
 
 
 @pytest.mark.parametrize("kwargs", [dict(n_neighbors=2), dict(kernel_width=0.0), dict(cutoff=-1.0),
-                                    dict(epsilon=-1.0), dict(area="mesh")])
+                                    dict(epsilon=-1.0), dict(area="mesh"), dict(max_slope=0.0),
+                                    dict(max_slope=1.5)])
 def test_bad_parameters(kwargs):
     with pytest.raises(ValueError):
         spcl(random_sphere(100, 5), **kwargs)

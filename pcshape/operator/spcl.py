@@ -91,8 +91,8 @@ def _query_size(n_neighbors: int, kernel_width: float, cutoff: float, epsilon: f
 def _kernel(pts: np.ndarray, mass: np.ndarray, table: tuple[np.ndarray, np.ndarray] | None,
             *, scale: float, t: float, radius: float, normals: np.ndarray | None = None,
             max_slope: float = 1.0, keep_radius: float = 0.0):
-    """Ŵ over all pairs closer than ``radius``, from the geometry's neighbour table when it
-    covers them, else from a bounded KD-tree query of the rows it does not."""
+    """Ŵ over all pairs closer than ``radius``: on a cell grid (with the slope cut), or, for
+    a cloud too spread out to grid (far outliers), from KD-tree queries (without it)."""
     n = len(pts)
     out = radius_kernel_matrix(pts, mass, scale=scale, t=t, radius=radius, normals=normals,
                                max_slope=max_slope, keep_radius=keep_radius)
@@ -242,6 +242,9 @@ def spcl(cloud: Any, *, n_neighbors: int = N_NEIGHBORS, kernel_width: float = KE
         raise ValueError(f"n_neighbors must be >= 3, got {n_neighbors}")
     if not (kernel_width > 0 and cutoff > 0):
         raise ValueError(f"kernel_width and cutoff must be > 0, got {kernel_width}, {cutoff}")
+    if not 0.0 < max_slope <= 1.0 or slope_keep < 0.0:
+        raise ValueError(f"max_slope must be in (0, 1] and slope_keep >= 0, got {max_slope}, "
+                         f"{slope_keep}")
     if area not in ("3d", "plane"):
         raise ValueError(f"area must be '3d' or 'plane', got {area!r}")
     geo = _geometry(pts, n_neighbors, source, area,
