@@ -22,9 +22,10 @@ from .errors import PcshapeWarning
 
 FORMAT = "pcshape.eigensystem/1"
 CACHE_ENV = "PCSHAPE_CACHE"
-# Below this many points LAPACK on the dense matrix is faster than shift-invert Lanczos
-# (measured: docs/spectrum.md) and it is always used when k >= n - 1, where ARPACK cannot run.
-DENSE_MAX_POINTS = 1500
+# LAPACK on the dense matrix costs ~n³: 3.7 s CPU at n = 3000 (k = 20) against 0.23 s for
+# shift-invert ARPACK, so ~0.03 s at 600, where it matches ARPACK's fixed overheads
+# (docs/spectrum.md). It is always used when k >= n - 1, where ARPACK cannot run.
+DENSE_MAX_POINTS = 600
 # From this many eigenpairs on, the block Krylov solver beats ARPACK (ARPACK's n·ncv²
 # vector-at-a-time orthogonalisation grows with k²; measured: docs/performance.md).
 KRYLOV_MIN_K = 150
