@@ -328,7 +328,7 @@ def fast_subspace(op: Any, L: sp.csr_matrix, mass: np.ndarray, k: int, *,
                   ) -> tuple[np.ndarray, np.ndarray, dict]:
     """Approximate k smallest eigenpairs: solve on a subsample, extend, smooth, Rayleigh–Ritz.
 
-    1. A near-uniform voxel subsample of ``n_sub`` points (default ``max(20·k', n/10)``
+    1. A near-uniform voxel subsample of ``n_sub`` points (default ``max(20·k', n/5)``
        with ``k' = extra·k``) gets its own operator, built by the same method and
        parameters as ``op``; its k' lowest eigenvectors are solved exactly.
     2. They are extended to all points by inverse-squared-distance weights of the 4
@@ -352,7 +352,9 @@ def fast_subspace(op: Any, L: sp.csr_matrix, mass: np.ndarray, k: int, *,
     n = L.shape[0]
     kx = int(min(max(k + 8, round(extra * k)), n - 2))
     if n_sub is None:
-        n_sub = max(20 * kx, n // 10)
+        # measured at 150k×300 (docs/performance.md): n/10 gave HKS(t=0.001) correlation 0.976
+        # with the exact mode, n/5 gave 0.993 and was no slower in total
+        n_sub = max(20 * kx, n // 5)
     idx = voxel_subsample(np.asarray(op.points), int(min(n, n_sub)))
     if len(idx) < kx + 2:
         idx = np.arange(n)
