@@ -81,6 +81,21 @@ def test_segment_errors(xyz_with_nan, tmp_path, capsys):
     assert rc == 2 and "folder" in err
 
 
+def test_heatwalk_decimate(xyz_with_nan, tmp_path, capsys):
+    path, n_rows = xyz_with_nan
+    out = tmp_path / "hw"
+    rc, _, err = run_cli(["segment", path, "--method", "heatwalk", "--decimate", "300", "-k", "40",
+                          "-t", "0.01", "-o", out], capsys)
+    assert rc == 0, err
+    labels = np.loadtxt(out / "labels.txt", dtype=int)
+    assert len(labels) == n_rows and labels[5] == -1 and labels[301] == -1
+    assert (np.delete(labels, [5, 301]) >= 0).all()  # every valid point carried back a label
+    summary = json.loads((out / "segments.json").read_text())
+    assert summary["n_segments"] >= 2
+    rc, _, err = run_cli(["segment", path, "--decimate", "300", "-o", tmp_path / "p"], capsys)
+    assert rc == 2 and "--decimate applies to --method heatwalk only" in err
+
+
 def test_help_has_example(capsys):
     try:
         main(["segment", "--help"])

@@ -68,6 +68,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="Laplace operator (default spcl)")
     parser.add_argument("--nu", type=parse_positive_int, default=10,
                         help="neighbours per point in the segmentation graph (default 10)")
+    parser.add_argument("--decimate", type=parse_positive_int, metavar="M", default=None,
+                        help="heat walk only: run on M farthest-point samples (operator and "
+                             "eigenpairs on the samples) and carry the labels back to every point; "
+                             "needed above 50,000 points")
     parser.add_argument("--remove-outliers", action="store_true",
                         help="drop never-merged segments under 1%% of the points (label -1)")
     parser.add_argument("--cache", metavar="DIR", default=None,
@@ -122,7 +126,13 @@ def run(args: argparse.Namespace) -> int:
     n = len(cloud)
     with about_file(args.file):
         work = cloud.normalized()
-        need_eig = args.method in ("persistence", "heatwalk")
+        if args.decimate is not None and args.method != "heatwalk":
+            from ..errors import InputError
+
+            raise InputError(f"--decimate applies to --method heatwalk only, not {args.method}")
+        # a decimated heat walk solves its own, small eigensystem on the samples
+        need_eig = args.method == "persistence" or (args.method == "heatwalk"
+                                                    and args.decimate is None)
         if need_eig:
             k_used = min(args.k, n - 1)
             check_budget(8.0 * n * 3 * k_used, f"the eigensystem of {k_used} eigenpairs on {n} points "
@@ -138,12 +148,14 @@ def run(args: argparse.Namespace) -> int:
             if args.method == "persistence":
                 kwargs.update(nu=args.nu, tau="auto" if args.tau is None and args.segments is None
                               else args.tau)
-            elif args.tau is not None:
+            elif args.method == "heatwalk" and args.decimate is not None:
+                kwargs.update(decimate=args.decimate)
+            if args.method != "persistence" and args.tau is not None:
                 from ..errors import InputError
 
                 raise InputError(f"--tau applies to --method persistence only, not {args.method}")
             seg = segment(work, method=args.method, n_segments=args.segments, t=args.t, op=op,
-                          eig=eig, **kwargs)
+                          eig=eig, k=args.k, **kwargs)
             if args.remove_outliers:
                 _, seg = remove_small_segments(seg)
             types = group_segments(seg, n_types=args.types) if args.types is not None else None
