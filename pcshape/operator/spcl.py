@@ -167,8 +167,6 @@ def _geometry(pts: np.ndarray, n_neighbors: int, source: str | None, area: str =
         raise InputError("all points are identical: they span no surface", source)
     if len(upts) < 4:
         raise InputError(f"{len(upts)} distinct point(s): at least 4 are needed for a surface", source)
-    if len(upts) == 1:
-        raise InputError("all points are identical: they span no surface", source)
     table = knn(upts, min(len(upts) - 1, max(n_neighbors, n_query)))
     geo = local_geometry(upts, n_neighbors, source=source, table=table)
     a = (geo.areas3d if area == "3d" else geo.areas).copy()
