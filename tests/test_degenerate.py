@@ -162,9 +162,6 @@ def test_far_outliers_leave_the_main_spectrum_alone(clean):
 
 # ---------------------------------------------------------------------- anisotropy
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="every point now gets a positive area (PCA and stars "
-                   "widen degenerate neighbourhoods), but the global kernel width √t = ε = 0.016 "
-                   "is below the 0.053 line gap: λ_1/π² = 0.64 across the lines (operator helper)")
 def test_anisotropic_grid_ten_times_denser_in_one_direction():
     """Scan-line-like sampling (200 x 20 grid on the unit square: 10x denser along x) is
     still a surface sample: valid operator and π², π², 2π²... within 15% (the grid's own

@@ -31,6 +31,10 @@ KERNEL_WIDTH = 1.0
 CUTOFF = 4.5
 MAX_SLOPE = 0.6
 SLOPE_KEEP = 2.5
+# √t ≥ COARSE_REACH × the coarse spacing (see _coarse_spacing, docs/operator.md): the
+# Gaussian's second-moment sum over lines of spacing b then errs by ≈ 2e^{-u}(2u-1) with
+# u = 4π²t/b² = 8, i.e. 1% (at today's √t = 0.3 b it is 35%).
+COARSE_REACH = math.sqrt(8.0) / (2.0 * math.pi)
 
 
 def _as_points(cloud: Any) -> tuple[np.ndarray, str | None]:
@@ -131,6 +135,32 @@ def _kernel(pts: np.ndarray, mass: np.ndarray, table: tuple[np.ndarray, np.ndarr
     return kernel_matrix(pts, mass, idx, cnt, scale=scale, t=t, radius=radius)
 
 
+def _coarse_spacing(pts: np.ndarray, tangents: np.ndarray, idx: np.ndarray, dist: np.ndarray,
+                    n_neighbors: int, chunk: int = 65536) -> float:
+    """Median over points of the spacing across the sampling's sparse direction.
+
+    Per point: the minor axis of the second moment of its ``n_neighbors`` nearest in the
+    tangent plane (on scan lines: across the lines), and the distance to the nearest of
+    its ``idx`` neighbours within 45° of that axis (the last column's distance, a lower
+    bound, if none is). Isotropic samplings give ≈ ε to √2 ε; lines of spacing b give b.
+    """
+    out = np.empty(len(pts))
+    m = min(n_neighbors, idx.shape[1])
+    for s in range(0, len(pts), chunk):
+        sl = slice(s, min(len(pts), s + chunk))
+        rel = pts[idx[sl]] - pts[sl, None, :]
+        uv = np.einsum("nkd,nad->nka", rel, tangents[sl])
+        near = uv[:, :m]
+        mom = np.einsum("nka,nkb->nab", near, near)
+        minor = np.linalg.eigh(mom)[1][:, :, 0]
+        along = np.abs(np.einsum("nka,na->nk", uv, minor))
+        inplane = np.linalg.norm(uv, axis=2)
+        cone = along >= np.sqrt(0.5) * inplane
+        d = np.where(cone, dist[sl], np.inf).min(axis=1)
+        out[sl] = np.where(np.isfinite(d), d, dist[sl, -1])
+    return float(np.median(out))
+
+
 class _Geometry(NamedTuple):
     areas: np.ndarray
     mass: np.ndarray
@@ -201,6 +231,8 @@ def spcl(cloud: Any, *, n_neighbors: int = N_NEIGHBORS, kernel_width: float = KE
     kernel_width : float
         √t in units of ε: the heat-kernel time is t = (kernel_width · ε)².
         The paper's literal reading is 1 (t = ε²).
+        Unless ``epsilon`` is given, √t is at least 0.45 × the sampling's coarse spacing
+        (:func:`_coarse_spacing`; scan lines), with a warning when that widens it.
     cutoff : float
         Radius of the kernel's support in units of √t (pairs farther apart get no weight).
         Sets the non-zeros per row (≈ π·cutoff²·kernel_width² on an even sampling).
@@ -254,6 +286,23 @@ def spcl(cloud: Any, *, n_neighbors: int = N_NEIGHBORS, kernel_width: float = KE
     elif not epsilon > 0:
         raise ValueError(f"epsilon must be > 0, got {epsilon}")
     t = (kernel_width * epsilon) ** 2
+    coarse = None
+    if not epsilon_given:
+        if geo.table is not None:
+            coarse = _coarse_spacing(pts, geo.tangents, *geo.table, n_neighbors)
+        else:  # duplicates: measure on the distinct points (their table was not kept)
+            _, first, _ = duplicate_groups(pts)
+            upts = pts[first]
+            coarse = _coarse_spacing(upts, geo.tangents[first],
+                                     *knn(upts, min(len(upts) - 1, 2 * n_neighbors)), n_neighbors)
+        floor = COARSE_REACH * coarse
+        if floor > math.sqrt(t):
+            warnings.warn(f"anisotropic sampling: the spacing across its sparse direction "
+                          f"({coarse:.3g}) is {coarse / epsilon:.2g} x epsilon, too wide for the "
+                          f"Gaussian quadrature at sqrt(t) = {math.sqrt(t):.3g}; widening sqrt(t) "
+                          f"to {floor:.3g} (kernel_width {floor / epsilon:.3g})",
+                          PcshapeWarning, stacklevel=2)
+            t = floor ** 2
     radius = cutoff * math.sqrt(t)
     scale = 1.0 / (4.0 * math.pi * t * t)
     if truncation_correction:
@@ -270,6 +319,8 @@ def spcl(cloud: Any, *, n_neighbors: int = N_NEIGHBORS, kernel_width: float = KE
               "epsilon_given": epsilon_given, "t": t,
               "truncation_correction": bool(truncation_correction), "area": area,
               "max_slope": float(max_slope), "slope_keep": float(slope_keep)}
+    if coarse is not None:
+        params["coarse_spacing"] = coarse
     if geo.n_duplicates:
         params["duplicates_merged"] = geo.n_duplicates
     return LaplaceOperator(points=pts, stiffness=L, mass=mass, areas=areas, normals=geo.normals,
