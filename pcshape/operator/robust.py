@@ -9,12 +9,28 @@ import scipy.sparse as sp
 from . import LaplaceOperator
 
 
-def _as_points(cloud: Any) -> np.ndarray:
+def _as_points(cloud: Any) -> tuple[np.ndarray, str | None]:
     from ..cloud import PointCloud, check_points
 
     if isinstance(cloud, PointCloud):
-        return cloud.points
-    return check_points(cloud)[0]
+        return check_points(cloud.points, path=cloud.source)[0], cloud.source
+    return check_points(cloud)[0], None
+
+
+def _check_surface(pts: np.ndarray, source: str | None) -> None:
+    """Refuse, as bad input, clouds the library cannot triangulate (it fails with a bare
+    RuntimeError or a segmentation of its own on them): under 4 distinct points, or all
+    points on one line."""
+    from ..errors import InputError
+    from .local import duplicate_groups
+
+    distinct = pts[duplicate_groups(pts)[1]]
+    if len(distinct) < 4:
+        raise InputError(f"{len(distinct)} distinct point(s): at least 4 are needed for a surface",
+                         source)
+    sv = np.linalg.svd(distinct - distinct.mean(axis=0), compute_uv=False)
+    if sv[1] <= 1e-9 * sv[0]:
+        raise InputError("the points are collinear: they span no surface", source)
 
 
 def robust_laplacian(cloud: Any, *, n_neighbors: int = 30, mollify_factor: float = 1e-5,
@@ -37,8 +53,15 @@ def robust_laplacian(cloud: Any, *, n_neighbors: int = 30, mollify_factor: float
                           "pip install 'pcshape[robust]'") from None
     from .local import knn, pca_frames
 
-    pts = _as_points(cloud)
-    L, M = rl.point_cloud_laplacian(pts, mollify_factor=mollify_factor, n_neighbors=n_neighbors)
+    from ..errors import InputError
+
+    pts, source = _as_points(cloud)
+    _check_surface(pts, source)
+    try:
+        L, M = rl.point_cloud_laplacian(pts, mollify_factor=mollify_factor,
+                                        n_neighbors=min(n_neighbors, len(pts) - 1))
+    except RuntimeError as exc:  # the library's own refusal of a degenerate cloud
+        raise InputError(f"robust_laplacian could not build a Laplacian: {exc}", source) from None
     L = sp.csr_matrix(L, dtype=np.float64)
     L = (L + L.T) * 0.5
     mass = np.asarray(M.diagonal(), dtype=np.float64)
