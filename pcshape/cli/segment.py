@@ -25,12 +25,9 @@ def _types_arg(text: str):
     if text == "auto":
         return "auto"
     try:
-        value = int(text)
-    except ValueError:
+        return parse_positive_int(text)
+    except argparse.ArgumentTypeError:
         raise argparse.ArgumentTypeError(f"expected 'auto' or a positive integer, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected 'auto' or a positive integer, got {text!r}")
-    return value
 
 
 def _tau_arg(text: str) -> float:
