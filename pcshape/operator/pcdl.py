@@ -20,7 +20,8 @@ import scipy.sparse as sp
 from scipy.spatial import Delaunay
 
 from . import LaplaceOperator
-from .spcl import CUTOFF, KERNEL_WIDTH, N_NEIGHBORS, _as_points, _geometry, kernel_pairs, truncation_factor
+from .spcl import (CUTOFF, KERNEL_WIDTH, N_NEIGHBORS, _as_points, _check_kernel_arguments, _geometry,
+                   kernel_pairs, truncation_factor)
 
 
 def row_triangulation_weights(uv: np.ndarray, rows: np.ndarray, n_rows: int) -> np.ndarray:
@@ -76,10 +77,7 @@ def pcdl(cloud: Any, *, n_neighbors: int = N_NEIGHBORS, kernel_width: float = KE
     """
     pts, source = _as_points(cloud)
     n = len(pts)
-    if n_neighbors < 3:
-        raise ValueError(f"n_neighbors must be >= 3, got {n_neighbors}")
-    if not (kernel_width > 0 and cutoff > 0):
-        raise ValueError(f"kernel_width and cutoff must be > 0, got {kernel_width}, {cutoff}")
+    _check_kernel_arguments(n_neighbors, kernel_width, cutoff)
     geo = _geometry(pts, n_neighbors, source)
     mass = geo.mass
     epsilon_given = epsilon is not None

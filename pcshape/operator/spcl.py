@@ -172,6 +172,14 @@ class _Geometry(NamedTuple):
     table: tuple[np.ndarray, np.ndarray] | None  # (idx, dist) of the distinct points, if no duplicates
 
 
+def _check_kernel_arguments(n_neighbors: int, kernel_width: float, cutoff: float) -> None:
+    """The argument checks the SPCL and the PCDL share."""
+    if n_neighbors < 3:
+        raise ValueError(f"n_neighbors must be >= 3, got {n_neighbors}")
+    if not (kernel_width > 0 and cutoff > 0):
+        raise ValueError(f"kernel_width and cutoff must be > 0, got {kernel_width}, {cutoff}")
+
+
 def _trim_mean(a: np.ndarray, cut: float) -> float:
     """scipy.stats.trim_mean, same algorithm and bits, without importing scipy.stats (0.65 s
     of CPU at every cold start of the command line)."""
@@ -268,10 +276,7 @@ def spcl(cloud: Any, *, n_neighbors: int = N_NEIGHBORS, kernel_width: float = KE
     """
     pts, source = _as_points(cloud)
     n = len(pts)
-    if n_neighbors < 3:
-        raise ValueError(f"n_neighbors must be >= 3, got {n_neighbors}")
-    if not (kernel_width > 0 and cutoff > 0):
-        raise ValueError(f"kernel_width and cutoff must be > 0, got {kernel_width}, {cutoff}")
+    _check_kernel_arguments(n_neighbors, kernel_width, cutoff)
     if not 0.0 < max_slope <= 1.0 or slope_keep < 0.0:
         raise ValueError(f"max_slope must be in (0, 1] and slope_keep >= 0, got {max_slope}, "
                          f"{slope_keep}")
