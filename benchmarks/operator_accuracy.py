@@ -24,8 +24,7 @@ SQUARE = np.pi ** 2 * np.array([1.0, 1.0, 2.0])
 
 
 def random_sphere(n: int, seed: int = 0) -> np.ndarray:
-    x = np.random.default_rng(seed).normal(size=(n, 3))
-    return x / np.linalg.norm(x, axis=1, keepdims=True)
+    return pcshape.datasets.sphere(n, seed=seed).points
 
 
 def fibonacci_sphere(n: int) -> np.ndarray:

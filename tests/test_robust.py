@@ -9,13 +9,8 @@ import pcshape
 pytest.importorskip("robust_laplacian")
 
 
-def unit_sphere(n: int, seed: int = 0) -> np.ndarray:
-    x = np.random.default_rng(seed).normal(size=(n, 3))
-    return x / np.linalg.norm(x, axis=1, keepdims=True)
-
-
 def test_contract_symmetric_psd_rows_sum_to_zero():
-    op = pcshape.laplacian(unit_sphere(1500), method="robust")
+    op = pcshape.laplacian(pcshape.datasets.sphere(1500).points, method="robust")
     L = op.stiffness
     assert op.method == "robust" and L.shape == (1500, 1500)
     assert abs(L - L.T).max() == 0

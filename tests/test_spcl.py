@@ -8,7 +8,7 @@ import pytest
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from pcshape import InputError, PointCloud, eigensystem, spcl
+from pcshape import InputError, PointCloud, datasets, eigensystem, spcl
 from pcshape.operator.spcl import truncation_factor
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
@@ -16,8 +16,7 @@ SPHERE_TRUTH = np.concatenate([[l * (l + 1)] * (2 * l + 1) for l in range(1, 6)]
 
 
 def random_sphere(n: int, seed: int = 0) -> np.ndarray:
-    x = np.random.default_rng(seed).normal(size=(n, 3))
-    return x / np.linalg.norm(x, axis=1, keepdims=True)
+    return datasets.sphere(n, seed=seed).points
 
 
 def fibonacci_sphere(n: int) -> np.ndarray:
