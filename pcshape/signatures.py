@@ -45,6 +45,14 @@ def _times(t: Any) -> tuple[np.ndarray, bool]:
     return arr, scalar
 
 
+def _one_time(t: Any, name: str) -> float:
+    """A single diffusion time (the kernels take one t, the signatures many)."""
+    times, scalar = _times(t)
+    if not scalar or len(times) != 1:
+        raise ValueError(f"{name} takes one diffusion time t")
+    return float(times[0])
+
+
 def zero_threshold(values: np.ndarray) -> float:
     """Eigenvalues at or below this count as zero (one per connected component).
 
@@ -154,10 +162,7 @@ def heat_kernel(eig: Any, t: float, rows: Any = None) -> np.ndarray:
         budget (``PCSHAPE_MEMORY_BUDGET``); stream it with :func:`heat_kernel_rows` instead.
     """
     values, vectors = _eig_arrays(eig)
-    times, scalar = _times(t)
-    if not scalar or len(times) != 1:
-        raise ValueError("heat_kernel takes one diffusion time t")
-    t = float(times[0])
+    t = _one_time(t, "heat_kernel")
     n = vectors.shape[0]
     if rows is None or (isinstance(rows, str) and rows == "all"):
         from .memory import check_budget
@@ -201,10 +206,7 @@ def heat_kernel_rows(eig: Any, t: float, *, block: int = 1024, rows: Any = None
         Only these rows (default all), in the order given, ``block`` at a time.
     """
     values, vectors = _eig_arrays(eig)
-    times, scalar = _times(t)
-    if not scalar or len(times) != 1:
-        raise ValueError("heat_kernel_rows takes one diffusion time t")
-    t = float(times[0])
+    t = _one_time(t, "heat_kernel_rows")
     n = vectors.shape[0]
     block = int(block)
     if block < 1:
