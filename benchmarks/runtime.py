@@ -203,6 +203,11 @@ def main(argv: list[str] | None = None) -> int:
         mem, load = "", ""
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, {mem};"
           f"{load}; threads per pipeline: {args.threads or 'default'}")
+    sys.path.insert(0, str(ROOT))
+    from pcshape.solvers import cholmod_blas
+
+    print(f"CHOLMOD: {cholmod_blas()} BLAS (docs/performance.md: an optimised one makes its "
+          f"solves 5x faster)")
     results: dict = {"rows": [], "sphere": {}}
     with tempfile.TemporaryDirectory(prefix="pcshape-runtime-") as tmpname:
         tmp = Path(tmpname)
@@ -250,7 +255,8 @@ def main(argv: list[str] | None = None) -> int:
                              f"{ex_total / total:.1f}x faster than exact")
                 if p == "ours":
                     info = res.get("info", {})
-                    notes = f"{info.get('backend', '')} {info.get('solver', '')}".strip()
+                    notes = " ".join(str(info[key]) for key in ("backend", "blas", "solver")
+                                     if info.get(key))
                 print(f"{n:>8} x {k:<4}  {p:8s}  {_fmt_s(res['operator_s'])}    "
                       f"{_fmt_s(res['eigen_s'])} {_fmt_s(total)}  {_fmt_gb(res['peak_rss_bytes'])}"
                       f"  {res['nnz_per_row']:7.1f}  {ratio}  {notes}", flush=True)

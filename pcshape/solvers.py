@@ -25,11 +25,95 @@ Progress = Callable[[int, "int | None"], Any]
 
 def have_cholmod() -> bool:
     """True if scikit-sparse's CHOLMOD wrapper can be imported."""
+    return _cholmod_module() is not None
+
+
+_CHOLMOD: dict[str, Any] = {}
+
+
+def _blas_pools() -> list[dict]:
     try:
-        from sksparse import cholmod  # noqa: F401
-    except Exception:
-        return False
-    return True
+        from threadpoolctl import threadpool_info
+
+        return [p for p in threadpool_info() if p.get("user_api") == "blas"]
+    except Exception:  # threadpoolctl absent or confused: no pools known
+        return []
+
+
+def _cholmod_module() -> Any:
+    """Import scikit-sparse's CHOLMOD once and note which BLAS came with it.
+
+    The BLAS thread pools that appear with the import are CHOLMOD's own (Debian's
+    libcholmod links the system ``libblas.so.3``, not NumPy's bundled OpenBLAS)."""
+    if "module" not in _CHOLMOD:
+        before = {p["filepath"] for p in _blas_pools()}
+        try:
+            from sksparse import cholmod
+        except Exception:
+            cholmod = None
+        _CHOLMOD["module"] = cholmod
+        _CHOLMOD["own_pools"] = [p for p in _blas_pools() if p["filepath"] not in before]
+    return _CHOLMOD["module"]
+
+
+def cholmod_blas() -> str:
+    """The BLAS behind CHOLMOD: ``"openblas"``, ``"mkl"``, ``"blis"``, ... (as threadpoolctl
+    names it), ``"reference"`` for an unoptimised ``libblas`` (such as Debian's default
+    netlib one), ``"unknown"`` where it cannot be told, ``"none"`` without CHOLMOD.
+
+    It decides how the factor is used: with an optimised BLAS, CHOLMOD's supernodal solves
+    of a block of right-hand sides run at BLAS-3 speed (18 ms per column at 150k points,
+    1.2 ms at 15k); with the reference BLAS they cost 90 ms and 6 ms whatever the block,
+    and the compiled triangular solves (60 ms, 3.9 ms) are used instead
+    (docs/performance.md)."""
+    if _cholmod_module() is None:
+        return "none"
+    if _CHOLMOD["own_pools"]:
+        return str(_CHOLMOD["own_pools"][0].get("internal_api", "unknown"))
+    if "kind" not in _CHOLMOD:
+        _CHOLMOD["kind"] = _loaded_blas_kind()
+    return _CHOLMOD["kind"]
+
+
+def _loaded_blas_kind() -> str:
+    """For a CHOLMOD whose BLAS threadpoolctl does not list: a ``libblas.so`` mapped into
+    the process that is no known pool is an unoptimised one; NumPy's own pool otherwise."""
+    import os
+
+    try:
+        with open("/proc/self/maps") as fh:
+            paths = {line.split()[-1] for line in fh if "/libblas.so" in line}
+    except OSError:
+        return "unknown"
+    known = {os.path.realpath(p["filepath"]): p.get("internal_api", "unknown")
+             for p in _blas_pools()}
+    kinds = {known.get(os.path.realpath(p), "reference") for p in paths}
+    if not kinds:
+        return "unknown"
+    return "reference" if "reference" in kinds else sorted(kinds)[0]
+
+
+def _cholmod_threads(backend: str = "auto"):
+    """Run CHOLMOD's own BLAS pool on one thread.
+
+    Two OpenBLAS pools in one process (NumPy's and CHOLMOD's) take turns many times a
+    second in the Krylov loop, and each one's idle workers spin-wait on the cores the other
+    needs: 1008 solves at 15k took 5.4 s with both pools on two threads and 1.5 s with
+    CHOLMOD's on one (docs/performance.md). NumPy's pool keeps its threads for the
+    Gram–Schmidt products."""
+    import contextlib
+
+    if backend == "superlu" or _cholmod_module() is None:
+        return contextlib.nullcontext()
+    pools = _CHOLMOD["own_pools"]
+    if not pools:
+        return contextlib.nullcontext()
+    try:
+        from threadpoolctl import ThreadpoolController
+
+        return ThreadpoolController().select(filepath=[p["filepath"] for p in pools]).limit(limits=1)
+    except Exception:  # pragma: no cover - threadpoolctl too old: run as is
+        return contextlib.nullcontext()
 
 
 def dense_eigh(L: sp.spmatrix, mass: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
@@ -48,17 +132,25 @@ def dense_eigh(L: sp.spmatrix, mass: np.ndarray, k: int) -> tuple[np.ndarray, np
 
 
 class Factor:
-    """A factorisation of the SPD matrix ``A`` with ``solve(b)`` for one or many right sides."""
+    """A factorisation of the SPD matrix ``A`` with ``solve(b)`` for one or many right sides.
 
-    def __init__(self, A: sp.spmatrix, backend: str = "auto"):
+    ``own_solves`` (CHOLMOD only): solve wide blocks by the compiled triangular solves
+    instead of CHOLMOD's; by default only when CHOLMOD's BLAS is the unoptimised
+    reference one (:func:`cholmod_blas`).
+    """
+
+    def __init__(self, A: sp.spmatrix, backend: str = "auto", *, own_solves: bool | None = None):
         A = sp.csc_matrix(A)
         if backend == "auto":
             backend = "cholmod" if have_cholmod() else "superlu"
         self.backend = backend
+        self.blas: str | None = None
         self.ordering = "MMD_AT_PLUS_A"
         self.nnz_factor: int | None = None
         if backend == "cholmod":
-            from sksparse import cholmod
+            cholmod = _cholmod_module()
+            if cholmod is None:
+                raise ValueError("backend 'cholmod' needs scikit-sparse, which is not installed")
 
             # Nested dissection suits surfaces (separators grow like √n). CHOLMOD's default
             # orders by AMD first and tries METIS only when AMD fills too much; asking for
@@ -72,10 +164,14 @@ class Factor:
                 self._f = cholmod.cholesky(A)
                 self.ordering = "default"
             self.solve = self._f
-            try:
-                self._use_own_triangular_solves()
-            except Exception:  # pragma: no cover - keep CHOLMOD's own solve
-                self.solve = self._f
+            self.blas = cholmod_blas()
+            if own_solves is None:
+                own_solves = self.blas == "reference"
+            if own_solves:
+                try:
+                    self._use_own_triangular_solves()
+                except Exception:  # pragma: no cover - keep CHOLMOD's own solve
+                    self.solve = self._f
             if self.nnz_factor is None:
                 try:
                     self.nnz_factor = int(self._f.L().nnz)
@@ -147,20 +243,33 @@ def shift_invert(L: sp.spmatrix, mass: np.ndarray, k: int, *, sigma: float, tol:
     chosen by measurement) and falls back to ARPACK if it does not converge within its
     basis limit; ``solver="arpack"`` runs ``scipy.sparse.linalg.eigsh`` (Lanczos, ncv=2k+1).
     """
+    M = sp.diags(mass)
+    if solver not in ("krylov", "arpack"):
+        raise ValueError(f"unknown solver {solver!r}; choose 'krylov' or 'arpack'")
+    with _cholmod_threads(backend):
+        return _shift_invert(L, M, k, sigma=sigma, tol=tol, ncv=ncv, backend=backend,
+                             solver=solver, block=block, seed=seed, maxiter=maxiter,
+                             progress=progress)
+
+
+def _shift_invert(L: sp.spmatrix, M: sp.spmatrix, k: int, *, sigma: float, tol: float,
+                  ncv: int | None, backend: str, solver: str, block: int | None, seed: int,
+                  maxiter: int | None, progress: Progress | None
+                  ) -> tuple[np.ndarray, np.ndarray, dict]:
     import scipy.sparse.linalg as spla
 
     n = L.shape[0]
-    M = sp.diags(mass)
+    mass = M.diagonal()
     t0 = time.perf_counter()
     A = (sp.csr_matrix(L) - sigma * M).tocsc()
     factor = Factor(A, backend)
     del A
     t_factor = time.perf_counter() - t0
     info: dict[str, Any] = {"backend": factor.backend, "ordering": factor.ordering,
-                            "factor_s": t_factor,
-                            "nnz_factor": factor.nnz_factor}
-    if solver not in ("krylov", "arpack"):
-        raise ValueError(f"unknown solver {solver!r}; choose 'krylov' or 'arpack'")
+                            "factor_s": t_factor, "nnz_factor": factor.nnz_factor}
+    if factor.backend == "cholmod":
+        info["blas"] = factor.blas
+        info["triangular_solves"] = "compiled" if hasattr(factor, "_L") else "cholmod"
     if solver == "krylov":
         out = block_krylov(factor.solve, mass, k, sigma=sigma, tol=max(tol, 1e-13), block=block,
                            seed=seed, progress=progress)

@@ -327,7 +327,7 @@ def test_own_triangular_solves_match_cholmod():
 
     op = pcshape.laplacian(sphere(2000, seed=6), method="robust")
     A = sp.csc_matrix(op.stiffness + 1e-2 * sp.diags(op.mass))
-    f = Factor(A, "cholmod")
+    f = Factor(A, "cholmod", own_solves=True)
     assert hasattr(f, "_L")  # the compiled solves are in use
     reference = cholmod.cholesky(A)
     b = np.random.default_rng(1).standard_normal((2000, 20))  # wide: the compiled solves
@@ -335,3 +335,20 @@ def test_own_triangular_solves_match_cholmod():
     np.testing.assert_allclose(f.solve(b[:, :3]), reference(b[:, :3]), rtol=1e-10, atol=1e-12)
     np.testing.assert_allclose(f.solve(b[:, 0]), reference(b[:, 0]), rtol=1e-10, atol=1e-12)
     np.testing.assert_allclose(A @ f.solve(b), b, rtol=1e-8, atol=1e-10)
+
+
+def test_cholmod_blas_is_named():
+    from pcshape.solvers import Factor, cholmod_blas, have_cholmod
+
+    kind = cholmod_blas()
+    if not have_cholmod():
+        assert kind == "none"
+        return
+    assert isinstance(kind, str) and kind not in ("", "none")
+    A = sp.csc_matrix(sp.diags(np.arange(1.0, 301.0)))
+    f = Factor(A, "cholmod")
+    assert f.blas == kind
+    # the compiled solves by default only behind the reference BLAS
+    assert hasattr(f, "_L") == (kind == "reference")
+    np.testing.assert_allclose(f.solve(np.ones((300, 16))), 1.0 / np.arange(1.0, 301.0)[:, None]
+                               * np.ones((1, 16)), rtol=1e-12)
