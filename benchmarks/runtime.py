@@ -11,6 +11,11 @@ the peak RSS is that pipeline's alone), and the ratio ours/peer of the totals:
 * ``peer``  — ``robust_laplacian.point_cloud_laplacian`` + ``scipy.sparse.linalg.eigsh(L, k, M,
   sigma=-0.01)``, the best open pipeline
 
+Module imports happen before the timers in both pipelines (the peer's ``scipy.sparse.linalg``
+and ``robust_laplacian``; ours ``pcshape``'s modules, numba, SciPy's and scikit-sparse's);
+loading our compiled kernels from numba's cache and starting its threads stay inside the
+operator's time: every fresh process pays them.
+
 It also prints the eigenvalue error of ``ours`` and ``peer`` on the 10,000-point random
 unit sphere (first 35 non-zero eigenvalues against l(l+1)), so speed and accuracy are read
 together.
@@ -57,6 +62,13 @@ def _worker(args: argparse.Namespace) -> None:
     out: dict = {}
     if args.pipeline in ("ours", "fast"):
         import pcshape
+        # imports outside the timers, as the peer's (scipy.sparse.linalg, robust_laplacian)
+        import pcshape.operator.spcl  # noqa: F401  (numba, scipy.spatial, scipy.sparse)
+        import pcshape.solvers
+        import scipy.linalg  # noqa: F401
+        import scipy.sparse.linalg  # noqa: F401
+
+        pcshape.solvers.have_cholmod()  # imports scikit-sparse
 
         t0 = time.perf_counter()
         op = pcshape.spcl(x)

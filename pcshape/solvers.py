@@ -94,7 +94,8 @@ def _loaded_blas_kind() -> str:
 
 
 def _cholmod_threads(backend: str = "auto"):
-    """Run CHOLMOD's own BLAS pool on one thread.
+    """Run CHOLMOD's own BLAS pool on one thread (in the iterations; the factorisation,
+    with NumPy idle, keeps its threads).
 
     Two OpenBLAS pools in one process (NumPy's and CHOLMOD's) take turns many times a
     second in the Krylov loop, and each one's idle workers spin-wait on the cores the other
@@ -243,23 +244,12 @@ def shift_invert(L: sp.spmatrix, mass: np.ndarray, k: int, *, sigma: float, tol:
     chosen by measurement) and falls back to ARPACK if it does not converge within its
     basis limit; ``solver="arpack"`` runs ``scipy.sparse.linalg.eigsh`` (Lanczos, ncv=2k+1).
     """
-    M = sp.diags(mass)
-    if solver not in ("krylov", "arpack"):
-        raise ValueError(f"unknown solver {solver!r}; choose 'krylov' or 'arpack'")
-    with _cholmod_threads(backend):
-        return _shift_invert(L, M, k, sigma=sigma, tol=tol, ncv=ncv, backend=backend,
-                             solver=solver, block=block, seed=seed, maxiter=maxiter,
-                             progress=progress)
-
-
-def _shift_invert(L: sp.spmatrix, M: sp.spmatrix, k: int, *, sigma: float, tol: float,
-                  ncv: int | None, backend: str, solver: str, block: int | None, seed: int,
-                  maxiter: int | None, progress: Progress | None
-                  ) -> tuple[np.ndarray, np.ndarray, dict]:
     import scipy.sparse.linalg as spla
 
+    if solver not in ("krylov", "arpack"):
+        raise ValueError(f"unknown solver {solver!r}; choose 'krylov' or 'arpack'")
     n = L.shape[0]
-    mass = M.diagonal()
+    M = sp.diags(mass)
     t0 = time.perf_counter()
     A = (sp.csr_matrix(L) - sigma * M).tocsc()
     factor = Factor(A, backend)
@@ -271,8 +261,9 @@ def _shift_invert(L: sp.spmatrix, M: sp.spmatrix, k: int, *, sigma: float, tol: 
         info["blas"] = factor.blas
         info["triangular_solves"] = "compiled" if hasattr(factor, "_L") else "cholmod"
     if solver == "krylov":
-        out = block_krylov(factor.solve, mass, k, sigma=sigma, tol=max(tol, 1e-13), block=block,
-                           seed=seed, progress=progress)
+        with _cholmod_threads(factor.backend):
+            out = block_krylov(factor.solve, mass, k, sigma=sigma, tol=max(tol, 1e-13),
+                               block=block, seed=seed, progress=progress)
         if out is not None:
             vals, vecs, extra = out
             info.update(extra)
@@ -294,8 +285,9 @@ def _shift_invert(L: sp.spmatrix, M: sp.spmatrix, k: int, *, sigma: float, tol: 
 
     OPinv = spla.LinearOperator((n, n), matvec=matvec, dtype=np.float64)
     v0 = np.random.default_rng(seed).standard_normal(n)
-    vals, vecs = spla.eigsh(L, k=k, M=M, sigma=sigma, which="LM", OPinv=OPinv, tol=tol,
-                            ncv=ncv, v0=v0, maxiter=maxiter)
+    with _cholmod_threads(factor.backend):
+        vals, vecs = spla.eigsh(L, k=k, M=M, sigma=sigma, which="LM", OPinv=OPinv, tol=tol,
+                                ncv=ncv, v0=v0, maxiter=maxiter)
     if progress is not None:
         progress(total, total)
     info.update({"solver": "arpack", "solves": count[0], "ncv": ncv,
