@@ -313,11 +313,19 @@ def _m_orthonormalise(R: np.ndarray, mass: np.ndarray, drop: float = 1e-12
                       ) -> tuple[np.ndarray, np.ndarray]:
     """``R = Q B`` with ``Qᵀ M Q = I`` (eigen-decomposition of the Gram matrix, so a
     rank-deficient block loses its null directions instead of failing)."""
+    Q, B, _ = _m_orthonormalise_inv(R, mass, drop)
+    return Q, B
+
+
+def _m_orthonormalise_inv(R: np.ndarray, mass: np.ndarray, drop: float = 1e-12
+                          ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`_m_orthonormalise` and a right inverse ``B⁺`` of ``B`` (``B B⁺ = I``)."""
     G = R.T @ (mass[:, None] * R)
     w, V = np.linalg.eigh(0.5 * (G + G.T))
     keep = w > drop * max(float(w.max()), 1e-300)
     root = np.sqrt(w[keep])
-    return (R @ V[:, keep]) / root, root[:, None] * V[:, keep].T
+    V = V[:, keep]
+    return (R @ V) / root, root[:, None] * V.T, V / root
 
 
 def block_krylov(solve: Callable[[np.ndarray], np.ndarray], mass: np.ndarray, k: int, *,
@@ -329,10 +337,14 @@ def block_krylov(solve: Callable[[np.ndarray], np.ndarray], mass: np.ndarray, k:
 
     The basis grows by blocks of ``block`` vectors ``S Q_j``, M-orthonormalised against the
     whole basis by classical Gram–Schmidt done twice (BLAS-3 matrix products, unlike
-    ARPACK's vector-at-a-time Lanczos whose ``n·ncv²`` memory-bound work dominates
-    at k = 300). The projection ``T = Qᵀ M S Q`` is accumulated from the Gram–Schmidt
-    coefficients; its largest eigenvalues θ give ``λ = σ + 1/θ`` (Rayleigh–Ritz). A Ritz
-    pair is converged when its residual ``‖B_{j+1} y_j‖`` is ≤ ``tol·θ`` (ARPACK's
+    ARPACK's vector-at-a-time Lanczos whose ``n·ncv²`` memory-bound work dominates at
+    k = 300). The second pass of each block is delayed and fused with the first pass of
+    the next (the "DCGS2" of Świrydowicz et al. 2021, here for blocks and the M inner
+    product): one product with the basis gives both the new block's coefficients and the
+    lagged block's re-orthogonalisation, one more subtracts both, so each step reads the
+    basis twice instead of four times. The projection ``T = Qᵀ M S Q`` follows from those
+    coefficients (below); its largest eigenvalues θ give ``λ = σ + 1/θ`` (Rayleigh–Ritz). A
+    Ritz pair is converged when its residual ``‖B_{j+1} y_j‖`` is ≤ ``tol·θ`` (ARPACK's
     criterion). Multiple eigenvalues up to the block size are found directly.
 
     Returns ``None`` (the caller falls back to ARPACK) if ``max_basis`` is reached first.
@@ -355,34 +367,60 @@ def block_krylov(solve: Callable[[np.ndarray], np.ndarray], mass: np.ndarray, k:
     # reads in place (a C-ordered slice would be copied at every step: n·m·8 bytes)
     Q = np.empty((n, max_basis + p), order="F")
     T = np.zeros((max_basis + p, max_basis + p))
-    Qn, _ = _m_orthonormalise(rng.standard_normal((n, p)), mass)
+    # the lagged block: orthogonalised once against Q[:, :m], to be finished next step
+    lagged, _ = _m_orthonormalise(rng.standard_normal((n, p)), mass)
+    fresh = True  # exactly orthogonal to the basis (no second pass owed)
     m = solves = checks = 0
     # measured: converging k pairs needs a basis of 3.2k-4.7k vectors (docs/performance.md), so
     # the first O(m³) Rayleigh–Ritz check waits for 3k and later ones come every ~12% of growth
     check_at = min(int(3.0 * k), max_basis)
     t_solve = 0.0
     while True:
-        r = Qn.shape[1]
-        Q[:, m:m + r] = Qn
-        cur = slice(m, m + r)
-        m += r
+        r = lagged.shape[1]
         t = time.perf_counter()
-        W = solve(mass[:, None] * Qn)
+        W = solve(mass[:, None] * lagged)  # S Q̃_j, with the lagged block Q̃_j
         t_solve += time.perf_counter() - t
         solves += r
         if progress is not None:
-            progress(min(m, check_at), check_at + p)
-        Qm = Q[:, :m]
-        C = Qm.T @ (mass[:, None] * W)
-        W -= Qm @ C
-        C2 = Qm.T @ (mass[:, None] * W)
-        W -= Qm @ C2
-        C += C2
-        T[:m, cur] = C
-        T[cur, :m] = C.T
-        Qn, B = _m_orthonormalise(W, mass)
+            progress(min(m + r, check_at), check_at + p)
+        if m == 0 or fresh:
+            Qj, Rinv = lagged, np.eye(r)
+            s = np.zeros((m, r))
+            c = Q[:, :m].T @ (mass[:, None] * W) if m else np.zeros((0, r))
+            if m:
+                W -= Q[:, :m] @ c
+        else:
+            Qo = Q[:, :m]
+            both = np.empty((n, 2 * r), order="F")
+            both[:, :r] = lagged
+            both[:, r:] = W
+            coef = Qo.T @ (mass[:, None] * both)
+            both -= Qo @ coef
+            s, c = coef[:, :r], coef[:, r:]
+            # Q̃_j = Q_j R + Qo s: the lagged block's second pass
+            Qj, _, Rinv = _m_orthonormalise_inv(both[:, :r], mass)
+            W = both[:, r:]
+            del both
+        # S Q_j R = W - S Qo s, so Qoᵀ M S Q_j = (c - T_old s) R⁺ and, as M S is symmetric,
+        # Q_jᵀ M S Q_j = (Q_jᵀ M W - (Qoᵀ M S Q_j)ᵀ s) R⁺; Q_jᵀ M W is taken after W's
+        # first pass (the two differ by Q_jᵀ M Qo c, at round-off)
+        T_oj = (c - T[:m, :m] @ s) @ Rinv
+        d = (mass[:, None] * Qj).T @ W
+        T_jj = (d - T_oj.T @ s) @ Rinv
+        W -= Qj @ d
+        rj = Qj.shape[1]
+        cur = slice(m, m + rj)
+        Q[:, cur] = Qj
+        T[:m, cur] = T_oj
+        T[cur, :m] = T_oj.T
+        T[cur, cur] = 0.5 * (T_jj + T_jj.T)
+        m += rj
+        # W is S Q_j's part outside the basis, orthogonalised once: the next lagged block
+        lagged, B = _m_orthonormalise(W, mass)
+        fresh = False
+        coupling = B @ Rinv  # S Q_j = ... + Q̃_{j+1} B R⁺
         del W
-        if m >= check_at or m + Qn.shape[1] > max_basis or Qn.shape[1] == 0:
+        if m >= check_at or m + lagged.shape[1] > max_basis or lagged.shape[1] == 0:
             import scipy.linalg as sla
 
             checks += 1
@@ -390,17 +428,20 @@ def block_krylov(solve: Callable[[np.ndarray], np.ndarray], mass: np.ndarray, k:
             with _single_threaded_blas():
                 theta, Y = sla.eigh(0.5 * (Tm + Tm.T), subset_by_index=[m - k, m - 1])
             theta, Y = theta[::-1], Y[:, ::-1]
-            res = np.linalg.norm(B @ Y[cur, :], axis=0) if Qn.shape[1] else np.zeros(k)
+            res = (np.linalg.norm(coupling @ Y[cur, :], axis=0) if lagged.shape[1]
+                   else np.zeros(k))
             conv = res <= tol * np.abs(theta)
             if conv.all():
                 break
             if m + p > max_basis:
                 return None
             check_at = m + max(p, -(-int(0.12 * m) // p) * p)
-        if Qn.shape[1] == 0:  # exhausted invariant subspace without convergence: restart fresh
-            Qn, _ = _m_orthonormalise(rng.standard_normal((n, p)), mass)
-            Qn -= Q[:, :m] @ (Q[:, :m].T @ (mass[:, None] * Qn))
-            Qn, _ = _m_orthonormalise(Qn, mass)
+        if lagged.shape[1] == 0:  # exhausted invariant subspace without convergence: restart fresh
+            lagged, _ = _m_orthonormalise(rng.standard_normal((n, p)), mass)
+            for _ in range(2):
+                lagged -= Q[:, :m] @ (Q[:, :m].T @ (mass[:, None] * lagged))
+            lagged, _ = _m_orthonormalise(lagged, mass)
+            fresh = True
     if progress is not None:
         progress(check_at + p, check_at + p)
     vecs = Q[:, :m] @ Y
