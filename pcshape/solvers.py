@@ -351,10 +351,11 @@ def block_krylov(solve: Callable[[np.ndarray], np.ndarray], mass: np.ndarray, k:
     """
     n = len(mass)
     if block is None:
-        # measured (docs/performance.md): k=300 needs a basis of 3.2k with blocks of 16 and
-        # 3.8k with 32; k=60 needs 4.7k with 8 and 9k with 32 — a block of ~k/16 is the balance
-        # between Krylov degree (small blocks) and BLAS-3 efficiency of the solves (large ones)
-        block = max(8, min(32, k // 16))
+        # measured (docs/performance.md): smaller blocks need a smaller basis (15k SPCL,
+        # k=300: 762 / 824 / 876 / 990 vectors with blocks of 6 / 8 / 12 / 18) but make
+        # narrower, slower solves and products; k/25 was fastest at 15k and 150k points
+        # (k=300: 12; k=150: 8)
+        block = max(8, min(32, k // 25))
     p = int(min(block, max(1, n // 4)))
     if max_basis is None:
         # np.empty below only reserves address space: pages are used as the basis grows
@@ -371,9 +372,10 @@ def block_krylov(solve: Callable[[np.ndarray], np.ndarray], mass: np.ndarray, k:
     lagged, _ = _m_orthonormalise(rng.standard_normal((n, p)), mass)
     fresh = True  # exactly orthogonal to the basis (no second pass owed)
     m = solves = checks = 0
-    # measured: converging k pairs needs a basis of 3.2k-4.7k vectors (docs/performance.md), so
-    # the first O(m³) Rayleigh–Ritz check waits for 3k and later ones come every ~12% of growth
-    check_at = min(int(3.0 * k), max_basis)
+    # measured: converging k pairs needs a basis of 2.8k-3.4k vectors at k=150-300 (more at
+    # small k: 6.3k at k=60; docs/performance.md), so the first O(m³) Rayleigh–Ritz check
+    # waits for 2.7k and later ones come every ~5% of growth
+    check_at = min(int(2.7 * k), max_basis)
     t_solve = 0.0
     while True:
         r = lagged.shape[1]
@@ -435,7 +437,7 @@ def block_krylov(solve: Callable[[np.ndarray], np.ndarray], mass: np.ndarray, k:
                 break
             if m + p > max_basis:
                 return None
-            check_at = m + max(p, -(-int(0.12 * m) // p) * p)
+            check_at = m + max(p, -(-int(0.05 * m) // p) * p)
         if lagged.shape[1] == 0:  # exhausted invariant subspace without convergence: restart fresh
             lagged, _ = _m_orthonormalise(rng.standard_normal((n, p)), mass)
             for _ in range(2):
