@@ -61,6 +61,7 @@ def armadillo():
     noisy05 = cloud.with_noise(0.5, seed=1)
     noisy10 = cloud.with_noise(1.0, seed=1)
     return {
+        "points": cloud.points,
         "spcl": eigensystem(spcl(cloud), k=300),
         "robust": eigensystem(pcshape.laplacian(cloud, method="robust"), k=300),
         "spcl@0.5": eigensystem(spcl(noisy05), k=300),
@@ -75,13 +76,41 @@ def test_armadillo_no_spurious_localised_modes(armadillo):
     assert r.max() <= 50
 
 
-@pytest.mark.xfail(strict=True, reason="not met: Pearson 0.867 with 300 modes (0.90 with 150): "
-                   "the SPCL's kernel smooths the claw and finger tips where robust_laplacian's "
-                   "HKS peaks (docs/operator.md); was 0.63 before the slope cut")
+@pytest.mark.xfail(strict=True, reason="not met: Pearson 0.867 with 300 modes (0.90 with 150); "
+                   "robust_laplacian's own HKS correlates only 0.864 with the mesh's, the SPCL's "
+                   "0.875 (the test below, docs/operator.md); was 0.63 before the slope cut")
 def test_armadillo_hks_fine_scale_agrees_with_robust_laplacian(armadillo):
     c = pearson(hks(armadillo["spcl"], 0.001), hks(armadillo["robust"], 0.001))
     print(f"HKS t=0.001 Pearson spcl vs robust: {c:.3f}")
     assert c >= 0.9
+
+
+def test_armadillo_hks_fine_scale_matches_the_surface_better_than_robust_laplacian(armadillo):
+    """The reference neither point-cloud operator sees: the mesh's own intrinsic-Delaunay
+    cotangent Laplacian on its 43,243 vertices, eigenvectors interpolated barycentrically
+    to the samples (benchmarks/hks_ground_truth.py, docs/operator.md). robust_laplacian's
+    HKS at t = 0.001 correlates only ~0.86 with it, so the issue's ≥ 0.9 against
+    robust_laplacian (the strict xfail above) asks for agreement with robust's own error."""
+    robust_laplacian = pytest.importorskip("robust_laplacian")
+    import trimesh
+
+    mesh = trimesh.load(ARMADILLO, process=False)
+    sample = pcshape.sample_mesh(ARMADILLO, 15_000, method="area", seed=0)
+    raw = sample.cloud.points
+    lo, scale = raw.min(axis=0), float(np.ptp(raw, axis=0).max())
+    np.testing.assert_allclose((raw - lo) / scale, armadillo["points"], atol=1e-12)
+    vertices = (np.asarray(mesh.vertices) - lo) / scale
+    faces = np.asarray(mesh.faces)
+    L, M = robust_laplacian.mesh_laplacian(vertices, faces)
+    surface = eigensystem((L.tocsr(), M.diagonal()), k=300)
+    corners = faces[sample.face_index]
+    bary = trimesh.triangles.points_to_barycentric(vertices[corners], armadillo["points"])
+    phi = np.einsum("ij,ijk->ik", bary, surface.vectors[corners])
+    truth = (np.exp(-surface.values * 0.001)[None, :] * phi ** 2).sum(axis=1)
+    ours = pearson(hks(armadillo["spcl"], 0.001), truth)
+    theirs = pearson(hks(armadillo["robust"], 0.001), truth)
+    print(f"HKS t=0.001 Pearson with the mesh's own: spcl {ours:.3f}, robust_laplacian {theirs:.3f}")
+    assert ours >= theirs and ours >= 0.85
 
 
 def test_armadillo_hks_fine_scale_survives_noise(armadillo):
