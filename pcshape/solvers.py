@@ -155,12 +155,14 @@ class Factor:
 
             # Nested dissection suits surfaces (separators grow like √n). CHOLMOD's default
             # orders by AMD first and tries METIS only when AMD fills too much; asking for
-            # nested dissection directly skips that pass and gave 1-8 % fewer factor
-            # non-zeros from 15k to 150k points (docs/performance.md). A CHOLMOD built
-            # without METIS raises, and its default ordering is used.
+            # METIS directly skips that pass. Plain METIS factorised 5-14 % faster than
+            # CHOLMOD's "nesdis" (its own nested dissection with constrained minimum degree)
+            # from 15k to 150k points, at 1-4 % more factor non-zeros and the same solve time
+            # (docs/performance.md). A CHOLMOD built without METIS raises, and its default
+            # ordering is used.
             try:
-                self._f = cholmod.cholesky(A, ordering_method="nesdis")
-                self.ordering = "nesdis"
+                self._f = cholmod.cholesky(A, ordering_method="metis")
+                self.ordering = "metis"
             except Exception:
                 self._f = cholmod.cholesky(A)
                 self.ordering = "default"
@@ -374,8 +376,9 @@ def block_krylov(solve: Callable[[np.ndarray], np.ndarray], mass: np.ndarray, k:
     m = solves = checks = 0
     # measured: converging k pairs needs a basis of 2.8k-3.4k vectors at k=150-300 (more at
     # small k: 6.3k at k=60; docs/performance.md), so the first O(m³) Rayleigh–Ritz check
-    # waits for 2.7k and later ones come every ~5% of growth
+    # waits for 2.7k
     check_at = min(int(2.7 * k), max_basis)
+    last_check: tuple[int, int] | None = None
     t_solve = 0.0
     while True:
         r = lagged.shape[1]
@@ -437,7 +440,16 @@ def block_krylov(solve: Callable[[np.ndarray], np.ndarray], mass: np.ndarray, k:
                 break
             if m + p > max_basis:
                 return None
-            check_at = m + max(p, -(-int(0.05 * m) // p) * p)
+            # pairs converge about linearly in the basis size (docs/performance.md): from the
+            # second check on, aim at where the last two checks' rate reaches all k pairs;
+            # before that (or with no progress) grow by 5 %
+            n_conv = int(conv.sum())
+            if last_check is not None and n_conv > last_check[1]:
+                need = (m - last_check[0]) / (n_conv - last_check[1]) * (k - n_conv)
+            else:
+                need = 0.05 * m
+            last_check = (m, n_conv)
+            check_at = m + max(p, -(-int(need) // p) * p)
         if lagged.shape[1] == 0:  # exhausted invariant subspace without convergence: restart fresh
             lagged, _ = _m_orthonormalise(rng.standard_normal((n, p)), mass)
             for _ in range(2):
