@@ -327,7 +327,8 @@ def _m_orthonormalise_inv(R: np.ndarray, mass: np.ndarray, drop: float = 1e-12
     keep = w > drop * max(float(w.max()), 1e-300)
     root = np.sqrt(w[keep])
     V = V[:, keep]
-    return (R @ V) / root, root[:, None] * V.T, V / root
+    inverse = V / root
+    return R @ inverse, root[:, None] * V.T, inverse
 
 
 def block_krylov(solve: Callable[[np.ndarray], np.ndarray], mass: np.ndarray, k: int, *,

@@ -153,12 +153,21 @@ def _matrices(op: Any) -> tuple[sp.csr_matrix, np.ndarray]:
     return L, mass
 
 
-def _canonical_signs(vecs: np.ndarray) -> np.ndarray:
-    """Flip each eigenvector so its largest-magnitude entry is positive (reproducible output)."""
-    idx = np.abs(vecs).argmax(axis=0)
-    signs = np.sign(vecs[idx, np.arange(vecs.shape[1])])
+def _canonical_signs(vecs: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+    """Flip each eigenvector so its largest-magnitude entry is positive (reproducible output).
+
+    The first entry of largest magnitude decides, found from the column maxima and minima
+    without an ``abs`` copy of the whole array."""
+    cols = np.arange(vecs.shape[1])
+    hi, lo = vecs.argmax(axis=0), vecs.argmin(axis=0)
+    top, bottom = vecs[hi, cols], -vecs[lo, cols]
+    idx = np.where(top > bottom, hi, np.where(bottom > top, lo, np.minimum(hi, lo)))
+    signs = np.sign(vecs[idx, cols])
     signs[signs == 0] = 1.0
-    return vecs * signs
+    if out is None:
+        return vecs * signs
+    np.multiply(vecs, signs, out=out)
+    return out
 
 
 def eigensystem(op: Any, k: int = 300, *, method: Literal["exact", "fast"] = "exact",
@@ -269,13 +278,17 @@ def eigensystem(op: Any, k: int = 300, *, method: Literal["exact", "fast"] = "ex
         from .solvers import fast_subspace
 
         vals, vecs, info = fast_subspace(op, L, mass, k, seed=seed, progress=progress)
-    order = np.argsort(vals)
-    vals, vecs = np.asarray(vals[order], dtype=np.float64), vecs[:, order]
+    order = np.argsort(vals, kind="stable")
+    vals = np.asarray(vals[order], dtype=np.float64)
+    # in place where possible: at 150k × 300 each pass over the vectors is 360 MB
+    if not (np.array_equal(order, np.arange(len(order))) and vecs.flags.c_contiguous
+            and vecs.dtype == np.float64 and vecs.flags.writeable):
+        vecs = np.ascontiguousarray(vecs[:, order], dtype=np.float64)
     # re-normalise in the M-norm: ARPACK's vectors are M-orthonormal only to round-off
-    norms = np.sqrt(np.einsum("ij,i,ij->j", vecs, mass, vecs))
-    vecs = _canonical_signs(vecs / norms)
+    vecs /= np.sqrt(np.einsum("ij,i,ij->j", vecs, mass, vecs))
+    _canonical_signs(vecs, out=vecs)
     info["seconds"] = time.perf_counter() - t0
-    result = Eigensystem(values=vals, vectors=np.ascontiguousarray(vecs), mass=mass,
+    result = Eigensystem(values=vals, vectors=vecs, mass=mass,
                          params={**params, "info": info})
     if path is not None:
         try:
