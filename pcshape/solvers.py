@@ -311,20 +311,21 @@ def _single_threaded_blas():
         return contextlib.nullcontext()
 
 
-def _m_orthonormalise(R: np.ndarray, mass: np.ndarray, drop: float = 1e-12
-                      ) -> tuple[np.ndarray, np.ndarray]:
+def _m_orthonormalise(R: np.ndarray, mass: np.ndarray, drop: float = 1e-12,
+                      floor: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """``R = Q B`` with ``Qᵀ M Q = I`` (eigen-decomposition of the Gram matrix, so a
-    rank-deficient block loses its null directions instead of failing)."""
-    Q, B, _ = _m_orthonormalise_inv(R, mass, drop)
+    rank-deficient block loses its null directions instead of failing). Directions whose
+    squared M-norm is below ``drop`` times the largest, or below ``floor``, are dropped."""
+    Q, B, _ = _m_orthonormalise_inv(R, mass, drop, floor)
     return Q, B
 
 
-def _m_orthonormalise_inv(R: np.ndarray, mass: np.ndarray, drop: float = 1e-12
-                          ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _m_orthonormalise_inv(R: np.ndarray, mass: np.ndarray, drop: float = 1e-12,
+                          floor: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """:func:`_m_orthonormalise` and a right inverse ``B⁺`` of ``B`` (``B B⁺ = I``)."""
     G = R.T @ (mass[:, None] * R)
     w, V = np.linalg.eigh(0.5 * (G + G.T))
-    keep = w > drop * max(float(w.max()), 1e-300)
+    keep = (w > drop * max(float(w.max()), 1e-300)) & (w > floor)
     root = np.sqrt(w[keep])
     V = V[:, keep]
     inverse = V / root
@@ -380,6 +381,8 @@ def block_krylov(solve: Callable[[np.ndarray], np.ndarray], mass: np.ndarray, k:
     # waits for 2.7k
     check_at = min(int(2.7 * k), max_basis)
     last_check: tuple[int, int] | None = None
+    theta_exhausted: np.ndarray | None = None
+    restarted = False
     t_solve = 0.0
     while True:
         r = lagged.shape[1]
@@ -387,6 +390,9 @@ def block_krylov(solve: Callable[[np.ndarray], np.ndarray], mass: np.ndarray, k:
         W = solve(mass[:, None] * lagged)  # S Q̃_j, with the lagged block Q̃_j
         t_solve += time.perf_counter() - t
         solves += r
+        # what is left of S Q̃_j after the projections and is below 1e-14 of it is round-off:
+        # an exhausted (invariant) Krylov space, not a new direction
+        floor = 1e-28 * float(np.max(np.einsum("ij,i,ij->j", W, mass, W)))
         if progress is not None:
             progress(min(m + r, check_at), check_at + p)
         if m == 0 or fresh:
@@ -422,11 +428,14 @@ def block_krylov(solve: Callable[[np.ndarray], np.ndarray], mass: np.ndarray, k:
         T[cur, cur] = 0.5 * (T_jj + T_jj.T)
         m += rj
         # W is S Q_j's part outside the basis, orthogonalised once: the next lagged block
-        lagged, B = _m_orthonormalise(W, mass)
+        lagged, B = _m_orthonormalise(W, mass, floor=floor)
         fresh = False
         coupling = B @ Rinv  # S Q_j = ... + Q̃_{j+1} B R⁺
         del W
-        if m >= check_at or m + lagged.shape[1] > max_basis or lagged.shape[1] == 0:
+        if m < k and m + p > max_basis:
+            return None
+        if m >= k and (m >= check_at or m + lagged.shape[1] > max_basis
+                       or lagged.shape[1] == 0):
             import scipy.linalg as sla
 
             checks += 1
@@ -437,7 +446,19 @@ def block_krylov(solve: Callable[[np.ndarray], np.ndarray], mass: np.ndarray, k:
             res = (np.linalg.norm(coupling @ Y[cur, :], axis=0) if lagged.shape[1]
                    else np.zeros(k))
             conv = res <= tol * np.abs(theta)
-            if conv.all():
+            # an exhausted (invariant) space holds each eigenvalue it reaches at most `p`
+            # times, so one of higher multiplicity may hide more copies below the k-th: once
+            # that has happened, accept only when a whole fresh restart, explored to its own
+            # exhaustion, leaves the k wanted values as they were
+            exhausted = lagged.shape[1] == 0
+            if not (restarted or exhausted):
+                settled = True
+            else:
+                settled = exhausted and theta_exhausted is not None and np.allclose(
+                    theta, theta_exhausted, rtol=100 * max(tol, 1e-13), atol=0.0)
+            if exhausted:
+                theta_exhausted = theta
+            if conv.all() and settled:
                 break
             if m + p > max_basis:
                 return None
@@ -456,7 +477,7 @@ def block_krylov(solve: Callable[[np.ndarray], np.ndarray], mass: np.ndarray, k:
             for _ in range(2):
                 lagged -= Q[:, :m] @ (Q[:, :m].T @ (mass[:, None] * lagged))
             lagged, _ = _m_orthonormalise(lagged, mass)
-            fresh = True
+            fresh = restarted = True
     if progress is not None:
         progress(check_at + p, check_at + p)
     vecs = Q[:, :m] @ Y

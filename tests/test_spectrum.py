@@ -352,3 +352,28 @@ def test_cholmod_blas_is_named():
     assert hasattr(f, "_L") == (kind == "reference")
     np.testing.assert_allclose(f.solve(np.ones((300, 16))), 1.0 / np.arange(1.0, 301.0)[:, None]
                                * np.ones((1, 16)), rtol=1e-12)
+
+
+def test_block_krylov_restarts_on_an_exhausted_krylov_space():
+    # L = diag of 4 distinct values, each 50 times: a block of 8 spans an invariant subspace
+    # after 4 blocks holding 8 copies of each value, so the method must restart with fresh
+    # blocks (orthogonalised in full, no lagged second pass owed) until the 24 smallest
+    # (all λ = 1) are in, and not stop at the first 24 converged pairs (8 each of 1, 2, 3)
+    from pcshape.solvers import block_krylov
+
+    n = 200
+    diag = np.repeat([1.0, 2.0, 3.0, 4.0], 50)
+    mass = np.random.default_rng(2).uniform(0.5, 2.0, n)
+    L = sp.diags(diag * mass)  # L φ = λ M φ has the eigenvalues of diag
+    sigma = -0.5
+    A = sp.csc_matrix(L - sigma * sp.diags(mass))
+
+    def solve(b):
+        return sp.linalg.spsolve(A, b).reshape(b.shape)
+
+    vals, vecs, info = block_krylov(solve, mass, 24, sigma=sigma, block=8, tol=1e-10)
+    np.testing.assert_allclose(vals, 1.0, rtol=1e-9)
+    gram = vecs.T @ (mass[:, None] * vecs)
+    np.testing.assert_allclose(gram, np.eye(24), atol=1e-9)
+    residual = L @ vecs - (mass[:, None] * vecs) * vals[None, :]
+    assert np.abs(residual).max() < 1e-8
