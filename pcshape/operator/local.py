@@ -638,14 +638,20 @@ def _heap_less(heap, a, b, bw, bp):
 
 
 @_nb.njit(cache=True, nogil=True)
+def _heap_swap(heap, pos, a, b):
+    """Swap heap slots a and b and keep each point's slot index current."""
+    heap[a], heap[b] = heap[b], heap[a]
+    pos[heap[a]] = a
+    pos[heap[b]] = b
+
+
+@_nb.njit(cache=True, nogil=True)
 def _sift_up(heap, pos, i, bw, bp):
     while i > 0:
         parent = (i - 1) >> 1
         if not _heap_less(heap, i, parent, bw, bp):
             break
-        heap[i], heap[parent] = heap[parent], heap[i]
-        pos[heap[i]] = i
-        pos[heap[parent]] = parent
+        _heap_swap(heap, pos, i, parent)
         i = parent
 
 
@@ -659,9 +665,7 @@ def _sift_down(heap, pos, i, size, bw, bp):
         c = b if b < size and _heap_less(heap, b, a, bw, bp) else a
         if not _heap_less(heap, c, i, bw, bp):
             break
-        heap[i], heap[c] = heap[c], heap[i]
-        pos[heap[i]] = i
-        pos[heap[c]] = c
+        _heap_swap(heap, pos, i, c)
         i = c
 
 
