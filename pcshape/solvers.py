@@ -147,7 +147,7 @@ class Factor:
         self.backend = backend
         self.blas: str | None = None
         self.ordering = "MMD_AT_PLUS_A"
-        self.nnz_factor: int | None = None
+        self._nnz: int | None = None
         if backend == "cholmod":
             cholmod = _cholmod_module()
             if cholmod is None:
@@ -175,11 +175,6 @@ class Factor:
                     self._use_own_triangular_solves()
                 except Exception:  # pragma: no cover - keep CHOLMOD's own solve
                     self.solve = self._f
-            if self.nnz_factor is None:
-                try:
-                    self.nnz_factor = int(self._f.L().nnz)
-                except Exception:  # pragma: no cover - only for the report
-                    self.nnz_factor = None
         elif backend == "superlu":
             import scipy.sparse.linalg as spla
 
@@ -188,10 +183,22 @@ class Factor:
             self._f = spla.splu(A, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
                                 options={"SymmetricMode": True})
             self.solve = self._f.solve
-            self.nnz_factor = int(self._f.L.nnz + self._f.U.nnz)
+            self._nnz = int(self._f.L.nnz + self._f.U.nnz)
         else:
             raise ValueError(f"unknown factorisation backend {backend!r}; "
                              "choose 'auto', 'cholmod' or 'superlu'")
+
+    @property
+    def nnz_factor(self) -> int | None:
+        """Non-zeros of the factor. For CHOLMOD's own solves it is counted on first use:
+        scikit-sparse only counts by extracting L (0.8 s and 600 MB at 150k points), which
+        the solve does not need."""
+        if self._nnz is None and self.backend == "cholmod":
+            try:
+                self._nnz = int(self._f.L().nnz)
+            except Exception:  # pragma: no cover - only for the report
+                return None
+        return self._nnz
 
     def _use_own_triangular_solves(self, min_block: int = 12) -> None:
         """Solve blocks of ``min_block`` or more right-hand sides with the factor's L by the
@@ -207,7 +214,7 @@ class Factor:
         if not np.array_equal(L.indices[L.indptr[:-1]], np.arange(n)):
             return  # not a diagonal-first lower factor: keep CHOLMOD's solve
         perm = np.asarray(self._f.P(), dtype=np.int64)
-        self.nnz_factor = int(L.nnz)
+        self._nnz = int(L.nnz)
         self._L, self._perm = L, perm
         cholmod_solve = self._f
 
@@ -258,7 +265,9 @@ def shift_invert(L: sp.spmatrix, mass: np.ndarray, k: int, *, sigma: float, tol:
     del A
     t_factor = time.perf_counter() - t0
     info: dict[str, Any] = {"backend": factor.backend, "ordering": factor.ordering,
-                            "factor_s": t_factor, "nnz_factor": factor.nnz_factor}
+                            "factor_s": t_factor}
+    if factor._nnz is not None:  # known without extracting CHOLMOD's L (Factor.nnz_factor)
+        info["nnz_factor"] = factor._nnz
     if factor.backend == "cholmod":
         info["blas"] = factor.blas
         info["triangular_solves"] = "compiled" if hasattr(factor, "_L") else "cholmod"
@@ -323,8 +332,7 @@ def _m_orthonormalise(R: np.ndarray, mass: np.ndarray, drop: float = 1e-12,
 def _m_orthonormalise_inv(R: np.ndarray, mass: np.ndarray, drop: float = 1e-12,
                           floor: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """:func:`_m_orthonormalise` and a right inverse ``B⁺`` of ``B`` (``B B⁺ = I``)."""
-    G = R.T @ (mass[:, None] * R)
-    w, V = np.linalg.eigh(0.5 * (G + G.T))
+    w, V = np.linalg.eigh(_gram(R, mass))
     keep = (w > drop * max(float(w.max()), 1e-300)) & (w > floor)
     root = np.sqrt(w[keep])
     V = V[:, keep]
@@ -683,4 +691,4 @@ def fast_subspace(op: Any, L: sp.csr_matrix, mass: np.ndarray, k: int, *,
     return theta[:k], X, info
 
 
-__all__ = ["dense_eigh", "shift_invert", "block_krylov", "fast_subspace", "voxel_subsample", "interpolation_matrix", "default_shift", "Factor", "have_cholmod"]
+__all__ = ["dense_eigh", "shift_invert", "block_krylov", "fast_subspace", "voxel_subsample", "interpolation_matrix", "default_shift", "Factor", "have_cholmod", "cholmod_blas"]
