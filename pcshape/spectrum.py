@@ -153,8 +153,9 @@ def _matrices(op: Any) -> tuple[sp.csr_matrix, np.ndarray]:
     return L, mass
 
 
-def _canonical_signs(vecs: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
-    """Flip each eigenvector so its largest-magnitude entry is positive (reproducible output).
+def _canonical_signs(vecs: np.ndarray) -> None:
+    """In place: flip each eigenvector so its largest-magnitude entry is positive
+    (reproducible output).
 
     The first entry of largest magnitude decides, found from the column maxima and minima
     without an ``abs`` copy of the whole array."""
@@ -164,10 +165,7 @@ def _canonical_signs(vecs: np.ndarray, out: np.ndarray | None = None) -> np.ndar
     idx = np.where(top > bottom, hi, np.where(bottom > top, lo, np.minimum(hi, lo)))
     signs = np.sign(vecs[idx, cols])
     signs[signs == 0] = 1.0
-    if out is None:
-        return vecs * signs
-    np.multiply(vecs, signs, out=out)
-    return out
+    vecs *= signs
 
 
 def eigensystem(op: Any, k: int = 300, *, method: Literal["exact", "fast"] = "exact",
@@ -286,7 +284,7 @@ def eigensystem(op: Any, k: int = 300, *, method: Literal["exact", "fast"] = "ex
         vecs = np.ascontiguousarray(vecs[:, order], dtype=np.float64)
     # re-normalise in the M-norm: ARPACK's vectors are M-orthonormal only to round-off
     vecs /= np.sqrt(np.einsum("ij,i,ij->j", vecs, mass, vecs))
-    _canonical_signs(vecs, out=vecs)
+    _canonical_signs(vecs)
     info["seconds"] = time.perf_counter() - t0
     result = Eigensystem(values=vals, vectors=vecs, mass=mass,
                          params={**params, "info": info})
