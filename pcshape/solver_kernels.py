@@ -6,8 +6,9 @@
   one pass and the product row-parallel, with the block's rows contiguous in memory.
 * The triangular solves with a Cholesky factor ``L`` (CSC, diagonal first in each column)
   for a block of right-hand sides stored row-major: each non-zero of ``L`` updates one
-  contiguous row of the block. Measured 1.5x faster per column than CHOLMOD's own
-  supernodal solve for blocks of 18 (docs/performance.md).
+  contiguous row of the block. Used only when CHOLMOD runs on the reference BLAS, where
+  they are 1.5x faster per column than its supernodal solve for blocks of 18; on an
+  optimised BLAS CHOLMOD's own solve is 3x faster than they are (docs/performance.md).
 """
 from __future__ import annotations
 
