@@ -31,8 +31,9 @@ WRITER = textwrap.dedent(r"""
         from pcshape.spectrum import Eigensystem
     else:
         from pcshape.cloud import PointCloud
-    print("ready", flush=True)
-    while True:
+    import time
+
+    def write_version(path, version):
         if kind == "raw":
             payload = bytes([version % 251]) * size
             with atomic_write(path, "wb") as fh:
@@ -47,6 +48,14 @@ WRITER = textwrap.dedent(r"""
         else:
             n = size // 24
             PointCloud(np.full((n, 3), float(version))).write(path, version=np.full(n, float(version)))
+
+    # one complete write elsewhere first, so that lazy imports are behind us and the parent
+    # learns how long one version takes on this machine: its kill then lands mid-write often
+    started = time.perf_counter()
+    write_version(sys.argv[5], version)
+    print("ready %.6f" % (time.perf_counter() - started), flush=True)
+    while True:
+        write_version(path, version)
         version += 1
 """)
 
@@ -84,8 +93,9 @@ def _version(kind: str, path: Path, size: int) -> int:
 def _write_initial(kind: str, path: Path, size: int) -> None:
     """Version 0, written the same way (so the old file is a complete file)."""
     code = WRITER.replace("while True:", "for _ in [0]:")
-    subprocess.run([sys.executable, "-c", code, kind, str(path), str(size), "0"], check=True,
-                   cwd=ROOT, capture_output=True, timeout=60)
+    warm = path.parent.parent / f"warmup-{path.name}"
+    subprocess.run([sys.executable, "-c", code, kind, str(path), str(size), "0", str(warm)],
+                   check=True, cwd=ROOT, capture_output=True, timeout=60)
 
 
 @pytest.mark.parametrize("kind,size,trials", [
@@ -106,17 +116,23 @@ def test_sigkill_leaves_old_or_new_file(tmp_path, kind, size, trials):
     rng = np.random.default_rng(1234)
     seen = [0]
     torn_windows = 0  # kills that landed while a temporary file existed: the case that matters
-    for trial in range(trials):
+    warm = tmp_path.parent / f"warmup-{target.name}"  # outside tmp_path: not a leftover
+    trial = 0
+    # at least `trials` kills, and more (up to 4x) until one has landed mid-write: how often
+    # a kill does depends on how the machine's write speed compares with its other work
+    while trial < trials or (torn_windows == 0 and trial < 4 * trials):
         first = 1000 * (trial + 1)  # each writer's versions start above the last one's
+        trial += 1
         proc = subprocess.Popen([sys.executable, "-c", WRITER, kind, str(target), str(size),
-                                 str(first)],
+                                 str(first), str(warm)],
                                 cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
         try:
-            ready = proc.stdout.readline().strip()
-            if ready != b"ready":  # the writer died before writing: show why
+            ready = proc.stdout.readline().split()
+            if not ready or ready[0] != b"ready":  # the writer died before writing: show why
                 proc.wait(timeout=30)
                 pytest.fail(f"writer did not start: {proc.stderr.read().decode()[-2000:]}")
-            time.sleep(float(rng.uniform(0.0, 0.4)))
+            one_write = float(ready[1])
+            time.sleep(float(rng.uniform(0.0, 3.0 * one_write)))
         finally:
             proc.send_signal(signal.SIGKILL)
             proc.wait(timeout=30)
