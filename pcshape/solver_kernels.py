@@ -78,20 +78,31 @@ def cholesky_solve(L, x: np.ndarray) -> None:
     _lower_transpose_solve(L.indptr, L.indices, L.data, x)
 
 
+def _real_dtype(X: np.ndarray) -> np.dtype:
+    return np.dtype(np.float32) if X.dtype == np.float32 else np.dtype(np.float64)
+
+
 def csr_times_dense(A, X: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
-    """``A @ X`` for a CSR matrix and a C-ordered dense block, rows in parallel."""
-    X = np.ascontiguousarray(X, dtype=np.float64)
+    """``A @ X`` for a CSR matrix and a C-ordered dense block, rows in parallel.
+
+    A float32 block is multiplied in float32 (``A``'s values rounded to it), anything else
+    in float64; ``out`` has the block's precision.
+    """
+    dtype = _real_dtype(X)
+    X = np.ascontiguousarray(X, dtype=dtype)
     if out is None:
-        out = np.empty((A.shape[0], X.shape[1]))
-    _csr_times_dense(A.indptr, A.indices, np.asarray(A.data, dtype=np.float64), X, out)
+        out = np.empty((A.shape[0], X.shape[1]), dtype=dtype)
+    _csr_times_dense(A.indptr, A.indices, np.asarray(A.data, dtype=dtype), X, out)
     return out
 
 
 def jacobi_update(X: np.ndarray, LX: np.ndarray, theta: np.ndarray, mass: np.ndarray,
                   step: np.ndarray) -> None:
-    """In place: ``X ← X − step·(L X − θ M X)`` row-wise (``step = ω / diag L``)."""
-    _jacobi_update(X, LX, np.asarray(theta, dtype=np.float64),
-                   np.asarray(mass, dtype=np.float64), np.asarray(step, dtype=np.float64))
+    """In place: ``X ← X − step·(L X − θ M X)`` row-wise (``step = ω / diag L``), in the
+    precision of ``X`` (float32 or float64)."""
+    dtype = X.dtype
+    _jacobi_update(X, LX, np.asarray(theta, dtype=dtype), np.asarray(mass, dtype=dtype),
+                   np.asarray(step, dtype=dtype))
 
 
 __all__ = ["csr_times_dense", "jacobi_update", "cholesky_solve"]

@@ -386,8 +386,10 @@ def block_krylov(solve: Callable[[np.ndarray], np.ndarray], mass: np.ndarray, k:
     m = solves = checks = 0
     # measured: converging k pairs needs a basis of 2.8k-3.4k vectors at k=150-300 (more at
     # small k: 6.3k at k=60; docs/performance.md), so the first O(m³) Rayleigh–Ritz check
-    # waits for 2.7k
-    check_at = min(int(2.7 * k), max_basis)
+    # waits for 2.7k; a looser tolerance needs less (30k points, k=390: 2.69k at 1e-6,
+    # 2.42k at 1e-3, about 0.07k less per decade), and checks that much earlier
+    decades_looser = max(0.0, float(np.log10(max(tol, 1e-10) / 1e-10)))
+    check_at = min(int((2.7 - 0.07 * decades_looser) * k), max_basis)
     last_check: tuple[int, int] | None = None
     theta_exhausted: np.ndarray | None = None
     restarted = False
@@ -591,24 +593,74 @@ def interpolation_matrix(source: np.ndarray, target: np.ndarray, *, neighbors: i
                          shape=(nt, len(source)))
 
 
+def jacobi_radius(L: sp.spmatrix, *, steps: int = 24) -> float:
+    """Largest eigenvalue of ``D⁻¹ L`` (D = diag L), which bounds a damped Jacobi step.
+
+    ``steps`` Lanczos steps on ``D^-½ L D^-½`` (its symmetric part, for the PCDL) from a
+    fixed start; their largest Ritz value is a lower bound within ~2 % of the true one
+    (measured), raised by 5 % and capped by Gershgorin's bound ``max_i Σ_j |L_ij| / L_ii``
+    (what a zero or negative diagonal also gives). Measured radii: 1.36–1.38 for the SPCL
+    (15k–150k points), 1.43 for the PCDL, 1.98 for robust_laplacian.
+    """
+    L = sp.csr_matrix(L, dtype=np.float64)
+    n = L.shape[0]
+    d = L.diagonal()
+    if n < 3 or np.any(d <= 0):
+        return 2.0
+    gershgorin = float((abs(L).sum(axis=1).A1 / d).max())
+    root = 1.0 / np.sqrt(d)
+    probe = np.cos(np.arange(n) * 78.233)
+    Lp, LTp = L @ probe, L.T @ probe
+    symmetric = np.linalg.norm(Lp - LTp) <= 1e-12 * np.linalg.norm(Lp)
+    LT = L.T  # a view: products with it need no transposed copy
+
+    def matvec(x: np.ndarray) -> np.ndarray:
+        y = root * x
+        return root * (L @ y if symmetric else 0.5 * (L @ y + LT @ y))
+
+    q = 1.0 + np.sin(np.arange(n) * 12.9898) * 0.5  # fixed, reproducible, not smooth
+    q /= np.linalg.norm(q)
+    q_prev = np.zeros(n)
+    alpha, beta = [], [0.0]
+    for _ in range(int(min(steps, n))):
+        w = matvec(q) - beta[-1] * q_prev
+        a = float(q @ w)
+        w -= a * q
+        alpha.append(a)
+        b = float(np.linalg.norm(w))
+        if b <= 1e-12 * max(abs(a), 1.0):
+            break
+        beta.append(b)
+        q_prev, q = q, w / b
+    from scipy.linalg import eigvalsh_tridiagonal
+
+    top = float(eigvalsh_tridiagonal(np.array(alpha), np.array(beta[1:len(alpha)]))[-1])
+    return float(min(1.05 * top, gershgorin))
+
+
 def fast_subspace(op: Any, L: sp.csr_matrix, mass: np.ndarray, k: int, *,
-                  n_sub: int | None = None, extra: float = 1.3, smoothing_steps: int = 1,
-                  sweeps: int = 6, omega: float = 0.7, seed: int = 0, progress: Progress | None = None
+                  n_sub: int | None = None, extra: float = 1.2, smoothing_steps: int = 1,
+                  sweeps: int = 8, omega: float | None = None, sub_tol: float = 1e-3,
+                  seed: int = 0, progress: Progress | None = None
                   ) -> tuple[np.ndarray, np.ndarray, dict]:
     """Approximate k smallest eigenpairs: solve on a subsample, extend, smooth, Rayleigh–Ritz.
 
     1. A near-uniform voxel subsample of ``n_sub`` points (default ``max(20·k', n/5)``
        with ``k' = extra·k``) gets its own operator, built by the same method and
-       parameters as ``op``; its k' lowest eigenvectors are solved exactly.
+       parameters as ``op``; its k' lowest eigenpairs are solved to ``sub_tol``.
     2. They are extended to all points by inverse-squared-distance weights of the 4
        nearest subsample points, giving a basis ``X`` (n × k').
     3. ``smoothing_steps`` times: ``sweeps`` damped Jacobi steps on each Ritz vector's
        residual, ``x ← x − ω D⁻¹ (L x − θ M x)`` (D = diag L), which remove the
        interpolation's rough high-frequency error (sparse products only), then one
-       Rayleigh–Ritz of ``(L, M)`` on span(X) (the dense, O(n·k'²) part).
+       Rayleigh–Ritz of ``(L, M)`` on span(X) (the dense, O(n·k'²) part). The default
+       ``ω = 1.5 / ρ(D⁻¹L)`` (:func:`jacobi_radius`, measured on the subsample's operator)
+       damps the top of the spectrum by at least a factor 2 per sweep and the middle as
+       fast as that allows: 1.1 for the SPCL, 0.76 for robust_laplacian.
 
     The eigenvalues are Rayleigh quotients of the full operator (upper bounds, by the
-    min–max principle). Accuracy and speed against the exact solve: docs/performance.md.
+    min–max principle). Accuracy and speed against the exact solve, and how the defaults
+    were measured: docs/performance.md.
     """
     from scipy.spatial import cKDTree
 
@@ -632,9 +684,11 @@ def fast_subspace(op: Any, L: sp.csr_matrix, mass: np.ndarray, k: int, *,
     t_op = time.perf_counter() - t0
     if progress is not None:
         progress(1, smoothing_steps + 3)
-    es = eigensystem(sub, kx, method="exact", tol=1e-6, seed=seed, cache=False)
+    es = eigensystem(sub, kx, method="exact", tol=sub_tol, seed=seed, cache=False)
     sub_values, sub_vectors = es.values, es.vectors
     del es
+    if omega is None:
+        omega = 1.5 / jacobi_radius(sub.stiffness)
     t_sub = time.perf_counter() - t0 - t_op
     if progress is not None:
         progress(2, smoothing_steps + 3)
@@ -647,48 +701,62 @@ def fast_subspace(op: Any, L: sp.csr_matrix, mass: np.ndarray, k: int, *,
     inverse[order] = np.arange(n)
     L = _permute_symmetric(sp.csr_matrix(L), order, inverse)
     mass = np.asarray(mass, dtype=np.float64)[order]
-    U = interpolation_matrix(sub.points, points[order], neighbors=4)
-    X = U @ sub_vectors
-    theta_sub = np.asarray(sub_values, dtype=np.float64).copy()
-    del sub_vectors, U
-    D = L.diagonal()
+    from .solver_kernels import csr_times_dense, jacobi_update
 
-    def rayleigh_ritz(X: np.ndarray, LX: np.ndarray, last: bool
-                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
-        G = _gram(X, mass)
-        g, V = np.linalg.eigh(G)
+    # the sweeps only smooth a basis whose own error is ~1 % (the subsample's): they run in
+    # float32, twice as fast as in float64 (memory traffic), and the Rayleigh–Ritz that
+    # follows is in float64 with a float64 product, so the values are still the full
+    # operator's Rayleigh quotients and the vectors M-orthonormal to round-off
+    L32 = sp.csr_matrix((L.data.astype(np.float32), L.indices, L.indptr), shape=L.shape)
+    U = interpolation_matrix(sub.points, points[order], neighbors=4)
+    X = csr_times_dense(U, sub_vectors.astype(np.float32))
+    theta = np.asarray(sub_values, dtype=np.float64).copy()
+    del sub_vectors, U
+    root_mass = np.sqrt(mass)
+
+    def rayleigh_ritz(X: np.ndarray, LX: np.ndarray, n_keep: int
+                      ) -> tuple[np.ndarray, np.ndarray]:
+        # in the basis Y = M^½ X (scaled in place: no n × k' temporaries), G = YᵀY and
+        # H = Yᵀ M^-½ L X; the Ritz vectors are M^-½ Y C
+        X *= root_mass[:, None]
+        LX /= root_mass[:, None]
+        G = X.T @ X
+        g, V = np.linalg.eigh(0.5 * (G + G.T))
         keep = g > 1e-10 * g.max()
         V = V[:, keep] / np.sqrt(g[keep])
         H = V.T @ (X.T @ LX) @ V
         with _single_threaded_blas():
             theta, Y = np.linalg.eigh(0.5 * (H + H.T))
-        C = V @ Y
-        # after the last step only the Ritz vectors are needed, not L times them
-        return theta, X @ C, None if last else LX @ C
+        ritz = X @ (V @ Y[:, :n_keep])
+        ritz /= root_mass[:, None]
+        return theta[:n_keep], ritz
 
     # the subsample's eigenvalues stand in for the Ritz values of the first sweeps: a
     # Rayleigh–Ritz costs ~3 sparse products' worth of dense work, so it is spent only
     # after each group of sweeps
-    from .solver_kernels import csr_times_dense, jacobi_update
-
-    theta = theta_sub
-    X = np.ascontiguousarray(X)
-    LX = csr_times_dense(L, X)
-    step_size = omega / D
+    step_size = omega / L.diagonal()
     for step in range(smoothing_steps):
+        last = step == smoothing_steps - 1
+        X32 = X if X.dtype == np.float32 else X.astype(np.float32)
+        del X
+        LX32 = csr_times_dense(L32, X32)
         for sweep in range(sweeps):
-            jacobi_update(X, LX, theta, mass, step_size)  # x <- x - ω D⁻¹ (L x - θ M x)
-            csr_times_dense(L, X, out=LX)
-        theta, X, LX = rayleigh_ritz(X, LX, last=step == smoothing_steps - 1)
+            jacobi_update(X32, LX32, theta, mass, step_size)  # x <- x - ω D⁻¹ (L x - θ M x)
+            if sweep < sweeps - 1:
+                csr_times_dense(L32, X32, out=LX32)
+        del LX32
+        X = X32.astype(np.float64)
+        del X32
+        theta, X = rayleigh_ritz(X, csr_times_dense(L, X), k if last else kx)
         if progress is not None:
             progress(3 + step, smoothing_steps + 3)
-    X = X[inverse, :k]
+    X = X[inverse]
     info = {"solver": "fast-subspace", "n_sub": int(len(idx)), "k_sub": kx,
-            "smoothing_steps": smoothing_steps, "sweeps": sweeps, "sub_operator_s": t_op, "sub_eigen_s": t_sub,
+            "smoothing_steps": smoothing_steps, "sweeps": sweeps, "omega": float(omega), "sub_operator_s": t_op, "sub_eigen_s": t_sub,
             "extend_refine_s": time.perf_counter() - t0 - t_op - t_sub}
     if progress is not None:
         progress(smoothing_steps + 3, smoothing_steps + 3)
     return theta[:k], X, info
 
 
-__all__ = ["dense_eigh", "shift_invert", "block_krylov", "fast_subspace", "voxel_subsample", "interpolation_matrix", "default_shift", "Factor", "have_cholmod", "cholmod_blas"]
+__all__ = ["dense_eigh", "shift_invert", "block_krylov", "fast_subspace", "jacobi_radius", "voxel_subsample", "interpolation_matrix", "default_shift", "Factor", "have_cholmod", "cholmod_blas"]

@@ -316,6 +316,36 @@ def test_solver_kernels_match_numpy():
     jacobi_update(X, LX, theta, mass, step)
     np.testing.assert_allclose(X, expected, rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(_gram(X, mass), X.T @ (mass[:, None] * X), rtol=1e-12, atol=1e-12)
+    # float32 blocks stay float32 (the fast mode's sweeps), at float32's precision
+    X32 = X.astype(np.float32)
+    AX32 = csr_times_dense(A, X32)
+    assert AX32.dtype == np.float32
+    np.testing.assert_allclose(AX32, A @ X, rtol=1e-5, atol=1e-5)
+    expected32 = X - step[:, None] * (AX32 - theta[None, :] * mass[:, None] * X)
+    jacobi_update(X32, AX32, theta, mass, step)
+    assert X32.dtype == np.float32
+    np.testing.assert_allclose(X32, expected32, rtol=1e-5, atol=1e-5)
+
+
+@pytest.mark.parametrize("method", ["spcl", "pcdl", "robust"])
+def test_jacobi_radius_bounds_the_spectrum_of_the_jacobi_step(method):
+    """ρ(D⁻¹L) from a few Lanczos steps: never below the true radius (an underestimate
+    would let the fast mode's sweeps amplify the top of the spectrum), never above
+    Gershgorin's bound, and within 10 % of the truth."""
+    if method == "robust":
+        pytest.importorskip("robust_laplacian")
+    import scipy.linalg as sla
+
+    from pcshape.solvers import jacobi_radius
+
+    cloud = sphere(1500, seed=2) * [1.0, 0.6, 0.35]
+    L = pcshape.laplacian(cloud, method=method).stiffness.toarray()
+    d = np.diag(L)
+    true = float(np.max(np.real(sla.eigvals(L / d[:, None]))))
+    gershgorin = float((np.abs(L).sum(axis=1) / d).max())
+    r = jacobi_radius(sp.csr_matrix(L))
+    assert true * (1 - 1e-9) <= r <= gershgorin * (1 + 1e-12)
+    assert r <= 1.1 * true
 
 
 def test_own_triangular_solves_match_cholmod():
