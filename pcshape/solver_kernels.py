@@ -78,6 +78,54 @@ def cholesky_solve(L, x: np.ndarray) -> None:
     _lower_transpose_solve(L.indptr, L.indices, L.data, x)
 
 
+@_nb.njit(cache=True, parallel=True)
+def _column_stats(V, mass, chunks):  # pragma: no cover - compiled
+    n, k = V.shape
+    norm2 = np.zeros((chunks, k))
+    hi = np.full((chunks, k), -np.inf)
+    lo = np.full((chunks, k), np.inf)
+    hi_at = np.zeros((chunks, k), dtype=np.int64)
+    lo_at = np.zeros((chunks, k), dtype=np.int64)
+    for c in _nb.prange(chunks):
+        for i in range(c * n // chunks, (c + 1) * n // chunks):
+            row = V[i]
+            m = mass[i]
+            for j in range(k):
+                v = row[j]
+                norm2[c, j] += m * v * v
+                if v > hi[c, j]:
+                    hi[c, j] = v
+                    hi_at[c, j] = i
+                if v < lo[c, j]:
+                    lo[c, j] = v
+                    lo_at[c, j] = i
+    return norm2, hi, hi_at, lo, lo_at
+
+
+def mass_norms_and_signs(V: np.ndarray, mass: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """One pass over a C-ordered ``(n, k)`` block: each column's squared M-norm and the sign
+    of its first entry of largest magnitude (+1 for a zero column).
+
+    Replaces an ``einsum`` and a column-wise ``argmax`` and ``argmin``, which read the block
+    with a stride of k: 1.1 s instead of 0.1 s at 150k × 300.
+    """
+    V = np.ascontiguousarray(V, dtype=np.float64)
+    chunks = int(max(1, min(64, V.shape[0] // 1024)))
+    norm2, hi, hi_at, lo, lo_at = _column_stats(V, np.asarray(mass, dtype=np.float64), chunks)
+    # combine the chunks in row order: the first chunk holding a column's extreme has its
+    # first occurrence, as argmax / argmin would
+    top_chunk = np.argmax(hi, axis=0)
+    bottom_chunk = np.argmin(lo, axis=0)
+    cols = np.arange(V.shape[1])
+    top, top_at = hi[top_chunk, cols], hi_at[top_chunk, cols]
+    bottom, bottom_at = -lo[bottom_chunk, cols], lo_at[bottom_chunk, cols]
+    first = np.where(top > bottom, top_at, np.where(bottom > top, bottom_at,
+                                                    np.minimum(top_at, bottom_at)))
+    signs = np.sign(V[first, cols]) if V.shape[0] else np.ones(V.shape[1])
+    signs[signs == 0] = 1.0
+    return norm2.sum(axis=0), signs
+
+
 def _real_dtype(X: np.ndarray) -> np.dtype:
     return np.dtype(np.float32) if X.dtype == np.float32 else np.dtype(np.float64)
 
@@ -105,4 +153,4 @@ def jacobi_update(X: np.ndarray, LX: np.ndarray, theta: np.ndarray, mass: np.nda
                    np.asarray(step, dtype=dtype))
 
 
-__all__ = ["csr_times_dense", "jacobi_update", "cholesky_solve"]
+__all__ = ["csr_times_dense", "jacobi_update", "cholesky_solve", "mass_norms_and_signs"]
