@@ -640,12 +640,12 @@ def jacobi_radius(L: sp.spmatrix, *, steps: int = 24) -> float:
 
 def fast_subspace(op: Any, L: sp.csr_matrix, mass: np.ndarray, k: int, *,
                   n_sub: int | None = None, extra: float = 1.2, smoothing_steps: int = 1,
-                  sweeps: int = 8, omega: float | None = None, sub_tol: float = 1e-3,
+                  sweeps: int = 10, omega: float | None = None, sub_tol: float = 1e-2,
                   seed: int = 0, progress: Progress | None = None
                   ) -> tuple[np.ndarray, np.ndarray, dict]:
     """Approximate k smallest eigenpairs: solve on a subsample, extend, smooth, Rayleigh–Ritz.
 
-    1. A near-uniform voxel subsample of ``n_sub`` points (default ``max(20·k', n/5)``
+    1. A near-uniform voxel subsample of ``n_sub`` points (default ``max(20·k', n/6)``
        with ``k' = extra·k``) gets its own operator, built by the same method and
        parameters as ``op``; its k' lowest eigenpairs are solved to ``sub_tol``.
     2. They are extended to all points by inverse-squared-distance weights of the 4
@@ -674,8 +674,9 @@ def fast_subspace(op: Any, L: sp.csr_matrix, mass: np.ndarray, k: int, *,
     kx = int(min(max(k + 8, round(extra * k)), n - 2))
     if n_sub is None:
         # measured at 150k×300 (docs/performance.md): n/10 gave HKS(t=0.001) correlation 0.976
-        # with the exact mode, n/5 gave 0.993 and was no slower in total
-        n_sub = max(20 * kx, n // 5)
+        # with the exact mode, n/5 0.993 (6 sweeps); with 10 sweeps n/6 gives 0.994 in less
+        # time than n/5 with 8, and n/7.5 (12 sweeps) drops to 0.987
+        n_sub = max(20 * kx, n // 6)
     points = np.asarray(op.points, dtype=np.float64)
     idx = voxel_subsample(points, int(min(n, n_sub)))
     if len(idx) < kx + 2:
