@@ -693,7 +693,7 @@ def fast_subspace(op: Any, L: sp.csr_matrix, mass: np.ndarray, k: int, *,
     t_sub = time.perf_counter() - t0 - t_op
     if progress is not None:
         progress(2, smoothing_steps + 3)
-    # The sweeps' sparse products L @ X (n × 1.3k) dominate the refinement; in input order
+    # The sweeps' sparse products L @ X (n × k') dominate the refinement; in input order
     # (often random) each row gathers neighbour rows of X from all over memory. In KD-tree
     # leaf order neighbours are close in memory: measured 2.6x faster products
     # at 150k × 390 (docs/performance.md). The result is returned in input order.
