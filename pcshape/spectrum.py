@@ -153,10 +153,14 @@ def _matrices(op: Any) -> tuple[sp.csr_matrix, np.ndarray]:
     return L, mass
 
 
+# the tuning knobs of pcshape.solvers.fast_subspace that eigensystem passes through
+_FAST_OPTIONS = frozenset({"n_sub", "extra", "sweeps", "omega", "sub_tol", "smoothing_steps"})
+
+
 def eigensystem(op: Any, k: int = 300, *, method: Literal["exact", "fast"] = "exact",
                 cache: str | os.PathLike | bool | None = None, sigma: float | None = None,
                 tol: float = 1e-10, backend: str = "auto", solver: str = "auto",
-                ncv: int | None = None,
+                ncv: int | None = None, fast_options: dict[str, Any] | None = None,
                 seed: int = 0, progress: Callable[[int, int | None], Any] | None = None
                 ) -> Eigensystem:
     """The ``k`` smallest eigenpairs of ``op.stiffness φ = λ diag(op.mass) φ``.
@@ -192,6 +196,11 @@ def eigensystem(op: Any, k: int = 300, *, method: Literal["exact", "fast"] = "ex
         (measured: docs/performance.md).
     ncv : int, optional
         ARPACK's Lanczos basis size (default ``2k + 1``).
+    fast_options : dict, optional
+        For ``method="fast"``: keyword arguments of :func:`pcshape.solvers.fast_subspace`
+        (``n_sub``, ``extra``, ``sweeps``, ``omega``, ``sub_tol``, ``smoothing_steps``), e.g.
+        ``{"extra": 1.4}`` for more subsample pairs (better accuracy at the top of the
+        spectrum, slower; measured in docs/performance.md). Part of the cache key.
     seed : int
         Seed of the Lanczos starting vector (results are reproducible).
     progress : callable ``progress(done, total)``, optional
@@ -216,6 +225,12 @@ def eigensystem(op: Any, k: int = 300, *, method: Literal["exact", "fast"] = "ex
         solver = "krylov" if k >= KRYLOV_MIN_K else "arpack"
     if method not in ("exact", "fast"):
         raise ValueError(f"unknown eigensystem method {method!r}; choose 'exact' or 'fast'")
+    fast_options = dict(fast_options or {})
+    if fast_options and method != "fast":
+        raise ValueError("fast_options apply to method='fast' only")
+    unknown = sorted(set(fast_options) - _FAST_OPTIONS)
+    if unknown:
+        raise ValueError(f"unknown fast_options {unknown}; choose from {sorted(_FAST_OPTIONS)}")
     _warn_components(L, k)
     dense = k >= n - 1 or n <= DENSE_MAX_POINTS
     from .memory import check_budget  # issue 8: refuse up front, never meet the OOM killer
@@ -230,6 +245,8 @@ def eigensystem(op: Any, k: int = 300, *, method: Literal["exact", "fast"] = "ex
         params.update({"sigma": sigma, "tol": tol, "seed": seed})
         if method == "exact":
             params.update({"eig_solver": solver, "ncv": ncv})
+        elif fast_options:
+            params["fast_options"] = {key: fast_options[key] for key in sorted(fast_options)}
 
     folder = _cache_folder(cache)
     path = key = None
@@ -260,7 +277,8 @@ def eigensystem(op: Any, k: int = 300, *, method: Literal["exact", "fast"] = "ex
     else:
         from .solvers import fast_subspace
 
-        vals, vecs, info = fast_subspace(op, L, mass, k, seed=seed, progress=progress)
+        vals, vecs, info = fast_subspace(op, L, mass, k, seed=seed, progress=progress,
+                                         **fast_options)
     order = np.argsort(vals, kind="stable")
     vals = np.asarray(vals[order], dtype=np.float64)
     # in place where possible: at 150k × 300 each pass over the vectors is 360 MB

@@ -282,6 +282,20 @@ def test_fast_mode_close_to_exact():
     assert r > 0.99, r
 
 
+def test_fast_options_reach_the_fast_solver_and_are_checked():
+    op = pcshape.laplacian(sphere(3000, seed=5) * [1.0, 0.6, 0.35], method="spcl")
+    default = eigensystem(op, k=30, method="fast")
+    wider = eigensystem(op, k=30, method="fast", fast_options={"extra": 1.6, "sweeps": 4})
+    info = wider.params["info"]
+    assert (info["k_sub"], info["sweeps"]) == (48, 4)
+    assert default.params["info"]["k_sub"] == 38  # k + 8 beats 1.2 k at k = 30
+    assert wider.params["fast_options"] == {"extra": 1.6, "sweeps": 4}
+    with pytest.raises(ValueError, match="unknown fast_options"):
+        eigensystem(op, k=30, method="fast", fast_options={"extras": 1.6})
+    with pytest.raises(ValueError, match="method='fast' only"):
+        eigensystem(op, k=30, fast_options={"extra": 1.6})
+
+
 def test_fast_mode_needs_an_operator():
     n = 3000
     with pytest.raises(ValueError, match="fast"):
