@@ -593,6 +593,16 @@ def interpolation_matrix(source: np.ndarray, target: np.ndarray, *, neighbors: i
                          shape=(nt, len(source)))
 
 
+# The fast mode's acceptance test: every returned pair's residual ‖L x − θ M x‖ (M⁻¹ norm,
+# M-normalised x) below this share of max(θ, θ_{k/10}). Measured with n/6 subsamples: at
+# most 0.03–0.12 on the built-in torus, fused spheres and ball-and-cube (20k points, 100
+# pairs), 0.15 / 0.30 on the armadillo (50k / 150k points, 300 pairs), and 1.08 on the
+# mechanical part (20k, 100 pairs), whose fins the 3.3k-point subsample did not resolve:
+# one pair missing, eigenvalues off by up to 27 %, HKS correlation 0.79 with the exact
+# one. With n/4 and n/3 there: 0.20 and 0.05 (HKS 0.998 and 0.9997).
+FAST_MAX_RESIDUAL = 0.5
+
+
 def jacobi_radius(L: sp.spmatrix, *, steps: int = 24) -> float:
     """Largest eigenvalue of ``D⁻¹ L`` (D = diag L), which bounds a damped Jacobi step.
 
@@ -658,6 +668,13 @@ def fast_subspace(op: Any, L: sp.csr_matrix, mass: np.ndarray, k: int, *,
        damps the top of the spectrum by at least a factor 2 per sweep and the middle as
        fast as that allows: 1.1 for the SPCL, 0.76 for robust_laplacian.
 
+    4. Each pair's residual ``‖L x − θ M x‖`` (M⁻¹ norm) is checked: if one exceeds
+       ``FAST_MAX_RESIDUAL`` (1/2) of ``max(θ, θ_{k/10})``, the subsample did not resolve the shape
+       (thin walls or fins narrower than its spacing) and the solve is repeated with a
+       subsample twice as large, up to n/2; past that the exact solve is used, with a
+       :class:`~pcshape.errors.PcshapeWarning`. ``info["attempts"]`` says how many were
+       needed.
+
     The eigenvalues are Rayleigh quotients of the full operator (upper bounds, by the
     min–max principle). Accuracy and speed against the exact solve, and how the defaults
     were measured: docs/performance.md.
@@ -678,21 +695,7 @@ def fast_subspace(op: Any, L: sp.csr_matrix, mass: np.ndarray, k: int, *,
         # time than n/5 with 8, and n/7.5 (12 sweeps) drops to 0.987
         n_sub = max(20 * kx, n // 6)
     points = np.asarray(op.points, dtype=np.float64)
-    idx = voxel_subsample(points, int(min(n, n_sub)))
-    if len(idx) < kx + 2:
-        idx = np.arange(n)
-    sub = _sub_operator(op, idx)
-    t_op = time.perf_counter() - t0
-    if progress is not None:
-        progress(1, smoothing_steps + 3)
-    es = eigensystem(sub, kx, method="exact", tol=sub_tol, seed=seed, cache=False)
-    sub_values, sub_vectors = es.values, es.vectors
-    del es
-    if omega is None:
-        omega = 1.5 / jacobi_radius(sub.stiffness)
-    t_sub = time.perf_counter() - t0 - t_op
-    if progress is not None:
-        progress(2, smoothing_steps + 3)
+    L_input, mass_input = L, mass
     # The sweeps' sparse products L @ X (n × k') dominate the refinement; in input order
     # (often random) each row gathers neighbour rows of X from all over memory. In KD-tree
     # leaf order neighbours are close in memory: measured 2.6x faster products
@@ -702,23 +705,20 @@ def fast_subspace(op: Any, L: sp.csr_matrix, mass: np.ndarray, k: int, *,
     inverse[order] = np.arange(n)
     L = _permute_symmetric(sp.csr_matrix(L), order, inverse)
     mass = np.asarray(mass, dtype=np.float64)[order]
-    from .solver_kernels import csr_times_dense, jacobi_update
-
     # the sweeps only smooth a basis whose own error is ~1 % (the subsample's): they run in
     # float32, twice as fast as in float64 (memory traffic), and the Rayleigh–Ritz that
     # follows is in float64 with a float64 product, so the values are still the full
     # operator's Rayleigh quotients and the vectors M-orthonormal to round-off
     L32 = sp.csr_matrix((L.data.astype(np.float32), L.indices, L.indptr), shape=L.shape)
-    U = interpolation_matrix(sub.points, points[order], neighbors=4)
-    X = csr_times_dense(U, sub_vectors.astype(np.float32))
-    theta = np.asarray(sub_values, dtype=np.float64).copy()
-    del sub_vectors, U
     root_mass = np.sqrt(mass)
+    step_base = 1.0 / L.diagonal()
+    from .solver_kernels import csr_times_dense, jacobi_update
 
-    def rayleigh_ritz(X: np.ndarray, LX: np.ndarray, n_keep: int
-                      ) -> tuple[np.ndarray, np.ndarray]:
+    def rayleigh_ritz(X: np.ndarray, LX: np.ndarray, n_keep: int, last: bool
+                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
         # in the basis Y = M^½ X (scaled in place: no n × k' temporaries), G = YᵀY and
-        # H = Yᵀ M^-½ L X; the Ritz vectors are M^-½ Y C
+        # H = Yᵀ M^-½ L X; the Ritz vectors are M^-½ Y C. After the last step also each
+        # pair's residual ‖L x − θ M x‖ in the M⁻¹ norm, = ‖M^-½ L X C − θ Y C‖
         X *= root_mass[:, None]
         LX /= root_mass[:, None]
         G = X.T @ X
@@ -728,33 +728,106 @@ def fast_subspace(op: Any, L: sp.csr_matrix, mass: np.ndarray, k: int, *,
         H = V.T @ (X.T @ LX) @ V
         with _single_threaded_blas():
             theta, Y = np.linalg.eigh(0.5 * (H + H.T))
-        ritz = X @ (V @ Y[:, :n_keep])
+        C = V @ Y[:, :n_keep]
+        theta = theta[:n_keep]
+        ritz = X @ C
+        residual = None
+        if last:
+            # ‖r_j‖² = ‖(M^-½ L X C)_j‖² − θ_j², as the columns of Y C are orthonormal with
+            # Rayleigh quotients θ; by row blocks, so no n × k temporary
+            squares = np.zeros(len(theta))
+            for start in range(0, X.shape[0], 16384):
+                block = LX[start:start + 16384] @ C
+                squares += np.einsum("ij,ij->j", block, block)
+            residual = np.sqrt(np.maximum(squares - theta ** 2, 0.0))
         ritz /= root_mass[:, None]
-        return theta[:n_keep], ritz
+        return theta, ritz, residual
 
-    # the subsample's eigenvalues stand in for the Ritz values of the first sweeps: a
-    # Rayleigh–Ritz costs ~3 sparse products' worth of dense work, so it is spent only
-    # after each group of sweeps
-    step_size = omega / L.diagonal()
-    for step in range(smoothing_steps):
-        last = step == smoothing_steps - 1
-        X32 = X if X.dtype == np.float32 else X.astype(np.float32)
-        del X
-        LX32 = csr_times_dense(L32, X32)
-        for sweep in range(sweeps):
-            jacobi_update(X32, LX32, theta, mass, step_size)  # x <- x - ω D⁻¹ (L x - θ M x)
-            if sweep < sweeps - 1:
-                csr_times_dense(L32, X32, out=LX32)
-        del LX32
-        X = X32.astype(np.float64)
-        del X32
-        theta, X = rayleigh_ritz(X, csr_times_dense(L, X), k if last else kx)
+    def attempt(size: int) -> tuple[np.ndarray, np.ndarray, dict, float]:
+        t_start = time.perf_counter()
+        idx = voxel_subsample(points, int(min(n, size)))
+        if len(idx) < kx + 2:
+            idx = np.arange(n)
+        sub = _sub_operator(op, idx)
+        t_op = time.perf_counter() - t_start
         if progress is not None:
-            progress(3 + step, smoothing_steps + 3)
+            progress(1, smoothing_steps + 3)
+        es = eigensystem(sub, kx, method="exact", tol=sub_tol, seed=seed, cache=False)
+        sub_values, sub_vectors = es.values, es.vectors
+        del es
+        w = 1.5 / jacobi_radius(sub.stiffness) if omega is None else float(omega)
+        t_sub = time.perf_counter() - t_start - t_op
+        if progress is not None:
+            progress(2, smoothing_steps + 3)
+        U = interpolation_matrix(sub.points, points[order], neighbors=4)
+        X = csr_times_dense(U, sub_vectors.astype(np.float32))
+        theta = np.asarray(sub_values, dtype=np.float64).copy()
+        del sub_vectors, U
+        # the subsample's eigenvalues stand in for the Ritz values of the first sweeps: a
+        # Rayleigh–Ritz costs ~3 sparse products' worth of dense work, so it is spent only
+        # after each group of sweeps
+        step_size = w * step_base
+        residual = None
+        for step in range(smoothing_steps):
+            last = step == smoothing_steps - 1
+            X32 = X if X.dtype == np.float32 else X.astype(np.float32)
+            del X
+            LX32 = csr_times_dense(L32, X32)
+            for sweep in range(sweeps):
+                jacobi_update(X32, LX32, theta, mass, step_size)  # x <- x - ω D⁻¹ (L x - θ M x)
+                if sweep < sweeps - 1:
+                    csr_times_dense(L32, X32, out=LX32)
+            del LX32
+            X = X32.astype(np.float64)
+            del X32
+            theta, X, residual = rayleigh_ritz(X, csr_times_dense(L, X), k if last else kx, last)
+            if progress is not None:
+                progress(3 + step, smoothing_steps + 3)
+        # a pair whose residual is a large part of its value may lie far from any
+        # eigenpair (|λ − θ| ≤ ‖r‖ only brackets it). The lowest pairs are measured against
+        # the scale of the low spectrum, θ at k/10 (and zero modes against the smallest
+        # clearly non-zero value), not their own small values: on a large cloud their
+        # leftover high-frequency residue is a large share of θ yet harmless (docs)
+        nonzero = theta[theta > 1e-8 * max(float(theta.max()), 1e-300)]
+        floor = max(float(nonzero.min()) if len(nonzero) else 1.0,
+                    float(theta[min(len(theta) - 1, max(1, len(theta) // 10))]))
+        worst = float(np.max(residual / np.maximum(theta, floor)))
+        part = {"n_sub": int(len(idx)), "omega": w, "sub_operator_s": t_op, "sub_eigen_s": t_sub,
+                "extend_refine_s": time.perf_counter() - t_start - t_op - t_sub,
+                "relative_residual_max": worst}
+        return theta, X, part, worst
+
+    tried: list[tuple[int, float]] = []
+    size = int(n_sub)
+    while True:
+        theta, X, part, worst = attempt(size)
+        tried.append((part["n_sub"], round(worst, 4)))
+        if worst <= FAST_MAX_RESIDUAL:
+            break
+        if part["n_sub"] >= n // 2:
+            import warnings
+
+            from .errors import PcshapeWarning
+
+            warnings.warn(
+                "method='fast': subsamples of " + ", ".join(f"{m}" for m, _ in tried)
+                + f" of {n} points did not resolve this shape (relative residual up to "
+                f"{worst:.2f} > {FAST_MAX_RESIDUAL}); solved exactly instead",
+                PcshapeWarning, stacklevel=3)
+            mass_in = np.asarray(mass_input, dtype=np.float64)
+            L_in = sp.csr_matrix(L_input)
+            vals, vecs, exact_info = shift_invert(L_in, mass_in, k,
+                                                  sigma=default_shift(L_in, mass_in),
+                                                  seed=seed, progress=progress)
+            exact_info.update({"fast_fallback": "exact", "fast_attempts": tried})
+            return vals, vecs, exact_info
+        size = min(2 * part["n_sub"], n // 2)
     X = X[inverse]
-    info = {"solver": "fast-subspace", "n_sub": int(len(idx)), "k_sub": kx,
-            "smoothing_steps": smoothing_steps, "sweeps": sweeps, "omega": float(omega), "sub_operator_s": t_op, "sub_eigen_s": t_sub,
-            "extend_refine_s": time.perf_counter() - t0 - t_op - t_sub}
+    info = {"solver": "fast-subspace", "k_sub": kx, "smoothing_steps": smoothing_steps,
+            "sweeps": sweeps, **part, "attempts": len(tried),
+            "seconds_all": time.perf_counter() - t0}
+    if len(tried) > 1:
+        info["n_sub_tried"] = ",".join(str(m) for m, _ in tried)
     if progress is not None:
         progress(smoothing_steps + 3, smoothing_steps + 3)
     return theta[:k], X, info

@@ -296,6 +296,41 @@ def test_fast_options_reach_the_fast_solver_and_are_checked():
         eigensystem(op, k=30, fast_options={"extra": 1.6})
 
 
+def test_fast_mode_falls_back_to_exact_where_subsamples_lose_the_shape():
+    """The mechanical part's fins (0.06 thick in the unit box) are not resolved by
+    subsamples of 1.3k-4.1k of 8000 points: eigenvalues off by 22 %, HKS correlation 0.79
+    (docs/performance.md). The residual test catches it, and the exact solve answers."""
+    from pcshape import datasets
+
+    op = pcshape.spcl(datasets.mechanical_part(8000, seed=1).normalized())
+    exact = eigensystem(op, k=40)
+    with pytest.warns(PcshapeWarning, match="did not resolve this shape"):
+        fast = eigensystem(op, k=40, method="fast")
+    info = fast.params["info"]
+    assert info["fast_fallback"] == "exact"
+    assert len(info["fast_attempts"]) == 3 and all(r > 0.5 for _, r in info["fast_attempts"])
+    np.testing.assert_allclose(fast.values, exact.values, rtol=1e-8, atol=1e-9)
+
+
+@pytest.mark.slow
+def test_fast_mode_retries_with_a_larger_subsample():
+    from pcshape import datasets
+    from pcshape.segmentation.pipeline import default_t
+    from pcshape.signatures import hks
+
+    op = pcshape.spcl(datasets.mechanical_part(20000, seed=1).normalized())
+    exact = eigensystem(op, k=60)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", PcshapeWarning)
+        fast = eigensystem(op, k=60, method="fast")
+    info = fast.params["info"]
+    assert info["solver"] == "fast-subspace" and info["attempts"] == 2
+    assert info["relative_residual_max"] <= 0.5
+    t = default_t(exact)
+    assert np.corrcoef(hks(fast, t).ravel(), hks(exact, t).ravel())[0, 1] > 0.99
+    assert np.all(np.abs(fast.values[1:] / exact.values[1:] - 1) < 0.01)
+
+
 def test_fast_mode_needs_an_operator():
     n = 3000
     with pytest.raises(ValueError, match="fast"):
