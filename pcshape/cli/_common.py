@@ -38,7 +38,7 @@ def add_fast_argument(parser: argparse.ArgumentParser) -> None:
     """``--fast``: ``args.eigen`` becomes ``"fast"`` (``pcshape.eigensystem``'s method)."""
     parser.add_argument("--fast", dest="eigen", action="store_const", const="fast",
                         default="exact",
-                        help="approximate eigenpairs (eigensystem method='fast'): about 3.3x faster "
+                        help="approximate eigenpairs (eigensystem method='fast'): about 3x faster "
                              "on 150,000 points, HKS correlation >= 0.99 with the exact ones; "
                              "meant for large clouds (docs/performance.md)")
 
