@@ -686,6 +686,12 @@ def fast_subspace(op: Any, L: sp.csr_matrix, mass: np.ndarray, k: int, *,
     if getattr(op, "points", None) is None or getattr(op, "method", None) is None:
         raise ValueError("method='fast' needs a LaplaceOperator (it rebuilds the operator on a "
                          "subsample of op.points); use method='exact' for bare matrices")
+    if int(smoothing_steps) < 1:
+        raise ValueError(f"smoothing_steps must be >= 1, got {smoothing_steps}")
+    if int(sweeps) < 0:
+        raise ValueError(f"sweeps must be >= 0, got {sweeps}")
+    if omega is not None and not float(omega) > 0:
+        raise ValueError(f"omega must be positive, got {omega}")
     t0 = time.perf_counter()
     n = L.shape[0]
     kx = int(min(max(k + 8, round(extra * k)), n - 2))

@@ -294,6 +294,10 @@ def test_fast_options_reach_the_fast_solver_and_are_checked():
         eigensystem(op, k=30, method="fast", fast_options={"extras": 1.6})
     with pytest.raises(ValueError, match="method='fast' only"):
         eigensystem(op, k=30, fast_options={"extra": 1.6})
+    for bad, match in (({"smoothing_steps": 0}, "smoothing_steps"), ({"sweeps": -1}, "sweeps"),
+                       ({"omega": 0.0}, "omega")):
+        with pytest.raises(ValueError, match=match):
+            eigensystem(op, k=30, method="fast", fast_options=bad)
 
 
 def test_fast_mode_falls_back_to_exact_where_subsamples_lose_the_shape():
