@@ -91,22 +91,18 @@ def test_armadillo_hks_fine_scale_matches_the_surface_better_than_robust_laplaci
     to the samples (benchmarks/hks_ground_truth.py, docs/operator.md). robust_laplacian's
     HKS at t = 0.001 correlates only ~0.86 with it, so the issue's ≥ 0.9 against
     robust_laplacian (the strict xfail above) asks for agreement with robust's own error."""
-    robust_laplacian = pytest.importorskip("robust_laplacian")
-    import trimesh
+    pytest.importorskip("robust_laplacian")
+    pytest.importorskip("trimesh")
+    import importlib.util
 
-    mesh = trimesh.load(ARMADILLO, process=False)
-    sample = pcshape.sample_mesh(ARMADILLO, 15_000, method="area", seed=0)
-    raw = sample.cloud.points
-    lo, scale = raw.min(axis=0), float(np.ptp(raw, axis=0).max())
-    np.testing.assert_allclose((raw - lo) / scale, armadillo["points"], atol=1e-12)
-    vertices = (np.asarray(mesh.vertices) - lo) / scale
-    faces = np.asarray(mesh.faces)
-    L, M = robust_laplacian.mesh_laplacian(vertices, faces)
-    surface = eigensystem((L.tocsr(), M.diagonal()), k=300)
-    corners = faces[sample.face_index]
-    bary = trimesh.triangles.points_to_barycentric(vertices[corners], armadillo["points"])
-    phi = np.einsum("ij,ijk->ik", bary, surface.vectors[corners])
-    truth = (np.exp(-surface.values * 0.001)[None, :] * phi ** 2).sum(axis=1)
+    # the benchmark's own reference, so that test and benchmark measure the same thing
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "hks_ground_truth.py"
+    spec = importlib.util.spec_from_file_location("hks_ground_truth", path)
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    cloud, values, phi, _ = bench.mesh_reference(ARMADILLO, 15_000, 300)
+    np.testing.assert_allclose(cloud.points, armadillo["points"], atol=1e-12)
+    truth = bench.hks(values, phi, 0.001, 300)
     ours = pearson(hks(armadillo["spcl"], 0.001), truth)
     theirs = pearson(hks(armadillo["robust"], 0.001), truth)
     print(f"HKS t=0.001 Pearson with the mesh's own: spcl {ours:.3f}, robust_laplacian {theirs:.3f}")
