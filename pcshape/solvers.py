@@ -340,6 +340,13 @@ def _m_orthonormalise_inv(R: np.ndarray, mass: np.ndarray, drop: float = 1e-12,
     return R @ inverse, root[:, None] * V.T, inverse
 
 
+def _subtract_product(X: np.ndarray, Q: np.ndarray, C: np.ndarray) -> None:
+    """``X -= Q @ C`` for a tall column-major ``Q`` and a few columns ``C``, computed as
+    ``(Cᵀ Qᵀ)ᵀ``: the same product, but OpenBLAS runs this orientation at 32 GF/s against
+    24 GF/s for ``Q @ C`` (15k × 600 by 24 columns, 2 cores; docs/performance.md)."""
+    X -= (C.T @ Q.T).T
+
+
 def block_krylov(solve: Callable[[np.ndarray], np.ndarray], mass: np.ndarray, k: int, *,
                  sigma: float, tol: float = 1e-10, block: int | None = None,
                  max_basis: int | None = None,
@@ -410,14 +417,14 @@ def block_krylov(solve: Callable[[np.ndarray], np.ndarray], mass: np.ndarray, k:
             s = np.zeros((m, r))
             c = Q[:, :m].T @ (mass[:, None] * W) if m else np.zeros((0, r))
             if m:
-                W -= Q[:, :m] @ c
+                _subtract_product(W, Q[:, :m], c)
         else:
             Qo = Q[:, :m]
             both = np.empty((n, 2 * r), order="F")
             both[:, :r] = lagged
             both[:, r:] = W
             coef = Qo.T @ (mass[:, None] * both)
-            both -= Qo @ coef
+            _subtract_product(both, Qo, coef)
             s, c = coef[:, :r], coef[:, r:]
             # Q̃_j = Q_j R + Qo s: the lagged block's second pass
             Qj, _, Rinv = _m_orthonormalise_inv(both[:, :r], mass)
@@ -429,7 +436,7 @@ def block_krylov(solve: Callable[[np.ndarray], np.ndarray], mass: np.ndarray, k:
         T_oj = (c - T[:m, :m] @ s) @ Rinv
         d = (mass[:, None] * Qj).T @ W
         T_jj = (d - T_oj.T @ s) @ Rinv
-        W -= Qj @ d
+        _subtract_product(W, Qj, d)
         rj = Qj.shape[1]
         cur = slice(m, m + rj)
         Q[:, cur] = Qj
@@ -450,9 +457,12 @@ def block_krylov(solve: Callable[[np.ndarray], np.ndarray], mass: np.ndarray, k:
 
             checks += 1
             Tm = T[:m, :m]
+            # all pairs by divide and conquer, then the top k: 0.20 s against 0.24 s for
+            # the k-subset driver at m = 876 (docs/performance.md)
             with _single_threaded_blas():
-                theta, Y = sla.eigh(0.5 * (Tm + Tm.T), subset_by_index=[m - k, m - 1])
-            theta, Y = theta[::-1], Y[:, ::-1]
+                theta, Y = sla.eigh(0.5 * (Tm + Tm.T), driver="evd", overwrite_a=True,
+                                    check_finite=False)
+            theta, Y = theta[m - k:][::-1], Y[:, m - k:][:, ::-1]
             res = (np.linalg.norm(coupling @ Y[cur, :], axis=0) if lagged.shape[1]
                    else np.zeros(k))
             conv = res <= tol * np.abs(theta)
@@ -485,7 +495,7 @@ def block_krylov(solve: Callable[[np.ndarray], np.ndarray], mass: np.ndarray, k:
         if lagged.shape[1] == 0:  # exhausted invariant subspace without convergence: restart fresh
             lagged, _ = _m_orthonormalise(rng.standard_normal((n, p)), mass)
             for _ in range(2):
-                lagged -= Q[:, :m] @ (Q[:, :m].T @ (mass[:, None] * lagged))
+                _subtract_product(lagged, Q[:, :m], Q[:, :m].T @ (mass[:, None] * lagged))
             lagged, _ = _m_orthonormalise(lagged, mass)
             fresh = restarted = True
     if progress is not None:
