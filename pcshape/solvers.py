@@ -398,6 +398,7 @@ def block_krylov(solve: Callable[[np.ndarray], np.ndarray], mass: np.ndarray, k:
     decades_looser = max(0.0, float(np.log10(max(tol, 1e-10) / 1e-10)))
     check_at = min(int((2.7 - 0.07 * decades_looser) * k), max_basis)
     last_check: tuple[int, int] | None = None
+    history: list[tuple[int, int]] = []  # (basis size, converged pairs) at each check
     theta_exhausted: np.ndarray | None = None
     restarted = False
     t_solve = 0.0
@@ -479,14 +480,20 @@ def block_krylov(solve: Callable[[np.ndarray], np.ndarray], mass: np.ndarray, k:
             if exhausted:
                 theta_exhausted = theta
             if conv.all() and settled:
+                history.append((m, k))
                 break
             if m + p > max_basis:
                 return None
             # pairs converge about linearly in the basis size (docs/performance.md): from the
-            # second check on, aim at where the last two checks' rate reaches all k pairs;
-            # before that (or with no progress) grow by 5 %
+            # second check on, aim at where the last two checks' rate reaches all k pairs.
+            # After the first, use the lowest rate measured near the end of convergence, 1.9
+            # to 2.9 basis vectors per pair (15k and 50k points, k = 150 and 300), so as not
+            # to overshoot; with no progress since the last check, grow by 5 %
             n_conv = int(conv.sum())
-            if last_check is not None and n_conv > last_check[1]:
+            history.append((m, n_conv))
+            if last_check is None:
+                need = 2.0 * (k - n_conv)
+            elif n_conv > last_check[1]:
                 need = (m - last_check[0]) / (n_conv - last_check[1]) * (k - n_conv)
             else:
                 need = 0.05 * m
@@ -504,7 +511,7 @@ def block_krylov(solve: Callable[[np.ndarray], np.ndarray], mass: np.ndarray, k:
     del Q
     vals = sigma + 1.0 / theta
     info = {"solver": "block-krylov", "block": p, "basis": m, "solves": solves,
-            "rr_checks": checks, "solve_s": t_solve}
+            "rr_checks": checks, "solve_s": t_solve, "checks_at": history}
     return vals, vecs, info
 
 
