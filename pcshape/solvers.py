@@ -579,8 +579,13 @@ def _gram(X: np.ndarray, mass: np.ndarray) -> np.ndarray:
     from scipy.linalg.blas import dsyrk
 
     Y = np.sqrt(mass)[:, None] * X
-    # BLAS sees the C-ordered Y as its transpose (Fortran order): trans=0 gives Yᵀ Y
-    U = dsyrk(1.0, Y.T, trans=0, lower=0)
+    # hand BLAS the layout Y already has: a column-major Y as is (trans=1 gives Yᵀ Y), a
+    # row-major one as its column-major transpose (trans=0); the other way round costs a
+    # copy (1.55 ms against 0.46 ms for 15k × 12)
+    if Y.flags.f_contiguous:
+        U = dsyrk(1.0, Y, trans=1, lower=0)
+    else:
+        U = dsyrk(1.0, Y.T, trans=0, lower=0)
     return np.triu(U) + np.triu(U, 1).T
 
 
