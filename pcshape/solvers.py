@@ -243,7 +243,7 @@ def default_shift(L: sp.spmatrix, mass: np.ndarray) -> float:
     return -1e-3 * scale
 
 
-def shift_invert(L: sp.spmatrix, mass: np.ndarray, k: int, *, sigma: float, tol: float = 1e-10,
+def shift_invert(L: sp.spmatrix, mass: np.ndarray, k: int, *, sigma: float, tol: float = 1e-9,
                  ncv: int | None = None, backend: str = "auto", solver: str = "krylov",
                  block: int | None = None, seed: int = 0, maxiter: int | None = None,
                  progress: Progress | None = None) -> tuple[np.ndarray, np.ndarray, dict]:
@@ -348,7 +348,7 @@ def _subtract_product(X: np.ndarray, Q: np.ndarray, C: np.ndarray) -> None:
 
 
 def block_krylov(solve: Callable[[np.ndarray], np.ndarray], mass: np.ndarray, k: int, *,
-                 sigma: float, tol: float = 1e-10, block: int | None = None,
+                 sigma: float, tol: float = 1e-9, block: int | None = None,
                  max_basis: int | None = None,
                  seed: int = 0, progress: Progress | None = None
                  ) -> tuple[np.ndarray, np.ndarray, dict] | None:

@@ -159,7 +159,7 @@ _FAST_OPTIONS = frozenset({"n_sub", "extra", "sweeps", "omega", "sub_tol", "smoo
 
 def eigensystem(op: Any, k: int = 300, *, method: Literal["exact", "fast"] = "exact",
                 cache: str | os.PathLike | bool | None = None, sigma: float | None = None,
-                tol: float = 1e-10, backend: str = "auto", solver: str = "auto",
+                tol: float = 1e-9, backend: str = "auto", solver: str = "auto",
                 ncv: int | None = None, fast_options: dict[str, Any] | None = None,
                 seed: int = 0, progress: Callable[[int, int | None], Any] | None = None
                 ) -> Eigensystem:
@@ -187,7 +187,9 @@ def eigensystem(op: Any, k: int = 300, *, method: Literal["exact", "fast"] = "ex
         Shift for shift-invert; negative so that ``L - σM`` is positive definite. Default
         ``-1e-3 · median(L_ii / m_i)``.
     tol : float
-        ARPACK's relative tolerance on the Ritz values (0 = machine precision).
+        ARPACK's relative tolerance on the Ritz residuals (0 = machine precision). At the
+        default 1e-9 the eigenvalues agree with a 1e-12 solve to machine precision and the
+        HKS to 4e-11 (15k armadillo points, k = 300; docs/performance.md).
     backend : {"auto", "cholmod", "superlu"}
         Sparse factorisation; ``"auto"`` takes CHOLMOD (scikit-sparse) when installed.
     solver : {"auto", "krylov", "arpack"}
