@@ -419,23 +419,32 @@ def block_krylov(solve: Callable[[np.ndarray], np.ndarray], mass: np.ndarray, k:
             c = Q[:, :m].T @ (mass[:, None] * W) if m else np.zeros((0, r))
             if m:
                 _subtract_product(W, Q[:, :m], c)
+            d = (mass[:, None] * Qj).T @ W
         else:
-            Qo = Q[:, :m]
+            # the lagged block goes in as the basis' provisional last block, so that one
+            # product also gives its own Gram matrix and Q̃_jᵀ M W (the block-Lanczos
+            # diagonal block) besides the coefficients against Qo
+            Q[:, m:m + r] = lagged
             both = np.empty((n, 2 * r), order="F")
             both[:, :r] = lagged
             both[:, r:] = W
-            coef = Qo.T @ (mass[:, None] * both)
-            _subtract_product(both, Qo, coef)
-            s, c = coef[:, :r], coef[:, r:]
-            # Q̃_j = Q_j R + Qo s: the lagged block's second pass
-            Qj, _, Rinv = _m_orthonormalise_inv(both[:, :r], mass)
+            coef = Q[:, :m + r].T @ (mass[:, None] * both)
+            s, c = coef[:m, :r], coef[:m, r:]
+            _subtract_product(both, Q[:, :m], coef[:m])
+            # Q̃_j = Q_j R + Qo s: the lagged block's second pass. Its Gram matrix is
+            # Q̃_jᵀ M Q̃_j - sᵀ s (Qo is M-orthonormal; s is ~1e-8, so nothing cancels)
+            w, V = np.linalg.eigh(coef[m:, :r] - s.T @ s)
+            keep = w > 1e-12 * max(float(w.max()), 1e-300)
+            Rinv = V[:, keep] / np.sqrt(w[keep])
+            Qj = (Rinv.T @ both[:, :r].T).T  # (Q̃_j - Qo s) R⁺, as _subtract_product
+            # Q_jᵀ M W = R⁺ᵀ (Q̃_j - Qo s)ᵀ M W, taken before W's first pass (the two
+            # differ by Q_jᵀ M Qo c, at round-off)
+            d = Rinv.T @ (coef[m:, r:] - s.T @ c)
             W = both[:, r:]
             del both
         # S Q_j R = W - S Qo s, so Qoᵀ M S Q_j = (c - T_old s) R⁺ and, as M S is symmetric,
-        # Q_jᵀ M S Q_j = (Q_jᵀ M W - (Qoᵀ M S Q_j)ᵀ s) R⁺; Q_jᵀ M W is taken after W's
-        # first pass (the two differ by Q_jᵀ M Qo c, at round-off)
+        # Q_jᵀ M S Q_j = (Q_jᵀ M W - (Qoᵀ M S Q_j)ᵀ s) R⁺
         T_oj = (c - T[:m, :m] @ s) @ Rinv
-        d = (mass[:, None] * Qj).T @ W
         T_jj = (d - T_oj.T @ s) @ Rinv
         _subtract_product(W, Qj, d)
         rj = Qj.shape[1]
