@@ -246,12 +246,15 @@ def default_shift(L: sp.spmatrix, mass: np.ndarray) -> float:
 def shift_invert(L: sp.spmatrix, mass: np.ndarray, k: int, *, sigma: float, tol: float = 1e-9,
                  ncv: int | None = None, backend: str = "auto", solver: str = "krylov",
                  block: int | None = None, seed: int = 0, maxiter: int | None = None,
-                 progress: Progress | None = None) -> tuple[np.ndarray, np.ndarray, dict]:
+                 converge: int | None = None, progress: Progress | None = None
+                 ) -> tuple[np.ndarray, np.ndarray, dict]:
     """k eigenpairs nearest σ of ``L φ = λ M φ`` by shift-invert; returns ``(values, vectors, info)``.
 
     ``L - σM`` is factorised once; ``solver="krylov"`` runs :func:`block_krylov` (default,
     chosen by measurement) and falls back to ARPACK if it does not converge within its
     basis limit; ``solver="arpack"`` runs ``scipy.sparse.linalg.eigsh`` (Lanczos, ncv=2k+1).
+    ``converge``: at least the pairs nearest σ up to this count meet ``tol`` (default all k;
+    see :func:`block_krylov`; ARPACK converges all k).
     """
     import scipy.sparse.linalg as spla
 
@@ -274,7 +277,7 @@ def shift_invert(L: sp.spmatrix, mass: np.ndarray, k: int, *, sigma: float, tol:
     if solver == "krylov":
         with _cholmod_threads(factor.backend):
             out = block_krylov(factor.solve, mass, k, sigma=sigma, tol=max(tol, 1e-13),
-                               block=block, seed=seed, progress=progress)
+                               block=block, seed=seed, converge=converge, progress=progress)
         if out is not None:
             vals, vecs, extra = out
             info.update(extra)
@@ -349,7 +352,7 @@ def _subtract_product(X: np.ndarray, Q: np.ndarray, C: np.ndarray) -> None:
 
 def block_krylov(solve: Callable[[np.ndarray], np.ndarray], mass: np.ndarray, k: int, *,
                  sigma: float, tol: float = 1e-9, block: int | None = None,
-                 max_basis: int | None = None,
+                 max_basis: int | None = None, converge: int | None = None,
                  seed: int = 0, progress: Progress | None = None
                  ) -> tuple[np.ndarray, np.ndarray, dict] | None:
     """k eigenpairs nearest σ by a block Krylov method on ``S = (L - σM)^{-1} M``.
@@ -366,9 +369,14 @@ def block_krylov(solve: Callable[[np.ndarray], np.ndarray], mass: np.ndarray, k:
     Ritz pair is converged when its residual ``‖B_{j+1} y_j‖`` is ≤ ``tol·θ`` (ARPACK's
     criterion). Multiple eigenvalues up to the block size are found directly.
 
+    ``converge`` (default k): only the pairs nearest σ up to this count must meet ``tol``;
+    the others are returned as the same basis' Ritz pairs, less converged (the fast mode's
+    subsample solve asks for k' = 1.2k pairs to span a richer space, but needs only k).
+
     Returns ``None`` (the caller falls back to ARPACK) if ``max_basis`` is reached first.
     """
     n = len(mass)
+    converge = k if converge is None else int(min(max(converge, 1), k))
     if block is None:
         # measured (docs/performance.md): smaller blocks need a smaller basis (15k SPCL,
         # k=300: 762 / 824 / 876 / 990 vectors with blocks of 6 / 8 / 12 / 18) but make
@@ -396,7 +404,7 @@ def block_krylov(solve: Callable[[np.ndarray], np.ndarray], mass: np.ndarray, k:
     # waits for 2.7k; a looser tolerance needs less (30k points, k=390: 2.69k at 1e-6,
     # 2.42k at 1e-3, about 0.07k less per decade), and checks that much earlier
     decades_looser = max(0.0, float(np.log10(max(tol, 1e-10) / 1e-10)))
-    check_at = min(int((2.7 - 0.07 * decades_looser) * k), max_basis)
+    check_at = min(int((2.7 - 0.07 * decades_looser) * converge), max_basis)
     last_check: tuple[int, int] | None = None
     history: list[tuple[int, int]] = []  # (basis size, converged pairs) at each check
     theta_exhausted: np.ndarray | None = None
@@ -475,7 +483,7 @@ def block_krylov(solve: Callable[[np.ndarray], np.ndarray], mass: np.ndarray, k:
             theta, Y = theta[m - k:][::-1], Y[:, m - k:][:, ::-1]
             res = (np.linalg.norm(coupling @ Y[cur, :], axis=0) if lagged.shape[1]
                    else np.zeros(k))
-            conv = res <= tol * np.abs(theta)
+            conv = (res <= tol * np.abs(theta))[:converge]
             # an exhausted (invariant) space holds each eigenvalue it reaches at most `p`
             # times, so one of higher multiplicity may hide more copies below the k-th: once
             # that has happened, accept only when a whole fresh restart, explored to its own
@@ -489,7 +497,7 @@ def block_krylov(solve: Callable[[np.ndarray], np.ndarray], mass: np.ndarray, k:
             if exhausted:
                 theta_exhausted = theta
             if conv.all() and settled:
-                history.append((m, k))
+                history.append((m, converge))
                 break
             if m + p > max_basis:
                 return None
@@ -501,9 +509,9 @@ def block_krylov(solve: Callable[[np.ndarray], np.ndarray], mass: np.ndarray, k:
             n_conv = int(conv.sum())
             history.append((m, n_conv))
             if last_check is None:
-                need = 2.0 * (k - n_conv)
+                need = 2.0 * (converge - n_conv)
             elif n_conv > last_check[1]:
-                need = (m - last_check[0]) / (n_conv - last_check[1]) * (k - n_conv)
+                need = (m - last_check[0]) / (n_conv - last_check[1]) * (converge - n_conv)
             else:
                 need = 0.05 * m
             last_check = (m, n_conv)
@@ -789,7 +797,11 @@ def fast_subspace(op: Any, L: sp.csr_matrix, mass: np.ndarray, k: int, *,
         t_op = time.perf_counter() - t_start
         if progress is not None:
             progress(1, smoothing_steps + 3)
-        es = eigensystem(sub, kx, method="exact", tol=sub_tol, seed=seed, cache=False)
+        # the k' - k extra pairs only enrich the space the full problem is solved in: only
+        # the lowest k must converge (150k × 300: subsample basis 686 instead of 812, fast
+        # mode 15.3 s instead of 17.0 s, HKS t = 0.001 0.9943 against 0.9944)
+        es = eigensystem(sub, kx, method="exact", tol=sub_tol, seed=seed, cache=False,
+                         converge=min(k, kx))
         sub_values, sub_vectors = es.values, es.vectors
         del es
         w = 1.5 / jacobi_radius(sub.stiffness) if omega is None else float(omega)

@@ -161,8 +161,8 @@ def eigensystem(op: Any, k: int = 300, *, method: Literal["exact", "fast"] = "ex
                 cache: str | os.PathLike | bool | None = None, sigma: float | None = None,
                 tol: float = 1e-9, backend: str = "auto", solver: str = "auto",
                 ncv: int | None = None, fast_options: dict[str, Any] | None = None,
-                seed: int = 0, progress: Callable[[int, int | None], Any] | None = None
-                ) -> Eigensystem:
+                converge: int | None = None, seed: int = 0,
+                progress: Callable[[int, int | None], Any] | None = None) -> Eigensystem:
     """The ``k`` smallest eigenpairs of ``op.stiffness φ = λ diag(op.mass) φ``.
 
     Solves the paper's generalised problem ``Ŵ φ = λ · diag(A/3) · φ`` for the
@@ -203,6 +203,12 @@ def eigensystem(op: Any, k: int = 300, *, method: Literal["exact", "fast"] = "ex
         (``n_sub``, ``extra``, ``sweeps``, ``omega``, ``sub_tol``, ``smoothing_steps``), e.g.
         ``{"extra": 1.4}`` for more subsample pairs (better accuracy at the top of the
         spectrum, slower; measured in docs/performance.md). Part of the cache key.
+    converge : int, optional
+        For ``method="exact"``: at least the lowest ``converge`` pairs meet ``tol`` (default
+        all k). The block Krylov solver then stops as soon as those have; the pairs above
+        are the same basis' Ritz pairs, less converged. The fast mode's subsample solve uses
+        it (k' = 1.2k pairs span the space, k are needed). ARPACK and the dense solver
+        converge all k.
     seed : int
         Seed of the Lanczos starting vector (results are reproducible).
     progress : callable ``progress(done, total)``, optional
@@ -233,6 +239,12 @@ def eigensystem(op: Any, k: int = 300, *, method: Literal["exact", "fast"] = "ex
     unknown = sorted(set(fast_options) - _FAST_OPTIONS)
     if unknown:
         raise ValueError(f"unknown fast_options {unknown}; choose from {sorted(_FAST_OPTIONS)}")
+    if converge is not None:
+        if method != "exact":
+            raise ValueError("converge applies to method='exact' only")
+        if int(converge) != converge or converge < 1:
+            raise ValueError(f"converge must be a positive integer, got {converge}")
+        converge = int(min(converge, k))
     _warn_components(L, k)
     dense = k >= n - 1 or n <= DENSE_MAX_POINTS
     from .memory import check_budget  # issue 8: refuse up front, never meet the OOM killer
@@ -247,6 +259,8 @@ def eigensystem(op: Any, k: int = 300, *, method: Literal["exact", "fast"] = "ex
         params.update({"sigma": sigma, "tol": tol, "seed": seed})
         if method == "exact":
             params.update({"eig_solver": solver, "ncv": ncv})
+            if converge is not None:
+                params["converge"] = int(converge)
         elif fast_options:
             params["fast_options"] = {key: fast_options[key] for key in sorted(fast_options)}
 
@@ -274,7 +288,8 @@ def eigensystem(op: Any, k: int = 300, *, method: Literal["exact", "fast"] = "ex
         if s >= 0:
             raise ValueError(f"sigma must be negative (got {s}): L - σM must be positive definite")
         vals, vecs, info = shift_invert(L, mass, k, sigma=s, tol=tol, ncv=ncv, backend=backend,
-                                        solver=solver, seed=seed, progress=progress)
+                                        solver=solver, seed=seed, converge=converge,
+                                        progress=progress)
         info["sigma"] = s
     else:
         from .solvers import fast_subspace

@@ -248,6 +248,27 @@ def test_block_krylov_on_surface_operator(sphere_op):
     assert sv.min() > 1 - 1e-6
 
 
+def test_converge_stops_once_the_lowest_pairs_meet_the_tolerance():
+    # a 3000-point SPCL sphere: 180 pairs asked, only the lowest 150 must converge (the
+    # fast mode's subsample solve); those match the full solve, the rest are looser
+    op = pcshape.laplacian(sphere(3000, seed=3), method="spcl")
+    full = eigensystem(op, k=180, solver="krylov", tol=1e-9)
+    part = eigensystem(op, k=180, solver="krylov", tol=1e-9, converge=150)
+    assert part.k == 180 and part.params["converge"] == 150
+    assert part.params["info"]["basis"] < full.params["info"]["basis"]
+    np.testing.assert_allclose(part.values[:150], full.values[:150], rtol=1e-10, atol=1e-10)
+    L, m = op.stiffness, op.mass
+    residual = np.linalg.norm(L @ part.vectors - (m[:, None] * part.vectors) * part.values,
+                              axis=0) / np.maximum(part.values, 1.0)
+    assert residual[:150].max() < 1e-6
+    assert residual[150:].max() > 10 * residual[:150].max()
+    for bad, match in ((0, "positive integer"), (1.5, "positive integer")):
+        with pytest.raises(ValueError, match=match):
+            eigensystem(op, k=180, converge=bad)
+    with pytest.raises(ValueError, match="method='exact' only"):
+        eigensystem(op, k=30, method="fast", converge=20)
+
+
 def test_superlu_and_cholmod_agree(sphere_op):
     from pcshape.solvers import have_cholmod
 
