@@ -493,7 +493,8 @@ def block_krylov(solve: Callable[[np.ndarray], np.ndarray], mass: np.ndarray, k:
                 settled = True
             else:
                 settled = exhausted and theta_exhausted is not None and np.allclose(
-                    theta, theta_exhausted, rtol=100 * max(tol, 1e-13), atol=0.0)
+                    theta[:converge], theta_exhausted[:converge], rtol=100 * max(tol, 1e-13),
+                    atol=0.0)
             if exhausted:
                 theta_exhausted = theta
             if conv.all() and settled:
