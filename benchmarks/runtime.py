@@ -14,7 +14,8 @@ the peak RSS is that pipeline's alone), and the ratio ours/peer of the totals:
 Module imports happen before the timers in both pipelines (the peer's ``scipy.sparse.linalg``
 and ``robust_laplacian``; ours ``pcshape``'s modules, numba, SciPy's and scikit-sparse's);
 loading our compiled kernels from numba's cache and starting its threads stay inside the
-operator's time: every fresh process pays them.
+operator's time: every fresh process pays them. Compiling them, once per installation, does
+not: a small warm-up run of each of our pipelines fills the cache before the table.
 
 It also prints the eigenvalue error of ``ours`` and ``peer`` on the 10,000-point random
 unit sphere (first 35 non-zero eigenvalues against l(l+1)), so speed and accuracy are read
@@ -235,6 +236,19 @@ def main(argv: list[str] | None = None) -> int:
                 mean, mx = sphere_error(np.load(res["values"]))
                 results["sphere"][p] = {"mean_rel_err": mean, "max_rel_err": mx}
                 print(f"  {p:5s}: mean {100 * mean:.2f}%  max {100 * mx:.2f}%")
+        # numba compiles a kernel once per installation and source path (its cache), then
+        # every process loads it; on a fresh checkout the first row to reach a kernel would
+        # time the compilation. One small run of each of our pipelines fills the cache first.
+        warm = [p for p in pipelines if p in ("ours", "fast")]
+        if warm:
+            pts = tmp / "warmup3k.npy"
+            np.save(pts, armadillo_points(3000, seed=1))
+            t_warm = time.perf_counter()
+            for p in warm:
+                _run_worker(p, pts, 150 if p == "ours" else 40, tmp, args.timeout, args.threads,
+                            hks=False)
+            print(f"\nwarm-up of the kernel cache (3,000 points, {', '.join(warm)}): "
+                  f"{time.perf_counter() - t_warm:.1f} s")
         print("\n   points x k   pipeline  operator_s  eigen_s  total_s  peak_GB  nnz/row  "
               "ours/peer  notes")
         for n, k in rows:
