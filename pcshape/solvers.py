@@ -332,13 +332,19 @@ def _m_orthonormalise(R: np.ndarray, mass: np.ndarray, drop: float = 1e-12,
     return Q, B
 
 
+def _gram_root(G: np.ndarray, drop: float = 1e-12, floor: float = 0.0
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """``(root, V)`` with ``G ≈ V diag(root²) Vᵀ`` over the kept directions of a Gram matrix:
+    eigenvalues below ``drop`` times the largest, or below ``floor``, are dropped."""
+    w, V = np.linalg.eigh(G)
+    keep = (w > drop * max(float(w.max()), 1e-300)) & (w > floor)
+    return np.sqrt(w[keep]), V[:, keep]
+
+
 def _m_orthonormalise_inv(R: np.ndarray, mass: np.ndarray, drop: float = 1e-12,
                           floor: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """:func:`_m_orthonormalise` and a right inverse ``B⁺`` of ``B`` (``B B⁺ = I``)."""
-    w, V = np.linalg.eigh(_gram(R, mass))
-    keep = (w > drop * max(float(w.max()), 1e-300)) & (w > floor)
-    root = np.sqrt(w[keep])
-    V = V[:, keep]
+    root, V = _gram_root(_gram(R, mass), drop, floor)
     inverse = V / root
     return R @ inverse, root[:, None] * V.T, inverse
 
@@ -441,10 +447,9 @@ def block_krylov(solve: Callable[[np.ndarray], np.ndarray], mass: np.ndarray, k:
             _subtract_product(both, Q[:, :m], coef[:m])
             # Q̃_j = Q_j R + Qo s: the lagged block's second pass. Its Gram matrix is
             # Q̃_jᵀ M Q̃_j - sᵀ s (Qo is M-orthonormal; s is ~1e-8, so nothing cancels)
-            w, V = np.linalg.eigh(coef[m:, :r] - s.T @ s)
-            keep = w > 1e-12 * max(float(w.max()), 1e-300)
-            Rinv = V[:, keep] / np.sqrt(w[keep])
-            Qj = (Rinv.T @ both[:, :r].T).T  # (Q̃_j - Qo s) R⁺, as _subtract_product
+            root, V = _gram_root(coef[m:, :r] - s.T @ s)
+            Rinv = V / root
+            Qj = both[:, :r] @ Rinv  # (Q̃_j - Qo s) R⁺, as _m_orthonormalise_inv
             # Q_jᵀ M W = R⁺ᵀ (Q̃_j - Qo s)ᵀ M W, taken before W's first pass (the two
             # differ by Q_jᵀ M Qo c, at round-off)
             d = Rinv.T @ (coef[m:, r:] - s.T @ c)
