@@ -238,8 +238,9 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"  {p:5s}: mean {100 * mean:.2f}%  max {100 * mx:.2f}%")
         # numba compiles a kernel once per installation and source path (its cache), then
         # every process loads it; on a fresh checkout the first row to reach a kernel would
-        # time the compilation. One small run of each of our pipelines fills the cache first.
-        warm = [p for p in pipelines if p in ("ours", "fast")]
+        # time the compilation. One small run of each of our pipelines fills the cache first
+        # (the sphere rows above already ran "ours" through the operator and eigensystem).
+        warm = [p for p in pipelines if p == "fast" or (p == "ours" and args.no_sphere)]
         if warm:
             pts = tmp / "warmup3k.npy"
             np.save(pts, armadillo_points(3000, seed=1))
