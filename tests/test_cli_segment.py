@@ -120,3 +120,23 @@ def test_help_has_example(capsys):
     except SystemExit:
         pass
     assert "example:" in capsys.readouterr().out
+
+
+def test_segment_notes_and_removes_small_fragments(tmp_path, capsys):
+    # a sphere and, far from it, two small patches of a scan's stray returns: each its own
+    # component, on which the HKS is flat (tied maxima), i.e. never-merged segments
+    rng = np.random.default_rng(3)
+    sphere = datasets.sphere(2000, seed=3).points
+    ps = [np.c_[rng.uniform(0, 0.15, (12, 2)), np.zeros(12)] + c for c in ((4, 0, 0), (0, 4, 0))]
+    path = tmp_path / "scan.xyz"
+    np.savetxt(path, np.vstack([sphere, *ps]))
+    rc, stdout, err = run_cli(["segment", path, "--auto", "-k", "30", "-o", tmp_path / "a"], capsys)
+    assert rc == 0, err
+    assert "note: 2 segment(s) of 24 points never merged" in stdout and "--remove-outliers" in stdout
+    rc, stdout, err = run_cli(["segment", path, "--auto", "-k", "30", "--remove-outliers",
+                               "-o", tmp_path / "b"], capsys)
+    assert rc == 0, err
+    assert "never merged" not in stdout
+    labels = np.loadtxt(tmp_path / "b" / "labels.txt", dtype=int)
+    assert (labels[2000:] == -1).all() and (labels[:2000] >= 0).all()
+    assert json.loads((tmp_path / "b" / "segments.json").read_text())["unassigned_points"] == 24

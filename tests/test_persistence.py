@@ -150,3 +150,30 @@ def test_neighbor_graph_is_symmetric_with_nu_per_row(clouds):
             row = w.getrow(5)
             best = row.indices[np.argsort(-row.data)[:10]]
             assert set(best) <= set(g.getrow(5).indices)
+
+
+def test_round_off_maxima_are_not_merges():
+    # a 40-point path with two bumps, beside a 6-point fragment on which f is flat up to
+    # round-off (as the HKS is on a small component: its constant mode alone survives)
+    rng = np.random.default_rng(0)
+    x = np.linspace(0, 1, 40)
+    bumps = np.exp(-((x - 0.25) / 0.1) ** 2) + 0.8 * np.exp(-((x - 0.75) / 0.1) ** 2)
+    flat = 7.0 * (1 + 1e-15 * rng.standard_normal(6))
+    f = np.concatenate([bumps, flat])
+    edges = [(i, i + 1) for i in range(39)] + [(40 + i, 41 + i) for i in range(5)]
+    rows, cols = np.array(edges).T
+    g = sp.coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(46, 46))
+    g = (g + g.T).tocsr()
+    seg = persistence_segmentation(None, f, tau=1e-3, graph=g)
+    assert len(seg.diagram.births) > 3           # the fragment has several tied "maxima"
+    assert seg.n_segments == 3
+    fragment = seg.labels[40]
+    assert (seg.labels[40:] == fragment).all()
+    assert seg.leaves[fragment] == 1             # ... which are one maximum, not a merge
+    assert sorted(seg.leaves.tolist()) == [1, 1, 1]
+    # so the paper's outlier rule recognises the fragment as a never-merged patch
+    keep, clean = pcshape.remove_small_segments(seg, min_fraction=0.2)
+    assert not keep[40:].any() and keep[:40].all() and clean.n_segments == 2
+    # a real merge still counts: with a τ above the second bump's lifespan it joins the first
+    seg2 = persistence_segmentation(None, f, tau=0.9, graph=g)
+    assert seg2.n_segments == 2 and seg2.leaves[seg2.labels[0]] == 2

@@ -158,6 +158,13 @@ def run(args: argparse.Namespace) -> int:
                           eig=eig, k=args.k, **kwargs)
             if args.remove_outliers:
                 _, seg = remove_small_segments(seg)
+            elif seg.leaves is not None:
+                keep, cleaned = remove_small_segments(seg)
+                n_small = seg.n_segments - cleaned.n_segments
+                if n_small:
+                    patches = f"{n_small} segment(s) of {int((~keep).sum() - (seg.labels < 0).sum())} points"
+                    stages.note(f"note: {patches} never merged and hold under 1% of the points "
+                                "(isolated points, small fragments); --remove-outliers drops them")
             types = group_segments(seg, n_types=args.types) if args.types is not None else None
 
     labels = seg.labels

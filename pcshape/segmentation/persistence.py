@@ -109,6 +109,25 @@ def _run(graph: sp.csr_matrix, f: np.ndarray, tau: float, rule: int,
                        order, rank, float(tau), rule)
 
 
+#: maxima whose lifespan is below this share of their own value are ties, not merges
+LEAF_RTOL = 1e-9
+
+
+def _count_leaves(labels: np.ndarray, diagram: PersistenceDiagram,
+                  seg_peaks: np.ndarray) -> np.ndarray:
+    """How many maxima make up each segment, the segment's own peak included.
+
+    A maximum counts when it lives longer than ``LEAF_RTOL`` × its value. Where ``f`` is flat
+    to within the eigensolver's tolerance (1e-9) a cluster of tied points has several
+    "maxima" that differ by round-off (measured on small fragments of a Kinect frame:
+    1e-16–1e-15 of their value), and they are one maximum, not a merge.
+    """
+    life = diagram.births - diagram.deaths
+    # a segment's own peak survived the cut: it counts even when τ sits below the tolerance
+    real = (life > LEAF_RTOL * np.abs(diagram.births)) | np.isin(diagram.peaks, seg_peaks)
+    return np.bincount(labels[diagram.peaks[real]], minlength=len(seg_peaks)).astype(np.int64)
+
+
 def persistence_diagram(graph: sp.csr_matrix, f: np.ndarray) -> PersistenceDiagram:
     """The 0-dimensional persistence diagram of the superlevel sets of ``f`` on ``graph``.
 
@@ -207,7 +226,8 @@ def persistence_segmentation(op: Any, f: Any, *, tau: float | str | None = None,
     Segmentation
         Segments numbered by decreasing peak value; ``diagram`` is the full filtration's
         persistence diagram; ``params["tau"]`` the τ used; ``leaves`` the number of maxima
-        merged into each segment.
+        merged into each segment (maxima that differ from a neighbour's value only by
+        round-off count once).
     """
     if tau is not None and n_segments is not None:
         raise ValueError("give at most one of tau and n_segments")
@@ -258,7 +278,7 @@ def persistence_segmentation(op: Any, f: Any, *, tau: float | str | None = None,
     relabel = np.full(n, -1, dtype=np.int64)
     relabel[seg_peaks] = np.arange(len(seg_peaks))
     labels = relabel[roots]
-    leaves = np.bincount(labels[is_peak], minlength=len(seg_peaks)).astype(np.int64)
+    leaves = _count_leaves(labels, diagram, seg_peaks)
     params = {"tau": tau_used, "n_segments_requested": requested, "auto": auto, "nu": nu,
               "neighbors": "given" if graph_given else neighbors,
               "rule": rule, "n_maxima": int(len(peaks))}
