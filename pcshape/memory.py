@@ -42,6 +42,17 @@ def format_size(nbytes: float) -> str:
     return f"{int(nbytes)} B"
 
 
+#: budget values that mean "no limit" (the variable and ``--memory-budget`` alike)
+UNLIMITED = frozenset({"0", "none", "off", "unlimited"})
+
+
+def parse_budget(text: str) -> int | None:
+    """A budget as written by a user: bytes, or ``None`` for one of the :data:`UNLIMITED` words."""
+    if str(text).strip().lower() in UNLIMITED:
+        return None
+    return parse_size(text)
+
+
 def memory_budget() -> int | None:
     """The budget in bytes: ``PCSHAPE_MEMORY_BUDGET`` if set, else half the physical memory.
 
@@ -49,10 +60,8 @@ def memory_budget() -> int | None:
     """
     text = os.environ.get(ENV_VAR, "").strip()
     if text:
-        if text.lower() in {"0", "none", "off", "unlimited"}:
-            return None
         try:
-            return parse_size(text)
+            return parse_budget(text)
         except ValueError as exc:
             raise ValueError(f"{ENV_VAR}={text!r}: {exc}") from None
     try:

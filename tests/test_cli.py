@@ -293,6 +293,16 @@ def test_colorize_and_field_names():
     assert field_name("hks", 0.1) == "hks_t0.1" and field_name("hks", 1.234e-5) == "hks_t1.23e-05"
 
 
+@pytest.mark.parametrize("times", [(0.10001, 0.1), (0.1, 0.10001), (0.1, 0.1, 0.1)])
+def test_hks_field_names_never_overwrite_a_column(times):
+    from pcshape.cli.hks import hks_fields
+
+    h = np.arange(2.0 * len(times)).reshape(2, len(times))
+    fields = hks_fields(times, h)
+    assert len(fields) == len(times)  # one column each: none lost to a name clash
+    assert [v.tolist() for v in fields.values()] == [h[:, j].tolist() for j in range(len(times))]
+
+
 # --------------------------------------------------------------------------- example
 def test_example_writes_its_results_and_says_where(capsys, tmp_path):
     out_dir = tmp_path / "ex"

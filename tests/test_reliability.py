@@ -89,6 +89,11 @@ def test_cli_memory_budget_option_and_environment(cloud_file, tmp_path, monkeypa
     assert rc == 1 and "50 kB" in err
     rc, _, err = run_cli("hks", cloud_file, "-k", "20", "-o", out, "-q", "--memory-budget", "4GB")
     assert rc == 0 and out.exists(), err
+    # the words that lift the limit in the variable lift it on the command line too
+    for word in ("none", "unlimited", "0"):
+        out.unlink()
+        rc, _, err = run_cli("hks", cloud_file, "-k", "20", "-o", out, "-q", "--memory-budget", word)
+        assert rc == 0 and out.exists(), err
 
 
 # ----------------------------------------------------------------- eigensystem cache

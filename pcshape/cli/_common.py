@@ -30,7 +30,7 @@ def add_common_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument("-v", "--verbose", action="count", default=0,
                    help="print timings per stage (-vv: also tracebacks on failure)")
     g.add_argument("--memory-budget", metavar="SIZE", default=None,
-                   help="refuse requests that would allocate more than SIZE (e.g. 4GB); "
+                   help="refuse requests that would allocate more than SIZE (e.g. 4GB; none: no limit); "
                         "default: $PCSHAPE_MEMORY_BUDGET or half the machine's memory")
 
 
@@ -76,10 +76,10 @@ def run_command(module: Any, args: argparse.Namespace) -> int:
         try:
             budget = getattr(args, "memory_budget", None)
             if budget is not None:
-                from ..memory import ENV_VAR, parse_size
+                from ..memory import ENV_VAR, parse_budget
 
                 try:
-                    parse_size(budget)
+                    parse_budget(budget)
                 except ValueError as exc:
                     error(f"--memory-budget: {exc}")
                     return EXIT_BAD_INPUT

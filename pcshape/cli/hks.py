@@ -101,6 +101,9 @@ def hks_fields(times, h) -> dict:
         name = field_name("hks", float(t))
         if name in names:  # two t equal to 3 significant digits: fall back to full precision
             name = f"hks_t{float(t)!r}"
+        base, copy = name, 2
+        while name in names:  # the full value may be what an earlier t rounded to, or equal
+            name, copy = f"{base}_{copy}", copy + 1
         names[name] = h[:, j]
     return names
 
