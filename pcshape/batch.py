@@ -6,7 +6,8 @@ the workers of a running ``dask.distributed`` scheduler (``scheduler="tcp://host
 collection too large for one machine runs on many without code changes.
 
 Resumable: each finished file is checkpointed at once, atomically, as
-``DB.parts/<key>.npz`` where ``key`` hashes the file's *content* and the build parameters.
+``DB.parts/<key>.npz`` where ``key`` hashes the file's *content*, the build parameters and
+pcshape's own source (:func:`code_fingerprint`: another version's checkpoints are recomputed).
 A rerun (after a crash, Ctrl-C or ``kill -9``) reuses every part whose key matches and
 computes only the rest; the database is assembled from the parts in sorted-name order, so
 an interrupted-then-resumed run ends with the same database as an uninterrupted one.
@@ -130,9 +131,31 @@ def label_for(name: str, labels: dict[str, str]) -> str | None:
     return None
 
 
+_CODE_FINGERPRINT: str | None = None
+
+
+def code_fingerprint() -> str:
+    """A hash of pcshape's own source files: the code that computes the descriptors.
+
+    Part of every checkpoint's key, so that checkpoints left by another version of pcshape
+    (an upgrade, or a change of the operator's defaults) are recomputed instead of being
+    mixed into a database with descriptors of the current code.
+    """
+    global _CODE_FINGERPRINT
+    if _CODE_FINGERPRINT is None:
+        root = Path(__file__).resolve().parent
+        h = hashlib.sha256()
+        for src in sorted(root.rglob("*.py")):
+            h.update(src.relative_to(root).as_posix().encode() + b"\0")
+            h.update(src.read_bytes())
+        _CODE_FINGERPRINT = h.hexdigest()[:16]
+    return _CODE_FINGERPRINT
+
+
 def part_key(path: str, build: dict[str, Any]) -> str:
-    """Hash of the file's bytes and the build parameters (names the checkpoint)."""
+    """Hash of the file's bytes, the build parameters and the code (names the checkpoint)."""
     h = hashlib.sha256()
+    h.update(code_fingerprint().encode() + b"\0")
     h.update(json.dumps(build, sort_keys=True).encode())
     h.update(b"\0")
     with open(path, "rb") as fh:
@@ -358,5 +381,5 @@ def _assemble(files, results, build, label_map, fail) -> Any:
     return index
 
 
-__all__ = ["BatchReport", "EXTENSIONS", "dask_client", "describe_file", "expand", "index_files",
+__all__ = ["code_fingerprint", "BatchReport", "EXTENSIONS", "dask_client", "describe_file", "expand", "index_files",
            "part_key", "read_labels"]

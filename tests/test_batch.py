@@ -95,6 +95,22 @@ def test_in_process_batch_skips_bad_files_and_resumes(collection, tmp_path):
     assert nearest == index.labels
 
 
+def test_checkpoints_of_other_code_are_recomputed(collection, tmp_path, monkeypatch):
+    # an upgrade (or a change of the operator's defaults) must not mix old descriptors in
+    import pcshape.batch as batch
+
+    folder, _ = collection
+    db = tmp_path / "db.npz"
+    monkeypatch.setattr(batch, "_CODE_FINGERPRINT", "an-older-pcshape")
+    old = batch.part_key(folder / "cube0.npy", build_params(**BUILD))
+    assert index_files(folder, db, build=BUILD, jobs=0).reused == []
+    monkeypatch.setattr(batch, "_CODE_FINGERPRINT", None)  # the real fingerprint again
+    assert batch.code_fingerprint() != "an-older-pcshape"
+    assert batch.part_key(folder / "cube0.npy", build_params(**BUILD)) != old
+    report = index_files(folder, db, build=BUILD, jobs=0)
+    assert report.reused == [] and len(report.computed) == 6
+
+
 def test_torn_checkpoint_is_recomputed(collection, tmp_path):
     folder, _ = collection
     db = tmp_path / "db.npz"
