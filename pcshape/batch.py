@@ -6,7 +6,7 @@ the workers of a running ``dask.distributed`` scheduler (``scheduler="tcp://host
 collection too large for one machine runs on many without code changes.
 
 Resumable: each finished file is checkpointed at once, atomically, as
-``DB.parts/<key>.npz`` where ``key`` hashes the file's *content*, the build parameters and
+``<db>.parts/<key>.npz`` where ``key`` hashes the file's *content*, the build parameters and
 pcshape's own source (:func:`code_fingerprint`: another version's checkpoints are recomputed).
 A rerun (after a crash, Ctrl-C or ``kill -9``) reuses every part whose key matches and
 computes only the rest; the database is assembled from the parts in sorted-name order, so
@@ -268,7 +268,7 @@ def index_files(source: Any, db: str | os.PathLike, *, build: dict[str, Any] | N
     ----------
     source : folder, glob pattern, file, or list of paths
     db : path
-        The :class:`~pcshape.ShapeIndex` file to write; checkpoints go to ``DB.parts/``
+        The :class:`~pcshape.ShapeIndex` file to write; checkpoints go to ``<db>.parts/``
         (kept after the run, so adding files later only computes the new ones).
     build : dict, optional
         Build parameters (:func:`pcshape.similarity.build_params`): descriptor, its
