@@ -247,6 +247,97 @@ def _rings(op: Any, w: sp.csr_matrix, i: int, method: str) -> Rings:
                  six=np.asarray(six, np.int64))
 
 
+@njit(cache=True)
+def _delaunay_screen(indptr, indices, data, nbr, pts, normals, f, local_points):
+    """False for the points that certainly are no maximum of their Delaunay ring.
+
+    Builds each point's neighbourhood exactly as :func:`_delaunay_rings` does (the
+    ``local_points`` nearest of the row, the k nearest neighbours and theirs) and projects it
+    into the tangent plane. An edge i–j whose closed diametral disc holds no other point
+    (a Gabriel edge, with a relative margin of 1e-9 against round-off) is an edge of every
+    Delaunay triangulation of those points, so j is in i's 1-ring and in every larger ring:
+    if j beats i (larger value, or equal value and lower index) i is no maximum. Points with
+    too few or collinear neighbours, or a neighbour on top of them in the projection (where
+    SciPy falls back or drops points), stay candidates.
+    """
+    n = len(indptr) - 1
+    k = nbr.shape[1]
+    out = np.ones(n, dtype=np.bool_)
+    for i in range(n):
+        lo, hi = indptr[i], indptr[i + 1]
+        buf = np.empty(hi - lo + k + k * k, dtype=np.int64)
+        m = 0
+        for e in range(lo, hi):
+            if indices[e] != i and data[e] < 0:
+                buf[m] = indices[e]
+                m += 1
+        for a in range(k):
+            buf[m] = nbr[i, a]
+            m += 1
+            for b in range(k):
+                buf[m] = nbr[nbr[i, a], b]
+                m += 1
+        uniq = np.unique(buf[:m])
+        cand = uniq[uniq != i]
+        if len(cand) < 2:
+            continue
+        d2 = np.empty(len(cand))
+        for c in range(len(cand)):
+            # the same distances as the exact path sorts by, so that ties fall alike
+            d2[c] = np.sqrt(((pts[cand[c]] - pts[i]) ** 2).sum())
+        order = np.argsort(d2, kind="mergesort")[:local_points]
+        local = cand[order]
+        m = len(local)
+        nrm = normals[i] / max(np.sqrt((normals[i] ** 2).sum()), 1e-300)
+        # any orthonormal basis of the plane: the test below is invariant under rotations
+        ax = 0 if abs(nrm[0]) < 0.9 else 1
+        e0 = np.zeros(3)
+        e0[ax] = 1.0
+        u = np.cross(nrm, e0)
+        u /= np.sqrt((u ** 2).sum())
+        v = np.cross(nrm, u)
+        xy = np.empty((m, 2))
+        scale = 0.0
+        for c in range(m):
+            dlt = pts[local[c]] - pts[i]
+            xy[c, 0] = (dlt * u).sum()
+            xy[c, 1] = (dlt * v).sum()
+            scale = max(scale, xy[c, 0] ** 2 + xy[c, 1] ** 2)
+        if scale == 0.0:
+            continue
+        # collinear (SciPy's fallback) or a point on top of i: leave to the exact path
+        sxx = (xy[:, 0] ** 2).sum()
+        syy = (xy[:, 1] ** 2).sum()
+        sxy = (xy[:, 0] * xy[:, 1]).sum()
+        tr, det = sxx + syy, sxx * syy - sxy * sxy
+        if det <= 1e-10 * tr * tr:
+            continue
+        near = False
+        for c in range(m):
+            if xy[c, 0] ** 2 + xy[c, 1] ** 2 <= 1e-18 * scale:
+                near = True
+        if near:
+            continue
+        for c in range(m):
+            j = local[c]
+            if not (f[j] > f[i] or (f[j] == f[i] and j < i)):
+                continue
+            mx, my = 0.5 * xy[c, 0], 0.5 * xy[c, 1]
+            r2 = mx * mx + my * my
+            empty = True
+            for q in range(m):
+                if q == c:
+                    continue
+                dq = (xy[q, 0] - mx) ** 2 + (xy[q, 1] - my) ** 2
+                if dq <= r2 * (1.0 + 1e-9) + 1e-18 * scale:
+                    empty = False
+                    break
+            if empty:
+                out[i] = False
+                break
+    return out
+
+
 def local_maxima(op: Any, f: Any, rings: int = 2, *, method: RingMethod = "delaunay"
                  ) -> np.ndarray:
     """Feature points of a signature: points maximal within their estimated ring.
@@ -277,8 +368,19 @@ def local_maxima(op: Any, f: Any, rings: int = 2, *, method: RingMethod = "delau
         raise ValueError(f"unknown ring method {method!r}; choose 'delaunay' or 'kmeans'")
     pick = {1: "one", 2: "two", 6: "six"}[rings]
     w = sp.csr_matrix(op.stiffness)
+    if method == "delaunay":
+        # a point that loses to a certain Delaunay neighbour loses to its ring: only the rest
+        # (a few per cent of a smooth signature's points) need the SciPy triangulation
+        normals = np.asarray(op.normals, dtype=np.float64)
+        candidates = np.nonzero(_delaunay_screen(
+            w.indptr.astype(np.int64), w.indices.astype(np.int64), w.data,
+            np.ascontiguousarray(op.neighbors, dtype=np.int64),
+            np.ascontiguousarray(op.points, dtype=np.float64), np.ascontiguousarray(normals),
+            f, LOCAL_POINTS))[0]
+    else:
+        candidates = np.arange(n)
     out = []
-    for i in range(n):
+    for i in candidates.tolist():
         ring = getattr(_rings(op, w, i, method), pick)
         if ring.size == 0:
             out.append(i)

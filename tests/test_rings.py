@@ -89,6 +89,22 @@ def test_local_maxima_of_height():
     assert len(m) == 2 and f[m[0]] > f[m[1]]
 
 
+@pytest.mark.parametrize("name", ["torus", "grid"])
+def test_local_maxima_screen_changes_nothing(name):
+    # the compiled screen only skips points that lose to a certain Delaunay neighbour: the
+    # maxima are those of the ring test run on every point (a grid: cocircular neighbours)
+    cloud = datasets.torus(1200, seed=1) if name == "torus" else datasets.square_grid(30)
+    op = pcshape.laplacian(cloud.points, method="spcl")
+    rng = np.random.default_rng(2)
+    all_rings = [ring_neighborhoods(op, i) for i in range(len(cloud))]
+    for f in (rng.random(len(cloud)), np.round(4 * op.points[:, 0]), op.points[:, 1] ** 2):
+        for rings, pick in ((1, "one"), (2, "two"), (6, "six")):
+            every = [i for i, r in enumerate(all_rings)
+                     if all(f[i] > f[j] or (f[i] == f[j] and i < j) for j in getattr(r, pick))]
+            got = local_maxima(op, f, rings=rings)
+            assert sorted(got.tolist()) == every
+
+
 def test_local_maxima_arguments(sphere_op):
     with pytest.raises(ValueError, match="rings"):
         local_maxima(sphere_op, np.zeros(1500), rings=3)
