@@ -370,6 +370,7 @@ def _assemble(files, results, build, label_map, fail) -> Any:
     from .similarity.index import ShapeIndex
 
     index = ShapeIndex(build["descriptor"], build=build)
+    index.code = code_fingerprint()
     for name, _ in files:
         descriptor = results.get(name)
         if descriptor is None:

@@ -232,3 +232,26 @@ def test_command_errors_are_one_line(collection, tmp_path, capsys, argv, message
     assert main(argv) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("pcshape: error: ") and message in err[0]
+
+
+def test_query_warns_about_an_index_of_other_code(collection, tmp_path):
+    import warnings
+
+    import pcshape
+    import pcshape.batch as batch
+
+    folder, _ = collection
+    db = tmp_path / "db.npz"
+    index_files(folder, db, build=BUILD, jobs=0)
+    index = ShapeIndex.load(db)
+    assert index.code == batch.code_fingerprint()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", pcshape.PcshapeWarning)  # same code: silent
+        index.query(folder / "cube0.npy", top=2)
+    index.code = "an-older-pcshape"
+    index.save(db)
+    older = ShapeIndex.load(db)
+    assert older.code == "an-older-pcshape"
+    with pytest.warns(pcshape.PcshapeWarning, match="another version of pcshape"):
+        result = older.query(folder / "cube0.npy", top=2)
+    assert result.names[0] == "cube0.npy"

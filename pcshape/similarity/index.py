@@ -73,6 +73,9 @@ class ShapeIndex:
         self._values: list[np.ndarray] = []
         self._n_valid: list[int] = []
         self._stacked: np.ndarray | None = None
+        #: :func:`pcshape.batch.code_fingerprint` of the code that described the shapes
+        #: (set by ``pcshape index``; ``None`` where unknown)
+        self.code: str | None = None
 
     # --------------------------------------------------------------------- contents
     def __len__(self) -> int:
@@ -170,11 +173,24 @@ class ShapeIndex:
                                  "query it with a descriptor")
             from .pipeline import describe
 
+            self._warn_if_other_code()
             shape = describe(shape, self.build)
         d = self.distances(shape)
         order = np.argsort(d, kind="stable")[: int(top)]
         return QueryResult(names=[self._names[i] for i in order], distances=d[order],
                            labels=[self._labels[i] for i in order], indices=order.astype(np.int64))
+
+    def _warn_if_other_code(self) -> None:
+        import warnings
+
+        from ..batch import code_fingerprint
+        from ..errors import PcshapeWarning
+
+        if self.code is not None and self.code != code_fingerprint():
+            warnings.warn(f"this index was built by another version of pcshape (code {self.code}, "
+                          f"this one {code_fingerprint()}): the query is described by this one, "
+                          "so distances may not compare like with like; rebuild it with "
+                          "'pcshape index'", PcshapeWarning, stacklevel=3)
 
     def distance_matrix(self) -> np.ndarray:
         """All pairwise distances, ``(n, n)``, symmetric with a zero diagonal."""
@@ -192,7 +208,8 @@ class ShapeIndex:
 
         Arrays: ``format``, ``kind``, ``params`` and ``build`` (JSON strings), ``names``,
         ``labels`` (``""`` where ``has_label`` is false), ``has_label``, ``values``
-        ``(n, *shape)`` and ``n_valid`` — readable by any NumPy, no pickles.
+        ``(n, *shape)``, ``n_valid`` and ``code`` (the describing code's fingerprint, ``""`` if
+        unknown) — readable by any NumPy, no pickles.
         """
         from ..io.atomic import atomic_write
 
@@ -206,7 +223,8 @@ class ShapeIndex:
                      names=np.array(self._names, dtype=str),
                      labels=np.array(labels, dtype=str),
                      has_label=np.array([lab is not None for lab in self._labels], dtype=bool),
-                     values=values, n_valid=np.array(self._n_valid, dtype=np.int64))
+                     values=values, n_valid=np.array(self._n_valid, dtype=np.int64),
+                     code=np.array(self.code or ""))
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> "ShapeIndex":
@@ -228,6 +246,7 @@ class ShapeIndex:
                           for s, has in zip(data["labels"], data["has_label"])]
                 values = np.asarray(data["values"], dtype=np.float64)
                 n_valid = np.asarray(data["n_valid"], dtype=np.int64)
+                code = str(data["code"]) if "code" in data else ""  # older files: unknown
         except InputError:
             raise
         except Exception as exc:  # zip errors, missing arrays, bad JSON
@@ -237,6 +256,7 @@ class ShapeIndex:
         index._names, index._labels = names, labels
         index._values = [values[i] for i in range(len(values))]
         index._n_valid = n_valid.tolist()
+        index.code = code or None
         return index
 
     @classmethod
