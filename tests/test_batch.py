@@ -234,7 +234,7 @@ def test_command_errors_are_one_line(collection, tmp_path, capsys, argv, message
     assert len(err) == 1 and err[0].startswith("pcshape: error: ") and message in err[0]
 
 
-def test_query_warns_about_an_index_of_other_code(collection, tmp_path):
+def test_query_warns_about_an_index_of_other_code(collection, tmp_path, capsys):
     import warnings
 
     import pcshape
@@ -255,3 +255,9 @@ def test_query_warns_about_an_index_of_other_code(collection, tmp_path):
     with pytest.warns(pcshape.PcshapeWarning, match="another version of pcshape"):
         result = older.query(folder / "cube0.npy", top=2)
     assert result.names[0] == "cube0.npy"
+    from pcshape.cli import main
+
+    capsys.readouterr()
+    assert main(["query", str(folder / "cube0.npy"), "--db", str(db), "--top", "2"]) == 0
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "pcshape: warning: this index was built by another" in err

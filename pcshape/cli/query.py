@@ -33,6 +33,7 @@ def run(args: argparse.Namespace) -> int:
         raise InputError("this database does not record how it was built; rebuild it with "
                          "'pcshape index'", args.db)
     with stages.stage("descriptor"):
+        index.warn_if_other_code()
         descriptor = describe(path, index.build)
     result = index.query(descriptor, top=min(args.top, len(index)))
     width = max(len(n) for n in result.names)

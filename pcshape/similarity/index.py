@@ -173,14 +173,15 @@ class ShapeIndex:
                                  "query it with a descriptor")
             from .pipeline import describe
 
-            self._warn_if_other_code()
+            self.warn_if_other_code()
             shape = describe(shape, self.build)
         d = self.distances(shape)
         order = np.argsort(d, kind="stable")[: int(top)]
         return QueryResult(names=[self._names[i] for i in order], distances=d[order],
                            labels=[self._labels[i] for i in order], indices=order.astype(np.int64))
 
-    def _warn_if_other_code(self) -> None:
+    def warn_if_other_code(self) -> None:
+        """Warn (``PcshapeWarning``) when the index was described by other code than this."""
         import warnings
 
         from ..batch import code_fingerprint
@@ -190,7 +191,7 @@ class ShapeIndex:
             warnings.warn(f"this index was built by another version of pcshape (code {self.code}, "
                           f"this one {code_fingerprint()}): the query is described by this one, "
                           "so distances may not compare like with like; rebuild it with "
-                          "'pcshape index'", PcshapeWarning, stacklevel=3)
+                          "'pcshape index'", PcshapeWarning, stacklevel=2)
 
     def distance_matrix(self) -> np.ndarray:
         """All pairwise distances, ``(n, n)``, symmetric with a zero diagonal."""
