@@ -1,10 +1,11 @@
 """Cold start of the command line: `pcshape hks` on a 3,000-point cloud with -k 20.
 
 Target (issue 7): under 5 s end to end on 2 cores, numba kernels loaded from their on-disk
-cache (cache=True). Prints the wall time of each run (fresh interpreter each time), the
-time of `pcshape --help` (imports only) and the per-stage split of the last run (-v).
+cache (cache=True). Prints the median, minimum and maximum wall time of the runs (a fresh
+interpreter each time) and their median CPU time, the time of `pcshape --help` (imports only)
+and the per-stage split of the last run (-v).
 
-    python benchmarks/cli_startup.py [--runs 5]
+    python benchmarks/cli_startup.py [--runs 5] [-n 3000] [-k 20]
 """
 from __future__ import annotations
 

@@ -145,4 +145,9 @@ if __name__ == "__main__":
     elif len(sys.argv) > 1 and sys.argv[1] == "--walk":
         walk(sys.argv[2], int(sys.argv[3]) or None)
     else:
-        main([int(a) for a in sys.argv[1:]] or [10_000, 30_000])
+        import argparse
+
+        parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+        parser.add_argument("sizes", nargs="*", type=int, default=[10_000, 30_000],
+                            help="numbers of points (default: 10000 30000)")
+        main(parser.parse_args().sizes)

@@ -7,7 +7,6 @@ one-off numba compilation.
 """
 from __future__ import annotations
 
-import sys
 import time
 
 import numpy as np
@@ -44,4 +43,9 @@ def main(n: int = 150_000) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main(int(sys.argv[1]) if len(sys.argv) > 1 else 150_000))
+    import argparse
+
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("n", nargs="?", type=int, default=150_000,
+                        help="number of points (default 150000)")
+    raise SystemExit(main(parser.parse_args().n))

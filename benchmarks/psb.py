@@ -8,8 +8,9 @@ and fully automatically (``tau="auto"``). Point labels go to faces by the mode o
 three vertices. Printed next to in-run baselines: humans against each other (leave one out),
 one segment for everything, and k-means on the coordinates with the same count.
 
-    python benchmarks/psb.py                      # all 95 models, default t, per-model counts + auto
-    python benchmarks/psb.py --t-factors 0.05,0.1,0.2,0.5   # the measurement behind T_FACTOR
+    OMP_NUM_THREADS=1 python benchmarks/psb.py    # all 95 models, default t, per-model counts + auto
+    python benchmarks/psb.py --operator robust --t-factors 0.05,0.1,0.2,0.5,1 \
+        --no-baselines --no-auto --sweep 16       # the measurement behind T_FACTOR
     python benchmarks/psb.py --models 1,21,41 --split       # a few models; split components
 
 Nothing is tuned per model or per category. Fails loudly when the data are missing.
@@ -134,7 +135,8 @@ def print_tables(results: list[dict]) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--k", type=int, default=100, help="eigenpairs per model (default 100)")
+    p.add_argument("--k", type=int, default=50,
+                   help="eigenpairs per model (default 50, as in every run in docs/segmentation.md)")
     p.add_argument("--operator", default="spcl", help="Laplacian: spcl (default), robust, pcdl")
     p.add_argument("--t-factors", default=None,
                    help="comma-separated c of t = c/λ_1 (default: the library's T_FACTOR)")

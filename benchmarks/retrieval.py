@@ -1,4 +1,4 @@
-"""Retrieval benchmark on the 95 PSB meshes: feature vector vs ShapeDNA vs HKS histogram vs D2.
+"""Retrieval benchmark on the 95 PSB meshes: feature vectors (ours and the paper's) vs ShapeDNA vs HKS histogram vs D2.
 
 Each mesh (19 classes of 5; the class is read from the model id, see
 ``../shared/data/README.md``) becomes a cloud of 5,000 area-uniform samples scaled into
@@ -14,7 +14,7 @@ side, and the run time. Eigensystems are cached (``--cache``), so a rerun costs 
 
 Usage::
 
-    python benchmarks/retrieval.py [--k 100] [--method spcl] [--cache DIR] [--conditions clean,noisy]
+    python benchmarks/retrieval.py [--k 100] [--method spcl] [--cache DIR] [--conditions clean,noisy] [--fv JSON]
 """
 from __future__ import annotations
 
@@ -118,7 +118,7 @@ METRICS = (("NN", "nearest_neighbor"), ("FT", "first_tier"), ("ST", "second_tier
 
 
 def describe_all(items, *, fv_params=None):
-    """The four descriptors of every ``(cloud, op, eig)``, and the seconds each kind took."""
+    """The five descriptors of every ``(cloud, op, eig)``, and the seconds each kind took."""
     from pcshape.similarity import (DEFAULT_BUILD, d2_distribution, feature_vector, hks_histogram,
                                     shapedna)
 
