@@ -277,38 +277,60 @@ def _delaunay_screen(indptr, indices, data, nbr, pts, normals, f, local_points):
             for b in range(k):
                 buf[m] = nbr[nbr[i, a], b]
                 m += 1
-        uniq = np.unique(buf[:m])
-        cand = uniq[uniq != i]
-        if len(cand) < 2:
+        srt = np.sort(buf[:m])
+        cand = np.empty(m, dtype=np.int64)
+        nc = 0
+        for c in range(m):
+            if srt[c] != i and (c == 0 or srt[c] != srt[c - 1]):
+                cand[nc] = srt[c]
+                nc += 1
+        cand = cand[:nc]
+        if nc < 2:
             continue
-        d2 = np.empty(len(cand))
-        for c in range(len(cand)):
+        d2 = np.empty(nc)
+        for c in range(nc):
             # the same distances as the exact path sorts by, so that ties fall alike
-            d2[c] = np.sqrt(((pts[cand[c]] - pts[i]) ** 2).sum())
+            dx = pts[cand[c], 0] - pts[i, 0]
+            dy = pts[cand[c], 1] - pts[i, 1]
+            dz = pts[cand[c], 2] - pts[i, 2]
+            d2[c] = np.sqrt(dx * dx + dy * dy + dz * dz)
         order = np.argsort(d2, kind="mergesort")[:local_points]
         local = cand[order]
         m = len(local)
-        nrm = normals[i] / max(np.sqrt((normals[i] ** 2).sum()), 1e-300)
+        nn = max(np.sqrt(normals[i, 0] ** 2 + normals[i, 1] ** 2 + normals[i, 2] ** 2), 1e-300)
+        nrm = np.empty(3)
+        for a in range(3):
+            nrm[a] = normals[i, a] / nn
         # any orthonormal basis of the plane: the test below is invariant under rotations
-        ax = 0 if abs(nrm[0]) < 0.9 else 1
-        e0 = np.zeros(3)
-        e0[ax] = 1.0
-        u = np.cross(nrm, e0)
-        u /= np.sqrt((u ** 2).sum())
-        v = np.cross(nrm, u)
+        u = np.empty(3)
+        if abs(nrm[0]) < 0.9:  # n × (1, 0, 0)
+            u[0], u[1], u[2] = 0.0, nrm[2], -nrm[1]
+        else:  # n × (0, 1, 0)
+            u[0], u[1], u[2] = -nrm[2], 0.0, nrm[0]
+        un = np.sqrt(u[0] ** 2 + u[1] ** 2 + u[2] ** 2)
+        for a in range(3):
+            u[a] /= un
+        v = np.empty(3)
+        v[0] = nrm[1] * u[2] - nrm[2] * u[1]
+        v[1] = nrm[2] * u[0] - nrm[0] * u[2]
+        v[2] = nrm[0] * u[1] - nrm[1] * u[0]
         xy = np.empty((m, 2))
         scale = 0.0
         for c in range(m):
-            dlt = pts[local[c]] - pts[i]
-            xy[c, 0] = (dlt * u).sum()
-            xy[c, 1] = (dlt * v).sum()
+            dx = pts[local[c], 0] - pts[i, 0]
+            dy = pts[local[c], 1] - pts[i, 1]
+            dz = pts[local[c], 2] - pts[i, 2]
+            xy[c, 0] = dx * u[0] + dy * u[1] + dz * u[2]
+            xy[c, 1] = dx * v[0] + dy * v[1] + dz * v[2]
             scale = max(scale, xy[c, 0] ** 2 + xy[c, 1] ** 2)
         if scale == 0.0:
             continue
         # collinear (SciPy's fallback) or a point on top of i: leave to the exact path
-        sxx = (xy[:, 0] ** 2).sum()
-        syy = (xy[:, 1] ** 2).sum()
-        sxy = (xy[:, 0] * xy[:, 1]).sum()
+        sxx, syy, sxy = 0.0, 0.0, 0.0
+        for c in range(m):
+            sxx += xy[c, 0] * xy[c, 0]
+            syy += xy[c, 1] * xy[c, 1]
+            sxy += xy[c, 0] * xy[c, 1]
         tr, det = sxx + syy, sxx * syy - sxy * sxy
         if det <= 1e-10 * tr * tr:
             continue
