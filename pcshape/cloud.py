@@ -192,8 +192,8 @@ class PointCloud:
 
     def with_noise(self, p: float, seed: int | None = 0) -> "PointCloud":
         """Add Gaussian noise with σ = p·ε per coordinate (the paper's model-scale noise)."""
-        if p < 0:
-            raise ValueError(f"noise level p must be >= 0, got {p}")
+        if not (np.isfinite(p) and p >= 0):
+            raise ValueError(f"noise level p must be a finite number >= 0, got {p}")
         rng = np.random.default_rng(seed)
         sigma = p * self.spacing()
         return replace(self, points=self.points + rng.normal(scale=sigma, size=self.points.shape))

@@ -220,6 +220,8 @@ def eigensystem(op: Any, k: int = 300, *, method: Literal["exact", "fast"] = "ex
     """
     L, mass = _matrices(op)
     n = L.shape[0]
+    if isinstance(k, bool) or int(k) != k:
+        raise ValueError(f"k must be an integer number of eigenpairs, got {k!r}")
     k = int(k)
     if k < 1:
         raise ValueError(f"k must be >= 1, got {k}")

@@ -85,8 +85,9 @@ def test_with_noise_sigma_is_p_times_epsilon():
     assert delta.std() == pytest.approx(0.5 * eps, rel=0.03)
     np.testing.assert_array_equal(noisy.points, c.with_noise(0.5, seed=3).points)
     np.testing.assert_array_equal(c.with_noise(0.0).points, c.points)
-    with pytest.raises(ValueError):
-        c.with_noise(-1)
+    for bad in (-1, np.nan, np.inf):
+        with pytest.raises(ValueError, match="noise level"):
+            c.with_noise(bad)
 
 
 def test_huge_and_tiny_scales_behave_alike():

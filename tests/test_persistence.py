@@ -177,3 +177,15 @@ def test_round_off_maxima_are_not_merges():
     # a real merge still counts: with a τ above the second bump's lifespan it joins the first
     seg2 = persistence_segmentation(None, f, tau=0.9, graph=g)
     assert seg2.n_segments == 2 and seg2.leaves[seg2.labels[0]] == 2
+
+
+def test_tau_must_be_a_non_negative_number():
+    g = sp.csr_matrix(np.ones((3, 3)) - np.eye(3))
+    f = np.array([3.0, 2.0, 1.0])
+    for bad in (-1.0, np.nan, "x", [1.0]):
+        with pytest.raises(ValueError, match="tau must be"):
+            persistence_segmentation(None, f, tau=bad, graph=g)
+    with pytest.raises(ValueError, match="tau must be"):
+        persistence_segmentation(None, f, tau=-0.5, graph=g, rule="peaks")
+    assert persistence_segmentation(None, f, tau=np.inf, graph=g).n_segments == 1
+    assert persistence_segmentation(None, f, tau=0, graph=g).n_segments == 1

@@ -120,6 +120,10 @@ def test_bad_arguments():
     L = path_operator(10)
     with pytest.raises(ValueError, match="k must be"):
         eigensystem((L, np.ones(10)), k=0)
+    for bad in (2.5, True):
+        with pytest.raises(ValueError, match="k must be an integer"):
+            eigensystem((L, np.ones(10)), k=bad)
+    assert eigensystem((L, np.ones(10)), k=np.int64(3)).k == 3
     with pytest.raises(ValueError, match="mass must be positive"):
         eigensystem((L, np.r_[np.ones(9), 0.0]), k=3)
     with pytest.raises(ValueError, match="method"):

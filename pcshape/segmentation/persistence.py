@@ -109,6 +109,17 @@ def _run(graph: sp.csr_matrix, f: np.ndarray, tau: float, rule: int,
                        order, rank, float(tau), rule)
 
 
+def _check_tau(tau: Any) -> float:
+    """A user's merge threshold: a number >= 0 (``inf`` merges every component into one segment)."""
+    try:
+        value = float(tau)
+    except (TypeError, ValueError):
+        raise ValueError(f"tau must be a number >= 0 or 'auto', got {tau!r}") from None
+    if not value >= 0:  # negative or NaN
+        raise ValueError(f"tau must be a number >= 0 or 'auto', got {tau!r}")
+    return value
+
+
 #: maxima whose lifespan is below this share of their own value are ties, not merges
 LEAF_RTOL = 1e-9
 
@@ -255,7 +266,7 @@ def persistence_segmentation(op: Any, f: Any, *, tau: float | str | None = None,
     if rule == "peaks":
         if tau is None or isinstance(tau, str):
             raise ValueError("rule='peaks' needs an explicit numeric tau")
-        tau_used = float(tau)
+        tau_used = _check_tau(tau)
     else:
         if n_segments is None and (tau is None or (isinstance(tau, str) and tau == "auto")):
             auto = True
@@ -270,7 +281,7 @@ def persistence_segmentation(op: Any, f: Any, *, tau: float | str | None = None,
                 warnings.warn(f"{n_segments} segments asked; the persistence diagram allows {got} "
                               f"(ties or {len(peaks)} maxima)", PcshapeWarning, stacklevel=2)
         else:
-            tau_used = float(tau)
+            tau_used = _check_tau(tau)
     rule_code = 0 if rule == "persistence" else 1
     roots, _, _ = _run(graph, f, tau_used, rule_code, order, rank)
     seg_peaks = np.unique(roots)
