@@ -82,6 +82,16 @@ class Eigensystem:
         """
         from .errors import InputError
 
+        if not os.path.exists(path):
+            raise InputError("no such eigensystem file", path)
+        try:
+            with open(path, "rb") as fh:
+                magic = fh.read(4)
+        except OSError as exc:
+            raise InputError(f"cannot read eigensystem ({exc.strerror or exc})", path) from None
+        if magic != b"PK\x03\x04":  # an .npz is a zip archive; anything else is not ours
+            raise InputError("not a pcshape eigensystem file (an .npz written by "
+                             "Eigensystem.save or pcshape hks --save-eig)", path)
         try:
             with np.load(path, allow_pickle=False) as data:
                 if "format" not in data.files or str(data["format"]) != FORMAT:

@@ -139,3 +139,12 @@ def test_psb_model_one_baselines():
     one = score(mesh, np.zeros(len(mesh[1]), dtype=int), humans)
     assert h.ri < 0.15 < one.ri
     assert one.gce == 0 and np.isnan(one.cd)
+
+
+def test_labels_must_be_integers():
+    v, f = grid_mesh()
+    lab = np.zeros(len(f), dtype=int)
+    assert compare((v, f), lab.astype(float), lab).ri == 0.0  # integral floats (text files) pass
+    for bad in (np.full(len(f), 0.5), np.full(len(f), np.nan)):
+        with pytest.raises(ValueError, match="must be integers"):
+            compare((v, f), bad, lab)

@@ -230,3 +230,10 @@ def test_bad_arguments(kwargs, match):
     eig = _two_blob_eig()
     with pytest.raises(ValueError, match=match):
         heat_walk(eig, **kwargs)
+
+
+def test_operator_of_another_cloud_is_refused(spheres):
+    _, op, _ = spheres
+    eig = _two_blob_eig()
+    with pytest.raises(ValueError, match="same cloud"):
+        heat_walk(eig, 0.1, op=op)

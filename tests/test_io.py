@@ -374,6 +374,14 @@ def test_sample_mesh_seeded_and_vertices():
         sample_mesh(mesh, 10, method="poisson")
     with pytest.raises(InputError, match="zero surface area"):
         sample_mesh(Mesh(np.zeros((3, 3)), np.array([[0, 1, 2]])), 10)
+    for bad in (10.5, True):
+        with pytest.raises(ValueError, match="integer number of points"):
+            sample_mesh(mesh, bad)
+    assert len(sample_mesh(mesh, 10.0).cloud) == 10
+    from pcshape.memory import MemoryBudgetError
+
+    with pytest.raises(MemoryBudgetError, match="area samples"):
+        sample_mesh(mesh, 10**13)  # refused before any allocation
 
 
 def test_sample_mesh_from_path_and_duck_typed_mesh(tmp_path):

@@ -485,3 +485,14 @@ def test_block_krylov_restarts_on_an_exhausted_krylov_space():
     np.testing.assert_allclose(gram, np.eye(24), atol=1e-9)
     residual = L @ vecs - (mass[:, None] * vecs) * vals[None, :]
     assert np.abs(residual).max() < 1e-8
+
+
+def test_load_names_what_is_wrong(tmp_path):
+    with pytest.raises(InputError, match="no such eigensystem file"):
+        Eigensystem.load(tmp_path / "missing.npz")
+    garbage, plain = tmp_path / "garbage.npz", tmp_path / "plain.npy"
+    garbage.write_bytes(b"not a zip archive at all")
+    np.save(plain, np.zeros(3))
+    for path in (garbage, plain):
+        with pytest.raises(InputError, match=r"not a pcshape eigensystem file \(an .npz"):
+            Eigensystem.load(path)

@@ -120,6 +120,8 @@ def sample_mesh(mesh_or_path: Any, n: int | None = None, method: str = "area",
         ``(cloud, face_index)``: ``face_index`` (n,) int64 is the face each point lies in
         (``None`` for vertices). Area samples carry the face normals as ``cloud.normals``.
     """
+    if n is not None and (isinstance(n, bool) or not float(n).is_integer()):
+        raise ValueError(f"n must be an integer number of points, got {n!r}")
     mesh = _as_mesh(mesh_or_path)
     rng = np.random.default_rng(seed)
     if method == "vertices":
@@ -138,6 +140,10 @@ def sample_mesh(mesh_or_path: Any, n: int | None = None, method: str = "area",
     if n is None or int(n) < 1:
         raise ValueError(f"area sampling needs a positive number of points n, got {n}")
     n = int(n)
+    from ..memory import check_budget
+
+    # points, normals, the draws and the face index: about ten doubles per sample
+    check_budget(80.0 * n, f"{n} area samples", hint="ask for fewer points")
     areas = mesh.face_areas()
     total = float(areas.sum())
     if not np.isfinite(total) or total <= 0:

@@ -424,6 +424,9 @@ def heat_walk(eig: Any, t: float | None, *, max_iter: int = 100, dissipator: boo
         raise ValueError(f"merge must be >= 0 (HKS noise levels), got {merge}")
     samples = None
     stages: dict[str, float] = {}
+    if eig is not None and op is not None and len(op.points) != n:
+        raise ValueError(f"op has {len(op.points)} points but the eigensystem {n}: "
+                         "they must describe the same cloud")
     if decimate is not None:
         if op is None:
             raise ValueError("decimate= needs op= (the operator, for its points and neighbour "
@@ -431,8 +434,6 @@ def heat_walk(eig: Any, t: float | None, *, max_iter: int = 100, dissipator: boo
         m = int(decimate)
         if m < 2:
             raise ValueError(f"decimate must be >= 2 samples, got {decimate}")
-        if eig is not None and len(op.points) != n:
-            raise ValueError(f"op has {len(op.points)} points but the eigensystem {n}")
         if m < len(op.points):
             samples = farthest_point_sample(op.points, m)
             stages["sample"] = time.perf_counter() - start
