@@ -1,4 +1,4 @@
-"""Static pictures (PNG, headless): clouds coloured by a field, diagrams, curves, result sheets.
+"""Static pictures (PNG, or PDF, SVG, ... by the file name; headless): clouds coloured by a field, diagrams, curves, result sheets.
 
 NumPy and matplotlib are imported inside the functions, so that the commands' argument
 parsers (:func:`add_png_argument`) stay as quick to build as the rest of the CLI.
@@ -147,9 +147,16 @@ def _save(fig: Any, path: str | os.PathLike | None, dpi: float) -> None:
         return
     from .io.atomic import atomic_write
 
+    # the format follows the file name (.png, .pdf, .svg, ...; none: PNG), never a PNG under
+    # another format's name
+    ext = os.path.splitext(os.fspath(path))[1].lower().lstrip(".")
+    supported = fig.canvas.get_supported_filetypes()
+    if ext and ext not in supported:
+        raise ValueError(f"{os.fspath(path)}: cannot write a '.{ext}' picture; "
+                         f"formats: {', '.join(sorted(supported))}")
     with atomic_write(path, "wb") as fh:
         # "tight" keeps titles that an equal-aspect panel pushed past the edge in the picture
-        fig.savefig(fh, format="png", dpi=dpi, bbox_inches="tight", pad_inches=0.05)
+        fig.savefig(fh, format=ext or "png", dpi=dpi, bbox_inches="tight", pad_inches=0.05)
 
 
 def _as_points_and_fields(points_or_cloud: Any) -> tuple[np.ndarray, dict[str, np.ndarray], str | None]:
@@ -300,7 +307,8 @@ def plot_cloud(points_or_cloud: Any, field: Any = None, *, path: str | os.PathLi
         floats in [0, 1]; e.g. ``cloud.colors``), or the name of a field of the cloud;
         ``None`` draws the shape in one colour.
     path : path, optional
-        Write a PNG there (atomically).
+        Write the picture there (atomically), in the format its extension names (``.png``,
+        ``.pdf``, ``.svg``, ...; PNG without one).
     views : sequence of (elev, azim) in degrees
         One panel per view; see :func:`view_basis`.
     categorical : bool, optional
@@ -320,7 +328,7 @@ def plot_cloud(points_or_cloud: Any, field: Any = None, *, path: str | os.PathLi
         The shape's vertical axis (meshes from OBJ/OFF are usually y-up).
     title, label : figure title; the colour bar's (or legend's) label.
     panel : float
-        Panel size in inches; ``dpi`` the PNG's resolution.
+        Panel size in inches; ``dpi`` the resolution of raster formats.
     max_points : int
         Larger clouds are drawn from a seeded random subsample of this size (noted in the title).
 

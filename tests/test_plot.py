@@ -75,6 +75,17 @@ def test_plot_cloud_writes_a_picture(tmp_path):
     assert [p for p in os.listdir(out.parent) if p != "sphere.png"] == []  # no temp files left
 
 
+def test_picture_format_follows_the_file_name(tmp_path):
+    pts = sphere()
+    plot.plot_cloud(pts, pts[:, 1], path=tmp_path / "a.svg")
+    plot.plot_cloud(pts, pts[:, 1], path=tmp_path / "a.pdf")
+    assert (tmp_path / "a.svg").read_text()[:200].lstrip().startswith("<?xml")
+    assert (tmp_path / "a.pdf").read_bytes()[:5] == b"%PDF-"
+    with pytest.raises(ValueError, match="cannot write a '.xyz' picture"):
+        plot.plot_cloud(pts, pts[:, 1], path=tmp_path / "a.xyz")
+    assert not (tmp_path / "a.xyz").exists()
+
+
 def test_categorical_and_scalar_colourings_differ(tmp_path):
     pts = sphere()
     labels = (np.arctan2(pts[:, 2], pts[:, 0]) // (np.pi / 2)).astype(np.int64) + 2
