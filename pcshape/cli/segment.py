@@ -22,6 +22,13 @@ DEFAULT_K = 300
 METHODS = ("persistence", "heatwalk", "curvature")
 
 
+def _samples_arg(text: str) -> int:
+    value = parse_positive_int(text)
+    if value < 2:
+        raise argparse.ArgumentTypeError(f"must be at least 2 samples, got {value}")
+    return value
+
+
 def _types_arg(text: str):
     if text == "auto":
         return "auto"
@@ -66,7 +73,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="Laplace operator (default spcl)")
     parser.add_argument("--nu", type=parse_positive_int, default=10,
                         help="neighbours per point in the segmentation graph (default 10)")
-    parser.add_argument("--decimate", type=parse_positive_int, metavar="M", default=None,
+    parser.add_argument("--decimate", type=_samples_arg, metavar="M", default=None,
                         help="heat walk only: run on M farthest-point samples (operator and "
                              "eigenpairs on the samples) and carry the labels back to every point; "
                              "needed above 50,000 points")
