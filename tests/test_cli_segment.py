@@ -140,3 +140,12 @@ def test_segment_notes_and_removes_small_fragments(tmp_path, capsys):
     labels = np.loadtxt(tmp_path / "b" / "labels.txt", dtype=int)
     assert (labels[2000:] == -1).all() and (labels[:2000] >= 0).all()
     assert json.loads((tmp_path / "b" / "segments.json").read_text())["unassigned_points"] == 24
+
+
+def test_more_types_than_segments_is_clamped_with_a_warning(xyz_with_nan, tmp_path, capsys):
+    path, _ = xyz_with_nan
+    rc, _, err = run_cli(["segment", path, "--segments", "4", "--types", "50", "-k", "15",
+                          "-o", tmp_path / "s"], capsys)
+    assert rc == 0, err
+    assert "pcshape: warning: 50 types asked of 4 segments; using 4" in err
+    assert json.loads((tmp_path / "s" / "segments.json").read_text())["types"]["n_types"] == 4

@@ -172,7 +172,16 @@ def run(args: argparse.Namespace) -> int:
                     patches = f"{n_small} segment(s) of {int((~keep).sum() - (seg.labels < 0).sum())} points"
                     stages.note(f"note: {patches} never merged and hold under 1% of the points "
                                 "(isolated points, small fragments); --remove-outliers drops them")
-            types = group_segments(seg, n_types=args.types) if args.types is not None else None
+            n_types = args.types
+            if isinstance(n_types, int) and n_types > seg.n_segments:
+                import warnings
+
+                from ..errors import PcshapeWarning
+
+                warnings.warn(f"{n_types} types asked of {seg.n_segments} segments; using "
+                              f"{seg.n_segments}", PcshapeWarning, stacklevel=1)
+                n_types = seg.n_segments
+            types = group_segments(seg, n_types=n_types) if n_types is not None else None
 
     labels = seg.labels
     with stages.stage("write"):
