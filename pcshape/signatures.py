@@ -53,20 +53,38 @@ def _one_time(t: Any, name: str) -> float:
     return float(times[0])
 
 
-def zero_threshold(values: np.ndarray) -> float:
+def zero_threshold(values: np.ndarray, zero_tol: float | None = None) -> float:
     """Eigenvalues at or below this count as zero (one per connected component).
 
     ``1e-6 · max|λ|``: solver round-off on the zero modes is ~1e-10 of the spectrum's
     scale, while the first non-zero eigenvalue of a cloud is far above 1e-6 of λ_max for
-    any k up to thousands (λ_k grows linearly with k on a surface, Weyl's law).
+    any k up to thousands (λ_k grows linearly with k on a surface, Weyl's law). With the
+    operator's own tolerance (``Eigensystem.params["zero_tol"]``, see
+    :func:`pcshape.spectrum.zero_tolerance`) the larger of the two: the relative rule alone
+    takes a lone zero mode (k = 1, or k no larger than the number of components) for a
+    non-zero one.
     """
-    return 1e-6 * float(np.max(np.abs(values))) if len(values) else 0.0
+    rel = 1e-6 * float(np.max(np.abs(values))) if len(values) else 0.0
+    return max(rel, float(zero_tol or 0.0))
+
+
+def _zero_tol(eig: Any) -> float | None:
+    params = getattr(eig, "params", None) or {}
+    return params.get("zero_tol") if isinstance(params, dict) else None
+
+
+def no_nonzero_eigenvalue(values: np.ndarray) -> Exception:
+    """The error for an eigensystem whose eigenvalues are all zero (an ``InputError``)."""
+    from .errors import InputError
+
+    return InputError(f"all {len(values)} eigenvalue(s) of the eigensystem are zero (one per "
+                      "connected component): compute more eigenpairs (k)")
 
 
 def nonzero_modes(eig: Any) -> np.ndarray:
     """Indices of the eigenpairs with a non-zero eigenvalue (see :func:`zero_threshold`)."""
     values = np.asarray(eig.values, dtype=np.float64)
-    return np.nonzero(values > zero_threshold(values))[0]
+    return np.nonzero(values > zero_threshold(values, _zero_tol(eig)))[0]
 
 
 def hks(eig: Any, t: float | Sequence[float] | np.ndarray, *,
@@ -119,9 +137,9 @@ def hks_times(eig: Any, n: int = 15) -> np.ndarray:
     if n < 1:
         raise ValueError(f"n must be >= 1, got {n}")
     values = np.asarray(eig.values, dtype=np.float64)
-    nz = values[values > zero_threshold(values)]
+    nz = values[nonzero_modes(eig)]
     if len(nz) == 0:
-        raise ValueError("the eigensystem has no non-zero eigenvalue: compute more eigenpairs")
+        raise no_nonzero_eigenvalue(values)
     c = 4.0 * np.log(10.0)
     return np.geomspace(c / nz.max(), c / nz.min(), n)
 
@@ -252,7 +270,7 @@ def wks(eig: Any, energies: Sequence[float] | np.ndarray | None = None, *, n: in
     values, vectors = _eig_arrays(eig)
     nz = nonzero_modes(eig)
     if len(nz) == 0:
-        raise ValueError("the eigensystem has no non-zero eigenvalue: compute more eigenpairs")
+        raise no_nonzero_eigenvalue(values)
     log_l = np.log(values[nz])
     lo, hi = float(log_l.min()), float(log_l.max())
     n = int(n)

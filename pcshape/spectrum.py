@@ -323,7 +323,7 @@ def eigensystem(op: Any, k: int = 300, *, method: Literal["exact", "fast"] = "ex
     vecs *= signs / np.sqrt(norm2)
     info["seconds"] = time.perf_counter() - t0
     result = Eigensystem(values=vals, vectors=vecs, mass=mass,
-                         params={**params, "info": info})
+                         params={**params, "zero_tol": zero_tolerance(L, mass), "info": info})
     if path is not None:
         try:
             result.save(path, key=key)
@@ -331,6 +331,25 @@ def eigensystem(op: Any, k: int = 300, *, method: Literal["exact", "fast"] = "ex
             warnings.warn(f"could not write the eigensystem cache {path}: {exc}",
                           PcshapeWarning, stacklevel=2)
     return result
+
+
+#: eigenvalues below this share of the operator's median rate L_ii/m_i are zero modes
+ZERO_RTOL = 1e-10
+
+
+def zero_tolerance(L: sp.spmatrix, mass: np.ndarray) -> float:
+    """The eigenvalue below which a mode counts as a zero (constant-per-component) mode.
+
+    ``ZERO_RTOL`` × the median of ``L_ii / m_i``, the operator's own scale (about 1/t for a
+    kernel Laplacian). Zero modes come out of the solvers within ~1e-12 of it, while the
+    first non-zero eigenvalue of an n-point surface sampling is about 1/n of it, so the
+    margin holds on both sides up to far more points than fit in memory. Stored as
+    ``Eigensystem.params["zero_tol"]``; unlike a threshold relative to the largest computed
+    eigenvalue, it also holds when every computed eigenvalue is a zero mode.
+    """
+    rate = np.asarray(L.diagonal(), dtype=np.float64) / np.asarray(mass, dtype=np.float64)
+    rate = rate[np.isfinite(rate) & (rate > 0)]
+    return float(ZERO_RTOL * np.median(rate)) if len(rate) else 0.0
 
 
 def _warn_components(L: sp.csr_matrix, k: int) -> None:

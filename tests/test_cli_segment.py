@@ -149,3 +149,11 @@ def test_more_types_than_segments_is_clamped_with_a_warning(xyz_with_nan, tmp_pa
     assert rc == 0, err
     assert "pcshape: warning: 50 types asked of 4 segments; using 4" in err
     assert json.loads((tmp_path / "s" / "segments.json").read_text())["types"]["n_types"] == 4
+
+
+def test_too_few_eigenpairs_is_a_bad_request(xyz_with_nan, tmp_path, capsys):
+    path, _ = xyz_with_nan
+    rc, _, err = run_cli(["segment", path, "-k", "1", "-o", tmp_path / "s"], capsys)
+    last = err.strip().splitlines()[-1]  # after the warning about the file's NaN rows
+    assert rc == 2 and "Traceback" not in err
+    assert last.startswith(f"pcshape: error: {path}: all 1 eigenvalue(s) of the eigensystem are zero")

@@ -189,3 +189,19 @@ def test_tau_must_be_a_non_negative_number():
         persistence_segmentation(None, f, tau=-0.5, graph=g, rule="peaks")
     assert persistence_segmentation(None, f, tau=np.inf, graph=g).n_segments == 1
     assert persistence_segmentation(None, f, tau=0, graph=g).n_segments == 1
+
+
+def test_auto_count_ignores_round_off_maxima():
+    # a flat signature (the HKS at a t far beyond 1/λ_1) carries only round-off maxima: the
+    # automatic count is then one segment per component, not one per round-off maximum
+    rng = np.random.default_rng(1)
+    n = 60
+    g = sp.diags([np.ones(n - 1), np.ones(n - 1)], [-1, 1], format="csr")
+    g[29, 30] = g[30, 29] = 0  # two components of 30 points
+    g.eliminate_zeros()
+    f = 5.0 * (1 + 1e-14 * rng.standard_normal(n))
+    seg = persistence_segmentation(None, f, graph=g)
+    assert len(seg.diagram.births) > 4 and seg.n_segments == 2
+    # real structure is still found beside it
+    f2 = f + np.r_[np.sin(np.linspace(0, 3 * np.pi, 30)), np.zeros(30)]
+    assert persistence_segmentation(None, f2, graph=g).n_segments == 3

@@ -86,7 +86,9 @@ def test_hks_times_skips_every_zero_mode():
     e = Eigensystem(np.array([0.0, 1e-12, 2.0, 8.0]), np.eye(4), np.ones(4))
     ts = hks_times(e, 2)
     np.testing.assert_allclose(ts, 4 * np.log(10) / np.array([8.0, 2.0]))
-    with pytest.raises(ValueError, match="no non-zero"):
+    from pcshape import InputError
+
+    with pytest.raises(InputError, match="all 1 eigenvalue.s. of the eigensystem are zero"):
         hks_times(Eigensystem(np.zeros(1), np.ones((4, 1)), np.ones(4)), 3)
 
 

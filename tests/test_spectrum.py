@@ -496,3 +496,19 @@ def test_load_names_what_is_wrong(tmp_path):
     for path in (garbage, plain):
         with pytest.raises(InputError, match=r"not a pcshape eigensystem file \(an .npz"):
             Eigensystem.load(path)
+
+
+def test_a_lone_zero_mode_is_recognised_as_zero():
+    # k = 1 on a connected cloud: the one eigenvalue is round-off (~1e-13), and a threshold
+    # relative to the largest computed eigenvalue would call it non-zero (t = 0.1/λ_1 ~ 1e11)
+    import pcshape
+    from pcshape.signatures import nonzero_modes
+
+    op = pcshape.spcl(pcshape.datasets.fused_spheres(600, seed=4))
+    one = eigensystem(op, k=1)
+    assert one.params["zero_tol"] > 0 and abs(one.values[0]) < one.params["zero_tol"]
+    assert len(nonzero_modes(one)) == 0
+    with pytest.raises(InputError, match="eigenvalue.s. of the eigensystem are zero"):
+        pcshape.hks_times(one, 3)
+    ten = eigensystem(op, k=10)
+    assert nonzero_modes(ten).tolist() == list(range(1, 10))

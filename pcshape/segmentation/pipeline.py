@@ -22,12 +22,12 @@ Method = Literal["persistence", "heatwalk", "curvature"]
 
 def default_t(eig: Any, factor: float = T_FACTOR) -> float:
     """The documented default diffusion time ``factor / λ_1``."""
-    from ..signatures import zero_threshold
+    from ..signatures import no_nonzero_eigenvalue, nonzero_modes
 
     values = np.asarray(eig.values, dtype=np.float64)
-    nz = values[values > zero_threshold(values)]
+    nz = values[nonzero_modes(eig)]
     if len(nz) == 0:
-        raise ValueError("the eigensystem has no non-zero eigenvalue: compute more eigenpairs")
+        raise no_nonzero_eigenvalue(values)
     return float(factor / nz.min())
 
 
