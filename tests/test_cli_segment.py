@@ -157,3 +157,15 @@ def test_too_few_eigenpairs_is_a_bad_request(xyz_with_nan, tmp_path, capsys):
     last = err.strip().splitlines()[-1]  # after the warning about the file's NaN rows
     assert rc == 2 and "Traceback" not in err
     assert last.startswith(f"pcshape: error: {path}: all 1 eigenvalue(s) of the eigensystem are zero")
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--method", "heatwalk", "--segments", "3"], "--segments applies to --method persistence"),
+    (["--method", "heatwalk", "--tau", "0.1"], "--tau applies to --method persistence only"),
+    (["--method", "curvature", "--tau", "0.1"], "--tau applies to --method persistence only"),
+])
+def test_options_the_method_would_ignore_are_refused_up_front(xyz_with_nan, tmp_path, capsys,
+                                                              argv, message):
+    path, _ = xyz_with_nan
+    rc, _, err = run_cli(["segment", path, *argv, "-o", tmp_path / "s"], capsys)
+    assert rc == 2 and message in err and not (tmp_path / "s").exists()

@@ -119,3 +119,11 @@ def test_segment_with_the_fast_eigensystem():
     cloud = datasets.fused_spheres(600, seed=4)
     seg = pcshape.segment(cloud, n_segments=4, k=15, eigen="fast")
     assert seg.n_segments == 4 and len(seg.labels) == len(cloud.points)
+
+
+def test_segment_refuses_options_its_method_ignores():
+    cloud = pcshape.datasets.load("torus", n=400, seed=0)
+    with pytest.raises(ValueError, match="not to the heat walk"):
+        pcshape.segment(cloud, method="heatwalk", n_segments=3, k=20)
+    with pytest.raises(ValueError, match="not to curvature"):
+        pcshape.segment(cloud, method="curvature", tau=0.1)

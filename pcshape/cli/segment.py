@@ -115,16 +115,23 @@ def run(args: argparse.Namespace) -> int:
     from ..memory import check_budget
     from ..segmentation.outliers import remove_small_segments
     from ..segmentation.pipeline import segment
+    from ..errors import InputError
     from ..segmentation.types import group_segments
 
     stages = Stages(args)
     outdir = os.fspath(args.output)
     if os.path.exists(outdir) and not os.path.isdir(outdir):
-        from ..errors import InputError
-
         raise InputError("exists and is not a folder", outdir)
     for name in ("labels.txt", "segments.ply", "segments.json"):
         check_output_path(os.path.join(outdir, name))
+    # options that the chosen method would ignore: refused before any computing
+    if args.method != "persistence" and args.tau is not None:
+        raise InputError(f"--tau applies to --method persistence only, not {args.method}")
+    if args.method == "heatwalk" and args.segments is not None:
+        raise InputError("--segments applies to --method persistence and curvature, not "
+                         "heatwalk (the walk finds its own regions)")
+    if args.decimate is not None and args.method != "heatwalk":
+        raise InputError(f"--decimate applies to --method heatwalk only, not {args.method}")
     if args.png is not None:
         check_output_path(args.png, suffixes=(".png",))
     with stages.stage("read"):
@@ -132,10 +139,6 @@ def run(args: argparse.Namespace) -> int:
     n = len(cloud)
     with about_file(args.file):
         work = cloud.normalized()
-        if args.decimate is not None and args.method != "heatwalk":
-            from ..errors import InputError
-
-            raise InputError(f"--decimate applies to --method heatwalk only, not {args.method}")
         # a decimated heat walk solves its own, small eigensystem on the samples
         need_eig = args.method == "persistence" or (args.method == "heatwalk"
                                                     and args.decimate is None)
@@ -157,10 +160,6 @@ def run(args: argparse.Namespace) -> int:
                               else args.tau)
             elif args.method == "heatwalk" and args.decimate is not None:
                 kwargs.update(decimate=args.decimate)
-            if args.method != "persistence" and args.tau is not None:
-                from ..errors import InputError
-
-                raise InputError(f"--tau applies to --method persistence only, not {args.method}")
             seg = segment(work, method=args.method, n_segments=args.segments, t=args.t, op=op,
                           eig=eig, k=args.k, **kwargs)
             if args.remove_outliers:

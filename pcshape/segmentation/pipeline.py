@@ -84,6 +84,12 @@ def segment(cloud: Any, method: Method = "persistence", *, n_segments: int | Non
     if method not in ("persistence", "heatwalk", "curvature"):
         raise ValueError(f"unknown segmentation method {method!r}; "
                          "choose 'persistence', 'heatwalk' or 'curvature'")
+    if method == "heatwalk" and (n_segments is not None or tau is not None):
+        # the walk finds its own regions; a count or a threshold would be silently ignored
+        raise ValueError("n_segments and tau apply to the persistence segmentation (and "
+                         "n_segments to curvature), not to the heat walk")
+    if method == "curvature" and tau is not None:
+        raise ValueError("tau applies to the persistence segmentation, not to curvature")
     if op is None:
         op = laplacian(_as_cloud(cloud), method=operator)
     # a decimated heat walk solves its own eigensystem on the samples (heatwalk.py)
