@@ -364,7 +364,7 @@ def test_view_command(tmp_path, capsys):
     np.savetxt(tmp_path / "eigenvalues.txt", np.arange(10.0))
     assert main(["view", str(tmp_path), "--field", "labels"]) == 0
     out = capsys.readouterr().out
-    assert "eigenvalues.txt: not one number per point" in out
+    assert "eigenvalues.txt: 10 rows for 400 points; left out" in out
     assert (tmp_path / "viewer.html").exists() and "labels" in out
     page = (tmp_path / "viewer.html").read_text()
     assert '"initial":"labels"' in page and "eigenvalues" not in page.split("pcshape-data")[1][:3000]

@@ -148,8 +148,13 @@ def load_folder(folder: str | os.PathLike) -> tuple[Any, dict[str, np.ndarray], 
         if p.suffix.lower() not in (".txt", ".csv", ".npy") or not p.is_file():
             continue
         table = _read_numeric_table(p)
-        if table is None or len(table) != n:
-            notes.append(f"{p.name}: not one number per point; left out")
+        if table is None:
+            notes.append(f"{p.name}: not a numeric table; left out")
+            continue
+        if len(table) != n:
+            # e.g. pcshape segment's labels.txt, one row per point of the input file, dropped
+            # NaN points included, beside a PLY of the valid points (which has the labels)
+            notes.append(f"{p.name}: {len(table)} rows for {n} points; left out")
             continue
         for name, values in _fields_of_table(p.stem, table).items():
             add(name, values, p.name)
