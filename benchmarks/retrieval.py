@@ -1,4 +1,6 @@
-"""Retrieval benchmark on the 95 PSB meshes: feature vectors (ours and the paper's) vs ShapeDNA vs HKS histogram vs D2.
+"""Retrieval benchmark on the 95 PSB meshes: feature vectors vs ShapeDNA, HKS histogram, D2.
+
+The feature vector comes twice: ours and the paper's literal one (``fv_paper``).
 
 Each mesh (19 classes of 5; the class is read from the model id, see
 ``../shared/data/README.md``) becomes a cloud of 5,000 area-uniform samples scaled into

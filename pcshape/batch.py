@@ -382,5 +382,5 @@ def _assemble(files, results, build, label_map, fail) -> Any:
     return index
 
 
-__all__ = ["code_fingerprint", "BatchReport", "EXTENSIONS", "dask_client", "describe_file", "expand", "index_files",
-           "part_key", "read_labels"]
+__all__ = ["BatchReport", "EXTENSIONS", "code_fingerprint", "dask_client", "describe_file",
+           "expand", "index_files", "part_key", "read_labels"]

@@ -1,4 +1,6 @@
-"""Static pictures (PNG, or PDF, SVG, ... by the file name; headless): clouds coloured by a field, diagrams, curves, result sheets.
+"""Static pictures, headless: clouds coloured by a field, diagrams, curves, result sheets.
+
+PNG by default, or PDF, SVG, ... as the file name says.
 
 NumPy and matplotlib are imported inside the functions, so that the commands' argument
 parsers (:func:`add_png_argument`) stay as quick to build as the rest of the CLI.

@@ -341,9 +341,10 @@ def zero_tolerance(L: sp.spmatrix, mass: np.ndarray) -> float:
     """The eigenvalue below which a mode counts as a zero (constant-per-component) mode.
 
     ``ZERO_RTOL`` × the median of ``L_ii / m_i``, the operator's own scale (about 1/t for a
-    kernel Laplacian). Zero modes come out of the solvers within ~1e-12 of it, while the
-    first non-zero eigenvalue of an n-point surface sampling is about 1/n of it, so the
-    margin holds on both sides up to far more points than fit in memory. Stored as
+    kernel Laplacian). Zero modes come out of the solvers at about 1e-16–1e-12 of that scale
+    (measured: 5e-13 against a scale of 1,364, dense solver), while the first non-zero
+    eigenvalue of an n-point surface sampling is of the order of 1/n of it, so the margin holds
+    on both sides up to far more points than fit in memory. Stored as
     ``Eigensystem.params["zero_tol"]``; unlike a threshold relative to the largest computed
     eigenvalue, it also holds when every computed eigenvalue is a zero mode.
     """

@@ -30,8 +30,9 @@ def add_common_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument("-v", "--verbose", action="count", default=0,
                    help="print timings per stage (-vv: also tracebacks on failure)")
     g.add_argument("--memory-budget", metavar="SIZE", default=None,
-                   help="refuse requests that would allocate more than SIZE (e.g. 4GB; none: no limit); "
-                        "default: $PCSHAPE_MEMORY_BUDGET or half the machine's memory")
+                   help="refuse requests that would allocate more than SIZE (e.g. 4GB; "
+                        "none: no limit); default: $PCSHAPE_MEMORY_BUDGET or half the "
+                        "machine's memory")
 
 
 def add_fast_argument(parser: argparse.ArgumentParser) -> None:

@@ -33,7 +33,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("source", metavar="DIR_OR_GLOB",
                         help="a folder (searched recursively), a quoted glob pattern, or one file")
     parser.add_argument("-o", "--output", metavar="DB", required=True,
-                        help="the database to write (.npz); checkpoints go to DB.parts/ (the path plus .parts)")
+                        help="the database to write (.npz); checkpoints go to DB.parts/ "
+                             "(the path plus .parts)")
     parser.add_argument("--labels", metavar="CSV", default=None,
                         help="class labels: CSV rows 'name,label' (name with or without extension)")
     parser.add_argument("--jobs", type=_non_negative_int, default=None, metavar="N",

@@ -168,7 +168,8 @@ def run(args: argparse.Namespace) -> int:
                 keep, cleaned = remove_small_segments(seg)
                 n_small = seg.n_segments - cleaned.n_segments
                 if n_small:
-                    patches = f"{n_small} segment(s) of {int((~keep).sum() - (seg.labels < 0).sum())} points"
+                    dropped = int((~keep).sum() - (seg.labels < 0).sum())
+                    patches = f"{n_small} segment(s) of {dropped} points"
                     stages.note(f"note: {patches} never merged and hold under 1% of the points "
                                 "(isolated points, small fragments); --remove-outliers drops them")
             n_types = args.types
