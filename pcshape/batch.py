@@ -145,9 +145,14 @@ def code_fingerprint() -> str:
     if _CODE_FINGERPRINT is None:
         root = Path(__file__).resolve().parent
         h = hashlib.sha256()
-        for src in sorted(root.rglob("*.py")):
-            h.update(src.relative_to(root).as_posix().encode() + b"\0")
-            h.update(src.read_bytes())
+        try:
+            for src in sorted(root.rglob("*.py")):
+                h.update(src.relative_to(root).as_posix().encode() + b"\0")
+                h.update(src.read_bytes())
+        except OSError:  # sources not readable as files (a zipped install): the version only
+            from . import __version__
+
+            h = hashlib.sha256(f"pcshape {__version__}".encode())
         _CODE_FINGERPRINT = h.hexdigest()[:16]
     return _CODE_FINGERPRINT
 
