@@ -334,10 +334,20 @@ def _delaunay_screen(indptr, indices, data, nbr, pts, normals, f, local_points):
         tr, det = sxx + syy, sxx * syy - sxy * sxy
         if det <= 1e-10 * tr * tr:
             continue
+        # two points (i included) closer than 1e-6 of the neighbourhood's radius: Qhull may
+        # merge them, and then drops one from the triangulation; leave to the exact path
         near = False
+        tiny = 1e-12 * scale
         for c in range(m):
-            if xy[c, 0] ** 2 + xy[c, 1] ** 2 <= 1e-18 * scale:
+            if xy[c, 0] ** 2 + xy[c, 1] ** 2 <= tiny:
                 near = True
+                break
+            for q in range(c):
+                if (xy[c, 0] - xy[q, 0]) ** 2 + (xy[c, 1] - xy[q, 1]) ** 2 <= tiny:
+                    near = True
+                    break
+            if near:
+                break
         if near:
             continue
         for c in range(m):
@@ -351,7 +361,9 @@ def _delaunay_screen(indptr, indices, data, nbr, pts, normals, f, local_points):
                 if q == c:
                     continue
                 dq = (xy[q, 0] - mx) ** 2 + (xy[q, 1] - my) ** 2
-                if dq <= r2 * (1.0 + 1e-9) + 1e-18 * scale:
+                # the absolute term is Qhull's precision: a circle through i, j and two more
+                # points that far from cocircular may be triangulated either way
+                if dq <= r2 * (1.0 + 1e-9) + 1e-12 * scale:
                     empty = False
                     break
             if empty:

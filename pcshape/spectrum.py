@@ -284,7 +284,10 @@ def eigensystem(op: Any, k: int = 300, *, method: Literal["exact", "fast"] = "ex
         if path.exists():
             from .errors import InputError
             try:
-                return Eigensystem.load(path, key=key)
+                cached = Eigensystem.load(path, key=key)
+                # files cached before the zero tolerance was recorded get it now
+                cached.params.setdefault("zero_tol", zero_tolerance(L, mass))
+                return cached
             except InputError as exc:
                 warnings.warn(f"ignoring a bad cache file ({exc}); recomputing",
                               PcshapeWarning, stacklevel=2)

@@ -205,3 +205,16 @@ def test_auto_count_ignores_round_off_maxima():
     # real structure is still found beside it
     f2 = f + np.r_[np.sin(np.linspace(0, 3 * np.pi, 30)), np.zeros(30)]
     assert persistence_segmentation(None, f2, graph=g).n_segments == 3
+
+
+def test_auto_count_and_its_tau_drop_the_same_bars():
+    # births six decades apart (found in review): a per-bar round-off cut dropped the bar of
+    # peak 2 (life 1e-4 at 1e6) but kept peak 4's (life 5e-5 at 1), and the τ then taken
+    # from all bars kept peak 2 and merged peak 4. One cut for all bars keeps them in step.
+    f = np.array([2e6, 1e6 - 1e-4, 1e6, 1 - 5e-5, 1.0, 0.0])
+    g = sp.diags([np.ones(5), np.ones(5)], [-1, 1], format="csr")
+    seg = persistence_segmentation(None, f, graph=g)
+    assert seg.n_segments == 1
+    f2 = np.array([2e6, 1e6 - 1e-4, 1e6, 5.0, 10.0, 0.0])  # peak 4 lives 5: real
+    seg2 = persistence_segmentation(None, f2, graph=g)
+    assert sorted(seg2.peak.tolist()) == [0, 4]

@@ -1,6 +1,8 @@
 """Mesh-like ring neighbourhoods and local maxima (pcshape.graph)."""
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import pytest
 import scipy.sparse as sp
@@ -114,3 +116,33 @@ def test_local_maxima_arguments(sphere_op):
         ring_neighborhoods(sphere_op, 0, method="nope")
     with pytest.raises(IndexError):
         ring_neighborhoods(sphere_op, 1500)
+
+
+@pytest.mark.parametrize("case", ["near_duplicate", "near_cocircular"])
+def test_local_maxima_screen_is_exact_near_degenerate_neighbourhoods(case):
+    # Qhull merges points closer than its precision and may triangulate an almost cocircular
+    # quadruple either way: the screen must then leave the point to the exact test
+    # (counterexamples of the first screen, found in review)
+    rng = np.random.default_rng(0)
+    for trial in range(4):
+        xy = rng.uniform(-1, 1, (300, 2))
+        o = np.array([0.01, 0.02])
+        if case == "near_duplicate":
+            xy[0], xy[1] = o, o + [1e-4, 0]
+            xy[2] = xy[1] + [10 ** rng.uniform(-14, -12), 0]
+        else:
+            r, d = 10 ** rng.uniform(-5, -3.5), 10 ** rng.uniform(-13, -11.5)
+            th = rng.uniform(0, 2 * np.pi)
+            c = np.array([np.cos(th), np.sin(th)]) * r
+            perp = np.array([-c[1], c[0]]) / r
+            xy[:4] = [o, o + 2 * c, o + c + perp * (r + d), o + c - perp * (r + d)]
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            op = pcshape.laplacian(np.column_stack([xy, np.zeros(300)]), method="spcl")
+        f = np.zeros(300)
+        f[0], f[1] = 1.0, 2.0
+        all_rings = [ring_neighborhoods(op, i) for i in range(300)]
+        for rings, pick in ((1, "one"), (2, "two")):
+            every = [i for i, r_ in enumerate(all_rings)
+                     if all(f[i] > f[j] or (f[i] == f[j] and i < j) for j in getattr(r_, pick))]
+            assert sorted(local_maxima(op, f, rings=rings).tolist()) == every

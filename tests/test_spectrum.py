@@ -5,6 +5,8 @@ import os
 import shutil
 import warnings
 
+import json
+
 import numpy as np
 import pytest
 import scipy.sparse as sp
@@ -512,3 +514,22 @@ def test_a_lone_zero_mode_is_recognised_as_zero():
         pcshape.hks_times(one, 3)
     ten = eigensystem(op, k=10)
     assert nonzero_modes(ten).tolist() == list(range(1, 10))
+
+
+def test_cached_eigensystems_of_older_versions_get_the_zero_tolerance(tmp_path):
+    import pcshape
+
+    op = pcshape.spcl(pcshape.datasets.fused_spheres(600, seed=4))
+    first = eigensystem(op, k=1, cache=tmp_path)
+    (path,) = tmp_path.glob("eig-*.npz")
+    # rewrite the cache file as an older version wrote it: no zero_tol in its parameters
+    with np.load(path) as data:
+        arrays = {name: data[name] for name in data.files}
+    params = json.loads(str(arrays["params"]))
+    params.pop("zero_tol")
+    arrays["params"] = np.array(json.dumps(params))
+    np.savez(path, **arrays)
+    again = eigensystem(op, k=1, cache=tmp_path)
+    assert again.params["zero_tol"] == pytest.approx(first.params["zero_tol"])
+    with pytest.raises(InputError, match="are zero"):
+        pcshape.hks_times(again, 3)

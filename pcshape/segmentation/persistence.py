@@ -188,8 +188,8 @@ def auto_segments(diagram: PersistenceDiagram, f: np.ndarray | None = None, *,
     on a log scale because lifespans span decades; δ keeps the tiny noise maxima at the bottom
     from making huge ratios among themselves. With no finite lifespan, K = n_essential.
     The never-dying clusters take no part in the gap search: their bars span the whole range of
-    f and would always make "one segment" win. Bars shorter than ``LEAF_RTOL`` × their birth
-    are round-off (ties of a flat f) and count as zero: a signature flat to within the
+    f and would always make "one segment" win. Bars shorter than ``LEAF_RTOL`` × max|f| are
+    round-off (ties of a flat f) and count as zero: a signature flat to within the
     eigensolver's tolerance, such as the HKS at a t far beyond 1/λ_1, gives one segment per
     component instead of hundreds of round-off maxima. ``f`` is accepted for symmetry and not
     used.
@@ -197,7 +197,10 @@ def auto_segments(diagram: PersistenceDiagram, f: np.ndarray | None = None, *,
     finite = np.isfinite(diagram.deaths)
     n_ess = int((~finite).sum())
     life = diagram.lifespans[finite]
-    life = np.sort(life[life > LEAF_RTOL * np.abs(diagram.births[finite])])[::-1]
+    # one cut for all bars (not each bar's own birth), so the dropped bars are exactly the
+    # shortest ones and the τ that tau_for_segments takes from the full list agrees
+    scale = float(np.abs(diagram.births).max()) if len(diagram.births) else 0.0
+    life = np.sort(life[life > LEAF_RTOL * scale])[::-1]
     if len(life) == 0:
         return max(n_ess, 1)
     delta = float(floor) * float(life[0])
