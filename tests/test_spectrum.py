@@ -1,11 +1,10 @@
 """Tests of pcshape.spectrum: the generalised eigenproblem, its solvers and its cache."""
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import warnings
-
-import json
 
 import numpy as np
 import pytest
