@@ -405,12 +405,11 @@ def local_maxima(op: Any, f: Any, rings: int = 2, *, method: RingMethod = "delau
     if method == "delaunay":
         # a point that loses to a certain Delaunay neighbour loses to its ring: only the rest
         # (a few per cent of a smooth signature's points) need the SciPy triangulation
-        normals = np.asarray(op.normals, dtype=np.float64)
         candidates = np.nonzero(_delaunay_screen(
             w.indptr.astype(np.int64), w.indices.astype(np.int64), w.data,
             np.ascontiguousarray(op.neighbors, dtype=np.int64),
-            np.ascontiguousarray(op.points, dtype=np.float64), np.ascontiguousarray(normals),
-            f, LOCAL_POINTS))[0]
+            np.ascontiguousarray(op.points, dtype=np.float64),
+            np.ascontiguousarray(op.normals, dtype=np.float64), f, LOCAL_POINTS))[0]
     else:
         candidates = np.arange(n)
     out = []

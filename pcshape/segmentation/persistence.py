@@ -133,7 +133,7 @@ def _count_leaves(labels: np.ndarray, diagram: PersistenceDiagram,
     "maxima" that differ by round-off (measured on small fragments of a Kinect frame:
     1e-16–1e-15 of their value), and they are one maximum, not a merge.
     """
-    life = diagram.births - diagram.deaths
+    life = diagram.lifespans
     # a segment's own peak survived the cut: it counts even when τ sits below the tolerance
     real = (life > LEAF_RTOL * np.abs(diagram.births)) | np.isin(diagram.peaks, seg_peaks)
     return np.bincount(labels[diagram.peaks[real]], minlength=len(seg_peaks)).astype(np.int64)
