@@ -62,11 +62,13 @@ def expand(source: str | os.PathLike | Sequence[str | os.PathLike]) -> list[tupl
     """``(name, path)`` of every readable file in a folder (recursively), a glob or a list.
 
     Names are paths relative to the folder (or to the glob's fixed leading folder), with
-    ``/`` separators; sorted. Files with extensions pcshape cannot read are ignored.
+    ``/`` separators; sorted. Files with extensions pcshape cannot read are ignored. A list's
+    names are paths relative to the listed files' deepest common folder (so files of one
+    folder keep their base names, and ``a/x.ply`` and ``b/x.ply`` stay two shapes); a file
+    listed twice is one entry.
     """
     if isinstance(source, (list, tuple)):
-        out = [(Path(p).name, os.fspath(p)) for p in source]
-        return sorted(out)
+        return _list_names([os.fspath(p) for p in source])
     source = os.fspath(source)
     if os.path.isdir(source):
         root = source
@@ -84,6 +86,23 @@ def expand(source: str | os.PathLike | Sequence[str | os.PathLike]) -> list[tupl
     if not out:
         raise InputError(f"no readable cloud or mesh files ({' '.join(EXTENSIONS)})", source)
     return out
+
+
+def _list_names(paths: list[str]) -> list[tuple[str, str]]:
+    # base names alone would collide (a/x.ply, b/x.ply): one shape silently replaced the
+    # other, and the name -> checkpoint map crossed their descriptors
+    if not paths:
+        return []
+    absolute = [os.path.abspath(p) for p in paths]
+    try:
+        root: str | None = os.path.commonpath([os.path.dirname(a) for a in absolute])
+    except ValueError:  # no common folder (different drives on Windows): absolute names
+        root = None
+    out: dict[str, str] = {}
+    for path, full in zip(paths, absolute):
+        name = Path(full if root is None else os.path.relpath(full, root)).as_posix()
+        out.setdefault(name, path)
+    return sorted(out.items())
 
 
 def _fixed_prefix(pattern: str) -> str:

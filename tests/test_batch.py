@@ -121,6 +121,32 @@ def test_torn_checkpoint_is_recomputed(collection, tmp_path):
     assert len(report.computed) == 1 and len(report.reused) == 5
 
 
+def test_a_list_of_files_with_one_base_name_keeps_every_file(tmp_path):
+    """a/x.npy and b/x.npy: named by base name alone, one replaced the other (reported as a
+    duplicate) and a rerun differed from the first run."""
+    from pcshape.similarity import describe
+
+    paths = []
+    for folder, make in (("a", datasets.sphere), ("b", datasets.torus)):
+        (tmp_path / folder).mkdir()
+        paths.append(tmp_path / folder / "x.npy")
+        np.save(paths[-1], make(n=300, seed=0).points)
+    assert [n for n, _ in expand([str(p) for p in paths])] == ["a/x.npy", "b/x.npy"]
+    # files of one folder keep their base names; a file listed twice is one entry
+    assert [n for n, _ in expand([paths[0]])] == ["x.npy"]
+    assert len(expand([paths[0], tmp_path / "b" / ".." / "a" / "x.npy"])) == 1
+    db = tmp_path / "db.npz"
+    first = index_files(paths, db, build=BUILD, jobs=0, labels={"x": "thing"})
+    assert first.failed == [] and first.index.names == ["a/x.npy", "b/x.npy"]
+    assert first.index.labels == ["thing", "thing"]
+    for name, path in zip(first.index.names, paths):  # each entry is its own file's descriptor
+        assert np.allclose(first.index.values[first.index.names.index(name)],
+                           describe(path, build_params(**BUILD)).values)
+    rerun = index_files(paths, db, build=BUILD, jobs=0, labels={"x": "thing"})
+    assert rerun.computed == [] and rerun.reused == ["a/x.npy", "b/x.npy"]
+    _same_index(rerun.index, first.index)
+
+
 @pytest.mark.slow
 def test_dask_scheduler_address(collection, tmp_path):
     """--scheduler: a running dask.distributed scheduler, here a LocalCluster started by the test."""
