@@ -123,7 +123,8 @@ def read_labels(path: str | os.PathLike) -> dict[str, str]:
     """
     path = os.fspath(path)
     try:
-        with open(path, newline="", encoding="utf-8") as fh:
+        # utf-8-sig: Excel's "CSV UTF-8" starts with a BOM, which would stick to the first name
+        with open(path, newline="", encoding="utf-8-sig") as fh:
             rows = list(csv.reader(fh))
     except OSError as exc:
         raise InputError(f"cannot read labels ({exc.strerror or exc})", path) from None

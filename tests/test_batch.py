@@ -65,6 +65,15 @@ def test_expand_and_labels(collection, tmp_path):
         read_labels(bad)
 
 
+def test_labels_csv_with_a_byte_order_mark(tmp_path):
+    # Excel's "CSV UTF-8" starts with a BOM: it stuck to the first name ('\ufeffname')
+    path = tmp_path / "labels.csv"
+    path.write_text("x.ply,sphere\ny.ply,torus\n", encoding="utf-8-sig")
+    assert read_labels(path) == {"x.ply": "sphere", "y.ply": "torus"}
+    path.write_text("name,label\nx,sphere\n", encoding="utf-8-sig")  # the header is skipped
+    assert read_labels(path) == {"x": "sphere"}
+
+
 def test_in_process_batch_skips_bad_files_and_resumes(collection, tmp_path):
     folder, labels = collection
     db = tmp_path / "db.npz"
