@@ -300,6 +300,27 @@ def test_load_shape_samples_meshes_and_reads_clouds(tmp_path):
     assert len(load_shape(ply_cloud, mesh_samples=100).points) == 8
 
 
+def test_load_shape_reads_the_whole_ply_header(tmp_path):
+    # a header past 4096 bytes (many comments) hid the face element: the mesh was read as
+    # the cloud of its 8 vertices instead of being area-sampled
+    from pcshape.similarity import load_shape
+
+    comments = "".join(f"comment {'x' * 60} {i}\n" for i in range(80))
+    header = ("ply\nformat ascii 1.0\n" + comments + "element vertex 8\nproperty float x\n"
+              "property float y\nproperty float z\nelement face 12\n"
+              "property list uchar int vertex_indices\n")
+    body = ("".join(f"{x} {y} {z}\n" for x, y, z in _CUBE_V)
+            + "".join(f"3 {a} {b} {c}\n" for a, b, c in _CUBE_F))
+    mesh = tmp_path / "long-header.ply"
+    mesh.write_text(header + "end_header\n" + body)
+    assert mesh.read_bytes().index(b"element face") > 4096
+    assert len(load_shape(mesh, mesh_samples=100).points) == 100
+    endless = tmp_path / "endless.ply"
+    endless.write_text(header + body)
+    with pytest.raises(InputError, match="endless.ply: .*end_header"):
+        load_shape(endless)
+
+
 PSB = __import__("pathlib").Path(__file__).resolve().parents[2] / "shared" / "data" / "psb" / "off"
 
 

@@ -77,18 +77,19 @@ def load_shape(path: str | os.PathLike, *, mesh_points: str = "area", mesh_sampl
 
 
 def _ply_has_faces(path: str) -> bool:
-    """True when a PLY header declares a non-empty face element (reads the header only)."""
+    """True when a PLY header declares a non-empty face element.
+
+    Parsed by the PLY reader's own header check, which reads the whole header (up to 1 MiB;
+    the first 4096 bytes alone took a mesh with a long header for a cloud of its vertices)
+    and raises the reader's :class:`~pcshape.InputError` for a header without ``end_header``.
+    """
+    from ..io.ply import _parse_header
+
     try:
-        with open(path, "rb") as fh:
-            head = fh.read(4096)
+        header = _parse_header(path)
     except OSError:
         return False  # let read() report it
-    end = head.find(b"end_header")
-    for line in head[: end if end >= 0 else len(head)].splitlines():
-        parts = line.split()
-        if len(parts) == 3 and parts[0] == b"element" and parts[1] == b"face":
-            return parts[2] != b"0"
-    return False
+    return any(el.name == "face" and el.count > 0 for el in header.elements)
 
 
 def describe(shape: Any, build: dict[str, Any] | None = None, *, cache: Any = False) -> Descriptor:
