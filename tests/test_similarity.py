@@ -190,6 +190,15 @@ def test_d2_distribution_invariances():
     assert d2_distance(d, other) < 0.3 * d2_distance(d, cube)
 
 
+def test_d2_with_no_pair_of_two_points_is_refused():
+    # 2 points, 1 pair: seed 0 draws (i, i); every bin was NaN
+    two = datasets.sphere(n=200, seed=0).points[:2]
+    with pytest.raises(ValueError, match="none of the 1 random pair"):
+        d2_distribution(two, n_pairs=1, seed=0)
+    d = d2_distribution(two, n_pairs=1, seed=1)
+    assert np.isfinite(d.values).all() and d.values.sum() == pytest.approx(1.0)
+
+
 # ------------------------------------------------------------------------ ShapeIndex
 def _vector(v) -> Descriptor:
     return Descriptor(kind="shapedna", values=np.asarray(v, float), params={"k": 2})

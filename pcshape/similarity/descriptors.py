@@ -402,7 +402,8 @@ def d2_distribution(cloud: Any, *, n_pairs: int = 200_000, bins: int = 64, upper
     distances, divided by the mean distance (Osada's scale normalisation), are histogrammed
     over ``[0, upper]`` into ``bins`` bins (larger values count in the last bin); ``values`` is
     the normalised histogram (sums to 1). Needs no Laplacian. ``cloud`` is a PointCloud or an
-    ``(n, 3)`` array.
+    ``(n, 3)`` array. Pairs of a point with itself are dropped; when every drawn pair is one
+    (tiny clouds with few pairs), a ``ValueError`` says so.
     """
     from ..cloud import PointCloud, check_points
 
@@ -414,6 +415,9 @@ def d2_distribution(cloud: Any, *, n_pairs: int = 200_000, bins: int = 64, upper
     i = rng.integers(0, len(pts), n_pairs)
     j = rng.integers(0, len(pts), n_pairs)
     keep = i != j
+    if not keep.any():  # else the mean of no distance is NaN and so is every bin
+        raise ValueError(f"none of the {n_pairs} random pair(s) joins two different points "
+                         f"(the cloud has {len(pts)}): D2 needs more pairs")
     d = np.linalg.norm(pts[i[keep]] - pts[j[keep]], axis=1)
     mean = float(d.mean())
     if mean <= 0:
