@@ -166,6 +166,45 @@ def test_dissipator_criterion_matches_dense_kld():
     assert np.array_equal(got, expected)
 
 
+def _capped_kernel_eig():
+    """A hand-made 4-point eigensystem whose kernel is exactly ``K`` below at t = 1.
+
+    Points: c (0, HKS 3.0) and h (1, HKS 4.0) are two samples of one hill, h its top;
+    b (2, HKS 3.0) tops a second hill; x (3, HKS 0.9) lies on h's hill (k_t(x, h) = 1.0 is
+    its largest kernel value). The heat h receives from c, k_t(h, c) = 3.3, exceeds
+    what c holds, s(c) = 3.0: exactly the case the paper's ``min(k_t(x, y), s^m(y))``
+    is for.
+    """
+    K = np.array([[3.0, 3.3, 0.0, 0.5],
+                  [3.3, 4.0, 0.0, 1.0],
+                  [0.0, 0.0, 3.0, 0.85],
+                  [0.5, 1.0, 0.85, 0.9]])
+    w, q = np.linalg.eigh(K)
+    assert w.min() > 0
+    # e^{-λ t} = w / w_max at t = 1: the kernel is K / w_max, and the walk is scale-free
+    return Eigensystem(np.log(w.max() / w), q, np.ones(4)), K / w.max()
+
+
+def test_vote_caps_the_kernel_at_the_candidates_potential():
+    """Step 4, ``e^{m+1}(x) = argmax_{y∈E^m} min(k_t(x, y), s^m(y))``, traced by hand.
+
+    With tol = 0.2 a point's own entry counts 0.8·s(x). Round 1 (E = all, s = HKS):
+    c: own 2.4 < min(3.3, s(h) = 4.0) = 3.3 -> h.  h: own 3.2 > min(3.3, s(c) = 3.0) = 3.0
+    (and min(1.0, 0.9) from x) -> h stays.  b: own 2.4 > 0.85 -> stays.  x: own 0.72 <
+    min(1.0, 4.0) = 1.0 from h -> h.  E = {h, b}.  Round 2: x picks h (1.0 > 0.85), c picks
+    h: E unchanged, converged. Regions {c, h, x} with exemplar h (its hill's top) and {b}.
+    Without the min, h would follow k_t(h, c) = 3.3 > 3.2 to c, the cycle c <-> h would
+    make c (the smaller index) the exemplar, and x would then join b (0.85 > k_t(x, c) = 0.5).
+    """
+    eig, kernel = _capped_kernel_eig()
+    assert np.allclose(_dense_kernel(eig, 1.0), kernel)
+    seg = heat_walk(eig, 1.0, tol=0.2, merge=0, dissipator=False)
+    assert seg.params["converged"] and seg.params["iterations"] == 2
+    assert np.array_equal(seg.peak, [1, 2])
+    assert np.array_equal(seg.labels, [0, 0, 1, 0])
+    assert np.allclose(seg.peak_value, np.diag(kernel)[[1, 2]])   # s¹ of h and b
+
+
 def test_decimate_carries_labels_to_every_point(spheres):
     cloud, op, eig = spheres
     part = cloud.fields["part"]
