@@ -178,6 +178,25 @@ def test_hks_histogram(torus_spectrum):
     assert hks_histogram_distance(h, h_sphere) > 0.2
 
 
+def test_descriptors_refuse_a_non_finite_eigensystem(torus_spectrum):
+    # one NaN eigenvector entry: hks_histogram silently dropped that point (rows still summed
+    # to 1), feature_vector failed with a message about "f"
+    from dataclasses import replace
+
+    _, op, eig = torus_spectrum
+    vectors = eig.vectors.copy()
+    vectors[7, 3] = np.nan
+    bad = replace(eig, vectors=vectors)
+    with pytest.raises(ValueError, match="eigensystem has NaN or inf vectors"):
+        hks_histogram(bad, op)
+    with pytest.raises(ValueError, match="eigensystem has NaN or inf vectors"):
+        feature_vector(bad, op, t=0.05)
+    mass = eig.mass.copy()
+    mass[0] = np.inf
+    with pytest.raises(ValueError, match="eigensystem has NaN or inf mass"):
+        hks_histogram(replace(eig, mass=mass), op)
+
+
 def test_d2_distribution_invariances():
     sphere = datasets.sphere(n=2000, seed=0)
     d = d2_distribution(sphere)

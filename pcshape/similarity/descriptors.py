@@ -114,8 +114,17 @@ def _unit_box_spectrum(eig: Any, points: np.ndarray | None) -> tuple[np.ndarray,
     ``Φᵀ M Φ = I``, the eigenvectors by s.
     """
     s = 1.0 if points is None else _box_scale(points)
+    _check_finite(eig, "values", "vectors", "mass")
     values = np.clip(np.asarray(eig.values, dtype=np.float64), 0.0, None) * s * s
     return values, np.asarray(eig.vectors, dtype=np.float64) * s, np.asarray(eig.mass) / (s * s)
+
+
+def _check_finite(eig: Any, *names: str) -> None:
+    # a NaN eigenvector entry gave that point a NaN HKS, which np.histogram silently drops
+    # (and np.sort moves a NaN eigenvalue out of ShapeDNA's first k): refuse it instead
+    bad = [name for name in names if not np.isfinite(np.asarray(getattr(eig, name), dtype=np.float64)).all()]
+    if bad:
+        raise ValueError(f"the eigensystem has NaN or inf {' and '.join(bad)}")
 
 
 def _eig_source(eig: Any, op: Any = None) -> dict[str, Any]:
@@ -362,7 +371,8 @@ def hks_histogram(eig: Any, op: Any = None, *, n_times: int = 8, t_min: float = 
     into ``bins`` bins weighted by the points' areas (values above ``upper`` count in the last
     bin). ``values`` is ``(n_times, bins)``, each row summing to 1. Times are in unit-box
     units (eigenvalues rescaled by s², s the box's longest side of ``op.points``; pass
-    ``op=None`` for a cloud already in the unit box).
+    ``op=None`` for a cloud already in the unit box). An eigensystem with NaN or inf values,
+    vectors or mass is refused (``ValueError``) rather than histogrammed without those points.
     """
     n_times = _check_count("n_times", n_times)
     bins = _check_count("bins", bins)
