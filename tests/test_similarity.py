@@ -164,6 +164,26 @@ def test_shapedna_of_a_sphere_cloud_follows_weyl(torus_spectrum):
     assert np.allclose(dna.values, exact, rtol=0.1)
 
 
+def test_shapedna_skips_the_zero_mode_of_every_component():
+    # two far-apart spheres: two zero modes; skipping values[0] alone made entry 0 a zero
+    pts = datasets.sphere(n=300, seed=0).points
+    op = pcshape.laplacian(np.vstack([pts, pts + 5.0]), method="robust")
+    with pytest.warns(pcshape.PcshapeWarning, match="2 connected components"):
+        eig = pcshape.eigensystem(op, 14)
+    assert np.sum(eig.values < 1e-6 * eig.values.max()) == 2
+    dna = shapedna(eig, k=20, op=op)
+    assert dna.params["k"] == 12  # 14 eigenpairs less 2 zero modes
+    i = np.arange(1, 13)
+    assert np.allclose(dna.values, eig.values[2:] * eig.mass.sum() / (4 * np.pi * i))
+    assert dna.values.min() > 0.5  # each ≈ 1 (Weyl), none a zero mode
+    zeros = _Eig([0.0, 1e-13], np.ones(4))
+    zeros.params = {"zero_tol": 1e-9}  # what eigensystem() records (spectrum.zero_tolerance)
+    with pytest.raises(InputError, match="all 2 eigenvalue"):
+        shapedna(zeros, k=3)
+    with pytest.raises(ValueError, match="NaN or inf values"):
+        shapedna(_Eig([0.0, np.nan, 3.0], np.ones(4)), k=2)
+
+
 def test_hks_histogram(torus_spectrum):
     cloud, op, eig = torus_spectrum
     h = hks_histogram(eig, op)

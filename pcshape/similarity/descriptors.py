@@ -337,20 +337,32 @@ def shapedna(eig: Any, *, k: int = 50, op: Any = None) -> Descriptor:
     """ShapeDNA (Reuter et al. 2006): the first ``k`` non-zero eigenvalues normalised by area.
 
     ``values[i] = λ_{i+1} · A / (4π (i+1))`` for i = 0..k-1, with A = Σ mass the surface
-    area. ``λ A`` is scale invariant; dividing by ``4π i`` (Weyl's law ``λ_i ≈ 4π i / A``)
-    makes every entry ≈ 1 on any surface, so the distance (Euclidean) weighs low and high
-    eigenvalues alike instead of being dominated by the last, least accurate ones. The
-    constant eigenvalue λ_0 = 0 is skipped. ``k`` is clamped to the eigenpairs available
-    (``eig.k - 1``) and the clamped value is part of ``params``.
+    area and λ_1 ≤ λ_2 ≤ … the non-zero eigenvalues. ``λ A`` is scale invariant; dividing by
+    ``4π i`` (Weyl's law ``λ_i ≈ 4π i / A``) makes every entry ≈ 1 on any surface, so the
+    distance (Euclidean) weighs low and high eigenvalues alike instead of being dominated by
+    the last, least accurate ones. Every zero mode is skipped
+    (:func:`pcshape.signatures.nonzero_modes`, with the eigensystem's ``zero_tol``): one per
+    connected component. A cloud of several components therefore gets the spectrum of their
+    union (the non-zero eigenvalues of all components, merged in ascending order), scaled by
+    the total area. ``k`` is clamped to the non-zero eigenvalues available (``eig.k`` minus
+    the zero modes) and the clamped value is part of ``params``. An eigensystem with only
+    zero modes is an :class:`~pcshape.InputError`; NaN or inf values or mass a ``ValueError``.
     """
+    from ..signatures import no_nonzero_eigenvalue, nonzero_modes
+
     k = _check_count("k", k)
-    values = np.clip(np.sort(np.asarray(eig.values, dtype=np.float64)), 0.0, None)
-    k = min(k, len(values) - 1)
-    if k < 1:
+    values = np.asarray(eig.values, dtype=np.float64)
+    if len(values) < 2:
         raise ValueError("shapedna needs at least 2 eigenpairs")
+    _check_finite(eig, "values", "mass")
+    # skipping values[0] alone left the other components' zero modes as the first entries
+    nonzero = np.sort(values[nonzero_modes(eig)])
+    if not len(nonzero):
+        raise no_nonzero_eigenvalue(values)
+    k = min(k, len(nonzero))
     area = float(np.sum(eig.mass))
     i = np.arange(1, k + 1)
-    dna = values[1:k + 1] * area / (4.0 * np.pi * i)
+    dna = nonzero[:k] * area / (4.0 * np.pi * i)
     params = {"k": k, **_eig_source(eig, op)}
     return Descriptor(kind=SHAPEDNA, values=dna, params=_plain(params))
 
