@@ -18,6 +18,65 @@ from numba import njit
 GraphKind = Literal["spcl", "knn"]
 
 
+@dataclass(frozen=True, eq=False)
+class DistinctPoints:
+    """An operator's coinciding points grouped into one (see :func:`distinct_points`).
+
+    ``op`` is the operator on the distinct points, ``group`` (n,) the distinct point each
+    original point is, ``first`` (g,) the first original point of each group.
+    """
+
+    op: Any
+    group: np.ndarray
+    first: np.ndarray
+
+    def top(self, f: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Each group's highest value of ``f`` and the member holding it (lowest index on ties)."""
+        n, g = len(self.group), len(self.first)
+        top = np.full(g, -np.inf)
+        np.maximum.at(top, self.group, f)
+        holder = np.full(g, n, dtype=np.int64)
+        np.minimum.at(holder, self.group, np.where(f == top[self.group], np.arange(n), n))
+        return top, holder
+
+
+def distinct_points(op: Any) -> DistinctPoints | None:
+    """The operator on its distinct points when some of its points coincide, else None.
+
+    The operators give coinciding points (:func:`~pcshape.operator.local.duplicate_groups`)
+    one shared local geometry and split its area between them, and keep them out of each
+    other's neighbour lists. What reads the rows or the neighbour lists (graphs, rings,
+    normal comparisons) would see a twin as a separate point with half its neighbours, so
+    it works on this reduced operator instead: stiffness Pᵀ Ŵ P and mass Pᵀ m over the
+    groups (P the 0/1 membership matrix), which for exact duplicates is the operator of
+    the cloud without them; rows still sum to zero.
+    """
+    if (getattr(op, "params", None) or {}).get("distinct_view"):
+        return None
+    params = getattr(op, "params", None) or {}
+    if getattr(op, "method", None) == "spcl" and not params.get("duplicates_merged"):
+        return None  # the SPCL records the duplicates it merged
+    from dataclasses import replace
+
+    from .operator.local import duplicate_groups
+
+    pts = np.asarray(op.points, dtype=np.float64)
+    group, first, _ = duplicate_groups(pts)
+    if len(first) == len(group):
+        return None
+    n, g = len(group), len(first)
+    member = sp.csr_matrix((np.ones(n), (np.arange(n), group)), shape=(n, g))
+    stiffness = sp.csr_matrix(member.T @ sp.csr_matrix(op.stiffness) @ member)
+    stiffness.sort_indices()
+    nbr = np.asarray(op.neighbors, dtype=np.int64)
+    view = replace(op, points=pts[first], stiffness=stiffness,
+                   mass=np.bincount(group, weights=op.mass, minlength=g),
+                   areas=np.bincount(group, weights=op.areas, minlength=g),
+                   normals=np.asarray(op.normals)[first], neighbors=group[nbr[first]],
+                   params={**params, "distinct_view": True})
+    return DistinctPoints(op=view, group=group, first=first)
+
+
 @njit(cache=True)
 def _top_kernel(indptr, indices, data, nu):
     n = len(indptr) - 1
@@ -78,6 +137,21 @@ def neighbor_graph(op: Any, nu: int = 10, kind: GraphKind = "spcl", *,
     nu = int(nu)
     if nu < 1:
         raise ValueError(f"nu must be >= 1, got {nu}")
+    twins = distinct_points(op)
+    if twins is not None:
+        # the graph of the distinct points on their first members, and every other member
+        # tied to its first (coinciding points are each other's nearest neighbours)
+        g = neighbor_graph(twins.op, nu, kind, weighted=weighted).tocoo()
+        n, first, group = len(twins.group), twins.first, twins.group
+        member = np.nonzero(first[group] != np.arange(n))[0]
+        tie = 1.0 if not weighted else (float(g.data.max()) if kind == "spcl" and g.nnz
+                                        else 1e-300)
+        rows = np.concatenate([first[g.row], member, first[group[member]]])
+        cols = np.concatenate([first[g.col], first[group[member]], member])
+        data = np.concatenate([g.data, np.full(2 * len(member), tie)])
+        a = sp.csr_matrix((data, (rows, cols)), shape=(n, n))
+        a.sort_indices()
+        return a
     pts = np.asarray(op.points, dtype=np.float64)
     n = len(pts)
     if kind == "spcl":
@@ -230,6 +304,12 @@ def ring_neighborhoods(op: Any, i: int, *, method: RingMethod = "delaunay") -> R
     i = int(i)
     if not 0 <= i < n:
         raise IndexError(f"point {i} out of range for {n} points")
+    twins = distinct_points(op)
+    if twins is not None:
+        # the rings of i's group among the distinct points, as their first members; the
+        # points coinciding with i are in none of its rings
+        r = ring_neighborhoods(twins.op, int(twins.group[i]), method=method)
+        return Rings(*(np.sort(twins.first[x]) for x in (r.one, r.two, r.six)))
     return _rings(op, w, i, method)
 
 
@@ -401,6 +481,14 @@ def local_maxima(op: Any, f: Any, rings: int = 2, *, method: RingMethod = "delau
     if method not in ("delaunay", "kmeans"):
         raise ValueError(f"unknown ring method {method!r}; choose 'delaunay' or 'kmeans'")
     pick = {1: "one", 2: "two", 6: "six"}[rings]
+    if not np.isfinite(f).all():
+        raise ValueError(f"f has {int((~np.isfinite(f)).sum())} NaN or inf value(s)")
+    twins = distinct_points(op)
+    if twins is not None:
+        # a group of coinciding points is one point, with its highest value; the member
+        # holding that value stands for it
+        top, holder = twins.top(f)
+        return holder[local_maxima(twins.op, top, rings, method=method)]
     w = sp.csr_matrix(op.stiffness)
     if method == "delaunay":
         # a point that loses to a certain Delaunay neighbour loses to its ring: only the rest

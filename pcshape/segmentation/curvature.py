@@ -19,11 +19,15 @@ defaults were chosen, with the measurements: ``docs/curvature.md``.
 """
 from __future__ import annotations
 
+import warnings
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
 
+from ..errors import PcshapeWarning
+from ..graph import distinct_points
 from . import Segmentation
 
 # Defaults (measured: docs/curvature.md)
@@ -68,6 +72,9 @@ def refined_normals(op: Any) -> np.ndarray:
     """
     from ..operator.local import pca_frames
 
+    twins = distinct_points(op)
+    if twins is not None:
+        return refined_normals(twins.op)[twins.group]
     pts, nbr = _points_neighbors(op)
     n, k = nbr.shape
     _, _, normals, evals = pca_frames(pts, nbr)
@@ -92,6 +99,10 @@ def normal_deviation(op: Any, normals: np.ndarray | None = None, *,
     operator's whole neighbourhood. ``below`` ignores angles above it (jumps across a sharp
     edge), leaving the smooth part of the deviation. ``normals`` default to the operator's.
     """
+    twins = distinct_points(op)
+    if twins is not None:
+        given = None if normals is None else np.asarray(normals, dtype=np.float64)[twins.first]
+        return normal_deviation(twins.op, given, radius=radius, below=below)[twins.group]
     pts, nbr = _points_neighbors(op)
     nrm = np.asarray(op.normals if normals is None else normals, dtype=np.float64)
     ang = _angles(nrm[:, None, :], nrm[nbr])
@@ -112,6 +123,9 @@ def curvature(op: Any, *, edge_angle: float = EDGE_ANGLE, refine: bool = True) -
     maximum of a few noisy angles is itself noisy, and k-means on it (step 3) splits a
     uniformly curved face into speckles (docs/curvature.md).
     """
+    twins = distinct_points(op)
+    if twins is not None:
+        return curvature(twins.op, edge_angle=edge_angle, refine=refine)[twins.group]
     _, nbr = _points_neighbors(op)
     nrm = refined_normals(op) if refine else np.asarray(op.normals, dtype=np.float64)
     dev = normal_deviation(op, nrm, below=edge_angle)
@@ -143,6 +157,9 @@ def sharp_edges(op: Any, angle: float = EDGE_ANGLE, *, radius: float = EDGE_RADI
         raise ValueError(f"angle must be between 0 and 90 degrees, got {angle}")
     if radius <= 0:
         raise ValueError(f"radius must be positive, got {radius}")
+    twins = distinct_points(op)
+    if twins is not None:
+        return sharp_edges(twins.op, angle, radius=radius, refine=refine)[twins.group]
     pts, nbr = _points_neighbors(op)
     nrm = refined_normals(op) if refine else np.asarray(op.normals, dtype=np.float64)
     n, k = nbr.shape
@@ -346,6 +363,17 @@ def curvature_segmentation(op: Any, *, n_segments: int | None = None,
         raise ValueError(f"n_segments must be >= 1, got {n_segments}")
     if n_classes < 1:
         raise ValueError(f"n_classes must be >= 1, got {n_classes}")
+    twins = distinct_points(op)
+    if twins is not None:
+        # coinciding points are one point: segment the distinct ones, share their labels
+        seg = curvature_segmentation(twins.op, n_segments=n_segments, edge_angle=edge_angle,
+                                     n_classes=n_classes, threshold=threshold,
+                                     min_seed=min_seed, min_size=min_size, refine=refine,
+                                     barrier_radius=barrier_radius)
+        edge = sharp_edges(twins.op, edge_angle, radius=barrier_radius, refine=refine)
+        return replace(seg, labels=seg.labels[twins.group], peak=twins.first[seg.peak],
+                       params={**seg.params, "sharp": int(edge[twins.group].sum()),
+                               "duplicates": int(len(twins.group) - len(twins.first))})
     pts, nbr = _points_neighbors(op)
     n = len(pts)
     if min_size is None:
@@ -391,6 +419,11 @@ def curvature_segmentation(op: Any, *, n_segments: int | None = None,
     labels = _merge(labels.astype(np.int64), curv, turn, nbr, n_segments,         # step 5
                     threshold, int(min_size))
     r = int(labels.max()) + 1
+    if n_segments is not None and r != int(n_segments):
+        why = ("regions that are not adjacent are never merged" if r > int(n_segments)
+               else "the cloud gives no more regions")
+        warnings.warn(f"{n_segments} segments asked; curvature segmentation gives {r} ({why})",
+                      PcshapeWarning, stacklevel=2)
     mean_curv = np.bincount(labels, weights=curv, minlength=r) / np.bincount(labels, minlength=r)
     order = np.lexsort((curv, labels))
     first = np.searchsorted(labels[order], np.arange(r))

@@ -21,6 +21,7 @@ an explicit τ is accepted with it. Equal f values are ordered by point index (l
 from __future__ import annotations
 
 import warnings
+from dataclasses import replace
 from typing import Any, Literal
 
 import numpy as np
@@ -254,8 +255,22 @@ def persistence_segmentation(op: Any, f: Any, *, tau: float | str | None = None,
         raise ValueError(f"unknown merge rule {rule!r}; choose 'persistence' or 'peaks'")
     graph_given = graph is not None
     if graph is None:
-        from ..graph import neighbor_graph
+        from ..graph import distinct_points, neighbor_graph
 
+        twins = distinct_points(op)
+        f_all = np.asarray(f, dtype=np.float64).ravel()
+        if twins is not None and len(f_all) == len(twins.group) and np.isfinite(f_all).all():
+            # coinciding points are one point with its highest value: segment the distinct
+            # points and give every member its group's segment
+            top, holder = twins.top(f_all)
+            seg = persistence_segmentation(twins.op, top, tau=tau, n_segments=n_segments, nu=nu,
+                                           neighbors=neighbors, rule=rule)
+            d = seg.diagram
+            return replace(seg, labels=seg.labels[twins.group], peak=holder[seg.peak],
+                           diagram=PersistenceDiagram(births=d.births, deaths=d.deaths,
+                                                      peaks=holder[d.peaks]),
+                           params={**seg.params, "duplicates": int(len(twins.group)
+                                                                   - len(twins.first))})
         graph = neighbor_graph(op, nu=nu, kind=neighbors)
     graph = sp.csr_matrix(graph)
     n = graph.shape[0]

@@ -1,0 +1,103 @@
+"""Coinciding points downstream of the operator (issue 8: duplicates are handled).
+
+The operators give a group of coinciding points one local geometry and keep them out of each
+other's neighbour lists. Everything that reads the rows or the lists must then treat the group
+as one point: a cloud with every point twice must segment, find feature points and flag sharp
+edges exactly as the cloud itself, each copy with its original's result.
+"""
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+
+import pcshape
+from pcshape import datasets
+from pcshape.graph import distinct_points
+
+
+@pytest.fixture(scope="module")
+def sphere_twice():
+    pts = datasets.load("sphere", n=400, seed=0).points
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        clean = pcshape.laplacian(pts)
+        doubled = pcshape.laplacian(np.vstack([pts, pts]))
+        f_clean = pcshape.hks(pcshape.eigensystem(clean, 30), 0.05)
+        f_doubled = pcshape.hks(pcshape.eigensystem(doubled, 30), 0.05)
+    return clean, doubled, f_clean, f_doubled
+
+
+def test_the_distinct_view_is_the_clean_operator(sphere_twice):
+    clean, doubled, _, _ = sphere_twice
+    assert distinct_points(clean) is None
+    twins = distinct_points(doubled)
+    assert twins is not None and len(twins.first) == 400
+    np.testing.assert_array_equal(twins.group, np.tile(np.arange(400), 2))
+    np.testing.assert_allclose(twins.op.stiffness.toarray(), clean.stiffness.toarray(),
+                               rtol=1e-12, atol=1e-12 * abs(clean.stiffness).max())
+    np.testing.assert_allclose(twins.op.mass, clean.mass, rtol=1e-12)
+    assert abs(twins.op.stiffness.sum(axis=1)).max() < 1e-12 * abs(clean.stiffness).max()
+
+
+@pytest.mark.parametrize("kind", ["spcl", "knn"])
+def test_neighbor_graph_ties_each_copy_to_its_original(sphere_twice, kind):
+    clean, doubled, _, _ = sphere_twice
+    g = pcshape.neighbor_graph(doubled, kind=kind)
+    assert (g != g.T).nnz == 0 and g.diagonal().max() == 0
+    assert all(g[i, i + 400] for i in range(400))          # every copy tied to its original
+    # among the originals, the clean cloud's graph
+    assert (g[:400, :400] != pcshape.neighbor_graph(clean, kind=kind)).nnz == 0
+
+
+@pytest.mark.parametrize("tau", [0.0, "auto"])
+@pytest.mark.parametrize("kind", ["spcl", "knn"])
+def test_persistence_of_a_doubled_cloud_is_the_clouds(sphere_twice, kind, tau):
+    # tau = 0 keeps every maximum: the test that copies make no maxima of their own
+    clean, doubled, f_clean, f_doubled = sphere_twice
+    a = pcshape.persistence_segmentation(clean, f_clean, tau=tau, neighbors=kind)
+    b = pcshape.persistence_segmentation(doubled, f_doubled, tau=tau, neighbors=kind)
+    assert b.n_segments == a.n_segments and b.params["duplicates"] == 400
+    np.testing.assert_array_equal(b.labels[:400], a.labels)
+    np.testing.assert_array_equal(b.labels[400:], a.labels)
+    assert (b.peak % 400 == a.peak).all()
+    # each peak is the copy with the pair's higher value
+    pair = np.maximum(f_doubled[:400], f_doubled[400:])
+    np.testing.assert_array_equal(b.peak_value, pair[a.peak])
+    np.testing.assert_array_equal(f_doubled[b.peak], pair[a.peak])
+
+
+def test_feature_points_of_a_doubled_cloud_are_the_clouds(sphere_twice):
+    clean, doubled, f_clean, f_doubled = sphere_twice
+    a = pcshape.local_maxima(clean, f_clean)
+    b = pcshape.local_maxima(doubled, f_doubled)
+    assert len(a) > 3
+    np.testing.assert_array_equal(np.sort(b % 400), np.sort(a))
+    # the copy that carries the group's (slightly) higher value stands for it
+    other = np.where(b < 400, b + 400, b - 400)
+    assert (f_doubled[b] >= f_doubled[other]).all()
+    r = pcshape.ring_neighborhoods(doubled, 7 + 400)
+    assert (r.one < 400).all() and 7 not in r.two
+    np.testing.assert_array_equal(r.two, pcshape.ring_neighborhoods(clean, 7).two)
+
+
+def test_curvature_and_edges_of_a_doubled_cube_are_the_cubes():
+    pts = datasets.load("cube", n=3000, seed=0).points
+    clean = pcshape.laplacian(pts)
+    doubled = pcshape.laplacian(np.vstack([pts, pts]))
+    edges = pcshape.sharp_edges(clean)
+    np.testing.assert_array_equal(pcshape.sharp_edges(doubled), np.tile(edges, 2))
+    a = pcshape.curvature_segmentation(clean)
+    b = pcshape.curvature_segmentation(doubled)
+    assert b.n_segments == a.n_segments
+    np.testing.assert_array_equal(b.labels, np.tile(a.labels, 2))
+    assert b.params["sharp"] == 2 * a.params["sharp"]
+
+
+def test_local_maxima_refuses_nan(sphere_twice):
+    clean, _, f_clean, _ = sphere_twice
+    f = f_clean.copy()
+    f[3] = np.nan
+    with pytest.raises(ValueError, match="NaN"):
+        pcshape.local_maxima(clean, f)
