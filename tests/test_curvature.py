@@ -91,3 +91,17 @@ def test_fandisk_follows_the_cad_faces():
     print(f"fandisk 20000 area samples: {seg.n_segments} segments "
           f"({len(np.unique(truth))} dihedral components), Rand index {ri:.4f}")
     assert ri >= 0.9
+
+
+def test_more_segments_than_regions_warns():
+    import warnings
+
+    from pcshape.errors import PcshapeWarning
+
+    op = pcshape.laplacian(datasets.load("cube", n=3000, seed=0))
+    with pytest.warns(PcshapeWarning, match="500 segments asked"):
+        seg = pcshape.curvature_segmentation(op, n_segments=500)
+    assert seg.n_segments < 500
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", PcshapeWarning)
+        assert pcshape.curvature_segmentation(op, n_segments=6).n_segments == 6
