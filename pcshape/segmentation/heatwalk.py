@@ -61,6 +61,8 @@ def _check_eig(eig: Any, t: float) -> tuple[np.ndarray, np.ndarray]:
         raise ValueError("eig must be an Eigensystem with values (k,) and vectors (n, k)")
     if not np.isfinite(t) or t <= 0:
         raise ValueError(f"t must be a positive number, got {t}")
+    if not (np.isfinite(values).all() and np.isfinite(vectors).all()):
+        raise ValueError("eig has NaN or inf eigenvalues or eigenvectors")
     return values, vectors
 
 
@@ -84,6 +86,8 @@ def _fps_kernel():
             for i in range(n):
                 if dist[i] > dist[best]:
                     best = i
+            if dist[best] == 0.0:  # every distinct position is taken: the rest are copies
+                return chosen[:j]
             chosen[j] = best
             for i in range(n):
                 d = 0.0
@@ -101,7 +105,8 @@ def farthest_point_sample(points: np.ndarray, m: int) -> np.ndarray:
     """Indices of ``m`` farthest-point samples of ``points`` (deterministic).
 
     Starts from the point farthest from the centroid, then repeatedly adds the point farthest
-    from the samples chosen so far (Gonzalez's 2-approximation of the k-centre cover). The
+    from the samples chosen so far (Gonzalez's 2-approximation of the k-centre cover); fewer
+    than ``m`` when the cloud has fewer distinct positions (copies are never sampled twice). The
     O(n·m) loop is compiled with numba: in NumPy each of the m steps allocates n-vectors, 117 s
     for 10,000 of 100,000 points on the loaded development machine (docs/heatwalk.md).
     """
