@@ -31,37 +31,61 @@ import numpy as np
 from . import Segmentation, SegmentTypes
 
 
-def _single_linkage_1d(values: np.ndarray, k: int) -> np.ndarray:
-    """Types of ``values`` after cutting the ``k - 1`` widest gaps; type 0 holds the largest."""
-    m = len(values)
+def _gap_order(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Values sorted decreasingly (their order) and the gaps between them, widest first.
+
+    Equal gaps: the one between higher values first (deterministic)."""
     order = np.argsort(-values, kind="stable")
     sorted_v = values[order]
     gaps = sorted_v[:-1] - sorted_v[1:]
-    # widest gaps first; equal gaps: the one between higher values first (deterministic)
-    cut = np.sort(np.argsort(-gaps, kind="stable")[: k - 1])
-    group_sorted = np.zeros(m, dtype=np.int64)
-    for c in cut:
-        group_sorted[c + 1:] += 1
+    return order, np.argsort(-gaps, kind="stable")
+
+
+def _single_linkage_1d(values: np.ndarray, k: int) -> np.ndarray:
+    """Types of ``values`` after cutting the ``k - 1`` widest gaps; type 0 holds the largest."""
+    m = len(values)
+    order, cuts = _gap_order(values)
+    step = np.zeros(m, dtype=np.int64)
+    step[cuts[: k - 1] + 1] = 1
     types = np.empty(m, dtype=np.int64)
-    types[order] = group_sorted
+    types[order] = np.cumsum(step)
     return types
 
 
 def clustering_balance(values: np.ndarray, alpha: float = 0.5) -> np.ndarray:
-    """ε(K) for K = 1..m single-linkage groupings of ``values`` (see the module notes)."""
+    """ε(K) for K = 1..m single-linkage groupings of ``values`` (see the module notes).
+
+    The cuts are added widest gap first; each splits one type in two, so Λ and Γ are
+    updated from prefix sums of the sorted values: O(m log m) for all K together.
+    """
+    import bisect
+
     v = np.asarray(values, dtype=np.float64)
     m = len(v)
     out = np.full(m, np.nan)
     if m == 0:
         return out
-    mean = v.mean()
-    for k in range(1, m + 1):
-        t = _single_linkage_1d(v, k)
-        counts = np.bincount(t, minlength=k)
-        cent = np.bincount(t, weights=v, minlength=k) / np.maximum(counts, 1)
-        intra = float(((v - cent[t]) ** 2).sum())
-        inter = float(((cent - mean) ** 2).sum())
-        out[k - 1] = alpha * intra + (1.0 - alpha) * inter
+    order, cuts = _gap_order(v)
+    x = v[order] - v.mean()  # centred: sums of squares without cancellation
+    s1 = np.concatenate([[0.0], np.cumsum(x)])
+    s2 = np.concatenate([[0.0], np.cumsum(x * x)])
+
+    def sse(lo: int, hi: int) -> float:  # within-type squared error of sorted[lo:hi]
+        return float(s2[hi] - s2[lo] - (s1[hi] - s1[lo]) ** 2 / (hi - lo))
+
+    def offset(lo: int, hi: int) -> float:  # (c_k - c̄)² of that type
+        return float(((s1[hi] - s1[lo]) / (hi - lo)) ** 2)
+
+    intra, inter = sse(0, m), offset(0, m)
+    out[0] = alpha * intra + (1.0 - alpha) * inter
+    bounds = [0, m]  # sorted type boundaries in the sorted values
+    for k, c in enumerate(cuts.tolist(), start=2):
+        at = bisect.bisect_right(bounds, c + 1)
+        lo, hi = bounds[at - 1], bounds[at]
+        intra += sse(lo, c + 1) + sse(c + 1, hi) - sse(lo, hi)
+        inter += offset(lo, c + 1) + offset(c + 1, hi) - offset(lo, hi)
+        bounds.insert(at, c + 1)
+        out[k - 1] = alpha * max(intra, 0.0) + (1.0 - alpha) * inter
     return out
 
 
