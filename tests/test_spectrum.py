@@ -205,6 +205,54 @@ def test_cache_hit_miss_and_corruption(tmp_path, monkeypatch):
     assert len(calls) == 4
 
 
+def test_cache_key_covers_every_solver_setting_and_the_operator_params(tmp_path, monkeypatch):
+    """Each setting that changes the result is its own cache entry: none is served another's.
+
+    700 points, above the dense cut-off, so the iterative solver's settings are in play.
+    ``method="fast"`` runs a stand-in (a dense solve): only its cache key is under test.
+    """
+    import types
+
+    import scipy.linalg
+
+    import pcshape.solvers as solvers
+
+    n = 700
+    L, mass = path_operator(n), np.linspace(1, 2, n)
+
+    def op(**params):
+        return types.SimpleNamespace(stiffness=L, mass=mass, params=params)
+
+    def dense_stand_in(op_, L_, mass_, k, **kw):
+        vals, vecs = scipy.linalg.eigh(L_.toarray(), np.diag(mass_), subset_by_index=[0, k - 1])
+        return vals, vecs, {}
+
+    monkeypatch.setattr(solvers, "fast_subspace", dense_stand_in)
+    calls = _counting_solver(monkeypatch)
+    base = dict(k=4, cache=tmp_path)
+    eigensystem(op(width=1.0), **base)
+    eigensystem(op(width=1.0), **base)
+    assert len(calls) == 1 and len(list(tmp_path.glob("eig-*.npz"))) == 1   # a hit
+    # (what changes, operator, keyword arguments, (params entry recording it, its value))
+    variants = [
+        ("operator params", op(width=2.0), {}, ("operator", {"width": 2.0})),
+        ("tol", op(width=1.0), {"tol": 1e-6}, ("tol", 1e-6)),
+        ("sigma", op(width=1.0), {"sigma": -0.01}, ("sigma", -0.01)),
+        ("solver", op(width=1.0), {"solver": "krylov"}, ("eig_solver", "krylov")),
+        ("ncv", op(width=1.0), {"ncv": 20}, ("ncv", 20)),
+        ("seed", op(width=1.0), {"seed": 1}, ("seed", 1)),
+        ("converge", op(width=1.0), {"converge": 2}, ("converge", 2)),
+        ("method", op(width=1.0), {"method": "fast"}, ("method", "fast")),
+        ("fast_options", op(width=1.0), {"method": "fast", "fast_options": {"extra": 1.4}},
+         ("fast_options", {"extra": 1.4})),
+    ]
+    for i, (what, operator, kwargs, (entry, value)) in enumerate(variants, start=2):
+        eig = eigensystem(operator, **base, **kwargs)
+        assert len(list(tmp_path.glob("eig-*.npz"))) == i, f"changing {what} hit the cache"
+        assert eig.params[entry] == value, f"changing {what} returned another's eigensystem"
+    assert len(calls) == 1 + sum(kw.get("method") != "fast" for _, _, kw, _ in variants)
+
+
 def test_cache_from_environment(tmp_path, monkeypatch):
     n = 1800
     op = (path_operator(n), np.ones(n))
@@ -282,6 +330,8 @@ def test_superlu_and_cholmod_agree(sphere_op):
     if not have_cholmod():
         pytest.skip("scikit-sparse (CHOLMOD) not installed")
     b = eigensystem(sphere_op, k=20, backend="cholmod")
+    # the second solve really factorised with CHOLMOD (not a silent SuperLU fallback)
+    assert b.params["info"]["backend"] == "cholmod"
     np.testing.assert_allclose(a.values, b.values, rtol=1e-8, atol=1e-9)
 
 
