@@ -47,7 +47,24 @@ def test_segment_writes_labels_in_input_order(xyz_with_nan, tmp_path, capsys):
     d = summary["diagram"]
     assert len(d["births"]) == len(d["deaths"]) >= 4 and d["deaths"][0] is None
     assert summary["tau"] is not None and summary["t"] > 0
-    assert (out / "segments.ply").stat().st_size > 0
+    # segments.ply holds the valid points, in input order, coloured and labelled by segment
+    import pcshape
+
+    ply = pcshape.read(out / "segments.ply")
+    valid = np.ones(n_rows, dtype=bool)
+    valid[[5, 301]] = False
+    assert len(ply.points) == n_rows - 2
+    np.testing.assert_allclose(ply.points, np.loadtxt(path)[valid], rtol=1e-6, atol=1e-6)
+    np.testing.assert_array_equal(ply.fields["segment"], labels[valid])
+    assert ply.colors is not None and ply.colors.shape == (n_rows - 2, 3)
+    # one colour per segment, distinct between segments
+    seg_colors = {int(i): np.unique(ply.colors[ply.fields["segment"] == i], axis=0)
+                  for i in range(4)}
+    assert all(len(c) == 1 for c in seg_colors.values())
+    assert len({tuple(c[0]) for c in seg_colors.values()}) == 4
+    # each point carries its segment's type
+    seg_type = np.array([s["type"] for s in summary["segments"]])
+    np.testing.assert_array_equal(ply.fields["type"], seg_type[labels[valid]])
 
 
 def test_segment_fast_eigensystem(xyz_with_nan, tmp_path, capsys):
