@@ -203,3 +203,32 @@ def test_outputs_get_ordinary_permissions(tmp_path):
         assert new.stat().st_mode & 0o777 == 0o640
     finally:
         os.umask(old_mask)
+
+
+@pytest.mark.parametrize("writer", ["write", "path"])
+def test_errors_name_the_output_not_the_temporary_file(tmp_path, writer):
+    (tmp_path / "a_dir.ply").mkdir()
+    (tmp_path / "a_file").write_text("x")
+    for target, kind in ((tmp_path / "a_dir.ply", IsADirectoryError),
+                         (tmp_path / "a_file" / "out.ply", OSError)):
+        with pytest.raises(kind) as info:
+            if writer == "write":
+                with atomic_write(target) as fh:
+                    fh.write(b"x")
+            else:
+                with atomic_path(target) as tmp:
+                    Path(tmp).write_bytes(b"x")
+        assert info.value.filename == str(target)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a_dir.ply", "a_file"]
+
+
+@pytest.mark.skipif(not os.path.isdir("/proc/self"), reason="needs Linux's /proc")
+def test_output_check_tries_the_folder(tmp_path):
+    """os.access says yes to root everywhere; the check must find out before computing."""
+    from pcshape.cli._common import check_output_path
+    from pcshape.errors import InputError
+
+    with pytest.raises(InputError, match="cannot write into the folder /proc"):
+        check_output_path("/proc/out.ply")
+    assert check_output_path(tmp_path / "sub" / "out.ply") == str(tmp_path / "sub" / "out.ply")
+    assert list(tmp_path.iterdir()) == []

@@ -15,6 +15,7 @@ import argparse
 import contextlib
 import os
 import sys
+import tempfile
 import threading
 import time
 import warnings
@@ -236,6 +237,13 @@ def check_output_path(path: str | os.PathLike, *, suffixes: tuple[str, ...] = ()
         raise InputError(f"cannot create the folder {folder}: {probe} is a file", path)
     if not os.access(probe, os.W_OK):
         raise InputError(f"folder {probe} is not writable", path)
+    try:  # access() says yes to root everywhere, /proc included: try it
+        fd, tmp = tempfile.mkstemp(prefix=".pcshape-probe.", dir=probe)
+    except OSError as exc:
+        raise InputError(f"cannot write into the folder {probe}: {exc.strerror}", path) from None
+    os.close(fd)
+    with contextlib.suppress(OSError):
+        os.unlink(tmp)
     return path
 
 

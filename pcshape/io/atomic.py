@@ -6,6 +6,7 @@ crash or ``kill -9`` mid-write leaves either the old file or the new one, never 
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
 import tempfile
 from typing import IO, Iterator
@@ -28,20 +29,40 @@ def _output_mode(path: str) -> int:
         return 0o666 & ~_umask()
 
 
+def _temp_beside(path: str, suffix: str) -> tuple[int, str]:
+    """mkstemp in ``path``'s folder; errors name ``path``, not the temporary file."""
+    if os.path.isdir(path):
+        raise IsADirectoryError(errno.EISDIR, "is a directory, not a file", path)
+    folder = os.path.dirname(os.path.abspath(path))
+    base = os.path.basename(path)
+    try:
+        os.makedirs(folder, exist_ok=True)
+        return tempfile.mkstemp(prefix="." + os.path.splitext(base)[0] + ".", suffix=suffix,
+                                dir=folder)
+    except OSError as exc:
+        raise type(exc)(exc.errno, f"cannot write into {folder}: {exc.strerror}",
+                        path) from None
+
+
+def _replace(tmp: str, path: str) -> None:
+    try:
+        os.replace(tmp, path)
+    except OSError as exc:
+        raise type(exc)(exc.errno, exc.strerror, path) from None
+
+
 @contextlib.contextmanager
 def atomic_write(path: str | os.PathLike, mode: str = "wb", **open_kwargs) -> Iterator[IO]:
     """Open a temporary file beside ``path``; on success fsync it and rename it to ``path``."""
     path = os.fspath(path)
-    folder = os.path.dirname(os.path.abspath(path))
-    os.makedirs(folder, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix="." + os.path.basename(path) + ".", suffix=".tmp", dir=folder)
+    fd, tmp = _temp_beside(path, ".tmp")
     try:
         os.fchmod(fd, _output_mode(path))
         with os.fdopen(fd, mode, **open_kwargs) as fh:
             yield fh
             fh.flush()
             os.fsync(fh.fileno())
-        os.replace(tmp, path)
+        _replace(tmp, path)
     except BaseException:
         with contextlib.suppress(OSError):
             os.unlink(tmp)
@@ -58,17 +79,14 @@ def atomic_path(path: str | os.PathLike) -> "contextlib.AbstractContextManager[s
 
 @contextlib.contextmanager
 def _atomic_path(path: str) -> Iterator[str]:
-    folder = os.path.dirname(os.path.abspath(path))
-    os.makedirs(folder, exist_ok=True)
-    base, ext = os.path.splitext(os.path.basename(path))
-    fd, tmp = tempfile.mkstemp(prefix="." + base + ".", suffix=".tmp" + ext, dir=folder)
+    fd, tmp = _temp_beside(path, ".tmp" + os.path.splitext(path)[1])
     os.close(fd)
     try:
         yield tmp
         with open(tmp, "rb+") as fh:
             os.fchmod(fh.fileno(), _output_mode(path))
             os.fsync(fh.fileno())
-        os.replace(tmp, path)
+        _replace(tmp, path)
     except BaseException:
         with contextlib.suppress(OSError):
             os.unlink(tmp)
