@@ -80,8 +80,17 @@ _MODULE_EXPORTS = {"datasets", "evaluate", "plot"}
 __all__ = sorted(_EXPORTS) + ["__version__"]
 
 
+# the subpackages and modules, so that ``pcshape.solvers.cholmod_blas()`` works after a plain
+# ``import pcshape`` as it would after ``import pcshape.solvers``
+_SUBMODULES = {"batch", "cli", "cloud", "errors", "graph", "io", "memory", "operator",
+               "segmentation", "signatures", "similarity", "solver_kernels", "solvers",
+               "spectrum", "viewer"}
+
+
 def __getattr__(name: str) -> Any:
     module_name = _EXPORTS.get(name)
+    if module_name is None and name in _SUBMODULES:
+        return importlib.import_module("." + name, __name__)
     if module_name is None:
         raise AttributeError(f"module 'pcshape' has no attribute {name!r}")
     module = importlib.import_module(module_name, __name__)

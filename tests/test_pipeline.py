@@ -127,3 +127,15 @@ def test_segment_refuses_options_its_method_ignores():
         pcshape.segment(cloud, method="heatwalk", n_segments=3, k=20)
     with pytest.raises(ValueError, match="not to curvature"):
         pcshape.segment(cloud, method="curvature", tau=0.1)
+
+
+def test_subpackages_are_attributes_after_a_plain_import():
+    """The docs write pcshape.solvers.cholmod_blas(), pcshape.io.supported_extensions(), ..."""
+    import subprocess
+    import sys
+
+    code = ("import pcshape; pcshape.solvers.cholmod_blas; pcshape.io.supported_extensions; "
+            "pcshape.memory.parse_budget; pcshape.graph.neighbor_graph\n"
+            "try:\n    pcshape.no_such_thing\nexcept AttributeError:\n    print('ok')")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert out.stdout.strip() == "ok", out.stderr
