@@ -412,6 +412,41 @@ def test_stray_points_give_no_feature_points(torus_spectrum):
     assert strays & set(kept.peaks.tolist())
 
 
+def test_stray_components_take_no_feature_point_slot(torus_spectrum):
+    """Four 6-point strips (each under 1 % of the cloud) inside the torus's bounding box, as
+    separate blocks of the operator and of the eigensystem, so the torus's own HKS is
+    unchanged: the feature vector must be the torus's alone. The strips' finite bars used to
+    take 4 of the 15 slots and then be dropped (n_valid 11)."""
+    import scipy.linalg as sla
+    import scipy.sparse as sp
+    from dataclasses import replace
+
+    cloud, main, eig = torus_spectrum
+    rng = np.random.default_rng(0)
+    ops, points, values, vectors = [main], [cloud.points], [eig.values], [eig.vectors]
+    for a in range(4):
+        strip = np.c_[np.linspace(0.1, 0.3, 6) + 0.2 * a, np.full(6, 0.95), np.full(6, 0.5)]
+        strip = strip + 0.005 * rng.normal(size=strip.shape)
+        island = pcshape.laplacian(strip, method="robust", n_neighbors=4, normal_neighbors=4)
+        lam, phi = sla.eigh(island.stiffness.toarray(), np.diag(island.mass))
+        ops.append(island), points.append(strip), values.append(lam), vectors.append(phi)
+    pts = np.vstack(points)
+    box = lambda p: (p.max(axis=0) - p.min(axis=0)).max()  # noqa: E731
+    assert box(pts) == pytest.approx(box(cloud.points))  # the same unit-box scale
+    op = replace(main, points=pts, stiffness=sp.block_diag([o.stiffness for o in ops]).tocsr(),
+                 mass=np.concatenate([o.mass for o in ops]),
+                 areas=np.concatenate([o.areas for o in ops]),
+                 normals=np.vstack([o.normals for o in ops]),
+                 neighbors=np.zeros((len(pts), 1), dtype=np.int64))
+    both = replace(eig, values=np.concatenate(values), vectors=sla.block_diag(*vectors),
+                   mass=op.mass)
+    alone, with_strays = feature_vector(eig, main, t=0.005), feature_vector(both, op, t=0.005)
+    assert alone.n_valid == with_strays.n_valid == 15
+    assert np.array_equal(alone.peaks, with_strays.peaks)
+    assert np.allclose(alone.values, with_strays.values)
+    assert np.allclose(alone.persistence, with_strays.persistence)
+
+
 def test_describe_refuses_clouds_smaller_than_k(tmp_path):
     path = tmp_path / "tiny.xyz"
     np.savetxt(path, datasets.sphere(n=12).points)

@@ -86,7 +86,8 @@ class FeatureVector(Descriptor):
         persistent cluster.
     persistence : (n_valid,) float64
         Lifespan of each feature point's cluster in the superlevel-set filtration of the
-        HKS at ``t`` (``inf`` for the global maximum), relative to the HKS range.
+        HKS at ``t`` (``inf`` for the global maximum), relative to the HKS range over the
+        points kept by ``min_component``.
     times : (n_times,) float64
         The times (unit-box scale) of the columns.
     """
@@ -205,7 +206,9 @@ def feature_vector(eig: Any, op: Any, *, n_points: int = 15, n_times: int = 15, 
         at least this fraction of the points: the paper's 1 % rule for outlier segments.
         Without it a few stray points cut off by a hole or a plane cut each become a
         never-dying cluster with a huge HKS (heat has nowhere to go) and take the first rows.
-        The mean heat of ``"log"`` is taken over the same points.
+        The persistence is computed on those parts alone, so a stray part's bars take no
+        row (nor count in the HKS range of ``persistence``); the mean heat of ``"log"`` is
+        taken over the same points.
 
     Returns
     -------
@@ -231,22 +234,27 @@ def feature_vector(eig: Any, op: Any, *, n_points: int = 15, n_times: int = 15, 
     values, vectors, mass = _unit_box_spectrum(eig, points)
     f = _hks_rows(values, vectors, np.array([t]))[:, 0]
 
+    import scipy.sparse as sp
+
     from ..graph import neighbor_graph
     from ..segmentation.persistence import persistence_segmentation
 
     graph = neighbor_graph(op, nu=nu)
     main, n_stray = _large_components(graph, min_component)
+    # the filtration of the main part alone: components share no edge, so its bars are the
+    # same as in the whole graph's, but a stray component's bars (its never-dying one and
+    # any finite ones) can no longer take the n_points slots and then be dropped (4 strips
+    # of 28 points beside fused_spheres cost 4 of 15 feature points)
+    kept = np.flatnonzero(main)
+    f_main = f[kept]
+    sub = graph if n_stray == 0 else sp.csr_matrix(graph)[kept][:, kept]
     with warnings.catch_warnings():
         # fewer maxima than n_points is expected (e.g. a sphere) and handled by padding
         warnings.simplefilter("ignore", PcshapeWarning)
-        # each stray component keeps a never-dying cluster: ask for that many more
-        seg = persistence_segmentation(op, f, n_segments=n_points + n_stray, nu=nu, graph=graph)
-    labels = np.asarray(seg.labels)
-    peaks, lifespans = _cluster_maxima(f, labels, seg)
-    keep = main[peaks]
-    peaks, lifespans = peaks[keep], lifespans[keep]
-    order = np.lexsort((-f[peaks], -lifespans))[:n_points]
-    peaks, lifespans = peaks[order], lifespans[order]
+        seg = persistence_segmentation(None, f_main, n_segments=n_points, nu=nu, graph=sub)
+    peaks, lifespans = _cluster_maxima(f_main, np.asarray(seg.labels), seg)
+    order = np.lexsort((-f_main[peaks], -lifespans))[:n_points]
+    peaks, lifespans = kept[peaks[order]], lifespans[order]
 
     times = np.geomspace(t, t_max, n_times)
     rows = _hks_rows(values, vectors, times, peaks)
@@ -263,7 +271,7 @@ def feature_vector(eig: Any, op: Any, *, n_points: int = 15, n_times: int = 15, 
         peak_max = out.max()
         if peak_max > 0:
             out /= peak_max
-    span = float(f.max() - f.min()) or 1.0
+    span = float(f_main.max() - f_main.min()) or 1.0
     params = {"n_points": n_points, "n_times": n_times, "t": t, "t_max": t_max, "nu": nu,
               "normalization": normalization, "min_component": min_component,
               **_eig_source(eig, op)}
