@@ -60,7 +60,9 @@ def hks_run(tmp_path_factory, small_cloud):
 # ---------------------------------------------------------------------------- help
 def test_every_command_help_shows_a_worked_example(capsys):
     parser, modules = build_parser()
-    assert {"info", "hks", "example"} <= set(modules)
+    # every registered command loads: a missing or broken module is a failure, not "not yet"
+    assert set(modules) == set(COMMANDS), sorted(set(COMMANDS) - set(modules))
+    assert "unavailable" not in capsys.readouterr().err
     for name in modules:
         assert main([name, "--help"]) == 0
         out = capsys.readouterr().out
@@ -78,10 +80,7 @@ def test_registry_modules_follow_the_contract():
     import importlib
 
     for name, mod in COMMANDS.items():
-        try:
-            module = importlib.import_module(mod, "pcshape.cli")
-        except ModuleNotFoundError:
-            continue
+        module = importlib.import_module(mod, "pcshape.cli")  # each one must exist
         for attr in ("HELP", "EXAMPLE", "add_arguments", "run"):
             assert hasattr(module, attr), (name, attr)
 
@@ -339,6 +338,27 @@ def test_console_script_and_module_entry_points(small_cloud):
     r = subprocess.run([sys.executable, "-m", "pcshape", "info", "/no/such.ply"],
                        capture_output=True, text=True, timeout=60, cwd=ROOT)
     assert r.returncode == 2 and r.stderr == "pcshape: error: /no/such.ply: no such file\n"
+
+
+def test_installed_console_script(small_cloud, tmp_path):
+    """The ``pcshape`` executable that ``pip install`` puts on PATH (not ``python -m``)."""
+    import shutil
+
+    exe = shutil.which("pcshape")
+    if exe is None:
+        pytest.skip("no pcshape console script on PATH (package not installed)")
+    # run from an unrelated folder: the script must find the installed package itself
+    r = subprocess.run([exe, "--help"], capture_output=True, text=True, timeout=60, cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert "unavailable" not in r.stderr
+    import re
+
+    for name in COMMANDS:  # each command on its own line of the command list
+        assert re.search(rf"^\s+{name}\s", r.stdout, re.M), name
+    r = subprocess.run([exe, "info", str(small_cloud)], capture_output=True, text=True,
+                       timeout=60, cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert "points: 800" in r.stdout
 
 
 def test_example_offers_every_built_in_shape():
