@@ -215,3 +215,20 @@ def test_bad_input_is_an_input_error(points, match):
 def test_bad_parameters(kwargs):
     with pytest.raises(ValueError):
         spcl(random_sphere(100, 5), **kwargs)
+
+
+def test_one_far_outlier_does_not_merge_the_scan_into_duplicates():
+    """Duplicate and collinearity tolerances follow the bulk of the cloud: a stray point at
+    1e9 beside a unit sphere made every sphere point a "duplicate" (2 distinct points)."""
+    import warnings
+
+    pts = datasets.load("sphere", n=400, seed=0).points
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        for far in (1e3, 1e9):
+            op = spcl(np.vstack([pts, [far, 0.0, 0.0]]))
+            assert "duplicates_merged" not in op.params
+            assert op.stiffness.shape == (401, 401)
+    from pcshape.operator.local import duplicate_groups
+    group, first, _ = duplicate_groups(np.vstack([pts, pts[:5], [1e9, 0, 0]]))
+    assert len(first) == 401

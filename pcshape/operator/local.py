@@ -816,8 +816,14 @@ def local_geometry(points: np.ndarray, k: int, *, source: str | None = None,
     extent = float(np.ptp(points, axis=0).max())
     if not extent > 0:
         raise InputError("all points are identical: they span no surface", source)
-    centred = points - points.mean(axis=0)
-    sv = np.linalg.svd(centred[:: max(1, n // 20000)], compute_uv=False)
+    # the bulk of the points decides: one far outlier must not make a scan "collinear"
+    lo, hi = (np.percentile(points, [1.0, 99.0], axis=0) if n >= 100
+              else (points.min(axis=0), points.max(axis=0)))
+    bulk = points[((points >= lo) & (points <= hi)).all(axis=1)]
+    if len(bulk) < 3:
+        bulk = points
+    centred = bulk - bulk.mean(axis=0)
+    sv = np.linalg.svd(centred[:: max(1, len(bulk) // 20000)], compute_uv=False)
     if sv[1] <= 1e-9 * sv[0]:
         raise InputError("the points are collinear: they span no surface", source)
     k = int(min(k, n - 1))
@@ -844,9 +850,26 @@ def local_geometry(points: np.ndarray, k: int, *, source: str | None = None,
                          star_size=size, is_open=is_open)
 
 
+def core_extent(points: np.ndarray) -> np.ndarray:
+    """The size (per axis) of the box holding the bulk of the points: the 1st to 99th
+    percentile when that is not empty, else the whole bounding box.
+
+    Tolerances relative to the cloud's size use it, so that one far outlier (a stray return
+    at 1e9 beside a 0.2 m scan) does not make the whole scan one "duplicate" or "collinear".
+    """
+    pts = np.asarray(points, dtype=np.float64)
+    if len(pts) >= 100:
+        lo, hi = np.percentile(pts, [1.0, 99.0], axis=0)
+        core = hi - lo
+        if np.linalg.norm(core) > 0:
+            return core
+    return np.ptp(pts, axis=0)
+
+
 def duplicate_groups(points: np.ndarray, *, rel_tol: float = 1e-8
                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Group points closer than ``rel_tol`` × the bounding-box diagonal (duplicates).
+    """Group points closer than ``rel_tol`` × the diagonal of the cloud's bulk (duplicates;
+    :func:`core_extent`).
 
     Returns ``(group (n,), first (g,), counts (g,))``: the group of every point, the first
     point of every group and the group sizes. Points that close carry no geometry of their
@@ -857,7 +880,7 @@ def duplicate_groups(points: np.ndarray, *, rel_tol: float = 1e-8
     from scipy.sparse.csgraph import connected_components
 
     n = len(points)
-    diag = float(np.linalg.norm(np.ptp(points, axis=0)))
+    diag = float(np.linalg.norm(core_extent(points)))
     pairs = cKDTree(points).query_pairs(rel_tol * diag, output_type="ndarray")
     if len(pairs) == 0:
         idx = np.arange(n)

@@ -23,8 +23,8 @@ from scipy.spatial import cKDTree
 
 from ..errors import InputError, PcshapeWarning
 from . import LaplaceOperator
-from .local import (_chunks, coarse_spacings, duplicate_groups, kernel_matrix, knn, local_geometry,
-                    radius_kernel_matrix)
+from .local import (_chunks, coarse_spacings, core_extent, duplicate_groups, kernel_matrix, knn,
+                    local_geometry, radius_kernel_matrix)
 
 # Defaults (chosen by measurement: docs/operator.md, benchmarks/operator_accuracy.py)
 N_NEIGHBORS = 12
@@ -252,7 +252,7 @@ def _geometry(pts: np.ndarray, n_neighbors: int, source: str | None, area: str =
         # duplicates lie within 1e-8 x the diagonal of another point (duplicate_groups'
         # rel_tol): when no nearest neighbour is within twice that, there are none and
         # this table stands; else duplicate_groups decides, as it always did
-        tol = 1e-8 * float(np.linalg.norm(np.ptp(pts, axis=0)))
+        tol = 1e-8 * float(np.linalg.norm(core_extent(pts)))
         distinct = float(table[1][:, 0].min()) > 2.0 * tol
     if distinct:
         group = first = np.arange(len(pts))
