@@ -126,6 +126,43 @@ def hks(eig: Any, t: float | Sequence[float] | np.ndarray, *,
     return out[:, 0] if scalar else out
 
 
+def check_times(eig: Any, t: float | Sequence[float] | np.ndarray, *,
+                stacklevel: int = 2) -> list[str]:
+    """Warn (and return the messages) for diffusion times the eigensystem cannot show.
+
+    * ``t · λ_1 > 50`` (λ_1 the first non-zero eigenvalue): even the slowest non-constant
+      mode has decayed to e^-50, so the HKS is constant on every connected component — the t
+      is beyond the shape's scale (often a far outlier that shrank the normalised cloud).
+    * ``e^{-t λ_k} > 0.1`` (λ_k the largest computed): the modes left out would still
+      contribute, so the HKS is truncated — more eigenpairs are needed.
+
+    The useful range is :func:`hks_times`' ``[4 ln 10 / λ_k, 4 ln 10 / λ_1]``.
+    """
+    import warnings
+
+    from .errors import PcshapeWarning
+
+    values = np.asarray(eig.values, dtype=np.float64)
+    nonzero = nonzero_modes(eig)
+    messages = []
+    if len(nonzero) == 0:
+        return messages
+    lam1, lamk = float(values[nonzero[0]]), float(values[-1])
+    for ti in np.atleast_1d(np.asarray(t, dtype=np.float64)).ravel():
+        if ti * lam1 > 50:
+            messages.append(f"t = {ti:.3g} is beyond the shape's scale: t·λ_1 = {ti * lam1:.3g}, "
+                            f"so the HKS is constant on each connected component (the largest "
+                            f"useful t is about {4 * np.log(10) / lam1:.3g})")
+        elif np.exp(-ti * lamk) > 0.1:
+            messages.append(f"t = {ti:.3g} is finer than {len(values)} eigenpairs resolve: "
+                            f"e^(-t·λ_k) = {np.exp(-ti * lamk):.2f} for the last one, so the "
+                            f"HKS is truncated (ask for more eigenpairs, or t >= "
+                            f"{np.log(10) / lamk:.3g})")
+    for m in messages:
+        warnings.warn(m, PcshapeWarning, stacklevel=stacklevel)
+    return messages
+
+
 def hks_times(eig: Any, n: int = 15) -> np.ndarray:
     r"""``n`` diffusion times log-spaced from :math:`4\ln 10/λ_{max}` to :math:`4\ln 10/λ_1`.
 
@@ -317,5 +354,5 @@ def gps(eig: Any, k: int | None = None) -> np.ndarray:
     return vectors[:, nz] / np.sqrt(values[nz])[None, :]
 
 
-__all__ = ["hks", "hks_times", "heat_kernel", "heat_kernel_rows", "wks", "gps",
+__all__ = ["hks", "hks_times", "check_times", "heat_kernel", "heat_kernel_rows", "wks", "gps",
            "nonzero_modes", "zero_threshold"]

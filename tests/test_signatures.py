@@ -6,6 +6,7 @@ import pytest
 import scipy.sparse as sp
 
 import pcshape
+from pcshape import datasets
 from pcshape.errors import MemoryBudgetError
 from pcshape.memory import check_budget, memory_budget, parse_size
 from pcshape.signatures import gps, heat_kernel, heat_kernel_rows, hks, hks_times, wks
@@ -178,3 +179,23 @@ def test_parse_size_and_budget(monkeypatch):
     monkeypatch.setenv("PCSHAPE_MEMORY_BUDGET", "junk")
     with pytest.raises(ValueError, match="PCSHAPE_MEMORY_BUDGET"):
         memory_budget()
+
+
+def test_check_times_warns_for_times_the_eigensystem_cannot_show():
+    import warnings
+
+    from pcshape.errors import PcshapeWarning
+    from pcshape.signatures import check_times
+
+    eig = pcshape.eigensystem(pcshape.laplacian(datasets.load("sphere", n=800, seed=0)), 30)
+    lam1 = eig.values[1]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", PcshapeWarning)
+        assert check_times(eig, pcshape.hks_times(eig, 5)) == []
+    with pytest.warns(PcshapeWarning, match="beyond the shape's scale"):
+        assert len(check_times(eig, 100 / lam1)) == 1
+    with pytest.warns(PcshapeWarning, match="finer than 30 eigenpairs"):
+        assert len(check_times(eig, [1e-6, 1e-7])) == 2
+    # pcshape.segment says so for an explicit t; its default t is fine
+    with pytest.warns(PcshapeWarning, match="beyond the shape's scale"):
+        pcshape.segment(datasets.load("sphere", n=800, seed=0), t=1e3, k=30)

@@ -67,6 +67,7 @@ def compute(cloud, *, k: int, t=None, n_times: int | None = None, method: str = 
     import numpy as np
 
     from .. import eigensystem, hks, hks_times, laplacian
+    from ..signatures import check_times
 
     from ..memory import check_budget
 
@@ -86,6 +87,7 @@ def compute(cloud, *, k: int, t=None, n_times: int | None = None, method: str = 
         times = np.asarray(hks_times(eig, n_times or DEFAULT_TIMES), dtype=np.float64)
     else:
         times = np.asarray(t, dtype=np.float64)
+        check_times(eig, times)
     with stage("hks"):
         kwargs = {} if scale == "none" else {"scale": scale}
         h = np.asarray(hks(eig, times, **kwargs), dtype=np.float64).reshape(len(cloud), len(times))

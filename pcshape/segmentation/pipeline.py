@@ -99,7 +99,13 @@ def segment(cloud: Any, method: Method = "persistence", *, n_segments: int | Non
         eig = eigensystem(op, k, method=eigen)
     extra: dict[str, Any] = {"operator": getattr(op, "method", operator)}
     if need_eig:
-        t = default_t(eig) if t is None else float(t)
+        if t is None:
+            t = default_t(eig)
+        else:
+            from ..signatures import check_times
+
+            t = float(t)
+            check_times(eig, t, stacklevel=3)  # a t the eigensystem cannot show: say so
         extra.update(t=t, k=int(eig.k))
     if method == "persistence":
         from ..signatures import hks
