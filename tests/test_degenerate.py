@@ -145,6 +145,17 @@ def test_far_outliers_are_isolated_with_a_warning():
     with pytest.warns(PcshapeWarning, match="5 point"):
         op = spcl(pts)
     assert_valid_operator(op)
+    from scipy.sparse.csgraph import connected_components
+
+    coupling = op.stiffness.copy()
+    coupling.setdiag(0)
+    coupling.eliminate_zeros()
+    n_comp, comp = connected_components(coupling != 0, directed=False)
+    size = np.bincount(comp)
+    # the sphere is one component, and each outlier a component of its own
+    assert n_comp == 6
+    assert np.all(size[comp[-5:]] == 1) and len(set(comp[-5:].tolist())) == 5
+    assert size[comp[0]] == 1500
 
 
 @pytest.mark.slow
@@ -164,12 +175,13 @@ def test_far_outliers_leave_the_main_spectrum_alone(clean):
 @pytest.mark.slow
 def test_anisotropic_grid_ten_times_denser_in_one_direction():
     """Scan-line-like sampling (200 x 20 grid on the unit square: 10x denser along x) is
-    still a surface sample: valid operator and π², π², 2π²... within 15% (the grid's own
-    resolution across lines is coarse)."""
+    still a surface sample: valid operator and π², π², 2π² within 12% (the grid's own
+    resolution across lines is coarse). Measured: 0.922, 0.951, 1.805 × π² (7.8%, 4.9%,
+    9.8% low); an operator 12% or more off the true values fails."""
     gx, gy = np.meshgrid(np.linspace(0, 1, 200), np.linspace(0, 1, 20))
     pts = np.c_[gx.ravel(), gy.ravel(), np.zeros(gx.size)]
     _, eig = spectrum(pts, k=6)
-    np.testing.assert_allclose(eig.values[1] / np.pi ** 2, 1.0, rtol=0.15)
+    np.testing.assert_allclose(eig.values[1:4] / np.pi ** 2, [1.0, 1.0, 2.0], rtol=0.12)
 
 
 @pytest.mark.slow
