@@ -156,3 +156,27 @@ def test_a_handful_as_real_processes(corpus, tmp_path):
                                  output if argv[0] == "hks" else None):
                 failures.append(f"{case.kind}: {argv[0]}: {problem}")
     assert not failures, "\n".join(failures)
+
+
+def test_outputs_keep_every_input_column(tmp_path):
+    """A field the input already has is never replaced: the new one gets a suffix, with a
+    warning (edges' curvature over a PCD's curvature; an HKS re-run on its own output)."""
+    import pcshape
+    from pcshape import datasets
+
+    cloud = datasets.load("sphere", n=600, seed=0)
+    mine = np.linspace(0.0, 1.0, 600)
+    src = tmp_path / "in.ply"
+    pcshape.PointCloud(cloud.points, fields={"curvature": mine}).write(src)
+    rc, _, err, _ = run_inprocess(["edges", str(src), "-o", str(tmp_path / "e.ply")])
+    assert rc == 0 and "written as 'curvature_2'" in err
+    back = pcshape.read(tmp_path / "e.ply")
+    np.testing.assert_allclose(back.fields["curvature"], mine)
+    assert "curvature_2" in back.fields and "sharp" in back.fields
+    out = tmp_path / "h.ply"
+    for k, src in (("20", tmp_path / "e.ply"), ("10", out)):
+        rc, _, err, _ = run_inprocess(["hks", str(src), "-k", k, "-t", "0.05", "-o", str(out)])
+        assert rc == 0
+    back = pcshape.read(out)
+    assert {"hks_t0.05", "hks_t0.05_2", "curvature", "curvature_2"} <= set(back.fields)
+    assert not np.allclose(back.fields["hks_t0.05"], back.fields["hks_t0.05_2"])

@@ -220,6 +220,26 @@ def field_name(prefix: str, t: float) -> str:
     return f"{prefix}_t{t:.3g}".replace("+", "")
 
 
+def beside_input_fields(cloud: Any, fields: dict[str, Any]) -> dict[str, Any]:
+    """``fields`` renamed where the input already has a field of that name (``_2``, ``_3``,
+    …), with a warning, so that writing the cloud back loses none of the input's columns
+    (``curvature`` from a PCD, ``hks_t0.1`` from an earlier run)."""
+    from ..errors import PcshapeWarning
+
+    taken = {str(k).lower() for k in getattr(cloud, "fields", {}) or {}}
+    out: dict[str, Any] = {}
+    for name, value in fields.items():
+        new, copy = name, 2
+        while new.lower() in taken:
+            new, copy = f"{name}_{copy}", copy + 1
+        if new != name:
+            warnings.warn(f"the input already has a field {name!r}; the new one is written "
+                          f"as {new!r}", PcshapeWarning, stacklevel=2)
+        out[new] = value
+        taken.add(new.lower())
+    return out
+
+
 def check_output_path(path: str | os.PathLike, *, suffixes: tuple[str, ...] = ()) -> str:
     """Validate an output path up front (before minutes of computing are spent)."""
     from ..errors import InputError

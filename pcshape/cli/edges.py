@@ -3,7 +3,8 @@ from __future__ import annotations
 
 import argparse
 
-from ._common import Stages, about_file, check_output_path, load_cloud, parse_positive_float
+from ._common import (Stages, about_file, beside_input_fields, check_output_path, load_cloud,
+                      parse_positive_float)
 
 HELP = "sharp edges: points where the SPCL normals jump by more than an angle, written to a PLY"
 EXAMPLE = """\
@@ -63,7 +64,8 @@ def run(args: argparse.Namespace) -> int:
     with stages.stage("write"):
         colors = np.where(sharp[:, None], np.array(EDGE_COLOR, np.uint8),
                           np.array(OTHER_COLOR, np.uint8)).astype(np.uint8)
-        replace(cloud, colors=colors).write(out, sharp=sharp.astype(np.uint8), curvature=curv)
+        replace(cloud, colors=colors).write(out, **beside_input_fields(
+            cloud, {"sharp": sharp.astype(np.uint8), "curvature": curv}))
     stages.note(f"wrote {out}: {len(cloud)} points, {int(sharp.sum())} on sharp edges "
                 f"(angle {args.angle:g} degrees)")
     if args.png is not None:

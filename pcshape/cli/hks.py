@@ -3,8 +3,8 @@ from __future__ import annotations
 
 import argparse
 
-from ._common import (Stages, about_file, add_fast_argument, check_output_path, load_cloud,
-                      parse_positive_float, parse_positive_int)
+from ._common import (Stages, about_file, add_fast_argument, beside_input_fields,
+                      check_output_path, load_cloud, parse_positive_float, parse_positive_int)
 
 HELP = "heat kernel signature: SPCL operator, eigensystem, HKS per point, written to a PLY"
 EXAMPLE = """\
@@ -130,7 +130,7 @@ def run(args: argparse.Namespace) -> int:
                                     cache=args.cache, eigen=args.eigen)
     with stages.stage("write"):
         colored = replace(cloud, colors=colorize(h[:, 0]))
-        colored.write(out, **hks_fields(times, h))
+        colored.write(out, **beside_input_fields(cloud, hks_fields(times, h)))
         if args.save_eig is not None:
             eig.save(args.save_eig)
     stages.note(f"wrote {out}: {len(cloud)} points, {len(times)} HKS field(s) "

@@ -3,8 +3,8 @@ from __future__ import annotations
 
 import argparse
 
-from ._common import (Stages, about_file, add_fast_argument, check_output_path, load_cloud,
-                      parse_positive_float, parse_positive_int)
+from ._common import (Stages, about_file, add_fast_argument, beside_input_fields,
+                      check_output_path, load_cloud, parse_positive_float, parse_positive_int)
 
 HELP = "segment a point cloud (persistence of HKS maxima, heat walk or curvature) into parts"
 EXAMPLE = """\
@@ -195,7 +195,8 @@ def run(args: argparse.Namespace) -> int:
         fields = {"segment": labels.astype(np.int32)}
         if types is not None:
             fields["type"] = types.point_types.astype(np.int32)
-        replace(cloud, colors=colors).write(os.path.join(outdir, "segments.ply"), **fields)
+        replace(cloud, colors=colors).write(os.path.join(outdir, "segments.ply"),
+                                            **beside_input_fields(cloud, fields))
         to_input = (np.arange(n) if cloud.valid_mask is None
                     else np.nonzero(np.asarray(cloud.valid_mask))[0])
         summary = {
