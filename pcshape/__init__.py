@@ -21,6 +21,7 @@ __version__ = "0.1.0"
 _EXPORTS: dict[str, str] = {
     # errors
     "InputError": ".errors",
+    "MissingDependency": ".errors",
     "PcshapeWarning": ".errors",
     "MemoryBudgetError": ".errors",
     # clouds and input/output

@@ -28,5 +28,10 @@ class MemoryBudgetError(MemoryError):
     """
 
 
+class MissingDependency(ImportError):
+    """An optional dependency a requested method needs is not installed (the message says
+    which ``pip install`` brings it)."""
+
+
 class PcshapeWarning(UserWarning):
     """Usable input that needed cleaning (e.g. NaN points dropped), or a clamped parameter."""

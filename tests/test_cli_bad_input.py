@@ -180,3 +180,19 @@ def test_outputs_keep_every_input_column(tmp_path):
     back = pcshape.read(out)
     assert {"hks_t0.05", "hks_t0.05_2", "curvature", "curvature_2"} <= set(back.fields)
     assert not np.allclose(back.fields["hks_t0.05"], back.fields["hks_t0.05_2"])
+
+
+def test_bad_budget_variable_and_missing_extra_are_usage_errors(tmp_path, monkeypatch):
+    import pcshape
+    from pcshape import datasets
+
+    src = tmp_path / "in.ply"
+    pcshape.PointCloud(datasets.load("sphere", n=300, seed=0).points).write(src)
+    monkeypatch.setenv("PCSHAPE_MEMORY_BUDGET", "banana")
+    rc, _, err, _ = run_inprocess(["info", str(src)])
+    assert rc == 2 and "PCSHAPE_MEMORY_BUDGET='banana'" in err and "ValueError" not in err
+    monkeypatch.delenv("PCSHAPE_MEMORY_BUDGET")
+    monkeypatch.setitem(sys.modules, "robust_laplacian", None)  # as if not installed
+    rc, _, err, _ = run_inprocess(["hks", str(src), "-k", "5", "--method", "robust",
+                                   "-o", str(tmp_path / "h.ply")])
+    assert rc == 2 and "pip install 'pcshape[robust]'" in err and "ImportError" not in err

@@ -60,7 +60,7 @@ def _oserror_message(exc: OSError) -> str:
 
 def run_command(module: Any, args: argparse.Namespace) -> int:
     """Run a subcommand, turning every failure into one line and an exit status."""
-    from ..errors import InputError, MemoryBudgetError, PcshapeWarning
+    from ..errors import InputError, MemoryBudgetError, MissingDependency, PcshapeWarning
 
     verbose = getattr(args, "verbose", 0)
 
@@ -86,8 +86,20 @@ def run_command(module: Any, args: argparse.Namespace) -> int:
                     error(f"--memory-budget: {exc}")
                     return EXIT_BAD_INPUT
                 os.environ[ENV_VAR] = budget
+            else:
+                from ..memory import ENV_VAR, parse_budget
+
+                if os.environ.get(ENV_VAR):
+                    try:
+                        parse_budget(os.environ[ENV_VAR])
+                    except ValueError as exc:
+                        error(f"{ENV_VAR}={os.environ[ENV_VAR]!r}: {exc}")
+                        return EXIT_BAD_INPUT
             return int(module.run(args) or 0)
         except InputError as exc:
+            error(str(exc))
+            return EXIT_BAD_INPUT
+        except MissingDependency as exc:  # an option that needs an extra: a usage problem
             error(str(exc))
             return EXIT_BAD_INPUT
         except MemoryBudgetError as exc:

@@ -32,7 +32,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         metavar="R", help=f"half-width of the flagged band in point spacings "
                                           f"(default {EDGE_RADIUS:g})")
     parser.add_argument("--method", choices=("spcl", "pcdl", "robust"), default="spcl",
-                        help="Laplace operator whose normals are used (default spcl)")
+                        help="Laplace operator whose normals are used (default spcl; robust needs the extra pcshape[robust])")
     from ..plot import add_png_argument
 
     add_png_argument(parser)

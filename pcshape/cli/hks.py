@@ -36,7 +36,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                            "when no -t is given)")
     parser.add_argument("--method", choices=METHODS, default="spcl",
                         help="Laplace operator (default spcl, the paper's symmetric point-cloud "
-                             "Laplacian)")
+                             "Laplacian; robust needs the extra pcshape[robust])")
     parser.add_argument("--scale", choices=("none", "max", "trace"), default="none",
                         help="HKS scaling: none; max (each t scaled to a maximum of 1, as the "
                              "paper plots it); trace (divided by the heat trace, Sun et al.)")

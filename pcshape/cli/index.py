@@ -51,7 +51,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "(default 0.005, where the HKS of 100 eigenpairs has converged; "
                              "about 0.5/k for other k)")
     parser.add_argument("--method", choices=("spcl", "pcdl", "robust"), default="spcl",
-                        help="Laplace operator (default spcl)")
+                        help="Laplace operator (default spcl; robust needs the extra pcshape[robust])")
     parser.add_argument("-k", type=parse_positive_int, default=100,
                         help="eigenpairs per shape (default 100)")
     parser.add_argument("--mesh-points", choices=("area", "vertices"), default="area",

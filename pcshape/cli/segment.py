@@ -70,7 +70,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("-k", type=parse_positive_int, default=DEFAULT_K,
                         help=f"number of eigenpairs (default {DEFAULT_K}; clamped to the cloud)")
     parser.add_argument("--operator", choices=("spcl", "robust", "pcdl"), default="spcl",
-                        help="Laplace operator (default spcl)")
+                        help="Laplace operator (default spcl; robust needs the extra pcshape[robust])")
     parser.add_argument("--nu", type=parse_positive_int, default=10,
                         help="neighbours per point in the segmentation graph (default 10)")
     parser.add_argument("--decimate", type=_samples_arg, metavar="M", default=None,

@@ -49,7 +49,9 @@ def robust_laplacian(cloud: Any, *, n_neighbors: int = 30, mollify_factor: float
     try:
         import robust_laplacian as rl
     except ImportError:  # pragma: no cover - depends on the environment
-        raise ImportError("method='robust' needs the optional dependency robust-laplacian: "
+        from ..errors import MissingDependency
+
+        raise MissingDependency("method='robust' needs the optional dependency robust-laplacian: "
                           "pip install 'pcshape[robust]'") from None
     from .local import knn, pca_frames
 
