@@ -38,7 +38,6 @@ def run_inprocess(argv: list[str]) -> tuple[int, str, str, float]:
     out, err = io.StringIO(), io.StringIO()
     old = signal.signal(signal.SIGALRM, _alarm)
     signal.setitimer(signal.ITIMER_REAL, LIMIT_S)
-    start = time.perf_counter()
     try:
         with redirect_stdout(out), redirect_stderr(err):
             rc = main(argv)
@@ -196,3 +195,14 @@ def test_bad_budget_variable_and_missing_extra_are_usage_errors(tmp_path, monkey
     rc, _, err, _ = run_inprocess(["hks", str(src), "-k", "5", "--method", "robust",
                                    "-o", str(tmp_path / "h.ply")])
     assert rc == 2 and "pip install 'pcshape[robust]'" in err and "ImportError" not in err
+
+
+def test_segment_refuses_t_with_curvature(tmp_path):
+    import pcshape
+    from pcshape import datasets
+
+    src = tmp_path / "in.ply"
+    pcshape.PointCloud(datasets.load("cube", n=300, seed=0).points).write(src)
+    rc, _, err, _ = run_inprocess(["segment", str(src), "--method", "curvature", "-t", "0.1",
+                                   "-o", str(tmp_path / "out")])
+    assert rc == 2 and "-t applies to" in err and not (tmp_path / "out").exists()

@@ -218,3 +218,17 @@ def test_auto_count_and_its_tau_drop_the_same_bars():
     f2 = np.array([2e6, 1e6 - 1e-4, 1e6, 5.0, 10.0, 0.0])  # peak 4 lives 5: real
     seg2 = persistence_segmentation(None, f2, graph=g)
     assert sorted(seg2.peak.tolist()) == [0, 4]
+
+
+def test_keeping_every_maximum_reports_tau_zero():
+    """All maxima kept: τ = 0 gives the same partition (and is a number JSON can hold);
+    −inf only where a lifespan is exactly 0."""
+    from pcshape.segmentation import PersistenceDiagram
+    from pcshape.segmentation.persistence import tau_for_segments
+
+    d = PersistenceDiagram(births=np.array([3.0, 2.0, 1.5]), deaths=np.array([-np.inf, 1.0, 1.0]),
+                           peaks=np.array([0, 1, 2]))
+    assert tau_for_segments(d, 3) == (0.0, 3) and tau_for_segments(d, 5) == (0.0, 3)
+    tied = PersistenceDiagram(births=np.array([3.0, 1.0]), deaths=np.array([-np.inf, 1.0]),
+                              peaks=np.array([0, 1]))
+    assert tau_for_segments(tied, 2) == (-np.inf, 2)

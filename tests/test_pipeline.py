@@ -139,3 +139,9 @@ def test_subpackages_are_attributes_after_a_plain_import():
             "try:\n    pcshape.no_such_thing\nexcept AttributeError:\n    print('ok')")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert out.stdout.strip() == "ok", out.stderr
+
+
+def test_curvature_refuses_a_diffusion_time(prepared):
+    cloud, op, _ = prepared
+    with pytest.raises(ValueError, match="not to curvature"):
+        pcshape.segment(cloud, method="curvature", t=0.1, op=op)

@@ -127,6 +127,9 @@ def run(args: argparse.Namespace) -> int:
     # options that the chosen method would ignore: refused before any computing
     if args.method != "persistence" and args.tau is not None:
         raise InputError(f"--tau applies to --method persistence only, not {args.method}")
+    if args.method == "curvature" and args.t is not None:
+        raise InputError("-t applies to --method persistence and heatwalk (the HKS), not "
+                         "curvature")
     if args.method == "heatwalk" and args.segments is not None:
         raise InputError("--segments applies to --method persistence and curvature, not "
                          "heatwalk (the walk finds its own regions)")
@@ -225,9 +228,11 @@ def run(args: argparse.Namespace) -> int:
                                 "balance": [_json_float(x) for x in types.balance]}
         with atomic_write(os.path.join(outdir, "segments.json"), mode="w") as fh:
             json.dump(summary, fh, indent=1)
-    extra = f", {types.n_types} types" if types is not None else ""
+    extra = (f", {types.n_types} type{'s' if types.n_types != 1 else ''}" if types is not None
+             else "")
     tau = summary["tau"]
-    stages.note(f"wrote {outdir}: {seg.n_segments} segments{extra} of {n} points"
+    stages.note(f"wrote {outdir}: {seg.n_segments} segment{'s' if seg.n_segments != 1 else ''}"
+                f"{extra} of {n} points"
                 + (f" (τ = {tau:.4g})" if tau is not None else ""))
     if args.png is not None:
         from ..plot import save_field_png

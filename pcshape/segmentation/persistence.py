@@ -159,6 +159,7 @@ def tau_for_segments(diagram: PersistenceDiagram, n_segments: int) -> tuple[floa
     The lifespans of the finite diagram points are sorted; τ is the largest lifespan that
     must merge, so the ``n_segments - n_essential`` longer-lived ones survive (``> τ``).
     Fewer survive when lifespans tie at the cut; never fewer than the essential classes.
+    When every maximum is kept, τ = 0 (−inf only if some lifespan is exactly 0).
     """
     life = diagram.lifespans
     finite = np.isfinite(diagram.deaths)
@@ -169,7 +170,9 @@ def tau_for_segments(diagram: PersistenceDiagram, n_segments: int) -> tuple[floa
         tau = float(p[0]) if len(p) else 0.0
         return tau, n_ess
     if m >= len(p):
-        return -np.inf, n_ess + len(p)
+        # every maximum survives: τ = 0 does that unless a lifespan is exactly 0 (a tie),
+        # which only a negative τ keeps
+        return (0.0 if not len(p) or p[-1] > 0 else -np.inf), n_ess + len(p)
     tau = float(p[m])
     return tau, n_ess + int((p > tau).sum())
 

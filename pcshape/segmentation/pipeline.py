@@ -90,6 +90,9 @@ def segment(cloud: Any, method: Method = "persistence", *, n_segments: int | Non
                          "n_segments to curvature), not to the heat walk")
     if method == "curvature" and tau is not None:
         raise ValueError("tau applies to the persistence segmentation, not to curvature")
+    if method == "curvature" and t is not None:
+        raise ValueError("t (the HKS's diffusion time) applies to the persistence "
+                         "segmentation and the heat walk, not to curvature")
     if op is None:
         op = laplacian(_as_cloud(cloud), method=operator)
     # a decimated heat walk solves its own eigensystem on the samples (heatwalk.py)
