@@ -135,6 +135,27 @@ def test_fused_spheres_two_types(n_segments):
 
 
 @pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason="measured: pcshape.segment's automatic count on these "
+                   "3000 points (k=60) gives 4 segments with peaks on spheres 7, 0, 4, 2 (at "
+                   "8000 points with the defaults: 4 segments on spheres 0, 2, 4, 7), not one "
+                   "per sphere, and the automatic types split the chain's two end spheres from "
+                   "the inner ones, not the big radius from the small (docs/segmentation.md)")
+def test_fused_spheres_auto_types_follow_the_two_radii():
+    # the paper's claim for its figure: one segment per sphere, re-clustered by radius
+    cloud = datasets.fused_spheres(3000)
+    part, kind = cloud.fields["part"], cloud.fields["kind"]
+    op, eig = spectrum(cloud)
+    seg = pcshape.segment(cloud, op=op, eig=eig)
+    ty = group_segments(seg, n_types="auto")
+    assert sorted(part[seg.peak].tolist()) == list(range(8))   # one segment per sphere
+    assert ty.n_types == 2
+    # two segments share a type exactly when their spheres share a radius
+    same_type = ty.segment_types[:, None] == ty.segment_types[None, :]
+    peak_kind = kind[seg.peak]
+    assert np.array_equal(same_type, peak_kind[:, None] == peak_kind[None, :])
+
+
+@pytest.mark.slow
 def test_ball_and_cube_the_ball_stands_apart():
     # what holds at 8000 points with pcshape.segment's defaults: the ball's peak HKS is the
     # lowest, and the widest gap of the peak values (the single-linkage cut into two types)
