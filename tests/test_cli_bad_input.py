@@ -38,6 +38,7 @@ def run_inprocess(argv: list[str]) -> tuple[int, str, str, float]:
     out, err = io.StringIO(), io.StringIO()
     old = signal.signal(signal.SIGALRM, _alarm)
     signal.setitimer(signal.ITIMER_REAL, LIMIT_S)
+    start = time.perf_counter()
     try:
         with redirect_stdout(out), redirect_stderr(err):
             rc = main(argv)

@@ -579,3 +579,24 @@ def test_psb_sample_loads():
             assert len(np.loadtxt(seg)) == mesh.n_faces
         s = sample_mesh(mesh, 2000, seed=0)
         assert s.face_index.max() < mesh.n_faces
+
+
+def test_ascii_ply_with_more_rows_than_its_header_is_refused(tmp_path):
+    rows = "\n".join(f"{i} {i % 7} {i % 3}" for i in range(100))
+    head = ("ply\nformat ascii 1.0\nelement vertex 50\nproperty float x\nproperty float y\n"
+            "property float z\nend_header\n")
+    path = _write(tmp_path, "extra.ply", (head + rows + "\n").encode())
+    with pytest.raises(InputError, match="promises 50 vertices .* 100 non-empty lines"):
+        pcshape.read(path)
+    ok = _write(tmp_path, "ok.ply", (head.replace("50", "100") + rows + "\n\n").encode())
+    assert len(pcshape.read(ok)) == 100
+
+
+def test_ascii_stl_cut_short_is_refused(tmp_path):
+    facet = ("facet normal 0 0 1\n outer loop\n  vertex 0 0 0\n  vertex 1 0 0\n"
+             "  vertex 0 1 0\n endloop\nendfacet\n")
+    whole = "solid t\n" + facet + facet.replace("0 0 0", "1 1 0") + "endsolid t\n"
+    assert len(pcshape.read(_write(tmp_path, "ok.stl", whole.encode()))) == 4
+    cut = whole[: whole.rindex("endsolid")]
+    with pytest.raises(InputError, match="no 'endsolid'"):
+        pcshape.read(_write(tmp_path, "cut.stl", cut.encode()))

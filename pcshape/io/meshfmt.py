@@ -221,8 +221,11 @@ def _stl_binary(path: str, count: int) -> RawCloud:
 
 def _stl_ascii(path: str) -> RawCloud:
     words = []
+    ended = False
     for line in _lines(path, "STL"):
         s = line.strip()
+        if s.startswith("endsolid"):
+            ended = True
         if s.startswith("vertex"):
             parts = s.split()
             if len(parts) != 4:
@@ -230,5 +233,7 @@ def _stl_ascii(path: str) -> RawCloud:
             words.extend(parts[1:])
     if len(words) % 9:
         raise InputError("STL file has a triangle with fewer than 3 vertices (truncated?)", path)
+    if not ended:  # an ascii STL closes with endsolid: without it the file was cut short
+        raise InputError("truncated: the ascii STL has no 'endsolid' line", path)
     corners = _floats(words, path, "STL vertices").reshape(-1, 3)
     return _merge(corners, path)

@@ -186,6 +186,10 @@ def _fast_ascii(path: str, header: _Header):
     nf = face.count if face is not None else 0
     if len(lines) < nv + nf:
         return None
+    if len(lines) > nv + nf:  # the header's counts are wrong: the file cannot be trusted
+        desc = f"{nv} vertices" + (f" and {nf} faces" if face is not None else "")
+        raise InputError(f"the header promises {desc} ({nv + nf} lines) but {len(lines)} "
+                         f"non-empty lines follow it", path)
     try:
         tokens = b" ".join(lines[:nv]).split()
         if len(tokens) != nv * nprop:
