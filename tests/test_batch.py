@@ -257,14 +257,22 @@ def test_index_and_query_commands(collection, tmp_path, capsys):
     (["query", "{cloud}", "--db", "{cloud}"], "not a pcshape shape index"),
     (["index", "{nowhere}", "-o", "{out}"], "no such file or folder"),
     (["index", "{folder}", "-o", "{tmp}/out.txt"], "must end with .npz"),
+    (["query", "{cloud}", "--db", "{text}"], "not a pcshape shape index"),
+    (["index", "{folder}", "-o", "{eig}"], "exists and is not a pcshape shape index"),
 ])
 def test_command_errors_are_one_line(collection, tmp_path, capsys, argv, message):
     folder, _ = collection
     subs = {"missing": tmp_path / "missing.ply", "db": tmp_path / "db.npz",
             "cloud": folder / "cube0.npy", "nowhere": tmp_path / "nowhere",
             "out": tmp_path / "o.npz", "folder": folder, "tmp": tmp_path}
+    (tmp_path / "text.npz").write_text("not an index\n")
+    subs["text"] = tmp_path / "text.npz"
+    subs["eig"] = tmp_path / "eig.npz"
+    np.savez(subs["eig"], values=np.arange(3.0))  # someone's own .npz: never replaced
+    before = subs["eig"].read_bytes()
     argv = [a.format(**subs) for a in argv]
     assert main(argv) == 2
+    assert subs["eig"].read_bytes() == before
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("pcshape: error: ") and message in err[0]
 

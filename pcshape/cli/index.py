@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 
 from ._common import Stages, check_output_path, parse_positive_float, parse_positive_int
@@ -64,6 +65,16 @@ def run(args: argparse.Namespace) -> int:
     from ..batch import index_files
 
     check_output_path(args.output, suffixes=(".npz",))
+    if os.path.exists(args.output):
+        # replace an index, never a file of another kind the user happened to name
+        from ..errors import InputError
+        from ..similarity.index import ShapeIndex
+
+        try:
+            ShapeIndex.load(args.output)
+        except InputError:
+            raise InputError("exists and is not a pcshape shape index; not replacing it "
+                             "(remove it or name another file)", args.output) from None
     stages = Stages(args)
     bar = None
 

@@ -234,6 +234,13 @@ class ShapeIndex:
         if not os.path.exists(path):
             raise InputError("no such shape index", path)
         try:
+            with open(path, "rb") as fh:
+                magic = fh.read(4)
+        except OSError as exc:
+            raise InputError(f"cannot read shape index: {exc.strerror}", path) from None
+        if magic != b"PK\x03\x04":  # an .npz is a zip archive
+            raise InputError("not a pcshape shape index (.npz written by 'pcshape index')", path)
+        try:
             loaded = np.load(path, allow_pickle=False)
             if not isinstance(loaded, np.lib.npyio.NpzFile):  # a plain .npy array
                 raise InputError("not a pcshape shape index (.npz written by 'pcshape index')", path)
