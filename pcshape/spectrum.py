@@ -93,7 +93,8 @@ class Eigensystem:
             raise InputError("not a pcshape eigensystem file (an .npz written by "
                              "Eigensystem.save or pcshape hks --save-eig)", path)
         try:
-            with np.load(path, allow_pickle=False) as data:
+            # our own handle: NumPy leaks its own when a torn archive fails to open
+            with open(path, "rb") as fh, np.load(fh, allow_pickle=False) as data:
                 if "format" not in data.files or str(data["format"]) != FORMAT:
                     raise InputError("not a pcshape eigensystem file", path)
                 if key is not None and ("key" not in data.files or str(data["key"]) != key):

@@ -453,3 +453,9 @@ def test_describe_refuses_clouds_smaller_than_k(tmp_path):
     with pytest.raises(InputError, match=r"tiny.xyz: the cloud has 12 points; .*k=30"):
         describe(path, BUILD)
     assert describe(path, {"descriptor": "d2"}).kind == "d2"
+
+
+def test_distances_refuse_what_is_not_a_descriptor():
+    cloud = datasets.load("sphere", n=200, seed=0)
+    with pytest.raises(TypeError, match="got a PointCloud"):
+        pcshape.shape_distance(cloud, cloud)

@@ -469,6 +469,10 @@ _DISTANCES = {FEATURE_VECTOR: shape_distance, SHAPEDNA: shapedna_distance,
 
 
 def _check_comparable(a: Descriptor, b: Descriptor) -> None:
+    for d in (a, b):
+        if not isinstance(d, Descriptor):
+            raise TypeError(f"expected descriptors (e.g. pcshape.feature_vector(eig)), got a "
+                            f"{type(d).__name__}; describe the shape first")
     if a.kind != b.kind:
         raise ValueError(f"cannot compare a {a.kind!r} descriptor with a {b.kind!r} descriptor")
     pa, pb = _plain(a.params), _plain(b.params)

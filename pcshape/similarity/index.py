@@ -241,10 +241,8 @@ class ShapeIndex:
         if magic != b"PK\x03\x04":  # an .npz is a zip archive
             raise InputError("not a pcshape shape index (.npz written by 'pcshape index')", path)
         try:
-            loaded = np.load(path, allow_pickle=False)
-            if not isinstance(loaded, np.lib.npyio.NpzFile):  # a plain .npy array
-                raise InputError("not a pcshape shape index (.npz written by 'pcshape index')", path)
-            with loaded as data:
+            # our own handle: NumPy leaks its own when a torn archive fails to open
+            with open(path, "rb") as fh, np.load(fh, allow_pickle=False) as data:
                 if "format" not in data or str(data["format"]) != FORMAT:
                     raise InputError("not a pcshape shape index (.npz written by 'pcshape index')", path)
                 index = cls(str(data["kind"]), json.loads(str(data["params"])),
