@@ -45,15 +45,16 @@ def test_pcdl_rows_sum_to_zero_and_weights_are_affinities(pair):
 def test_pcdl_approximates_the_sphere_spectrum(pair):
     """The row-normalised PCDL M⁻¹L has the sphere's l = 1 triplet near 2.
 
-    Measured on this fixture (2,000 random points): 1.705, 1.726, 1.767, at most 14.8% low
-    (seeds 1-3: up to 16.8%); the bound is that plus a small margin. The SPCL on the same
-    points gives 1.945-1.974. Without the truncation correction the PCDL's worst is 18.0%.
+    Measured on 2,000 random points (seeds 0-3): at most 2.7 / 3.2 / 3.7 / 2.4 % low, as the
+    SPCL on the same points (1.945-1.974 for seed 0). Without the truncation correction the
+    worst is 6.2-7.4 %; without triangulating past the kernel's cut-off (``TRI_MARGIN = 0``,
+    the points at the rim then have half a star) 13-15 %.
     """
     p, _ = pair
     A = (sp.diags(1.0 / p.mass) @ p.stiffness).tocsc()
     vals = np.sort(spla.eigs(A, k=5, sigma=-0.5, which="LM", return_eigenvectors=False).real)
     assert abs(vals[0]) < 1e-6
-    np.testing.assert_allclose(vals[1:4], 2.0, rtol=0.17)
+    np.testing.assert_allclose(vals[1:4], 2.0, rtol=0.045)
 
 
 def test_laplacian_entry_point_dispatches():

@@ -56,6 +56,11 @@ def row_triangulation_weights(uv: np.ndarray, rows: np.ndarray, n_rows: int) -> 
     return np.bincount(corners[is_pair], weights=share[is_pair], minlength=m)[:m]
 
 
+#: spacings (ε) triangulated beyond the kernel's cut-off, so that every point the kernel
+#: reaches has its whole star in the row's triangulation
+TRI_MARGIN = 2.0
+
+
 def pcdl(cloud: Any, *, n_neighbors: int = N_NEIGHBORS, kernel_width: float = KERNEL_WIDTH,
          cutoff: float = CUTOFF, epsilon: float | None = None,
          truncation_correction: bool = True) -> LaplaceOperator:
@@ -88,12 +93,19 @@ def pcdl(cloud: Any, *, n_neighbors: int = N_NEIGHBORS, kernel_width: float = KE
     scale = 1.0 / (4.0 * math.pi * t * t)
     if truncation_correction:
         scale /= truncation_factor(cutoff)
-    expected = math.pi * radius ** 2 / max(float(np.median(mass)), 1e-300)
-    rows, cols, _ = kernel_pairs(pts, radius, expected=expected)
+    # each row triangulates TRI_MARGIN spacings beyond the kernel's cut-off: a point on the
+    # hull of its row's triangulation has only the inner half of its star, and the outermost
+    # ring still carries ~15 % of the kernel's second moment at the default cut-off, which
+    # made the operator ~13 % low on the sphere (1.71-1.77 for l(l+1) = 2 at 2,000-8,000 points)
+    reach = radius + TRI_MARGIN * float(epsilon)
+    expected = math.pi * reach ** 2 / max(float(np.median(mass)), 1e-300)
+    rows, cols, _ = kernel_pairs(pts, reach, expected=expected)
     order = np.lexsort((cols, rows))
     rows, cols = rows[order], cols[order]
     uv = np.einsum("md,mcd->mc", pts[cols] - pts[rows], geo.tangents[rows])
     w_area = row_triangulation_weights(uv, rows, n)
+    inside = np.einsum("md,md->m", pts[cols] - pts[rows], pts[cols] - pts[rows]) <= radius ** 2
+    rows, cols, uv, w_area = rows[inside], cols[inside], uv[inside], w_area[inside]
     d2 = np.einsum("mc,mc->m", uv, uv)
     w = scale * mass[rows] * w_area * np.exp(-d2 / (4.0 * t))
     W = sp.csr_matrix((w, (rows, cols)), shape=(n, n))
