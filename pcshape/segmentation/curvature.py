@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
+from numba import njit, prange
 
 from ..errors import PcshapeWarning
 from ..graph import distinct_points
@@ -32,7 +33,7 @@ from . import Segmentation
 
 # Defaults (measured: docs/curvature.md)
 EDGE_ANGLE = 30.0      # degrees: normals that differ by more meet at a sharp edge
-EDGE_RADIUS = 2.5      # × spacing: how far from a normal jump a point is flagged
+EDGE_RADIUS = 2.0      # × spacing: half-width of the flagged band about the crease
 BARRIER_RADIUS = 3.0   # × spacing: the wider band that region growing may not cross
 N_CLASSES = 3          # k-means classes of curvature (flat, curved, crease)
 THRESHOLD = 6.0        # degrees: stop merging when the most similar pair differs by more
@@ -133,21 +134,31 @@ def curvature(op: Any, *, edge_angle: float = EDGE_ANGLE, refine: bool = True) -
 
 
 def sharp_edges(op: Any, angle: float = EDGE_ANGLE, *, radius: float = EDGE_RADIUS,
-                refine: bool = True) -> np.ndarray:
-    """Points on sharp edges: where the normals within ``radius`` differ by more than ``angle``.
+                refine: bool = True, rule: str = "crease") -> np.ndarray:
+    """Points on sharp edges: within ``radius`` spacings of a crease where the normals
+    differ by more than ``angle``.
 
     Parameters
     ----------
     op : LaplaceOperator
-        Its ``normals`` and ``neighbors`` are used (no new neighbour search).
+        Its points, ``normals`` and ``neighbors`` (for the spacing) are used.
     angle : float
         Degrees; a crease whose faces' normals differ by more is sharp (orientation-free).
     radius : float
-        Half-width of the flagged band, in units of the point spacing (mean distance to
+        Half-width of the flagged band, in units of the point spacing ε (mean distance to
         the nearest neighbour).
     refine : bool
         Use :func:`refined_normals` (default). With ``False`` the operator's PCA normals are
         compared as they are, which flags a band as wide as a neighbourhood.
+    rule : {"crease", "pairs"}
+        ``"crease"`` (default): a point whose neighbours within ``radius + 1`` spacings
+        include some with a normal more than ``angle`` away estimates the crease as the line
+        where its own tangent plane meets the plane of those "other side" points (their mean
+        position and normal), and is flagged when that line is within ``radius`` spacings
+        in its plane: ``|n₂·(p − q̄)| / sin θ ≤ radius·ε``. ``"pairs"``: both ends of every
+        k-nearest pair within ``radius`` spacings whose normals differ by more than
+        ``angle`` (a band whose width follows the sampling: its edge is where a point first
+        sees one across the crease).
 
     Returns
     -------
@@ -157,15 +168,29 @@ def sharp_edges(op: Any, angle: float = EDGE_ANGLE, *, radius: float = EDGE_RADI
         raise ValueError(f"angle must be between 0 and 90 degrees, got {angle}")
     if radius <= 0:
         raise ValueError(f"radius must be positive, got {radius}")
+    if rule not in ("crease", "pairs"):
+        raise ValueError(f"unknown sharp-edge rule {rule!r}; choose 'crease' or 'pairs'")
     twins = distinct_points(op)
     if twins is not None:
-        return sharp_edges(twins.op, angle, radius=radius, refine=refine)[twins.group]
+        return sharp_edges(twins.op, angle, radius=radius, refine=refine,
+                           rule=rule)[twins.group]
     pts, nbr = _points_neighbors(op)
     nrm = refined_normals(op) if refine else np.asarray(op.normals, dtype=np.float64)
+    spacing = _spacing(pts, nbr)
     n, k = nbr.shape
+    if rule == "crease":
+        from scipy.spatial import cKDTree
+
+        reach = (radius + 1.0) * spacing
+        # the neighbours within reach: ~π(radius+1)² on a surface, with room for denser spots
+        kk = int(min(n - 1, max(k, np.ceil(2.0 * np.pi * (radius + 1.0) ** 2))))
+        dist, idx = cKDTree(pts).query(pts, kk + 1, distance_upper_bound=reach)
+        gap = _crease_distance(pts, nrm, idx[:, 1:].astype(np.int64), dist[:, 1:],
+                               float(np.cos(np.radians(angle))), n)
+        return gap <= radius * spacing
     rows = np.repeat(np.arange(n), k)
     cols = nbr.ravel()
-    close = np.linalg.norm(pts[rows] - pts[cols], axis=1) <= radius * _spacing(pts, nbr)
+    close = np.linalg.norm(pts[rows] - pts[cols], axis=1) <= radius * spacing
     jump = close & (_angles(nrm[rows], nrm[cols]) > angle)
     # both ends of a jump: a k-nearest list is not symmetric, and flagging only the point
     # whose list holds the pair leaves gaps in the band that let regions leak (step 4)
@@ -173,6 +198,47 @@ def sharp_edges(op: Any, angle: float = EDGE_ANGLE, *, radius: float = EDGE_RADI
     edge[rows[jump]] = True
     edge[cols[jump]] = True
     return edge
+
+
+@njit(cache=True, parallel=True)
+def _crease_distance(pts, nrm, idx, dist, cos_max, n):  # pragma: no cover - compiled
+    """Per point, the in-plane distance to the estimated crease (inf where none is seen)."""
+    out = np.full(len(pts), np.inf)
+    for i in prange(len(pts)):
+        ref = -1
+        acc = np.zeros(3)
+        cen = np.zeros(3)
+        m = 0
+        for a in range(idx.shape[1]):
+            j = idx[i, a]
+            if j >= n or not np.isfinite(dist[i, a]):
+                break  # past the reach (cKDTree pads with n and inf)
+            c = nrm[i, 0] * nrm[j, 0] + nrm[i, 1] * nrm[j, 1] + nrm[i, 2] * nrm[j, 2]
+            if abs(c) >= cos_max:
+                continue  # same side
+            if ref < 0:
+                ref = j
+            sgn = 1.0
+            if nrm[ref, 0] * nrm[j, 0] + nrm[ref, 1] * nrm[j, 1] + nrm[ref, 2] * nrm[j, 2] < 0:
+                sgn = -1.0  # normals are orientation-free: align with the first one
+            for d in range(3):
+                acc[d] += sgn * nrm[j, d]
+                cen[d] += pts[j, d]
+            m += 1
+        if m == 0:
+            continue
+        norm = np.sqrt(acc[0] ** 2 + acc[1] ** 2 + acc[2] ** 2)
+        if norm == 0.0:
+            continue
+        off = 0.0
+        dot = 0.0
+        for d in range(3):
+            n2 = acc[d] / norm
+            off += n2 * (pts[i, d] - cen[d] / m)
+            dot += n2 * nrm[i, d]
+        sin = np.sqrt(max(1.0 - dot * dot, 1e-12))
+        out[i] = abs(off) / sin
+    return out
 
 
 def _graph(nbr: np.ndarray, pts: np.ndarray, keep: np.ndarray | None = None,
@@ -370,7 +436,8 @@ def curvature_segmentation(op: Any, *, n_segments: int | None = None,
                                      n_classes=n_classes, threshold=threshold,
                                      min_seed=min_seed, min_size=min_size, refine=refine,
                                      barrier_radius=barrier_radius)
-        edge = sharp_edges(twins.op, edge_angle, radius=barrier_radius, refine=refine)
+        edge = sharp_edges(twins.op, edge_angle, radius=barrier_radius, refine=refine,
+                           rule="pairs")
         return replace(seg, labels=seg.labels[twins.group], peak=twins.first[seg.peak],
                        params={**seg.params, "sharp": int(edge[twins.group].sum()),
                                "duplicates": int(len(twins.group) - len(twins.first))})
@@ -380,7 +447,10 @@ def curvature_segmentation(op: Any, *, n_segments: int | None = None,
         min_size = max(int(min_seed), n // 200)
     curv = curvature(op, edge_angle=edge_angle, refine=refine)             # step 1
     nrm = refined_normals(op) if refine else np.asarray(op.normals, dtype=np.float64)
-    edge = sharp_edges(op, edge_angle, radius=barrier_radius, refine=refine)  # step 2
+    # step 2, as a barrier: the pair rule's band has no gaps for growing to leak through
+    # (the crease rule's estimate does, where it is noisy: cube 8 regions instead of 6,
+    # fandisk Rand index 0.907 instead of 0.930)
+    edge = sharp_edges(op, edge_angle, radius=barrier_radius, refine=refine, rule="pairs")
     smooth = ~edge
     cls = np.full(n, -1, dtype=np.int64)
     if smooth.any():
