@@ -57,6 +57,21 @@ def test_rings_match_mesh_rings(name):
     assert one > k_one  # the reason for the default
 
 
+@pytest.mark.slow
+@pytest.mark.parametrize("name", [
+    "bunny.off",
+    pytest.param("fertility.off", marks=pytest.mark.xfail(
+        strict=True, reason="not met by the paper's rule: k-means on the SPCL row's values "
+        "gives a 1-ring Jaccard of 0.474 on fertility (0.505 on bunny); the exact 1-D k-means "
+        "optimum gives 0.442, k-means on log values 0.293 (docs/heatwalk.md, 'Rings'); the "
+        "default Delaunay rings give 0.775")),
+])
+def test_paper_kmeans_rings_reach_half_the_one_ring(name):
+    """The issue's check read for the paper's own rule, ``method="kmeans"``."""
+    k_one, _ = mean_jaccards(name, "kmeans")
+    assert k_one >= 0.5
+
+
 @pytest.fixture(scope="module")
 def sphere_op():
     return pcshape.laplacian(datasets.fibonacci_sphere(n=1500).points, method="spcl")
