@@ -276,3 +276,22 @@ def test_operator_of_another_cloud_is_refused(spheres):
     eig = _two_blob_eig()
     with pytest.raises(ValueError, match="same cloud"):
         heat_walk(eig, 0.1, op=op)
+
+
+def test_farthest_point_sample_never_takes_a_copy_twice():
+    pts = datasets.load("sphere", n=300, seed=0).points
+    doubled = np.vstack([pts, pts])
+    s = farthest_point_sample(doubled, 400)
+    assert len(s) == 300 and len(np.unique(s)) == 300
+    assert len(np.unique(doubled[s], axis=0)) == 300
+    assert len(farthest_point_sample(doubled, 120)) == 120
+
+
+def test_heat_walk_refuses_a_non_finite_eigensystem():
+    op = pcshape.laplacian(datasets.load("sphere", n=400, seed=0))
+    eig = pcshape.eigensystem(op, 20)
+    vectors = eig.vectors.copy()
+    vectors[7, 3] = np.nan
+    bad = Eigensystem(values=eig.values, vectors=vectors, mass=eig.mass, params=eig.params)
+    with pytest.raises(ValueError, match="NaN or inf"):
+        heat_walk(bad, None)

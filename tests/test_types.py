@@ -171,3 +171,25 @@ def test_ball_and_cube_the_ball_stands_apart():
     assert seg.peak_value[ball][0] == seg.peak_value.min()
     ty = group_segments(seg, n_types=2)
     assert ty.segment_types[ball].tolist() == [1] and (ty.segment_types[~ball] == 0).all()
+
+
+def test_clustering_balance_matches_its_definition():
+    """The one-pass balance equals ε(K) computed from the K-type grouping itself, for every K,
+    on random values with ties (the definition in the module notes)."""
+    from pcshape.segmentation.types import _single_linkage_1d
+
+    rng = np.random.default_rng(0)
+    for trial in range(60):
+        v = rng.normal(size=int(rng.integers(1, 40))) * 10.0 ** rng.uniform(-3, 3)
+        if trial % 3 == 0:
+            v = np.concatenate([v, v[: len(v) // 2]])  # ties
+        for alpha in (0.5, 0.3):
+            got = clustering_balance(v, alpha)
+            want = []
+            for k in range(1, len(v) + 1):
+                t = _single_linkage_1d(v, k)
+                assert t.max() == k - 1 and (np.diff(t[np.argsort(-v, kind="stable")]) >= 0).all()
+                cent = np.bincount(t, weights=v) / np.bincount(t)
+                want.append(alpha * ((v - cent[t]) ** 2).sum()
+                            + (1 - alpha) * ((cent - v.mean()) ** 2).sum())
+            np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-12 * max(1.0, np.ptp(v)) ** 2)
