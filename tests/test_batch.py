@@ -259,6 +259,8 @@ def test_index_and_query_commands(collection, tmp_path, capsys):
     (["index", "{folder}", "-o", "{tmp}/out.txt"], "must end with .npz"),
     (["query", "{cloud}", "--db", "{text}"], "not a pcshape shape index"),
     (["index", "{folder}", "-o", "{eig}"], "exists and is not a pcshape shape index"),
+    (["index", "{folder}", "-o", "{out}", "--jobs", "0", "--scheduler", "tcp://127.0.0.1:1"],
+     "give one or the other"),
 ])
 def test_command_errors_are_one_line(collection, tmp_path, capsys, argv, message):
     folder, _ = collection

@@ -65,6 +65,11 @@ def run(args: argparse.Namespace) -> int:
     from ..batch import index_files
 
     check_output_path(args.output, suffixes=(".npz",))
+    if args.scheduler is not None and args.jobs is not None:
+        from ..errors import InputError
+
+        raise InputError("--jobs sets the local workers; with --scheduler the scheduler's "
+                         "workers compute (give one or the other)")
     if os.path.exists(args.output):
         # replace an index, never a file of another kind the user happened to name
         from ..errors import InputError
