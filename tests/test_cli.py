@@ -384,3 +384,14 @@ def test_a_bar_inside_a_stage_takes_the_line():
         paused = tty.getvalue()
     assert paused.startswith("\rindexing... 0.0 s") and "files" in paused
     assert tty.getvalue().endswith(" s\x1b[K\n")  # the stage's final time, on its own line
+
+
+def test_common_flags_may_come_before_the_command(small_cloud, capsys):
+    from pcshape.cli import _common_flags_after_command as move
+
+    assert move(["-v", "info", "x"]) == ["info", "-v", "x"]
+    assert move(["-q", "-vv", "segment", "x", "-o", "y"]) == ["segment", "-q", "-vv", "x", "-o", "y"]
+    assert move(["info", "-v", "x"]) == ["info", "-v", "x"] and move(["--version"]) == ["--version"]
+    assert main(["-v", "info", str(small_cloud)]) == 0
+    out, err = capsys.readouterr()
+    assert "points: 800" in out and "total:" in err

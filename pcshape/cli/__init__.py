@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import re
 import sys
 from typing import Sequence
 
@@ -78,12 +79,25 @@ def build_parser(argv: Sequence[str] | None = None
     return parser, modules
 
 
+_COMMON_FLAGS = re.compile(r"^(-v+|-q|--verbose|--quiet)$")
+
+
+def _common_flags_after_command(argv: list[str]) -> list[str]:
+    """``pcshape -v info x`` as ``pcshape info -v x``: -v/-q are every command's options."""
+    lead = 0
+    while lead < len(argv) and _COMMON_FLAGS.match(argv[lead]):
+        lead += 1
+    if 0 < lead < len(argv) and not argv[lead].startswith("-"):
+        return [argv[lead], *argv[:lead], *argv[lead + 1:]]
+    return argv
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``pcshape`` console script; returns the exit status."""
     from ._common import EXIT_FAILURE, error, run_command
 
     try:
-        argv = sys.argv[1:] if argv is None else [str(a) for a in argv]
+        argv = _common_flags_after_command(sys.argv[1:] if argv is None else [str(a) for a in argv])
         parser, modules = build_parser(argv)
         args = parser.parse_args(argv)
     except KeyboardInterrupt:
