@@ -8,6 +8,8 @@ ring neighbourhoods) can run on the very same graph as the segmentation.
 """
 from __future__ import annotations
 
+import contextlib
+import weakref
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -40,25 +42,44 @@ class DistinctPoints:
         return top, holder
 
 
+# one view per operator object: graphs, edges and curvature all ask for it
+_VIEWS: "weakref.WeakKeyDictionary[Any, Any]" = weakref.WeakKeyDictionary()
+_NO_DUPLICATES = object()
+
+
 def distinct_points(op: Any) -> DistinctPoints | None:
     """The operator on its distinct points when some of its points coincide, else None.
 
-    The operators give coinciding points (:func:`~pcshape.operator.local.duplicate_groups`)
-    one shared local geometry and split its area between them, and keep them out of each
-    other's neighbour lists. What reads the rows or the neighbour lists (graphs, rings,
-    normal comparisons) would see a twin as a separate point with half its neighbours, so
-    it works on this reduced operator instead: stiffness Pᵀ Ŵ P and mass Pᵀ m over the
-    groups (P the 0/1 membership matrix), which for exact duplicates is the operator of
-    the cloud without them; rows still sum to zero.
+    The SPCL and the PCDL give coinciding points (:func:`~pcshape.operator.local.duplicate_groups`)
+    one shared local geometry, split its area between them and keep them out of each other's
+    neighbour lists; other operators may list a copy as a neighbour. What reads the rows or
+    the neighbour lists (graphs, rings, normal comparisons) would see a copy as a separate
+    point, so it works on this reduced operator instead: stiffness Pᵀ Ŵ P and mass Pᵀ m over
+    the groups (P the 0/1 membership matrix), which for exact duplicates is the operator of
+    the cloud without them (rows still sum to zero), and k-nearest lists of the distinct
+    points. Computed once per operator object.
     """
-    if (getattr(op, "params", None) or {}).get("distinct_view"):
-        return None
     params = getattr(op, "params", None) or {}
+    if params.get("distinct_view"):
+        return None
     if getattr(op, "method", None) == "spcl" and not params.get("duplicates_merged"):
         return None  # the SPCL records the duplicates it merged
+    try:
+        cached = _VIEWS.get(op)
+    except TypeError:  # an operator-like object that cannot be weakly referenced
+        cached = None
+    if cached is not None:
+        return None if cached is _NO_DUPLICATES else cached
+    view = _distinct_view(op, params)
+    with contextlib.suppress(TypeError):
+        _VIEWS[op] = _NO_DUPLICATES if view is None else view
+    return view
+
+
+def _distinct_view(op: Any, params: dict) -> DistinctPoints | None:
     from dataclasses import replace
 
-    from .operator.local import duplicate_groups
+    from .operator.local import duplicate_groups, knn
 
     pts = np.asarray(op.points, dtype=np.float64)
     group, first, _ = duplicate_groups(pts)
@@ -69,10 +90,14 @@ def distinct_points(op: Any) -> DistinctPoints | None:
     stiffness = sp.csr_matrix(member.T @ sp.csr_matrix(op.stiffness) @ member)
     stiffness.sort_indices()
     nbr = np.asarray(op.neighbors, dtype=np.int64)
+    if getattr(op, "method", None) in ("spcl", "pcdl"):
+        neighbors = group[nbr[first]]  # built on the distinct points already
+    else:  # lists that may hold copies: the distinct points' own k nearest
+        neighbors = knn(pts[first], int(min(nbr.shape[1], g - 1)))[0]
     view = replace(op, points=pts[first], stiffness=stiffness,
                    mass=np.bincount(group, weights=op.mass, minlength=g),
                    areas=np.bincount(group, weights=op.areas, minlength=g),
-                   normals=np.asarray(op.normals)[first], neighbors=group[nbr[first]],
+                   normals=np.asarray(op.normals)[first], neighbors=neighbors,
                    params={**params, "distinct_view": True})
     return DistinctPoints(op=view, group=group, first=first)
 

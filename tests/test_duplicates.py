@@ -101,3 +101,27 @@ def test_local_maxima_refuses_nan(sphere_twice):
     f[3] = np.nan
     with pytest.raises(ValueError, match="NaN"):
         pcshape.local_maxima(clean, f)
+
+
+def test_operators_that_list_copies_as_neighbours_get_clean_lists():
+    """robust_laplacian's neighbour lists are k-nearest on the raw points, copies included:
+    the distinct view takes the distinct points' own k nearest, so edges and curvature still
+    match the single cloud. The view is computed once per operator."""
+    from dataclasses import replace
+
+    from pcshape.operator.local import knn, pca_frames
+
+    def listing_copies(points):
+        op = pcshape.laplacian(points)
+        nb, _ = knn(points, 16)
+        return replace(op, neighbors=nb, normals=pca_frames(points, nb)[2], method="other",
+                       params={"method": "other"})
+
+    pts = datasets.load("cube", n=2000, seed=0).points
+    single, doubled = listing_copies(pts), listing_copies(np.vstack([pts, pts]))
+    view = distinct_points(doubled)
+    assert view is distinct_points(doubled)  # cached
+    assert not (view.op.neighbors == np.arange(2000)[:, None]).any()
+    for rule in ("crease", "pairs"):
+        np.testing.assert_array_equal(pcshape.sharp_edges(doubled, rule=rule)[:2000],
+                                      pcshape.sharp_edges(single, rule=rule))
