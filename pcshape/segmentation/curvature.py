@@ -151,14 +151,19 @@ def sharp_edges(op: Any, angle: float = EDGE_ANGLE, *, radius: float = EDGE_RADI
         Use :func:`refined_normals` (default). With ``False`` the operator's PCA normals are
         compared as they are, which flags a band as wide as a neighbourhood.
     rule : {"crease", "pairs"}
-        ``"crease"`` (default): a point whose neighbours within ``radius + 1`` spacings
+        ``"crease"`` (default; one neighbour query within ``(radius + 1)`` spacings, in
+        blocks of rows): a point whose neighbours within ``radius + 1`` spacings
         include some with a normal more than ``angle`` away estimates the crease as the line
         where its own tangent plane meets the plane of those "other side" points (their mean
         position and normal), and is flagged when that line is within ``radius`` spacings
         in its plane: ``|n₂·(p − q̄)| / sin θ ≤ radius·ε``. ``"pairs"``: both ends of every
         k-nearest pair within ``radius`` spacings whose normals differ by more than
         ``angle`` (a band whose width follows the sampling: its edge is where a point first
-        sees one across the crease).
+        sees one across the crease), from the operator's own neighbour lists; the default
+        before the crease rule was this with ``radius=2.5``. It flags fewer points on smooth
+        but coarsely sampled curved surfaces, where the refined normals err by 10-20° (a
+        6,000-point torus: 61 points against the crease rule's 170), and misses more of a
+        crease's band (docs/curvature.md).
 
     Returns
     -------
@@ -182,11 +187,18 @@ def sharp_edges(op: Any, angle: float = EDGE_ANGLE, *, radius: float = EDGE_RADI
         from scipy.spatial import cKDTree
 
         reach = (radius + 1.0) * spacing
-        # the neighbours within reach: ~π(radius+1)² on a surface, with room for denser spots
+        # the neighbours within reach: ~π(radius+1)² on a surface, with room for denser spots;
+        # asked in blocks of rows so that a wide radius costs time, not memory
         kk = int(min(n - 1, max(k, np.ceil(2.0 * np.pi * (radius + 1.0) ** 2))))
-        dist, idx = cKDTree(pts).query(pts, kk + 1, distance_upper_bound=reach)
-        gap = _crease_distance(pts, nrm, idx[:, 1:].astype(np.int64), dist[:, 1:],
-                               float(np.cos(np.radians(angle))), n)
+        tree = cKDTree(pts)
+        cos_max = float(np.cos(np.radians(angle)))
+        gap = np.empty(n)
+        block = max(1, (1 << 22) // (kk + 1))
+        for lo in range(0, n, block):
+            hi = min(n, lo + block)
+            dist, idx = tree.query(pts[lo:hi], kk + 1, distance_upper_bound=reach)
+            gap[lo:hi] = _crease_distance(pts, nrm, np.arange(lo, hi), idx[:, 1:].astype(np.int64),
+                                          dist[:, 1:], cos_max, n)
         return gap <= radius * spacing
     rows = np.repeat(np.arange(n), k)
     cols = nbr.ravel()
@@ -201,17 +213,18 @@ def sharp_edges(op: Any, angle: float = EDGE_ANGLE, *, radius: float = EDGE_RADI
 
 
 @njit(cache=True, parallel=True)
-def _crease_distance(pts, nrm, idx, dist, cos_max, n):  # pragma: no cover - compiled
-    """Per point, the in-plane distance to the estimated crease (inf where none is seen)."""
-    out = np.full(len(pts), np.inf)
-    for i in prange(len(pts)):
+def _crease_distance(pts, nrm, rows, idx, dist, cos_max, n):  # pragma: no cover - compiled
+    """Per row, the in-plane distance to the estimated crease (inf where none is seen)."""
+    out = np.full(len(rows), np.inf)
+    for r in prange(len(rows)):
+        i = rows[r]
         ref = -1
         acc = np.zeros(3)
         cen = np.zeros(3)
         m = 0
         for a in range(idx.shape[1]):
-            j = idx[i, a]
-            if j >= n or not np.isfinite(dist[i, a]):
+            j = idx[r, a]
+            if j >= n or not np.isfinite(dist[r, a]):
                 break  # past the reach (cKDTree pads with n and inf)
             c = nrm[i, 0] * nrm[j, 0] + nrm[i, 1] * nrm[j, 1] + nrm[i, 2] * nrm[j, 2]
             if abs(c) >= cos_max:
@@ -237,7 +250,7 @@ def _crease_distance(pts, nrm, idx, dist, cos_max, n):  # pragma: no cover - com
             off += n2 * (pts[i, d] - cen[d] / m)
             dot += n2 * nrm[i, d]
         sin = np.sqrt(max(1.0 - dot * dot, 1e-12))
-        out[i] = abs(off) / sin
+        out[r] = abs(off) / sin
     return out
 
 
