@@ -506,8 +506,9 @@ def local_maxima(op: Any, f: Any, rings: int = 2, *, method: RingMethod = "delau
     if method not in ("delaunay", "kmeans"):
         raise ValueError(f"unknown ring method {method!r}; choose 'delaunay' or 'kmeans'")
     pick = {1: "one", 2: "two", 6: "six"}[rings]
-    if not np.isfinite(f).all():
-        raise ValueError(f"f has {int((~np.isfinite(f)).sum())} NaN or inf value(s)")
+    bad = np.isnan(f) | (f == np.inf)  # -inf is a usable mask: such points are never maxima
+    if bad.any():
+        raise ValueError(f"f has {int(bad.sum())} NaN or +inf value(s)")
     twins = distinct_points(op)
     if twins is not None:
         # a group of coinciding points is one point, with its highest value; the member

@@ -154,10 +154,12 @@ def check_times(eig: Any, t: float | Sequence[float] | np.ndarray, *,
                             f"so the HKS is constant on each connected component (the largest "
                             f"useful t is about {4 * np.log(10) / lam1:.3g})")
         elif np.exp(-ti * lamk) > 0.1:
+            n = int(np.shape(eig.vectors)[0])
+            more = ("ask for more eigenpairs, or " if len(values) < n - 1
+                    else "the cloud has no more eigenpairs: ")
             messages.append(f"t = {ti:.3g} is finer than {len(values)} eigenpairs resolve: "
                             f"e^(-t·λ_k) = {np.exp(-ti * lamk):.2f} for the last one, so the "
-                            f"HKS is truncated (ask for more eigenpairs, or t >= "
-                            f"{np.log(10) / lamk:.3g})")
+                            f"HKS is truncated ({more}t >= {np.log(10) / lamk:.3g})")
     for m in messages:
         warnings.warn(m, PcshapeWarning, stacklevel=stacklevel)
     return messages

@@ -306,3 +306,16 @@ def test_query_warns_about_an_index_of_other_code(collection, tmp_path, capsys):
     assert main(["query", str(folder / "cube0.npy"), "--db", str(db), "--top", "2"]) == 0
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "pcshape: warning: this index was built by another" in err
+
+
+def test_a_damaged_index_of_ours_is_rebuilt(collection, tmp_path, capsys):
+    """An index cut short by something outside pcshape (its writes are atomic) still has its
+    checkpoints beside it: the rerun rebuilds it instead of refusing it as foreign."""
+    folder, _ = collection
+    db = tmp_path / "db.npz"
+    args = ["index", str(folder), "-o", str(db), "--jobs", "0", "--method", "robust", "-k", "10"]
+    assert main(args) == 0
+    whole = db.read_bytes()
+    db.write_bytes(whole[: len(whole) // 2])
+    assert main(args) == 0
+    assert len(ShapeIndex.load(db).names) == 6

@@ -101,6 +101,11 @@ def test_local_maxima_refuses_nan(sphere_twice):
     f[3] = np.nan
     with pytest.raises(ValueError, match="NaN"):
         pcshape.local_maxima(clean, f)
+    masked = f_clean.copy()
+    top = pcshape.local_maxima(clean, f_clean)[0]
+    masked[top] = -np.inf  # a mask: that point is never a maximum, the rest still work
+    got = pcshape.local_maxima(clean, masked)
+    assert top not in got and len(got) > 0
 
 
 def test_operators_that_list_copies_as_neighbours_get_clean_lists():

@@ -199,3 +199,13 @@ def test_check_times_warns_for_times_the_eigensystem_cannot_show():
     # pcshape.segment says so for an explicit t; its default t is fine
     with pytest.warns(PcshapeWarning, match="beyond the shape's scale"):
         pcshape.segment(datasets.load("sphere", n=800, seed=0), t=1e3, k=30)
+
+
+def test_check_times_does_not_ask_for_eigenpairs_the_cloud_lacks():
+    from pcshape.signatures import check_times
+
+    pts = datasets.fibonacci_sphere(n=40).points
+    eig = pcshape.eigensystem(pcshape.laplacian(pts), 39)
+    with pytest.warns(pcshape.PcshapeWarning, match="no more eigenpairs"):
+        (msg,) = check_times(eig, 1e-6)
+    assert "ask for more" not in msg

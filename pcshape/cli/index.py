@@ -78,8 +78,10 @@ def run(args: argparse.Namespace) -> int:
         try:
             ShapeIndex.load(args.output)
         except InputError:
-            raise InputError("exists and is not a pcshape shape index; not replacing it "
-                             "(remove it or name another file)", args.output) from None
+            # a damaged index of ours (its checkpoint folder beside it) is rebuilt from them
+            if not os.path.isdir(args.output + ".parts"):
+                raise InputError("exists and is not a pcshape shape index; not replacing it "
+                                 "(remove it or name another file)", args.output) from None
     stages = Stages(args)
     bar = None
 
