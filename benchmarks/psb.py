@@ -84,7 +84,7 @@ def run_model(model: int, args, factors: list[float]) -> dict:
     graph = neighbor_graph(op)
     out["ri_by_k"], out["lifespans"] = {}, {}
     for c in factors:
-        t = default_t(eig, c)
+        t = default_t(eig, c, modes=args.t_modes)
         if args.sweep:  # 1-RI for K = 1..sweep (cheap; lets auto-K rules be compared offline)
             f = pcshape.hks(eig, t)
             seg = pcshape.persistence_segmentation(None, f, n_segments=1, graph=graph)
@@ -139,7 +139,10 @@ def main(argv: list[str] | None = None) -> int:
                    help="eigenpairs per model (default 50, as in every run in docs/segmentation.md)")
     p.add_argument("--operator", default="spcl", help="Laplacian: spcl (default), robust, pcdl")
     p.add_argument("--t-factors", default=None,
-                   help="comma-separated c of t = c/λ_1 (default: the library's T_FACTOR)")
+                   help="comma-separated c of t = c/median(λ_1..λ_M) (default: the library's "
+                        "T_FACTOR)")
+    p.add_argument("--t-modes", type=int, default=None,
+                   help="M of the t rule (default: the library's T_MODES, 1: t = c/λ_1)")
     p.add_argument("--models", default=None, help="comma-separated model ids (default: all)")
     p.add_argument("--no-auto", dest="auto", action="store_false", help="skip the automatic mode")
     p.add_argument("--no-baselines", action="store_true", help="skip humans / one / k-means")
@@ -156,12 +159,16 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     if not (DATA / "off").is_dir():
         raise SystemExit(f"psb.py: the benchmark data are missing: {DATA}")
-    from pcshape.segmentation.pipeline import T_FACTOR
+    from pcshape.segmentation.pipeline import T_FACTOR, T_MODES
+
+    if args.t_modes is None:
+        args.t_modes = T_MODES
 
     factors = [T_FACTOR] if args.t_factors is None else [float(x) for x in args.t_factors.split(",")]
     models = (sorted(int(p.stem) for p in (DATA / "off").glob("*.off")) if args.models is None
               else [int(x) for x in args.models.split(",")])
-    print(f"PSB: {len(models)} models, operator={args.operator}, k={args.k}, t = c/λ_1 for c in "
+    rule = "c/λ_1" if args.t_modes == 1 else f"c/median(λ_1..λ_{args.t_modes})"
+    print(f"PSB: {len(models)} models, operator={args.operator}, k={args.k}, t = {rule} for c in "
           f"{factors}, split components before scoring: {'yes' if args.split else 'no'}")
     results = []
     start = time.perf_counter()

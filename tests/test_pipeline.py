@@ -40,6 +40,11 @@ def test_default_t_is_relative_to_lambda_1(prepared):
     lam1 = eig.values[eig.values > 1e-8 * eig.values.max()].min()
     assert seg.params["t"] == pytest.approx(T_FACTOR / lam1)
     assert default_t(eig, 2.0) == pytest.approx(2.0 / lam1)
+    nz = np.sort(eig.values[eig.values > 1e-8 * eig.values.max()])
+    assert default_t(eig, 0.7, modes=20) == pytest.approx(0.7 / np.median(nz[:20]))
+    assert default_t(eig, 0.7, modes=500) == pytest.approx(0.7 / np.median(nz))
+    with pytest.raises(ValueError, match="modes"):
+        default_t(eig, 0.7, modes=0)
 
 
 def test_reuse_gives_the_same_segmentation(prepared):

@@ -3,7 +3,9 @@
 The default diffusion time is ``t = T_FACTOR / λ_1`` (λ_1 the first non-zero eigenvalue):
 relative to the shape's own slowest mode, so it does not depend on the cloud's scale or
 sampling, and it is the same for every model. ``T_FACTOR`` was chosen by measurement on the
-Princeton benchmark (``benchmarks/psb.py --t-factors``; figures in ``docs/segmentation.md``).
+Princeton benchmark (``benchmarks/psb.py --t-factors``; figures in ``docs/segmentation.md``,
+with a measured alternative, ``default_t(eig, 0.7, modes=20)``, that follows the surface's
+size rather than its length).
 """
 from __future__ import annotations
 
@@ -14,21 +16,33 @@ import numpy as np
 
 from . import Segmentation
 
-#: t = T_FACTOR / λ_1 (see docs/segmentation.md for the measurement that chose it)
+#: t = T_FACTOR / median(λ_1 … λ_T_MODES), i.e. T_FACTOR / λ_1 with T_MODES = 1 (docs/segmentation.md
+#: has the measurement that chose it, and the measured alternative 0.7 / median(λ_1 … λ_20))
 T_FACTOR = 0.1
+T_MODES = 1
 
 Method = Literal["persistence", "heatwalk", "curvature"]
 
 
-def default_t(eig: Any, factor: float = T_FACTOR) -> float:
-    """The documented default diffusion time ``factor / λ_1``."""
+def default_t(eig: Any, factor: float = T_FACTOR, modes: int = T_MODES) -> float:
+    """The documented default diffusion time ``factor / median(λ_1 … λ_modes)``.
+
+    λ_1 ≤ λ_2 ≤ … are the non-zero eigenvalues (every component's zero mode skipped); the
+    default (``modes = 1``) is ``factor / λ_1``. With ``modes = 20`` (and ``factor = 0.7``)
+    the time follows the surface's size instead of its longest dimension: by Weyl's law
+    λ_m ≈ 4πm / area, whereas λ_1 of a chain of spheres falls as its length squared. That
+    rule was measured as a candidate default (docs/segmentation.md, "Diffusion time").
+    With fewer than ``modes`` non-zero eigenvalues the median of those there are is taken.
+    """
     from ..signatures import no_nonzero_eigenvalue, nonzero_modes
 
     values = np.asarray(eig.values, dtype=np.float64)
-    nz = values[nonzero_modes(eig)]
+    nz = np.sort(values[nonzero_modes(eig)])
     if len(nz) == 0:
         raise no_nonzero_eigenvalue(values)
-    return float(factor / nz.min())
+    if int(modes) < 1:
+        raise ValueError(f"modes must be >= 1, got {modes}")
+    return float(factor / np.median(nz[: int(modes)]))
 
 
 def _as_cloud(cloud: Any):
@@ -133,4 +147,4 @@ def segment(cloud: Any, method: Method = "persistence", *, n_segments: int | Non
     return seg
 
 
-__all__ = ["segment", "default_t", "T_FACTOR"]
+__all__ = ["segment", "default_t", "T_FACTOR", "T_MODES"]
