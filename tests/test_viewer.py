@@ -378,3 +378,21 @@ def test_view_command(tmp_path, capsys):
     assert err.count("\n") == 2 and "missing.ply: no such file" in err and "must end with .html" in err
     (tmp_path / "bad.ply").write_text("not a ply\n")
     assert main(["view", str(tmp_path / "bad.ply"), "-o", str(tmp_path / "b.html")]) == 2
+
+
+def test_new_results_remove_the_viewer_of_old_ones(tmp_path, capsys):
+    """A viewer embeds its results: re-running segment into the folder removes the old one
+    (with a note), and never a viewer.html pcshape did not write."""
+    from pcshape import PointCloud, datasets
+    from pcshape.cli import main
+
+    src = tmp_path / "in.ply"
+    PointCloud(datasets.load("sphere", n=400, seed=0).points).write(src)
+    out = tmp_path / "seg"
+    assert main(["segment", str(src), "-k", "20", "-o", str(out), "-q"]) == 0
+    assert main(["view", str(out), "-q"]) == 0 and (out / "viewer.html").exists()
+    assert main(["segment", str(src), "-k", "20", "-o", str(out)]) == 0
+    assert "removed" in capsys.readouterr().out and not (out / "viewer.html").exists()
+    (out / "viewer.html").write_text("<html>my own page</html>")
+    assert main(["segment", str(src), "-k", "20", "-o", str(out), "-q"]) == 0
+    assert (out / "viewer.html").read_text() == "<html>my own page</html>"

@@ -252,6 +252,24 @@ def beside_input_fields(cloud: Any, fields: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
+def drop_stale_viewer(outdir: str, stages: "Stages") -> None:
+    """Remove ``OUTDIR/viewer.html`` of an earlier run once new results replace its data.
+
+    The viewer embeds the results it was made from; left beside new ones it would show the
+    old shape. Only a file pcshape wrote (its generator tag) is removed, with a note."""
+    path = os.path.join(outdir, "viewer.html")
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(2048)
+    except OSError:
+        return
+    if b'<meta name="generator" content="pcshape' in head:
+        with contextlib.suppress(OSError):
+            os.remove(path)
+            stages.note(f"note: removed {path}, made from an earlier run's results "
+                        f"(pcshape view {outdir} makes one of these)")
+
+
 def check_output_path(path: str | os.PathLike, *, suffixes: tuple[str, ...] = ()) -> str:
     """Validate an output path up front (before minutes of computing are spent)."""
     from ..errors import InputError

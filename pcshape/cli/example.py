@@ -8,7 +8,7 @@ from __future__ import annotations
 import argparse
 import os
 
-from ._common import Stages, parse_positive_int
+from ._common import Stages, drop_stale_viewer, parse_positive_int
 
 HELP = "run the whole pipeline on a built-in shape and write every result to a folder"
 EXAMPLE = """\
@@ -109,6 +109,7 @@ def run(args: argparse.Namespace) -> int:
     written.append(("example.png", "picture of the HKS and the segments "
                                    "(pcshape view OUTDIR: an interactive one)"))
 
+    drop_stale_viewer(outdir, stages)
     stages.note(f"pcshape example: {args.shape}, {len(cloud)} points, k = {eig.k}; "
                 f"results in {os.path.abspath(outdir)}/")
     width = max(len(name) for name, _ in written)

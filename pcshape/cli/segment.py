@@ -4,7 +4,8 @@ from __future__ import annotations
 import argparse
 
 from ._common import (Stages, about_file, add_fast_argument, beside_input_fields,
-                      check_output_path, load_cloud, parse_positive_float, parse_positive_int)
+                      check_output_path, drop_stale_viewer, load_cloud, parse_positive_float,
+                      parse_positive_int)
 
 HELP = "segment a point cloud (persistence of HKS maxima, heat walk or curvature) into parts"
 EXAMPLE = """\
@@ -231,6 +232,7 @@ def run(args: argparse.Namespace) -> int:
     extra = (f", {types.n_types} type{'s' if types.n_types != 1 else ''}" if types is not None
              else "")
     tau = summary["tau"]
+    drop_stale_viewer(outdir, stages)
     stages.note(f"wrote {outdir}: {seg.n_segments} segment{'s' if seg.n_segments != 1 else ''}"
                 f"{extra} of {n} points"
                 + (f" (τ = {tau:.4g})" if tau is not None else ""))
