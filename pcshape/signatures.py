@@ -108,8 +108,11 @@ def hks(eig: Any, t: float | Sequence[float] | np.ndarray, *,
     """
     values, vectors = _eig_arrays(eig)
     times, scalar = _times(t)
-    # subtracting λ_min in the exponent keeps e^{-λt} from overflowing on tiny negative
-    # round-off eigenvalues at huge t; it is restored exactly below
+    # round-off below zero (a zero mode at -5e-16) is zero: at t = 1e300 its e^{-λt} would
+    # overflow. Subtracting λ_min keeps any larger negative value from overflowing the sum;
+    # it is restored exactly below
+    values = np.where((values < 0) & (values >= -zero_threshold(values, _zero_tol(eig))), 0.0,
+                      values)
     lam0 = min(float(values.min()), 0.0)
     decay = np.exp(-np.outer(values - lam0, times))  # (k, T)
     out = np.empty((vectors.shape[0], len(times)))

@@ -61,7 +61,10 @@ class Eigensystem:
         return self.vectors.shape[0]
 
     def truncated(self, k: int) -> "Eigensystem":
-        """The first ``k`` eigenpairs."""
+        """The first ``k`` eigenpairs (1 ≤ k ≤ ``self.k``)."""
+        if isinstance(k, bool) or int(k) != k or not 1 <= k <= len(self.values):
+            raise ValueError(f"k must be an integer in 1..{len(self.values)}, got {k!r}")
+        k = int(k)
         return Eigensystem(self.values[:k], self.vectors[:, :k], self.mass, dict(self.params))
 
     def save(self, path: str | os.PathLike, *, key: str = "") -> None:
@@ -229,10 +232,25 @@ def eigensystem(op: Any, k: int = 300, *, method: Literal["exact", "fast"] = "ex
     -------
     Eigensystem
     """
+    if not (isinstance(op, tuple) and len(op) == 2) and not (hasattr(op, "stiffness")
+                                                             and hasattr(op, "mass")):
+        raise TypeError(f"eigensystem needs a LaplaceOperator (pcshape.laplacian(cloud)) or a "
+                        f"(stiffness, mass) pair, got a {type(op).__name__}")
     L, mass = _matrices(op)
     n = L.shape[0]
-    if isinstance(k, bool) or int(k) != k:
+    if not isinstance(k, (int, np.integer, float, np.floating)) or isinstance(k, bool) \
+            or int(k) != k:
         raise ValueError(f"k must be an integer number of eigenpairs, got {k!r}")
+    if not isinstance(tol, (int, float, np.integer, np.floating)) or not (np.isfinite(tol)
+                                                                         and tol >= 0):
+        raise ValueError(f"tol must be a finite number >= 0, got {tol!r}")
+    if sigma is not None and not (isinstance(sigma, (int, float, np.integer, np.floating))
+                                  and np.isfinite(sigma)):
+        raise ValueError(f"sigma must be a finite negative number, got {sigma!r}")
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)):
+        raise ValueError(f"seed must be an integer, got {seed!r}")
+    if cache is not None and not isinstance(cache, (str, os.PathLike, bool)):
+        raise TypeError(f"cache must be a folder path, True or None, got {cache!r}")
     k = int(k)
     if k < 1:
         raise ValueError(f"k must be >= 1, got {k}")

@@ -258,3 +258,91 @@ def test_spcl_random_arrays(arr, dup):
     np.testing.assert_allclose(np.asarray(w.sum(axis=1)).ravel(), 0.0,
                                atol=1e-8 * max(1.0, abs(w).max()))
     assert (op.mass > 0).all()
+
+
+# ------------------------------------------------------- bad arguments, found by fuzzing
+@pytest.fixture(scope="module")
+def two_clouds():
+    from pcshape import datasets
+
+    c, c2 = datasets.sphere(800, seed=0), datasets.torus(600, seed=0)
+    op, op2 = pcshape.laplacian(c), pcshape.laplacian(c2)
+    return c, op, pcshape.eigensystem(op, 30), c2, op2, pcshape.eigensystem(op2, 30)
+
+
+def test_operators_refuse_non_finite_or_too_small_parameters():
+    from pcshape import datasets
+
+    c = datasets.sphere(300, seed=0)
+    bad = [(pcshape.robust_laplacian, {"n_neighbors": 0}), (pcshape.robust_laplacian,
+                                                           {"n_neighbors": 2}),
+           (pcshape.pcdl, {"epsilon": np.nan}), (pcshape.pcdl, {"epsilon": 0.0}),
+           (pcshape.spcl, {"epsilon": np.inf}), (pcshape.spcl, {"kernel_width": np.inf}),
+           (pcshape.spcl, {"n_neighbors": 12.5})]
+    for build, kwargs in bad:
+        if build is pcshape.robust_laplacian:
+            pytest.importorskip("robust_laplacian")
+        with pytest.raises(ValueError, match=next(iter(kwargs))):
+            build(c, **kwargs)
+
+
+def test_pieces_of_another_cloud_are_refused(two_clouds):
+    c, op, eig, c2, op2, eig2 = two_clouds
+    with pytest.raises(ValueError, match="op has 600 points but the cloud 800"):
+        pcshape.segment(c, op=op2, k=30)
+    with pytest.raises(ValueError, match="eig has 600 points"):
+        pcshape.segment(c, op=op, eig=eig2)
+    for describe, args in ((pcshape.hks_histogram, (eig, op2)), (pcshape.feature_vector,
+                                                                 (eig2, op))):
+        with pytest.raises(ValueError, match="same cloud"):
+            describe(*args)
+
+
+def test_non_finite_arguments_and_descriptors_are_refused(two_clouds):
+    from dataclasses import replace
+
+    c, op, eig, *_ = two_clouds
+    with pytest.raises(ValueError, match="radius"):
+        pcshape.sharp_edges(op, radius=np.nan)
+    for kwargs in ({"threshold": np.nan}, {"barrier_radius": np.nan}, {"min_seed": 0}):
+        with pytest.raises(ValueError, match=next(iter(kwargs))):
+            pcshape.curvature_segmentation(op, **kwargs)
+    seg = pcshape.segment(c, op=op, eig=eig)
+    for alpha in (np.nan, -1.0, 2.0):
+        with pytest.raises(ValueError, match="alpha"):
+            pcshape.group_segments(seg, alpha=alpha)
+    fv = pcshape.feature_vector(eig, op)
+    bad = replace(fv, values=np.full_like(fv.values, np.nan))
+    with pytest.raises(ValueError, match="NaN"):
+        pcshape.ShapeIndex(fv.kind).add("bad", bad)
+    with pytest.raises(ValueError, match="NaN"):
+        pcshape.shape_distance(fv, bad)
+
+
+def test_eigensystem_and_signature_arguments(two_clouds):
+    c, op, eig, *_ = two_clouds
+    for kwargs in ({"sigma": np.nan}, {"tol": "a"}, {"k": None}, {"seed": "x"}):
+        with pytest.raises(ValueError, match=next(iter(kwargs))):
+            pcshape.eigensystem(op, **{"k": 10, **kwargs})
+    with pytest.raises(TypeError, match="cache"):
+        pcshape.eigensystem(op, 10, cache=3)
+    with pytest.raises(TypeError, match="LaplaceOperator"):
+        pcshape.eigensystem(c.points, 10)
+    with pytest.raises(ValueError, match="1..30"):
+        eig.truncated(-1)
+    h = pcshape.hks(eig, 1e300)  # the long-time limit 1/area, without overflow
+    np.testing.assert_allclose(h, 1.0 / eig.mass.sum(), rtol=1e-9)
+
+
+def test_face_labels_must_fit_the_mesh():
+    from pcshape.evaluate import point_labels_to_faces, sample_labels_to_faces
+
+    faces = np.array([[0, 1, 2], [1, 2, 3]])
+    assert point_labels_to_faces(faces, [0, 0, 1, 1]).tolist() == [0, 1]
+    for labels, match in (([0, 1], "one label per mesh vertex"), ([0.7, 0, 1, 1], "integers")):
+        with pytest.raises(ValueError, match=match):
+            point_labels_to_faces(faces, labels)
+    with pytest.raises(ValueError, match=r"\(m, 3\)"):
+        point_labels_to_faces(faces.ravel(), [0, 0, 1, 1])
+    with pytest.raises(ValueError, match="2 faces"):
+        sample_labels_to_faces(faces, [0, 5], [1, 1])

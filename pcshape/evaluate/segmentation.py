@@ -75,6 +75,26 @@ def _edge_faces(f: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return edges, pairs, inv_s[:-1][same]
 
 
+def _integral_labels(labels: Any, what: str) -> np.ndarray:
+    """Labels as int64; floats only when every value is a whole number (ids, not scores)."""
+    lab = np.asarray(labels).ravel()
+    if lab.dtype.kind not in "iub":
+        with np.errstate(invalid="ignore"):
+            integral = lab.dtype.kind == "f" and bool(np.all(np.isfinite(lab) & (lab == np.round(lab))))
+        if not integral:
+            raise ValueError(f"{what} labels must be integers (segment ids), got {lab.dtype} "
+                             "values that are not")
+    return lab.astype(np.int64, copy=False)
+
+
+def _faces_array(faces: Any) -> np.ndarray:
+    f = np.asarray(faces)
+    if f.ndim != 2 or f.shape[1] != 3 or (f.size and f.dtype.kind not in "iu"):
+        raise ValueError(f"faces must be an (m, 3) integer array of vertex indices, got shape "
+                         f"{f.shape} of {f.dtype}")
+    return f.astype(np.int64, copy=False)
+
+
 def _compact(labels: Any, n: int, what: str) -> np.ndarray:
     lab = np.asarray(labels).ravel()
     if len(lab) != n:
@@ -137,8 +157,11 @@ def point_labels_to_faces(faces: Any, point_labels: Any, *, fill: bool = True) -
     −1 (unassigned points) do not vote; a face with no labelled vertex takes an adjacent
     face's label when ``fill`` is true, else −1.
     """
-    f = np.asarray(faces, dtype=np.int64)
-    pl = np.asarray(point_labels, dtype=np.int64).ravel()
+    f = _faces_array(faces)
+    pl = _integral_labels(point_labels, "point")
+    if f.size and (f.min() < 0 or f.max() >= len(pl)):
+        raise ValueError(f"{len(pl)} point labels for faces that index vertices "
+                         f"{int(f.min())}..{int(f.max())}: one label per mesh vertex is needed")
     v = pl[f]  # (m, 3)
     s = np.sort(v, axis=1)
     out = np.full(len(f), -1, dtype=np.int64)
@@ -160,11 +183,13 @@ def sample_labels_to_faces(faces: Any, face_index: Any, sample_labels: Any, *,
     Ties go to the smallest label; faces without a labelled sample take an adjacent face's
     label when ``fill`` is true, else −1.
     """
-    f = np.asarray(faces, dtype=np.int64)
-    fi = np.asarray(face_index, dtype=np.int64).ravel()
-    sl = np.asarray(sample_labels, dtype=np.int64).ravel()
+    f = _faces_array(faces)
+    fi = _integral_labels(face_index, "face_index")
+    sl = _integral_labels(sample_labels, "sample")
     if len(fi) != len(sl):
         raise ValueError(f"{len(fi)} face indices for {len(sl)} sample labels")
+    if len(fi) and (fi.min() < 0 or fi.max() >= len(f)):
+        raise ValueError(f"face_index holds {int(fi.min())}..{int(fi.max())} for {len(f)} faces")
     ok = sl >= 0
     fi, sl = fi[ok], sl[ok]
     out = np.full(len(f), -1, dtype=np.int64)

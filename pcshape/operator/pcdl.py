@@ -82,7 +82,7 @@ def pcdl(cloud: Any, *, n_neighbors: int = N_NEIGHBORS, kernel_width: float = KE
     """
     pts, source = _as_points(cloud)
     n = len(pts)
-    _check_kernel_arguments(n_neighbors, kernel_width, cutoff)
+    _check_kernel_arguments(n_neighbors, kernel_width, cutoff, epsilon)
     geo = _geometry(pts, n_neighbors, source)
     mass = geo.mass
     epsilon_given = epsilon is not None

@@ -217,12 +217,17 @@ class _Geometry(NamedTuple):
     table: tuple[np.ndarray, np.ndarray] | None  # (idx, dist) of the distinct points, if no duplicates
 
 
-def _check_kernel_arguments(n_neighbors: int, kernel_width: float, cutoff: float) -> None:
-    """The argument checks the SPCL and the PCDL share."""
-    if n_neighbors < 3:
-        raise ValueError(f"n_neighbors must be >= 3, got {n_neighbors}")
-    if not (kernel_width > 0 and cutoff > 0):
-        raise ValueError(f"kernel_width and cutoff must be > 0, got {kernel_width}, {cutoff}")
+def _check_kernel_arguments(n_neighbors: int, kernel_width: float, cutoff: float,
+                            epsilon: float | None = None) -> None:
+    """The argument checks the SPCL and the PCDL share (all before any work)."""
+    if isinstance(n_neighbors, bool) or int(n_neighbors) != n_neighbors or n_neighbors < 3:
+        raise ValueError(f"n_neighbors must be an integer >= 3, got {n_neighbors!r}")
+    if not (np.isfinite(kernel_width) and np.isfinite(cutoff) and kernel_width > 0
+            and cutoff > 0):
+        raise ValueError(f"kernel_width and cutoff must be finite and > 0, got {kernel_width}, "
+                         f"{cutoff}")
+    if epsilon is not None and not (np.isfinite(epsilon) and epsilon > 0):
+        raise ValueError(f"epsilon must be finite and > 0, got {epsilon}")
 
 
 def _trim_mean(a: np.ndarray, cut: float) -> float:
@@ -346,7 +351,7 @@ def spcl(cloud: Any, *, n_neighbors: int = N_NEIGHBORS, kernel_width: float = KE
     """
     pts, source = _as_points(cloud)
     n = len(pts)
-    _check_kernel_arguments(n_neighbors, kernel_width, cutoff)
+    _check_kernel_arguments(n_neighbors, kernel_width, cutoff, epsilon)
     if not 0.0 < max_slope <= 1.0 or slope_keep < 0.0:
         raise ValueError(f"max_slope must be in (0, 1] and slope_keep >= 0, got {max_slope}, "
                          f"{slope_keep}")
@@ -360,8 +365,6 @@ def spcl(cloud: Any, *, n_neighbors: int = N_NEIGHBORS, kernel_width: float = KE
     epsilon_given = epsilon is not None
     if epsilon is None:
         epsilon = geo.epsilon
-    elif not epsilon > 0:
-        raise ValueError(f"epsilon must be > 0, got {epsilon}")
     t = (kernel_width * epsilon) ** 2
     coarse = None
     if not epsilon_given:

@@ -171,8 +171,8 @@ def sharp_edges(op: Any, angle: float = EDGE_ANGLE, *, radius: float = EDGE_RADI
     """
     if not 0 < angle < 90:
         raise ValueError(f"angle must be between 0 and 90 degrees, got {angle}")
-    if radius <= 0:
-        raise ValueError(f"radius must be positive, got {radius}")
+    if not (np.isfinite(radius) and radius > 0):
+        raise ValueError(f"radius must be finite and positive, got {radius}")
     if rule not in ("crease", "pairs"):
         raise ValueError(f"unknown sharp-edge rule {rule!r}; choose 'crease' or 'pairs'")
     twins = distinct_points(op)
@@ -442,6 +442,14 @@ def curvature_segmentation(op: Any, *, n_segments: int | None = None,
         raise ValueError(f"n_segments must be >= 1, got {n_segments}")
     if n_classes < 1:
         raise ValueError(f"n_classes must be >= 1, got {n_classes}")
+    if not 0 < edge_angle < 90:
+        raise ValueError(f"edge_angle must be between 0 and 90 degrees, got {edge_angle}")
+    if not (np.isfinite(threshold) and threshold >= 0):
+        raise ValueError(f"threshold must be finite and >= 0 (degrees), got {threshold}")
+    if not (np.isfinite(barrier_radius) and barrier_radius > 0):
+        raise ValueError(f"barrier_radius must be finite and positive, got {barrier_radius}")
+    if min_seed < 1 or (min_size is not None and min_size < 1):
+        raise ValueError(f"min_seed and min_size must be >= 1, got {min_seed}, {min_size}")
     twins = distinct_points(op)
     if twins is not None:
         # coinciding points are one point: segment the distinct ones, share their labels

@@ -109,6 +109,14 @@ def segment(cloud: Any, method: Method = "persistence", *, n_segments: int | Non
                          "segmentation and the heat walk, not to curvature")
     if op is None:
         op = laplacian(_as_cloud(cloud), method=operator)
+    else:  # a reused operator / eigensystem must be this cloud's, point for point
+        n = len(_as_cloud(cloud).points)
+        if len(op.points) != n:
+            raise ValueError(f"op has {len(op.points)} points but the cloud {n}: pass the "
+                             "operator of this cloud")
+    if eig is not None and np.shape(eig.vectors)[0] != len(op.points):
+        raise ValueError(f"eig has {np.shape(eig.vectors)[0]} points but the operator "
+                         f"{len(op.points)}: pass the eigensystem of this cloud's operator")
     # a decimated heat walk solves its own eigensystem on the samples (heatwalk.py)
     need_eig = method == "persistence" or (method == "heatwalk" and
                                            (kwargs.get("decimate") is None or eig is not None))

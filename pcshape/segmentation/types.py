@@ -116,12 +116,16 @@ def group_segments(seg: Segmentation, values: Any = None, n_types: int | str | N
         raise ValueError("the segmentation has no segments")
     if not np.isfinite(v).all():
         raise ValueError("values has NaN or inf entries")
+    if not 0.0 <= alpha <= 1.0:  # NaN fails too
+        raise ValueError(f"alpha must be between 0 and 1, got {alpha}")
     balance = clustering_balance(v, alpha)
     if n_types is None or (isinstance(n_types, str) and n_types == "auto"):
         k = int(np.argmin(balance)) + 1  # argmin returns the first: ties go to fewer types
     elif isinstance(n_types, str):
         raise ValueError(f"n_types must be an integer or 'auto', got {n_types!r}")
     else:
+        if isinstance(n_types, bool) or int(n_types) != n_types:
+            raise ValueError(f"n_types must be an integer or 'auto', got {n_types!r}")
         k = int(n_types)
         if not 1 <= k <= m:
             raise ValueError(f"n_types must be in 1..{m} (the number of segments), got {n_types}")

@@ -114,6 +114,9 @@ def _unit_box_spectrum(eig: Any, points: np.ndarray | None) -> tuple[np.ndarray,
     Scaling a surface by 1/s multiplies λ by s², areas (mass) by 1/s² and, to keep
     ``Φᵀ M Φ = I``, the eigenvectors by s.
     """
+    if points is not None and len(points) != np.shape(eig.vectors)[0]:
+        raise ValueError(f"eig has {np.shape(eig.vectors)[0]} points but op {len(points)}: "
+                         "they must describe the same cloud")
     s = 1.0 if points is None else _box_scale(points)
     _check_finite(eig, "values", "vectors", "mass")
     values = np.clip(np.asarray(eig.values, dtype=np.float64), 0.0, None) * s * s
@@ -483,6 +486,9 @@ def _check_comparable(a: Descriptor, b: Descriptor) -> None:
     if np.shape(a.values) != np.shape(b.values):
         raise ValueError(f"incompatible {a.kind} descriptors: shapes {np.shape(a.values)} "
                          f"and {np.shape(b.values)}")
+    for d in (a, b):
+        if not np.isfinite(np.asarray(d.values, dtype=np.float64)).all():
+            raise ValueError(f"a {d.kind} descriptor has NaN or inf values")
 
 
 def descriptor_distance(a: Descriptor, b: Descriptor) -> float:

@@ -128,6 +128,8 @@ class ShapeIndex:
                               if got.get(k) != self.params.get(k))
                 shown = "; ".join(f"{k}={got.get(k)!r} (index: {self.params.get(k)!r})" for k in diff)
                 raise ValueError(f"descriptor built with incompatible parameters: {shown}")
+        if not np.isfinite(np.asarray(descriptor.values, dtype=np.float64)).all():
+            raise ValueError("descriptor has NaN or inf values (its shape could not be described)")
         if self._values and np.shape(descriptor.values) != self._values[0].shape:
             raise ValueError(f"descriptor shape {np.shape(descriptor.values)} differs from the "
                              f"index's {self._values[0].shape}")
