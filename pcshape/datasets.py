@@ -147,11 +147,19 @@ def _cylinder_solid(radius: float, z0: float, z1: float, label: int,
     return _Solid(float(areas.sum()), sample, inside, label)
 
 
+def _check_sizes(*named: tuple[str, float]) -> None:
+    """Every dimension finite and > 0 (a zero side gave NaN probabilities, a NaN radius NaN
+    points)."""
+    from ._args import positive
+
+    for name, value in named:
+        positive(value, name)
+
+
 def _check_n(n: int) -> int:
-    n = int(n)
-    if n < 1:
-        raise ValueError(f"n must be a positive number of points, got {n}")
-    return n
+    from ._args import count
+
+    return count(n, "n (the number of points)")
 
 
 # ------------------------------------------------------------------------ shapes
@@ -160,6 +168,7 @@ def sphere(n: int = 5000, seed: int | None = 0, *, radius: float = 1.0) -> Point
 
     The Laplace-Beltrami eigenvalues of the unit sphere are l(l+1) with multiplicity 2l+1.
     """
+    _check_sizes(("radius", radius))
     rng = np.random.default_rng(seed)
     u = _unit_vectors(_check_n(n), rng)
     return PointCloud(radius * u, normals=u)
@@ -172,6 +181,7 @@ def fibonacci_sphere(n: int = 5000, seed: int | None = 0, *, radius: float = 1.0
     deterministic; ``seed`` (when not None) only applies a random rotation, so different
     seeds give congruent clouds.
     """
+    _check_sizes(("radius", radius))
     n = _check_n(n)
     i = np.arange(n, dtype=np.float64)
     z = 1.0 - (2.0 * i + 1.0) / n
@@ -191,6 +201,7 @@ def torus(n: int = 5000, seed: int | None = 0, *, major: float = 1.0,
 
     The tube angle v is drawn by rejection with density ∝ (R + r cos v), the area element.
     """
+    _check_sizes(("major", major), ("minor", minor))
     n = _check_n(n)
     rng = np.random.default_rng(seed)
     vs = []
@@ -218,6 +229,7 @@ def fused_spheres(n: int = 8000, seed: int | None = 0, *, count: int = 8,
     lies on, and ``fields["kind"]`` 0 for the big radius, 1 for the small one: the two
     sub-shape families the paper's re-clustering recovers.
     """
+    _check_sizes(("radii[0]", radii[0]), ("radii[1]", radii[1]))
     n = _check_n(n)
     if count < 1:
         raise ValueError(f"count must be at least 1, got {count}")
@@ -242,6 +254,7 @@ def ball_and_cube(n: int = 8000, seed: int | None = 0, *, side: float = 1.0,
     the cube and removed. ``fields["part"]``: 0 the cube, 1..balls the balls;
     ``fields["face"]``: the cube face 0..5 (-x, +x, -y, +y, -z, +z), -1 on balls.
     """
+    _check_sizes(("side", side), ("radius", radius))
     n = _check_n(n)
     if not 1 <= balls <= 6:
         raise ValueError(f"balls must be between 1 and 6, got {balls}")
@@ -262,6 +275,7 @@ def cube(n: int = 6000, seed: int | None = 0, *, side: float = 1.0) -> PointClou
 
     ``fields["face"]``: 0..5 for the faces -x, +x, -y, +y, -z, +z.
     """
+    _check_sizes(("side", side))
     rng = np.random.default_rng(seed)
     h = side / 2
     pts, nrm, face = _box_solid((-h, -h, -h), (h, h, h), 0).sample(_check_n(n), rng)
@@ -274,6 +288,7 @@ def capped_cylinder(n: int = 6000, seed: int | None = 0, *, radius: float = 0.5,
 
     ``fields["part"]``: 0 the side, 1 the bottom cap (z = -height/2), 2 the top cap.
     """
+    _check_sizes(("radius", radius), ("height", height))
     rng = np.random.default_rng(seed)
     solid = _cylinder_solid(radius, -height / 2, height / 2, 0)
     pts, nrm, part = solid.sample(_check_n(n), rng)
@@ -290,6 +305,7 @@ def mechanical_part(n: int = 10000, seed: int | None = 0, *, fins: int = 4,
     another solid is removed. ``fields["part"]``: 0 the cylinder's side, 1 its bottom cap,
     2 its top cap, 3..3+fins-1 the fins.
     """
+    _check_sizes(("radius", radius), ("height", height), ("fin_length", fin_length), ("fin_thickness", fin_thickness), ("fin_height", fin_height))
     n = _check_n(n)
     if fins < 0:
         raise ValueError(f"fins must be >= 0, got {fins}")
@@ -328,6 +344,7 @@ def square_grid(m: int = 100, seed: int | None = 0, *, side: float = 1.0) -> Poi
     unit square are π²(a² + b²): π², π², 2π², 4π², ... Deterministic: ``seed`` is accepted
     for a uniform signature and unused.
     """
+    _check_sizes(("side", side))
     m = int(m)
     if m < 2:
         raise ValueError(f"m must be at least 2, got {m}")

@@ -159,9 +159,9 @@ def neighbor_graph(op: Any, nu: int = 10, kind: GraphKind = "spcl", *,
         Symmetric (an edge exists when either endpoint chose the other), zero diagonal,
         sorted indices.
     """
-    nu = int(nu)
-    if nu < 1:
-        raise ValueError(f"nu must be >= 1, got {nu}")
+    from ._args import count
+
+    nu = count(nu, "nu")
     twins = distinct_points(op)
     if twins is not None:
         # the graph of the distinct points on their first members, and every other member

@@ -175,9 +175,9 @@ def hks_times(eig: Any, n: int = 15) -> np.ndarray:
     2009's choice, used by the paper). ``e^{-λ t} = 10^{-4}`` at each end: the shortest
     time still feels the last mode, the longest one only the first few.
     """
-    n = int(n)
-    if n < 1:
-        raise ValueError(f"n must be >= 1, got {n}")
+    from ._args import count
+
+    n = count(n, "n")
     values = np.asarray(eig.values, dtype=np.float64)
     nz = values[nonzero_modes(eig)]
     if len(nz) == 0:

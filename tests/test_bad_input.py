@@ -346,3 +346,27 @@ def test_face_labels_must_fit_the_mesh():
         point_labels_to_faces(faces.ravel(), [0, 0, 1, 1])
     with pytest.raises(ValueError, match="2 faces"):
         sample_labels_to_faces(faces, [0, 5], [1, 1])
+
+
+def test_counts_and_sizes_are_not_truncated_or_coerced():
+    from pcshape import datasets
+    from pcshape.errors import MemoryBudgetError
+
+    for build, kwargs in ((datasets.cube, {"side": 0.0}), (datasets.sphere, {"radius": np.nan}),
+                          (datasets.fused_spheres, {"radii": (1.0, -1.0)})):
+        with pytest.raises(ValueError, match="finite and > 0"):
+            build(100, **kwargs)
+    with pytest.raises(ValueError, match="integer"):
+        datasets.sphere(2.5)
+    c = datasets.sphere(400, seed=0)
+    op = pcshape.laplacian(c)
+    eig = pcshape.eigensystem(op, 20)
+    f = pcshape.hks(eig, 0.05)
+    for kwargs in ({"n_segments": 5.5}, {"n_segments": True}, {"nu": 2.5}):
+        with pytest.raises(ValueError, match=next(iter(kwargs))):
+            pcshape.persistence_segmentation(op, f, **kwargs)
+    assert pcshape.persistence_segmentation(op, f, n_segments=np.int64(3)).n_segments == 3
+    with pytest.raises(ValueError, match="integer"):
+        pcshape.hks_times(eig, 2.5)
+    with pytest.raises(MemoryBudgetError, match="D2"):
+        pcshape.d2_distribution(c, n_pairs=10**12)

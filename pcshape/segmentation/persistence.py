@@ -300,8 +300,9 @@ def persistence_segmentation(op: Any, f: Any, *, tau: float | str | None = None,
         elif isinstance(tau, str):
             raise ValueError(f"tau must be a number or 'auto', got {tau!r}")
         if n_segments is not None:
-            if int(n_segments) < 1:
-                raise ValueError(f"n_segments must be >= 1, got {n_segments}")
+            from .._args import count
+
+            n_segments = count(n_segments, "n_segments")
             tau_used, got = tau_for_segments(diagram, int(n_segments))
             if got != int(n_segments) and not auto:
                 warnings.warn(f"{n_segments} segments asked; the persistence diagram allows {got} "

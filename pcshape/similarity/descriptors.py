@@ -441,6 +441,11 @@ def d2_distribution(cloud: Any, *, n_pairs: int = 200_000, bins: int = 64, upper
     from ..cloud import PointCloud, check_points
 
     n_pairs = _check_count("n_pairs", n_pairs)
+    from ..memory import check_budget
+
+    # the two index arrays, the pair vectors and their lengths: ~6 doubles a pair
+    check_budget(48.0 * n_pairs, f"the D2 distribution of {n_pairs} random pairs",
+                 hint="ask for fewer n_pairs")
     bins = _check_count("bins", bins)
     upper = _check_positive("upper", upper)
     pts = cloud.points if isinstance(cloud, PointCloud) else check_points(cloud, min_points=2)[0]

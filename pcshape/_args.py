@@ -1,0 +1,29 @@
+"""Argument checks shared by the public functions (one message style everywhere)."""
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+
+def count(value: Any, name: str, minimum: int = 1) -> int:
+    """``value`` as an int ≥ ``minimum``; a float only when it is whole (5.0, not 5.5), never
+    a bool or a string — those were silently truncated or coerced before."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer, float,
+                                                                      np.floating)):
+        raise ValueError(f"{name} must be an integer, got {value!r}")
+    if not np.isfinite(value) or int(value) != value:
+        raise ValueError(f"{name} must be an integer, got {value!r}")
+    if int(value) < minimum:
+        raise ValueError(f"{name} must be >= {minimum}, got {value!r}")
+    return int(value)
+
+
+def positive(value: Any, name: str) -> float:
+    """``value`` as a finite float > 0."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer, float,
+                                                                      np.floating)):
+        raise ValueError(f"{name} must be a positive number, got {value!r}")
+    if not (np.isfinite(value) and value > 0):
+        raise ValueError(f"{name} must be finite and > 0, got {value!r}")
+    return float(value)
