@@ -843,13 +843,19 @@ def fast_subspace(op: Any, L: sp.csr_matrix, mass: np.ndarray, k: int, *,
         # the scale of the low spectrum, θ at k/10 (and zero modes against the smallest
         # clearly non-zero value), not their own small values: on a large cloud their
         # leftover high-frequency residue is a large share of θ yet harmless (docs)
+        part = {"n_sub": int(len(idx)), "omega": w, "sub_operator_s": t_op, "sub_eigen_s": t_sub,
+                "extend_refine_s": time.perf_counter() - t_start - t_op - t_sub}
+        if len(theta) < k or not np.isfinite(theta).all():
+            # the subsample's space lost pairs (a small component of the cloud with no or too
+            # few samples makes the interpolated basis rank-deficient): not an approximation
+            part["relative_residual_max"] = float("inf")
+            part["lost_pairs"] = int(k - len(theta))
+            return theta, X, part, float("inf")
         nonzero = theta[theta > 1e-8 * max(float(theta.max()), 1e-300)]
         floor = max(float(nonzero.min()) if len(nonzero) else 1.0,
                     float(theta[min(len(theta) - 1, max(1, len(theta) // 10))]))
         worst = float(np.max(residual / np.maximum(theta, floor)))
-        part = {"n_sub": int(len(idx)), "omega": w, "sub_operator_s": t_op, "sub_eigen_s": t_sub,
-                "extend_refine_s": time.perf_counter() - t_start - t_op - t_sub,
-                "relative_residual_max": worst}
+        part["relative_residual_max"] = worst
         return theta, X, part, worst
 
     tried: list[tuple[int, float]] = []
@@ -859,15 +865,18 @@ def fast_subspace(op: Any, L: sp.csr_matrix, mass: np.ndarray, k: int, *,
         tried.append((part["n_sub"], round(worst, 4)))
         if worst <= FAST_MAX_RESIDUAL:
             break
-        if part["n_sub"] >= n // 2:
+        if part["n_sub"] >= n // 2 or "lost_pairs" in part:
             import warnings
 
             from .errors import PcshapeWarning
 
+            why = (f"lost {part['lost_pairs']} of the {k} pairs (small separate parts of the "
+                   "cloud)" if "lost_pairs" in part else
+                   f"did not resolve this shape (relative residual up to {worst:.2f} > "
+                   f"{FAST_MAX_RESIDUAL})")
             warnings.warn(
                 "method='fast': subsamples of " + ", ".join(f"{m}" for m, _ in tried)
-                + f" of {n} points did not resolve this shape (relative residual up to "
-                f"{worst:.2f} > {FAST_MAX_RESIDUAL}); solved exactly instead",
+                + f" of {n} points {why}; solved exactly instead",
                 PcshapeWarning, stacklevel=3)
             mass_in = np.asarray(mass_input, dtype=np.float64)
             L_in = sp.csr_matrix(L_input)
