@@ -865,7 +865,10 @@ def fast_subspace(op: Any, L: sp.csr_matrix, mass: np.ndarray, k: int, *,
         tried.append((part["n_sub"], round(worst, 4)))
         if worst <= FAST_MAX_RESIDUAL:
             break
-        if part["n_sub"] >= n // 2 or "lost_pairs" in part:
+        # give up on subsamples when they are half the cloud, lost pairs, or stopped growing
+        # (the voxel grid may give fewer points than asked: rops_cloud looped for 10 minutes)
+        stalled = len(tried) > 1 and part["n_sub"] <= tried[-2][0]
+        if part["n_sub"] >= n // 2 or "lost_pairs" in part or stalled:
             import warnings
 
             from .errors import PcshapeWarning
