@@ -96,3 +96,19 @@ def test_edges_command_bad_input(tmp_path, capsys):
     datasets.cube(n=500).write(src)
     assert main(["edges", str(src), "--angle", "120", "-o", str(tmp_path / "o.ply")]) == 2
     assert main(["edges", str(src), "-o", str(tmp_path / "o.txt")]) == 2
+
+
+def test_edges_command_notes_a_cloud_that_is_mostly_flagged(tmp_path, capsys):
+    from pcshape.cli import main
+
+    rng = np.random.default_rng(0)
+    noisy = datasets.sphere(n=1500).points + rng.normal(scale=0.05, size=(1500, 3))
+    src = tmp_path / "noisy.ply"
+    pcshape.PointCloud(noisy).write(src)
+    assert main(["edges", str(src), "-o", str(tmp_path / "e.ply")]) == 0
+    out = capsys.readouterr().out
+    sharp = pcshape.read(tmp_path / "e.ply").fields["sharp"].astype(bool)
+    assert sharp.mean() > 0.3 and "of the points are flagged" in out
+    pcshape.PointCloud(datasets.cube(n=3000).points).write(tmp_path / "cube.ply")
+    assert main(["edges", str(tmp_path / "cube.ply"), "-o", str(tmp_path / "c.ply")]) == 0
+    assert "of the points are flagged" not in capsys.readouterr().out
