@@ -102,7 +102,7 @@ def test_edges_command_notes_a_cloud_that_is_mostly_flagged(tmp_path, capsys):
     from pcshape.cli import main
 
     rng = np.random.default_rng(0)
-    noisy = datasets.sphere(n=1500).points + rng.normal(scale=0.05, size=(1500, 3))
+    noisy = datasets.sphere(n=1500).points + rng.normal(scale=0.1, size=(1500, 3))
     src = tmp_path / "noisy.ply"
     pcshape.PointCloud(noisy).write(src)
     assert main(["edges", str(src), "-o", str(tmp_path / "e.ply")]) == 0
