@@ -99,13 +99,7 @@ def _compact(labels: Any, n: int, what: str) -> np.ndarray:
     lab = np.asarray(labels).ravel()
     if len(lab) != n:
         raise ValueError(f"{what} has {len(lab)} labels for {n} faces")
-    if lab.dtype.kind not in "iub":
-        with np.errstate(invalid="ignore"):
-            integral = lab.dtype.kind == "f" and bool(np.all(np.isfinite(lab) & (lab == np.round(lab))))
-        if not integral:
-            raise ValueError(f"{what} labels must be integers (segment ids), got {lab.dtype} "
-                             "values that are not")
-    lab = lab.astype(np.int64, copy=False)
+    lab = _integral_labels(lab, what)
     if len(lab) and lab.min() >= 0 and lab.max() < 4 * len(lab) + 1024:
         # small non-negative ids (the usual case): O(n) relabelling instead of a sort
         present = np.bincount(lab) > 0
