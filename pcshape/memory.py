@@ -17,6 +17,10 @@ import re
 from .errors import MemoryBudgetError
 
 ENV_VAR = "PCSHAPE_MEMORY_BUDGET"
+#: bytes per point and eigenpair that a whole ``pcshape hks`` / ``segment`` run peaks at
+#: (operator, factorisation, Krylov basis, result): measured peak RSS 7.2-8.6 × 8·n·k bytes
+#: on real scans of 167k-241k points at k = 300 (docs/reliability.md, "Memory guards")
+EIGENSYSTEM_RUN_BYTES = 64.0
 
 _UNITS = {
     "": 1, "b": 1,

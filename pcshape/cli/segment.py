@@ -113,7 +113,7 @@ def run(args: argparse.Namespace) -> int:
 
     from .. import eigensystem, laplacian
     from ..io.atomic import atomic_write
-    from ..memory import check_budget
+    from ..memory import EIGENSYSTEM_RUN_BYTES, check_budget
     from ..segmentation.outliers import remove_small_segments
     from ..segmentation.pipeline import segment
     from ..errors import InputError
@@ -148,8 +148,9 @@ def run(args: argparse.Namespace) -> int:
                                                     and args.decimate is None)
         if need_eig:
             k_used = min(args.k, n - 1)
-            check_budget(8.0 * n * 3 * k_used, f"the eigensystem of {k_used} eigenpairs on {n} points "
-                         "(with solver workspace)", hint="ask for fewer eigenpairs with -k")
+            check_budget(EIGENSYSTEM_RUN_BYTES * n * k_used, f"the eigensystem of {k_used} "
+                         f"eigenpairs on {n} points (operator, solver workspace, result)",
+                         hint="ask for fewer eigenpairs with -k, or --fast")
         with stages.stage("operator"):
             op = laplacian(work, method=args.operator)
         eig = None
