@@ -18,6 +18,7 @@ from typing import Any, Callable, Literal
 import numpy as np
 import scipy.sparse as sp
 
+from ._args import count
 from .errors import PcshapeWarning
 
 FORMAT = "pcshape.eigensystem/1"
@@ -238,9 +239,7 @@ def eigensystem(op: Any, k: int = 300, *, method: Literal["exact", "fast"] = "ex
                         f"(stiffness, mass) pair, got a {type(op).__name__}")
     L, mass = _matrices(op)
     n = L.shape[0]
-    if not isinstance(k, (int, np.integer, float, np.floating)) or isinstance(k, bool) \
-            or int(k) != k:
-        raise ValueError(f"k must be an integer number of eigenpairs, got {k!r}")
+    k = count(k, "k")
     if not isinstance(tol, (int, float, np.integer, np.floating)) or not (np.isfinite(tol)
                                                                          and tol >= 0):
         raise ValueError(f"tol must be a finite number >= 0, got {tol!r}")
@@ -251,9 +250,6 @@ def eigensystem(op: Any, k: int = 300, *, method: Literal["exact", "fast"] = "ex
         raise ValueError(f"seed must be an integer, got {seed!r}")
     if cache is not None and not isinstance(cache, (str, os.PathLike, bool)):
         raise TypeError(f"cache must be a folder path, True or None, got {cache!r}")
-    k = int(k)
-    if k < 1:
-        raise ValueError(f"k must be >= 1, got {k}")
     if k > n:
         warnings.warn(f"k={k} eigenpairs asked of a {n}-point cloud; using k={n}",
                       PcshapeWarning, stacklevel=2)

@@ -57,9 +57,10 @@ def robust_laplacian(cloud: Any, *, n_neighbors: int = 30, mollify_factor: float
 
     from ..errors import InputError
 
-    for name, value in (("n_neighbors", n_neighbors), ("normal_neighbors", normal_neighbors)):
-        if isinstance(value, bool) or int(value) != value or value < 3:
-            raise ValueError(f"{name} must be an integer >= 3, got {value!r}")
+    from .._args import count
+
+    count(n_neighbors, "n_neighbors", 3)
+    count(normal_neighbors, "normal_neighbors", 3)
     if not (np.isfinite(mollify_factor) and mollify_factor >= 0):
         raise ValueError(f"mollify_factor must be finite and >= 0, got {mollify_factor}")
     pts, source = _as_points(cloud)

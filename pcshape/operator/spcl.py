@@ -220,8 +220,9 @@ class _Geometry(NamedTuple):
 def _check_kernel_arguments(n_neighbors: int, kernel_width: float, cutoff: float,
                             epsilon: float | None = None) -> None:
     """The argument checks the SPCL and the PCDL share (all before any work)."""
-    if isinstance(n_neighbors, bool) or int(n_neighbors) != n_neighbors or n_neighbors < 3:
-        raise ValueError(f"n_neighbors must be an integer >= 3, got {n_neighbors!r}")
+    from .._args import count
+
+    count(n_neighbors, "n_neighbors", 3)
     if not (np.isfinite(kernel_width) and np.isfinite(cutoff) and kernel_width > 0
             and cutoff > 0):
         raise ValueError(f"kernel_width and cutoff must be finite and > 0, got {kernel_width}, "

@@ -124,9 +124,9 @@ def group_segments(seg: Segmentation, values: Any = None, n_types: int | str | N
     elif isinstance(n_types, str):
         raise ValueError(f"n_types must be an integer or 'auto', got {n_types!r}")
     else:
-        if isinstance(n_types, bool) or int(n_types) != n_types:
-            raise ValueError(f"n_types must be an integer or 'auto', got {n_types!r}")
-        k = int(n_types)
+        from .._args import count
+
+        k = count(n_types, "n_types")
         if not 1 <= k <= m:
             raise ValueError(f"n_types must be in 1..{m} (the number of segments), got {n_types}")
     segment_types = _single_linkage_1d(v, k)

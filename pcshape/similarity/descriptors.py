@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from .._args import count
 from ..errors import PcshapeWarning
 
 FEATURE_VECTOR = "feature_vector"
@@ -153,12 +154,6 @@ def _check_positive(name: str, value: float) -> float:
     return value
 
 
-def _check_count(name: str, value: int, minimum: int = 1) -> int:
-    if int(value) != value or value < minimum:
-        raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
-    return int(value)
-
-
 # ----------------------------------------------------------------------- feature vector
 def feature_vector(eig: Any, op: Any, *, n_points: int = 15, n_times: int = 15, t: float = 0.001,
                    t_max: float = 1.0, nu: int = 10, normalization: str = "log",
@@ -222,8 +217,8 @@ def feature_vector(eig: Any, op: Any, *, n_points: int = 15, n_times: int = 15, 
         way it is an ordinary row for :func:`shape_distance`, so a missing feature point
         costs its partner row's distance to that neutral row.
     """
-    n_points = _check_count("n_points", n_points)
-    n_times = _check_count("n_times", n_times)
+    n_points = count(n_points, "n_points")
+    n_times = count(n_times, "n_times")
     t = _check_positive("t", t)
     t_max = _check_positive("t_max", t_max)
     if t_max < t:
@@ -361,7 +356,7 @@ def shapedna(eig: Any, *, k: int = 50, op: Any = None) -> Descriptor:
     """
     from ..signatures import no_nonzero_eigenvalue, nonzero_modes
 
-    k = _check_count("k", k)
+    k = count(k, "k")
     values = np.asarray(eig.values, dtype=np.float64)
     if len(values) < 2:
         raise ValueError("shapedna needs at least 2 eigenpairs")
@@ -397,8 +392,8 @@ def hks_histogram(eig: Any, op: Any = None, *, n_times: int = 8, t_min: float = 
     ``op=None`` for a cloud already in the unit box). An eigensystem with NaN or inf values,
     vectors or mass is refused (``ValueError``) rather than histogrammed without those points.
     """
-    n_times = _check_count("n_times", n_times)
-    bins = _check_count("bins", bins)
+    n_times = count(n_times, "n_times")
+    bins = count(bins, "bins")
     t_min, t_max = _check_positive("t_min", t_min), _check_positive("t_max", t_max)
     upper = _check_positive("upper", upper)
     if t_max < t_min:
@@ -440,13 +435,13 @@ def d2_distribution(cloud: Any, *, n_pairs: int = 200_000, bins: int = 64, upper
     """
     from ..cloud import PointCloud, check_points
 
-    n_pairs = _check_count("n_pairs", n_pairs)
+    n_pairs = count(n_pairs, "n_pairs")
     from ..memory import check_budget
 
     # the two index arrays, the pair vectors and their lengths: ~6 doubles a pair
     check_budget(48.0 * n_pairs, f"the D2 distribution of {n_pairs} random pairs",
                  hint="ask for fewer n_pairs")
-    bins = _check_count("bins", bins)
+    bins = count(bins, "bins")
     upper = _check_positive("upper", upper)
     pts = cloud.points if isinstance(cloud, PointCloud) else check_points(cloud, min_points=2)[0]
     rng = np.random.default_rng(seed)
