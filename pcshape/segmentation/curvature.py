@@ -436,8 +436,6 @@ def curvature_segmentation(op: Any, *, n_segments: int | None = None,
         region, ``peak_value`` its mean curvature in degrees; ``params["sharp"]`` the number
         of sharp-edge points.
     """
-    from scipy.sparse.csgraph import connected_components
-
     if n_segments is not None and int(n_segments) < 1:
         raise ValueError(f"n_segments must be >= 1, got {n_segments}")
     if n_classes < 1:
@@ -450,18 +448,26 @@ def curvature_segmentation(op: Any, *, n_segments: int | None = None,
         raise ValueError(f"barrier_radius must be finite and positive, got {barrier_radius}")
     if min_seed < 1 or (min_size is not None and min_size < 1):
         raise ValueError(f"min_seed and min_size must be >= 1, got {min_seed}, {min_size}")
+    settings = dict(n_segments=n_segments, edge_angle=edge_angle, n_classes=n_classes,
+                    threshold=threshold, min_seed=min_seed, min_size=min_size, refine=refine,
+                    barrier_radius=barrier_radius)
     twins = distinct_points(op)
-    if twins is not None:
-        # coinciding points are one point: segment the distinct ones, share their labels
-        seg = curvature_segmentation(twins.op, n_segments=n_segments, edge_angle=edge_angle,
-                                     n_classes=n_classes, threshold=threshold,
-                                     min_seed=min_seed, min_size=min_size, refine=refine,
-                                     barrier_radius=barrier_radius)
-        edge = sharp_edges(twins.op, edge_angle, radius=barrier_radius, refine=refine,
-                           rule="pairs")
-        return replace(seg, labels=seg.labels[twins.group], peak=twins.first[seg.peak],
-                       params={**seg.params, "sharp": int(edge[twins.group].sum()),
-                               "duplicates": int(len(twins.group) - len(twins.first))})
+    if twins is None:
+        return _segment_by_curvature(op, copies=None, **settings)
+    # coinciding points are one point: segment the distinct ones, share their labels
+    seg = _segment_by_curvature(twins.op, copies=np.bincount(twins.group), **settings)
+    return replace(seg, labels=seg.labels[twins.group], peak=twins.first[seg.peak],
+                   params={**seg.params, "duplicates": int(len(twins.group) - len(twins.first))})
+
+
+def _segment_by_curvature(op: Any, *, n_segments: int | None, edge_angle: float,
+                          n_classes: int, threshold: float, min_seed: int,
+                          min_size: int | None, refine: bool, barrier_radius: float,
+                          copies: np.ndarray | None) -> Segmentation:
+    """The five steps on a cloud without coinciding points; ``copies`` (per point, or None)
+    counts the original points each stands for in ``params["sharp"]``."""
+    from scipy.sparse.csgraph import connected_components
+
     pts, nbr = _points_neighbors(op)
     n = len(pts)
     if min_size is None:
@@ -514,7 +520,7 @@ def curvature_segmentation(op: Any, *, n_segments: int | None = None,
         why = ("regions that are not adjacent are never merged" if r > int(n_segments)
                else "the cloud gives no more regions")
         warnings.warn(f"{n_segments} segments asked; curvature segmentation gives {r} ({why})",
-                      PcshapeWarning, stacklevel=2)
+                      PcshapeWarning, stacklevel=3)
     mean_curv = np.bincount(labels, weights=curv, minlength=r) / np.bincount(labels, minlength=r)
     order = np.lexsort((curv, labels))
     first = np.searchsorted(labels[order], np.arange(r))
@@ -522,7 +528,8 @@ def curvature_segmentation(op: Any, *, n_segments: int | None = None,
     params = {"edge_angle": float(edge_angle), "n_classes": int(n_classes),
               "threshold": float(threshold), "min_seed": int(min_seed),
               "min_size": int(min_size), "refine": bool(refine), "n_segments": n_segments,
-              "sharp": int(edge.sum()), "n_seeds": int(len(seed_lab) and seed_lab.max() + 1)}
+              "sharp": int(edge.sum() if copies is None else copies[edge].sum()),
+              "n_seeds": int(len(seed_lab) and seed_lab.max() + 1)}
     return Segmentation(labels=labels, n_segments=r, peak=peak.astype(np.int64),
                         peak_value=mean_curv, diagram=None, method="curvature", params=params)
 
