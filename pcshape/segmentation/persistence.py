@@ -256,16 +256,18 @@ def persistence_segmentation(op: Any, f: Any, *, tau: float | str | None = None,
         raise ValueError("give at most one of tau and n_segments")
     if rule not in ("persistence", "peaks"):
         raise ValueError(f"unknown merge rule {rule!r}; choose 'persistence' or 'peaks'")
+    f = np.asarray(f, dtype=np.float64).ravel()
+    if not np.isfinite(f).all():
+        raise ValueError("f has NaN or inf values")
     graph_given = graph is not None
     if graph is None:
         from ..graph import distinct_points, neighbor_graph
 
         twins = distinct_points(op)
-        f_all = np.asarray(f, dtype=np.float64).ravel()
-        if twins is not None and len(f_all) == len(twins.group) and np.isfinite(f_all).all():
+        if twins is not None and len(f) == len(twins.group):
             # coinciding points are one point with its highest value: segment the distinct
             # points and give every member its group's segment
-            top, holder = twins.top(f_all)
+            top, holder = twins.top(f)
             seg = persistence_segmentation(twins.op, top, tau=tau, n_segments=n_segments, nu=nu,
                                            neighbors=neighbors, rule=rule)
             d = seg.diagram
@@ -277,11 +279,8 @@ def persistence_segmentation(op: Any, f: Any, *, tau: float | str | None = None,
         graph = neighbor_graph(op, nu=nu, kind=neighbors)
     graph = sp.csr_matrix(graph)
     n = graph.shape[0]
-    f = np.asarray(f, dtype=np.float64).ravel()
     if len(f) != n:
         raise ValueError(f"f has {len(f)} values for a graph of {n} points")
-    if not np.isfinite(f).all():
-        raise ValueError("f has NaN or inf values")
     order, rank = _order(f)
     roots_full, is_peak, death = _run(graph, f, np.inf, 0, order, rank)
     peaks = order[is_peak[order]]
