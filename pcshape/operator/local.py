@@ -817,8 +817,7 @@ def local_geometry(points: np.ndarray, k: int, *, source: str | None = None,
     if not extent > 0:
         raise InputError("all points are identical: they span no surface", source)
     # the bulk of the points decides: one far outlier must not make a scan "collinear"
-    lo, hi = (np.percentile(points, [1.0, 99.0], axis=0) if n >= 100
-              else (points.min(axis=0), points.max(axis=0)))
+    lo, hi = bulk_box(points)
     bulk = points[((points >= lo) & (points <= hi)).all(axis=1)]
     if len(bulk) < 3:
         bulk = points
@@ -850,9 +849,9 @@ def local_geometry(points: np.ndarray, k: int, *, source: str | None = None,
                          star_size=size, is_open=is_open)
 
 
-def core_extent(points: np.ndarray) -> np.ndarray:
-    """The size (per axis) of the box holding the bulk of the points: the 1st to 99th
-    percentile when that is not empty, else the whole bounding box.
+def bulk_box(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Corners of the box holding the bulk of the points: the 1st and 99th percentiles per
+    axis (100 points or more), else the bounding box.
 
     Tolerances relative to the cloud's size use it, so that one far outlier (a stray return
     at 1e9 beside a 0.2 m scan) does not make the whole scan one "duplicate" or "collinear".
@@ -860,10 +859,18 @@ def core_extent(points: np.ndarray) -> np.ndarray:
     pts = np.asarray(points, dtype=np.float64)
     if len(pts) >= 100:
         lo, hi = np.percentile(pts, [1.0, 99.0], axis=0)
-        core = hi - lo
-        if np.linalg.norm(core) > 0:
-            return core
-    return np.ptp(pts, axis=0)
+        return lo, hi
+    return pts.min(axis=0), pts.max(axis=0)
+
+
+def core_extent(points: np.ndarray) -> np.ndarray:
+    """The size (per axis) of :func:`bulk_box`, or of the whole bounding box when the bulk
+    box is a single point."""
+    lo, hi = bulk_box(points)
+    core = hi - lo
+    if np.linalg.norm(core) > 0:
+        return core
+    return np.ptp(np.asarray(points, dtype=np.float64), axis=0)
 
 
 def duplicate_groups(points: np.ndarray, *, rel_tol: float = 1e-8
