@@ -76,25 +76,20 @@ def run_command(module: Any, args: argparse.Namespace) -> int:
         warnings.simplefilter("default" if verbose else "ignore")
         warnings.simplefilter("always", PcshapeWarning)
         try:
+            from ..memory import ENV_VAR, parse_budget
+
+            # the option, else the environment: a bad size is a usage error before any work
             budget = getattr(args, "memory_budget", None)
-            if budget is not None:
-                from ..memory import ENV_VAR, parse_budget
-
+            given = budget if budget is not None else os.environ.get(ENV_VAR) or None
+            if given is not None:
                 try:
-                    parse_budget(budget)
+                    parse_budget(given)
                 except ValueError as exc:
-                    error(f"--memory-budget: {exc}")
+                    where = "--memory-budget" if budget is not None else f"{ENV_VAR}={given!r}"
+                    error(f"{where}: {exc}")
                     return EXIT_BAD_INPUT
+            if budget is not None:
                 os.environ[ENV_VAR] = budget
-            else:
-                from ..memory import ENV_VAR, parse_budget
-
-                if os.environ.get(ENV_VAR):
-                    try:
-                        parse_budget(os.environ[ENV_VAR])
-                    except ValueError as exc:
-                        error(f"{ENV_VAR}={os.environ[ENV_VAR]!r}: {exc}")
-                        return EXIT_BAD_INPUT
             return int(module.run(args) or 0)
         except InputError as exc:
             error(str(exc))
