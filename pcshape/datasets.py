@@ -305,7 +305,8 @@ def mechanical_part(n: int = 10000, seed: int | None = 0, *, fins: int = 4,
     another solid is removed. ``fields["part"]``: 0 the cylinder's side, 1 its bottom cap,
     2 its top cap, 3..3+fins-1 the fins.
     """
-    _check_sizes(("radius", radius), ("height", height), ("fin_length", fin_length), ("fin_thickness", fin_thickness), ("fin_height", fin_height))
+    _check_sizes(("radius", radius), ("height", height), ("fin_length", fin_length),
+                 ("fin_thickness", fin_thickness), ("fin_height", fin_height))
     n = _check_n(n)
     if fins < 0:
         raise ValueError(f"fins must be >= 0, got {fins}")
