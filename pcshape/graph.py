@@ -17,7 +17,7 @@ import numpy as np
 import scipy.sparse as sp
 from numba import njit
 
-from ._args import expect
+from ._args import expect, is_real
 
 GraphKind = Literal["spcl", "knn"]
 
@@ -330,6 +330,9 @@ def ring_neighborhoods(op: Any, i: int, *, method: RingMethod = "delaunay") -> R
     expect(op, "operator", "ring_neighborhoods", "op")
     w = sp.csr_matrix(op.stiffness)
     n = w.shape[0]
+    if not is_real(i) or not np.isfinite(i) or int(i) != i:
+        # 2.5 and True were truncated to a point index
+        raise ValueError(f"i must be an integer point index, got {i!r}")
     i = int(i)
     if not 0 <= i < n:
         raise IndexError(f"point {i} out of range for {n} points")

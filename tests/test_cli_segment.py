@@ -194,9 +194,40 @@ def test_too_few_eigenpairs_is_a_bad_request(xyz_with_nan, tmp_path, capsys):
     (["--method", "heatwalk", "--segments", "3"], "--segments applies to --method persistence"),
     (["--method", "heatwalk", "--tau", "0.1"], "--tau applies to --method persistence only"),
     (["--method", "curvature", "--tau", "0.1"], "--tau applies to --method persistence only"),
+    (["--method", "curvature", "-k", "50"], "-k cannot be used with --method curvature"),
+    (["--method", "curvature", "--fast"], "--fast cannot be used with --method curvature"),
+    (["--method", "curvature", "--cache", "c"], "--cache cannot be used with --method curvature"),
+    (["--method", "curvature", "--nu", "8"], "--nu applies to --method persistence only"),
+    (["--method", "heatwalk", "--nu", "8"], "--nu applies to --method persistence only"),
+    (["--method", "heatwalk", "--decimate", "50", "--fast"], "--fast cannot be used with "
+                                                              "--decimate"),
+    (["--method", "heatwalk", "--decimate", "50", "--cache", "c"], "--cache cannot be used "
+                                                                    "with --decimate"),
 ])
 def test_options_the_method_would_ignore_are_refused_up_front(xyz_with_nan, tmp_path, capsys,
                                                               argv, message):
     path, _ = xyz_with_nan
     rc, _, err = run_cli(["segment", path, *argv, "-o", tmp_path / "s"], capsys)
     assert rc == 2 and message in err and not (tmp_path / "s").exists()
+
+
+@pytest.mark.parametrize("samples", ["2", "3"])
+def test_decimate_below_four_samples_is_a_usage_error(xyz_with_nan, tmp_path, capsys, samples):
+    # the samples get an operator of their own: 2 and 3 passed the parser, then failed in it
+    path, _ = xyz_with_nan
+    rc, _, err = run_cli(["segment", path, "--method", "heatwalk", "--decimate", samples,
+                          "-o", tmp_path / "s"], capsys)
+    assert rc == 2 and "at least 4 samples" in err and not (tmp_path / "s").exists()
+
+
+def test_heatwalk_summary_names_the_dissipator(xyz_with_nan, tmp_path, capsys):
+    path, _ = xyz_with_nan
+    rc, _, _ = run_cli(["segment", path, "--method", "heatwalk", "-k", "40", "-o",
+                        tmp_path / "hw"], capsys)
+    summary = json.loads((tmp_path / "hw" / "segments.json").read_text())
+    assert rc == 0 and "dissipator" in summary
+    d = summary["dissipator"]
+    assert d is None or 0 <= d < summary["n_segments"]
+    persistence = tmp_path / "p"
+    run_cli(["segment", path, "-k", "40", "-o", persistence], capsys)
+    assert "dissipator" not in json.loads((persistence / "segments.json").read_text())

@@ -83,11 +83,25 @@ def test_segments_are_labelled_by_size_with_flat_peaks(noisy_cube):
     assert np.array_equal(seg.labels[seg.peak], np.arange(seg.n_segments))
 
 
-@pytest.mark.parametrize("kwargs", [{"n_segments": 0}, {"n_classes": 0}])
+@pytest.mark.parametrize("kwargs", [{"n_segments": 0}, {"n_classes": 0}, {"n_segments": 1.5},
+                                    {"n_classes": 2.5}, {"min_size": 0}, {"min_seed": True}])
 def test_bad_arguments(noisy_cube, kwargs):
+    # 1.5 segments ran as 1 and stayed 1.5 in params
     _, op = noisy_cube
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match=next(iter(kwargs))):
         curvature_segmentation(op, **kwargs)
+
+
+def test_clumped_curvatures_warn_of_nothing():
+    # a noise-free cube: most curvatures are 0 and k-means left a class empty, which SciPy
+    # reported as a UserWarning that the user could do nothing about
+    import warnings
+
+    op = pcshape.laplacian(datasets.cube(1500, seed=0))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        seg = curvature_segmentation(op, n_classes=500)   # more classes than clumps
+    assert seg.n_segments >= 1
 
 
 @pytest.mark.slow

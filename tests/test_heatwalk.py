@@ -306,6 +306,18 @@ def test_bad_arguments(kwargs, match):
         heat_walk(eig, **kwargs)
 
 
+@pytest.mark.parametrize("kwargs, match", [
+    ({"decimate": 2.7}, "decimate must be an integer"), ({"decimate": 3}, "decimate must be >= 4"),
+    ({"decimate": True}, "decimate must be an integer"),
+    ({"dissipator": "no"}, "dissipator must be True or False"),
+])
+def test_arguments_are_not_coerced(spheres, kwargs, match):
+    # 2.7 samples ran as 2 and the string "no" ran the dissipator
+    _, op, eig = spheres
+    with pytest.raises(ValueError, match=match):
+        heat_walk(eig, 0.01, op=op, **kwargs)
+
+
 def test_operator_of_another_cloud_is_refused(spheres):
     _, op, _ = spheres
     eig = _two_blob_eig()

@@ -131,6 +131,11 @@ def test_local_maxima_arguments(sphere_op):
         ring_neighborhoods(sphere_op, 0, method="nope")
     with pytest.raises(IndexError):
         ring_neighborhoods(sphere_op, 1500)
+    for not_an_index in (2.5, True, "3", float("nan")):   # 2.5 and True were truncated
+        with pytest.raises(ValueError, match="integer point index"):
+            ring_neighborhoods(sphere_op, not_an_index)
+    assert ring_neighborhoods(sphere_op, np.int64(3)).one.size > 0
+    assert ring_neighborhoods(sphere_op, 3.0).one.size > 0
 
 
 @pytest.mark.parametrize("case", ["near_duplicate", "near_cocircular"])

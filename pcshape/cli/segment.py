@@ -21,13 +21,15 @@ pcshape segment scan.xyz --tau 0.02 -t 0.001 --remove-outliers -o scan-seg
 """
 
 DEFAULT_K = 300
+DEFAULT_NU = 10
 METHODS = ("persistence", "heatwalk", "curvature")
 
 
 def _samples_arg(text: str) -> int:
     value = parse_positive_int(text)
-    if value < 2:
-        raise argparse.ArgumentTypeError(f"must be at least 2 samples, got {value}")
+    if value < 4:
+        # the samples get an operator of their own, which needs 4 points
+        raise argparse.ArgumentTypeError(f"must be at least 4 samples, got {value}")
     return value
 
 
@@ -69,11 +71,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("-t", "--t", dest="t", type=parse_positive_float, metavar="T", default=None,
                         help="HKS diffusion time in unit-box units (default T_FACTOR/λ_1, see "
                              "docs/segmentation.md)")
-    parser.add_argument("-k", type=parse_positive_int, default=DEFAULT_K,
+    # defaults None, resolved in run(): a value the chosen method ignores is refused only if given
+    parser.add_argument("-k", type=parse_positive_int, default=None,
                         help=f"number of eigenpairs (default {DEFAULT_K}; clamped to the cloud)")
     add_operator_argument(parser, "--operator")
-    parser.add_argument("--nu", type=parse_positive_int, default=10,
-                        help="neighbours per point in the segmentation graph (default 10)")
+    parser.add_argument("--nu", type=parse_positive_int, default=None,
+                        help=f"persistence only: neighbours per point in the segmentation graph "
+                             f"(default {DEFAULT_NU})")
     parser.add_argument("--decimate", type=_samples_arg, metavar="M", default=None,
                         help="heat walk only: run on M farthest-point samples (operator and "
                              "eigenpairs on the samples) and carry the labels back to every point; "
@@ -114,6 +118,10 @@ def segments_summary(seg: Any, types: Any, to_input: Any) -> dict[str, Any]:
         "tau": _json_float(seg.params.get("tau", float("nan"))),
         "t": _json_float(seg.params.get("t", float("nan"))),
         "k": seg.params.get("k"), "operator": seg.params.get("operator"),
+        # the heat walk's dissipator region (its id, or null when none formed): not a part
+        **({"dissipator": (None if seg.params["dissipator"] is None
+                           else int(seg.params["dissipator"]))}
+           if seg.method == "heatwalk" and "dissipator" in seg.params else {}),
         "segments": [
             {"id": i, "size": int(seg.sizes[i]), "peak": int(to_input[seg.peak[i]]),
              "peak_value": float(seg.peak_value[i]),
@@ -165,6 +173,25 @@ def run(args: argparse.Namespace) -> int:
                          "heatwalk (the walk finds its own regions)")
     if args.decimate is not None and args.method != "heatwalk":
         raise InputError(f"--decimate applies to --method heatwalk only, not {args.method}")
+    if args.nu is not None and args.method != "persistence":
+        raise InputError(f"--nu applies to --method persistence only, not {args.method}")
+    # the curvature segmentation solves no eigensystem; a decimated walk solves its own, exact
+    # and uncached, on the samples
+    no_eig = ("--method curvature" if args.method == "curvature" else
+              "--decimate" if args.decimate is not None else None)
+    if no_eig is not None:
+        given = [flag for flag, used in (("-k", args.k is not None and args.method == "curvature"),
+                                         ("--fast", args.eigen == "fast"),
+                                         ("--cache", args.cache is not None)) if used]
+        if given:
+            raise InputError(f"{', '.join(given)} cannot be used with {no_eig}: "
+                             + ("it solves no eigensystem" if args.method == "curvature" else
+                                "the walk solves its own exact eigensystem on the samples, "
+                                "not cached"))
+    if args.k is None:
+        args.k = DEFAULT_K
+    if args.nu is None:
+        args.nu = DEFAULT_NU
     if args.png is not None:
         check_output_path(args.png, suffixes=(".png",))
     with stages.stage("read"):

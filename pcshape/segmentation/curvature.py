@@ -335,7 +335,11 @@ def _kmeans_1d(values: np.ndarray, k: int, seed: int = 0) -> np.ndarray:
         return np.zeros(len(values), dtype=np.int64)
     # deterministic start: centres at evenly spaced quantiles
     init = np.quantile(values, (np.arange(k) + 0.5) / k).reshape(-1, 1)
-    _, lab = kmeans2(v, init, minit="matrix", iter=50, seed=seed)
+    with warnings.catch_warnings():
+        # clumped values (a noise-free cube: most curvatures 0) leave a class empty; its
+        # centre stays put and no point carries its label, so the warning says nothing to act on
+        warnings.filterwarnings("ignore", message="One of the clusters is empty")
+        _, lab = kmeans2(v, init, minit="matrix", iter=50, seed=seed)
     return lab.astype(np.int64)
 
 
@@ -485,18 +489,21 @@ def curvature_segmentation(op: Any, *, n_segments: int | None = None,
         of sharp-edge points.
     """
     expect(op, "operator", "curvature_segmentation", "op")
-    if n_segments is not None and int(n_segments) < 1:
-        raise ValueError(f"n_segments must be >= 1, got {n_segments}")
-    if n_classes < 1:
-        raise ValueError(f"n_classes must be >= 1, got {n_classes}")
+    from .._args import count
+
+    # whole numbers only: 1.5 segments used to run as 1 and stay 1.5 in params
+    if n_segments is not None:
+        n_segments = count(n_segments, "n_segments")
+    n_classes = count(n_classes, "n_classes")
+    min_seed = count(min_seed, "min_seed")
+    if min_size is not None:
+        min_size = count(min_size, "min_size")
     if not 0 < edge_angle < 90:
         raise ValueError(f"edge_angle must be between 0 and 90 degrees, got {edge_angle}")
     if not (np.isfinite(threshold) and threshold >= 0):
         raise ValueError(f"threshold must be finite and >= 0 (degrees), got {threshold}")
     if not (np.isfinite(barrier_radius) and barrier_radius > 0):
         raise ValueError(f"barrier_radius must be finite and positive, got {barrier_radius}")
-    if min_seed < 1 or (min_size is not None and min_size < 1):
-        raise ValueError(f"min_seed and min_size must be >= 1, got {min_seed}, {min_size}")
     settings = dict(n_segments=n_segments, edge_angle=edge_angle, n_classes=n_classes,
                     threshold=threshold, min_seed=min_seed, min_size=min_size, refine=refine,
                     barrier_radius=barrier_radius)

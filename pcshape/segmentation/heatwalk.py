@@ -462,6 +462,9 @@ def heat_walk(eig: Any, t: float | None, *, max_iter: int = 100, dissipator: boo
         values, vectors = _check_eig(eig, 1.0 if t is None else t)
         n = vectors.shape[0]
     check_walk_arguments(tol=tol, max_iter=max_iter, merge=merge, plateau=plateau)
+    if not isinstance(dissipator, (bool, np.bool_)):
+        # a truthy string ("no") ran the dissipator step
+        raise ValueError(f"dissipator must be True or False, got {dissipator!r}")
     samples = None
     stages: dict[str, float] = {}
     if eig is not None and op is not None and len(op.points) != n:
@@ -475,9 +478,10 @@ def heat_walk(eig: Any, t: float | None, *, max_iter: int = 100, dissipator: boo
         if op is None:
             raise ValueError("decimate= needs op= (the operator, for its points and neighbour "
                              "graph)")
-        m = int(decimate)
-        if m < 2:
-            raise ValueError(f"decimate must be >= 2 samples, got {decimate}")
+        from .._args import count
+
+        # the samples get an operator of their own, which needs 4 points (2.7 ran as 2)
+        m = count(decimate, "decimate", minimum=4)
         if m < len(op.points):
             samples = farthest_point_sample(op.points, m)
             stages["sample"] = time.perf_counter() - start
