@@ -534,6 +534,55 @@ def test_stray_components_take_no_feature_point_slot(torus_spectrum):
     assert np.allclose(alone.persistence, with_strays.persistence)
 
 
+def test_a_far_stray_point_does_not_shrink_the_shape(torus_spectrum):
+    """One point 1,000 units away (its own component: a kernel operator leaves it unconnected)
+    made the bounding box 1,000 times the torus's, so t = 0.001 "in unit-box units" diffused
+    the torus flat: every shape with such a point got the same vector (bunny and sphere at
+    distance 0). The box is the kept parts' now; the vector is the torus's own."""
+    import scipy.linalg as sla
+    import scipy.sparse as sp
+    from dataclasses import replace
+
+    cloud, main, eig = torus_spectrum
+    m = float(np.median(main.mass))
+    pts = np.vstack([cloud.points, [[1e3, 1e3, 1e3]]])
+    op = replace(main, points=pts, stiffness=sp.block_diag([main.stiffness, sp.csr_matrix((1, 1))]).tocsr(),
+                 mass=np.r_[main.mass, m], areas=np.r_[main.areas, 3 * m],
+                 normals=np.vstack([main.normals, [[0.0, 0.0, 1.0]]]),
+                 neighbors=np.zeros((len(pts), 1), dtype=np.int64))
+    both = replace(eig, values=np.r_[eig.values, 0.0],
+                   vectors=sla.block_diag(eig.vectors, [[1 / np.sqrt(m)]]), mass=op.mass)
+    alone, with_stray = feature_vector(eig, main, t=0.005), feature_vector(both, op, t=0.005)
+    assert np.array_equal(alone.peaks, with_stray.peaks)
+    assert np.allclose(alone.values, with_stray.values)
+    h_alone, h_stray = hks_histogram(eig, main), hks_histogram(both, op)
+    # (not hks_histogram_distance: the eigenpair counts differ, 40 and 41)
+    assert np.abs(h_alone.values - h_stray.values).sum(axis=1).mean() < 0.01
+
+
+def test_a_descriptor_that_is_not_finite_is_an_input_error_naming_the_file(tmp_path, monkeypatch,
+                                                                           capsys):
+    # `pcshape query` printed "pcshape: error: ValueError: descriptor has NaN or inf values"
+    # and exited 1, naming no file
+    import pcshape.similarity.pipeline as pipeline
+    from pcshape.cli import main
+
+    path = tmp_path / "shape.xyz"
+    np.savetxt(path, datasets.sphere(n=60).points)
+    db = tmp_path / "db.npz"
+    index = ShapeIndex("d2", build={"descriptor": "d2"})
+    index.add("ref", describe(path, {"descriptor": "d2"}))
+    index.save(db)
+    real = pipeline._describe_cloud
+    monkeypatch.setattr(pipeline, "_describe_cloud", lambda *a: Descriptor(
+        kind="d2", values=np.full_like(real(*a).values, np.nan), params=real(*a).params))
+    with pytest.raises(InputError, match=r"shape.xyz: its d2 descriptor has NaN or inf"):
+        describe(path, {"descriptor": "d2"})
+    assert main(["query", str(path), "--db", str(db)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f"pcshape: error: {path}: its d2 descriptor")
+
+
 def test_describe_refuses_clouds_smaller_than_k(tmp_path):
     path = tmp_path / "tiny.xyz"
     np.savetxt(path, datasets.sphere(n=12).points)

@@ -30,6 +30,8 @@ SHAPEDNA = "shapedna"
 HKS_HISTOGRAM = "hks_histogram"
 D2 = "d2"
 KINDS = (FEATURE_VECTOR, SHAPEDNA, HKS_HISTOGRAM, D2)
+#: parts of the neighbour graph under this fraction of the points are strays (the paper's 1 %)
+MIN_COMPONENT = 0.01
 
 
 def _plain(params: dict[str, Any]) -> dict[str, Any]:
@@ -109,8 +111,10 @@ def _box_scale(points: np.ndarray) -> float:
     return s
 
 
-def _unit_box_spectrum(eig: Any, points: np.ndarray | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``(λ, φ, mass)`` rescaled to the unit-box normalisation of ``points``.
+def _unit_box_spectrum(eig: Any, points: np.ndarray | None, main: np.ndarray | None = None
+                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(λ, φ, mass)`` rescaled to the unit-box normalisation of ``points`` (of
+    ``points[main]`` when a mask of the shape's own parts is given).
 
     Scaling a surface by 1/s multiplies λ by s², areas (mass) by 1/s² and, to keep
     ``Φᵀ M Φ = I``, the eigenvectors by s.
@@ -118,7 +122,8 @@ def _unit_box_spectrum(eig: Any, points: np.ndarray | None) -> tuple[np.ndarray,
     if points is not None and len(points) != np.shape(eig.vectors)[0]:
         raise ValueError(f"eig has {np.shape(eig.vectors)[0]} points but op {len(points)}: "
                          "they must describe the same cloud")
-    s = 1.0 if points is None else _box_scale(points)
+    s = 1.0 if points is None else _box_scale(points if main is None
+                                              else np.asarray(points)[main])
     _check_finite(eig, "values", "vectors", "mass")
     values = np.clip(np.asarray(eig.values, dtype=np.float64), 0.0, None) * s * s
     return values, np.asarray(eig.vectors, dtype=np.float64) * s, np.asarray(eig.mass) / (s * s)
@@ -157,7 +162,7 @@ def _check_positive(name: str, value: float) -> float:
 # ----------------------------------------------------------------------- feature vector
 def feature_vector(eig: Any, op: Any, *, n_points: int = 15, n_times: int = 15, t: float = 0.001,
                    t_max: float = 1.0, nu: int = 10, normalization: str = "log",
-                   min_component: float = 0.01) -> FeatureVector:
+                   min_component: float = MIN_COMPONENT) -> FeatureVector:
     """The persistent-HKS feature vector of a shape (paper: "Feature Points and Feature Vectors").
 
     1. HKS ``k_t(x, x) = Σ exp(-λ_i t) φ_i(x)²`` at the small time ``t``;
@@ -178,7 +183,8 @@ def feature_vector(eig: Any, op: Any, *, n_points: int = 15, n_times: int = 15, 
         Size of the vector (the paper: 15 × 15).
     t : float
         Time of the clustering HKS, **in unit-box units**: eigenvalues are rescaled by s²
-        (s = the bounding box's longest side), which is exactly what normalising the cloud
+        (s = the longest side of the bounding box of the parts kept by ``min_component``,
+        so far stray points do not shrink the shape), which is exactly what normalising the cloud
         to the unit box (as the paper does) would give; a cloud already in the unit box is
         unchanged. The paper's 0.001 needs enough eigenpairs for the truncated HKS sum to
         converge, ``t >= 4 ln 10 / λ_max`` (Sun et al. 2009): about 460 eigenpairs on a
@@ -205,8 +211,8 @@ def feature_vector(eig: Any, op: Any, *, n_points: int = 15, n_times: int = 15, 
         Without it a few stray points cut off by a hole or a plane cut each become a
         never-dying cluster with a huge HKS (heat has nowhere to go) and take the first rows.
         The persistence is computed on those parts alone, so a stray part's bars take no
-        row (nor count in the HKS range of ``persistence``); the mean heat of ``"log"`` is
-        taken over the same points.
+        row (nor count in the HKS range of ``persistence``); the mean heat of ``"log"`` and
+        the unit box of ``t`` are taken over the same points.
 
     Returns
     -------
@@ -232,8 +238,6 @@ def feature_vector(eig: Any, op: Any, *, n_points: int = 15, n_times: int = 15, 
         raise ValueError(f"min_component must be in [0, 1), got {min_component}")
     points = getattr(op, "points", None)
     check_same_operator(eig, op)
-    values, vectors, mass = _unit_box_spectrum(eig, points)
-    f = _hks_rows(values, vectors, np.array([t]))[:, 0]
 
     import scipy.sparse as sp
 
@@ -242,6 +246,10 @@ def feature_vector(eig: Any, op: Any, *, n_points: int = 15, n_times: int = 15, 
 
     graph = neighbor_graph(op, nu=nu)
     main, n_stray = _large_components(graph, min_component)
+    # the unit box of the shape's own parts: one stray point 1e3 away made the box 7,000 times
+    # the bunny's, so t = 0.001 diffused it flat and every such shape got one vector
+    values, vectors, mass = _unit_box_spectrum(eig, points, main)
+    f = _hks_rows(values, vectors, np.array([t]))[:, 0]
     # the filtration of the main part alone: components share no edge, so its bars are the
     # same as in the whole graph's, but a stray component's bars (its never-dying one and
     # any finite ones) can no longer take the n_points slots and then be dropped (4 strips
@@ -395,7 +403,8 @@ def hks_histogram(eig: Any, op: Any = None, *, n_times: int = 8, t_min: float = 
     into ``bins`` bins weighted by the points' areas (values above ``upper`` count in the last
     bin). ``values`` is ``(n_times, bins)``, each row summing to 1. Times are in unit-box
     units (eigenvalues rescaled by s², s the box's longest side of ``op.points``; pass
-    ``op=None`` for a cloud already in the unit box). An eigensystem with NaN or inf values,
+    ``op=None`` for a cloud already in the unit box; the box is that of the connected parts
+    holding at least 1 % of the points, as in :func:`feature_vector`). An eigensystem with NaN or inf values,
     vectors or mass is refused (``ValueError``) rather than histogrammed without those points.
     """
     expect(eig, "eigensystem", "hks_histogram", "eig")
@@ -409,11 +418,23 @@ def hks_histogram(eig: Any, op: Any = None, *, n_times: int = 8, t_min: float = 
         raise ValueError(f"t_max ({t_max}) must be >= t_min ({t_min})")
     points = getattr(op, "points", None)
     check_same_operator(eig, op)
-    values, vectors, mass = _unit_box_spectrum(eig, points)
+    main = None
+    if op is not None:
+        from ..graph import neighbor_graph
+
+        # the unit box of the shape's own parts, as in feature_vector (a far stray point
+        # made t_min mean a time thousands of times longer)
+        main, _ = _large_components(neighbor_graph(op), MIN_COMPONENT)
+    values, vectors, mass = _unit_box_spectrum(eig, points, main)
     times = np.geomspace(t_min, t_max, n_times)
     h = _hks_rows(values, vectors, times)
+    if main is not None and not main.all():
+        # over the shape's own parts: a stray part's constant mode adds 1 to the heat trace
+        # (doubling it at t_max on a torus) and its points take histogram weight
+        h, mass = h[main], mass[main]
     area = float(mass.sum())
-    h = h * area / np.exp(-np.outer(values, times)).sum(axis=0)
+    # the area mean of the HKS; on the whole cloud it is the heat trace Σ e^{-λ_i t} / A
+    h = h * area / (mass @ h)
     weights = mass / area
     edges = np.linspace(0.0, upper, bins + 1)
     hist = np.empty((n_times, bins))

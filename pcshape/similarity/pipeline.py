@@ -118,7 +118,19 @@ def describe(shape: Any, build: dict[str, Any] | None = None, *, cache: Any = Fa
         raise InputError(f"the cloud has {len(cloud.points)} points; descriptors built with "
                          f"k={build['k']} eigenpairs need at least {build['k']}",
                          shape if isinstance(shape, (str, os.PathLike)) else cloud.source)
-    cloud = cloud.normalized()
+    source = shape if isinstance(shape, (str, os.PathLike)) else cloud.source
+    descriptor = _describe_cloud(cloud.normalized(), kind, params, build, cache)
+    if not np.isfinite(np.asarray(descriptor.values, dtype=np.float64)).all():
+        from ..errors import InputError
+
+        # the index refused it later as a bare ValueError, naming no file
+        raise InputError(f"its {kind} descriptor has NaN or inf values: the shape could not "
+                         "be described (check its coordinates with 'pcshape info')", source)
+    return descriptor
+
+
+def _describe_cloud(cloud: Any, kind: str, params: dict[str, Any], build: dict[str, Any],
+                    cache: Any) -> Descriptor:
     if kind == D2:
         from .descriptors import d2_distribution
 
