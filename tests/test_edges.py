@@ -33,6 +33,24 @@ def test_smooth_shapes_have_no_sharp_edges():
     assert not sharp_edges(pcshape.laplacian(cloud.points, method="robust")).any()
 
 
+@pytest.mark.parametrize("far", [100.0, 1e4])
+def test_a_far_stray_point_changes_nothing(far):
+    # one point far off a sphere made 25 (refined normals: the stray's long flat neighbourhood
+    # tilted a patch's normals) to 123 (spacing: its huge gap in the mean) sharp-edge points,
+    # and cut fused spheres into 10 curvature segments instead of 16
+    from pcshape.segmentation.curvature import curvature_segmentation
+
+    sphere = datasets.sphere(1500, seed=0).points
+    op = pcshape.laplacian(pcshape.PointCloud(np.vstack([sphere, [[far, 0.0, 0.0]]])).normalized())
+    assert not sharp_edges(op).any()
+    spheres = datasets.fused_spheres(4000, seed=0).points
+    alone = curvature_segmentation(pcshape.laplacian(pcshape.PointCloud(spheres).normalized()))
+    with_stray = curvature_segmentation(pcshape.laplacian(
+        pcshape.PointCloud(np.vstack([spheres, [[far, 0.0, 0.0]]])).normalized()))
+    assert with_stray.n_segments == alone.n_segments
+    assert np.array_equal(with_stray.labels[:-1], alone.labels)
+
+
 def test_refined_normals_keep_a_smooth_surface_s_own_normals():
     """Taking a shifted neighbourhood's normal wherever it was more planar at all tilted the
     normals of a smooth coarse surface by the curvature (800-point sphere: median 9.2° off,

@@ -54,9 +54,29 @@ def _points_neighbors(op: Any) -> tuple[np.ndarray, np.ndarray]:
     return pts, nbr
 
 
+#: a point whose nearest neighbour is this many median spacings away is off the sampled
+#: surface (a stray), and takes no part in the spacing
+STRAY_SPACINGS = 10.0
+
+
+def _nearest_distances(pts: np.ndarray, nbr: np.ndarray) -> np.ndarray:
+    return np.linalg.norm(pts[nbr[:, 0]] - pts, axis=1)
+
+
+def _strays(pts: np.ndarray, nbr: np.ndarray) -> np.ndarray:
+    """The points whose nearest neighbour is ``STRAY_SPACINGS`` median spacings away."""
+    d = _nearest_distances(pts, nbr)
+    positive = d[d > 0]
+    if not len(positive):
+        return np.zeros(len(pts), dtype=bool)
+    return d > STRAY_SPACINGS * float(np.median(positive))
+
+
 def _spacing(pts: np.ndarray, nbr: np.ndarray) -> float:
-    d = np.linalg.norm(pts[nbr[:, 0]] - pts, axis=1)
-    d = d[d > 0]
+    d = _nearest_distances(pts, nbr)
+    # one point 100 radii off a 1,500-point sphere doubled the mean, and with it every reach
+    # measured in spacings (curvature segments of fused spheres: 16 → 10)
+    d = d[(d > 0) & ~_strays(pts, nbr)]
     return float(d.mean()) if len(d) else 1.0
 
 
@@ -107,17 +127,21 @@ def refined_normals(op: Any, *, ratio: float = REFINE_RATIO) -> np.ndarray:
     n, k = nbr.shape
     _, _, normals, evals = pca_frames(pts, nbr)
     variation = evals[:, 0] / np.maximum(evals.sum(axis=1), 1e-300)
+    # a stray's neighbourhood (itself and a patch of the surface far away) is long and flat,
+    # so it looked the most planar of all to the patch, whose normals it tilted: one point
+    # 100 radii off a 1,500-point sphere made 25 sharp-edge points (0 without it)
+    shifted_variation = np.where(_strays(pts, nbr), np.inf, variation)
     # memberships: point x belongs to neighbourhood j when x == j or x in nbr[j]
     owner = np.concatenate([np.arange(n), np.repeat(np.arange(n), k)])
     member = np.concatenate([np.arange(n), nbr.ravel()])
-    order = np.lexsort((owner, variation[owner], member))
+    order = np.lexsort((owner, shifted_variation[owner], member))
     member, owner = member[order], owner[order]
     first = np.ones(len(member), dtype=bool)
     first[1:] = member[1:] != member[:-1]
     best = np.empty(n, dtype=np.int64)
     best[member[first]] = owner[first]
     with np.errstate(invalid="ignore"):  # ratio = inf on a perfectly planar best: inf·0
-        crease = variation > ratio * variation[best]
+        crease = variation > ratio * shifted_variation[best]
     return np.where(crease[:, None], normals[best], normals)
 
 
