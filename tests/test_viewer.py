@@ -221,10 +221,31 @@ def test_page_is_self_contained(tmp_path):
         assert needle not in page
     data = json.loads(page.split('id="pcshape-data">', 1)[1].split("</script>", 1)[0])
     pts = np.frombuffer(base64.b64decode(data["points"]), np.float32).reshape(-1, 3)
-    np.testing.assert_allclose(pts + np.array(data["offset"]), two_colour_torus().points, atol=1e-6)
+    np.testing.assert_allclose(pts * data["scale"] + np.array(data["offset"]),
+                               two_colour_torus().points, atol=1e-6)
     kinds = {f["name"]: f["kind"] for f in data["fields"]}
     assert kinds == {"wave": "scalar", "sector": "categorical"}
     assert data["index"] is None and data["note"] == ""
+
+
+@pytest.mark.parametrize("size", [1e300, 1e-300])
+def test_clouds_beyond_float32_are_shown(tmp_path, capsys, size):
+    # float32 overflows past 3e38: a sphere at 1e300, which every other command reads, failed
+    # with "Out of range float values are not JSON compliant" and exit 1
+    from pcshape.cli import main
+
+    from pcshape import datasets
+
+    cloud = datasets.sphere(n=500, seed=0)
+    path = tmp_path / "far.xyz"
+    np.savetxt(path, cloud.points * size)
+    assert main(["view", str(path), "-o", str(tmp_path / "v.html")]) == 0
+    page = (tmp_path / "v.html").read_text()
+    data = json.loads(page.split('id="pcshape-data">', 1)[1].split("</script>", 1)[0])
+    pts = np.frombuffer(base64.b64decode(data["points"]), np.float32).reshape(-1, 3)
+    assert np.isfinite(pts).all() and 0.1 < np.abs(pts).max() < 10 and data["spacing"] > 0
+    np.testing.assert_allclose(pts.astype(np.float64) * data["scale"] + np.array(data["offset"]),
+                               cloud.points * size, rtol=1e-6, atol=1e-6 * size)
 
 
 def test_large_cloud_is_subsampled_with_a_note(tmp_path):
@@ -235,7 +256,8 @@ def test_large_cloud_is_subsampled_with_a_note(tmp_path):
     data = json.loads(page.split('id="pcshape-data">', 1)[1].split("</script>", 1)[0])
     index = np.frombuffer(base64.b64decode(data["index"]), np.uint32)
     pts = np.frombuffer(base64.b64decode(data["points"]), np.float32).reshape(-1, 3)
-    np.testing.assert_allclose(pts + np.array(data["offset"]), cloud.points[index], atol=1e-6)
+    np.testing.assert_allclose(pts * data["scale"] + np.array(data["offset"]), cloud.points[index],
+                               atol=1e-6)
     assert "1,000 of 5,000" in data["note"]
     assert DEFAULT_MAX_POINTS >= 100_000
 

@@ -7,8 +7,8 @@ switch fields and pick points.
 
 Data format (the JSON element ``#pcshape-data``)::
 
-    {"title", "note", "up", "n_total", "offset": [x, y, z], "spacing",
-     "points": b64 float32 (m, 3) relative to offset,
+    {"title", "note", "up", "n_total", "offset": [x, y, z], "scale", "spacing" (in units of
+     scale), "points": b64 float32 (m, 3), (position − offset) / scale,
      "index": b64 uint32 (m,) original indices, or null when nothing was subsampled,
      "fields": [{"name", "kind": "scalar"|"categorical"|"rgb", "data": b64 float32 (m,)
                  (uint8 (m, 3) for rgb), "min", "max", "lo", "hi" (the clipped
@@ -179,8 +179,12 @@ def write_viewer(source: Any, path: str | os.PathLike, *, fields: Mapping[str, A
         The field shown first (default: the first; ``#field=NAME`` in the URL overrides).
     max_points : int
         Above this, a seeded random subsample is shown and the page says so.
+    title : str, optional
+        The page's title (default: the file or folder name, else "point cloud").
     up : {"x", "y", "z"}
         The data's vertical axis.
+    seed : int
+        Seed of the random subsample above ``max_points``.
 
     Returns
     -------
@@ -235,6 +239,12 @@ def write_viewer(source: Any, path: str | os.PathLike, *, fields: Mapping[str, A
     pts = cloud.points[keep]
     lo, hi = cloud.points.min(axis=0), cloud.points.max(axis=0)
     offset = (lo + hi) / 2  # float32 keeps ~7 digits: store coordinates relative to the centre
+    # and in units of a power of two near the extent: float32 overflows past 3e38, so a cloud
+    # at 1e300 (which every other command reads) failed with a JSON error; a power of two
+    # divides exactly, and the page re-scales to the unit ball anyway
+    extent = float((hi - lo).max())
+    scale = 2.0 ** round(np.log2(extent)) if np.isfinite(extent) and extent > 0 else 1.0
+    shown = (pts - offset) / scale
 
     entries = [_field_entry(name, values, keep) for name, values in all_fields.items()]
     names = tuple(e["name"] for e in entries)
@@ -251,9 +261,10 @@ def write_viewer(source: Any, path: str | os.PathLike, *, fields: Mapping[str, A
         "up": up,
         "n_total": n,
         "offset": offset.tolist(),
+        "scale": scale,
         # of the points shown: a subsample is sparser, and its points are drawn larger
-        "spacing": _display_spacing(pts),
-        "points": _b64((pts - offset).astype(np.float32)),
+        "spacing": _display_spacing(shown),
+        "points": _b64(shown.astype(np.float32)),
         "index": index,
         "fields": entries,
         "palette": (palette(n_labels) * 255).round().astype(int).tolist(),
