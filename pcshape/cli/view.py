@@ -9,7 +9,7 @@ HELP = "write a self-contained HTML viewer (orbit, zoom, every per-point field, 
 EXAMPLE = """\
 pcshape hks armadillo.obj -t 0.001 0.01 0.1 -o arm-hks.ply
 pcshape view arm-hks.ply -o arm.html       # a menu of hks_t0.001, hks_t0.01, hks_t0.1, colours
-pcshape view seg-out/ -o seg.html          # a result folder: its PLYs + labels.txt, types.txt...
+pcshape view seg-out/ -o seg.html          # a folder: its PLYs + labels.txt, other tables
     # open arm.html in any browser, no network needed; arm.html#field=hks_t0.01 opens that field
 """
 
