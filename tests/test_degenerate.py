@@ -215,3 +215,28 @@ def test_all_identical_and_collinear_clouds_are_refused_clearly():
     t = np.linspace(0, 1, 30)
     with pytest.raises(InputError, match="collinear"):
         spcl(np.c_[t, 2 * t, -t])
+
+
+@pytest.mark.parametrize("scale", [1e70, 1e-70])
+def test_any_scale_the_operator_can_represent_gives_the_same_spectrum(scale):
+    from pcshape import datasets
+
+    sphere = datasets.sphere(400, seed=0).points
+    ref = eigensystem(spcl(sphere), k=6).values
+    assert np.allclose(eigensystem(spcl(sphere * scale), k=6).values * scale**2, ref,
+                       rtol=1e-9, atol=1e-9)
+
+
+@pytest.mark.parametrize("make", [lambda s: s * 1e100, lambda s: s * 1e-100,
+                                  lambda s: np.vstack([s, [[1e160, 0.0, 0.0]]])],
+                         ids=["1e100", "1e-100", "stray at 1e160"])
+@pytest.mark.parametrize("method", ["spcl", "pcdl", "robust"])
+def test_scales_beyond_the_operator_are_refused_clearly(make, method):
+    # a sphere at 1e100 had no finite mass (a ValueError at the eigen-solve), at 1e-100 "zero
+    # area", and a stray point at 1e160 raised a SystemError from the compiled kernel
+    from pcshape import InputError, datasets, laplacian
+
+    if method == "robust":
+        pytest.importorskip("robust_laplacian")
+    with pytest.raises(InputError, match=r"beyond 1e±75 the operator"):
+        laplacian(make(datasets.sphere(400, seed=0).points), method=method)

@@ -595,3 +595,14 @@ def test_distances_refuse_what_is_not_a_descriptor():
     cloud = datasets.load("sphere", n=200, seed=0)
     with pytest.raises(TypeError, match="got a PointCloud"):
         pcshape.shape_distance(cloud, cloud)
+
+
+def test_d2_at_any_scale_and_on_coincident_points():
+    # distances of a cloud at 1e300 overflowed and every bin was NaN; coincident points were
+    # a plain ValueError
+    sphere = datasets.sphere(n=300, seed=0).points
+    ref = d2_distribution(sphere, n_pairs=5000)
+    for scale in (1e300, 1e-300, 8.0):
+        assert np.array_equal(d2_distribution(sphere * scale, n_pairs=5000).values, ref.values)
+    with pytest.raises(InputError, match="all points coincide"):
+        d2_distribution(np.ones((10, 3)))

@@ -7,14 +7,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from . import LaplaceOperator
-
-
-def _as_points(cloud: Any) -> tuple[np.ndarray, str | None]:
-    from ..cloud import PointCloud, check_points
-
-    if isinstance(cloud, PointCloud):
-        return check_points(cloud.points, path=cloud.source)[0], cloud.source
-    return check_points(cloud)[0], None
+from .spcl import _as_points  # one check of the points (and of their scale) for every operator
 
 
 def _check_surface(pts: np.ndarray, source: str | None) -> None:

@@ -41,12 +41,31 @@ MIN_RATE = 0.5
 COARSE_REACH = math.sqrt(8.0) / (2.0 * math.pi)
 
 
+#: the coordinate range the operators compute in: areas go as the spacing², the kernel's
+#: constant S(ε) as ε⁻⁴, so beyond 1e±75 they overflow (a sphere at 1e100 had no finite mass,
+#: a stray point at 1e160 raised a SystemError from the compiled kernel)
+MAX_COORDINATE = 1e75
+MIN_EXTENT = 1e-75
+
+
 def _as_points(cloud: Any) -> tuple[np.ndarray, str | None]:
     from ..cloud import PointCloud, check_points
 
     if isinstance(cloud, PointCloud):
-        return check_points(cloud.points, path=cloud.source)[0], cloud.source
-    return check_points(cloud)[0], None
+        pts, source = check_points(cloud.points, path=cloud.source)[0], cloud.source
+    else:
+        pts, source = check_points(cloud)[0], None
+    from .local import bulk_box
+
+    reach = float(np.abs(pts).max())
+    lo, hi = bulk_box(pts)  # a stray point far off shrinks the bulk's spacing, not this
+    extent = float((hi - lo).max())
+    if reach > MAX_COORDINATE or 0 < extent < MIN_EXTENT:
+        what = (f"coordinates reach {reach:.1e}" if reach > MAX_COORDINATE
+                else f"the bulk of the points spans only {extent:.1e}")
+        raise InputError(f"{what}: beyond 1e±75 the operator's areas and kernel constants "
+                         "overflow; scale the cloud (PointCloud.normalized()) or drop far stray points", source)
+    return pts, source
 
 
 def truncation_factor(cutoff_over_sqrt_t: float) -> float:

@@ -475,6 +475,15 @@ def d2_distribution(cloud: Any, *, n_pairs: int = 200_000, bins: int = 64, upper
     bins = count(bins, "bins")
     upper = _check_positive("upper", upper)
     pts = cloud.points if isinstance(cloud, PointCloud) else check_points(cloud, min_points=2)[0]
+    source = cloud.source if isinstance(cloud, PointCloud) else None
+    extent = float(np.ptp(pts, axis=0).max())
+    if not extent > 0:
+        from ..errors import InputError
+
+        raise InputError("all points coincide: D2 is undefined", source)
+    # in units of a power of two near the extent: D2 is scale-free and a power of two divides
+    # exactly, but distances of a cloud at 1e300 overflowed and every bin came out NaN
+    pts = pts / 2.0 ** round(np.log2(extent))
     rng = np.random.default_rng(seed)
     i = rng.integers(0, len(pts), n_pairs)
     j = rng.integers(0, len(pts), n_pairs)
@@ -484,8 +493,11 @@ def d2_distribution(cloud: Any, *, n_pairs: int = 200_000, bins: int = 64, upper
                          f"(the cloud has {len(pts)}): D2 needs more pairs")
     d = np.linalg.norm(pts[i[keep]] - pts[j[keep]], axis=1)
     mean = float(d.mean())
-    if mean <= 0:
-        raise ValueError("all points coincide: D2 is undefined")
+    if mean <= 0:  # only coincident points drawn
+        from ..errors import InputError
+
+        raise InputError(f"all {n_pairs} random pairs join coincident points: D2 needs more "
+                         "pairs", source)
     hist = np.histogram(np.clip(d / mean, 0.0, upper), bins=bins, range=(0.0, upper))[0]
     params = {"n_pairs": n_pairs, "bins": bins, "upper": upper, "seed": seed}
     return Descriptor(kind=D2, values=hist / hist.sum(), params=_plain(params))
