@@ -21,6 +21,29 @@ def check_points(points: Any, *, name: str = "points", min_points: int = MIN_POI
     ``points`` becomes a C-contiguous ``(n, 3)`` float64 array. Rows with NaN or inf are
     dropped with a :class:`PcshapeWarning` when ``drop_nonfinite`` is true, else they are an
     :class:`InputError`. ``kept_mask`` marks, in the input's order, the rows that were kept.
+
+    Parameters
+    ----------
+    points : array-like
+        Coordinates of shape (n, 3). A path (str, bytes, path-like) is refused with a hint
+        to read it with :func:`pcshape.read`.
+    name : str
+        What the messages call the array (default ``"points"``).
+    min_points : int
+        Fewest rows accepted after dropping non-finite ones (default 4: the operators need
+        a neighbourhood); fewer is an :class:`InputError`.
+    drop_nonfinite : bool
+        Drop rows with NaN or inf with a :class:`PcshapeWarning` (True) or refuse them with
+        an :class:`InputError` (False, the default).
+    path : str or path-like, optional
+        The file the points came from: named in every error and warning.
+
+    Returns
+    -------
+    points : (m, 3) float64 array
+        C-contiguous, only the kept rows.
+    kept_mask : (n,) bool array
+        True for the input rows that were kept.
     """
     if isinstance(points, (str, bytes, os.PathLike)):
         # np.asarray("bunny.ply", float) fails with "could not convert string to float"

@@ -181,6 +181,18 @@ def hks_times(eig: Any, n: int = 15) -> np.ndarray:
     λ_1 is the first non-zero eigenvalue and λ_max the largest computed one (Sun et al.
     2009's choice, used by the paper). ``e^{-λ t} = 10^{-4}`` at each end: the shortest
     time still feels the last mode, the longest one only the first few.
+
+    Parameters
+    ----------
+    eig : Eigensystem
+        Needs at least one non-zero eigenvalue (else :class:`~pcshape.InputError`).
+    n : int
+        Number of times (default 15, the paper's fifteen scales).
+
+    Returns
+    -------
+    (n,) array
+        Ascending times, for :func:`hks` (paper eq. ``hks:def``).
     """
     from ._args import count
 
@@ -303,6 +315,9 @@ def wks(eig: Any, energies: Sequence[float] | np.ndarray | None = None, *, n: in
 
     Parameters
     ----------
+    eig : Eigensystem
+        Its non-zero modes are used (zero modes, one per connected component, are skipped;
+        an eigensystem with none raises :class:`~pcshape.InputError`).
     energies : sequence of floats, optional
         Log-energies ``e`` (in units of ``log λ``). Default: ``n`` values evenly spaced in
         ``[log λ_1 + 2σ, log λ_max − 2σ]`` (Aubry et al.'s band, which keeps every energy's
@@ -312,6 +327,10 @@ def wks(eig: Any, energies: Sequence[float] | np.ndarray | None = None, *, n: in
     sigma : float, optional
         Width of the log-normal filters; default ``variance × (log λ_max − log λ_1) / n``
         (Aubry et al.'s ``wks_variance = 6`` times the energy step).
+    variance : float
+        The factor of that default σ (default 6, Aubry et al.'s ``wks_variance``); with
+        ``energies`` given the step is their span over their number. Unused when
+        ``sigma`` is given.
 
     Returns
     -------
@@ -358,6 +377,17 @@ def gps(eig: Any, k: int | None = None) -> np.ndarray:
 
     Zero modes (constants on each connected component) are skipped. ``k`` limits the
     number of non-zero modes used (default: all computed). Returns (n, k).
+
+    Parameters
+    ----------
+    eig : Eigensystem
+    k : int, optional
+        Use the first ``k`` (≥ 1) non-zero modes; default all computed ones.
+
+    Returns
+    -------
+    (n_points, k) array
+        Column j is φ_j / √λ_j (fewer columns when fewer non-zero modes were computed).
     """
     values, vectors = _eig_arrays(eig, "gps")
     nz = nonzero_modes(eig)

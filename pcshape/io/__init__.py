@@ -51,7 +51,19 @@ MESH_READERS = _MESH_EXTENSIONS
 
 def register_reader(extension: str, function: Callable[[str], RawCloud], *,
                     name: str | None = None) -> None:
-    """Register ``function(path) -> RawCloud`` for files ending in ``extension``."""
+    """Register ``function(path) -> RawCloud`` for files ending in ``extension``.
+
+    Parameters
+    ----------
+    extension : str
+        File extension, with or without the dot; matched case-insensitively. It replaces
+        the built-in reader of that extension, if any.
+    function : callable
+        ``function(path: str) -> RawCloud``; :func:`read` then checks the points it returns
+        as for every format.
+    name : str, optional
+        Format name used in messages; default the extension in upper case.
+    """
     ext = extension.lower() if extension.startswith(".") else "." + extension.lower()
     READERS[ext] = function
     _READERS.pop(ext, None)
@@ -96,6 +108,17 @@ def check_file(path: str | os.PathLike, *, allow_empty: bool = False) -> str:
     The messages :func:`read` and the command line give (``FILE: what``): a missing file,
     a dangling symbolic link, a link loop, a directory, a FIFO or device (reading would
     block or never end), no read permission, an empty file (unless ``allow_empty``).
+
+    Parameters
+    ----------
+    path : str or path-like
+    allow_empty : bool
+        Accept a file of 0 bytes (default False: an :class:`InputError`).
+
+    Returns
+    -------
+    str
+        ``os.fspath(path)``.
     """
     import errno
     import stat
@@ -209,6 +232,18 @@ def read_mesh(path: str | os.PathLike) -> Mesh:
 
     Polygons are split into triangles (fans). Raises :class:`InputError` for files with no
     faces, face indices out of range, or non-finite vertices.
+
+    Parameters
+    ----------
+    path : str or path-like
+        A ``.off``, ``.obj``, ``.stl`` or ``.ply`` file; the extension picks the reader. A
+        point-cloud-only format (``.pcd``, ``.xyz``, ``.npy``, …) is an :class:`InputError`.
+
+    Returns
+    -------
+    Mesh
+        ``vertices`` (nv, 3) float64, ``faces`` (nf, 3) int64, ``source`` the path,
+        ``normals`` the file's vertex normals or None.
     """
     path = os.fspath(path)
     ext = os.path.splitext(path)[1].lower()
@@ -229,6 +264,14 @@ def write_cloud(path: str | os.PathLike, cloud: PointCloud | Any, **per_point_fi
     """Write a cloud (plus extra per-point fields) to ``.ply``, ``.xyz``/``.txt`` or ``.npy``.
 
     See :func:`pcshape.io.write.write_cloud`.
+
+    Parameters
+    ----------
+    path : str or path-like
+        Output file; its extension picks the format. Written atomically.
+    cloud : PointCloud or (n, 3) array
+    **per_point_fields : (n,) or (n, k) arrays
+        Extra per-point columns, e.g. ``hks=values``, ``label=labels``.
     """
     from .write import write_cloud as _write
 

@@ -70,6 +70,25 @@ def pcdl(cloud: Any, *, n_neighbors: int = N_NEIGHBORS, kernel_width: float = KE
     neighbourhood of row p is every point within ``cutoff·√t`` of p, projected onto p's
     PCA plane (fitted to its ``n_neighbors`` nearest) and triangulated there.
 
+    Parameters
+    ----------
+    cloud : PointCloud or (n, 3) array
+    n_neighbors : int
+        k of the k-nearest neighbourhood that fits each point's PCA tangent plane and
+        gives its local-Delaunay area A_p (the mass A_p/3). Default 12, as the SPCL.
+    kernel_width : float
+        √t in units of ε: the heat-kernel time of eq. (Ltp) is t = (kernel_width · ε)².
+        Default 1 (the paper's t = ε²). Unlike :func:`pcshape.spcl`, no floor from the
+        sampling's coarse spacing is applied.
+    cutoff : float
+        Radius of the kernel's support in units of √t (default 4.5): q enters row p's
+        sum when ``|p − q| ≤ cutoff·√t``.
+    epsilon : float, optional
+        ε, the sampling scale. Default: √(mean local area per point), as for the SPCL.
+    truncation_correction : bool
+        Divide the 1/(4π t²) factor by the share of the kernel's second moment kept inside
+        the cut-off (:func:`pcshape.operator.spcl.truncation_factor`). Default True.
+
     Returns
     -------
     LaplaceOperator

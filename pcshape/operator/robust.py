@@ -32,12 +32,22 @@ def robust_laplacian(cloud: Any, *, n_neighbors: int = 30, mollify_factor: float
 
     Parameters
     ----------
+    cloud : PointCloud or (n, 3) array
+        At least 4 distinct points, not all on one line (else :class:`~pcshape.InputError`).
     n_neighbors : int
-        Neighbours of the tufted cover (the package's default, 30).
+        Neighbours of the tufted cover (the package's default, 30; at most n − 1 are used).
     mollify_factor : float
-        Intrinsic mollification (the package's default).
+        Intrinsic mollification (the package's default), finite and ≥ 0.
     normal_neighbors : int
         Neighbourhood size for the PCA normals reported with the operator.
+
+    Returns
+    -------
+    LaplaceOperator
+        ``method="robust"``, symmetric: ``stiffness`` the library's L (symmetrised),
+        ``mass`` the diagonal of its lumped mass matrix (``areas`` = 3·mass), ``normals``
+        from PCA over ``normal_neighbors``, ``epsilon`` the mean nearest-neighbour distance.
+        Used in ``L φ = λ M φ`` like the SPCL's Ŵ and A/3 (paper eq. W-hat).
     """
     try:
         import robust_laplacian as rl

@@ -411,6 +411,8 @@ def heat_walk(eig: Any, t: float | None, *, max_iter: int = 100, dissipator: boo
     max_iter : int
         Most exemplar votes (steps 4-6); ``params["converged"]`` says whether the exemplar
         set reached a fixed point before that.
+    dissipator : bool
+        Split off the dissipator region (steps 7-8). It gets the last label.
     tol : float
         Slack on a point's vote for itself: its own capacity ``k_t(x, x)`` counts as
         ``(1 - tol) k_t(x, x)``. With ``tol = 0`` (the paper's rule read literally) a point
@@ -418,8 +420,6 @@ def heat_walk(eig: Any, t: float | None, *, max_iter: int = 100, dissipator: boo
         diagonal, which on a sampled surface is decided by the percent-level noise of the
         discrete HKS and leaves hundreds of tiny regions; the default was measured on the
         fused spheres (``docs/heatwalk.md``).
-    dissipator : bool
-        Split off the dissipator region (steps 7-8). It gets the last label.
     block_size : int, optional
         Kernel rows per block; default: as many as fit in 32 MB. The result does not depend
         on it (up to round-off in ties).
@@ -432,6 +432,10 @@ def heat_walk(eig: Any, t: float | None, *, max_iter: int = 100, dissipator: boo
     op : LaplaceOperator, optional
         The operator the eigensystem came from (its points and neighbours); needed for
         ``decimate``.
+    max_points : int
+        Walks on more points than this are refused up front with an
+        :class:`~pcshape.errors.InputError` that suggests ``decimate=``: the time grows as
+        n²·k (memory does not: it stays O(n·k + block)).
     merge, plateau : float
         After the walk, merge accumulator regions joined by a heat plateau: when the largest
         kernel value between two regions is below the higher exemplar's potential by less
@@ -441,10 +445,6 @@ def heat_walk(eig: Any, t: float | None, *, max_iter: int = 100, dissipator: boo
         walk's own steps, with ``tol``). See docs/heatwalk.md.
     k : int
         Eigenpairs to solve when ``eig`` is None.
-    max_points : int
-        Walks on more points than this are refused up front with an
-        :class:`~pcshape.errors.InputError` that suggests ``decimate=``: the time grows as
-        n²·k (memory does not: it stays O(n·k + block)).
 
     Returns
     -------

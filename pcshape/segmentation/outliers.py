@@ -23,6 +23,14 @@ def remove_small_segments(seg: Segmentation, min_fraction: float = 0.01
     (``seg.leaves == 1``); for segmentations without that record (heat walk, curvature)
     every segment counts as never merged, i.e. small segments are dropped by size alone.
 
+    Parameters
+    ----------
+    seg : Segmentation
+        Any segmentation (persistence, heat walk, curvature).
+    min_fraction : float
+        Size threshold as a share of all n points, in [0, 1); default 0.01, the paper's 1 %.
+        A never-merged segment with fewer than ``min_fraction · n`` points is dropped.
+
     Returns
     -------
     keep : (n,) bool

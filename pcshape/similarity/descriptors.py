@@ -67,7 +67,13 @@ class Descriptor:
     params: dict[str, Any] = field(default_factory=dict)
 
     def distance(self, other: "Descriptor") -> float:
-        """:func:`descriptor_distance` to ``other``."""
+        """:func:`descriptor_distance` to ``other``.
+
+        Parameters
+        ----------
+        other : Descriptor
+            Of the same kind and parameters.
+        """
         return descriptor_distance(self, other)
 
 
@@ -335,6 +341,17 @@ def shape_distance(a: FeatureVector, b: FeatureVector) -> float:
     It is symmetric, zero for identical vectors (in any row order) and satisfies the triangle
     inequality (a minimum-cost matching metric). Padding rows are zeros, so a feature point
     that one shape lacks costs the norm of the other shape's row.
+
+    Parameters
+    ----------
+    a, b : FeatureVector
+        From :func:`feature_vector` with equal ``params`` and shapes (else ``ValueError``);
+        other objects are a ``TypeError``.
+
+    Returns
+    -------
+    float
+        ``d(a, b)`` above, ≥ 0.
     """
     _check_comparable(a, b)
     return _assignment_distance(np.asarray(a.values), np.asarray(b.values))
@@ -364,6 +381,21 @@ def shapedna(eig: Any, *, k: int = 50, op: Any = None) -> Descriptor:
     the total area. ``k`` is clamped to the non-zero eigenvalues available (``eig.k`` minus
     the zero modes) and the clamped value is part of ``params``. An eigensystem with only
     zero modes is an :class:`~pcshape.InputError`; NaN or inf values or mass a ``ValueError``.
+
+    Parameters
+    ----------
+    eig : Eigensystem
+        At least 2 eigenpairs of ``L φ = λ M φ`` (paper eq. W-hat); its mass gives A.
+    k : int
+        Number of non-zero eigenvalues (default 50), clamped as above.
+    op : LaplaceOperator, optional
+        The operator ``eig`` came from; only its ``method`` is recorded in ``params``
+        (otherwise the eigensystem's own record of it).
+
+    Returns
+    -------
+    Descriptor
+        ``kind="shapedna"``, ``values`` (k,), ``params`` ``{"k", "operator", "eigenpairs"}``.
     """
     expect(eig, "eigenvalues", "shapedna", "eig")
     if op is not None:
@@ -388,7 +420,13 @@ def shapedna(eig: Any, *, k: int = 50, op: Any = None) -> Descriptor:
 
 
 def shapedna_distance(a: Descriptor, b: Descriptor) -> float:
-    """Euclidean distance between two ShapeDNA vectors (see :func:`shapedna`)."""
+    """Euclidean distance between two ShapeDNA vectors (see :func:`shapedna`).
+
+    Parameters
+    ----------
+    a, b : Descriptor
+        ShapeDNA descriptors with equal ``params`` (else ``ValueError``).
+    """
     _check_comparable(a, b)
     return float(np.linalg.norm(np.asarray(a.values) - np.asarray(b.values)))
 
@@ -406,6 +444,30 @@ def hks_histogram(eig: Any, op: Any = None, *, n_times: int = 8, t_min: float = 
     ``op=None`` for a cloud already in the unit box; the box is that of the connected parts
     holding at least 1 % of the points, as in :func:`feature_vector`). An eigensystem with NaN or inf values,
     vectors or mass is refused (``ValueError``) rather than histogrammed without those points.
+
+    The HKS is the paper's eq. ``hks:def``, ``k_t(x, x) = Σ_i e^{-λ_i t} φ_i(x)²``.
+
+    Parameters
+    ----------
+    eig : Eigensystem
+    op : LaplaceOperator, optional
+        The operator ``eig`` came from (same points): its points set the unit-box scale s
+        and its neighbour graph the parts that count. None: ``eig`` is taken as already in
+        the unit box (s = 1) and every point counts.
+    n_times : int
+        Number of times (rows), log-spaced from ``t_min`` to ``t_max``; default 8.
+    t_min, t_max : float
+        First and last time, > 0, in unit-box units, ``t_max ≥ t_min``; default 0.001 and 0.1.
+    bins : int
+        Histogram bins per time over ``[0, upper]``; default 32.
+    upper : float
+        Upper end of the histogram range, in units of the area mean (default 4, > 0).
+
+    Returns
+    -------
+    Descriptor
+        ``kind="hks_histogram"``, ``values`` (n_times, bins), ``params`` the arguments and the
+        operator method and number of eigenpairs.
     """
     expect(eig, "eigensystem", "hks_histogram", "eig")
     if op is not None:
@@ -447,7 +509,13 @@ def hks_histogram(eig: Any, op: Any = None, *, n_times: int = 8, t_min: float = 
 
 
 def hks_histogram_distance(a: Descriptor, b: Descriptor) -> float:
-    """Mean over times of the L1 distance between the HKS histograms (in [0, 2])."""
+    """Mean over times of the L1 distance between the HKS histograms (in [0, 2]).
+
+    Parameters
+    ----------
+    a, b : Descriptor
+        HKS-histogram descriptors with equal ``params`` (else ``ValueError``).
+    """
     _check_comparable(a, b)
     return float(np.abs(np.asarray(a.values) - np.asarray(b.values)).sum(axis=-1).mean())
 
@@ -463,6 +531,26 @@ def d2_distribution(cloud: Any, *, n_pairs: int = 200_000, bins: int = 64, upper
     the normalised histogram (sums to 1). Needs no Laplacian. ``cloud`` is a PointCloud or an
     ``(n, 3)`` array. Pairs of a point with itself are dropped; when every drawn pair is one
     (tiny clouds with few pairs), a ``ValueError`` says so.
+
+    Parameters
+    ----------
+    cloud : PointCloud or (n, 3) array
+        An array needs at least 2 finite points (:func:`pcshape.check_points`); points that
+        all coincide are an :class:`~pcshape.InputError`.
+    n_pairs : int
+        Number of random pairs drawn (default 200,000; ~48 bytes each, checked against the
+        memory budget).
+    bins : int
+        Histogram bins over ``[0, upper]``; default 64.
+    upper : float
+        Upper end of the range, in units of the mean pair distance (default 3, > 0).
+    seed : int
+        Seed of :func:`numpy.random.default_rng` for the pairs (default 0).
+
+    Returns
+    -------
+    Descriptor
+        ``kind="d2"``, ``values`` (bins,) summing to 1, ``params`` the four arguments.
     """
     from ..cloud import PointCloud, check_points
 
@@ -504,7 +592,13 @@ def d2_distribution(cloud: Any, *, n_pairs: int = 200_000, bins: int = 64, upper
 
 
 def d2_distance(a: Descriptor, b: Descriptor) -> float:
-    """L1 distance between two D2 histograms (Osada et al.'s recommended L1 of the PDFs)."""
+    """L1 distance between two D2 histograms (Osada et al.'s recommended L1 of the PDFs).
+
+    Parameters
+    ----------
+    a, b : Descriptor
+        D2 descriptors with equal ``params`` (else ``ValueError``).
+    """
     _check_comparable(a, b)
     return float(np.abs(np.asarray(a.values) - np.asarray(b.values)).sum())
 
@@ -535,7 +629,13 @@ def _check_comparable(a: Descriptor, b: Descriptor) -> None:
 
 
 def descriptor_distance(a: Descriptor, b: Descriptor) -> float:
-    """The distance of the descriptors' kind (refuses descriptors that are not comparable)."""
+    """The distance of the descriptors' kind (refuses descriptors that are not comparable).
+
+    Parameters
+    ----------
+    a, b : Descriptor
+        Of the same kind and with equal ``params``.
+    """
     try:
         fn = _DISTANCES[a.kind]
     except KeyError:
@@ -544,7 +644,13 @@ def descriptor_distance(a: Descriptor, b: Descriptor) -> float:
 
 
 def distance_function(kind: str):
-    """The distance of descriptors of ``kind`` on raw value arrays: ``f(values_a, values_b)``."""
+    """The distance of descriptors of ``kind`` on raw value arrays: ``f(values_a, values_b)``.
+
+    Parameters
+    ----------
+    kind : str
+        ``"feature_vector"``, ``"shapedna"``, ``"hks_histogram"`` or ``"d2"``.
+    """
     if kind == FEATURE_VECTOR:
         return _assignment_distance
     if kind == SHAPEDNA:
