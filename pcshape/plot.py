@@ -46,6 +46,11 @@ def palette(k: int) -> np.ndarray:
 
     The first 20 are Tableau's; beyond that hues follow the golden angle, with lightness
     alternating, so neighbouring labels stay distinguishable. The HTML viewer uses the same.
+
+    Parameters
+    ----------
+    k : int
+        Number of colours.
     """
     import numpy as np
     base = np.array(_BASE_PALETTE, dtype=np.float64) / 255.0
@@ -66,6 +71,11 @@ def is_categorical(values: np.ndarray) -> bool:
     Labels often come back from text files or PLY as floats; a signature never has only a few
     dozen distinct whole values, so this does not misread one. Integers with more distinct
     values are ids or counts (a ``vertex`` index), better shown as a scalar.
+
+    Parameters
+    ----------
+    values : array-like
+        A per-point field (NaN and inf are ignored when counting).
     """
     import numpy as np
     values = np.asarray(values)
@@ -82,7 +92,20 @@ def is_categorical(values: np.ndarray) -> bool:
 
 
 def label_colors(labels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """RGB per point for integer labels, and the distinct labels present (-1 is grey)."""
+    """RGB per point for integer labels, and the distinct labels present (-1 is grey).
+
+    Parameters
+    ----------
+    labels : (n,) array
+        Integer labels (or whole floats; NaN counts as -1). Colours follow each label's rank
+        among the labels ≥ 0 present, in :func:`palette` order.
+
+    Returns
+    -------
+    rgb : (n, 3) float array in [0, 1]
+    present : array
+        The distinct labels, -1 included when present.
+    """
     import numpy as np
     labels = np.asarray(labels)
     finite = np.isfinite(labels) if labels.dtype.kind == "f" else np.ones(len(labels), bool)
@@ -104,6 +127,17 @@ def view_basis(elev: float, azim: float, up: str = "y") -> np.ndarray:
     ``azim`` turns about the ``up`` axis and ``elev`` lifts the camera above the horizontal
     plane; ``(0, 0)`` looks along the negative third axis after ``up`` (for ``up="y"``: from
     +z, the usual front of a mesh; for ``up="z"``: from +x, like matplotlib's 3D axes).
+
+    Parameters
+    ----------
+    elev, azim : float
+        Elevation and azimuth of the camera, in degrees.
+    up : {"x", "y", "z"}
+        The shape's vertical axis (default ``"y"``).
+
+    Returns
+    -------
+    (3, 3) array
     """
     import numpy as np
     axes = {"x": (1, 2, 0), "y": (2, 0, 1), "z": (0, 1, 2)}
@@ -126,7 +160,17 @@ def view_basis(elev: float, azim: float, up: str = "y") -> np.ndarray:
 
 def project(points: np.ndarray, elev: float, azim: float, up: str = "y"
             ) -> tuple[np.ndarray, np.ndarray]:
-    """Orthographic projection: ``(xy (n, 2), depth (n,))``, larger depth = nearer the camera."""
+    """Orthographic projection: ``(xy (n, 2), depth (n,))``, larger depth = nearer the camera.
+
+    Parameters
+    ----------
+    points : (n, 3) array
+        Centred on their mean before projecting.
+    elev, azim : float
+        The view, in degrees (see :func:`view_basis`).
+    up : {"x", "y", "z"}
+        The shape's vertical axis.
+    """
     import numpy as np
     basis = view_basis(elev, azim, up)
     centred = np.asarray(points, dtype=np.float64) - points.mean(axis=0)
@@ -229,6 +273,18 @@ def default_point_size(n_visible: int, panel_inches: float) -> float:
     About half the points face the camera and the shape fills ~40 % of the panel, so each
     front point owns ~0.8·W²/n of it; markers 1.3x wider than that overlap into a surface.
     Used where the spacing is not measured (:func:`plot_cloud` measures it).
+
+    Parameters
+    ----------
+    n_visible : int
+        Points drawn in the panel.
+    panel_inches : float
+        Panel width in inches.
+
+    Returns
+    -------
+    float
+        Marker area in pt², clipped to [0.15, 40].
     """
     import numpy as np
     width_pt = panel_inches * 72.0
@@ -330,9 +386,13 @@ def plot_cloud(points_or_cloud: Any, field: Any = None, *, path: str | os.PathLi
         The shape's vertical axis (meshes from OBJ/OFF are usually y-up).
     title, label : figure title; the colour bar's (or legend's) label.
     panel : float
-        Panel size in inches; ``dpi`` the resolution of raster formats.
+        Panel size in inches.
+    dpi : float
+        Resolution of raster formats (default 100).
     max_points : int
         Larger clouds are drawn from a seeded random subsample of this size (noted in the title).
+    seed : int
+        Seed of that subsample (default 0: the same points every time).
 
     Returns
     -------
@@ -431,6 +491,38 @@ def plot_panels(panels: Sequence[tuple[Any, Any, str]], *, path: str | os.PathLi
     For comparisons such as the HKS at several t, or a clean and a noisy cloud. Each panel has
     its own colour range (and a small colour bar, for scalar fields); labels get the palette.
     ``clip`` is as in :func:`plot_cloud`.
+
+    Parameters
+    ----------
+    panels : sequence of (cloud, field, title)
+        ``cloud`` a PointCloud, (n, 3) array or file; ``field`` as in :func:`plot_cloud`
+        (None: one colour); ``title`` the panel's heading. Clouds over
+        ``MAX_PLOT_POINTS`` are drawn from a seeded subsample.
+    path : path, optional
+        Write the picture there (atomically), in the format its extension names (``.png``,
+        ``.pdf``, ``.svg``, ...; PNG without one).
+    view : (elev, azim)
+        One view for every panel, in degrees (see :func:`view_basis`).
+    up : {"x", "y", "z"}
+        The shapes' vertical axis.
+    cmap : str
+        Colour map of scalar fields.
+    clip : float, optional
+        Percent clipped at each end of each panel's colour range.
+    shade : float
+        Depth cue in [0, 1].
+    panel : float
+        Panel width in inches.
+    colorbar : bool
+        A small colour bar under each scalar panel (default True).
+    title : str, optional
+        Figure title.
+    dpi : float
+        Resolution of raster formats (default 100).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
     """
     import numpy as np
     if not panels:
@@ -498,6 +590,24 @@ def plot_persistence_diagram(diagram: Any, tau: float | None = None, *,
     Each cluster is a point (birth, death) below the diagonal; clusters that never die
     (``death = -inf``) sit on the bottom edge as triangles. With ``tau`` the line
     ``death = birth - tau`` is drawn: clusters below it (lifespan > τ) are the segments kept.
+
+    Parameters
+    ----------
+    diagram : PersistenceDiagram
+        With ``births`` and ``deaths`` arrays (e.g. ``Segmentation.diagram``).
+    tau : float, optional
+        The persistence threshold τ to draw; clusters are then coloured kept / merged.
+    path : path, optional
+        Write the picture there (atomically), in the format its extension names (``.png``,
+        ``.pdf``, ``.svg``, ...; PNG without one).
+    title : str, optional
+        Default: "persistence diagram (N clusters)".
+    dpi : float
+        Resolution of raster formats (default 100).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
     """
     import numpy as np
     births = np.asarray(diagram.births, dtype=np.float64)
@@ -539,6 +649,22 @@ def plot_balance(types: Any, *, path: str | os.PathLike | None = None, title: st
 
     ``types.balance[k-1]`` is the balance with k types; the number of types chosen is the
     curve's minimum (Jung et al. 2003).
+
+    Parameters
+    ----------
+    types : SegmentTypes
+        From :func:`pcshape.group_segments` (its ``balance`` and ``n_types``).
+    path : path, optional
+        Write the picture there (atomically), in the format its extension names (``.png``,
+        ``.pdf``, ``.svg``, ...; PNG without one).
+    title : str, optional
+        Default: "N segments → K types".
+    dpi : float
+        Resolution of raster formats (default 100).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
     """
     import numpy as np
     balance = np.asarray(types.balance, dtype=np.float64)
@@ -567,6 +693,22 @@ def plot_spectrum(eig: Any, *, path: str | os.PathLike | None = None, title: str
 
     The area is the total mass (Σ A_i/3 over the points' triangle areas); a spectrum that
     bends away from the line early signals too small a neighbourhood or a noisy operator.
+
+    Parameters
+    ----------
+    eig : Eigensystem
+        Its ``values`` and ``mass``.
+    path : path, optional
+        Write the picture there (atomically), in the format its extension names (``.png``,
+        ``.pdf``, ``.svg``, ...; PNG without one).
+    title : str, optional
+        Default: "spectrum (k eigenpairs)".
+    dpi : float
+        Resolution of raster formats (default 100).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
     """
     import numpy as np
     values = np.asarray(eig.values, dtype=np.float64)
@@ -595,6 +737,32 @@ def plot_retrieval(query_cloud: Any, matches: Sequence[tuple[str, Any, float]], 
     ``matches`` is a list of ``(name, cloud, distance)``, best first (the top 5 in the paper's
     figure); a cloud is a PointCloud, an ``(n, 3)`` array or a file to read. Each shape gets
     its own panel and scale.
+
+    Parameters
+    ----------
+    query_cloud : PointCloud, (n, 3) array or a file to read
+        The query shape, drawn first (in orange).
+    matches : sequence of (name, cloud, distance)
+        As above.
+    path : path, optional
+        Write the picture there (atomically), in the format its extension names (``.png``,
+        ``.pdf``, ``.svg``, ...; PNG without one).
+    query_name : str, optional
+        Shown in the query's panel title.
+    view : (elev, azim)
+        One view for every panel, in degrees.
+    up : {"x", "y", "z"}
+        The shapes' vertical axis.
+    panel : float
+        Panel width in inches.
+    title : str, optional
+        Figure title.
+    dpi : float
+        Resolution of raster formats (default 100).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
     """
     import numpy as np
     panels = [(f"query{': ' + query_name if query_name else ''}", query_cloud, None)]
@@ -616,14 +784,33 @@ def plot_retrieval(query_cloud: Any, matches: Sequence[tuple[str, Any, float]], 
 
 # ---------------------------------------------------------------------------- command line
 def add_png_argument(parser: argparse.ArgumentParser) -> None:
-    """Add ``--png OUT.png`` (a picture of the computed field) to a command's parser."""
+    """Add ``--png OUT.png`` (a picture of the computed field) to a command's parser.
+
+    Parameters
+    ----------
+    parser : argparse.ArgumentParser
+    """
     parser.add_argument("--png", metavar="OUT.png", default=None,
                         help="also write a picture of the result (the cloud coloured by it)")
 
 
 def save_field_png(args: argparse.Namespace, cloud: Any, field: Any, *,
                    title: str | None = None, **kwargs: Any) -> str | None:
-    """Write ``args.png`` when the user asked for it; return its path (or None)."""
+    """Write ``args.png`` when the user asked for it; return its path (or None).
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed arguments (``args.png`` from :func:`add_png_argument`; absent or None:
+        nothing is written).
+    cloud : PointCloud or (n, 3) array
+    field : array, str or None
+        As in :func:`plot_cloud`.
+    title : str, optional
+        Figure title.
+    **kwargs
+        Passed on to :func:`plot_cloud`.
+    """
     out = getattr(args, "png", None)
     if not out:
         return None

@@ -57,6 +57,11 @@ def retrieval(distance_matrix: Any, labels: Sequence[Any]) -> RetrievalScores:
         the diagonal is ignored).
     labels : (n,) sequence
         Class of each shape (any hashable values).
+
+    Returns
+    -------
+    RetrievalScores
+        The mean of each figure over the queries whose class has another member.
     """
     d = np.asarray(distance_matrix, dtype=np.float64)
     labels = np.asarray(labels)

@@ -108,7 +108,20 @@ def _compact(labels: Any, n: int, what: str) -> np.ndarray:
 
 
 def split_components(faces: Any, labels: Any) -> np.ndarray:
-    """Relabel so that every segment is one edge-connected component of equally labelled faces."""
+    """Relabel so that every segment is one edge-connected component of equally labelled faces.
+
+    Parameters
+    ----------
+    faces : (m, 3) int
+        The mesh's triangles.
+    labels : (m,) int
+        One label per face.
+
+    Returns
+    -------
+    (m,) int64
+        Component labels 0..K−1.
+    """
     f = np.asarray(faces, dtype=np.int64)
     lab = _compact(labels, len(f), "labels")
     _, pairs, _ = _edge_faces(f)
@@ -150,6 +163,20 @@ def point_labels_to_faces(faces: Any, point_labels: Any, *, fill: bool = True) -
     Ties (three different labels) go to the smallest label, as ``mode`` does. Vertex labels
     −1 (unassigned points) do not vote; a face with no labelled vertex takes an adjacent
     face's label when ``fill`` is true, else −1.
+
+    Parameters
+    ----------
+    faces : (m, 3) int
+        The mesh's triangles (vertex indices).
+    point_labels : (nv,) int
+        One label per mesh vertex (e.g. a segmentation of the mesh's vertices as a cloud).
+    fill : bool
+        Fill faces without a labelled vertex from their neighbours (default True).
+
+    Returns
+    -------
+    (m,) int64
+        One label per face.
     """
     f = _faces_array(faces)
     pl = _integral_labels(point_labels, "point")
@@ -176,6 +203,22 @@ def sample_labels_to_faces(faces: Any, face_index: Any, sample_labels: Any, *,
     ``face_index[i]`` is the face sample i came from (as :func:`pcshape.sample_mesh` records).
     Ties go to the smallest label; faces without a labelled sample take an adjacent face's
     label when ``fill`` is true, else −1.
+
+    Parameters
+    ----------
+    faces : (m, 3) int
+        The mesh's triangles.
+    face_index : (s,) int
+        The face of each sample, in 0..m−1 (``MeshSample.face_index``).
+    sample_labels : (s,) int
+        One label per sample (−1: unassigned, does not vote).
+    fill : bool
+        Fill faces without a labelled sample from their neighbours (default True).
+
+    Returns
+    -------
+    (m,) int64
+        One label per face.
     """
     f = _faces_array(faces)
     fi = _integral_labels(face_index, "face_index")
@@ -212,7 +255,18 @@ def _contingency(a: np.ndarray, b: np.ndarray, weights: np.ndarray | None = None
 
 
 def rand_index_error(a: Any, b: Any) -> float:
-    """``1 − RI`` between two labelings of the same faces (counts of faces)."""
+    """``1 − RI`` between two labelings of the same faces (counts of faces).
+
+    Parameters
+    ----------
+    a, b : (m,) int
+        Two labelings of the same m faces (any integer ids, or whole floats).
+
+    Returns
+    -------
+    float
+        In [0, 1]; 0 for identical partitions.
+    """
     a = _compact(a, len(np.ravel(a)), "a")
     b = _compact(b, len(a), "b")
     n = len(a)
@@ -225,7 +279,18 @@ def rand_index_error(a: Any, b: Any) -> float:
 
 
 def consistency_error(a: Any, b: Any) -> tuple[float, float]:
-    """``(GCE, LCE)`` between two labelings of the same faces (counts of faces)."""
+    """``(GCE, LCE)`` between two labelings of the same faces (counts of faces).
+
+    Parameters
+    ----------
+    a, b : (m,) int
+        Two labelings of the same m faces (any integer ids, or whole floats).
+
+    Returns
+    -------
+    (float, float)
+        Both in [0, 1]; (0, 0) when either labeling is trivial.
+    """
     a = _compact(a, len(np.ravel(a)), "a")
     b = _compact(b, len(a), "b")
     n = len(a)
@@ -243,7 +308,22 @@ def consistency_error(a: Any, b: Any) -> tuple[float, float]:
 
 
 def hamming_distance(mesh: Any, a: Any, b: Any) -> tuple[float, float, float]:
-    """Area-weighted ``(HD, Rm, Rf)`` with ``b`` the reference (Huang & Dom 1995)."""
+    """Area-weighted ``(HD, Rm, Rf)`` with ``b`` the reference (Huang & Dom 1995).
+
+    Parameters
+    ----------
+    mesh : Mesh, trimesh.Trimesh or (vertices, faces)
+        A triangle mesh ((n, 3) vertices, (m, 3) faces).
+    a : (m,) int
+        The labeling scored, one label per face.
+    b : (m,) int
+        The reference labeling.
+
+    Returns
+    -------
+    (float, float, float)
+        ``HD = (Rm + Rf)/2``, the missing rate ``Rm`` and the false-alarm rate ``Rf``.
+    """
     v, f = _mesh_arrays(mesh)
     a = _compact(a, len(f), "a")
     b = _compact(b, len(f), "b")
@@ -259,7 +339,13 @@ def hamming_distance(mesh: Any, a: Any, b: Any) -> tuple[float, float, float]:
 
 
 def average_radius(mesh: Any) -> float:
-    """Area-weighted mean distance from face centroids to the area-weighted centroid."""
+    """Area-weighted mean distance from face centroids to the area-weighted centroid.
+
+    Parameters
+    ----------
+    mesh : Mesh, trimesh.Trimesh or (vertices, faces)
+        A triangle mesh ((n, 3) vertices, (m, 3) faces).
+    """
     v, f = _mesh_arrays(mesh)
     area = _face_areas(v, f)
     cent = v[f].mean(axis=1)
@@ -301,7 +387,20 @@ class _MeshGraph:
 
 
 def cut_discrepancy(mesh: Any, a: Any, b: Any, *, _graph: _MeshGraph | None = None) -> float:
-    """Cut Discrepancy between two face labelings (see the module notes); ``nan`` if a has no cut."""
+    """Cut Discrepancy between two face labelings (see the module notes); ``nan`` if a has no cut.
+
+    Parameters
+    ----------
+    mesh : Mesh, trimesh.Trimesh or (vertices, faces)
+        A triangle mesh ((n, 3) vertices, (m, 3) faces).
+    a, b : (m,) int
+        Two labelings of the same m faces (any integer ids, or whole floats).
+
+    Returns
+    -------
+    float
+        CD in units of the mesh's average radius; ``nan`` when either labeling has no cut.
+    """
     g = _graph if _graph is not None else _MeshGraph(mesh)
     a = _compact(a, len(g.f), "a")
     b = _compact(b, len(g.f), "b")
@@ -344,7 +443,22 @@ METRICS = ("cd", "hd", "rm", "rf", "ri", "gce", "lce")
 
 def compare(mesh: Any, predicted: Any, reference: Any, *, _graph: _MeshGraph | None = None
             ) -> SegmentationScore:
-    """All four metrics between one predicted and one reference face labeling."""
+    """All four metrics between one predicted and one reference face labeling.
+
+    Parameters
+    ----------
+    mesh : Mesh, trimesh.Trimesh or (vertices, faces)
+        A triangle mesh ((n, 3) vertices, (m, 3) faces).
+    predicted : (m,) int
+        The segmentation scored, one label per face.
+    reference : (m,) int
+        The reference (human) segmentation.
+
+    Returns
+    -------
+    SegmentationScore
+        With ``n = 1``.
+    """
     g = _graph if _graph is not None else _MeshGraph(mesh)
     a = _compact(predicted, len(g.f), "predicted")
     b = _compact(reference, len(g.f), "reference")
@@ -372,6 +486,16 @@ class MeshScorer:
 
     The mesh's edge graph and every human segmentation's cut distances are computed once and
     reused by each :meth:`score` call (the benchmark scores several methods per mesh).
+
+    Parameters
+    ----------
+    mesh : Mesh, trimesh.Trimesh or (vertices, faces)
+        A triangle mesh ((n, 3) vertices, (m, 3) faces).
+    human_segmentations : sequence of (m,) int
+        The reference segmentations (at least one).
+    split_components : bool
+        Split every segment (predicted and human) into edge-connected components first, as
+        the benchmark's own reader does.
     """
 
     def __init__(self, mesh: Any, human_segmentations: Sequence[Any], *,
@@ -386,7 +510,13 @@ class MeshScorer:
         self.humans = [_compact(r, len(self.graph.f), "human segmentation") for r in refs]
 
     def score(self, predicted_face_labels: Any) -> SegmentationScore:
-        """The metrics of one face labeling, averaged over the human segmentations."""
+        """The metrics of one face labeling, averaged over the human segmentations.
+
+        Parameters
+        ----------
+        predicted_face_labels : (m,) int
+            One label per face.
+        """
         pred = np.asarray(predicted_face_labels)
         if self.split:
             pred = _split(self.graph.f, pred)
@@ -416,6 +546,11 @@ def score(mesh: Any, predicted_face_labels: Any, human_segmentations: Sequence[A
     split_components : bool
         Split every segment (predicted and human) into edge-connected components first, as
         the benchmark's own reader does.
+
+    Returns
+    -------
+    SegmentationScore
+        Each metric averaged over the references (``n`` of them).
     """
     return MeshScorer(mesh, human_segmentations, split_components=split_components).score(
         predicted_face_labels)
@@ -424,7 +559,22 @@ def score(mesh: Any, predicted_face_labels: Any, human_segmentations: Sequence[A
 def human_consistency(mesh: Any, human_segmentations: Sequence[Any], *,
                       split_components: bool = False) -> SegmentationScore:
     """Humans against each other: each human segmentation scored against all the others
-    (leave one out), then averaged."""
+    (leave one out), then averaged.
+
+    Parameters
+    ----------
+    mesh : Mesh, trimesh.Trimesh or (vertices, faces)
+        A triangle mesh ((n, 3) vertices, (m, 3) faces).
+    human_segmentations : sequence of (m,) int
+        At least two.
+    split_components : bool
+        Split every segment into edge-connected components first.
+
+    Returns
+    -------
+    SegmentationScore
+        ``n`` the number of human segmentations.
+    """
     return MeshScorer(mesh, human_segmentations,
                       split_components=split_components).human_consistency()
 
