@@ -54,6 +54,20 @@ def test_capped_cylinder_splits_into_caps_and_side(seed):
     assert best_match_accuracy(cloud.fields["part"], seg.labels) >= 0.95
 
 
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_a_coarse_capped_cylinder_keeps_its_side_whole(seed):
+    # 2,000 points: the side's curvature proxy runs 14-17 degrees, and at the fixed 6 degree
+    # merge threshold its regions stayed apart (9-13 segments, accuracy 0.54-0.71); the
+    # threshold is now at least half the smooth points' median curvature
+    cloud = datasets.capped_cylinder(n=2000, seed=seed)
+    op = pcshape.laplacian(cloud.points, method="spcl")
+    seg = curvature_segmentation(op)
+    assert seg.n_segments == 3
+    assert best_match_accuracy(cloud.fields["part"], seg.labels) >= 0.95
+    assert seg.params["threshold"] > 6.0
+    assert curvature_segmentation(op, threshold_ratio=0).n_segments > 3   # the fixed rule's
+
+
 def test_n_segments_is_honoured(noisy_cube):
     _, op = noisy_cube
     assert curvature_segmentation(op, n_segments=3).n_segments == 3
@@ -84,7 +98,8 @@ def test_segments_are_labelled_by_size_with_flat_peaks(noisy_cube):
 
 
 @pytest.mark.parametrize("kwargs", [{"n_segments": 0}, {"n_classes": 0}, {"n_segments": 1.5},
-                                    {"n_classes": 2.5}, {"min_size": 0}, {"min_seed": True}])
+                                    {"n_classes": 2.5}, {"min_size": 0}, {"min_seed": True},
+                                    {"threshold_ratio": -0.5}])
 def test_bad_arguments(noisy_cube, kwargs):
     # 1.5 segments ran as 1 and stayed 1.5 in params
     _, op = noisy_cube

@@ -38,6 +38,7 @@ EDGE_RADIUS = 2.0      # × spacing: half-width of the flagged band about the cr
 BARRIER_RADIUS = 3.0   # × spacing: the wider band that region growing may not cross
 N_CLASSES = 3          # k-means classes of curvature (flat, curved, crease)
 THRESHOLD = 6.0        # degrees: stop merging when the most similar pair differs by more
+THRESHOLD_RATIO = 0.5  # ... or by more than this × the smooth points' median curvature, if larger
 MIN_SEED = 10          # points: smaller same-class patches do not seed a region
 MIN_BOUNDARY = 1.0     # × k crossing graph edges: a shorter contact is a point, not a boundary
 REFINE_RATIO = 8.0     # a shifted neighbourhood's normal replaces a point's own only when its
@@ -473,7 +474,8 @@ def _merge(labels: np.ndarray, curv: np.ndarray, jump: np.ndarray, nbr: np.ndarr
 
 def curvature_segmentation(op: Any, *, n_segments: int | None = None,
                            edge_angle: float = EDGE_ANGLE, n_classes: int = N_CLASSES,
-                           threshold: float = THRESHOLD, min_seed: int = MIN_SEED,
+                           threshold: float = THRESHOLD,
+                           threshold_ratio: float = THRESHOLD_RATIO, min_seed: int = MIN_SEED,
                            min_size: int | None = None, refine: bool | float = True,
                            barrier_radius: float = BARRIER_RADIUS) -> Segmentation:
     """Curvature-aware segmentation (after Lavoué, Dupont, Baskurt 2005) of a point cloud.
@@ -491,6 +493,13 @@ def curvature_segmentation(op: Any, *, n_segments: int | None = None,
         k-means classes of the curvature (step 3).
     threshold : float
         Degrees of curvature difference (step 5) below which adjacent regions merge.
+    threshold_ratio : float
+        The merge threshold is at least this fraction of the median curvature of the
+        smooth (not sharp-edge) points. The curvature proxy is a normal turn per
+        neighbourhood, so on a curved surface both its level and its sampling variation grow
+        with the spacing: a coarse cylinder (2,000 points, median 14–17°) split its side
+        into 9–13 regions at 6°. CAD-like clouds (flat faces, median under 12°) keep
+        ``threshold``. 0 turns it off.
     min_seed : int
         Smallest same-class patch that seeds a region.
     min_size : int, optional
@@ -526,11 +535,13 @@ def curvature_segmentation(op: Any, *, n_segments: int | None = None,
         raise ValueError(f"edge_angle must be between 0 and 90 degrees, got {edge_angle}")
     if not (np.isfinite(threshold) and threshold >= 0):
         raise ValueError(f"threshold must be finite and >= 0 (degrees), got {threshold}")
+    if not (np.isfinite(threshold_ratio) and threshold_ratio >= 0):
+        raise ValueError(f"threshold_ratio must be finite and >= 0, got {threshold_ratio}")
     if not (np.isfinite(barrier_radius) and barrier_radius > 0):
         raise ValueError(f"barrier_radius must be finite and positive, got {barrier_radius}")
     settings = dict(n_segments=n_segments, edge_angle=edge_angle, n_classes=n_classes,
-                    threshold=threshold, min_seed=min_seed, min_size=min_size, refine=refine,
-                    barrier_radius=barrier_radius)
+                    threshold=threshold, threshold_ratio=threshold_ratio, min_seed=min_seed,
+                    min_size=min_size, refine=refine, barrier_radius=barrier_radius)
     twins = distinct_points(op)
     if twins is None:
         return _segment_by_curvature(op, copies=None, **settings)
@@ -541,7 +552,8 @@ def curvature_segmentation(op: Any, *, n_segments: int | None = None,
 
 
 def _segment_by_curvature(op: Any, *, n_segments: int | None, edge_angle: float,
-                          n_classes: int, threshold: float, min_seed: int,
+                          n_classes: int, threshold: float, threshold_ratio: float,
+                          min_seed: int,
                           min_size: int | None, refine: bool, barrier_radius: float,
                           copies: np.ndarray | None) -> Segmentation:
     """The five steps on a cloud without coinciding points; ``copies`` (per point, or None)
@@ -597,6 +609,8 @@ def _segment_by_curvature(op: Any, *, n_segments: int | None, edge_angle: float,
         _, extra = np.unique(comp_all[free], return_inverse=True)
         labels[free] = labels.max() + 1 + extra
     _, labels = np.unique(labels, return_inverse=True)
+    if smooth.any():
+        threshold = max(float(threshold), float(threshold_ratio) * float(np.median(curv[smooth])))
     labels = _merge(labels.astype(np.int64), curv, turn, nbr, n_segments,         # step 5
                     threshold, int(min_size))
     r = int(labels.max()) + 1
@@ -610,7 +624,8 @@ def _segment_by_curvature(op: Any, *, n_segments: int | None, edge_angle: float,
     first = np.searchsorted(labels[order], np.arange(r))
     peak = order[first]
     params = {"edge_angle": float(edge_angle), "n_classes": int(n_classes),
-              "threshold": float(threshold), "min_seed": int(min_seed),
+              "threshold": float(threshold), "threshold_ratio": float(threshold_ratio),
+              "min_seed": int(min_seed),
               "min_size": int(min_size), "refine": bool(refine), "n_segments": n_segments,
               "sharp": int(edge.sum() if copies is None else copies[edge].sum()),
               "n_seeds": int(len(seed_lab) and seed_lab.max() + 1)}
