@@ -167,6 +167,20 @@ def sphere(n: int = 5000, seed: int | None = 0, *, radius: float = 1.0) -> Point
     """``n`` points uniformly at random on a sphere of ``radius`` about the origin.
 
     The Laplace-Beltrami eigenvalues of the unit sphere are l(l+1) with multiplicity 2l+1.
+
+    Parameters
+    ----------
+    n : int
+        Number of points (default 5,000).
+    seed : int or None
+        Seed of :func:`numpy.random.default_rng` (default 0: the same cloud every call).
+    radius : float
+        Sphere radius, > 0 (default 1).
+
+    Returns
+    -------
+    PointCloud
+        With the exact normals.
     """
     _check_sizes(("radius", radius))
     rng = np.random.default_rng(seed)
@@ -180,6 +194,20 @@ def fibonacci_sphere(n: int = 5000, seed: int | None = 0, *, radius: float = 1.0
     Point i sits at height z = 1 - (2i + 1)/n and longitude i·π(3 - √5). The spiral is
     deterministic; ``seed`` (when not None) only applies a random rotation, so different
     seeds give congruent clouds.
+
+    Parameters
+    ----------
+    n : int
+        Number of points (default 5,000).
+    seed : int or None
+        Seed of the random rotation; None: no rotation (the spiral about z).
+    radius : float
+        Sphere radius, > 0 (default 1).
+
+    Returns
+    -------
+    PointCloud
+        With the exact normals.
     """
     _check_sizes(("radius", radius))
     n = _check_n(n)
@@ -200,6 +228,22 @@ def torus(n: int = 5000, seed: int | None = 0, *, major: float = 1.0,
     """``n`` area-uniform points on a torus about the z axis (radii ``major``, ``minor``).
 
     The tube angle v is drawn by rejection with density ∝ (R + r cos v), the area element.
+
+    Parameters
+    ----------
+    n : int
+        Number of points (default 5,000).
+    seed : int or None
+        Seed of :func:`numpy.random.default_rng` (default 0: the same cloud every call).
+    major : float
+        Distance R from the z axis to the tube's centre line, > 0 (default 1).
+    minor : float
+        Tube radius r, > 0 (default 0.35).
+
+    Returns
+    -------
+    PointCloud
+        With the exact normals.
     """
     _check_sizes(("major", major), ("minor", minor))
     n = _check_n(n)
@@ -228,6 +272,24 @@ def fused_spheres(n: int = 8000, seed: int | None = 0, *, count: int = 8,
     ``fields["part"]`` is the index (0..count-1, along the chain) of the sphere each point
     lies on, and ``fields["kind"]`` 0 for the big radius, 1 for the small one: the two
     sub-shape families the paper's re-clustering recovers.
+
+    Parameters
+    ----------
+    n : int
+        Number of points (default 8,000).
+    seed : int or None
+        Seed of :func:`numpy.random.default_rng` (default 0: the same cloud every call).
+    count : int
+        Number of spheres, ≥ 1 (default 8).
+    radii : (float, float)
+        The big and the small radius, > 0 (default (1, 0.6)).
+    overlap : float
+        Overlap of consecutive spheres, as a share of the smaller radius (default 0.25).
+
+    Returns
+    -------
+    PointCloud
+        With the exact normals and ``fields["part"]``, ``fields["kind"]``.
     """
     _check_sizes(("radii[0]", radii[0]), ("radii[1]", radii[1]))
     n = _check_n(n)
@@ -253,6 +315,24 @@ def ball_and_cube(n: int = 8000, seed: int | None = 0, *, side: float = 1.0,
     outside one face (+x, -x, +y, -y, +z, -z in that order), so a cap of the ball is inside
     the cube and removed. ``fields["part"]``: 0 the cube, 1..balls the balls;
     ``fields["face"]``: the cube face 0..5 (-x, +x, -y, +y, -z, +z), -1 on balls.
+
+    Parameters
+    ----------
+    n : int
+        Number of points (default 8,000).
+    seed : int or None
+        Seed of :func:`numpy.random.default_rng` (default 0: the same cloud every call).
+    side : float
+        Cube side, > 0 (default 1).
+    radius : float
+        Ball radius, > 0 (default 0.45).
+    balls : int
+        Number of balls, 1..6 (default 1).
+
+    Returns
+    -------
+    PointCloud
+        With the exact normals and ``fields["part"]``, ``fields["face"]``.
     """
     _check_sizes(("side", side), ("radius", radius))
     n = _check_n(n)
@@ -274,6 +354,20 @@ def cube(n: int = 6000, seed: int | None = 0, *, side: float = 1.0) -> PointClou
     """``n`` area-uniform points on the surface of a cube centred at the origin.
 
     ``fields["face"]``: 0..5 for the faces -x, +x, -y, +y, -z, +z.
+
+    Parameters
+    ----------
+    n : int
+        Number of points (default 6,000).
+    seed : int or None
+        Seed of :func:`numpy.random.default_rng` (default 0: the same cloud every call).
+    side : float
+        Cube side, > 0 (default 1).
+
+    Returns
+    -------
+    PointCloud
+        With the exact normals and ``fields["face"]``.
     """
     _check_sizes(("side", side))
     rng = np.random.default_rng(seed)
@@ -287,6 +381,22 @@ def capped_cylinder(n: int = 6000, seed: int | None = 0, *, radius: float = 0.5,
     """A closed cylinder about the z axis, centred at the origin, sampled uniformly by area.
 
     ``fields["part"]``: 0 the side, 1 the bottom cap (z = -height/2), 2 the top cap.
+
+    Parameters
+    ----------
+    n : int
+        Number of points (default 6,000).
+    seed : int or None
+        Seed of :func:`numpy.random.default_rng` (default 0: the same cloud every call).
+    radius : float
+        Cylinder radius, > 0 (default 0.5).
+    height : float
+        Cylinder height along z, > 0 (default 2).
+
+    Returns
+    -------
+    PointCloud
+        With the exact normals and ``fields["part"]``.
     """
     _check_sizes(("radius", radius), ("height", height))
     rng = np.random.default_rng(seed)
@@ -304,6 +414,30 @@ def mechanical_part(n: int = 10000, seed: int | None = 0, *, fins: int = 4,
     angle, centred in height, reaching ``fin_length`` beyond the radius. Surface inside
     another solid is removed. ``fields["part"]``: 0 the cylinder's side, 1 its bottom cap,
     2 its top cap, 3..3+fins-1 the fins.
+
+    Parameters
+    ----------
+    n : int
+        Number of points (default 10,000).
+    seed : int or None
+        Seed of :func:`numpy.random.default_rng` (default 0: the same cloud every call).
+    fins : int
+        Number of fins, ≥ 0 (default 4).
+    radius : float
+        Cylinder radius, > 0 (default 0.5).
+    height : float
+        Cylinder height along z, > 0 (default 2).
+    fin_length : float
+        How far a fin reaches beyond the radius, > 0 (default 0.5).
+    fin_thickness : float
+        Fin thickness, > 0 (default 0.12).
+    fin_height : float
+        Fin height along z, > 0 (default 1.2).
+
+    Returns
+    -------
+    PointCloud
+        With the exact normals and ``fields["part"]``.
     """
     _check_sizes(("radius", radius), ("height", height), ("fin_length", fin_length),
                  ("fin_thickness", fin_thickness), ("fin_height", fin_height))
@@ -344,6 +478,20 @@ def square_grid(m: int = 100, seed: int | None = 0, *, side: float = 1.0) -> Poi
     Points sit at ((i + 1/2)·h, (j + 1/2)·h) with h = side/m. The Neumann eigenvalues of the
     unit square are π²(a² + b²): π², π², 2π², 4π², ... Deterministic: ``seed`` is accepted
     for a uniform signature and unused.
+
+    Parameters
+    ----------
+    m : int
+        Points per side, ≥ 2 (default 100: 10,000 points).
+    seed : int or None
+        Unused (see above).
+    side : float
+        Side of the square, > 0 (default 1).
+
+    Returns
+    -------
+    PointCloud
+        With normals (0, 0, 1).
     """
     _check_sizes(("side", side))
     m = int(m)
@@ -381,7 +529,13 @@ def names() -> list[str]:
 
 
 def describe(name: str) -> str:
-    """The first line of a shape's docstring."""
+    """The first line of a shape's docstring.
+
+    Parameters
+    ----------
+    name : str
+        One of :func:`names` (case, ``-`` and spaces are forgiven).
+    """
     func = _REGISTRY[_canonical(name)][0]
     doc = square_grid.__doc__ if func is _square_n else func.__doc__
     return (doc or "").strip().splitlines()[0]
@@ -398,6 +552,21 @@ def load(name: str, n: int | None = None, seed: int | None = 0) -> PointCloud:
     """Build the built-in shape ``name`` with ``n`` points (its default when None).
 
     For ``"square_grid"``, ``n`` is rounded to the nearest square m².
+
+    Parameters
+    ----------
+    name : str
+        One of :func:`names` (case, ``-`` and spaces are forgiven); an unknown name is a
+        ``ValueError`` that lists them.
+    n : int, optional
+        Number of points; default the shape's own (:func:`names` order: 5,000 to 10,000).
+    seed : int or None
+        Passed to the generator (default 0).
+
+    Returns
+    -------
+    PointCloud
+        ``source`` is ``"builtin:NAME"``.
     """
     func, default_n = _REGISTRY[_canonical(name)]
     cloud = func(n=default_n if n is None else n, seed=seed)
