@@ -118,7 +118,25 @@ def _cholmod_threads(backend: str = "auto"):
 
 
 def dense_eigh(L: sp.spmatrix, mass: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
-    """The k smallest eigenpairs by LAPACK (``scipy.linalg.eigh``), ascending, M-orthonormal."""
+    """The k smallest eigenpairs by LAPACK (``scipy.linalg.eigh``), ascending, M-orthonormal.
+
+    Solves ``L φ = λ M φ`` as the symmetric ``M^-½ L M^-½`` (densified: for small n only).
+
+    Parameters
+    ----------
+    L : (n, n) sparse matrix
+        The stiffness matrix (the SPCL's Ŵ, paper eq. W-hat), symmetric.
+    mass : (n,) array
+        The lumped mass M = diag(mass) (A/3 per point), > 0.
+    k : int
+        Number of eigenpairs (at most n).
+
+    Returns
+    -------
+    values : (k,) array
+    vectors : (n, k) array
+        ``Φᵀ M Φ = I``.
+    """
     import scipy.linalg as sla
 
     n = L.shape[0]
@@ -138,6 +156,16 @@ class Factor:
     ``own_solves`` (CHOLMOD only): solve wide blocks by the compiled triangular solves
     instead of CHOLMOD's; by default only when CHOLMOD's BLAS is the unoptimised
     reference one (:func:`cholmod_blas`).
+
+    Parameters
+    ----------
+    A : (n, n) sparse matrix
+        Symmetric positive definite (e.g. ``L − σM``); an indefinite one raises
+        ``IndefiniteMatrix`` (a ``ValueError``).
+    backend : {"auto", "cholmod", "superlu"}
+        ``"auto"``: CHOLMOD (scikit-sparse) when installed, else SuperLU.
+    own_solves : bool, optional
+        CHOLMOD only, see above; default: when its BLAS is the reference one.
     """
 
     def __init__(self, A: sp.spmatrix, backend: str = "auto", *, own_solves: bool | None = None):
@@ -253,6 +281,18 @@ def default_shift(L: sp.spmatrix, mass: np.ndarray) -> float:
 
     ``L - σM`` is then SPD even with several zero eigenvalues (one per component),
     and the low end of the spectrum is well separated after inversion.
+
+    Parameters
+    ----------
+    L : (n, n) sparse matrix
+        The stiffness matrix (the SPCL's Ŵ, paper eq. W-hat), symmetric.
+    mass : (n,) array
+        The lumped mass M = diag(mass) (A/3 per point), > 0.
+
+    Returns
+    -------
+    float
+        ``σ = −10⁻³ · median(L_ii / m_i)`` (``−10⁻³`` when that median is not positive).
     """
     scale = float(np.median(L.diagonal() / mass))
     if not np.isfinite(scale) or scale <= 0:
@@ -294,6 +334,43 @@ def shift_invert(L: sp.spmatrix, mass: np.ndarray, k: int, *, sigma: float, tol:
     basis limit; ``solver="arpack"`` runs ``scipy.sparse.linalg.eigsh`` (Lanczos, ncv=2k+1).
     ``converge``: at least the pairs nearest σ up to this count meet ``tol`` (default all k;
     see :func:`block_krylov`; ARPACK converges all k).
+
+    Parameters
+    ----------
+    L : (n, n) sparse matrix
+        The stiffness matrix (the SPCL's Ŵ, paper eq. W-hat), symmetric.
+    mass : (n,) array
+        The lumped mass M = diag(mass) (A/3 per point), > 0.
+    k : int
+        Number of eigenpairs.
+    sigma : float
+        The shift σ (e.g. :func:`default_shift`). If ``L − σM`` is indefinite it is moved
+        down (at most to a Gershgorin bound); ``info["sigma"]`` then says where to.
+    tol : float
+        Relative residual tolerance of the Ritz pairs (default 1e-9).
+    ncv : int, optional
+        ARPACK's Lanczos basis size; default ``max(2k + 1, 20)`` (at most n).
+    backend : {"auto", "cholmod", "superlu"}
+        Factorisation of ``L − σM`` (:class:`Factor`).
+    solver : {"krylov", "arpack"}
+        :func:`block_krylov` (default) or ARPACK's ``eigsh``.
+    block : int, optional
+        Block size of :func:`block_krylov`.
+    seed : int
+        Seed of the random start vectors (default 0).
+    maxiter : int, optional
+        ARPACK's iteration limit.
+    converge : int, optional
+        See above.
+    progress : callable, optional
+        ``progress(done, total)``, called as the solve advances (drives a progress bar).
+
+    Returns
+    -------
+    values : (k,) array
+    vectors : (n, k) array
+    info : dict
+        Backend, ordering, timings (``factor_s``, ``eigen_s``), solver and solve counts.
     """
     import scipy.sparse.linalg as spla
 
@@ -437,6 +514,35 @@ def block_krylov(solve: Callable[[np.ndarray], np.ndarray], mass: np.ndarray, k:
     subsample solve asks for k' = 1.2k pairs to span a richer space, but needs only k).
 
     Returns ``None`` (the caller falls back to ARPACK) if ``max_basis`` is reached first.
+
+    Parameters
+    ----------
+    solve : callable
+        ``solve(B)`` returns ``(L − σM)⁻¹ B`` for an (n,) or (n, p) array (e.g.
+        ``Factor(L − σM).solve``).
+    mass : (n,) array
+        The lumped mass M = diag(mass).
+    k : int
+        Number of eigenpairs.
+    sigma : float
+        The shift σ that ``solve`` was factorised at.
+    tol : float
+        Convergence tolerance (above; default 1e-9).
+    block : int, optional
+        Vectors per block; default ``max(8, min(32, k // 25))`` (measured).
+    max_basis : int, optional
+        Largest basis before giving up (default ``8k + 4·block``, at most n − block).
+    converge : int, optional
+        See above.
+    seed : int
+        Seed of the random start block (default 0).
+    progress : callable, optional
+        ``progress(done, total)``, called as the solve advances (drives a progress bar).
+
+    Returns
+    -------
+    (values, vectors, info) or None
+        ``values`` (k,) ascending, ``vectors`` (n, k) M-orthonormal, ``info`` a dict.
     """
     n = len(mass)
     converge = k if converge is None else int(min(max(converge, 1), k))
@@ -605,6 +711,20 @@ def voxel_subsample(points: np.ndarray, n_target: int, *, iterations: int = 24) 
 
     The cell size is found by a few secant steps on the number of occupied cells (which
     grows like 1/h² on a surface); the result is a near-uniform subsample of the surface.
+
+    Parameters
+    ----------
+    points : (n, 3) array
+    n_target : int
+        Wanted number of points (all n when ``n_target ≥ n``); met within 5 % when the
+        secant steps allow.
+    iterations : int
+        Most secant steps (default 24); the closest count found is kept.
+
+    Returns
+    -------
+    (m,) int64 array
+        Sorted indices into ``points``.
     """
     n = len(points)
     if n_target >= n:
@@ -681,7 +801,17 @@ def interpolation_matrix(source: np.ndarray, target: np.ndarray, *, neighbors: i
                          ) -> sp.csr_matrix:
     """Sparse ``(len(target), len(source))`` matrix of inverse-squared-distance weights of
     each target point's ``neighbors`` nearest source points (rows sum to 1; a target that
-    coincides with a source point takes its value)."""
+    coincides with a source point takes its value).
+
+    Parameters
+    ----------
+    source : (m, 3) array
+        Points the values are known at.
+    target : (n, 3) array
+        Points to interpolate to.
+    neighbors : int
+        Source points per target (default 4; at most m).
+    """
     from scipy.spatial import cKDTree
 
     kk = int(min(neighbors, len(source)))
@@ -713,6 +843,18 @@ def jacobi_radius(L: sp.spmatrix, *, steps: int = 24) -> float:
     (measured), raised by 5 % and capped by Gershgorin's bound ``max_i Σ_j |L_ij| / L_ii``
     (what a zero or negative diagonal also gives). Measured radii: 1.36–1.38 for the SPCL
     (15k–150k points), 1.43 for the PCDL, 1.98 for robust_laplacian.
+
+    Parameters
+    ----------
+    L : (n, n) sparse matrix
+        The stiffness matrix (symmetric or, for the PCDL, not).
+    steps : int
+        Lanczos steps (default 24).
+
+    Returns
+    -------
+    float
+        The estimate of ρ(D⁻¹L); 2 when n < 3 or a diagonal entry is ≤ 0.
     """
     L = sp.csr_matrix(L, dtype=np.float64)
     n = L.shape[0]
@@ -782,6 +924,43 @@ def fast_subspace(op: Any, L: sp.csr_matrix, mass: np.ndarray, k: int, *,
     The eigenvalues are Rayleigh quotients of the full operator (upper bounds, by the
     min–max principle). Accuracy and speed against the exact solve, and how the defaults
     were measured: docs/performance.md.
+
+    Parameters
+    ----------
+    op : LaplaceOperator
+        The operator of ``L`` (its ``points``, ``method`` and ``params`` rebuild it on the
+        subsample).
+    L : (n, n) sparse matrix
+        The stiffness matrix (the SPCL's Ŵ, paper eq. W-hat), symmetric.
+    mass : (n,) array
+        The lumped mass M = diag(mass) (A/3 per point), > 0.
+    k : int
+        Number of eigenpairs.
+    n_sub : int, optional
+        Subsample size (step 1).
+    extra : float
+        k' = extra·k pairs are solved on the subsample (default 1.2, at least k + 8).
+    smoothing_steps : int
+        Smoothing-and-Rayleigh–Ritz rounds (step 3), ≥ 1 (default 1).
+    sweeps : int
+        Damped Jacobi sweeps per round, ≥ 0 (default 10).
+    omega : float, optional
+        Jacobi damping ω > 0 (default above).
+    sub_tol : float
+        Tolerance of the subsample's solve (default 1e-2).
+    seed : int
+        Seed of the solves' start vectors (default 0).
+    progress : callable, optional
+        ``progress(done, total)``, called as the solve advances (drives a progress bar).
+
+    Returns
+    -------
+    values : (k,) array
+    vectors : (n, k) array
+        M-orthonormal, in the input's point order.
+    info : dict
+        Subsample size, attempts, residuals and timings (after a fallback to the exact
+        solve, that solve's info with ``fast_fallback="exact"``).
     """
     import warnings
 
