@@ -58,7 +58,7 @@ def test_capped_cylinder_splits_into_caps_and_side(seed):
 def test_a_coarse_capped_cylinder_keeps_its_side_whole(seed):
     # 2,000 points: the side's curvature proxy runs 14-17 degrees, and at the fixed 6 degree
     # merge threshold its regions stayed apart (9-13 segments, accuracy 0.54-0.71); the
-    # threshold is now at least half the smooth points' median curvature
+    # threshold is now at least 0.6 x the smooth points' median curvature
     cloud = datasets.capped_cylinder(n=2000, seed=seed)
     op = pcshape.laplacian(cloud.points, method="spcl")
     seg = curvature_segmentation(op)

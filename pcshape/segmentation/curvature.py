@@ -38,7 +38,7 @@ EDGE_RADIUS = 2.0      # × spacing: half-width of the flagged band about the cr
 BARRIER_RADIUS = 3.0   # × spacing: the wider band that region growing may not cross
 N_CLASSES = 3          # k-means classes of curvature (flat, curved, crease)
 THRESHOLD = 6.0        # degrees: stop merging when the most similar pair differs by more
-THRESHOLD_RATIO = 0.5  # ... or by more than this × the smooth points' median curvature, if larger
+THRESHOLD_RATIO = 0.6  # ... or by more than this × the smooth points' median curvature, if larger
 MIN_SEED = 10          # points: smaller same-class patches do not seed a region
 MIN_BOUNDARY = 1.0     # × k crossing graph edges: a shorter contact is a point, not a boundary
 REFINE_RATIO = 8.0     # a shifted neighbourhood's normal replaces a point's own only when its
@@ -498,8 +498,8 @@ def curvature_segmentation(op: Any, *, n_segments: int | None = None,
         smooth (not sharp-edge) points. The curvature proxy is a normal turn per
         neighbourhood, so on a curved surface both its level and its sampling variation grow
         with the spacing: a coarse cylinder (2,000 points, median 14–17°) split its side
-        into 9–13 regions at 6°. CAD-like clouds (flat faces, median under 12°) keep
-        ``threshold``. 0 turns it off.
+        into 9–13 regions at 6°. CAD-like clouds (flat faces, median under 10°) keep
+        ``threshold``. 0 turns it off (docs/curvature.md: the scan that chose 0.6).
     min_seed : int
         Smallest same-class patch that seeds a region.
     min_size : int, optional
