@@ -33,7 +33,15 @@ HIT_RATE_RESULTS = 5
 
 @dataclass(frozen=True)
 class RetrievalScores:
-    """Mean retrieval scores over the queries (see the module docstring for definitions)."""
+    """Mean retrieval scores over the queries (see the module docstring for definitions).
+
+    Attributes
+    ----------
+    nearest_neighbor, first_tier, second_tier, e_measure, dcg, top5_hit_rate : float
+        Each in [0, 1], the mean over the queries.
+    n_queries : int
+        Queries whose class has at least one other member.
+    """
 
     nearest_neighbor: float
     first_tier: float

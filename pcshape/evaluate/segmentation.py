@@ -423,6 +423,13 @@ class SegmentationScore:
     ``cd`` Cut Discrepancy, ``hd`` Hamming distance with its ``rm`` (missing rate) and ``rf``
     (false-alarm rate), ``ri`` the Rand Index error 1 − RI, ``gce``/``lce`` the consistency
     errors; ``n`` the number of references averaged (``cd`` over those where it is defined).
+
+    Attributes
+    ----------
+    cd, hd, rm, rf, ri, gce, lce : float
+        The metrics above (``cd`` is ``nan`` where undefined).
+    n : int
+        Number of references averaged (default 1).
     """
 
     cd: float

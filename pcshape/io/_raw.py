@@ -21,6 +21,15 @@ class RawCloud:
 
     ``points`` may still hold NaN/inf rows; every other array has one row per point.
     ``faces`` is an ``(m, 3)`` int64 triangle array for mesh formats, else None.
+
+    Attributes
+    ----------
+    points : (n, 3) float array
+    normals : (n, 3) float array or None
+    colors : (n, 3) array or None
+    fields : dict of str to (n,) arrays
+        Other per-point properties of the file, by name.
+    faces : (m, 3) int64 array or None
     """
 
     points: np.ndarray

@@ -76,7 +76,15 @@ class Mesh:
 
 
 class MeshSample(NamedTuple):
-    """A cloud sampled from a mesh, and for area sampling the face of each point."""
+    """A cloud sampled from a mesh, and for area sampling the face of each point.
+
+    Attributes
+    ----------
+    cloud : PointCloud
+        The sampled points.
+    face_index : (n,) int64 array or None
+        The face each point was drawn from (area sampling), else None.
+    """
 
     cloud: PointCloud
     face_index: np.ndarray | None
