@@ -231,3 +231,18 @@ def test_heatwalk_summary_names_the_dissipator(xyz_with_nan, tmp_path, capsys):
     persistence = tmp_path / "p"
     run_cli(["segment", path, "-k", "40", "-o", persistence], capsys)
     assert "dissipator" not in json.loads((persistence / "segments.json").read_text())
+
+
+def test_small_heat_walk_regions_are_pointed_out(tmp_path, capsys):
+    # a walk on a featureless sphere leaves regions of 1-5 points; the note that points at
+    # --remove-outliers was given for the persistence method only
+    path = tmp_path / "sphere.xyz"
+    np.savetxt(path, datasets.sphere(1500, seed=0).points)
+    rc, out, err = run_cli(["segment", path, "--method", "heatwalk", "-k", "40", "-o",
+                            tmp_path / "hw"], capsys)
+    assert rc == 0 and "hold under 1% of the points" in out and "never merged" not in out
+    n_all = json.loads((tmp_path / "hw" / "segments.json").read_text())["n_segments"]
+    rc, _, err = run_cli(["segment", path, "--method", "heatwalk", "-k", "40",
+                          "--remove-outliers", "-o", tmp_path / "clean"], capsys)
+    labels = np.loadtxt(tmp_path / "clean" / "labels.txt", dtype=int)
+    assert rc == 0 and (labels == -1).any() and labels.max() + 1 < n_all

@@ -229,13 +229,17 @@ def run(args: argparse.Namespace) -> int:
                           eig=eig, k=args.k, **kwargs)
             if args.remove_outliers:
                 _, seg = remove_small_segments(seg)
-            elif seg.leaves is not None:
+            else:
+                # methods without a merge record (heat walk, curvature): every small segment
+                # counts, as remove_small_segments does (a walk on a featureless sphere left
+                # 1-point regions that nothing pointed out)
                 keep, cleaned = remove_small_segments(seg)
                 n_small = seg.n_segments - cleaned.n_segments
                 if n_small:
                     dropped = int((~keep).sum() - (seg.labels < 0).sum())
                     patches = f"{n_small} segment(s) of {dropped} points"
-                    stages.note(f"note: {patches} never merged and hold under 1% of the points "
+                    how = (" never merged and" if seg.leaves is not None else "")
+                    stages.note(f"note: {patches}{how} hold under 1% of the points "
                                 "(isolated points, small fragments); --remove-outliers drops them")
             n_types = args.types
             if isinstance(n_types, int) and n_types > seg.n_segments:
