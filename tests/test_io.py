@@ -636,3 +636,12 @@ def test_ascii_stl_cut_short_is_refused(tmp_path):
     cut = whole[: whole.rindex("endsolid")]
     with pytest.raises(InputError, match="no 'endsolid'"):
         pcshape.read(_write(tmp_path, "cut.stl", cut.encode()))
+
+
+@pytest.mark.parametrize("prop", ["property quaternion x", "property list uchar quad x"])
+def test_ply_property_of_an_unknown_type_is_named(tmp_path, prop):
+    # it was reported as a truncated body ("needs at least 17 bytes"), from a guessed size
+    head = f"ply\nformat ascii 1.0\nelement vertex 3\n{prop}\nproperty float y\nend_header\n"
+    path = _write(tmp_path, "quat.ply", (head + "1 2\n3 4\n5 6\n").encode())
+    with pytest.raises(InputError, match="quat.ply: PLY property 'x' has an unknown type"):
+        pcshape.read(path)

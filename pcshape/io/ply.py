@@ -77,12 +77,18 @@ def _parse_header(path: str) -> _Header:
             elements.append(_Element(words[1], count))
         elif words[0] == "property" and elements:
             if len(words) >= 5 and words[1] == "list":
-                elements[-1].props.append((words[4], (_TYPES.get(words[2]),
-                                                      _TYPES.get(words[3]))))
+                types, name = words[2:4], words[4]
             elif len(words) >= 3:
-                elements[-1].props.append((words[2], _TYPES.get(words[1])))
+                types, name = words[1:2], words[2]
             else:
                 raise InputError(f"bad PLY header line {' '.join(words)!r}", path)
+            unknown = [t for t in types if t not in _TYPES]
+            if unknown:
+                # it was reported as a truncated body, from the byte count of a type unknown
+                raise InputError(f"PLY property {name!r} has an unknown type {unknown[0]!r} "
+                                 f"(known: {', '.join(sorted(set(_TYPES)))})", path)
+            found = tuple(_TYPES[t] for t in types)
+            elements[-1].props.append((name, found if len(found) == 2 else found[0]))
     if fmt not in ("ascii", "binary_little_endian", "binary_big_endian"):
         raise InputError(f"unknown PLY format {fmt!r}", path)
     need = 0
