@@ -13,6 +13,22 @@ from .errors import InputError, PcshapeWarning
 MIN_POINTS = 4
 
 
+def _as_float(values: Any, name: str, path: Any = None) -> np.ndarray:
+    """``values`` as float64, or an :class:`InputError` saying why not (a path, text, complex
+    numbers), shared by :func:`check_points` and :class:`PointCloud`."""
+    if isinstance(values, (str, bytes, os.PathLike)):
+        # np.asarray("bunny.ply", float) fails with "could not convert string to float"
+        raise InputError(f"{name} must be a PointCloud or an (n, 3) array, got the path "
+                         f"{os.fsdecode(values)!r}: read it with pcshape.read(path)", path)
+    if np.iscomplexobj(values):
+        # NumPy drops the imaginary part with only a ComplexWarning
+        raise InputError(f"{name} must be real numbers, got a complex array", path)
+    try:
+        return np.asarray(values, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"{name} must be a numeric (n, 3) array ({exc})", path) from None
+
+
 def check_points(points: Any, *, name: str = "points", min_points: int = MIN_POINTS,
                  drop_nonfinite: bool = False, path: str | os.PathLike | None = None
                  ) -> tuple[np.ndarray, np.ndarray]:
@@ -45,14 +61,7 @@ def check_points(points: Any, *, name: str = "points", min_points: int = MIN_POI
     kept_mask : (n,) bool array
         True for the input rows that were kept.
     """
-    if isinstance(points, (str, bytes, os.PathLike)):
-        # np.asarray("bunny.ply", float) fails with "could not convert string to float"
-        raise InputError(f"{name} must be a PointCloud or an (n, 3) array, got the path "
-                         f"{os.fsdecode(points)!r}: read it with pcshape.read(path)", path)
-    try:
-        arr = np.asarray(points, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise InputError(f"{name} must be a numeric (n, 3) array ({exc})", path) from None
+    arr = _as_float(points, name, path)
     if arr.ndim != 2 or arr.shape[1] != 3:
         raise InputError(f"{name} must have shape (n, 3), got {arr.shape}", path)
     finite = np.isfinite(arr).all(axis=1)
@@ -114,13 +123,13 @@ class PointCloud:
     valid_mask: np.ndarray | None = None
 
     def __post_init__(self) -> None:
-        pts = np.asarray(self.points, dtype=np.float64)
+        pts = _as_float(self.points, "points", self.source)
         if pts.ndim != 2 or pts.shape[1] != 3:
             raise InputError(f"points must have shape (n, 3), got {pts.shape}", self.source)
         object.__setattr__(self, "points", np.ascontiguousarray(pts))
         n = len(pts)
         if self.normals is not None:
-            normals = np.ascontiguousarray(np.asarray(self.normals, dtype=np.float64))
+            normals = np.ascontiguousarray(_as_float(self.normals, "normals", self.source))
             if normals.shape != (n, 3):
                 raise InputError(f"normals must have shape ({n}, 3), got {normals.shape}",
                                  self.source)

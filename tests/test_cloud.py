@@ -122,3 +122,21 @@ def test_write_delegates_to_write_cloud(tmp_path):
     back = pcshape.read(tmp_path / "c.ply")
     np.testing.assert_array_equal(back.fields["face"], c.fields["face"])
     np.testing.assert_array_equal(back.fields["hks"], np.arange(200.0))
+
+
+@pytest.mark.parametrize("bad, match", [
+    (np.array([[1, 2, 3], [4, 5, "x"]], dtype=object), "numeric"),
+    ("some/path.ply", "read it with pcshape.read"),
+    (np.ones((10, 3)) * (1 + 1j), "real numbers, got a complex array"),
+])
+def test_point_cloud_refuses_what_is_not_real_coordinates(bad, match):
+    # the first two were plain ValueErrors from NumPy; complex numbers lost their imaginary
+    # part with only NumPy's ComplexWarning
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        with pytest.raises(pcshape.InputError, match=match):
+            pcshape.PointCloud(bad)
+        with pytest.raises(pcshape.InputError, match=match):
+            pcshape.spcl(bad)
