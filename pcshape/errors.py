@@ -13,6 +13,13 @@ class InputError(ValueError):
 
     The message names the file (when there is one) and the problem, in the form
     ``"FILE: what is wrong"``.
+
+    Parameters
+    ----------
+    message : str
+        What is wrong (kept as ``reason``).
+    path : str or path-like, optional
+        The file it is wrong with (kept as ``path``; prefixed to the message).
     """
 
     def __init__(self, message: str, path: str | os.PathLike | None = None):

@@ -22,13 +22,9 @@ MODULES = ("pcshape", "pcshape.plot", "pcshape.evaluate", "pcshape.evaluate.retr
 FUNCTION_SECTIONS = ("Parameters", "Other Parameters")
 CLASS_SECTIONS = FUNCTION_SECTIONS + ("Attributes",)
 
-#: Constructor parameters still undocumented, in modules outside this change. The test
-#: fails when one is documented too (remove it from here then), so the list only shrinks.
-KNOWN_GAPS = {
-    "pcshape.InputError": {"message", "path"},
-    "pcshape.LaplaceOperator": {"symmetric"},
-    "pcshape.SegmentTypes": {"values"},
-}
+#: Constructor parameters allowed to stay undocumented (none now). The test fails when one
+#: listed here is documented, so the list can only shrink.
+KNOWN_GAPS: dict[str, set[str]] = {}
 
 
 def documented_names(doc: str | None, sections: tuple[str, ...]) -> list[str] | None:

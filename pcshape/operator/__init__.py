@@ -42,6 +42,9 @@ class LaplaceOperator:
         ``"spcl"``, ``"pcdl"`` or ``"robust"``.
     params : dict
         Every parameter that determined the operator (used by caches and indexes).
+    symmetric : bool
+        Whether ``stiffness`` is symmetric (False only for the PCDL, whose eigen-solve uses
+        its symmetric part, with a warning).
     """
 
     points: np.ndarray

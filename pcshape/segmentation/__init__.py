@@ -79,8 +79,12 @@ class SegmentTypes:
     point_types : (n,) int64
         Type of each point (-1 where the point has no segment).
     n_types : int
+        The number of types.
     balance : (n_segments,) float64
         Clustering balance for 1..n_segments types (Jung et al. 2003); ``nan`` where undefined.
+    values : (n_segments,) float64 or None
+        The value each segment was grouped by (its peak signature value, or the values
+        given to :func:`pcshape.group_segments`).
     """
 
     segment_types: np.ndarray
