@@ -40,13 +40,17 @@ def test_a_far_stray_point_changes_nothing(far):
     # and cut fused spheres into 10 curvature segments instead of 16
     from pcshape.segmentation.curvature import curvature_segmentation
 
+    def with_stray_point(points):
+        # the operator says the stray is isolated; nothing downstream should notice it
+        with pytest.warns(pcshape.PcshapeWarning, match="no neighbour within the kernel"):
+            return pcshape.laplacian(
+                pcshape.PointCloud(np.vstack([points, [[far, 0.0, 0.0]]])).normalized())
+
     sphere = datasets.sphere(1500, seed=0).points
-    op = pcshape.laplacian(pcshape.PointCloud(np.vstack([sphere, [[far, 0.0, 0.0]]])).normalized())
-    assert not sharp_edges(op).any()
+    assert not sharp_edges(with_stray_point(sphere)).any()
     spheres = datasets.fused_spheres(4000, seed=0).points
     alone = curvature_segmentation(pcshape.laplacian(pcshape.PointCloud(spheres).normalized()))
-    with_stray = curvature_segmentation(pcshape.laplacian(
-        pcshape.PointCloud(np.vstack([spheres, [[far, 0.0, 0.0]]])).normalized()))
+    with_stray = curvature_segmentation(with_stray_point(spheres))
     assert with_stray.n_segments == alone.n_segments
     assert np.array_equal(with_stray.labels[:-1], alone.labels)
 
