@@ -24,7 +24,10 @@ import glob
 import hashlib
 import json
 import os
+import posixpath
+import re
 import time
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Iterator, Sequence
@@ -54,6 +57,12 @@ class BatchReport:
         Names the database at ``db`` held before this run that the new one lacks (files that
         failed this time, or are no longer in the source); a ``PcshapeWarning`` says so.
     seconds : float
+    kept_labels : list[str]
+        Without ``labels``: the names whose label was taken from the database at ``db``
+        that this run replaces (labels belong to names; ``labels`` sets them all anew).
+
+    ``computed``, ``reused`` and ``failed`` are disjoint and together every file found: a
+    file described but then refused by the index counts as failed only.
     """
 
     index: Any
@@ -62,6 +71,7 @@ class BatchReport:
     failed: list[tuple[str, str]] = field(default_factory=list)
     seconds: float = 0.0
     dropped: list[str] = field(default_factory=list)
+    kept_labels: list[str] = field(default_factory=list)
 
 
 class BatchError(RuntimeError):
@@ -138,9 +148,15 @@ def _fixed_prefix(pattern: str) -> str:
 def read_labels(path: str | os.PathLike) -> dict[str, str]:
     """Class labels from a CSV of ``name,label`` rows (a header row ``name,label`` is skipped).
 
-    A name matches a file by its name in the index, its base name, or its base name without
-    extension — whichever the CSV uses.
+    A name matches a file by its name in the index (``a/x.ply``), or that name without its
+    extension (``a/x``), its base name (``x.ply``) or its base name without extension
+    (``x``) — whichever the CSV uses; the most specific match wins (:func:`label_for`).
+    A name given twice with two labels is an :class:`~pcshape.InputError` (which one was
+    meant?); given twice with the same label, or rows with more than two columns, a
+    ``PcshapeWarning`` (the repeat, and the columns after the second, are ignored).
     """
+    from .errors import PcshapeWarning
+
     path = os.fspath(path)
     try:
         # utf-8-sig: Excel's "CSV UTF-8" starts with a BOM, which would stick to the first name
@@ -151,6 +167,9 @@ def read_labels(path: str | os.PathLike) -> dict[str, str]:
     except UnicodeDecodeError:
         raise InputError("labels file is not UTF-8 text", path) from None
     labels: dict[str, str] = {}
+    line_of: dict[str, int] = {}
+    repeats: list[tuple[int, str]] = []
+    wide: list[int] = []
     for i, row in enumerate(rows, 1):
         row = [c.strip() for c in row]
         if not row or not any(row) or row[0].startswith("#"):
@@ -159,7 +178,26 @@ def read_labels(path: str | os.PathLike) -> dict[str, str]:
             raise InputError(f"line {i}: expected 'name,label', got {','.join(row)!r}", path)
         if i == 1 and row[0].lower() == "name" and row[1].lower() == "label":
             continue
-        labels[row[0]] = row[1]
+        if any(row[2:]):  # trailing empty cells (a spreadsheet's export) are no column
+            wide.append(i)
+        name, label = row[0], row[1]
+        if name in labels:
+            if labels[name] != label:
+                raise InputError(f"line {i}: {name!r} is labelled {label!r}, but line "
+                                 f"{line_of[name]} labels it {labels[name]!r} (give each "
+                                 "name once)", path)
+            repeats.append((i, name))
+            continue
+        labels[name], line_of[name] = label, i
+    if repeats:
+        i, name = repeats[0]
+        warnings.warn(f"{path}: {len(repeats)} row(s) repeat a name with the same label (first: "
+                      f"line {i}, {name!r}, as on line {line_of[name]}); the repeats are ignored",
+                      PcshapeWarning, stacklevel=2)
+    if wide:
+        warnings.warn(f"{path}: {len(wide)} row(s) have more than two columns (first: line "
+                      f"{wide[0]}); only the first two, name and label, are read",
+                      PcshapeWarning, stacklevel=2)
     return labels
 
 
@@ -168,12 +206,48 @@ def _no_label(value: Any) -> bool:
     return value is None or (isinstance(value, (float, np.floating)) and np.isnan(value))
 
 
-def label_for(name: str, labels: dict[str, str]) -> str | None:
+def _label_keys(name: str) -> list[str]:
+    """The names a labels CSV may give the shape ``name``, most specific first."""
     base = name.rsplit("/", 1)[-1]
-    for key in (name, base, os.path.splitext(base)[0]):
+    keys = (name, posixpath.splitext(name)[0], base, posixpath.splitext(base)[0])
+    return list(dict.fromkeys(k for k in keys if k))
+
+
+def label_for(name: str, labels: dict[str, str]) -> str | None:
+    """The label of the shape ``name``: from its full name, else that name without extension,
+    else its base name, else its base name without extension (``a/x.ply``, ``a/x``,
+    ``x.ply``, ``x``); None when ``labels`` has none of them."""
+    for key in _label_keys(name):
         if key in labels:
             return labels[key]
     return None
+
+
+def _check_labels(names: list[str], labels: dict[str, str], where: str, source: Any) -> None:
+    """Warn about label rows that name no file (typos: those shapes silently got no label)
+    and about files two rows give different labels (``a/x.ply`` and ``x``)."""
+    from .errors import PcshapeWarning
+
+    used: set[str] = set()
+    clashes: list[tuple[str, str, str]] = []
+    for name in names:
+        keys = [k for k in _label_keys(name) if k in labels]
+        used.update(keys)
+        other = next((k for k in keys[1:] if labels[k] != labels[keys[0]]), None) if keys else None
+        if other is not None:
+            clashes.append((name, keys[0], other))
+    unused = [k for k in labels if k not in used]
+    if unused:
+        shown = ", ".join(repr(k) for k in unused[:5]) + (", ..." if len(unused) > 5 else "")
+        place = "the files given" if isinstance(source, (list, tuple)) else os.fspath(source)
+        warnings.warn(f"{where}: {len(unused)} of {len(labels)} label(s) name no file of "
+                      f"{place}: {shown} (a name matches with or without its folder and "
+                      "extension)", PcshapeWarning, stacklevel=3)
+    if clashes:
+        name, key, other = clashes[0]
+        warnings.warn(f"{where}: {len(clashes)} file(s) are given two different labels (first: "
+                      f"{name}, {labels[key]!r} as {key!r} and {labels[other]!r} as {other!r}); "
+                      "the most specific name's label is used", PcshapeWarning, stacklevel=3)
 
 
 _CODE_FINGERPRINT: str | None = None
@@ -215,18 +289,21 @@ def part_key(path: str, build: dict[str, Any]) -> str:
 
 
 # ------------------------------------------------------------------- checkpoints
-def _write_part(path: Path, key: str, descriptor: Any) -> None:
+def _write_part(path: Path, key: str, described: "Described") -> None:
     from .io.atomic import atomic_write
 
+    descriptor = described.descriptor
     with atomic_write(path, "wb") as fh:
         np.savez(fh, format=np.array(PART_FORMAT), key=np.array(key), kind=np.array(descriptor.kind),
                  params=np.array(json.dumps(descriptor.params, sort_keys=True)),
                  values=np.asarray(descriptor.values, dtype=np.float64),
-                 n_valid=np.array(int(getattr(descriptor, "n_valid", 0) or len(descriptor.values))))
+                 n_valid=np.array(int(getattr(descriptor, "n_valid", 0) or len(descriptor.values))),
+                 warnings=np.array(list(described.warnings), dtype=str))
 
 
-def _read_part(path: Path, key: str) -> Any | None:
-    """The checkpointed descriptor, or None when missing, foreign or unreadable."""
+def _read_part(path: Path, key: str) -> "Described | None":
+    """The checkpointed descriptor and the warnings describing it gave, or None when missing,
+    foreign or unreadable."""
     from .similarity.descriptors import Descriptor, FeatureVector
 
     if not path.exists():
@@ -239,11 +316,13 @@ def _read_part(path: Path, key: str) -> Any | None:
             params = json.loads(str(data["params"]))
             values = np.asarray(data["values"], dtype=np.float64)
             n_valid = int(data["n_valid"])
+            notes = tuple(str(w) for w in data["warnings"]) if "warnings" in data else ()
     except Exception:  # torn or foreign: recompute it
         return None
     if kind == "feature_vector":
-        return FeatureVector(kind=kind, values=values, params=params, n_valid=n_valid)
-    return Descriptor(kind=kind, values=values, params=params)
+        return Described(FeatureVector(kind=kind, values=values, params=params, n_valid=n_valid),
+                         notes)
+    return Described(Descriptor(kind=kind, values=values, params=params), notes)
 
 
 @dataclass(frozen=True)
@@ -253,31 +332,62 @@ class Failure:
     reason: str
     #: the file or the build parameters are at fault (an InputError), not pcshape or a worker
     bad_input: bool = False
+    #: the texts of the PcshapeWarnings that describing the file gave (see :class:`Described`)
+    warnings: tuple[str, ...] = ()
 
 
-def describe_file(path: str, build: dict[str, Any]) -> Any:
-    """Worker task: the descriptor of one file, or a :class:`Failure` saying why not.
+@dataclass(frozen=True)
+class Described:
+    """A worker's descriptor of one file, with the texts of the PcshapeWarnings that
+    describing it gave (the file's own path taken off their front): a worker's warnings
+    would otherwise go to its own log or nowhere; :func:`index_files` shows them, once each."""
+
+    descriptor: Any
+    warnings: tuple[str, ...] = ()
+
+
+def describe_file(path: str, build: dict[str, Any]) -> "Described | Failure":
+    """Worker task: the descriptor of one file (:class:`Described`), or a :class:`Failure`
+    saying why not.
 
     Failures are returned rather than raised so that a bad file is one line in the report,
-    not a traceback in every worker's log.
+    not a traceback in every worker's log; warnings are returned too, for the same reason
+    (and so that the command shows them, which a worker process cannot).
     """
-    import warnings
-
     from .errors import MemoryBudgetError, PcshapeWarning
     from .similarity.pipeline import describe
 
+    caught: list = []
+
+    def notes() -> tuple[str, ...]:
+        out = []
+        for w in caught:
+            if not issubclass(w.category, PcshapeWarning):
+                continue  # other libraries' warnings: the command shows those with -v only
+            text = " ".join(str(w.message).split())
+            for prefix in (f"{path}: ", f"{os.path.abspath(path)}: "):
+                if text.startswith(prefix):
+                    text = text[len(prefix):]
+            if text not in out:
+                out.append(text)
+        return tuple(out)
+
     try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", PcshapeWarning)
-            return describe(path, build)
+        # (Dask runs one task per worker process here; workers of a given scheduler with
+        # several threads share the warnings filters, as they did when these were ignored)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("ignore")
+            warnings.simplefilter("always", PcshapeWarning)  # every file's, not once a process
+            descriptor = describe(path, build)
+        return Described(descriptor, notes())
     except InputError as exc:
-        return Failure(exc.reason, bad_input=True)
+        return Failure(exc.reason, bad_input=True, warnings=notes())
     except MemoryBudgetError as exc:  # the size, the budget and the way out: keep them
-        return Failure(str(exc))
+        return Failure(str(exc), warnings=notes())
     except MemoryError:
-        return Failure("out of memory")
+        return Failure("out of memory", warnings=notes())
     except Exception as exc:  # one bad file never aborts the batch
-        return Failure(f"{type(exc).__name__}: {exc}")
+        return Failure(f"{type(exc).__name__}: {exc}", warnings=notes())
 
 
 # -------------------------------------------------------------------------- Dask
@@ -330,7 +440,9 @@ def dask_client(jobs: int | None = None, scheduler: str | None = None) -> Iterat
     ``jobs`` single-threaded worker processes (default: the number of CPUs).
 
     The local workers never receive Ctrl-C (:func:`_sigint_held`): an interrupt stops this
-    process, which closes the cluster and so the workers, without their tracebacks.
+    process, which closes the cluster and so the workers, without their tracebacks. The local
+    cluster's Dask logs are silenced below CRITICAL (a worker's late heartbeat under load
+    printed an ERROR traceback though the run went on); a given scheduler's are left alone.
     """
     import logging
 
@@ -350,8 +462,12 @@ def dask_client(jobs: int | None = None, scheduler: str | None = None) -> Iterat
     cluster = client = None
     try:
         with _sigint_held():
+            # CRITICAL, not ERROR: a worker whose heartbeat is late under load logged "Failed
+            # to communicate with scheduler during heartbeat" and a ~20-line traceback at
+            # ERROR, though the run then finished fine; failures that matter reach us as the
+            # tasks' results or exceptions (Failure), never through Dask's logs
             cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                                   dashboard_address=None, silence_logs=logging.ERROR)
+                                   dashboard_address=None, silence_logs=logging.CRITICAL)
             client = Client(cluster)
         yield client
     finally:
@@ -375,12 +491,18 @@ def index_files(source: Any, db: str | os.PathLike, *, build: dict[str, Any] | N
     source : folder, glob pattern, file, or list of paths
     db : path
         The :class:`~pcshape.ShapeIndex` file to write; checkpoints go to ``<db>.parts/``
-        (kept after the run, so adding files later only computes the new ones).
+        (kept after the run, so adding files later only computes the new ones). Missing
+        folders are created, as for every output of pcshape — and removed again when no
+        file could be described; a file (not a folder) at ``<db>.parts`` is an
+        :class:`~pcshape.InputError` before any work.
     build : dict, optional
         Build parameters (:func:`pcshape.similarity.build_params`): descriptor, its
         parameters, Laplacian, k, mesh sampling.
     labels : CSV path or dict, optional
-        Class label of each file (:func:`read_labels`).
+        Class label of each file (:func:`read_labels`, matched by :func:`label_for`); a
+        ``PcshapeWarning`` names the labels that match no file. Not given: every shape keeps
+        the label the database at ``db`` gave it, by name (``BatchReport.kept_labels``);
+        given, they replace all labels, and a warning names the shapes that lose one.
     jobs : int, optional
         Worker processes of the local cluster (default: the CPU count). ``jobs=0`` computes
         in this process without Dask (debugging, tiny batches).
@@ -395,6 +517,12 @@ def index_files(source: Any, db: str | os.PathLike, *, build: dict[str, Any] | N
 
     start = time.perf_counter()
     build = build_params(**(build or {}))
+    db = Path(db)
+    parts = Path(os.fspath(db) + ".parts")
+    if parts.exists() and not parts.is_dir():  # mkdir said only "File exists", exit 1
+        raise InputError(f"is not a folder, but {os.fspath(db)} keeps its checkpoints in a "
+                         "folder of that name (move the file away, or name another database)",
+                         parts)
     files = expand(source)
     if isinstance(labels, (str, os.PathLike)):  # a labels CSV inside the folder is not a shape
         own = os.path.abspath(labels)
@@ -403,10 +531,24 @@ def index_files(source: Any, db: str | os.PathLike, *, build: dict[str, Any] | N
     # refuses non-text labels, which crashed the run after every file was described
     label_map = read_labels(labels) if isinstance(labels, (str, os.PathLike)) else {
         str(key): None if _no_label(value) else str(value) for key, value in (labels or {}).items()}
-    db = Path(db)
-    parts = Path(os.fspath(db) + ".parts")
-    new_parts = not parts.exists()
-    parts.mkdir(parents=True, exist_ok=True)
+    if labels is not None:
+        _check_labels([n for n, _ in files], label_map,
+                      os.fspath(labels) if isinstance(labels, (str, os.PathLike)) else "labels",
+                      source)
+    previous_index = _previous(db)
+    previous = None if previous_index is None else previous_index.names
+    old_labels = {} if previous_index is None else {
+        n: lab for n, lab in zip(previous_index.names, previous_index.labels) if lab is not None}
+    created: list[Path] = []  # the folders this run creates, deepest first
+    folder = Path(os.path.abspath(parts))
+    while not folder.exists() and folder != folder.parent:
+        created.append(folder)
+        folder = folder.parent
+    try:
+        parts.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputError(f"cannot create the checkpoint folder ({exc.strerror or exc})",
+                         parts) from None
 
     failed: list[tuple[str, str]] = []
     not_input: list[str] = []  # failures that are not the input's fault (exit 1, not 2)
@@ -420,6 +562,7 @@ def index_files(source: Any, db: str | os.PathLike, *, build: dict[str, Any] | N
 
     keys: dict[str, str] = {}
     results: dict[str, Any] = {}
+    notes: dict[str, tuple[str, ...]] = {}  # the warnings describing each file gave
     reused: list[str] = []
     todo: list[tuple[str, str]] = []
     for name, path in files:
@@ -430,7 +573,7 @@ def index_files(source: Any, db: str | os.PathLike, *, build: dict[str, Any] | N
             continue
         found = _read_part(parts / f"{keys[name]}.npz", keys[name])
         if found is not None:
-            results[name] = found
+            results[name], notes[name] = found.descriptor, found.warnings
             reused.append(name)
         else:
             todo.append((name, path))
@@ -443,11 +586,12 @@ def index_files(source: Any, db: str | os.PathLike, *, build: dict[str, Any] | N
 
     def done_one(name: str, outcome: Any) -> None:
         nonlocal done
+        notes[name] = outcome.warnings
         if isinstance(outcome, Failure):
             fail(name, outcome.reason, outcome.bad_input)
         else:  # checkpoint at once: a crash after this line loses nothing
             _write_part(parts / f"{keys[name]}.npz", keys[name], outcome)
-            results[name] = outcome
+            results[name] = outcome.descriptor
             computed.append(name)
         done += 1
         if progress is not None:
@@ -479,22 +623,40 @@ def index_files(source: Any, db: str | os.PathLike, *, build: dict[str, Any] | N
                 done_one(name, outcome)
                 future.release()
 
-    index = _assemble(files, results, build, label_map, fail)
-    previous = _previous_names(db)
+    if labels is None:  # labels belong to names: a rerun without --labels keeps them
+        def label_of(name: str) -> str | None:
+            return old_labels.get(name)
+    else:
+        def label_of(name: str) -> str | None:
+            return label_for(name, label_map)
+    index = _assemble(files, results, build, label_of, fail)
+    # a file described but then refused by the index counted as computed and as skipped
+    computed = [n for n in computed if n in index]
+    reused = [n for n in reused if n in index]
+    _show_worker_warnings([n for n, _ in files], notes)
     dropped = [] if previous is None else [n for n in previous if n not in index]
+    kept = [n for n in index.names if n in old_labels] if labels is None else []
     report = BatchReport(index=index, computed=sorted(computed), reused=sorted(reused),
                          failed=sorted(failed), seconds=time.perf_counter() - start,
-                         dropped=dropped)
+                         dropped=dropped, kept_labels=kept)
     if len(index) == 0:  # never replace a user's database by an empty one
-        if new_parts:  # nor leave an empty checkpoint folder behind
-            with contextlib.suppress(OSError):
-                parts.rmdir()
+        for folder in created:  # nor leave an empty checkpoint folder (or its parents) behind
+            try:
+                folder.rmdir()
+            except OSError:
+                break
         raise _nothing_described(source, db, files, failed, not_input, previous, report)
+    from .errors import PcshapeWarning
+
+    lost = [n for n, lab in zip(index.names, index.labels) if lab is None and n in old_labels]
+    if labels is not None and lost:
+        shown = ", ".join(lost[:3]) + (", ..." if len(lost) > 3 else "")
+        where = os.fspath(labels) if isinstance(labels, (str, os.PathLike)) else "the labels given"
+        warnings.warn(f"{os.fspath(db)}: {len(lost)} shape(s) labelled in the database it "
+                      f"replaces have no label in {where}, and lose it: {shown} (without "
+                      "labels, a rerun keeps the database's labels)", PcshapeWarning,
+                      stacklevel=2)
     if dropped:
-        import warnings
-
-        from .errors import PcshapeWarning
-
         failed_names = {n for n, _ in failed}
         now_failed = [n for n in dropped if n in failed_names]
         gone = len(dropped) - len(now_failed)
@@ -512,16 +674,38 @@ def index_files(source: Any, db: str | os.PathLike, *, build: dict[str, Any] | N
     return report
 
 
-def _previous_names(db: Path) -> list[str] | None:
-    """The names of the shape index at ``db`` before this run (None: none, or unreadable)."""
+def _previous(db: Path) -> Any:
+    """The shape index at ``db`` before this run (None: none, or unreadable)."""
     from .similarity.index import ShapeIndex
 
     if not db.exists():
         return None
     try:
-        return ShapeIndex.load(db).names
+        return ShapeIndex.load(db)
     except InputError:
         return None
+
+
+_NUMBER = re.compile(r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?")
+
+
+def _show_worker_warnings(names: list[str], notes: dict[str, tuple[str, ...]]) -> None:
+    """One ``PcshapeWarning`` per kind of warning the workers' files gave: the first file's
+    text, and how many other files gave the same text up to its numbers (the PCDL's
+    asymmetry warning, say, on every file of the batch, each with its own max |L - Lᵀ|)."""
+    from .errors import PcshapeWarning
+
+    groups: dict[str, list[tuple[str, str]]] = {}
+    for name in names:
+        for text in notes.get(name, ()):
+            groups.setdefault(_NUMBER.sub("#", text), []).append((name, text))
+    for found in groups.values():
+        name, text = found[0]
+        others = [n for n, _ in found[1:]]
+        if others:
+            shown = ", ".join(others[:3]) + (", ..." if len(others) > 3 else "")
+            text += f" (likewise {len(others)} other file{'s' if len(others) > 1 else ''}: {shown})"
+        warnings.warn(f"{name}: {text}", PcshapeWarning, stacklevel=3)
 
 
 def _nothing_described(source, db, files, failed, not_input, previous, report) -> Exception:
@@ -548,8 +732,9 @@ def _nothing_described(source, db, files, failed, not_input, previous, report) -
     return exc
 
 
-def _assemble(files, results, build, label_map, fail) -> Any:
-    """The index of every described file, in sorted-name order (so reruns agree)."""
+def _assemble(files, results, build, label_of, fail) -> Any:
+    """The index of every described file, in sorted-name order (so reruns agree);
+    ``label_of(name)`` gives each one's label."""
     from .similarity.index import ShapeIndex
 
     index = ShapeIndex(build["descriptor"], build=build)
@@ -559,11 +744,12 @@ def _assemble(files, results, build, label_map, fail) -> Any:
         if descriptor is None:
             continue
         try:
-            index.add(name, descriptor, label_for(name, label_map))
+            index.add(name, descriptor, label_of(name))
         except ValueError as exc:  # e.g. a cloud too small for k eigenpairs
             fail(name, str(exc))
     return index
 
 
-__all__ = ["BatchError", "BatchReport", "EXTENSIONS", "code_fingerprint", "dask_client",
-           "describe_file", "expand", "index_files", "part_key", "read_labels"]
+__all__ = ["BatchError", "BatchReport", "Described", "EXTENSIONS", "Failure", "code_fingerprint",
+           "dask_client", "describe_file", "expand", "index_files", "label_for", "part_key",
+           "read_labels"]

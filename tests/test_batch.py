@@ -3,6 +3,7 @@ scheduler), checkpoints surviving kill -9, and the index/query commands."""
 from __future__ import annotations
 
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -507,3 +508,306 @@ def test_ctrl_c_with_local_workers_is_one_line(tmp_path, when):
     assert proc.returncode == 130, err
     assert err.strip().splitlines() == ["pcshape: error: interrupted"], err
     assert not db.exists()
+
+
+# ------------------------------------------------------------- audit a2 / a3 (session 10)
+@pytest.mark.parametrize("option, message", [
+    (["-k", "1"], "argument -k: must be at least 2, got 1"),
+    (["--mesh-samples", "2"], "argument --mesh-samples: must be at least 4, got 2"),
+    # the parser cannot know t_max: build_params refuses it before any file is described
+    (["-t", "2"], "pcshape: error: the feature vector's t (2.0) must be <= its t_max (1.0)"),
+])
+def test_index_usage_errors_are_exit_2_before_any_work(collection, tmp_path, capsys, option,
+                                                       message):
+    """-k 1 and --mesh-samples 2 were "pcshape: error: ValueError: k must be >= 2, got 1",
+    exit 1; -t 2 failed on every file and then exited 1."""
+    folder, _ = collection
+    db = tmp_path / "db.npz"
+    assert main(["index", str(folder), "-o", str(db), "--jobs", "0", *option]) == 2
+    err = capsys.readouterr().err
+    assert message in err and "ValueError" not in err and "skipped" not in err
+    assert not db.exists() and not Path(str(db) + ".parts").exists()
+
+
+def test_the_parser_minimums_are_build_params_minimums():
+    import pcshape.cli.index as cli_index
+    from pcshape.similarity import pipeline
+
+    assert (cli_index.MIN_K, cli_index.MIN_MESH_SAMPLES) == (pipeline.MIN_K, pipeline.MIN_MESH_SAMPLES)
+    for bad, match in (({"k": pipeline.MIN_K - 1}, "k must be >= 2"),
+                       ({"mesh_samples": pipeline.MIN_MESH_SAMPLES - 1}, "mesh_samples must be >= 4"),
+                       ({"descriptor_params": {"tt": 0.1}}, "feature_vector has no parameter.* tt"),
+                       ({"descriptor_params": {"t": 2.0}}, "t .2.0. must be <= its t_max")):
+        with pytest.raises(ValueError, match=match):
+            build_params(**bad)
+
+
+def _rewrite(db: Path, out: Path, **json_changes) -> Path:
+    """``db`` with keys of its JSON arrays changed (``build={"k": 50}``) written to ``out``."""
+    import json
+
+    with np.load(db, allow_pickle=False) as data:
+        arrays = {k: data[k] for k in data.files}
+    for key, changes in json_changes.items():
+        arrays[key] = np.array(json.dumps({**json.loads(str(arrays[key])), **changes}))
+    np.savez(out, **arrays)
+    return out
+
+
+@pytest.mark.parametrize("key, changes, shown", [
+    ("build", {"descriptor_params": {"t": 0.2}}, "t=0.1 (the build gives 0.2)"),
+    ("params", {"t": 0.2}, "t=0.2 (the build gives 0.1)"),
+    ("build", {"k": 30}, "eigenpairs=20 (the build gives 30)"),
+    ("build", {"method": "spcl"}, "operator='robust' (the build gives 'spcl')"),
+])
+def test_load_refuses_params_that_disagree_with_the_build(collection, tmp_path, capsys, key,
+                                                          changes, shown):
+    """It loaded, and the query failed with "ValueError: descriptor built with incompatible
+    parameters", exit 1 — or, for another k, compared descriptors of two different k."""
+    folder, _ = collection
+    db = tmp_path / "db.npz"
+    index_files(folder, db, build=BUILD, jobs=0)
+    bad = _rewrite(db, tmp_path / "bad.npz", **{key: changes})
+    with pytest.raises(InputError, match=f"bad.npz: corrupt shape index: the descriptors' "
+                                         f"parameters disagree with the build .*{re.escape(shown)}"):
+        ShapeIndex.load(bad)
+    capsys.readouterr()
+    assert main(["query", str(folder / "cube0.npy"), "--db", str(bad)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f"pcshape: error: {bad}: corrupt shape index")
+
+
+def test_an_index_refuses_a_first_descriptor_its_build_would_not_give(collection):
+    from pcshape.similarity import describe
+
+    folder, _ = collection
+    other = describe(folder / "cube0.npy", {**BUILD, "k": 12})
+    index = ShapeIndex("feature_vector", build=build_params(**BUILD))
+    with pytest.raises(ValueError, match="eigenpairs=12 .the build gives 20."):
+        index.add("cube0", other)
+    with pytest.raises(ValueError, match="t=0.3 .the build gives 0.1."):
+        ShapeIndex("feature_vector", params={"t": 0.3}, build=build_params(**BUILD))
+
+
+def test_a_query_that_cannot_be_compared_is_an_input_error_naming_the_database(
+        collection, tmp_path, capsys, monkeypatch):
+    import dataclasses
+
+    import pcshape.similarity.pipeline as pipeline
+
+    folder, _ = collection
+    db = tmp_path / "db.npz"
+    index_files(folder, db, build=BUILD, jobs=0)
+    real = pipeline.describe
+    monkeypatch.setattr(pipeline, "describe", lambda path, build: dataclasses.replace(
+        real(path, build), params={**real(path, build).params, "nu": 3}))
+    capsys.readouterr()
+    assert main(["query", str(folder / "cube0.npy"), "--db", str(db)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f"pcshape: error: {db}: {folder / 'cube0.npy'} "
+                                               "cannot be compared with this database's shapes")
+    assert "nu=3 (index: 10)" in err[0]
+
+
+def test_a_file_where_the_checkpoint_folder_goes(collection, tmp_path, capsys):
+    """It was "pcshape: error: ro.npz.parts: File exists", exit 1."""
+    folder, _ = collection
+    db = tmp_path / "ro.npz"
+    parts = tmp_path / "ro.npz.parts"
+    parts.write_text("someone's file\n")
+    with pytest.raises(InputError, match="ro.npz.parts: is not a folder, but .*ro.npz keeps its "
+                                         "checkpoints in a folder of that name"):
+        index_files(folder, db, build=BUILD, jobs=0)
+    assert main(["index", str(folder), "-o", str(db), "--jobs", "0"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f"pcshape: error: {parts}: is not a folder")
+    assert parts.read_text() == "someone's file\n" and not db.exists()
+
+
+def test_labels_csv_repeats_extra_columns_and_contradictions(tmp_path):
+    import pcshape
+
+    path = tmp_path / "labels.csv"
+    path.write_text("name,label,notes\nx,ball,round\ny,ring,\nx,ball\n")
+    with pytest.warns(pcshape.PcshapeWarning) as caught:
+        assert read_labels(path) == {"x": "ball", "y": "ring"}
+    texts = [str(w.message) for w in caught]
+    assert any("1 row(s) repeat a name with the same label (first: line 4, 'x', as on line 2)"
+               in t for t in texts)
+    # the header's third column and y's empty trailing cell are no extra column
+    assert any("1 row(s) have more than two columns (first: line 2)" in t for t in texts)
+    path.write_text("x,ball\ny,ring\nx,cube\n")  # the second x silently won
+    with pytest.raises(InputError, match="labels.csv: line 3: 'x' is labelled 'cube', but line "
+                                         "1 labels it 'ball'"):
+        read_labels(path)
+
+
+def test_label_names_with_or_without_folder_or_extension():
+    from pcshape.batch import label_for
+
+    for key in ("a/x.ply", "a/x", "x.ply", "x"):  # 'a/x' did not match a/x.ply
+        assert label_for("a/x.ply", {key: "chair"}) == "chair", key
+    assert label_for("a/x.ply", {"b/x": "chair", "x.off": "cup"}) is None
+    # the most specific name wins
+    assert label_for("a/x.ply", {"x": "any", "a/x": "this one"}) == "this one"
+
+
+def test_label_rows_that_name_no_file_are_warned_about(collection, tmp_path):
+    import pcshape
+
+    folder, labels = collection
+    labels.write_text(labels.read_text() + "sub/sphere1,sphere\ntorsu0,torus\nsub/cube1.xyz,box\n")
+    with pytest.warns(pcshape.PcshapeWarning) as caught:
+        report = index_files(folder, tmp_path / "db.npz", build=BUILD, labels=labels, jobs=0)
+    texts = [str(w.message) for w in caught]
+    assert any(t.startswith(f"{labels}: 1 of 9 label(s) name no file of {folder}: 'torsu0'")
+               for t in texts), texts
+    # sub/cube1.xyz is 'box' as its full name, 'cube' as cube1: said, and the full name wins
+    assert any("1 file(s) are given two different labels (first: sub/cube1.xyz, 'box'" in t
+               for t in texts), texts
+    assert report.index.labels[report.index.names.index("sub/cube1.xyz")] == "box"
+
+
+def test_a_rerun_without_labels_keeps_the_labels_of_the_database(collection, tmp_path, capsys):
+    """Re-indexing without --labels dropped every label of the database it replaced."""
+    import pcshape
+
+    folder, labels = collection
+    db = tmp_path / "db.npz"
+    first = index_files(folder, db, build=BUILD, labels=labels, jobs=0)
+    np.save(folder / "extra.npy", datasets.sphere(n=300, seed=7).points)  # a new, unlabelled file
+    again = index_files(folder, db, build=BUILD, jobs=0)
+    index = ShapeIndex.load(db)
+    assert dict(zip(index.names, index.labels)) == {**dict(zip(first.index.names,
+                                                               first.index.labels)),
+                                                    "extra.npy": None}
+    assert again.kept_labels == first.index.names
+    capsys.readouterr()
+    args = ["index", str(folder), "-o", str(db), "--jobs", "0", "--method", "robust", "-k", "20",
+            "-t", "0.1"]
+    assert main(args) == 0
+    assert "6 shapes keep the labels the database it replaces gave them" in capsys.readouterr().out
+    # --labels sets them anew: a shape the CSV leaves out loses its label, and is named
+    labels.write_text("".join(f"{n}{s},{n}\n" for n in SHAPES for s in range(2) if n != "cube"))
+    with pytest.warns(pcshape.PcshapeWarning, match="db.npz: 2 shape.s. labelled in the database "
+                                                    "it replaces have no label in .*cube0.npy"):
+        report = index_files(folder, db, build=BUILD, labels=labels, jobs=0)
+    assert report.kept_labels == []
+    assert report.index.labels[report.index.names.index("cube0.npy")] is None
+
+
+def test_missing_output_folders_are_created_as_by_every_command_but_not_left_empty(
+        collection, tmp_path, capsys):
+    """`pcshape hks ... -o new/dir/x.ply` creates new/dir (atomic_write); so does index. A run
+    that described nothing left new/dir/db.npz.parts behind (only the parts folder went)."""
+    folder, _ = collection
+    db = tmp_path / "new" / "dir" / "db.npz"
+    bad = tmp_path / "bad"
+    bad.mkdir()
+    (bad / "b.ply").write_text("not a ply\n")
+    assert main(["index", str(bad), "-o", str(db), "--jobs", "0"]) == 2
+    assert "db.npz not written" in capsys.readouterr().err
+    assert not (tmp_path / "new").exists()
+    assert main(["index", str(folder), "-o", str(db), "--jobs", "0", "--method", "robust", "-k",
+                 "20", "-t", "0.1"]) == 0
+    assert len(ShapeIndex.load(db)) == 6
+
+
+def test_a_file_refused_by_the_index_is_counted_once(collection, tmp_path, capsys, monkeypatch):
+    """A file described but then refused by the index (its descriptor's shape) was counted as
+    computed and as skipped: "20 shapes (21 computed, ... 74 skipped)"."""
+    import dataclasses
+
+    import pcshape.similarity.pipeline as pipeline
+
+    folder, _ = collection
+    real = pipeline.describe
+
+    def odd(path, build):  # torus0's descriptor has one row too few
+        d = real(path, build)
+        return dataclasses.replace(d, values=d.values[:-1]) if "torus0" in str(path) else d
+
+    monkeypatch.setattr(pipeline, "describe", odd)
+    db = tmp_path / "db.npz"
+    report = index_files(folder, db, build=BUILD, jobs=0)
+    assert sorted(n for n, _ in report.failed) == ["broken.ply", "torus0.npy"]
+    assert "torus0.npy" not in report.computed and len(report.computed) == 5
+    args = ["index", str(folder), "-o", str(db), "--jobs", "0", "--method", "robust", "-k", "20",
+            "-t", "0.1"]
+    capsys.readouterr()
+    assert main(args) == 0  # the rerun takes torus0 from its checkpoint, refused again
+    assert "5 shapes (0 computed, 5 from checkpoints, 2 skipped)" in capsys.readouterr().out
+
+
+def test_worker_warnings_are_shown_once_each(tmp_path, capsys):
+    """--method pcdl showed no warning that the PCDL is solved through its symmetric part:
+    describe_file ignored every PcshapeWarning (and workers cannot print to the command)."""
+    folder = tmp_path / "two"
+    folder.mkdir()
+    for i, make in enumerate((datasets.sphere, datasets.torus)):
+        np.save(folder / f"s{i}.npy", make(n=200, seed=i).points)
+    db = tmp_path / "db.npz"
+    args = ["index", str(folder), "-o", str(db), "--jobs", "0", "--method", "pcdl", "-k", "10"]
+    for _ in range(2):  # computed, then from checkpoints: the same warning
+        assert main(args) == 0
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1, err
+        assert err[0].startswith("pcshape: warning: s0.npy: the stiffness is not symmetric")
+        assert err[0].endswith("symmetric part (L + Lᵀ)/2 (likewise 1 other file: s1.npy)")
+
+
+def test_worker_warnings_keep_their_file_and_drop_its_path(tmp_path, monkeypatch):
+    import warnings
+
+    import pcshape
+    import pcshape.similarity.pipeline as pipeline
+    from pcshape.batch import Described, describe_file
+
+    path = tmp_path / "s.npy"
+    np.save(path, datasets.sphere(n=300, seed=0).points)
+
+    def noisy(p, build):
+        warnings.warn(f"{p}: dropped 2 of 302 points with NaN/inf coordinates",
+                      pcshape.PcshapeWarning)
+        warnings.warn("a round-off note", RuntimeWarning)  # not ours: not passed on
+        return real(p, build)
+
+    real = pipeline.describe
+    monkeypatch.setattr(pipeline, "describe", noisy)
+    out = describe_file(str(path), {**BUILD})
+    assert isinstance(out, Described)
+    assert out.warnings == ("dropped 2 of 302 points with NaN/inf coordinates",)
+
+
+def test_the_local_cluster_silences_distributed_logs(monkeypatch):
+    """Under load a worker logged "Failed to communicate with scheduler during heartbeat"
+    and a ~20-line traceback at ERROR (exit 0, the database fine): the local cluster is
+    made with its logs silenced below CRITICAL."""
+    import logging
+
+    import distributed
+
+    from pcshape.batch import dask_client
+
+    made = {}
+
+    class FakeCluster:
+        def __init__(self, **kwargs):
+            made.update(kwargs)
+
+        def close(self):
+            made["closed"] = True
+
+    class FakeClient:
+        def __init__(self, cluster):
+            self.cluster = cluster
+
+        def close(self):
+            pass
+
+    monkeypatch.setattr(distributed, "LocalCluster", FakeCluster)
+    monkeypatch.setattr(distributed, "Client", FakeClient)
+    with dask_client(jobs=2) as client:
+        assert isinstance(client, FakeClient)
+    assert made["silence_logs"] >= logging.CRITICAL and made["n_workers"] == 2
+    assert made["closed"]

@@ -6,8 +6,7 @@ import os
 import sys
 import warnings
 
-from ._common import (Stages, add_operator_argument, check_output_path, parse_positive_float,
-                      parse_positive_int)
+from ._common import Stages, add_operator_argument, check_output_path, parse_positive_float
 
 HELP = "shape database: a descriptor of every cloud/mesh file, on Dask, resumable (kill -9 safe)"
 EXAMPLE = """\
@@ -20,6 +19,9 @@ pcshape index models/ -o dna.npz --descriptor shapedna -k 200
 """
 
 DESCRIPTORS = ("feature_vector", "shapedna", "hks_histogram", "d2")
+# pcshape.similarity.pipeline.MIN_K and MIN_MESH_SAMPLES (a test checks they agree): not
+# imported, which would take NumPy and the descriptors into every 'pcshape --help'
+MIN_K, MIN_MESH_SAMPLES = 2, 4
 
 
 def _non_negative_int(text: str) -> int:
@@ -32,6 +34,21 @@ def _non_negative_int(text: str) -> int:
     return value
 
 
+def _int_at_least(minimum: int):
+    """An argparse type: a whole number >= ``minimum`` (the least build_params accepts, so
+    that ``-k 1`` is a usage error, not a ValueError after the files were listed)."""
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+        if value < minimum:
+            raise argparse.ArgumentTypeError(f"must be at least {minimum}, got {value}")
+        return value
+
+    return parse
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("source", metavar="DIR_OR_GLOB",
                         help="a folder (searched recursively), a quoted glob pattern, or one file")
@@ -39,7 +56,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="the database to write (.npz); checkpoints go to DB.parts/ "
                              "(the path plus .parts)")
     parser.add_argument("--labels", metavar="CSV", default=None,
-                        help="class labels: CSV rows 'name,label' (name with or without extension)")
+                        help="class labels: CSV rows 'name,label' (name with or without folder "
+                             "or extension); without it, a rebuilt database keeps its labels")
     parser.add_argument("--jobs", type=_non_negative_int, default=None, metavar="N",
                         help="worker processes of the local Dask cluster (default: CPU count; "
                              "0: no Dask, compute in this process)")
@@ -54,11 +72,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "(default 0.005, where the HKS of 100 eigenpairs has converged; "
                              "about 0.5/k for other k)")
     add_operator_argument(parser)
-    parser.add_argument("-k", type=parse_positive_int, default=100,
+    parser.add_argument("-k", type=_int_at_least(MIN_K), default=100,
                         help="eigenpairs per shape (default 100)")
     parser.add_argument("--mesh-points", choices=("area", "vertices"), default="area",
                         help="meshes: area-uniform samples (default) or their vertices")
-    parser.add_argument("--mesh-samples", type=parse_positive_int, default=5000, metavar="N",
+    parser.add_argument("--mesh-samples", type=_int_at_least(MIN_MESH_SAMPLES), default=5000,
+                        metavar="N",
                         help="area samples per mesh (default 5000)")
 
 
@@ -75,6 +94,14 @@ def run(args: argparse.Namespace) -> int:
                              "has no such parameter (leave -t out, or use --descriptor "
                              "feature_vector)")
         build["descriptor_params"] = {"t": args.t}
+    from ..similarity.pipeline import build_params
+
+    try:  # what the parser cannot check (-t above the feature vector's t_max): before any work
+        build_params(**build)
+    except ValueError as exc:
+        from ..errors import InputError
+
+        raise InputError(str(exc)) from None
     check_output_path(args.output, suffixes=(".npz",))
     if args.scheduler is not None and args.jobs is not None:
         from ..errors import InputError
@@ -139,5 +166,8 @@ def run(args: argparse.Namespace) -> int:
     stages.note(f"{args.output}: {len(report.index)} shapes ({len(report.computed)} computed, "
                 f"{len(report.reused)} from checkpoints, {len(report.failed)} skipped) "
                 f"in {report.seconds:.1f} s")
+    if report.kept_labels:
+        stages.note(f"{args.output}: {len(report.kept_labels)} shapes keep the labels the database "
+                    "it replaces gave them (--labels CSV sets all labels anew)")
     stages.done()
     return 0

@@ -38,7 +38,11 @@ def run(args: argparse.Namespace) -> int:
     with stages.stage("descriptor"):
         index.warn_if_other_code()
         descriptor = describe(path, index.build)
-    result = index.query(descriptor, top=min(args.top, len(index)))
+    try:
+        result = index.query(descriptor, top=min(args.top, len(index)))
+    except ValueError as exc:  # it was "pcshape: error: ValueError: ...", exit 1, naming no file
+        raise InputError(f"{path} cannot be compared with this database's shapes ({exc})",
+                         args.db) from None
     width = max(len(n) for n in result.names)
     print(f"{'rank':>4}  {'distance':>10}  {'name':<{width}}  label")
     for rank, (name, dist, label) in enumerate(result, 1):

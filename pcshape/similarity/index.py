@@ -57,8 +57,10 @@ class ShapeIndex:
     -----
     A descriptor whose kind or params differ from the index's is refused (``ValueError``)
     by :meth:`add` and :meth:`query`: distances between descriptors built differently
-    (another t, another operator, another k) mean nothing. The file format is described in
-    ``docs/similarity.md``.
+    (another t, another operator, another k) mean nothing. With ``build``, the entries'
+    params must also be what ``build`` gives (``ValueError`` from the constructor and the
+    first :meth:`add`; :meth:`load` calls such a file corrupt), else no query with a file
+    could match them. The file format is described in ``docs/similarity.md``.
     """
 
     def __init__(self, kind: str, params: dict[str, Any] | None = None,
@@ -66,6 +68,8 @@ class ShapeIndex:
         if kind not in KINDS:
             raise ValueError(f"unknown descriptor kind {kind!r}; choose one of {', '.join(KINDS)}")
         _check_build(kind, None if build is None else _plain(build))
+        if params is not None and build is not None:
+            _check_params(kind, _plain(params), _plain(build))
         self.kind = kind
         self.params = None if params is None else _plain(params)
         self.build = None if build is None else _plain(build)
@@ -147,6 +151,8 @@ class ShapeIndex:
             raise ValueError(f"a shape named {name!r} is already in the index")
         self.check(descriptor)
         if self.params is None:
+            if self.build is not None:  # else a query with a file could never match it
+                _check_params(self.kind, _plain(descriptor.params), self.build)
             self.params = _plain(descriptor.params)
         values = np.array(descriptor.values, dtype=np.float64)
         self._names.append(name)
@@ -322,6 +328,35 @@ def _check_build(kind: str, build: Any) -> None:
                          "ones")
 
 
+def _check_params(kind: str, params: dict[str, Any], build: dict[str, Any]) -> None:
+    """ValueError unless ``params`` (the entries' descriptor parameters) are what ``build``
+    gives: its ``descriptor_params`` over the descriptor's defaults, its ``method`` as the
+    operator and its ``k`` as the eigenpairs. An index whose two records disagree loaded, and
+    every query with a file failed with "descriptor built with incompatible parameters".
+
+    Only the keys ``params`` has are compared (descriptors made by hand may record fewer);
+    ShapeDNA's ``k`` is clamped to the non-zero eigenvalues a shape has, so it may be smaller
+    than asked, never larger.
+    """
+    from .pipeline import build_params, descriptor_defaults
+
+    full = build_params(**build)
+    expected = _plain({**descriptor_defaults(kind), **full["descriptor_params"]})
+    if kind != "d2":
+        expected.update(operator=full["method"], eigenpairs=int(full["k"]))
+    diff = []
+    for key in sorted(set(params) & set(expected)):
+        got, want = params[key], expected[key]
+        if kind == "shapedna" and key == "k":
+            if not (isinstance(got, int) and 1 <= got <= min(int(want), int(full["k"]))):
+                diff.append(f"k={got!r} (the build asks for at most {min(want, full['k'])})")
+        elif got != want:
+            diff.append(f"{key}={got!r} (the build gives {want!r})")
+    if diff:
+        raise ValueError("the descriptors' parameters disagree with the build parameters the "
+                         f"index records: {'; '.join(diff)}")
+
+
 def _checked_contents(kind, params, build, names, labels, has_label, values, n_valid, path):
     """The arrays of an index file, checked: a damaged file is an InputError naming it, not
     a NumPy or AttributeError at the first query, nor garbage distances."""
@@ -334,6 +369,8 @@ def _checked_contents(kind, params, build, names, labels, has_label, values, n_v
         raise bad(f"params is not a JSON object but {type(params).__name__}")
     try:
         _check_build(kind, build)
+        if isinstance(params, dict) and build is not None:
+            _check_params(kind, params, build)
     except ValueError as exc:
         raise bad(str(exc)) from None
     for label, array in (("names", names), ("labels", labels)):

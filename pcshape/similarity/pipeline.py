@@ -28,10 +28,20 @@ DEFAULT_BUILD: dict[str, Any] = {
 }
 
 MESH_ONLY = {".off", ".obj", ".stl"}
+#: the smallest ``k`` and ``mesh_samples`` :func:`build_params` accepts (``pcshape index``'s
+#: parser refuses smaller ones as usage errors)
+MIN_K = 2
+MIN_MESH_SAMPLES = 4
 
 
 def build_params(**overrides: Any) -> dict[str, Any]:
-    """:data:`DEFAULT_BUILD` with ``overrides`` applied, checked, as plain JSON types."""
+    """:data:`DEFAULT_BUILD` with ``overrides`` applied, checked, as plain JSON types.
+
+    ``ValueError`` for an unknown build parameter or descriptor, ``k`` under
+    :data:`MIN_K`, ``mesh_samples`` under :data:`MIN_MESH_SAMPLES`, and ``descriptor_params``
+    the descriptor has no parameter of (or, for the feature vector, ``t`` above ``t_max``):
+    refused here, before any shape is described, rather than by every shape in turn.
+    """
     unknown = set(overrides) - set(DEFAULT_BUILD)
     if unknown:
         raise ValueError(f"unknown build parameter(s): {', '.join(sorted(unknown))}; "
@@ -43,11 +53,40 @@ def build_params(**overrides: Any) -> dict[str, Any]:
         raise ValueError(f"unknown descriptor {build['descriptor']!r}; choose one of {', '.join(KINDS)}")
     if build["mesh_points"] not in ("area", "vertices"):
         raise ValueError(f"mesh_points must be 'area' or 'vertices', got {build['mesh_points']!r}")
-    if int(build["k"]) < 2:
-        raise ValueError(f"k must be >= 2, got {build['k']}")
-    if int(build["mesh_samples"]) < 4:
-        raise ValueError(f"mesh_samples must be >= 4, got {build['mesh_samples']}")
+    if int(build["k"]) < MIN_K:
+        raise ValueError(f"k must be >= {MIN_K}, got {build['k']}")
+    if int(build["mesh_samples"]) < MIN_MESH_SAMPLES:
+        raise ValueError(f"mesh_samples must be >= {MIN_MESH_SAMPLES}, got {build['mesh_samples']}")
+    _check_descriptor_params(build["descriptor"], build["descriptor_params"])
     return _plain(build)
+
+
+def descriptor_defaults(kind: str) -> dict[str, Any]:
+    """The parameters of the ``kind`` descriptor's function and their defaults (what a
+    descriptor's ``params`` record besides the eigensystem's ``operator`` and ``eigenpairs``)."""
+    import inspect
+
+    from . import descriptors
+
+    fn = {FEATURE_VECTOR: descriptors.feature_vector, SHAPEDNA: descriptors.shapedna,
+          HKS_HISTOGRAM: descriptors.hks_histogram, D2: descriptors.d2_distribution}[kind]
+    return {name: p.default for name, p in inspect.signature(fn).parameters.items()
+            if p.kind is inspect.Parameter.KEYWORD_ONLY and name != "op"}
+
+
+def _check_descriptor_params(kind: str, params: Any) -> None:
+    # an unknown name (a typo) failed in every worker with a TypeError, after the whole run
+    if not isinstance(params, dict):
+        raise ValueError(f"descriptor_params must be a dict, got {type(params).__name__}")
+    known = descriptor_defaults(kind)
+    unknown = sorted(set(params) - set(known))
+    if unknown:
+        raise ValueError(f"{kind} has no parameter(s) {', '.join(unknown)}; its parameters: "
+                         f"{', '.join(known)}")
+    if kind == FEATURE_VECTOR:
+        t, t_max = params.get("t", known["t"]), params.get("t_max", known["t_max"])
+        if isinstance(t, (int, float)) and isinstance(t_max, (int, float)) and t > t_max:
+            raise ValueError(f"the feature vector's t ({t}) must be <= its t_max ({t_max})")
 
 
 def load_shape(path: str | os.PathLike, *, mesh_points: str = "area", mesh_samples: int = 5000,
