@@ -246,3 +246,14 @@ def test_small_heat_walk_regions_are_pointed_out(tmp_path, capsys):
                           "--remove-outliers", "-o", tmp_path / "clean"], capsys)
     labels = np.loadtxt(tmp_path / "clean" / "labels.txt", dtype=int)
     assert rc == 0 and (labels == -1).any() and labels.max() + 1 < n_all
+
+
+def test_heat_walk_shows_its_progress_on_a_terminal(tmp_path, capsys, monkeypatch):
+    import pcshape.cli._common as common
+
+    monkeypatch.setattr(common, "_isatty", lambda stream: True)
+    path = tmp_path / "sphere.xyz"
+    np.savetxt(path, datasets.sphere(600, seed=0).points)
+    rc, _, err = run_cli(["segment", path, "--method", "heatwalk", "-k", "30", "-o",
+                          tmp_path / "hw"], capsys)
+    assert rc == 0 and "segmentation... " in err and "/600)" in err

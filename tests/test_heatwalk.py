@@ -346,3 +346,21 @@ def test_heat_walk_refuses_a_non_finite_eigensystem():
     bad = Eigensystem(values=eig.values, vectors=vectors, mass=eig.mass, params=eig.params)
     with pytest.raises(ValueError, match="NaN or inf"):
         heat_walk(bad, None)
+
+
+def test_progress_is_reported_per_block_of_rows(spheres):
+    # the command line showed only the elapsed time while the walk ran (issue 7: a progress
+    # display for the heat walk)
+    _, op, eig = spheres
+    n = eig.vectors.shape[0]
+    calls = []
+    seg = heat_walk(eig, 0.01, block_size=97, progress=lambda done, total: calls.append((done, total)))
+    plain = heat_walk(eig, 0.01, block_size=97)
+    assert np.array_equal(seg.labels, plain.labels)
+    assert all(total == n and 0 < done <= n for done, total in calls)
+    passes = sum(done == n for done, _ in calls)
+    # every vote round, the flow pass and the dissipator each end at n
+    assert passes >= seg.params["iterations"] + 1
+    assert len(calls) >= passes * (n // 97)
+    with pytest.raises(TypeError, match="progress must be a callable"):
+        heat_walk(eig, 0.01, progress="yes")

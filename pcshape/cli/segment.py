@@ -218,13 +218,16 @@ def run(args: argparse.Namespace) -> int:
             with stages.stage("eigensystem") as report:
                 eig = eigensystem(op, k=args.k, method=args.eigen, progress=report,
                                   cache=args.cache)
-        with stages.stage("segmentation"):
-            kwargs = {}
+        with stages.stage("segmentation") as report:
+            kwargs: dict[str, Any] = {}
             if args.method == "persistence":
                 kwargs.update(nu=args.nu, tau="auto" if args.tau is None and args.segments is None
                               else args.tau)
-            elif args.method == "heatwalk" and args.decimate is not None:
-                kwargs.update(decimate=args.decimate)
+            elif args.method == "heatwalk":
+                # rows of the kernel done in the current pass (the walk makes several)
+                kwargs.update(progress=report)
+                if args.decimate is not None:
+                    kwargs.update(decimate=args.decimate)
             seg = segment(work, method=args.method, n_segments=args.segments, t=args.t, op=op,
                           eig=eig, k=args.k, **kwargs)
             if args.remove_outliers:

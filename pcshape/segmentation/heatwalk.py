@@ -19,7 +19,7 @@ k eigenpairs and blocks of b rows; the measurements that set the block size are 
 from __future__ import annotations
 
 import time
-from typing import Any, Iterator
+from typing import Any, Callable, Iterator
 
 import numpy as np
 
@@ -51,9 +51,13 @@ def _auto_block(n_cols: int, block_size: int | None) -> int:
     return max(1, int(BLOCK_BYTES // (8 * max(n_cols, 1))))
 
 
-def _row_blocks(n: int, block: int) -> Iterator[slice]:
+def _row_blocks(n: int, block: int, report: Any = None) -> Iterator[slice]:
+    """Slices of ``block`` rows; ``report(done, n)`` after each (a progress display)."""
     for start in range(0, n, block):
-        yield slice(start, min(n, start + block))
+        stop = min(n, start + block)
+        yield slice(start, stop)
+        if report is not None:
+            report(stop, n)
 
 
 def _check_eig(eig: Any, t: float) -> tuple[np.ndarray, np.ndarray]:
@@ -175,7 +179,7 @@ def _roots(link: dict[int, int]) -> dict[int, int]:
 
 
 def _vote(scaled: np.ndarray, vectors: np.ndarray, s: np.ndarray, exemplars: np.ndarray,
-          tol: float, block: int | None) -> tuple[np.ndarray, np.ndarray]:
+          tol: float, block: int | None, report: Any = None) -> tuple[np.ndarray, np.ndarray]:
     """Steps 4-5 for every point: ``argmax_{y∈E} min(k_t(x, y), s(y))`` and its value.
 
     A point's own entry (when it is an exemplar) is discounted by ``1 - tol``.
@@ -186,7 +190,7 @@ def _vote(scaled: np.ndarray, vectors: np.ndarray, s: np.ndarray, exemplars: np.
     b = _auto_block(len(exemplars), block)
     choice = np.empty(n, dtype=np.int64)
     value = np.empty(n)
-    for rows in _row_blocks(n, b):
+    for rows in _row_blocks(n, b, report):
         kb = scaled[rows] @ cols.T          # k_t(x, y) for x in the block, y in E
         np.minimum(kb, s_cols, out=kb)
         if tol > 0:
@@ -210,7 +214,8 @@ def _vote(scaled: np.ndarray, vectors: np.ndarray, s: np.ndarray, exemplars: np.
 
 
 def _accumulate(scaled: np.ndarray, vectors: np.ndarray, s1: np.ndarray, max_iter: int,
-                block: int | None, tol: float) -> tuple[np.ndarray, int, bool]:
+                block: int | None, tol: float, report: Any = None
+                ) -> tuple[np.ndarray, int, bool]:
     """Steps 4-6: iterate the exemplar vote to a fixed exemplar set.
 
     Every point votes among the current exemplars E (step 4) and takes the vote's value as
@@ -227,7 +232,7 @@ def _accumulate(scaled: np.ndarray, vectors: np.ndarray, s1: np.ndarray, max_ite
     root_of: dict[int, int] = {}
     choice = exemplars
     for it in range(1, max_iter + 1):
-        choice, s = _vote(scaled, vectors, s, exemplars, tol, block)
+        choice, s = _vote(scaled, vectors, s, exemplars, tol, block, report)
         root_of = _roots(dict(zip(exemplars.tolist(), choice[exemplars].tolist())))
         new_exemplars = np.unique(np.fromiter(root_of.values(), dtype=np.int64))
         if np.array_equal(new_exemplars, exemplars):
@@ -243,7 +248,7 @@ def _accumulate(scaled: np.ndarray, vectors: np.ndarray, s1: np.ndarray, max_ite
 
 
 def _dissipators(scaled: np.ndarray, vectors: np.ndarray, labels: np.ndarray, n_regions: int,
-                 block: int | None) -> np.ndarray:
+                 block: int | None, report: Any = None) -> np.ndarray:
     """Steps 7-8: which points are closer to uniform heat than to their region's mean.
 
     ``KLD(p_x‖p_U) - KLD(p_x‖p_i) = Σ_y p_x(y) log(n p_i(y))``, so a point is a dissipator
@@ -256,6 +261,7 @@ def _dissipators(scaled: np.ndarray, vectors: np.ndarray, labels: np.ndarray, n_
     order = np.argsort(labels, kind="stable")
     bounds = np.searchsorted(labels[order], np.arange(n_regions + 1))
     b = _auto_block(n, block)
+    done = 0
     for i in range(n_regions):
         members = order[bounds[i]:bounds[i + 1]]
         if len(members) == 0:
@@ -273,12 +279,15 @@ def _dissipators(scaled: np.ndarray, vectors: np.ndarray, labels: np.ndarray, n_
             # Σ_y max(k_t, 0) log(n p_i): the sign of the KLD difference (p_x's normaliser > 0)
             score = kb @ log_q
             is_dissipator[x] = (score < 0) | (kb.sum(axis=1) <= 0)
+            done += len(x)
+            if report is not None:
+                report(done, n)
     return is_dissipator
 
 
 def _flows_and_noise(scaled: np.ndarray, vectors: np.ndarray, s1: np.ndarray,
                      labels: np.ndarray, n_regions: int,
-                     block: int | None) -> tuple[np.ndarray, float]:
+                     block: int | None, report: Any = None) -> tuple[np.ndarray, float]:
     """Region-to-region heat flow and the HKS noise level, in one pass over kernel rows.
 
     ``flow[a, b] = max_{x∈a, y∈b} k_t(x, y)``: the most heat that crosses between two
@@ -305,7 +314,7 @@ def _flows_and_noise(scaled: np.ndarray, vectors: np.ndarray, s1: np.ndarray,
     pos = np.empty(n, dtype=np.int64)
     pos[order] = np.arange(n)
     half_potential = 0.5 * s1[order]
-    for rows in _row_blocks(n, b):
+    for rows in _row_blocks(n, b, report):
         kb = scaled[rows] @ v_sorted.T                    # columns in label order
         r = np.arange(rows.stop - rows.start)
         kb[r, pos[rows]] = -np.inf                         # exclude k_t(x, x)
@@ -395,7 +404,8 @@ def check_walk_size(n_walk: int, k: int, max_points: int = MAX_POINTS, *,
 def heat_walk(eig: Any, t: float | None, *, max_iter: int = 100, dissipator: bool = True,
               tol: float = TOL, block_size: int | None = None, decimate: int | None = None,
               op: Any = None, max_points: int = MAX_POINTS,
-              merge: float = MERGE, plateau: float = PLATEAU, k: int = 100) -> Segmentation:
+              merge: float = MERGE, plateau: float = PLATEAU, k: int = 100,
+              progress: Callable[[int, int | None], None] | None = None) -> Segmentation:
     """Heat Walk segmentation of a point cloud from its Laplacian eigensystem.
 
     Parameters
@@ -445,6 +455,11 @@ def heat_walk(eig: Any, t: float | None, *, max_iter: int = 100, dissipator: boo
         walk's own steps, with ``tol``). See docs/heatwalk.md.
     k : int
         Eigenpairs to solve when ``eig`` is None.
+    progress : callable, optional
+        Called as ``progress(done, total)`` after each block of kernel rows, in every pass
+        over them (each vote round, the merge's flow pass, the dissipator): ``pcshape segment
+        --method heatwalk`` shows it on a terminal. Not called while a decimated walk solves
+        its samples' eigensystem.
 
     Returns
     -------
@@ -462,6 +477,8 @@ def heat_walk(eig: Any, t: float | None, *, max_iter: int = 100, dissipator: boo
         values, vectors = _check_eig(eig, 1.0 if t is None else t)
         n = vectors.shape[0]
     check_walk_arguments(tol=tol, max_iter=max_iter, merge=merge, plateau=plateau)
+    if progress is not None and not callable(progress):
+        raise TypeError(f"progress must be a callable progress(done, total), got {progress!r}")
     if not isinstance(dissipator, (bool, np.bool_)):
         # a truthy string ("no") ran the dissipator step
         raise ValueError(f"dissipator must be True or False, got {dissipator!r}")
@@ -518,7 +535,8 @@ def heat_walk(eig: Any, t: float | None, *, max_iter: int = 100, dissipator: boo
     s1 = np.einsum("ij,ij->i", scaled, vec)  # step 3: s¹(x) = k_t(x, x), the HKS
 
     mark = time.perf_counter()
-    root, iterations, converged = _accumulate(scaled, vec, s1, max_iter, block_size, tol)
+    root, iterations, converged = _accumulate(scaled, vec, s1, max_iter, block_size, tol,
+                                              progress)
     exemplars, labels = np.unique(root, return_inverse=True)
     labels = labels.astype(np.int64)
     noise = decay = None
@@ -527,7 +545,7 @@ def heat_walk(eig: Any, t: float | None, *, max_iter: int = 100, dissipator: boo
     mark = time.perf_counter()
     if merge > 0 and len(exemplars) > 1:
         flow, noise, decay = _flows_and_noise(scaled, vec, s1, labels, len(exemplars),
-                                              block_size)
+                                              block_size, progress)
         group = _merge_plateaus(flow, s1[exemplars], max(plateau, merge * noise) + decay)
         # each group is represented by its highest exemplar (the merge keeps that root)
         kept, group_label = np.unique(group, return_inverse=True)
@@ -541,7 +559,7 @@ def heat_walk(eig: Any, t: float | None, *, max_iter: int = 100, dissipator: boo
     mark = time.perf_counter()
     diss_label = None
     if dissipator and n_acc >= 1:
-        is_diss = _dissipators(scaled, vec, labels, n_acc, block_size)
+        is_diss = _dissipators(scaled, vec, labels, n_acc, block_size, progress)
         is_diss[exemplars] = False  # an exemplar represents its region by definition
         if is_diss.any():
             # drop regions the dissipator emptied; renumber the rest in exemplar order
