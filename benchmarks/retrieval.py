@@ -93,20 +93,45 @@ def make_cloud(model_id: int, condition: str):
     return cloud
 
 
+def cache_version() -> str:
+    """Names the code that makes the cached clouds, operators and eigensystems.
+
+    :func:`pcshape.batch.code_fingerprint` (a hash of pcshape's sources) and a hash of this
+    script's cloud-making functions and constants: a cache written by other code is never
+    reused (one keyed on method, k and size alone reproduced the tables of an older version).
+    """
+    import hashlib
+    import inspect
+
+    from pcshape.batch import code_fingerprint
+
+    h = hashlib.sha256()
+    for fn in (sample_points, plane_cut, make_cloud, spectrum):
+        h.update(inspect.getsource(fn).encode() + b"\0")
+    h.update(repr((N_SAMPLES, NOISE_P, CUT_FRACTION)).encode())
+    return f"{code_fingerprint()}-{h.hexdigest()[:8]}"
+
+
 def spectrum(model_id: int, condition: str, *, method: str, k: int, cache: Path):
-    """``(cloud, operator, eigensystem)`` of one model in one condition, cached on disk."""
+    """``(cloud, operator, eigensystem)`` of one model in one condition, cached on disk.
+
+    The cache folder is keyed on the code version (:func:`cache_version`) as well as on the
+    method, k and cloud size.
+    """
     import pickle
 
     import pcshape
     from pcshape.io.atomic import atomic_write
 
-    path = cache / f"{method}-k{k}-n{N_SAMPLES}" / condition / f"{model_id}.pkl"
+    path = (cache / f"{method}-k{k}-n{N_SAMPLES}-{cache_version()}" / condition
+            / f"{model_id}.pkl")
     if path.exists():
         with open(path, "rb") as fh:
             return pickle.load(fh)
     cloud = make_cloud(model_id, condition)
     op = pcshape.laplacian(cloud, method=method)
-    eig = pcshape.eigensystem(op, k)
+    # this script's own cache is the one to use (pcshape's, via $PCSHAPE_CACHE, is not needed)
+    eig = pcshape.eigensystem(op, k, cache=False)
     with atomic_write(path, "wb") as fh:
         pickle.dump((cloud, op, eig), fh, protocol=pickle.HIGHEST_PROTOCOL)
     return cloud, op, eig
@@ -199,6 +224,15 @@ def main(argv=None) -> int:
     import json
 
     fv_params = {} if args.fv is None else json.loads(args.fv)
+    # load every pcshape module the run uses now, next to the fingerprint (memoised at its first
+    # call), so that an edit of the sources during a long run cannot slip in under the same key
+    import importlib
+
+    for module in ("pcshape", "pcshape.cloud", "pcshape.io.mesh", "pcshape.operator",
+                   "pcshape.operator.spcl", "pcshape.operator.robust", "pcshape.operator.pcdl",
+                   "pcshape.spectrum", "pcshape.similarity", "pcshape.evaluate.retrieval"):
+        importlib.import_module(module)
+    print(f"cache {args.cache}, code {cache_version()}")
     total = time.perf_counter()
     nn = {}
     for condition in args.conditions.split(","):
