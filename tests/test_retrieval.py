@@ -110,3 +110,26 @@ def test_callable_as_pcshape_evaluate_retrieval():
     labels = ["a", "a", "b", "b"]
     d = np.where(np.equal.outer(labels, labels), 0.1, 1.0)
     assert pcshape.evaluate.retrieval(d, labels) == retrieval(d, labels)
+
+
+def test_the_retrieval_benchmark_never_reuses_another_code_versions_cache(tmp_path, monkeypatch):
+    # its cache was keyed on method, k and size only, and a cache written sessions earlier
+    # (before the slope cut and the rate floor) reproduced the documented tables exactly
+    import importlib.util
+    from pathlib import Path
+
+    import pcshape.batch
+
+    script = Path(__file__).resolve().parents[1] / "benchmarks" / "retrieval.py"
+    spec = importlib.util.spec_from_file_location("retrieval_benchmark", script)
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    calls = []
+    monkeypatch.setattr(bench, "make_cloud", lambda model_id, condition: calls.append(model_id)
+                        or pcshape.datasets.sphere(n=60, seed=model_id).normalized())
+    first = bench.spectrum(1, "clean", method="robust", k=5, cache=tmp_path)
+    again = bench.spectrum(1, "clean", method="robust", k=5, cache=tmp_path)
+    assert calls == [1] and np.array_equal(first[2].values, again[2].values)   # its own cache
+    monkeypatch.setattr(pcshape.batch, "code_fingerprint", lambda: "other-code")
+    bench.spectrum(1, "clean", method="robust", k=5, cache=tmp_path)
+    assert calls == [1, 1]                     # another code version: computed afresh
