@@ -352,6 +352,10 @@ def test_browser_draws_switches_fields_and_picks(browser, tmp_path, renderer):
     assert "wave: " in text and "sector: " in text
     expected = cloud.fields["sector"][picked]
     assert f"sector: {expected}" in text
+    # the point's own coordinates, not the stored (position - offset) / scale
+    shown = text.splitlines()[1].split()
+    xyz = [float(shown[1]), float(shown[3]), float(shown[5])]
+    assert np.allclose(xyz, cloud.points[picked], rtol=1e-3, atol=1e-4), (xyz, cloud.points[picked])
 
 
 @needs_browser

@@ -394,8 +394,11 @@
     function showPick(i) {
       state.picked = i;
       if (i < 0) { info.textContent = "click a point to see its values"; return; }
+      // the stored coordinates are (position - offset) / scale: show the file's own
+      var sc = data.scale || 1, off = data.offset || [0, 0, 0];
       var lines = ["point " + (index ? index[i] : i),
-                   "x " + fmt(pos[3 * i]) + "  y " + fmt(pos[3 * i + 1]) + "  z " + fmt(pos[3 * i + 2])];
+                   "x " + fmt(pos[3 * i] * sc + off[0]) + "  y " + fmt(pos[3 * i + 1] * sc + off[1]) +
+                   "  z " + fmt(pos[3 * i + 2] * sc + off[2])];
       fields.forEach(function (f) {
         var v = f.kind === "rgb" ? [f.values[3 * i], f.values[3 * i + 1], f.values[3 * i + 2]].join(" ")
                                  : fmt(f.values[i]);
