@@ -330,9 +330,22 @@ def eigensystem(op: Any, k: int = 300, *, method: Literal["exact", "fast"] = "ex
         s = default_shift(L, mass) if sigma is None else float(sigma)
         if s >= 0:
             raise ValueError(f"sigma must be negative (got {s}): L - σM must be positive definite")
-        vals, vecs, info = shift_invert(L, mass, k, sigma=s, tol=tol, ncv=ncv, backend=backend,
-                                        solver=solver, seed=seed, converge=converge,
-                                        progress=progress)
+        # solved as L ψ = (λ/c) (cM) ψ where the operator's scale (its rate L_ii/m_i ~ 1/t)
+        # is extreme: ARPACK's convergence test has an absolute floor (eps^(2/3) on the
+        # shift-inverted eigenvalues ~ 1/rate), so a sphere scaled by 1e-10 got its top
+        # eigenvalues 2 % off and by 1e-55 "starting vector is zero"; c a power of two, so
+        # clouds of ordinary scale are solved exactly as before
+        c = _solver_scale(L, mass)
+        vals, vecs, info = shift_invert(L, mass * c, k, sigma=s / c, tol=tol, ncv=ncv,
+                                        backend=backend, solver=solver, seed=seed,
+                                        converge=converge, progress=progress)
+        vals = np.asarray(vals) * c
+        if "sigma" in info:
+            info["sigma"] = float(info["sigma"]) * c
+        if "sigma_moved_from" in info:
+            info["sigma_moved_from"] = float(info["sigma_moved_from"]) * c
+        if c != 1.0:
+            info["mass_scale"] = c
         info["sigma"] = info.get("sigma", s)
         if "sigma_moved_from" in info:
             warnings.warn(f"the operator is not positive semi-definite (L - σM is indefinite at "
@@ -371,6 +384,21 @@ def eigensystem(op: Any, k: int = 300, *, method: Literal["exact", "fast"] = "ex
 
 #: eigenvalues below this share of the operator's median rate L_ii/m_i are zero modes
 ZERO_RTOL = 1e-10
+
+
+#: the operator scales (median L_ii/m_i) the iterative solvers are used at as they are;
+#: outside, the mass is rescaled by a power of two to bring the scale to about 1e4
+SOLVER_RATES = (1e-12, 1e12)
+
+
+def _solver_scale(L: sp.spmatrix, mass: np.ndarray) -> float:
+    """The power of two c with which ``(L, cM)`` has an ordinary scale (1 for most clouds)."""
+    rate = np.asarray(L.diagonal(), dtype=np.float64) / np.asarray(mass, dtype=np.float64)
+    rate = rate[np.isfinite(rate) & (rate > 0)]
+    g = float(np.median(rate)) if len(rate) else float("nan")
+    if not np.isfinite(g) or SOLVER_RATES[0] <= g <= SOLVER_RATES[1]:
+        return 1.0
+    return float(2.0 ** round(np.log2(g / 1e4)))
 
 
 def zero_tolerance(L: sp.spmatrix, mass: np.ndarray) -> float:

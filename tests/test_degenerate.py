@@ -217,14 +217,23 @@ def test_all_identical_and_collinear_clouds_are_refused_clearly():
         spcl(np.c_[t, 2 * t, -t])
 
 
-@pytest.mark.parametrize("scale", [1e70, 1e-70])
-def test_any_scale_the_operator_can_represent_gives_the_same_spectrum(scale):
+@pytest.fixture(scope="module")
+def sphere_2000():
     from pcshape import datasets
 
-    sphere = datasets.sphere(400, seed=0).points
-    ref = eigensystem(spcl(sphere), k=6).values
-    assert np.allclose(eigensystem(spcl(sphere * scale), k=6).values * scale**2, ref,
-                       rtol=1e-9, atol=1e-9)
+    sphere = datasets.sphere(2000, seed=0).points
+    return sphere, {k: eigensystem(spcl(sphere), k=k).values for k in (20, 160)}
+
+
+@pytest.mark.parametrize("scale, k", [(1e70, 20), (1e-70, 20), (1e-10, 20), (1e-60, 160),
+                                      (1e-3, 160)])
+def test_any_scale_the_operator_can_represent_gives_the_same_spectrum(sphere_2000, scale, k):
+    # 2,000 points: the iterative solvers (ARPACK below k = 150, block Krylov above). Their
+    # convergence test has an absolute floor: at 1e-10 the top eigenvalues came out 2 % off,
+    # at 1e-55 "ARPACK error -9: starting vector is zero"; the mass is rescaled now
+    sphere, ref = sphere_2000
+    values = eigensystem(spcl(sphere * scale), k=k).values * scale**2
+    assert np.allclose(values, ref[k], rtol=1e-9, atol=1e-9 * ref[k][1])
 
 
 @pytest.mark.parametrize("make", [lambda s: s * 1e100, lambda s: s * 1e-100,
@@ -240,3 +249,15 @@ def test_scales_beyond_the_operator_are_refused_clearly(make, method):
         pytest.importorskip("robust_laplacian")
     with pytest.raises(InputError, match=r"beyond 1e±75 the operator"):
         laplacian(make(datasets.sphere(400, seed=0).points), method=method)
+
+
+def test_a_bulk_shrunk_by_a_stray_is_told_to_drop_it():
+    # after normalisation (as every command does) the stray at 1e160 shrinks the bulk to
+    # 2e-160 of the box: "scale the cloud" was the advice, which normalising had just done
+    from pcshape import InputError, PointCloud, datasets
+
+    cloud = PointCloud(np.vstack([datasets.sphere(400, seed=0).points, [[1e160, 0.0, 0.0]]]))
+    with pytest.raises(InputError, match="drop the far stray points"):
+        spcl(cloud.normalized())
+    with pytest.raises(InputError, match=r"scale the cloud \(PointCloud.normalized\(\)\)"):
+        spcl(datasets.sphere(400, seed=0).points * 1e-100)

@@ -606,3 +606,5 @@ def test_d2_at_any_scale_and_on_coincident_points():
         assert np.array_equal(d2_distribution(sphere * scale, n_pairs=5000).values, ref.values)
     with pytest.raises(InputError, match="all points coincide"):
         d2_distribution(np.ones((10, 3)))
+    with pytest.raises(InputError, match="bounding box overflows"):   # was an OverflowError
+        d2_distribution(np.vstack([sphere, [[1.7e308, 0, 0], [-1.7e308, 0, 0]]]))

@@ -422,3 +422,18 @@ def test_new_results_remove_the_viewer_of_old_ones(tmp_path, capsys):
     (out / "viewer.html").write_text("<html>my own page</html>")
     assert main(["segment", str(src), "-k", "20", "-o", str(out), "-q"]) == 0
     assert (out / "viewer.html").read_text() == "<html>my own page</html>"
+
+
+def test_a_bounding_box_that_overflows_is_refused(tmp_path, capsys):
+    # finite coordinates near ±1.7e308 span an infinite box: the page drew nothing (a JSON
+    # error before the scale was stored)
+    from pcshape import datasets
+    from pcshape.cli import main
+
+    path = tmp_path / "huge.xyz"
+    np.savetxt(path, np.vstack([datasets.sphere(n=100, seed=0).points, [[1.7e308, 0, 0],
+                                                                       [-1.7e308, 0, 0]]]))
+    assert main(["view", str(path), "-o", str(tmp_path / "v.html")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "bounding box overflows" in err[0] and str(path) in err[0]
+    assert not (tmp_path / "v.html").exists()

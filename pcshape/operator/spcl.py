@@ -60,11 +60,17 @@ def _as_points(cloud: Any) -> tuple[np.ndarray, str | None]:
     reach = float(np.abs(pts).max())
     lo, hi = bulk_box(pts)  # a stray point far off shrinks the bulk's spacing, not this
     extent = float((hi - lo).max())
-    if reach > MAX_COORDINATE or 0 < extent < MIN_EXTENT:
-        what = (f"coordinates reach {reach:.1e}" if reach > MAX_COORDINATE
-                else f"the bulk of the points spans only {extent:.1e}")
-        raise InputError(f"{what}: beyond 1e±75 the operator's areas and kernel constants "
-                         "overflow; scale the cloud (PointCloud.normalized()) or drop far stray points", source)
+    whole = float(np.ptp(pts, axis=0).max())
+    why = "beyond 1e±75 the operator's areas and kernel constants overflow"
+    if reach > MAX_COORDINATE:
+        raise InputError(f"coordinates reach {reach:.1e}: {why}; scale the cloud "
+                         "(PointCloud.normalized())", source)
+    if 0 < extent < MIN_EXTENT:
+        # normalising does not help when far stray points are what shrinks the bulk
+        how = ("drop the far stray points" if whole > 1e6 * extent
+               else "scale the cloud (PointCloud.normalized())")
+        raise InputError(f"the bulk of the points spans only {extent:.1e} of a {whole:.1e} box: "
+                         f"{why}; {how}", source)
     return pts, source
 
 

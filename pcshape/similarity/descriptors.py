@@ -564,11 +564,14 @@ def d2_distribution(cloud: Any, *, n_pairs: int = 200_000, bins: int = 64, upper
     upper = _check_positive("upper", upper)
     pts = cloud.points if isinstance(cloud, PointCloud) else check_points(cloud, min_points=2)[0]
     source = cloud.source if isinstance(cloud, PointCloud) else None
-    extent = float(np.ptp(pts, axis=0).max())
-    if not extent > 0:
+    with np.errstate(over="ignore"):
+        extent = float(np.ptp(pts, axis=0).max())
+    if not extent > 0 or not np.isfinite(extent):
         from ..errors import InputError
 
-        raise InputError("all points coincide: D2 is undefined", source)
+        raise InputError("all points coincide: D2 is undefined" if not extent > 0 else
+                         "the points' bounding box overflows (coordinates near ±1.8e308)",
+                         source)
     # in units of a power of two near the extent: D2 is scale-free and a power of two divides
     # exactly, but distances of a cloud at 1e300 overflowed and every bin came out NaN
     pts = pts / 2.0 ** round(np.log2(extent))

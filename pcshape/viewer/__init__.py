@@ -242,8 +242,12 @@ def write_viewer(source: Any, path: str | os.PathLike, *, fields: Mapping[str, A
     # and in units of a power of two near the extent: float32 overflows past 3e38, so a cloud
     # at 1e300 (which every other command reads) failed with a JSON error; a power of two
     # divides exactly, and the page re-scales to the unit ball anyway
-    extent = float((hi - lo).max())
-    scale = 2.0 ** round(np.log2(extent)) if np.isfinite(extent) and extent > 0 else 1.0
+    with np.errstate(over="ignore"):
+        extent = float((hi - lo).max())
+    if not np.isfinite(extent):
+        raise InputError("the points' bounding box overflows (coordinates near ±1.8e308); "
+                         "nothing could be drawn", cloud.source)
+    scale = 2.0 ** round(np.log2(extent)) if extent > 0 else 1.0
     shown = (pts - offset) / scale
 
     entries = [_field_entry(name, values, keep) for name, values in all_fields.items()]
