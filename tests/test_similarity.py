@@ -608,3 +608,21 @@ def test_d2_at_any_scale_and_on_coincident_points():
         d2_distribution(np.ones((10, 3)))
     with pytest.raises(InputError, match="bounding box overflows"):   # was an OverflowError
         d2_distribution(np.vstack([sphere, [[1.7e308, 0, 0], [-1.7e308, 0, 0]]]))
+
+
+def test_a_shape_of_many_small_pieces_is_not_a_set_of_strays():
+    # 120 pieces of 25 points, each under the 1 % rule: the HKS histogram's unit box and
+    # points came from the largest piece alone
+    import warnings
+
+    rng = np.random.default_rng(0)
+    ball = rng.normal(size=(25, 3))
+    ball /= np.linalg.norm(ball, axis=1, keepdims=True)
+    grid = np.stack(np.meshgrid(np.arange(6), np.arange(5), np.arange(4)), -1).reshape(-1, 3)
+    pts = np.concatenate([0.1 * ball + 1.0 * g for g in grid])
+    cloud = pcshape.PointCloud(pts).normalized()
+    op = pcshape.laplacian(cloud)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", pcshape.PcshapeWarning)   # 120 components, said
+        eig = pcshape.eigensystem(op, 130)
+    assert np.allclose(hks_histogram(eig, op).values, hks_histogram(eig).values)

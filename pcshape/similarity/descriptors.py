@@ -252,9 +252,9 @@ def feature_vector(eig: Any, op: Any, *, n_points: int = 15, n_times: int = 15, 
 
     graph = neighbor_graph(op, nu=nu)
     main, n_stray = _large_components(graph, min_component)
-    # the unit box of the shape's own parts: one stray point 1e3 away made the box 7,000 times
+    # the unit box of the shape's own parts: one stray point 1e3 away made the box 6,500 times
     # the bunny's, so t = 0.001 diffused it flat and every such shape got one vector
-    values, vectors, mass = _unit_box_spectrum(eig, points, main)
+    values, vectors, mass = _unit_box_spectrum(eig, points, _majority(main))
     f = _hks_rows(values, vectors, np.array([t]))[:, 0]
     # the filtration of the main part alone: components share no edge, so its bars are the
     # same as in the whole graph's, but a stray component's bars (its never-dying one and
@@ -306,6 +306,13 @@ def _large_components(graph: Any, min_fraction: float) -> tuple[np.ndarray, int]
     big = sizes >= min_fraction * len(comp)
     big[np.argmax(sizes)] = True
     return big[comp], int((~big).sum())
+
+
+def _majority(main: np.ndarray) -> np.ndarray | None:
+    """``main`` where the parts it keeps hold most of the points, else None (all of them):
+    a shape of many pieces each under the 1 % rule (200 screws) is no set of strays, and its
+    unit box and histogram must not come from its largest piece alone."""
+    return main if 2 * int(np.count_nonzero(main)) >= len(main) else None
 
 
 def _cluster_maxima(f: np.ndarray, labels: np.ndarray, seg: Any) -> tuple[np.ndarray, np.ndarray]:
@@ -486,7 +493,7 @@ def hks_histogram(eig: Any, op: Any = None, *, n_times: int = 8, t_min: float = 
 
         # the unit box of the shape's own parts, as in feature_vector (a far stray point
         # made t_min mean a time thousands of times longer)
-        main, _ = _large_components(neighbor_graph(op), MIN_COMPONENT)
+        main = _majority(_large_components(neighbor_graph(op), MIN_COMPONENT)[0])
     values, vectors, mass = _unit_box_spectrum(eig, points, main)
     times = np.geomspace(t_min, t_max, n_times)
     h = _hks_rows(values, vectors, times)
