@@ -626,3 +626,19 @@ def test_a_shape_of_many_small_pieces_is_not_a_set_of_strays():
         warnings.simplefilter("ignore", pcshape.PcshapeWarning)   # 120 components, said
         eig = pcshape.eigensystem(op, 130)
     assert np.allclose(hks_histogram(eig, op).values, hks_histogram(eig).values)
+
+
+def test_shapedna_of_a_shape_in_two_pieces_fits_the_index(tmp_path):
+    # k = 20 eigenpairs hold 19 non-zero eigenvalues of a connected shape but 18 of one in two
+    # pieces: the index refused that shape ("incompatible parameters: k=18 (index: 19)")
+    build = {"descriptor": "shapedna", "method": "robust", "k": 20}
+    one = datasets.sphere(n=400, seed=0).points
+    two = np.vstack([one, one + [5.0, 0.0, 0.0]])
+    a = describe(one, build)
+    with pytest.warns(pcshape.PcshapeWarning, match="2 connected components"):
+        b = describe(two, build)
+    assert a.values.shape == b.values.shape == (19,) and a.params == b.params
+    index = ShapeIndex("shapedna", build=build)
+    index.add("one", a)
+    index.add("two", b)
+    assert len(index) == 2

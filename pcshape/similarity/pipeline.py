@@ -168,6 +168,33 @@ def describe(shape: Any, build: dict[str, Any] | None = None, *, cache: Any = Fa
     return descriptor
 
 
+def _shapedna_of_the_build(op: Any, eig: Any, params: dict[str, Any], build: dict[str, Any],
+                           cache: Any) -> Descriptor:
+    """ShapeDNA with as many values as the build gives a connected shape.
+
+    ``k`` eigenpairs hold ``k − z`` non-zero eigenvalues when the shape has z zero modes (one
+    per connected component; the PCDL's symmetric part has more), and ShapeDNA clamped its
+    length to that: an index built with ``-k 20`` took 19 values of most shapes, 18 of a shape
+    in two pieces, and skipped it as incompatible. The missing pairs are solved for, and the
+    record keeps the build's eigenpair count: the descriptor is the first non-zero
+    eigenvalues, however many pairs it took to reach them.
+    """
+    from dataclasses import replace
+
+    from ..signatures import nonzero_modes
+    from ..spectrum import eigensystem
+    from .descriptors import shapedna
+
+    k_build = int(build["k"])
+    want = min(int(params.get("k", descriptor_defaults(SHAPEDNA)["k"])), k_build - 1)
+    short = want - len(nonzero_modes(eig))
+    n = len(op.points)
+    if short > 0 and k_build + short <= n:
+        eig = eigensystem(op, k_build + short, seed=int(build["seed"]), cache=cache)
+    dna = shapedna(eig, op=op, **{**params, "k": want})
+    return replace(dna, params={**dna.params, "eigenpairs": k_build})
+
+
 def _describe_cloud(cloud: Any, kind: str, params: dict[str, Any], build: dict[str, Any],
                     cache: Any) -> Descriptor:
     if kind == D2:
@@ -184,9 +211,7 @@ def _describe_cloud(cloud: Any, kind: str, params: dict[str, Any], build: dict[s
 
         return feature_vector(eig, op, **params)
     if kind == SHAPEDNA:
-        from .descriptors import shapedna
-
-        return shapedna(eig, op=op, **params)
+        return _shapedna_of_the_build(op, eig, params, build, cache)
     if kind == HKS_HISTOGRAM:
         from .descriptors import hks_histogram
 
