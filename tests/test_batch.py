@@ -417,11 +417,14 @@ def test_a_database_that_loses_shapes_says_so(collection, tmp_path, capsys):
     index_files(folder, db, build=BUILD, labels=labels, jobs=0)
     (folder / "cube0.npy").write_bytes(b"damaged")       # fails this time
     (folder / "sub" / "torus1.xyz").unlink()             # gone from the folder
-    with pytest.warns(pcshape.PcshapeWarning,
-                      match="db.npz: the new database lacks 2 of the 6 shapes of the one it "
-                            "replaces .1 could not be described this time: cube0.npy; 1 no "
-                            "longer in "):
+    with pytest.warns(pcshape.PcshapeWarning) as said:
         report = index_files(folder, db, build=BUILD, labels=labels, jobs=0)
+    messages = [str(w.message) for w in said]
+    assert any("db.npz: the new database lacks 2 of the 6 shapes of the one it replaces (1 "
+               "could not be described this time: cube0.npy; 1 no longer in " in m
+               for m in messages), messages
+    # the labels file still names the removed torus1: said too
+    assert any("label(s) name no file" in m and "'torus1'" in m for m in messages), messages
     assert report.dropped == ["cube0.npy", "sub/torus1.xyz"] and len(ShapeIndex.load(db)) == 4
     # the command: the warning is one line, after the skip lines
     capsys.readouterr()

@@ -180,7 +180,8 @@ def test_anisotropic_grid_ten_times_denser_in_one_direction():
     9.8% low); an operator 12% or more off the true values fails."""
     gx, gy = np.meshgrid(np.linspace(0, 1, 200), np.linspace(0, 1, 20))
     pts = np.c_[gx.ravel(), gy.ravel(), np.zeros(gx.size)]
-    _, eig = spectrum(pts, k=6)
+    with pytest.warns(PcshapeWarning, match="anisotropic sampling: .* widening sqrt"):
+        _, eig = spectrum(pts, k=6)
     np.testing.assert_allclose(eig.values[1:4] / np.pi ** 2, [1.0, 1.0, 2.0], rtol=0.12)
 
 
@@ -190,7 +191,9 @@ def test_random_scan_lines():
     must get a positive mass (its line neighbours plus the adjacent lines)."""
     rng = np.random.default_rng(2)
     pts = np.c_[rng.uniform(size=3000), rng.integers(0, 20, 3000) / 19.0, np.zeros(3000)]
-    assert_valid_operator(spcl(pts))
+    with pytest.warns(PcshapeWarning, match="anisotropic sampling"):   # lines 0.053 apart
+        op = spcl(pts)
+    assert_valid_operator(op)
 
 
 # ------------------------------------------------------------------ degenerate PCA

@@ -79,7 +79,8 @@ def test_one_zero_per_component():
     pytest.importorskip("robust_laplacian")
     x = np.vstack([sphere(1200, seed=1), sphere(1200, seed=2, center=(5, 0, 0), radius=0.7)])
     op = pcshape.laplacian(x, method="robust")
-    eig = eigensystem(op, k=10)
+    with pytest.warns(pcshape.PcshapeWarning, match="2 connected components"):
+        eig = eigensystem(op, k=10)
     lmax = eig.values.max()
     assert np.all(eig.values >= -1e-8 * lmax)
     zeros = np.sum(eig.values < 1e-6 * lmax)
