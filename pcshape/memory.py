@@ -17,10 +17,26 @@ import re
 from .errors import MemoryBudgetError
 
 ENV_VAR = "PCSHAPE_MEMORY_BUDGET"
-#: bytes per point and eigenpair that a whole ``pcshape hks`` / ``segment`` run peaks at
-#: (operator, factorisation, Krylov basis, result): measured peak RSS 7.2-8.6 × 8·n·k bytes
-#: on real scans of 167k-241k points at k = 300 (docs/reliability.md, "Memory guards")
-EIGENSYSTEM_RUN_BYTES = 64.0
+#: what a whole ``pcshape hks`` / ``segment`` run peaks at (operator, factorisation, Krylov
+#: basis, result): ``EIGENSYSTEM_RUN_BYTES`` per point and eigenpair plus
+#: ``EIGENSYSTEM_POINT_BYTES`` per point, fitted above the measured peaks on real scans of
+#: 167k-241k points at k = 300 and k = 50 (docs/reliability.md, "Memory guards"); 64 bytes
+#: per point and eigenpair alone let a k = 50 run of 3.0 GB through a 1 GB budget
+EIGENSYSTEM_RUN_BYTES = 32.0
+EIGENSYSTEM_POINT_BYTES = 16_500.0
+
+
+def eigensystem_run_bytes(n: int, k: int) -> float:
+    """Peak memory (bytes) of a command-line run that solves ``k`` eigenpairs on ``n`` points.
+
+    Parameters
+    ----------
+    n : int
+        Points of the cloud.
+    k : int
+        Eigenpairs solved.
+    """
+    return EIGENSYSTEM_RUN_BYTES * n * k + EIGENSYSTEM_POINT_BYTES * n
 
 _UNITS = {
     "": 1, "b": 1,

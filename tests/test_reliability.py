@@ -96,6 +96,23 @@ def test_cli_memory_budget_option_and_environment(cloud_file, tmp_path, monkeypa
         assert rc == 0 and out.exists(), err
 
 
+def test_a_run_with_few_eigenpairs_is_priced_by_its_points_too(tmp_path):
+    # the guard priced a run at 64 bytes per point and eigenpair alone: a 209,280-point scan at
+    # k = 50 was estimated at 0.67 GB and peaked at 3.0 GB, through a 1 GB budget
+    from pcshape.memory import eigensystem_run_bytes
+
+    assert eigensystem_run_bytes(209_280, 50) >= 3.0e9
+    assert eigensystem_run_bytes(241_407, 300) >= 5.0e9      # milk_cartoon's measured peak
+    assert eigensystem_run_bytes(15_000, 300) <= 1e9          # and no refusal of small runs
+    path = tmp_path / "big.npy"
+    from pcshape import datasets
+
+    np.save(path, datasets.sphere(70_000, seed=0).points)
+    out = tmp_path / "o.ply"
+    rc, _, err = run_cli("hks", path, "-k", "10", "-o", out, "--memory-budget", "1GB")
+    assert rc == 1 and not out.exists() and "the eigensystem of 10 eigenpairs on 70000 points" in err
+
+
 # ----------------------------------------------------------------- eigensystem cache
 def test_corrupt_or_foreign_cache_is_recomputed(cloud_file, tmp_path):
     cache = tmp_path / "cache"

@@ -67,14 +67,14 @@ def compute(cloud, *, k: int, t=None, n_times: int | None = None, method: str = 
     from .. import eigensystem, hks, hks_times, laplacian
     from ..signatures import check_times
 
-    from ..memory import EIGENSYSTEM_RUN_BYTES, check_budget
+    from ..memory import check_budget, eigensystem_run_bytes
 
     stage = stages.stage if stages is not None else (lambda name: contextlib.nullcontext(None))
     n = len(cloud)
     k_used = min(k, n - 1)
     # refuse before minutes of operator building: the k eigenvectors plus the Lanczos basis
     # (about 2k vectors) are the largest allocation of the run
-    check_budget(EIGENSYSTEM_RUN_BYTES * n * k_used, f"the eigensystem of {k_used} eigenpairs on "
+    check_budget(eigensystem_run_bytes(n, k_used), f"the eigensystem of {k_used} eigenpairs on "
                  f"{n} points (operator, solver workspace, result)",
                  hint="ask for fewer eigenpairs with -k, or --fast")
     work = cloud.normalized() if normalize else cloud

@@ -150,7 +150,7 @@ def run(args: argparse.Namespace) -> int:
 
     from .. import eigensystem, laplacian
     from ..io.atomic import atomic_write
-    from ..memory import EIGENSYSTEM_RUN_BYTES, check_budget
+    from ..memory import check_budget, eigensystem_run_bytes
     from ..segmentation.outliers import remove_small_segments
     from ..segmentation.pipeline import segment
     from ..errors import InputError
@@ -208,7 +208,7 @@ def run(args: argparse.Namespace) -> int:
                                                     and args.decimate is None)
         if need_eig:
             k_used = min(args.k, n - 1)
-            check_budget(EIGENSYSTEM_RUN_BYTES * n * k_used, f"the eigensystem of {k_used} "
+            check_budget(eigensystem_run_bytes(n, k_used), f"the eigensystem of {k_used} "
                          f"eigenpairs on {n} points (operator, solver workspace, result)",
                          hint="ask for fewer eigenpairs with -k, or --fast")
         with stages.stage("operator"):
