@@ -42,7 +42,9 @@ def add_fast_argument(parser: argparse.ArgumentParser) -> None:
                         default="exact",
                         help="approximate eigenpairs (eigensystem method='fast'): about 3x faster "
                              "on 150,000 points, HKS correlation >= 0.99 with the exact ones; "
-                             "meant for large clouds (docs/performance.md)")
+                             "meant for large clouds in one piece (a scan in many fragments "
+                             "falls back to the exact solve after failed tries, slower than "
+                             "asking for it; docs/performance.md)")
 
 
 OPERATORS = ("spcl", "pcdl", "robust")
