@@ -437,3 +437,20 @@ def test_a_bounding_box_that_overflows_is_refused(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "bounding box overflows" in err[0] and str(path) in err[0]
     assert not (tmp_path / "v.html").exists()
+
+
+def test_a_segment_folder_of_a_scan_with_dropped_points_says_what_labels_txt_is(tmp_path, capsys):
+    # labels.txt has a row per input point (dropped NaN rows as -1) beside a PLY of the valid
+    # points: the viewer said "500 rows for 490 points; left out" as if something were lost
+    from pcshape import datasets
+    from pcshape.cli import main
+
+    pts = datasets.sphere(500, seed=0).points
+    pts[::50] = np.nan
+    path = tmp_path / "scan.xyz"
+    np.savetxt(path, pts)
+    assert main(["segment", str(path), "-k", "30", "-q", "-o", str(tmp_path / "seg")]) == 0
+    assert main(["view", str(tmp_path / "seg"), "-o", str(tmp_path / "v.html")]) == 0
+    out = capsys.readouterr().out
+    assert "labels.txt: one row per input point (500, dropped points included) for the 490 " \
+           "shown; its labels are the 'segment' field" in out and "left out" not in out

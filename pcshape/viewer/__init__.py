@@ -111,6 +111,16 @@ def _fields_of_table(stem: str, table: np.ndarray) -> dict[str, np.ndarray]:
     return {f"{stem}[{j}]": table[:, j] for j in range(table.shape[1])}
 
 
+def _input_rows(folder: Path) -> int | None:
+    """``n_input_points`` of the folder's ``segments.json`` (pcshape segment's), if any."""
+    try:
+        with open(folder / "segments.json", encoding="utf-8") as fh:
+            value = json.load(fh).get("n_input_points")
+    except (OSError, ValueError, AttributeError):
+        return None
+    return value if isinstance(value, int) else None
+
+
 def load_folder(folder: str | os.PathLike) -> tuple[Any, dict[str, np.ndarray], list[str]]:
     """A result folder as ``(cloud, extra_fields, notes)``.
 
@@ -154,7 +164,13 @@ def load_folder(folder: str | os.PathLike) -> tuple[Any, dict[str, np.ndarray], 
         if len(table) != n:
             # e.g. pcshape segment's labels.txt, one row per point of the input file, dropped
             # NaN points included, beside a PLY of the valid points (which has the labels)
-            notes.append(f"{p.name}: {len(table)} rows for {n} points; left out")
+            if len(table) == _input_rows(folder) and any(
+                    name.startswith("segment") for name in list(cloud.fields) + list(extra)):
+                notes.append(f"{p.name}: one row per input point ({len(table)}, dropped "
+                             f"points included) for the {n} shown; its labels are the "
+                             "'segment' field")
+            else:
+                notes.append(f"{p.name}: {len(table)} rows for {n} points; left out")
             continue
         for name, values in _fields_of_table(p.stem, table).items():
             add(name, values, p.name)
