@@ -126,7 +126,7 @@ def test_heatwalk_decimate(xyz_with_nan, tmp_path, capsys):
     assert len(labels) == n_rows and labels[5] == -1 and labels[301] == -1
     assert (np.delete(labels, [5, 301]) >= 0).all()  # every valid point carried back a label
     summary = json.loads((out / "segments.json").read_text())
-    assert summary["n_segments"] >= 2
+    assert summary["n_segments"] >= 2 and summary["decimate"] == 300 and summary["k"] == 40
     rc, _, err = run_cli(["segment", path, "--decimate", "300", "-o", tmp_path / "p"], capsys)
     assert rc == 2 and "--decimate applies to --method heatwalk only" in err
 

@@ -120,7 +120,9 @@ def segments_summary(seg: Any, types: Any, to_input: Any) -> dict[str, Any]:
         "k": seg.params.get("k"), "operator": seg.params.get("operator"),
         # the heat walk's dissipator region (its id, or null when none formed): not a part
         **({"dissipator": (None if seg.params["dissipator"] is None
-                           else int(seg.params["dissipator"]))}
+                           else int(seg.params["dissipator"])),
+            # the samples the walk ran on (null: every point); k is then the samples' pairs
+            "decimate": seg.params.get("decimate")}
            if seg.method == "heatwalk" and "dissipator" in seg.params else {}),
         "segments": [
             {"id": i, "size": int(seg.sizes[i]), "peak": int(to_input[seg.peak[i]]),
