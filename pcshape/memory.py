@@ -18,15 +18,17 @@ from .errors import MemoryBudgetError
 
 ENV_VAR = "PCSHAPE_MEMORY_BUDGET"
 #: what a whole ``pcshape hks`` / ``segment`` run peaks at (operator, factorisation, Krylov
-#: basis, result): ``EIGENSYSTEM_RUN_BYTES`` per point and eigenpair plus
-#: ``EIGENSYSTEM_POINT_BYTES`` per point, fitted above the measured peaks on real scans of
-#: 167k-241k points at k = 300 and k = 50 (docs/reliability.md, "Memory guards"); 64 bytes
-#: per point and eigenpair alone let a k = 50 run of 3.0 GB through a 1 GB budget
+#: basis, result): ``EIGENSYSTEM_RUN_BYTES`` per point and eigenpair plus a per-point term,
+#: fitted above the measured peaks on real scans of 167k-241k points at k = 300 and k = 50
+#: (docs/reliability.md, "Memory guards"); 64 bytes per point and eigenpair alone let a
+#: k = 50 run of 3.0 GB through a 1 GB budget. The fast mode's subsample tries on a scan in
+#: many fragments take more (``FAST_POINT_BYTES``).
 EIGENSYSTEM_RUN_BYTES = 32.0
-EIGENSYSTEM_POINT_BYTES = 16_500.0
+EIGENSYSTEM_POINT_BYTES = 11_500.0
+FAST_POINT_BYTES = 16_500.0
 
 
-def eigensystem_run_bytes(n: int, k: int) -> float:
+def eigensystem_run_bytes(n: int, k: int, *, fast: bool = False) -> float:
     """Peak memory (bytes) of a command-line run that solves ``k`` eigenpairs on ``n`` points.
 
     Parameters
@@ -35,8 +37,11 @@ def eigensystem_run_bytes(n: int, k: int) -> float:
         Points of the cloud.
     k : int
         Eigenpairs solved.
+    fast : bool
+        Whether the fast mode (``--fast``) solves them.
     """
-    return EIGENSYSTEM_RUN_BYTES * n * k + EIGENSYSTEM_POINT_BYTES * n
+    per_point = FAST_POINT_BYTES if fast else EIGENSYSTEM_POINT_BYTES
+    return EIGENSYSTEM_RUN_BYTES * n * k + per_point * n
 
 _UNITS = {
     "": 1, "b": 1,

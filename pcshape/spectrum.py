@@ -301,6 +301,9 @@ def eigensystem(op: Any, k: int = 300, *, method: Literal["exact", "fast"] = "ex
             params.update({"eig_solver": solver, "ncv": ncv})
             if converge is not None:
                 params["converge"] = int(converge)
+            if _solver_scale(L, mass) != 1.0:
+                # in the cache key: files cached before the rescaling hold the old, wrong pairs
+                params["mass_scale"] = _solver_scale(L, mass)
         elif fast_options:
             params["fast_options"] = {key: fast_options[key] for key in sorted(fast_options)}
 

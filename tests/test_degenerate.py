@@ -264,3 +264,12 @@ def test_a_bulk_shrunk_by_a_stray_is_told_to_drop_it():
         spcl(cloud.normalized())
     with pytest.raises(InputError, match=r"scale the cloud \(PointCloud.normalized\(\)\)"):
         spcl(datasets.sphere(400, seed=0).points * 1e-100)
+
+
+def test_the_rescaled_solve_is_in_the_cache_key(sphere_2000, tmp_path):
+    # eigensystems cached before the rescaling hold the old, wrong pairs: a rescaled solve
+    # must not find them (its parameters, which the key hashes, say mass_scale)
+    sphere, _ = sphere_2000
+    tiny = eigensystem(spcl(sphere * 1e-10), k=20, cache=tmp_path)
+    plain = eigensystem(spcl(sphere), k=20, cache=tmp_path)
+    assert tiny.params["mass_scale"] != 1 and "mass_scale" not in plain.params

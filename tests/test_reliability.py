@@ -101,16 +101,22 @@ def test_a_run_with_few_eigenpairs_is_priced_by_its_points_too(tmp_path):
     # k = 50 was estimated at 0.67 GB and peaked at 3.0 GB, through a 1 GB budget
     from pcshape.memory import eigensystem_run_bytes
 
-    assert eigensystem_run_bytes(209_280, 50) >= 3.0e9
-    assert eigensystem_run_bytes(241_407, 300) >= 5.0e9      # milk_cartoon's measured peak
-    assert eigensystem_run_bytes(15_000, 300) <= 1e9          # and no refusal of small runs
+    # the measured peaks (docs/reliability.md): table scene and milk_cartoon at k = 50 with
+    # --fast and exact, at k = 300 exact; a 70,000-point sphere at k = 10
+    assert eigensystem_run_bytes(209_280, 50, fast=True) >= 3.0e9
+    assert eigensystem_run_bytes(241_407, 50, fast=True) >= 4.34e9
+    assert eigensystem_run_bytes(209_280, 50) >= 2.2e9
+    assert eigensystem_run_bytes(241_407, 300) >= 5.0e9
+    assert 0.64e9 <= eigensystem_run_bytes(70_000, 10) <= 1e9   # allowed under 1 GB, as it runs
+    assert eigensystem_run_bytes(15_000, 300) <= 1e9
     path = tmp_path / "big.npy"
     from pcshape import datasets
 
     np.save(path, datasets.sphere(70_000, seed=0).points)
     out = tmp_path / "o.ply"
-    rc, _, err = run_cli("hks", path, "-k", "10", "-o", out, "--memory-budget", "1GB")
+    rc, _, err = run_cli("hks", path, "-k", "10", "--fast", "-o", out, "--memory-budget", "1GB")
     assert rc == 1 and not out.exists() and "the eigensystem of 10 eigenpairs on 70000 points" in err
+    assert "subsample the cloud" in err
 
 
 # ----------------------------------------------------------------- eigensystem cache

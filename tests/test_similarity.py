@@ -626,6 +626,10 @@ def test_a_shape_of_many_small_pieces_is_not_a_set_of_strays():
         warnings.simplefilter("ignore", pcshape.PcshapeWarning)   # 120 components, said
         eig = pcshape.eigensystem(op, 130)
     assert np.allclose(hks_histogram(eig, op).values, hks_histogram(eig).values)
+    # and the feature points spread over the pieces (they all fell on the largest one)
+    fv = feature_vector(eig, op, t=0.005)
+    piece = np.repeat(np.arange(len(grid)), 25)
+    assert fv.n_valid == 15 and len(set(piece[fv.peaks].tolist())) > 1
 
 
 def test_shapedna_of_a_shape_in_two_pieces_fits_the_index(tmp_path):

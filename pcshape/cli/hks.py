@@ -74,9 +74,10 @@ def compute(cloud, *, k: int, t=None, n_times: int | None = None, method: str = 
     k_used = min(k, n - 1)
     # refuse before minutes of operator building: the k eigenvectors plus the Lanczos basis
     # (about 2k vectors) are the largest allocation of the run
-    check_budget(eigensystem_run_bytes(n, k_used), f"the eigensystem of {k_used} eigenpairs on "
-                 f"{n} points (operator, solver workspace, result)",
-                 hint="ask for fewer eigenpairs with -k, or --fast")
+    check_budget(eigensystem_run_bytes(n, k_used, fast=eigen == "fast"),
+                 f"the eigensystem of {k_used} eigenpairs on {n} points (operator, solver "
+                 "workspace, result)",
+                 hint="ask for fewer eigenpairs with -k, or subsample the cloud")
     work = cloud.normalized() if normalize else cloud
     with stage("operator"):
         op = laplacian(work, method=method)

@@ -210,9 +210,10 @@ def run(args: argparse.Namespace) -> int:
                                                     and args.decimate is None)
         if need_eig:
             k_used = min(args.k, n - 1)
-            check_budget(eigensystem_run_bytes(n, k_used), f"the eigensystem of {k_used} "
-                         f"eigenpairs on {n} points (operator, solver workspace, result)",
-                         hint="ask for fewer eigenpairs with -k, or --fast")
+            check_budget(eigensystem_run_bytes(n, k_used, fast=args.eigen == "fast"),
+                         f"the eigensystem of {k_used} eigenpairs on {n} points (operator, "
+                         "solver workspace, result)",
+                         hint="ask for fewer eigenpairs with -k, or subsample the cloud")
         with stages.stage("operator"):
             op = laplacian(work, method=args.operator)
         eig = None

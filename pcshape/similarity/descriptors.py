@@ -218,7 +218,9 @@ def feature_vector(eig: Any, op: Any, *, n_points: int = 15, n_times: int = 15, 
         never-dying cluster with a huge HKS (heat has nowhere to go) and take the first rows.
         The persistence is computed on those parts alone, so a stray part's bars take no
         row (nor count in the HKS range of ``persistence``); the mean heat of ``"log"`` and
-        the unit box of ``t`` are taken over the same points.
+        the unit box of ``t`` are taken over the same points. Parts under the fraction that
+        together hold most of the points are no strays (a shape of many small pieces): then
+        every point counts.
 
     Returns
     -------
@@ -252,9 +254,13 @@ def feature_vector(eig: Any, op: Any, *, n_points: int = 15, n_times: int = 15, 
 
     graph = neighbor_graph(op, nu=nu)
     main, n_stray = _large_components(graph, min_component)
+    if _majority(main) is None:
+        # many pieces each under min_component (120 small spheres): no strays, every piece
+        # counts (the feature points all fell on the largest piece)
+        main, n_stray = np.ones(len(main), dtype=bool), 0
     # the unit box of the shape's own parts: one stray point 1e3 away made the box 6,500 times
     # the bunny's, so t = 0.001 diffused it flat and every such shape got one vector
-    values, vectors, mass = _unit_box_spectrum(eig, points, _majority(main))
+    values, vectors, mass = _unit_box_spectrum(eig, points, main)
     f = _hks_rows(values, vectors, np.array([t]))[:, 0]
     # the filtration of the main part alone: components share no edge, so its bars are the
     # same as in the whole graph's, but a stray component's bars (its never-dying one and
