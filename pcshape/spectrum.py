@@ -301,9 +301,10 @@ def eigensystem(op: Any, k: int = 300, *, method: Literal["exact", "fast"] = "ex
             params.update({"eig_solver": solver, "ncv": ncv})
             if converge is not None:
                 params["converge"] = int(converge)
-            if _solver_scale(L, mass) != 1.0:
+            c = _solver_scale(L, mass)
+            if c != 1.0:
                 # in the cache key: files cached before the rescaling hold the old, wrong pairs
-                params["mass_scale"] = _solver_scale(L, mass)
+                params["mass_scale"] = c
         elif fast_options:
             params["fast_options"] = {key: fast_options[key] for key in sorted(fast_options)}
 
@@ -337,8 +338,7 @@ def eigensystem(op: Any, k: int = 300, *, method: Literal["exact", "fast"] = "ex
         # is extreme: ARPACK's convergence test has an absolute floor (eps^(2/3) on the
         # shift-inverted eigenvalues ~ 1/rate), so a sphere scaled by 1e-10 got its top
         # eigenvalues 2 % off and by 1e-55 "starting vector is zero"; c a power of two, so
-        # clouds of ordinary scale are solved exactly as before
-        c = _solver_scale(L, mass)
+        # clouds of ordinary scale are solved exactly as before (c: above, with the params)
         vals, vecs, info = shift_invert(L, mass * c, k, sigma=s / c, tol=tol, ncv=ncv,
                                         backend=backend, solver=solver, seed=seed,
                                         converge=converge, progress=progress)
@@ -394,11 +394,17 @@ ZERO_RTOL = 1e-10
 SOLVER_RATES = (1e-12, 1e12)
 
 
-def _solver_scale(L: sp.spmatrix, mass: np.ndarray) -> float:
-    """The power of two c with which ``(L, cM)`` has an ordinary scale (1 for most clouds)."""
+def _median_rate(L: sp.spmatrix, mass: np.ndarray) -> float:
+    """The operator's own scale, the median of ``L_ii / m_i`` over the points where it is
+    positive and finite (NaN when there is none)."""
     rate = np.asarray(L.diagonal(), dtype=np.float64) / np.asarray(mass, dtype=np.float64)
     rate = rate[np.isfinite(rate) & (rate > 0)]
-    g = float(np.median(rate)) if len(rate) else float("nan")
+    return float(np.median(rate)) if len(rate) else float("nan")
+
+
+def _solver_scale(L: sp.spmatrix, mass: np.ndarray) -> float:
+    """The power of two c with which ``(L, cM)`` has an ordinary scale (1 for most clouds)."""
+    g = _median_rate(L, mass)
     if not np.isfinite(g) or SOLVER_RATES[0] <= g <= SOLVER_RATES[1]:
         return 1.0
     return float(2.0 ** round(np.log2(g / 1e4)))
@@ -415,9 +421,8 @@ def zero_tolerance(L: sp.spmatrix, mass: np.ndarray) -> float:
     ``Eigensystem.params["zero_tol"]``; unlike a threshold relative to the largest computed
     eigenvalue, it also holds when every computed eigenvalue is a zero mode.
     """
-    rate = np.asarray(L.diagonal(), dtype=np.float64) / np.asarray(mass, dtype=np.float64)
-    rate = rate[np.isfinite(rate) & (rate > 0)]
-    return float(ZERO_RTOL * np.median(rate)) if len(rate) else 0.0
+    rate = _median_rate(L, mass)
+    return float(ZERO_RTOL * rate) if np.isfinite(rate) else 0.0
 
 
 def _warn_components(L: sp.csr_matrix, k: int) -> None:
