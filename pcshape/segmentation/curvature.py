@@ -64,9 +64,10 @@ def _nearest_distances(pts: np.ndarray, nbr: np.ndarray) -> np.ndarray:
     return np.linalg.norm(pts[nbr[:, 0]] - pts, axis=1)
 
 
-def _strays(pts: np.ndarray, nbr: np.ndarray) -> np.ndarray:
-    """The points whose nearest neighbour is ``STRAY_SPACINGS`` median spacings away."""
-    d = _nearest_distances(pts, nbr)
+def _strays(pts: np.ndarray, nbr: np.ndarray, d: np.ndarray | None = None) -> np.ndarray:
+    """The points whose nearest neighbour is ``STRAY_SPACINGS`` median spacings away
+    (``d``: the nearest-neighbour distances, when already computed)."""
+    d = _nearest_distances(pts, nbr) if d is None else d
     positive = d[d > 0]
     if not len(positive):
         return np.zeros(len(pts), dtype=bool)
@@ -77,7 +78,7 @@ def _spacing(pts: np.ndarray, nbr: np.ndarray) -> float:
     d = _nearest_distances(pts, nbr)
     # one point 100 radii off a 1,500-point sphere doubled the mean, and with it every reach
     # measured in spacings (curvature segments of fused spheres: 16 → 10)
-    d = d[(d > 0) & ~_strays(pts, nbr)]
+    d = d[(d > 0) & ~_strays(pts, nbr, d)]
     return float(d.mean()) if len(d) else 1.0
 
 
