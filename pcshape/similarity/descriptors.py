@@ -254,10 +254,6 @@ def feature_vector(eig: Any, op: Any, *, n_points: int = 15, n_times: int = 15, 
 
     graph = neighbor_graph(op, nu=nu)
     main, n_stray = _large_components(graph, min_component)
-    if _majority(main) is None:
-        # many pieces each under min_component (120 small spheres): no strays, every piece
-        # counts (the feature points all fell on the largest piece)
-        main, n_stray = np.ones(len(main), dtype=bool), 0
     # the unit box of the shape's own parts: one stray point 1e3 away made the box 6,500 times
     # the bunny's, so t = 0.001 diffused it flat and every such shape got one vector
     values, vectors, mass = _unit_box_spectrum(eig, points, main)
@@ -304,21 +300,19 @@ def feature_vector(eig: Any, op: Any, *, n_points: int = 15, n_times: int = 15, 
 def _large_components(graph: Any, min_fraction: float) -> tuple[np.ndarray, int]:
     """``(mask, n_small)``: the points whose connected component holds at least
     ``min_fraction`` of the points (the largest always counts), and how many components
-    are smaller."""
+    are smaller. When those smaller ones hold most of the points, none is a stray (a shape
+    of many small pieces, 200 screws): every point is kept, and ``n_small`` is 0 — else the
+    unit box, the histogram and the feature points came from the largest piece alone."""
     from scipy.sparse.csgraph import connected_components
 
     _, comp = connected_components(graph, directed=False)
     sizes = np.bincount(comp)
     big = sizes >= min_fraction * len(comp)
     big[np.argmax(sizes)] = True
-    return big[comp], int((~big).sum())
-
-
-def _majority(main: np.ndarray) -> np.ndarray | None:
-    """``main`` where the parts it keeps hold most of the points, else None (all of them):
-    a shape of many pieces each under the 1 % rule (200 screws) is no set of strays, and its
-    unit box and histogram must not come from its largest piece alone."""
-    return main if 2 * int(np.count_nonzero(main)) >= len(main) else None
+    mask = big[comp]
+    if 2 * int(np.count_nonzero(mask)) < len(mask):
+        return np.ones(len(mask), dtype=bool), 0
+    return mask, int((~big).sum())
 
 
 def _cluster_maxima(f: np.ndarray, labels: np.ndarray, seg: Any) -> tuple[np.ndarray, np.ndarray]:
@@ -499,7 +493,7 @@ def hks_histogram(eig: Any, op: Any = None, *, n_times: int = 8, t_min: float = 
 
         # the unit box of the shape's own parts, as in feature_vector (a far stray point
         # made t_min mean a time thousands of times longer)
-        main = _majority(_large_components(neighbor_graph(op), MIN_COMPONENT)[0])
+        main = _large_components(neighbor_graph(op), MIN_COMPONENT)[0]
     values, vectors, mass = _unit_box_spectrum(eig, points, main)
     times = np.geomspace(t_min, t_max, n_times)
     h = _hks_rows(values, vectors, times)
