@@ -43,6 +43,21 @@ def eigensystem_run_bytes(n: int, k: int, *, fast: bool = False) -> float:
     per_point = FAST_POINT_BYTES if fast else EIGENSYSTEM_POINT_BYTES
     return EIGENSYSTEM_RUN_BYTES * n * k + per_point * n
 
+
+def check_run_budget(n: int, k: int, *, fast: bool = False) -> None:
+    """Refuse (:class:`MemoryBudgetError`) a command-line run of ``k`` eigenpairs on ``n``
+    points over the budget, before the operator is built (``pcshape hks`` and ``segment``).
+
+    Parameters
+    ----------
+    n, k, fast :
+        As for :func:`eigensystem_run_bytes`.
+    """
+    check_budget(eigensystem_run_bytes(n, k, fast=fast),
+                 f"the eigensystem of {k} eigenpairs on {n} points (operator, solver "
+                 "workspace, result)", hint="ask for fewer eigenpairs with -k, or subsample "
+                 "the cloud")
+
 _UNITS = {
     "": 1, "b": 1,
     "k": 10**3, "kb": 10**3, "m": 10**6, "mb": 10**6, "g": 10**9, "gb": 10**9,

@@ -67,17 +67,14 @@ def compute(cloud, *, k: int, t=None, n_times: int | None = None, method: str = 
     from .. import eigensystem, hks, hks_times, laplacian
     from ..signatures import check_times
 
-    from ..memory import check_budget, eigensystem_run_bytes
+    from ..memory import check_run_budget
 
     stage = stages.stage if stages is not None else (lambda name: contextlib.nullcontext(None))
     n = len(cloud)
     k_used = min(k, n - 1)
     # refuse before minutes of operator building: the k eigenvectors plus the Lanczos basis
     # (about 2k vectors) are the largest allocation of the run
-    check_budget(eigensystem_run_bytes(n, k_used, fast=eigen == "fast"),
-                 f"the eigensystem of {k_used} eigenpairs on {n} points (operator, solver "
-                 "workspace, result)",
-                 hint="ask for fewer eigenpairs with -k, or subsample the cloud")
+    check_run_budget(n, k_used, fast=eigen == "fast")
     work = cloud.normalized() if normalize else cloud
     with stage("operator"):
         op = laplacian(work, method=method)

@@ -152,7 +152,7 @@ def run(args: argparse.Namespace) -> int:
 
     from .. import eigensystem, laplacian
     from ..io.atomic import atomic_write
-    from ..memory import check_budget, eigensystem_run_bytes
+    from ..memory import check_run_budget
     from ..segmentation.outliers import remove_small_segments
     from ..segmentation.pipeline import segment
     from ..errors import InputError
@@ -210,10 +210,7 @@ def run(args: argparse.Namespace) -> int:
                                                     and args.decimate is None)
         if need_eig:
             k_used = min(args.k, n - 1)
-            check_budget(eigensystem_run_bytes(n, k_used, fast=args.eigen == "fast"),
-                         f"the eigensystem of {k_used} eigenpairs on {n} points (operator, "
-                         "solver workspace, result)",
-                         hint="ask for fewer eigenpairs with -k, or subsample the cloud")
+            check_run_budget(n, k_used, fast=args.eigen == "fast")
         with stages.stage("operator"):
             op = laplacian(work, method=args.operator)
         eig = None
