@@ -2,6 +2,7 @@
 
     python benchmarks/segment_types.py                       # 8000 points, one ball
     python benchmarks/segment_types.py --n 32000 --balls 2   # every corner alike
+    python benchmarks/segment_types.py --even                # blue-noise sampling
 
 For each seed, on the clean cloud and on its noisy copy (σ = p·ε, noise seed = seed + 1):
 ``pcshape.segment`` with its defaults, then ``group_segments(seg, n_types="auto")``. A run is
@@ -31,6 +32,30 @@ def near_a_ball(point: np.ndarray, balls: int) -> bool:
     return any(np.sign(point[axis]) == sign for axis, sign in BALL_AXES[:balls])
 
 
+def farthest_points(points: np.ndarray, m: int, seed: int) -> np.ndarray:
+    """Indices of ``m`` points chosen by farthest-point sampling (an even, blue-noise subset).
+
+    A loop of ``m`` vectorised steps: fine for a benchmark's 8,000 points; the library itself
+    has no use for it.
+    """
+    rng = np.random.default_rng(seed)
+    chosen = np.empty(m, dtype=np.int64)
+    chosen[0] = rng.integers(len(points))
+    dist2 = np.full(len(points), np.inf)
+    for i in range(1, m):
+        dist2 = np.minimum(dist2, ((points - points[chosen[i - 1]]) ** 2).sum(axis=1))
+        chosen[i] = int(np.argmax(dist2))
+    return chosen
+
+
+def even_ball_and_cube(n: int, seed: int, balls: int, oversample: int = 6) -> pcshape.PointCloud:
+    """``datasets.ball_and_cube`` thinned from ``oversample`` × n random points to n even ones."""
+    dense = datasets.ball_and_cube(oversample * n, seed=seed, balls=balls)
+    keep = farthest_points(dense.points, n, seed)
+    return pcshape.PointCloud(dense.points[keep], normals=dense.normals[keep],
+                              fields={name: v[keep] for name, v in dense.fields.items()})
+
+
 def fmt(values: np.ndarray) -> str:
     return " ".join(f"{x:.3f}" for x in np.sort(values))
 
@@ -41,14 +66,21 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--balls", type=int, default=1)
     ap.add_argument("--seeds", type=int, default=5)
     ap.add_argument("--noise", type=float, default=0.5, help="p of the noisy copies")
+    ap.add_argument("--even", action="store_true",
+                    help="even (farthest-point) sampling instead of the dataset's random one")
     args = ap.parse_args(argv)
-    print(f"ball_and_cube, {args.n} points, {args.balls} ball(s); noisy copies p = {args.noise}")
+    sampling = "even (farthest-point from 6n random)" if args.even else "random"
+    print(f"ball_and_cube, {args.n} points, {args.balls} ball(s), {sampling} sampling; "
+          f"noisy copies p = {args.noise}")
     print(" seed  noise  segs  types  ok   balance K=2 / K=3   balls          near corners"
           "                  far corners")
     ok_runs = 0
     for seed in range(args.seeds):
         for noisy in (False, True):
-            cloud = datasets.ball_and_cube(args.n, seed=seed, balls=args.balls)
+            if args.even:
+                cloud = even_ball_and_cube(args.n, seed, args.balls)
+            else:
+                cloud = datasets.ball_and_cube(args.n, seed=seed, balls=args.balls)
             if noisy:
                 cloud = cloud.with_noise(args.noise, seed=seed + 1)
             with warnings.catch_warnings():
