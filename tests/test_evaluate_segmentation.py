@@ -52,6 +52,19 @@ def test_hamming_by_hand():
     assert hd == pytest.approx(0.25)
 
 
+def test_hamming_rates_stay_in_the_unit_interval_under_round_off():
+    # areas whose sum exceeds the sum of the best overlaps by an ulp gave Rf = -5e-16
+    trimesh = pytest.importorskip("trimesh")
+    mesh = trimesh.creation.icosphere(2)
+    mesh.vertices *= [1.0, 1.5, 0.7]
+    a = np.random.default_rng(0).integers(0, 2, len(mesh.faces))
+    one = np.zeros(len(mesh.faces), dtype=int)
+    for rates in (hamming_distance(mesh, a, one), hamming_distance(mesh, one, a)):
+        assert all(0.0 <= r <= 1.0 for r in rates)
+    score = compare(mesh, a, one)
+    assert 0.0 <= score.rf <= 1.0 and 0.0 <= score.rm <= 1.0
+
+
 def test_cut_discrepancy_by_hand():
     # cuts: A at vertices {1, 4}; C at {0, 1, 4}. Only vertex 0 is off the other cut, at
     # distance 1 along edge 0-1; pooled mean 1/5, over the area-weighted average radius

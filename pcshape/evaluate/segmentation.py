@@ -328,13 +328,18 @@ def hamming_distance(mesh: Any, a: Any, b: Any) -> tuple[float, float, float]:
     a = _compact(a, len(f), "a")
     b = _compact(b, len(f), "b")
     area = _face_areas(v, f)
-    inter = _contingency(a, b, area)
-    total = float(area.sum())
+    return _hamming(_contingency(a, b, area), float(area.sum()))
+
+
+def _hamming(inter: np.ndarray, total: float) -> tuple[float, float, float]:
+    """``(HD, Rm, Rf)`` from the area contingency table (rows: scored, columns: reference)."""
     if total <= 0:
         return 0.0, 0.0, 0.0
-    # D_H(S1⇒S2): for every reference segment, its area outside its best-matching S1 segment
-    rm = (total - float(inter.max(axis=0).sum())) / total
-    rf = (total - float(inter.max(axis=1).sum())) / total
+    # D_H(S1⇒S2): for every reference segment, its area outside its best-matching S1 segment.
+    # The clip keeps round-off (the summed overlaps can exceed the summed areas by an ulp)
+    # from giving a rate of -5e-16.
+    rm = min(max((total - float(inter.max(axis=0).sum())) / total, 0.0), 1.0)
+    rf = min(max((total - float(inter.max(axis=1).sum())) / total, 0.0), 1.0)
     return (rm + rf) / 2.0, rm, rf
 
 
@@ -470,12 +475,9 @@ def compare(mesh: Any, predicted: Any, reference: Any, *, _graph: _MeshGraph | N
     a = _compact(predicted, len(g.f), "predicted")
     b = _compact(reference, len(g.f), "reference")
     cd = cut_discrepancy(None, a, b, _graph=g)
-    total = float(g.area.sum())
-    inter = _contingency(a, b, g.area)
-    rm = (total - float(inter.max(axis=0).sum())) / total if total > 0 else 0.0
-    rf = (total - float(inter.max(axis=1).sum())) / total if total > 0 else 0.0
+    hd, rm, rf = _hamming(_contingency(a, b, g.area), float(g.area.sum()))
     gce, lce = consistency_error(a, b)
-    return SegmentationScore(cd=cd, hd=(rm + rf) / 2, rm=rm, rf=rf, ri=rand_index_error(a, b),
+    return SegmentationScore(cd=cd, hd=hd, rm=rm, rf=rf, ri=rand_index_error(a, b),
                              gce=gce, lce=lce)
 
 
