@@ -149,6 +149,29 @@ def test_bad_arguments(clouds):
         neighbor_graph(op, kind="delaunay")
 
 
+def test_a_given_graph_is_checked_and_a_directed_one_symmetrised():
+    from scipy.spatial import cKDTree
+
+    points = datasets.torus(600, seed=0).points
+    n = len(points)
+    _, nearest = cKDTree(points).query(points, 6)
+    directed = sp.csr_matrix((np.ones(n * 5), (np.repeat(np.arange(n), 5),
+                                               nearest[:, 1:].ravel())), shape=(n, n))
+    f = np.random.default_rng(0).random(n)
+    with pytest.warns(pcshape.PcshapeWarning, match="not symmetric"):
+        seg = persistence_segmentation(None, f, tau=0.2, graph=directed)
+    symmetric = ((directed + directed.T) > 0).astype(float)
+    expected = persistence_segmentation(None, f, tau=0.2, graph=symmetric)
+    assert seg.n_segments == expected.n_segments
+    assert np.array_equal(seg.labels, expected.labels)
+    with pytest.raises(ValueError, match="square"):
+        persistence_segmentation(None, f[:5], graph=sp.random(5, 6, 0.5, format="csr"))
+    with pytest.raises(TypeError, match="adjacency"):
+        persistence_segmentation(None, f, graph="knn")
+    with pytest.raises(ValueError, match="values"):
+        persistence_segmentation(None, f[:-1], graph=symmetric)
+
+
 def test_neighbor_graph_is_symmetric_with_nu_per_row(clouds):
     _, op = clouds["torus"]
     for kind in ("spcl", "knn"):

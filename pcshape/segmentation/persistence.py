@@ -146,11 +146,38 @@ def persistence_diagram(graph: sp.csr_matrix, f: np.ndarray) -> PersistenceDiagr
     One entry per local maximum, ordered by decreasing birth; ``deaths`` is ``-inf`` for the
     clusters that never merge (one per connected component).
     """
-    f = np.asarray(f, dtype=np.float64)
+    f = np.asarray(f, dtype=np.float64).ravel()
+    graph = _as_graph(graph, len(f))
     order, rank = _order(f)
-    _, is_peak, death = _run(sp.csr_matrix(graph), f, np.inf, 0, order, rank)
+    _, is_peak, death = _run(graph, f, np.inf, 0, order, rank)
     peaks = order[is_peak[order]]
     return PersistenceDiagram(births=f[peaks], deaths=death[peaks], peaks=peaks)
+
+
+def _as_graph(graph: Any, n_values: int) -> sp.csr_matrix:
+    """A caller's adjacency as a square CSR pattern, symmetrised (with a warning) if it is not.
+
+    The filtration reads each point's neighbour list; a directed graph (a plain kNN list) would
+    let a point join a cluster it is not joined from, so the answer would depend on which end of
+    an edge was listed.
+    """
+    try:
+        graph = sp.csr_matrix(graph)
+    except (TypeError, ValueError) as exc:
+        raise TypeError(f"graph must be an (n, n) adjacency matrix (scipy.sparse or array), "
+                        f"got {type(graph).__name__}") from exc
+    if graph.ndim != 2 or graph.shape[0] != graph.shape[1]:
+        raise ValueError(f"graph must be a square (n, n) adjacency matrix, got shape "
+                         f"{graph.shape}")
+    if graph.shape[0] != n_values:
+        raise ValueError(f"f has {n_values} values for a graph of {graph.shape[0]} points")
+    pattern = (graph != 0).astype(np.int8)
+    if (pattern != pattern.T).nnz:
+        warnings.warn("graph is not symmetric: using its symmetrised pattern (an edge where "
+                      "either direction has one), as neighbor_graph builds it", PcshapeWarning,
+                      stacklevel=3)
+        pattern = pattern.maximum(pattern.T).tocsr()
+    return pattern
 
 
 def tau_for_segments(diagram: PersistenceDiagram, n_segments: int) -> tuple[float, int]:
@@ -242,7 +269,8 @@ def persistence_segmentation(op: Any, f: Any, *, tau: float | str | None = None,
         Merge test: prominence above the saddle (default; persistence/ToMATo) or the
         paper's literal difference of the two maxima.
     graph : (n, n) sparse, optional
-        A symmetric adjacency to use instead of building one (only its pattern is read).
+        A symmetric adjacency to use instead of building one (only its pattern is read; a
+        directed one is symmetrised with a warning).
 
     Returns
     -------
@@ -278,11 +306,12 @@ def persistence_segmentation(op: Any, f: Any, *, tau: float | str | None = None,
                                                       peaks=holder[d.peaks]),
                            params={**seg.params, "duplicates": int(len(twins.group)
                                                                    - len(twins.first))})
-        graph = neighbor_graph(op, nu=nu, kind=neighbors)
-    graph = sp.csr_matrix(graph)
+        graph = sp.csr_matrix(neighbor_graph(op, nu=nu, kind=neighbors))  # symmetric
+        if len(f) != graph.shape[0]:
+            raise ValueError(f"f has {len(f)} values for a graph of {graph.shape[0]} points")
+    else:
+        graph = _as_graph(graph, len(f))
     n = graph.shape[0]
-    if len(f) != n:
-        raise ValueError(f"f has {len(f)} values for a graph of {n} points")
     order, rank = _order(f)
     roots_full, is_peak, death = _run(graph, f, np.inf, 0, order, rank)
     peaks = order[is_peak[order]]
