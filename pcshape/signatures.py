@@ -320,13 +320,15 @@ def wks(eig: Any, energies: Sequence[float] | np.ndarray | None = None, *, n: in
         an eigensystem with none raises :class:`~pcshape.InputError`).
     energies : sequence of floats, optional
         Log-energies ``e`` (in units of ``log λ``). Default: ``n`` values evenly spaced in
-        ``[log λ_1 + 2σ, log λ_max − 2σ]`` (Aubry et al.'s band, which keeps every energy's
-        Gaussian inside the computed spectrum).
+        ``[log λ_1 + 2σ, log λ_max − 2σ]`` (pyFM's band, which keeps every energy's Gaussian
+        inside the computed spectrum; Aubry et al.'s code spans ``[log λ_1, log λ_max/1.02]``).
     n : int
         Number of default energies.
     sigma : float, optional
-        Width of the log-normal filters; default ``variance × (log λ_max − log λ_1) / n``
-        (Aubry et al.'s ``wks_variance = 6`` times the energy step).
+        Width of the log-normal filters; default ``variance × (log λ_max − log λ_1) / n``:
+        Aubry et al.'s ``wks_variance = 6`` times the spectrum's log span over ``n`` (their
+        code multiplies its own grid's step; the default energies here are spaced more
+        finely, 1/7.8 of σ at ``n = 100``).
     variance : float
         The factor of that default σ (default 6, Aubry et al.'s ``wks_variance``); with
         ``energies`` given the step is their span over their number. Unused when
