@@ -106,10 +106,6 @@ def _write_initial(kind: str, path: Path, size: int) -> None:
 def test_sigkill_leaves_old_or_new_file(tmp_path, kind, size, trials):
     if kind == "ply":
         pytest.importorskip("plyfile")
-        from pcshape import io as pio
-
-        if not hasattr(pio, "write_cloud"):
-            pytest.skip("pcshape.io.write_cloud not available yet")
     target = tmp_path / f"out.{kind}"
     _write_initial(kind, target, size)
     assert _version(kind, target, size) == 0
@@ -176,6 +172,29 @@ def test_atomic_path_replaces_only_on_success(tmp_path):
     with np.load(target) as data:
         assert np.all(data["a"] == 1)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["eig.npz"]
+
+
+def test_atomic_outputs_replace_all_or_nothing(tmp_path):
+    from pcshape.io.atomic import atomic_outputs
+
+    names = ("labels.txt", "segments.ply", "segments.json")
+    for name in names:
+        (tmp_path / name).write_text("old " + name)
+    with pytest.raises(OSError):
+        with atomic_outputs() as outputs:
+            Path(outputs.path(tmp_path / names[0])).write_text("new")
+            Path(outputs.path(tmp_path / names[1])).write_text("new")
+            raise OSError(28, "No space left on device")  # while writing the third
+    assert all((tmp_path / n).read_text() == "old " + n for n in names)
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(names)
+    with atomic_outputs() as outputs:
+        for name in names:
+            tmp = outputs.path(tmp_path / name)
+            assert tmp.endswith(os.path.splitext(name)[1]) and Path(tmp).parent == tmp_path
+            Path(tmp).write_text("new " + name)
+        assert (tmp_path / names[0]).read_text() == "old " + names[0]  # nothing replaced yet
+    assert all((tmp_path / n).read_text() == "new " + n for n in names)
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(names)
 
 
 def test_atomic_write_creates_missing_folder(tmp_path):

@@ -25,6 +25,31 @@ def run_cli(args, capsys):
     return rc, cap.out, cap.err
 
 
+def test_a_failed_write_leaves_the_previous_result_whole(xyz_with_nan, tmp_path, capsys,
+                                                          monkeypatch):
+    # labels.txt, segments.ply and segments.json describe one result: when the PLY cannot be
+    # written (a full disk), the new labels must not sit beside the old summary
+    path, _ = xyz_with_nan
+    out = tmp_path / "seg"
+    rc, _, err = run_cli(["segment", path, "--segments", "4", "-k", "15", "-q", "-o", out], capsys)
+    assert rc == 0, err
+    before = {name: (out / name).read_bytes()
+              for name in ("labels.txt", "segments.ply", "segments.json")}
+    import errno
+
+    import pcshape
+
+    def full_disk(self, target, **fields):
+        raise OSError(errno.ENOSPC, "No space left on device", str(target))
+
+    monkeypatch.setattr(pcshape.PointCloud, "write", full_disk)
+    rc, _, err = run_cli(["segment", path, "--segments", "3", "-k", "15", "-q", "-o", out],
+                         capsys)
+    assert rc != 0 and "No space left" in err
+    assert {name: (out / name).read_bytes() for name in before} == before
+    assert sorted(p.name for p in out.iterdir()) == sorted(before)  # no temporaries left
+
+
 def test_segment_writes_labels_in_input_order(xyz_with_nan, tmp_path, capsys):
     path, n_rows = xyz_with_nan
     out = tmp_path / "seg"

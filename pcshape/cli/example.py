@@ -58,7 +58,7 @@ def run(args: argparse.Namespace) -> int:
     import numpy as np
 
     from ..errors import InputError
-    from ..io.atomic import atomic_write
+    from ..io.atomic import atomic_outputs, atomic_write
     from ._common import colorize
     from .hks import compute, hks_fields
 
@@ -87,13 +87,14 @@ def run(args: argparse.Namespace) -> int:
         written.append(("eigenvalues.txt", f"{eig.k} eigenvalues, ascending"))
 
     labels, summary = _segment(op, eig, stages)
-    with stages.stage("write segmentation"):
-        with atomic_write(path("labels.txt"), "w") as fh:
+    with stages.stage("write segmentation"), atomic_outputs() as outputs:
+        # one result in three files: replaced together or not at all
+        with open(outputs.path(path("labels.txt")), "w") as fh:
             np.savetxt(fh, labels, fmt="%d")
         palette = _label_colors(labels)
-        cloud.__class__(cloud.points, colors=palette).write(path("segmented.ply"),
+        cloud.__class__(cloud.points, colors=palette).write(outputs.path(path("segmented.ply")),
                                                             label=labels.astype(np.int32))
-        with atomic_write(path("segments.json"), "w") as fh:
+        with open(outputs.path(path("segments.json")), "w") as fh:
             json.dump(summary, fh, indent=2)
             fh.write("\n")
     written.append(("labels.txt", f"segment label of each point "

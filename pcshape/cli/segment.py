@@ -151,7 +151,7 @@ def run(args: argparse.Namespace) -> int:
     import numpy as np
 
     from .. import eigensystem, laplacian
-    from ..io.atomic import atomic_write
+    from ..io.atomic import atomic_outputs
     from ..memory import check_run_budget
     from ..segmentation.outliers import remove_small_segments
     from ..segmentation.pipeline import segment
@@ -259,23 +259,26 @@ def run(args: argparse.Namespace) -> int:
     with stages.stage("write"):
         os.makedirs(outdir, exist_ok=True)
         input_labels = cloud.to_input_order(labels, fill=-1)
-        with atomic_write(os.path.join(outdir, "labels.txt"), mode="w") as fh:
-            np.savetxt(fh, input_labels, fmt="%d")
         colors = np.full((n, 3), 128, dtype=np.uint8)
         pal = _palette(max(seg.n_segments, 1))
         colors[labels >= 0] = pal[labels[labels >= 0]]
         fields = {"segment": labels.astype(np.int32)}
         if types is not None:
             fields["type"] = types.point_types.astype(np.int32)
-        replace(cloud, colors=colors).write(os.path.join(outdir, "segments.ply"),
-                                            **beside_input_fields(cloud, fields))
         to_input = (np.arange(n) if cloud.valid_mask is None
                     else np.nonzero(np.asarray(cloud.valid_mask))[0])
         summary = {"file": os.fspath(args.file), "n_points": n,
                    "n_input_points": int(len(input_labels)),
                    **segments_summary(seg, types, to_input)}
-        with atomic_write(os.path.join(outdir, "segments.json"), mode="w") as fh:
-            json.dump(summary, fh, indent=1)
+        # the three files describe one result: a failure while writing any of them leaves
+        # the previous run's set untouched
+        with atomic_outputs() as outputs:
+            with open(outputs.path(os.path.join(outdir, "labels.txt")), "w") as fh:
+                np.savetxt(fh, input_labels, fmt="%d")
+            ply = outputs.path(os.path.join(outdir, "segments.ply"))
+            replace(cloud, colors=colors).write(ply, **beside_input_fields(cloud, fields))
+            with open(outputs.path(os.path.join(outdir, "segments.json")), "w") as fh:
+                json.dump(summary, fh, indent=1)
     extra = (f", {types.n_types} type{'s' if types.n_types != 1 else ''}" if types is not None
              else "")
     tau = summary["tau"]

@@ -91,3 +91,55 @@ def _atomic_path(path: str) -> Iterator[str]:
         with contextlib.suppress(OSError):
             os.unlink(tmp)
         raise
+
+
+class OutputSet:
+    """Temporary paths for files that must replace their old versions together.
+
+    Obtained from :func:`atomic_outputs`; :meth:`path` gives a temporary beside each final
+    path (with its extension, for writers that dispatch on it).
+    """
+
+    def __init__(self) -> None:
+        self._pending: list[tuple[str, str]] = []
+
+    def path(self, final: str | os.PathLike) -> str:
+        """A temporary path to write ``final``'s new content to."""
+        final = os.fspath(final)
+        fd, tmp = _temp_beside(final, ".tmp" + os.path.splitext(final)[1])
+        os.close(fd)
+        self._pending.append((tmp, final))
+        return tmp
+
+    def _commit(self) -> None:
+        for tmp, final in self._pending:  # everything on disk before anything replaced
+            with open(tmp, "rb+") as fh:
+                os.fchmod(fh.fileno(), _output_mode(final))
+                os.fsync(fh.fileno())
+        for tmp, final in self._pending:
+            _replace(tmp, final)
+        self._pending.clear()
+
+    def _discard(self) -> None:
+        for tmp, _ in self._pending:
+            with contextlib.suppress(OSError):
+                os.unlink(tmp)
+        self._pending.clear()
+
+
+@contextlib.contextmanager
+def atomic_outputs() -> Iterator[OutputSet]:
+    """Write several files that describe one result, so that they are replaced as a set.
+
+    Each file goes to a temporary beside it (``outputs.path(final)``); only when the block
+    ends without an error are they all synced and renamed into place, so a failure part way
+    (a full disk while writing the third file) leaves the previous run's files as they were,
+    not a new ``labels.txt`` beside an old ``segments.json``.
+    """
+    outputs = OutputSet()
+    try:
+        yield outputs
+        outputs._commit()
+    except BaseException:
+        outputs._discard()
+        raise
