@@ -18,9 +18,12 @@ from __future__ import annotations
 import argparse
 import colorsys
 import os
-from typing import Any, Sequence
+from typing import TYPE_CHECKING, Any, Sequence
 
 from .errors import InputError
+
+if TYPE_CHECKING:  # for the annotations only: NumPy is imported where it is used (above)
+    import numpy as np
 
 #: Default view: (elevation, azimuth) in degrees, camera on the unit sphere around the shape.
 DEFAULT_VIEWS: tuple[tuple[float, float], ...] = ((20.0, 35.0),)
@@ -206,7 +209,6 @@ def _save(fig: Any, path: str | os.PathLike | None, dpi: float) -> None:
 
 
 def _as_points_and_fields(points_or_cloud: Any) -> tuple[np.ndarray, dict[str, np.ndarray], str | None]:
-    import numpy as np
     from .cloud import PointCloud, check_points
 
     if isinstance(points_or_cloud, (str, os.PathLike)):

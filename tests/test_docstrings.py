@@ -14,8 +14,6 @@ import inspect
 
 import pytest
 
-import pcshape
-
 MODULES = ("pcshape", "pcshape.plot", "pcshape.evaluate", "pcshape.evaluate.retrieval",
            "pcshape.datasets", "pcshape.solvers", "pcshape.io")
 

@@ -1,7 +1,6 @@
 """``pcshape.segment``: the one-call pipeline, its defaults, reuse of stages, other methods."""
 from __future__ import annotations
 
-import importlib.util
 import warnings
 
 import numpy as np
@@ -71,8 +70,6 @@ def test_bad_method(prepared):
         pcshape.segment(cloud, method="watershed", op=op, eig=eig)
 
 
-@pytest.mark.skipif(importlib.util.find_spec("pcshape.segmentation.heatwalk") is None,
-                    reason="heat walk not built yet")
 def test_heatwalk_plugs_in(prepared):
     cloud, op, eig = prepared
     seg = pcshape.segment(cloud, method="heatwalk", op=op, eig=eig)

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pcshape import MemoryBudgetError, PcshapeWarning
+from pcshape import MemoryBudgetError
 from pcshape.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]

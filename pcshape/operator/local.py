@@ -450,61 +450,6 @@ def _star_one(u, v, r3, tri_a, tri_b, vx, vy, lab, ox, oy, olab, cx, cy, ang, id
     return nt, area, area3, is_open, 2.0 * np.sqrt(reach2)
 
 
-@_nb.njit(cache=True, nogil=True)
-def _stars(uv, r3, max_tri):
-    n, k = uv.shape[0], uv.shape[1]
-    areas = np.zeros(n)
-    areas3 = np.zeros(n)
-    ntri = np.zeros(n, dtype=np.int64)
-    is_open = np.zeros(n, dtype=np.bool_)
-    reach = np.zeros(n)
-    tris = np.full((n, max_tri, 2), -1, dtype=np.int64)
-    cap = k + 8
-    vx = np.empty(cap); vy = np.empty(cap); lab = np.empty(cap, dtype=np.int64)
-    ox = np.empty(cap); oy = np.empty(cap); olab = np.empty(cap, dtype=np.int64)
-    ta = np.empty(cap, dtype=np.int64); tb = np.empty(cap, dtype=np.int64)
-    cx = np.empty(cap); cy = np.empty(cap); ang = np.empty(cap)
-    ib = np.empty(cap, dtype=np.int64); ordbuf = np.empty(cap, dtype=np.int64)
-    for i in range(n):
-        nt, a, a3, op, rc = _star_one(uv[i, :, 0], uv[i, :, 1], r3[i], ta, tb, vx, vy, lab,
-                                      ox, oy, olab, cx, cy, ang, ib, ordbuf)
-        areas[i] = a
-        areas3[i] = a3
-        reach[i] = rc
-        is_open[i] = op
-        nt2 = min(nt, max_tri)
-        ntri[i] = nt2
-        for t in range(nt2):
-            tris[i, t, 0] = ta[t]
-            tris[i, t, 1] = tb[t]
-    return areas, areas3, ntri, tris, is_open, reach
-
-
-def local_stars(uv: np.ndarray, rel: np.ndarray) -> tuple[np.ndarray, ...]:
-    """Delaunay star of every centre in its own projected neighbourhood.
-
-    Parameters
-    ----------
-    uv : (n, k, 2) float64
-        Tangent-plane coordinates of each point's k neighbours relative to the point
-        (nearest first).
-    rel : (n, k, 3) float64
-        The same neighbours in 3D, relative to the point.
-
-    Returns
-    -------
-    areas : (n,) total area of the local Delaunay triangles at the centre, in the plane
-    areas3d : (n,) the same triangles' area measured in 3D (between the points themselves)
-    n_triangles : (n,) number of those triangles
-    triangles : (n, k, 2) the triangles' two other vertices (columns of ``uv``), -1 padded
-    is_open : (n,) the centre lies on the hull of its projected neighbourhood
-    reach : (n,) diameter of the largest circumcircle of the star (see ``_star_one``)
-    """
-    uv = np.ascontiguousarray(uv, dtype=np.float64)
-    rel = np.ascontiguousarray(rel, dtype=np.float64)
-    return _stars(uv, rel, uv.shape[1])
-
-
 # ----------------------------------------------------------------------------------------
 # the local geometry the operators share
 # ----------------------------------------------------------------------------------------

@@ -376,7 +376,6 @@ def spcl(cloud: Any, *, n_neighbors: int = N_NEIGHBORS, kernel_width: float = KE
         ``mass`` = A/3.
     """
     pts, source = _as_points(cloud)
-    n = len(pts)
     _check_kernel_arguments(n_neighbors, kernel_width, cutoff, epsilon)
     if not 0.0 < max_slope <= 1.0 or slope_keep < 0.0:
         raise ValueError(f"max_slope must be in (0, 1] and slope_keep >= 0, got {max_slope}, "

@@ -26,17 +26,10 @@ from typing import Any, Literal
 
 import numpy as np
 import scipy.sparse as sp
+from numba import njit
 
 from ..errors import PcshapeWarning
 from . import PersistenceDiagram, Segmentation
-
-try:  # numba is a hard dependency; the fallback only keeps imports working without it
-    from numba import njit
-except ImportError:  # pragma: no cover
-    def njit(*args, **kwargs):
-        if args and callable(args[0]):
-            return args[0]
-        return lambda fn: fn
 
 
 @njit(cache=True)
@@ -313,7 +306,7 @@ def persistence_segmentation(op: Any, f: Any, *, tau: float | str | None = None,
         graph = _as_graph(graph, len(f))
     n = graph.shape[0]
     order, rank = _order(f)
-    roots_full, is_peak, death = _run(graph, f, np.inf, 0, order, rank)
+    _, is_peak, death = _run(graph, f, np.inf, 0, order, rank)
     peaks = order[is_peak[order]]
     diagram = PersistenceDiagram(births=f[peaks], deaths=death[peaks], peaks=peaks)
 

@@ -29,7 +29,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from ..errors import InputError, PcshapeWarning
+from ..errors import InputError
 
 #: Clouds larger than this are shown as a seeded random subsample of this many points (the page
 #: says so). Measured in headless Chromium with software WebGL (docs/tutorial.md, "Viewer
