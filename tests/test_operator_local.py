@@ -78,6 +78,19 @@ def _prim_heapq(normals, neighbors, kk=8):
     return out, comp, nc
 
 
+def test_knn_drops_the_point_itself_when_a_copy_comes_first():
+    # every point twice and some three times: the KD-tree often lists a copy before the point
+    pts = datasets.sphere(1500, seed=3).points
+    cloud = np.concatenate([pts, pts, pts[:200]])
+    idx, dist = knn(cloud, 12)
+    d, i = cKDTree(cloud).query(cloud, 13)
+    for r in range(len(cloud)):
+        keep = i[r] != r
+        assert r not in idx[r]
+        np.testing.assert_array_equal(np.sort(idx[r]), np.sort(i[r][keep][:12]))
+        np.testing.assert_allclose(dist[r], d[r][keep][:12])
+
+
 @pytest.mark.parametrize("which", ["sphere", "two blobs", "grid"])
 def test_orientation_heap_matches_the_tuple_heap(which):
     rng = np.random.default_rng(5)

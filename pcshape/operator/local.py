@@ -46,10 +46,10 @@ def knn(points: np.ndarray, k: int, *, workers: int = -1, tree: cKDTree | None =
     swap = ~self_first
     if swap.any():  # a duplicate came first: remove self wherever it is in the row
         rows = np.nonzero(swap)[0]
-        for r in rows:  # rare (exact duplicates only)
-            keep = idx[r] != r
-            out_idx[r] = idx[r][keep][:k]
-            out_dist[r] = dist[r][keep][:k]
+        # the other entries first, in their distance order (a stable sort of "is self")
+        order = np.argsort(idx[rows] == rows[:, None], axis=1, kind="stable")[:, :k]
+        out_idx[rows] = np.take_along_axis(idx[rows], order, axis=1)
+        out_dist[rows] = np.take_along_axis(dist[rows], order, axis=1)
     return out_idx.astype(np.int64), out_dist
 
 

@@ -206,10 +206,13 @@ def _kernel(pts: np.ndarray, mass: np.ndarray, table: tuple[np.ndarray, np.ndarr
             grow = np.zeros((n, max(k, idx.shape[1])), dtype=np.int64)
             grow[:, :idx.shape[1]] = idx
             idx = grow
-            for r, (row, mask) in enumerate(zip(full, ok)):  # few rows: the dense spots
-                sel = i2[r][mask]
-                idx[row, :len(sel)] = sel
-                cnt[row] = len(sel)
+            # each row's neighbours within the slack, left-aligned in distance order (k + 1
+            # when the point itself was crowded out of its query by copies: k kept, and the
+            # row is fetched again below)
+            order = np.argsort(~ok, axis=1, kind="stable")[:, :k]
+            found = np.take_along_axis(ok, order, axis=1)
+            idx[full, :k] = np.where(found, np.take_along_axis(i2, order, axis=1), idx[full, :k])
+            cnt[full] = np.minimum(c2, k)
             full = full[(c2 >= k) & (k < n - 1)]
     return kernel_matrix(pts, mass, idx, cnt, scale=scale, t=t, radius=radius)
 
