@@ -133,3 +133,16 @@ def test_the_retrieval_benchmark_never_reuses_another_code_versions_cache(tmp_pa
     monkeypatch.setattr(pcshape.batch, "code_fingerprint", lambda: "other-code")
     bench.spectrum(1, "clean", method="robust", k=5, cache=tmp_path)
     assert calls == [1, 1]                     # another code version: computed afresh
+
+
+def test_unlabelled_shapes_compete_but_are_no_class():
+    # a ShapeIndex may hold shapes without a label (None, or "" in its file): they stay in the
+    # rankings as distractors, but are neither queries nor anyone's match (np.unique raised
+    # "'<' not supported between 'str' and 'NoneType'")
+    rng = np.random.default_rng(0)
+    d = rng.random((6, 6))
+    with_unknown = retrieval(d, ["a", "a", "b", "b", None, ""])
+    as_singletons = retrieval(d, ["a", "a", "b", "b", "c", "d"])
+    assert with_unknown == as_singletons and with_unknown.n_queries == 4
+    with pytest.raises(ValueError, match="two or more"):
+        retrieval(d[:3, :3], ["a", None, None])

@@ -64,7 +64,9 @@ def retrieval(distance_matrix: Any, labels: Sequence[Any]) -> RetrievalScores:
         ``distance_matrix[i, j]``: distance from query i to shape j (need not be symmetric;
         the diagonal is ignored).
     labels : (n,) sequence
-        Class of each shape (any hashable values).
+        Class of each shape (any hashable values). ``None`` or ``""`` is an unknown class (an
+        unlabelled shape in a :class:`~pcshape.ShapeIndex`): such a shape still competes in
+        every ranking, but it is no query and no query's match.
 
     Returns
     -------
@@ -72,23 +74,29 @@ def retrieval(distance_matrix: Any, labels: Sequence[Any]) -> RetrievalScores:
         The mean of each figure over the queries whose class has another member.
     """
     d = np.asarray(distance_matrix, dtype=np.float64)
-    labels = np.asarray(labels)
+    labels = list(labels)
     if d.ndim != 2 or d.shape[0] != d.shape[1]:
         raise ValueError(f"distance_matrix must be square, got shape {d.shape}")
     n = d.shape[0]
-    if labels.shape != (n,):
-        raise ValueError(f"labels must have one entry per shape ({n}), got shape {labels.shape}")
+    if len(labels) != n:
+        raise ValueError(f"labels must have one entry per shape ({n}), got {len(labels)}")
     if n < 2:
         raise ValueError("retrieval needs at least 2 shapes")
     if np.isnan(d).any():
         raise ValueError("distance_matrix contains NaN")
-    _, codes = np.unique(labels, return_inverse=True)
+    # classes numbered in order of first appearance (np.unique cannot sort None beside str);
+    # unknown classes get their own negative codes, so they match nothing, themselves included
+    classes: dict[Any, int] = {}
+    codes = np.array([-1 - i if _unknown(lab) else classes.setdefault(lab, len(classes))
+                      for i, lab in enumerate(labels)], dtype=np.int64)
     d = d.copy()
     np.fill_diagonal(d, np.inf)
     order = np.argsort(d, axis=1, kind="stable")[:, : n - 1]  # itself (inf) is last
     relevant = codes[order] == codes[:, None]  # (n, n-1), ranked
-    class_size = np.bincount(codes)[codes]
-    r = class_size - 1
+    known = codes >= 0
+    class_size = np.where(known, np.bincount(np.where(known, codes, 0),
+                                             weights=known)[np.maximum(codes, 0)], 1)
+    r = class_size.astype(np.int64) - 1
     use = r > 0
     if not use.any():
         raise ValueError("no class has two or more members: retrieval is undefined")
@@ -131,3 +139,8 @@ class _CallableModule(types.ModuleType):
 
 
 sys.modules[__name__].__class__ = _CallableModule
+
+
+def _unknown(label: Any) -> bool:
+    return label is None or (isinstance(label, str) and label == "") or (
+        isinstance(label, float) and np.isnan(label))
