@@ -165,15 +165,13 @@ def describe_all(items, *, fv_params=None):
 
 
 def distance_matrix(descriptors) -> np.ndarray:
-    from pcshape.similarity import distance_function
+    """The pairwise distances of ``descriptors``, by :meth:`pcshape.ShapeIndex.distance_matrix`
+    (the code `pcshape query` ranks with, so the tables measure it; the index also refuses
+    descriptors built with different parameters)."""
+    from pcshape.similarity import ShapeIndex
 
-    fn = distance_function(descriptors[0].kind)
-    n = len(descriptors)
-    d = np.zeros((n, n))
-    for i in range(n):
-        for j in range(i + 1, n):
-            d[i, j] = d[j, i] = fn(descriptors[i].values, descriptors[j].values)
-    return d
+    index = ShapeIndex.from_descriptors((str(i), d, None) for i, d in enumerate(descriptors))
+    return index.distance_matrix()
 
 
 def run_condition(condition: str, ids: list[int], *, method: str, k: int, cache: Path,

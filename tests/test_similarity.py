@@ -124,6 +124,91 @@ def test_shape_distance_hand_case():
     assert shape_distance(_fv(a), _fv(np.array([[1.0, 0.0], [0.0, 0.0]]))) == pytest.approx(0.5)
 
 
+# one implementation per distance: the public functions, descriptor_distance and ShapeIndex
+# (queries, distance matrices, `pcshape query`, benchmarks/retrieval.py) must agree; the index
+# had its own copies (lambdas), and mutating them (HKS histogram: mean over times -> max; D2:
+# L1 -> squared L2) left every test passing
+_PUBLIC_DISTANCE = {"feature_vector": shape_distance, "shapedna": shapedna_distance,
+                    "hks_histogram": hks_histogram_distance, "d2": d2_distance}
+_SHAPES = {"feature_vector": (4, 3), "shapedna": (5,), "hks_histogram": (3, 6), "d2": (8,)}
+
+
+def _descriptors(kind: str, values) -> list[Descriptor]:
+    if kind == "feature_vector":
+        return [FeatureVector(kind=kind, values=np.asarray(v, float), params={"t": 0.005},
+                              n_valid=int(np.asarray(v).any(axis=1).sum())) for v in values]
+    return [Descriptor(kind=kind, values=np.asarray(v, float), params={"by": "hand"})
+            for v in values]
+
+
+def _index_distances(descriptors: list[Descriptor], tmp_path) -> tuple[np.ndarray, ...]:
+    """(distances of descriptors[0] to all, by ShapeIndex.distances, by query on the index
+    reloaded from its file, and the distance matrix)."""
+    index = ShapeIndex.from_descriptors((f"s{i}", d, None) for i, d in enumerate(descriptors))
+    path = tmp_path / "db.npz"
+    index.save(path)
+    result = ShapeIndex.load(path).query(descriptors[0], top=len(descriptors))
+    by_query = np.empty(len(descriptors))
+    by_query[result.indices] = result.distances
+    return index.distances(descriptors[0]), by_query, index.distance_matrix()
+
+
+@pytest.mark.parametrize("kind", sorted(_SHAPES))
+def test_the_index_distances_are_the_public_distance_functions(kind, tmp_path):
+    rng = np.random.default_rng(7)
+    values = [rng.random(_SHAPES[kind]) for _ in range(5)]
+    if kind == "feature_vector":
+        values[1][2:] = 0.0  # a shape with fewer feature points: padding rows
+    ds = _descriptors(kind, values)
+    public = _PUBLIC_DISTANCE[kind]
+    distances, by_query, matrix = _index_distances(ds, tmp_path)
+    expected = np.array([public(ds[0], d) for d in ds])
+    assert np.array_equal(distances, expected) and np.array_equal(by_query, expected)
+    assert np.array_equal(expected, [descriptor_distance(ds[0], d) for d in ds])
+    assert np.array_equal(matrix, matrix.T) and not np.diag(matrix).any()
+    for i in range(len(ds)):
+        for j in range(i + 1, len(ds)):
+            assert matrix[i, j] == public(ds[i], ds[j]) > 0
+
+
+@pytest.mark.parametrize("kind, a, b, expected", [
+    ("shapedna", [0.0, 0.0], [3.0, 4.0], 5.0),                          # Euclidean: √(9 + 16)
+    ("hks_histogram", [[1.0, 0.0], [0.5, 0.5]], [[0.0, 1.0], [0.5, 0.5]], 1.0),  # rows' L1 2, 0: mean
+    ("d2", [0.5, 0.5, 0.0], [0.0, 0.5, 0.5], 1.0),                      # L1: 0.5 + 0 + 0.5
+    ("feature_vector", [[1.0, 0.0], [0.0, 1.0]], [[0.0, 1.0], [1.0, 0.5]], 0.25),  # rows swapped:
+])                                                                      # (0 + 0.5) / 2
+def test_each_distance_is_its_formula_on_a_hand_case(kind, a, b, expected, tmp_path):
+    """Hand computations, everywhere a distance is taken: squared L2 (0.5) for D2, the max over
+    times (2) or their sum (2) for the HKS histogram, a squared norm (25) for ShapeDNA fail."""
+    da, db = _descriptors(kind, [a, b])
+    assert _PUBLIC_DISTANCE[kind](da, db) == pytest.approx(expected, rel=1e-12)
+    assert descriptor_distance(db, da) == pytest.approx(expected, rel=1e-12)
+    distances, by_query, matrix = _index_distances([da, db], tmp_path)
+    assert np.allclose([distances[1], by_query[1], matrix[0, 1], matrix[1, 0]], expected,
+                       rtol=1e-12, atol=0)
+
+
+def test_the_retrieval_benchmark_ranks_with_the_index():
+    """benchmarks/retrieval.py had a third copy of the distance matrix loop."""
+    import importlib.util
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parents[1] / "benchmarks" / "retrieval.py"
+    spec = importlib.util.spec_from_file_location("retrieval_benchmark", script)
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    rng = np.random.default_rng(8)
+    for kind in sorted(_SHAPES):
+        ds = _descriptors(kind, [rng.random(_SHAPES[kind]) for _ in range(4)])
+        index = ShapeIndex.from_descriptors((f"s{i}", d, None) for i, d in enumerate(ds))
+        matrix = bench.distance_matrix(ds)
+        assert np.array_equal(matrix, index.distance_matrix())
+        assert matrix[1, 3] == _PUBLIC_DISTANCE[kind](ds[1], ds[3])
+    with pytest.raises(ValueError, match="incompatible parameters"):
+        bench.distance_matrix([ds[0], Descriptor(kind=ds[0].kind, values=ds[1].values,
+                                                 params={"by": "other hand"})])
+
+
 def test_incompatible_descriptors_refused():
     a = _fv(np.ones((3, 3)))
     b = _fv(np.ones((3, 3)), t=0.01)

@@ -360,8 +360,7 @@ def shape_distance(a: FeatureVector, b: FeatureVector) -> float:
     float
         ``d(a, b)`` above, ≥ 0.
     """
-    _check_comparable(a, b)
-    return _assignment_distance(np.asarray(a.values), np.asarray(b.values))
+    return _distance(FEATURE_VECTOR, a, b)
 
 
 def _assignment_distance(a: np.ndarray, b: np.ndarray) -> float:
@@ -434,8 +433,11 @@ def shapedna_distance(a: Descriptor, b: Descriptor) -> float:
     a, b : Descriptor
         ShapeDNA descriptors with equal ``params`` (else ``ValueError``).
     """
-    _check_comparable(a, b)
-    return float(np.linalg.norm(np.asarray(a.values) - np.asarray(b.values)))
+    return _distance(SHAPEDNA, a, b)
+
+
+def _euclidean(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.linalg.norm(a - b))
 
 
 # ------------------------------------------------------------------------ HKS histogram
@@ -523,8 +525,11 @@ def hks_histogram_distance(a: Descriptor, b: Descriptor) -> float:
     a, b : Descriptor
         HKS-histogram descriptors with equal ``params`` (else ``ValueError``).
     """
-    _check_comparable(a, b)
-    return float(np.abs(np.asarray(a.values) - np.asarray(b.values)).sum(axis=-1).mean())
+    return _distance(HKS_HISTOGRAM, a, b)
+
+
+def _mean_row_l1(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.abs(a - b).sum(axis=-1).mean())
 
 
 # ---------------------------------------------------------------------------------- D2
@@ -609,13 +614,27 @@ def d2_distance(a: Descriptor, b: Descriptor) -> float:
     a, b : Descriptor
         D2 descriptors with equal ``params`` (else ``ValueError``).
     """
-    _check_comparable(a, b)
-    return float(np.abs(np.asarray(a.values) - np.asarray(b.values)).sum())
+    return _distance(D2, a, b)
+
+
+def _l1(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.abs(a - b).sum())
 
 
 # ------------------------------------------------------------------------- dispatching
 _DISTANCES = {FEATURE_VECTOR: shape_distance, SHAPEDNA: shapedna_distance,
               HKS_HISTOGRAM: hks_histogram_distance, D2: d2_distance}
+# the one implementation of each distance, on value arrays: the public *_distance functions
+# above and ShapeIndex (queries, distance matrices, `pcshape query`) both call these
+_VALUE_DISTANCES = {FEATURE_VECTOR: _assignment_distance, SHAPEDNA: _euclidean,
+                    HKS_HISTOGRAM: _mean_row_l1, D2: _l1}
+
+
+def _distance(kind: str, a: Descriptor, b: Descriptor) -> float:
+    """``kind``'s distance between two comparable descriptors (checked first)."""
+    _check_comparable(a, b)
+    return distance_function(kind)(np.asarray(a.values, dtype=np.float64),
+                                   np.asarray(b.values, dtype=np.float64))
 
 
 def _check_comparable(a: Descriptor, b: Descriptor) -> None:
@@ -654,19 +673,16 @@ def descriptor_distance(a: Descriptor, b: Descriptor) -> float:
 
 
 def distance_function(kind: str):
-    """The distance of descriptors of ``kind`` on raw value arrays: ``f(values_a, values_b)``.
+    """The distance of descriptors of ``kind`` on raw value arrays: ``f(values_a, values_b)``
+    (the very function :func:`shape_distance`, :func:`shapedna_distance`,
+    :func:`hks_histogram_distance` and :func:`d2_distance` apply after their checks).
 
     Parameters
     ----------
     kind : str
         ``"feature_vector"``, ``"shapedna"``, ``"hks_histogram"`` or ``"d2"``.
     """
-    if kind == FEATURE_VECTOR:
-        return _assignment_distance
-    if kind == SHAPEDNA:
-        return lambda a, b: float(np.linalg.norm(a - b))
-    if kind == HKS_HISTOGRAM:
-        return lambda a, b: float(np.abs(a - b).sum(axis=-1).mean())
-    if kind == D2:
-        return lambda a, b: float(np.abs(a - b).sum())
-    raise ValueError(f"unknown descriptor kind {kind!r}; known: {', '.join(KINDS)}")
+    try:
+        return _VALUE_DISTANCES[kind]
+    except (KeyError, TypeError):
+        raise ValueError(f"unknown descriptor kind {kind!r}; known: {', '.join(KINDS)}") from None
