@@ -94,13 +94,52 @@ def test_log_normalization_is_the_log_of_the_scale_normalised_hks(torus_spectrum
 
 
 @pytest.mark.parametrize("kwargs, match", [
-    ({"n_points": 0}, "n_points"), ({"t": -1.0}, "positive"), ({"t": 0.5, "t_max": 0.1}, "t_max"),
+    ({"n_points": 0}, "n_points"), ({"t": -1.0}, "t must be finite and > 0"),
+    ({"t": 0.5, "t_max": 0.1}, "t_max"),
     ({"normalization": "column"}, "normalization"), ({"n_times": 2.5}, "n_times"),
+    # these were "could not convert string to float: 'x'", a TypeError from float(), or
+    # (a string of a number, a bool) silently coerced: t_max="1" ran as 1.0, t=True as 1.0
+    ({"t": "x"}, "t must be a positive number, got 'x'"), ({"t": None}, "t must be a positive"),
+    ({"t": True}, "t must be a positive"), ({"t_max": "1"}, "t_max must be a positive"),
+    ({"min_component": "x"}, r"min_component must be a number in \[0, 1\), got 'x'"),
+    ({"min_component": None}, "min_component must be a number"),
+    ({"min_component": 1.0}, "min_component must be a number in"),
 ])
 def test_feature_vector_bad_arguments(torus_spectrum, kwargs, match):
     _, op, eig = torus_spectrum
     with pytest.raises(ValueError, match=match):
         feature_vector(eig, op, **kwargs)
+
+
+@pytest.mark.parametrize("call, kwargs, match", [
+    ("hks_histogram", {"t_min": "x"}, "t_min must be a positive number, got 'x'"),
+    ("hks_histogram", {"t_max": None}, "t_max must be a positive number"),
+    ("hks_histogram", {"upper": "4"}, "upper must be a positive number"),
+    ("d2", {"upper": "x"}, "upper must be a positive number, got 'x'"),
+    ("d2", {"seed": "x"}, "seed must be an integer, got 'x'"),     # was numpy's SeedSequence TypeError
+    ("d2", {"seed": 1.5}, "seed must be an integer"),
+    ("d2", {"seed": -1}, "seed must be >= 0"),                     # was "expected non-negative integer"
+])
+def test_descriptor_bad_arguments_name_the_argument(torus_spectrum, call, kwargs, match):
+    cloud, op, eig = torus_spectrum
+    with pytest.raises(ValueError, match=match):
+        if call == "d2":
+            d2_distribution(cloud, n_pairs=1000, **kwargs)
+        else:
+            hks_histogram(eig, op, **kwargs)
+
+
+def test_descriptor_arguments_may_be_numpy_scalars(torus_spectrum):
+    cloud, op, eig = torus_spectrum
+    fv = feature_vector(eig, op, n_times=3, t=np.float32(0.005), t_max=np.float64(0.5),
+                        min_component=np.float64(0.01))
+    assert np.array_equal(fv.values, feature_vector(eig, op, n_times=3, t=float(np.float32(0.005)),
+                                                    t_max=0.5).values)
+    h = hks_histogram(eig, op, t_min=np.float64(0.002), upper=np.int64(3))
+    assert np.array_equal(h.values, hks_histogram(eig, op, t_min=0.002, upper=3.0).values)
+    d = d2_distribution(cloud, n_pairs=1000, seed=np.int64(3), upper=np.float32(2.5))
+    assert np.array_equal(d.values, d2_distribution(cloud, n_pairs=1000, seed=3, upper=2.5).values)
+    assert d.params == d2_distribution(cloud, n_pairs=1000, seed=3, upper=2.5).params
 
 
 # ----------------------------------------------------------------- shape distance

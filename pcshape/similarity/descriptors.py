@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from .._args import check_same_operator, count, expect
+from .._args import check_same_operator, count, expect, is_real, positive
 from ..errors import PcshapeWarning
 
 FEATURE_VECTOR = "feature_vector"
@@ -158,13 +158,6 @@ def _hks_rows(values: np.ndarray, vectors: np.ndarray, times: np.ndarray,
     return phi2 @ np.exp(-np.outer(values, times))
 
 
-def _check_positive(name: str, value: float) -> float:
-    value = float(value)
-    if not np.isfinite(value) or value <= 0:
-        raise ValueError(f"{name} must be a positive number, got {value}")
-    return value
-
-
 # ----------------------------------------------------------------------- feature vector
 def feature_vector(eig: Any, op: Any, *, n_points: int = 15, n_times: int = 15, t: float = 0.001,
                    t_max: float = 1.0, nu: int = 10, normalization: str = "log",
@@ -235,15 +228,15 @@ def feature_vector(eig: Any, op: Any, *, n_points: int = 15, n_times: int = 15, 
     expect(op, "operator", "feature_vector", "op")
     n_points = count(n_points, "n_points")
     n_times = count(n_times, "n_times")
-    t = _check_positive("t", t)
-    t_max = _check_positive("t_max", t_max)
+    t = positive(t, "t")
+    t_max = positive(t_max, "t_max")
     if t_max < t:
         raise ValueError(f"t_max ({t_max}) must be >= t ({t})")
     if normalization not in ("log", "max"):
         raise ValueError(f"normalization must be 'log' or 'max', got {normalization!r}")
+    if not (is_real(min_component) and 0.0 <= min_component < 1.0):
+        raise ValueError(f"min_component must be a number in [0, 1), got {min_component!r}")
     min_component = float(min_component)
-    if not 0.0 <= min_component < 1.0:
-        raise ValueError(f"min_component must be in [0, 1), got {min_component}")
     points = getattr(op, "points", None)
     check_same_operator(eig, op)
 
@@ -483,8 +476,8 @@ def hks_histogram(eig: Any, op: Any = None, *, n_times: int = 8, t_min: float = 
         expect(op, "operator", "hks_histogram", "op")
     n_times = count(n_times, "n_times")
     bins = count(bins, "bins")
-    t_min, t_max = _check_positive("t_min", t_min), _check_positive("t_max", t_max)
-    upper = _check_positive("upper", upper)
+    t_min, t_max = positive(t_min, "t_min"), positive(t_max, "t_max")
+    upper = positive(upper, "upper")
     if t_max < t_min:
         raise ValueError(f"t_max ({t_max}) must be >= t_min ({t_min})")
     points = getattr(op, "points", None)
@@ -573,7 +566,8 @@ def d2_distribution(cloud: Any, *, n_pairs: int = 200_000, bins: int = 64, upper
     check_budget(48.0 * n_pairs, f"the D2 distribution of {n_pairs} random pairs",
                  hint="ask for fewer n_pairs")
     bins = count(bins, "bins")
-    upper = _check_positive("upper", upper)
+    upper = positive(upper, "upper")
+    seed = count(seed, "seed", minimum=0)
     pts = cloud.points if isinstance(cloud, PointCloud) else check_points(cloud, min_points=2)[0]
     source = cloud.source if isinstance(cloud, PointCloud) else None
     with np.errstate(over="ignore"):
