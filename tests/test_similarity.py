@@ -111,6 +111,23 @@ def test_feature_vector_bad_arguments(torus_spectrum, kwargs, match):
         feature_vector(eig, op, **kwargs)
 
 
+def test_the_descriptors_take_the_hks_from_signatures(torus_spectrum, monkeypatch):
+    """feature_vector and hks_histogram had their own copy of the HKS sum (_hks_rows)."""
+    import pcshape.signatures
+
+    calls = []
+    real = pcshape.signatures.hks
+    monkeypatch.setattr(pcshape.signatures, "hks",
+                        lambda eig, t, **kw: calls.append(np.shape(eig.vectors)) or real(eig, t, **kw))
+    _, op, eig = torus_spectrum
+    fv = feature_vector(eig, op, n_times=3)
+    assert (fv.n_valid, len(eig.values)) in calls   # the feature points' rows
+    assert eig.vectors.shape in calls               # the clustering HKS and the mean heat
+    calls.clear()
+    hks_histogram(eig, op, n_times=2)
+    assert calls == [eig.vectors.shape]
+
+
 @pytest.mark.parametrize("call, kwargs, match", [
     ("hks_histogram", {"t_min": "x"}, "t_min must be a positive number, got 'x'"),
     ("hks_histogram", {"t_max": None}, "t_max must be a positive number"),

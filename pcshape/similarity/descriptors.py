@@ -152,10 +152,13 @@ def _eig_source(eig: Any, op: Any = None) -> dict[str, Any]:
 
 def _hks_rows(values: np.ndarray, vectors: np.ndarray, times: np.ndarray,
               rows: np.ndarray | slice = slice(None)) -> np.ndarray:
-    """``k_t(x, x) = Σ_i exp(-λ_i t) φ_i(x)²`` (the paper's HKS equation) for ``x`` in rows;
-    shape ``(len(rows), len(times))``."""
-    phi2 = vectors[rows] ** 2
-    return phi2 @ np.exp(-np.outer(values, times))
+    """:func:`pcshape.signatures.hks` (the paper's ``k_t(x, x) = Σ_i exp(-λ_i t) φ_i(x)²``) of
+    the rescaled spectrum, for ``x`` in rows only; shape ``(len(rows), len(times))``."""
+    from types import SimpleNamespace
+
+    from ..signatures import hks
+
+    return hks(SimpleNamespace(values=values, vectors=vectors[rows]), times)
 
 
 # ----------------------------------------------------------------------- feature vector
