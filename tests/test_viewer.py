@@ -295,6 +295,29 @@ def test_result_folder_collects_every_per_point_field(tmp_path):
     assert {"labels", "hks[0]", "hks_t0_01"} <= set(info.fields)
 
 
+def test_the_first_view_is_a_result_not_a_constant_channel(tmp_path):
+    # a segment PLY of an RGBA scan: its first property is the scan's alpha, 255 everywhere,
+    # which the page showed first (one colour); the segments are the view a user asked for
+    import json
+
+    cloud = two_colour_torus(300)
+    scan = PointCloud(cloud.points, colors=np.full((300, 3), 90, dtype=np.uint8),
+                      fields={"alpha": np.full(300, 255.0), "segment": cloud.fields["sector"]})
+
+    def first(page):
+        text = page.read_text()
+        payload = text.split('id="pcshape-data"')[1].split(">", 1)[1].split("</script>")[0]
+        return json.loads(payload.replace("<\\/", "</"))["initial"]
+
+    write_viewer(scan, tmp_path / "a.html")
+    assert first(tmp_path / "a.html") == "segment"
+    write_viewer(scan, tmp_path / "b.html", fields={"hks": cloud.fields["wave"]})
+    assert first(tmp_path / "b.html") == "hks"  # the caller's own field first
+    bare = PointCloud(cloud.points, colors=scan.colors, fields={"alpha": np.full(300, 255.0)})
+    write_viewer(bare, tmp_path / "c.html")
+    assert first(tmp_path / "c.html") == "colour (file)"
+
+
 # ------------------------------------------------------------------------ in the browser
 @needs_browser
 @pytest.mark.parametrize("renderer", ["webgl", "2d"])

@@ -25,7 +25,7 @@ import re
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 
@@ -177,6 +177,27 @@ def load_folder(folder: str | os.PathLike) -> tuple[Any, dict[str, np.ndarray], 
     return cloud, extra, notes
 
 
+#: per-point fields a scanner or a mesh file brings along; a result is a better first view
+_INPUT_CHANNELS = {"red", "green", "blue", "alpha", "r", "g", "b", "a", "rgb", "rgba",
+                   "nx", "ny", "nz", "normal_x", "normal_y", "normal_z"}
+
+
+def _first_field(entries: list[dict[str, Any]], preferred: Sequence[str]) -> str | None:
+    """The field to show first: the caller's own fields, then the file's results, then colour.
+
+    A constant field (an alpha channel of 255 everywhere) or a colour / normal channel is
+    never the first view while something else varies.
+    """
+    varying = [e["name"] for e in entries if e.get("kind") == "rgb" or e["max"] > e["min"]]
+    for name in list(preferred) + varying:
+        if name in varying and name.split("[")[0].lower() not in _INPUT_CHANNELS \
+                and name != "colour (file)":
+            return name
+    if "colour (file)" in varying:
+        return "colour (file)"
+    return varying[0] if varying else (entries[0]["name"] if entries else None)
+
+
 def write_viewer(source: Any, path: str | os.PathLike, *, fields: Mapping[str, Any] | None = None,
                  initial: str | None = None, max_points: int = DEFAULT_MAX_POINTS,
                  title: str | None = None, up: str = "y", seed: int = 0) -> ViewerInfo:
@@ -192,7 +213,9 @@ def write_viewer(source: Any, path: str | os.PathLike, *, fields: Mapping[str, A
     fields : mapping name -> (n,) array, optional
         More per-point fields (a signature, labels, types, an edge indicator).
     initial : str, optional
-        The field shown first (default: the first; ``#field=NAME`` in the URL overrides).
+        The field shown first (``#field=NAME`` in the URL overrides). Default: the first of
+        ``fields`` that varies, else the first varying field that is not a colour or normal
+        channel of the file (``segment`` of a result PLY), else the file's colours.
     max_points : int
         Above this, a seeded random subsample is shown and the page says so.
     title : str, optional
@@ -289,7 +312,7 @@ def write_viewer(source: Any, path: str | os.PathLike, *, fields: Mapping[str, A
         "fields": entries,
         "palette": (palette(n_labels) * 255).round().astype(int).tolist(),
         "colormap": lut.astype(int).tolist(),
-        "initial": initial or (names[0] if names else None),
+        "initial": initial or _first_field(entries, [str(k) for k in (fields or {})]),
         "clip": CLIP_PERCENT,
     }
     library = (_HERE / "viewer.js").read_text(encoding="utf-8")
