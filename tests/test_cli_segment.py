@@ -192,7 +192,8 @@ def test_segment_notes_and_removes_small_fragments(tmp_path, capsys):
     rc, stdout, err = run_cli(["segment", path, "--auto", "-k", "30", "--remove-outliers",
                                "-o", tmp_path / "b"], capsys)
     assert rc == 0, err
-    assert "never merged" not in stdout
+    # fewer segments than the automatic count found, and the run says why
+    assert "--remove-outliers dropped 2 segment(s) of 24 points" in stdout
     labels = np.loadtxt(tmp_path / "b" / "labels.txt", dtype=int)
     assert (labels[2000:] == -1).all() and (labels[:2000] >= 0).all()
     assert json.loads((tmp_path / "b" / "segments.json").read_text())["unassigned_points"] == 24

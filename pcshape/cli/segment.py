@@ -230,20 +230,25 @@ def run(args: argparse.Namespace) -> int:
                     kwargs.update(decimate=args.decimate)
             seg = segment(work, method=args.method, n_segments=args.segments, t=args.t, op=op,
                           eig=eig, k=args.k, **kwargs)
+            # methods without a merge record (heat walk, curvature): every small segment
+            # counts, as remove_small_segments does (a walk on a featureless sphere left
+            # 1-point regions that nothing pointed out)
+            keep, cleaned = remove_small_segments(seg)
+            n_small = seg.n_segments - cleaned.n_segments
+            if n_small:
+                dropped = int((~keep).sum() - (seg.labels < 0).sum())
+                patches = f"{n_small} segment(s) of {dropped} points"
+                how = (" never merged and" if seg.leaves is not None else "")
+                if args.remove_outliers:
+                    # --segments 6 that ends with 3 must say why
+                    stages.note(f"note: --remove-outliers dropped {patches} that{how} held "
+                                f"under 1% of the points each: {cleaned.n_segments} of "
+                                f"{seg.n_segments} segments left")
+                else:
+                    stages.note(f"note: {patches}{how} hold under 1% of the points; "
+                                "--remove-outliers drops them")
             if args.remove_outliers:
-                _, seg = remove_small_segments(seg)
-            else:
-                # methods without a merge record (heat walk, curvature): every small segment
-                # counts, as remove_small_segments does (a walk on a featureless sphere left
-                # 1-point regions that nothing pointed out)
-                keep, cleaned = remove_small_segments(seg)
-                n_small = seg.n_segments - cleaned.n_segments
-                if n_small:
-                    dropped = int((~keep).sum() - (seg.labels < 0).sum())
-                    patches = f"{n_small} segment(s) of {dropped} points"
-                    how = (" never merged and" if seg.leaves is not None else "")
-                    stages.note(f"note: {patches}{how} hold under 1% of the points "
-                                "(isolated points, small fragments); --remove-outliers drops them")
+                seg = cleaned
             n_types = args.types
             if isinstance(n_types, int) and n_types > seg.n_segments:
                 import warnings
