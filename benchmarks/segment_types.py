@@ -32,26 +32,13 @@ def near_a_ball(point: np.ndarray, balls: int) -> bool:
     return any(np.sign(point[axis]) == sign for axis, sign in BALL_AXES[:balls])
 
 
-def farthest_points(points: np.ndarray, m: int, seed: int) -> np.ndarray:
-    """Indices of ``m`` points chosen by farthest-point sampling (an even, blue-noise subset).
-
-    A loop of ``m`` vectorised steps: fine for a benchmark's 8,000 points; the library itself
-    has no use for it.
-    """
-    rng = np.random.default_rng(seed)
-    chosen = np.empty(m, dtype=np.int64)
-    chosen[0] = rng.integers(len(points))
-    dist2 = np.full(len(points), np.inf)
-    for i in range(1, m):
-        dist2 = np.minimum(dist2, ((points - points[chosen[i - 1]]) ** 2).sum(axis=1))
-        chosen[i] = int(np.argmax(dist2))
-    return chosen
-
-
 def even_ball_and_cube(n: int, seed: int, balls: int, oversample: int = 6) -> pcshape.PointCloud:
-    """``datasets.ball_and_cube`` thinned from ``oversample`` × n random points to n even ones."""
+    """``datasets.ball_and_cube`` thinned from ``oversample`` × n random points to n even ones
+    (farthest-point sampling, the heat walk's exemplar sampler)."""
+    from pcshape.segmentation.heatwalk import farthest_point_sample
+
     dense = datasets.ball_and_cube(oversample * n, seed=seed, balls=balls)
-    keep = farthest_points(dense.points, n, seed)
+    keep = farthest_point_sample(dense.points, n)
     return pcshape.PointCloud(dense.points[keep], normals=dense.normals[keep],
                               fields={name: v[keep] for name, v in dense.fields.items()})
 
