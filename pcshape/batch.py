@@ -253,27 +253,41 @@ def _check_labels(names: list[str], labels: dict[str, str], where: str, source: 
 _CODE_FINGERPRINT: str | None = None
 
 
-def code_fingerprint() -> str:
-    """A hash of pcshape's own source files: the code that computes the descriptors.
+#: pcshape's modules that cannot change a descriptor (the command line, pictures, the viewer,
+#: the scoring of results, the built-in shapes): editing them keeps every checkpoint valid
+_NOT_DESCRIPTOR_CODE = ("cli/", "viewer/", "evaluate/", "plot.py", "datasets.py", "__main__.py")
 
-    Part of every checkpoint's key, so that checkpoints left by another version of pcshape
-    (an upgrade, or a change of the operator's defaults) are recomputed instead of being
-    mixed into a database with descriptors of the current code.
+
+def code_fingerprint() -> str:
+    """A hash of the source files of pcshape that compute descriptors.
+
+    Every module from reading a file to the descriptor (readers, operators, solvers,
+    signatures, segmentation, similarity, this driver) counts; the command line, plotting,
+    the viewer, evaluation and the built-in shapes do not (``_NOT_DESCRIPTOR_CODE``). Part of
+    every checkpoint's key, so that checkpoints left by another version of pcshape (an
+    upgrade, or a change of the operator's defaults) are recomputed instead of being mixed
+    into a database with descriptors of the current code.
     """
     global _CODE_FINGERPRINT
     if _CODE_FINGERPRINT is None:
-        root = Path(__file__).resolve().parent
-        h = hashlib.sha256()
-        try:
-            for src in sorted(root.rglob("*.py")):
-                h.update(src.relative_to(root).as_posix().encode() + b"\0")
-                h.update(src.read_bytes())
-        except OSError:  # sources not readable as files (a zipped install): the version only
-            from . import __version__
-
-            h = hashlib.sha256(f"pcshape {__version__}".encode())
-        _CODE_FINGERPRINT = h.hexdigest()[:16]
+        _CODE_FINGERPRINT = _fingerprint_of(Path(__file__).resolve().parent)
     return _CODE_FINGERPRINT
+
+
+def _fingerprint_of(root: Path) -> str:
+    h = hashlib.sha256()
+    try:
+        for src in sorted(root.rglob("*.py")):
+            name = src.relative_to(root).as_posix()
+            if name.startswith(_NOT_DESCRIPTOR_CODE):
+                continue
+            h.update(name.encode() + b"\0")
+            h.update(src.read_bytes())
+    except OSError:  # sources not readable as files (a zipped install): the version only
+        from . import __version__
+
+        h = hashlib.sha256(f"pcshape {__version__}".encode())
+    return h.hexdigest()[:16]
 
 
 def part_key(path: str, build: dict[str, Any]) -> str:

@@ -129,6 +129,27 @@ def test_in_process_batch_skips_bad_files_and_resumes(collection, tmp_path):
     assert nearest == index.labels
 
 
+def test_the_code_fingerprint_covers_the_descriptor_code_only(tmp_path):
+    # a help string or a plot edit must not make every checkpoint stale; an operator edit must
+    import shutil
+
+    import pcshape.batch as batch
+
+    root = tmp_path / "pcshape"
+    shutil.copytree(Path(batch.__file__).parent, root,
+                    ignore=shutil.ignore_patterns("__pycache__", "*.nbi", "*.nbc"))
+    before = batch._fingerprint_of(root)
+    assert before == batch.code_fingerprint()
+    for name in ("cli/segment.py", "plot.py", "viewer/__init__.py", "evaluate/retrieval.py"):
+        (root / name).write_text((root / name).read_text() + "\n# edited\n")
+    assert batch._fingerprint_of(root) == before
+    for name in ("operator/spcl.py", "similarity/descriptors.py"):
+        edited, text = root / name, (root / name).read_text()
+        edited.write_text(text + "\n# edited\n")
+        assert batch._fingerprint_of(root) != before, name
+        edited.write_text(text)
+
+
 def test_checkpoints_of_other_code_are_recomputed(collection, tmp_path, monkeypatch):
     # an upgrade (or a change of the operator's defaults) must not mix old descriptors in
     import pcshape.batch as batch
