@@ -212,6 +212,8 @@ class PointCloud:
     def spacing(self) -> float:
         """ε: the mean distance from a point to its nearest neighbour.
 
+        (The operators' kernel scale, ``LaplaceOperator.epsilon``, reads ε differently: as the
+        spacing of an even sampling of the same density, about twice this on random samples.)
         Exact duplicates are skipped (the distance to the nearest *distinct* point is used),
         so that repeated points in a scan do not drive ε to zero.
         """

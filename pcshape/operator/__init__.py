@@ -34,7 +34,11 @@ class LaplaceOperator:
         Unit normals (least PCA axis of each neighbourhood), oriented consistently
         where possible.
     epsilon : float
-        ε, the mean point spacing used to scale the kernel.
+        ε, the sampling scale that sets the kernel's width: for the SPCL and the PCDL the
+        spacing of an even sampling of the same density, √(Σ A_i/3 / n) (docs/operator.md,
+        "the reading of ε"), about twice :meth:`PointCloud.spacing` (the mean
+        nearest-neighbour distance) on random samples; for the robust adapter, which has no
+        kernel, that mean nearest-neighbour distance itself.
     neighbors : (n, k) int64
         Indices of each point's k nearest neighbours (the neighbourhood used for the
         tangent plane and the local triangulation), nearest first, self excluded.
