@@ -320,6 +320,25 @@ def test_the_first_view_is_a_result_not_a_constant_channel(tmp_path):
 
 # ------------------------------------------------------------------------ in the browser
 @needs_browser
+@pytest.mark.parametrize("up,turn", [("-y", (1, -1, -1)), ("-z", (1, -1, -1)), ("-x", (-1, -1, 1))])
+def test_a_negative_up_axis_shows_the_turned_cloud_upright(browser, tmp_path, up, turn):
+    # a depth camera's frames have y down: --up=-y must draw them as the same cloud turned
+    # upright is drawn with the plain axis
+    cloud = two_colour_torus(400)
+    plain_up = up[1]
+    # the turn by half a revolution that takes the negative axis to the positive one
+    turned = PointCloud(cloud.points * np.array(turn, dtype=float))
+    screens = []
+    for name, c, axis in (("neg", cloud, up), ("pos", turned, plain_up)):
+        page = tmp_path / f"{name}.html"
+        write_viewer(c, page, up=axis)
+        browser.open(page.as_uri())
+        screens.append(np.array([browser.cdp.evaluate(f"window.pcshapeViewer.project({i})")[:2]
+                                 for i in range(0, 400, 40)]))
+    np.testing.assert_allclose(screens[0], screens[1], atol=0.5)
+
+
+@needs_browser
 @pytest.mark.parametrize("renderer", ["webgl", "2d"])
 def test_browser_draws_switches_fields_and_picks(browser, tmp_path, renderer):
     cloud = two_colour_torus()

@@ -23,8 +23,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "OUTDIR/viewer.html)")
     parser.add_argument("--field", default=None, metavar="NAME", help="field shown first")
     parser.add_argument("--title", default=None, help="title shown in the page")
-    parser.add_argument("--up", choices=("x", "y", "z"), default="y",
-                        help="the data's vertical axis (default y, as in most OBJ/OFF/PLY meshes)")
+    parser.add_argument("--up", choices=("x", "y", "z", "-x", "-y", "-z"), default="y",
+                        help="the data's vertical axis (default y, as in most OBJ/OFF/PLY "
+                             "meshes; --up=-y for a depth camera's frames, whose y points "
+                             "down)")
     parser.add_argument("--max-points", type=parse_positive_int, default=None, metavar="N",
                         help="above N points show a random subsample of N (default 250000; the "
                              "page says so)")

@@ -31,6 +31,9 @@ import numpy as np
 
 from ..errors import InputError
 
+#: the vertical axes the page can show upright
+UP_AXES = ("x", "y", "z", "-x", "-y", "-z")
+
 #: Clouds larger than this are shown as a seeded random subsample of this many points (the page
 #: says so). Measured in headless Chromium with software WebGL (docs/tutorial.md, "Viewer
 #: limits"): 250k points with 3 fields make an 8 MB page, ready in ~1 s, a field switch redraws
@@ -220,8 +223,9 @@ def write_viewer(source: Any, path: str | os.PathLike, *, fields: Mapping[str, A
         Above this, a seeded random subsample is shown and the page says so.
     title : str, optional
         The page's title (default: the file or folder name, else "point cloud").
-    up : {"x", "y", "z"}
-        The data's vertical axis.
+    up : {"x", "y", "z", "-x", "-y", "-z"}
+        The data's vertical axis; ``"-y"`` for a depth camera's frame (y down), which the
+        page then first shows as the camera saw it.
     seed : int
         Seed of the random subsample above ``max_points``.
 
@@ -236,8 +240,8 @@ def write_viewer(source: Any, path: str | os.PathLike, *, fields: Mapping[str, A
 
     if max_points < 1:
         raise ValueError(f"max_points must be >= 1, got {max_points}")
-    if up not in ("x", "y", "z"):
-        raise ValueError(f"up must be 'x', 'y' or 'z', got {up!r}")
+    if up not in UP_AXES:
+        raise ValueError(f"up must be one of {', '.join(UP_AXES)}, got {up!r}")
     notes: list[str] = []
     extra: dict[str, Any] = {}
     if isinstance(source, PointCloud):

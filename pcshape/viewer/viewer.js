@@ -53,7 +53,12 @@
   // bring the data's vertical axis to screen-up (y)
   function upMatrix(up) {
     if (up === "z") return rotX(-Math.PI / 2);
+    if (up === "-z") return rotX(Math.PI / 2);
+    // a depth camera's frame (y down, z away from the camera): turned half about x, the
+    // first view is the camera's own
+    if (up === "-y") return rotX(Math.PI);
     if (up === "x") return new Float32Array([0, 1, 0, 0, -1, 0, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1]);
+    if (up === "-x") return new Float32Array([0, -1, 0, 0, 1, 0, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1]);
     return new Float32Array([1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1]);
   }
 
