@@ -692,6 +692,22 @@ def test_label_rows_that_name_no_file_are_warned_about(collection, tmp_path):
     assert report.index.labels[report.index.names.index("sub/cube1.xyz")] == "box"
 
 
+def test_files_the_labels_do_not_name_are_warned_about(collection, tmp_path):
+    # a shape added to the folder but not to labels.csv was indexed unlabelled in silence
+    import pcshape
+
+    folder, labels = collection
+    rows = [r for r in labels.read_text().splitlines() if "cube0" not in r]
+    labels.write_text("\n".join(rows) + "\n")
+    with pytest.warns(pcshape.PcshapeWarning) as caught:
+        report = index_files(folder, tmp_path / "db.npz", build=BUILD, labels=labels, jobs=0)
+    texts = [str(w.message) for w in caught]
+    # broken.ply (which then fails to read) has no row either
+    assert any(t.startswith(f"{labels}: 2 of 7 file(s) have no label there and are indexed "
+                            "unlabelled: 'broken.ply', 'cube0.npy'") for t in texts), texts
+    assert report.index.labels[report.index.names.index("cube0.npy")] is None
+
+
 def test_a_rerun_without_labels_keeps_the_labels_of_the_database(collection, tmp_path, capsys):
     """Re-indexing without --labels dropped every label of the database it replaced."""
     import pcshape
