@@ -320,7 +320,10 @@ def test_example_writes_its_results_and_says_where(capsys, tmp_path):
     assert [s["size"] for s in summary["segments"]] == np.bincount(labels[labels >= 0]).tolist()
     assert {"method", "tau", "t", "k", "operator", "diagram", "types"} <= set(summary)
     seg_ply = read_ply(out_dir / "segmented.ply")
-    assert len(seg_ply) == 1200 and np.array_equal(seg_ply["label"], labels)
+    # the properties of pcshape segment's PLY
+    assert len(seg_ply) == 1200 and np.array_equal(seg_ply["segment"], labels)
+    types = {s["id"]: s["type"] for s in summary["segments"]}
+    assert np.array_equal(seg_ply["type"], [types[i] for i in labels])
     for name, _ in [line.split(None, 1) for line in out.splitlines()[1:]]:
         assert (out_dir / name).exists(), name
 

@@ -86,20 +86,25 @@ def run(args: argparse.Namespace) -> int:
             np.savetxt(fh, eig.values, fmt="%.10g")
         written.append(("eigenvalues.txt", f"{eig.k} eigenvalues, ascending"))
 
-    labels, summary = _segment(op, eig, stages)
+    labels, point_types, summary = _segment(op, eig, stages)
     with stages.stage("write segmentation"), atomic_outputs() as outputs:
         # one result in three files: replaced together or not at all
         with open(outputs.path(path("labels.txt")), "w") as fh:
             np.savetxt(fh, labels, fmt="%d")
         palette = _label_colors(labels)
+        # the properties pcshape segment's PLY has, so one reader serves both
+        fields = {"segment": labels.astype(np.int32)}
+        if point_types is not None:
+            fields["type"] = point_types.astype(np.int32)
         cloud.__class__(cloud.points, colors=palette).write(outputs.path(path("segmented.ply")),
-                                                            label=labels.astype(np.int32))
+                                                            **fields)
         with open(outputs.path(path("segments.json")), "w") as fh:
             json.dump(summary, fh, indent=2)
             fh.write("\n")
     written.append(("labels.txt", f"segment label of each point "
                                   f"({summary['n_segments']} segments)"))
-    written.append(("segmented.ply", "the points coloured by segment (property 'label')"))
+    written.append(("segmented.ply", "the points coloured by segment (properties 'segment' "
+                                     "and 'type')"))
     written.append(("segments.json", "segment sizes, peaks, types and parameters (the layout "
                                      "of pcshape segment's)"))
     with stages.stage("picture"):
@@ -134,10 +139,12 @@ def _segment(op, eig, stages):
     from .segment import segments_summary
 
     labels = np.asarray(seg.labels, dtype=np.int64)
+    types = seg.params.get("types")
     # the layout of pcshape segment's segments.json, so one reader serves both
     summary = {"n_points": int(len(labels)),
-               **segments_summary(seg, seg.params.get("types"), np.arange(len(labels)))}
-    return labels, json.loads(json.dumps(summary, default=_jsonable))
+               **segments_summary(seg, types, np.arange(len(labels)))}
+    return (labels, None if types is None else np.asarray(types.point_types),
+            json.loads(json.dumps(summary, default=_jsonable)))
 
 
 def _jsonable(value):
