@@ -4,7 +4,7 @@ from __future__ import annotations
 import os
 import warnings
 from dataclasses import dataclass, field, replace
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -92,6 +92,100 @@ def distinct_spacing(points: np.ndarray) -> float | None:
         return None
     dist, _ = cKDTree(uniq).query(uniq, k=2)
     return float(dist[:, 1][np.ravel(inverse)].mean())
+
+
+SUBSAMPLE_METHODS = ("voxel", "farthest", "random")
+
+
+def _voxel_cells(points: np.ndarray, size: float) -> tuple[np.ndarray, int]:
+    """The cubic cell of side ``size`` each point falls in: ``(cell id per point, cells)``,
+    ids numbered 0..cells-1 in the order of the cells' keys."""
+    lo = points.min(axis=0)
+    key = np.floor((points - lo) / size).astype(np.int64)
+    if int(key.max(initial=0)) < (1 << 21):
+        # one int64 per cell (21 bits an axis), much faster to sort than rows of three
+        packed = (key[:, 0] << 42) | (key[:, 1] << 21) | key[:, 2]
+        _, cell = np.unique(packed, return_inverse=True)
+    else:
+        _, cell = np.unique(key, axis=0, return_inverse=True)
+    cell = np.ravel(cell)
+    return cell, int(cell.max(initial=-1)) + 1
+
+
+def _voxel_size_for(points: np.ndarray, n_target: int, *, tol: float = 0.02,
+                    iterations: int = 40) -> float:
+    """A cell size whose grid has about ``n_target`` occupied cells (within ``tol`` where the
+    grid allows: cell counts jump in steps).
+
+    Secant steps in log-log space (the count falls like size^-d, d ≈ 2 on a surface, 3 in
+    a volume, measured from the last two tries) inside a bracket that bisection keeps
+    shrinking when a step would leave it. (``pcshape.solvers.voxel_subsample`` does the same
+    search with d fixed at 2 for the fast eigensolver.)
+    """
+    extent = float((points.max(axis=0) - points.min(axis=0)).max())
+    if extent <= 0:
+        return 1.0
+    size = extent / np.sqrt(n_target)
+    small, big = 0.0, np.inf          # sizes known to give too many / too few cells
+    best, best_err = size, np.inf
+    prev = None
+    for _ in range(iterations):
+        count = _voxel_cells(points, size)[1]
+        err = abs(count - n_target)
+        if err < best_err:
+            best, best_err = size, err
+        if err <= tol * n_target:
+            break
+        if count > n_target:
+            small = max(small, size)
+        else:
+            big = min(big, size)
+        d = 2.0
+        if prev is not None and prev[1] != count and prev[0] != size:
+            d = -np.log(count / prev[1]) / np.log(size / prev[0])
+            d = float(np.clip(d, 1.0, 3.0)) if np.isfinite(d) else 2.0
+        prev = (size, count)
+        step = size * (count / n_target) ** (1.0 / d)
+        if not small < step < big:
+            step = np.sqrt(small * big) if np.isfinite(big) and small > 0 else (
+                2.0 * size if count > n_target else 0.5 * size)
+        size = step
+    return float(best)
+
+
+def voxel_representatives(points: np.ndarray, size: float) -> np.ndarray:
+    """Sorted indices of one point per occupied cubic cell of side ``size``: the point
+    nearest the centroid of the cell's points (ties: the lowest index), so that a voxel
+    subsample keeps real samples rather than averaged positions."""
+    cell, cells = _voxel_cells(points, size)
+    counts = np.bincount(cell, minlength=cells).astype(np.float64)
+    centroid = np.stack([np.bincount(cell, weights=points[:, j], minlength=cells)
+                         for j in range(3)], axis=1) / counts[:, None]
+    d2 = ((points - centroid[cell]) ** 2).sum(axis=1)
+    order = np.lexsort((np.arange(len(points)), d2, cell))
+    first = np.ones(len(order), dtype=bool)
+    first[1:] = cell[order][1:] != cell[order][:-1]
+    return np.sort(order[first]).astype(np.int64)
+
+
+class Subsample(NamedTuple):
+    """A subsample of a cloud (:meth:`PointCloud.subsample`) and where its points came from.
+
+    Attributes
+    ----------
+    cloud : PointCloud
+        The kept points, with their normals, colours and fields; ``source`` as the original's.
+    index : (m,) int64 array
+        Each kept point's index into the original cloud's points: ``original.points[index]
+        == cloud.points``. Sorted for ``voxel`` and ``random``; in selection order for
+        ``farthest`` (every prefix is itself a farthest-point sample).
+    voxel : float or None
+        The cell size used (``voxel`` method), in the cloud's units; else None.
+    """
+
+    cloud: "PointCloud"
+    index: np.ndarray
+    voxel: float | None
 
 
 @dataclass(frozen=True, eq=False)
@@ -186,6 +280,78 @@ class PointCloud:
         return replace(self, points=self.points[index], normals=pick(self.normals),
                        colors=pick(self.colors),
                        fields={k: v[index] for k, v in self.fields.items()}, valid_mask=None)
+
+    def subsample(self, n: int | None = None, *, voxel: float | None = None,
+                  method: str = "voxel", seed: int | None = 0) -> Subsample:
+        """A smaller cloud of original points: ``(cloud, index, voxel)``, a :class:`Subsample`.
+
+        Like Open3D's ``voxel_down_sample`` / ``farthest_point_down_sample`` /
+        ``random_down_sample``, except that every kept point is one of this cloud's points
+        (``index`` says which) and keeps its normal, colour and fields.
+
+        Parameters
+        ----------
+        n : int, optional
+            How many points to keep. ``voxel``: the cell size is searched so that about ``n``
+            cells are occupied (within 2 % where the grid's steps allow); ``farthest``:
+            exactly ``n`` (fewer when the cloud has fewer distinct positions); ``random``:
+            exactly ``n``. ``n >= len(self)`` keeps every point.
+        voxel : float, optional
+            ``voxel`` method only, instead of ``n``: the cell side, in the cloud's units.
+        method : {"voxel", "farthest", "random"}
+            ``voxel`` (default): one point per occupied cubic cell, the one nearest the cell's
+            centroid: near-uniform in space whatever the scanner's density, deterministic.
+            ``farthest``: farthest-point sampling (deterministic, compiled; O(n·m) time).
+            ``random``: ``n`` points uniformly at random without replacement (``seed``).
+        seed : int or None
+            ``random`` only: the seed (default 0: reproducible; None: fresh entropy).
+
+        Returns
+        -------
+        Subsample
+            ``cloud``, ``index`` into this cloud's points, and the ``voxel`` size used.
+
+        Examples
+        --------
+        >>> sub = cloud.subsample(30_000)          # voxel grid, about 30,000 points
+        >>> seg = pcshape.segment(sub.cloud)        # then seg.peak's points are
+        >>> rows = sub.index[seg.peak]              # rows of the original cloud
+        >>> small = cloud.subsample(voxel=0.01)     # one point per 1 cm cell (units: metres)
+        """
+        from ._args import count, positive
+
+        if not isinstance(method, str) or method not in SUBSAMPLE_METHODS:
+            raise ValueError(f"subsample method must be one of {', '.join(SUBSAMPLE_METHODS)}, "
+                             f"got {method!r}")
+        if n is not None and voxel is not None:
+            raise ValueError("subsample takes n or voxel, not both")
+        if voxel is not None:
+            if method != "voxel":
+                raise ValueError(f"voxel= is the cell size of method 'voxel'; method "
+                                 f"{method!r} takes n")
+            voxel = positive(voxel, "voxel")
+        elif n is None:
+            raise ValueError("subsample needs n (points to keep)"
+                             + (" or voxel (the cell size)" if method == "voxel" else ""))
+        else:
+            n = count(n, "n")
+        if seed is not None and method == "random":
+            seed = count(seed, "seed", minimum=0)
+        total = len(self.points)
+        size = None
+        if n is not None and n >= total:
+            index = np.arange(total, dtype=np.int64)
+        elif method == "voxel":
+            size = voxel if voxel is not None else _voxel_size_for(self.points, n)
+            index = voxel_representatives(self.points, size)
+        elif method == "farthest":
+            from .segmentation.heatwalk import farthest_point_sample
+
+            index = np.asarray(farthest_point_sample(self.points, n), dtype=np.int64)
+        else:
+            rng = np.random.default_rng(seed)
+            index = np.sort(rng.choice(total, size=n, replace=False)).astype(np.int64)
+        return Subsample(self.subset(index), index, None if size is None else float(size))
 
     @property
     def n_input(self) -> int:

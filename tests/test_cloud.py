@@ -140,3 +140,111 @@ def test_point_cloud_refuses_what_is_not_real_coordinates(bad, match):
             pcshape.PointCloud(bad)
         with pytest.raises(pcshape.InputError, match=match):
             pcshape.spcl(bad)
+
+
+# ------------------------------------------------------------------- subsample
+def _dressed_cloud(n=3000, seed=0):
+    base = datasets.fused_spheres(n, seed=seed)
+    rng = np.random.default_rng(seed)
+    normals = rng.normal(size=(n, 3))
+    colors = rng.integers(0, 256, size=(n, 3)).astype(np.uint8)
+    return PointCloud(base.points, normals=normals, colors=colors,
+                      fields={"i": np.arange(n), "w": rng.random(n)}, source="c.ply")
+
+
+@pytest.mark.parametrize("method", ["voxel", "farthest", "random"])
+def test_subsample_keeps_fields_colours_normals_and_the_mapping(method):
+    c = _dressed_cloud()
+    sub = c.subsample(500, method=method)
+    idx = sub.index
+    assert idx.dtype == np.int64 and len(np.unique(idx)) == len(idx) == len(sub.cloud)
+    np.testing.assert_array_equal(sub.cloud.points, c.points[idx])
+    np.testing.assert_array_equal(sub.cloud.normals, c.normals[idx])
+    np.testing.assert_array_equal(sub.cloud.colors, c.colors[idx])
+    np.testing.assert_array_equal(sub.cloud.fields["i"], idx)
+    np.testing.assert_array_equal(sub.cloud.fields["w"], c.fields["w"][idx])
+    assert sub.cloud.source == "c.ply"
+    assert (sub.voxel is not None) == (method == "voxel")
+    if method != "voxel":
+        assert len(idx) == 500
+    if method != "farthest":
+        assert (np.diff(idx) > 0).all()
+
+
+def test_voxel_subsample_is_near_uniform_deterministic_and_keeps_real_samples():
+    # a unit square sampled 10x more densely on its left half: a random subsample keeps the
+    # imbalance, a voxel one evens it out
+    rng = np.random.default_rng(1)
+    dense = rng.random((20000, 2)) * [0.5, 1.0]
+    sparse = rng.random((2000, 2)) * [0.5, 1.0] + [0.5, 0.0]
+    pts = np.c_[np.r_[dense, sparse], np.zeros(22000)]
+    c = PointCloud(pts)
+    sub = c.subsample(800)
+    left = int((sub.cloud.points[:, 0] < 0.5).sum())
+    assert 0.8 < left / (len(sub.cloud) - left) < 1.25
+    rnd = c.subsample(800, method="random")
+    assert (rnd.cloud.points[:, 0] < 0.5).mean() > 0.85
+    again = c.subsample(800)
+    np.testing.assert_array_equal(sub.index, again.index)
+    assert sub.voxel == again.voxel
+    # one point per occupied cell, the one nearest the centroid of the cell's points
+    cell = np.floor((pts - pts.min(axis=0)) / sub.voxel).astype(np.int64)
+    keys, inverse = np.unique(cell, axis=0, return_inverse=True)
+    inverse = np.ravel(inverse)
+    assert len(sub.index) == len(keys)
+    assert len(np.unique(inverse[sub.index])) == len(keys)
+    for j in rng.choice(len(sub.index), 20, replace=False):
+        members = np.nonzero(inverse == inverse[sub.index[j]])[0]
+        d = np.linalg.norm(pts[members] - pts[members].mean(axis=0), axis=1)
+        assert members[np.argmin(d)] == sub.index[j]
+    # an explicit cell size gives the same grid
+    np.testing.assert_array_equal(c.subsample(voxel=sub.voxel).index, sub.index)
+
+
+@pytest.mark.parametrize("shape, n", [("sphere", 300), ("sphere", 2000), ("fused_spheres", 1000),
+                                      ("ball", 700)])
+def test_voxel_subsample_honours_n(shape, n):
+    if shape == "ball":  # a volume: cells fall like size^-3, not ^-2
+        rng = np.random.default_rng(2)
+        pts = rng.normal(size=(20000, 3))
+        pts = pts / np.linalg.norm(pts, axis=1, keepdims=True) * rng.random((20000, 1)) ** (1 / 3)
+        c = PointCloud(pts)
+    else:
+        c = getattr(datasets, shape)(12000, seed=3)
+    m = len(c.subsample(n).index)
+    assert abs(m - n) <= 0.03 * n, m
+
+
+def test_subsample_small_requests_and_seeds():
+    c = datasets.sphere(500, seed=0)
+    whole = c.subsample(500)
+    np.testing.assert_array_equal(whole.index, np.arange(500))
+    assert whole.voxel is None and len(c.subsample(10**6, method="farthest").index) == 500
+    a, b = c.subsample(50, method="random", seed=1), c.subsample(50, method="random", seed=1)
+    np.testing.assert_array_equal(a.index, b.index)
+    assert not np.array_equal(a.index, c.subsample(50, method="random", seed=2).index)
+    # farthest-point samples cover the sphere: none is far from every sample
+    f = c.subsample(50, method="farthest")
+    from scipy.spatial import cKDTree
+
+    gap = cKDTree(f.cloud.points).query(c.points)[0].max()
+    assert gap < 2 * cKDTree(a.cloud.points).query(c.points)[0].max()
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    ({}, "needs n"),
+    ({"n": 0}, "n must be >= 1"),
+    ({"n": 2.5}, "n must be an integer"),
+    ({"n": True}, "n must be an integer"),
+    ({"n": "100"}, "n must be an integer"),
+    ({"n": 100, "voxel": 0.1}, "n or voxel, not both"),
+    ({"voxel": 0.1, "method": "random"}, "method 'random' takes n"),
+    ({"voxel": -1.0}, "voxel must be finite and > 0"),
+    ({"voxel": float("nan")}, "voxel must be finite and > 0"),
+    ({"n": 10, "method": "grid"}, "one of voxel, farthest, random"),
+    ({"n": 10, "method": "random", "seed": -1}, "seed must be >= 0"),
+    ({"n": 10, "method": "random", "seed": "x"}, "seed must be an integer"),
+])
+def test_subsample_refuses_bad_arguments(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        datasets.sphere(200, seed=0).subsample(**kwargs)
