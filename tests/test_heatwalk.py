@@ -77,6 +77,162 @@ def test_merge_plateaus_rule():
                           [0, 1, 2])
 
 
+def _reference_merge(flow, potential, delta):
+    """The merge sweep written out plainly: every pair i < j by decreasing flow (ties in
+    row-major order), a Python union-find, groups compared through their best exemplars."""
+    r = len(potential)
+    parent = list(range(r))
+    best = [float(p) for p in potential]
+
+    def find(a):
+        while parent[a] != a:
+            a = parent[a]
+        return a
+
+    # a pair without a finite flow never merges (left out: NaN would upset the sort)
+    pairs = [(i, j) for i in range(r) for j in range(i + 1, r) if np.isfinite(flow[i, j])]
+    pairs.sort(key=lambda ij: -flow[ij])          # sort is stable
+    for i, j in pairs:
+        a, b = find(i), find(j)
+        if a == b:
+            continue
+        if flow[i, j] >= (1.0 - delta) * max(best[a], best[b]):
+            keep, drop = (a, b) if best[a] >= best[b] else (b, a)
+            parent[drop] = keep
+    return np.array([find(a) for a in range(r)])
+
+
+def test_merge_matches_the_reference_sweep(monkeypatch):
+    """The merge sorts only the pairs that can ever join and sweeps them compiled; its groups
+    must be the plain sweep's exactly: ties in flow and potential, non-finite flows, an
+    asymmetric table, delta >= 1 (the pre-filter's bound changes sign), several row blocks."""
+    from pcshape.segmentation import heatwalk
+    from pcshape.segmentation.heatwalk import _merge_plateaus
+
+    rng = np.random.default_rng(0)
+    for trial in range(300):
+        if trial == 150:  # the rest scans the table a few rows at a time
+            monkeypatch.setattr(heatwalk, "BLOCK_BYTES", 8 * 32 * 3)
+        r = int(rng.integers(1, 33))
+        levels = int(rng.integers(2, 6))            # few distinct values: many ties
+        pot = rng.integers(1, levels + 1, r).astype(float)
+        if trial % 3:
+            pot += rng.random(r).round(1)
+        flow = rng.integers(0, levels + 1, (r, r)) * rng.choice([1.0, 0.5, 0.9])
+        if trial % 2:
+            flow = np.maximum(flow, flow.T)
+        if trial % 5 == 0:
+            flow[rng.random((r, r)) < 0.1] = -np.inf
+        if trial % 7 == 0:
+            flow[rng.random((r, r)) < 0.05] = rng.choice([np.nan, np.inf])
+        delta = float(rng.choice([0.0, 0.05, 0.1, 0.3, 0.5, 1.0, 1.5, 3.0]))
+        expected = _reference_merge(flow, pot, delta)
+        got = _merge_plateaus(flow, pot, delta)
+        assert np.array_equal(got, expected), (trial, r, delta)
+
+
+def test_merge_of_thousands_of_regions_is_fast():
+    # 3,000 regions (ball_and_cube at tol = 0 gives 3,740): the Python sweep over all 4.5M
+    # pairs took 66 s; the regions' groups are checked against the rule on a smaller copy above
+    import time
+
+    from pcshape.segmentation.heatwalk import _merge_plateaus
+
+    rng = np.random.default_rng(1)
+    r = 3000
+    pot = rng.uniform(1, 2, r)
+    flow = np.minimum(rng.uniform(0.5, 2, (r, r)), np.minimum.outer(pot, pot) * 1.02)
+    flow = np.minimum(flow, flow.T)
+    _merge_plateaus(flow[:5, :5], pot[:5], 0.1)      # compile outside the timing
+    start = time.perf_counter()
+    group = _merge_plateaus(flow, pot, 0.1)
+    assert time.perf_counter() - start < 5.0
+    assert len(np.unique(group)) < r
+
+
+def test_merge_tables_are_checked_against_the_memory_budget(monkeypatch, spheres):
+    from pcshape.errors import MemoryBudgetError
+    from pcshape.segmentation.heatwalk import _merge_plateaus
+
+    _, _, eig = spheres
+    walk = heat_walk(eig, 0.01, tol=0.0, merge=0, dissipator=False)
+    r = walk.params["n_walk_regions"]
+    assert 8 * r * r > 100_000
+    monkeypatch.setenv("PCSHAPE_MEMORY_BUDGET", "100kB")
+    with pytest.raises(MemoryBudgetError, match=f"{r}×{r} region flow table"):
+        heat_walk(eig, 0.01, tol=0.0, dissipator=False)
+    # the candidate pairs: every one of 4950 can merge at delta = 0.5
+    with pytest.raises(MemoryBudgetError, match="candidate region pairs"):
+        _merge_plateaus(np.ones((100, 100)), np.ones(100), 0.5)
+
+
+def test_flow_table_is_the_dense_one(monkeypatch):
+    """flow[a, b] = max k_t(x, y) over x in a, y in b, x != y, symmetric; made a block of rows
+    at a time and symmetrised a block at a time (no second r × r array)."""
+    from pcshape.segmentation import heatwalk
+
+    eig = _two_blob_eig()
+    t = 0.05
+    scaled = eig.vectors * np.exp(-eig.values * t)
+    s1 = np.einsum("ij,ij->i", scaled, eig.vectors)
+    labels = np.random.default_rng(2).integers(0, 7, len(s1))
+    kernel = _dense_kernel(eig, t)
+    np.fill_diagonal(kernel, -np.inf)
+    expected = np.array([[kernel[np.ix_(labels == a, labels == b)].max() for b in range(7)]
+                         for a in range(7)])
+    monkeypatch.setattr(heatwalk, "BLOCK_BYTES", 8 * 7 * 2)   # 2 rows of the 7 x 7 table
+    flow, _, _ = heatwalk._flows_and_noise(scaled, eig.vectors, s1, labels, 7, 13)
+    assert np.allclose(flow, expected, rtol=1e-12, atol=1e-12)
+    assert np.array_equal(flow, flow.T)
+
+
+def test_roots_of_the_votes_match_a_plain_walk():
+    """_roots: the smallest member of the cycle each vote path ends in, by pointer jumping;
+    checked against following every path by hand, and on a long chain (the Python walk with
+    ``z not in path`` on a list took 37 s for 50,000 links)."""
+    import time
+
+    from pcshape.segmentation.heatwalk import _roots
+
+    def plain(link):
+        out = []
+        for y in range(len(link)):
+            seen = []
+            while y not in seen:
+                seen.append(y)
+                y = int(link[y])
+            out.append(min(seen[seen.index(y):]))   # the cycle the path closed
+        return out
+
+    rng = np.random.default_rng(3)
+    for trial in range(500):
+        m = int(rng.integers(1, 30))
+        link = rng.integers(0, m, m)
+        if trial % 2:
+            link = np.where(rng.random(m) < 0.3, np.arange(m), link)   # fixed points
+        assert _roots(link).tolist() == plain(link), link
+    chain = np.append(np.arange(1, 50_000), 49_998)    # ends in the 2-cycle 49998 <-> 49999
+    start = time.perf_counter()
+    roots = _roots(chain)
+    assert time.perf_counter() - start < 2.0
+    assert (roots == 49_998).all()
+
+
+def test_default_t_is_the_eigensystems(spheres):
+    # the walk handed default_t the eigenvalues alone, without the eigensystem's zero
+    # tolerance: with zero_tol just above λ1 the walk ran at 0.1/λ1 instead of 0.1/λ2
+    from pcshape.segmentation.pipeline import default_t
+
+    _, op, eig = spheres
+    params = dict(eig.params or {}, zero_tol=float(eig.values[1]) * 1.01)
+    tol_eig = Eigensystem(values=eig.values, vectors=eig.vectors, mass=eig.mass, params=params)
+    assert default_t(tol_eig) < 0.9 * default_t(eig)
+    assert heat_walk(tol_eig, None, merge=0, dissipator=False).params["t"] == default_t(tol_eig)
+    assert heat_walk(eig, None, merge=0, dissipator=False).params["t"] == default_t(eig)
+    decimated = heat_walk(tol_eig, None, decimate=500, op=op, merge=0, dissipator=False)
+    assert decimated.params["t"] == default_t(tol_eig)
+
+
 @pytest.mark.slow
 def test_balls_of_ball_and_cube_separate():
     # a second shape, so the merge is not fitted to the fused spheres: six balls on a cube
@@ -304,6 +460,32 @@ def test_bad_arguments(kwargs, match):
     eig = _two_blob_eig()
     with pytest.raises(ValueError, match=match):
         heat_walk(eig, **kwargs)
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    ({"t": "0.1"}, "t must be a positive number, got '0.1'"),
+    ({"t": float("inf")}, "t must be finite"), ({"t": True}, "t must be a positive number"),
+    ({"t": 0.1, "block_size": "8"}, "block_size must be an integer"),
+    ({"t": 0.1, "block_size": 2.5}, "block_size must be an integer"),
+    ({"t": 0.1, "max_points": "10"}, "max_points must be an integer"),
+    ({"t": 0.1, "max_points": None}, "max_points must be an integer"),
+    ({"t": 0.1, "k": "100"}, "k must be an integer"), ({"t": 0.1, "k": 0}, "k must be >= 1"),
+    ({"t": 0.1, "max_iter": "5"}, "max_iter must be an integer"),
+    ({"t": 0.1, "tol": "0.1"}, "tol must be a number"),
+])
+def test_bad_arguments_are_named(kwargs, match):
+    # t="0.1" died with "ufunc 'isfinite' not supported for the input types"
+    with pytest.raises(ValueError, match=match):
+        heat_walk(_two_blob_eig(), **kwargs)
+
+
+def test_numpy_scalars_are_numbers():
+    eig = _two_blob_eig()
+    plain = heat_walk(eig, 0.05, tol=0.0, max_iter=50, block_size=16, max_points=100, k=3)
+    numpy = heat_walk(eig, np.float64(0.05), tol=np.float32(0.0), max_iter=np.int64(50),
+                      block_size=np.int32(16), max_points=np.int64(100), k=np.int16(3),
+                      merge=np.float64(2.0), plateau=np.float64(0.12))
+    assert np.array_equal(plain.labels, numpy.labels) and numpy.params["t"] == 0.05
 
 
 @pytest.mark.parametrize("kwargs, match", [

@@ -13,11 +13,15 @@ The paper's steps (Section "Heat Walks"):
 The n×n heat kernel is never held: rows ``k_t(x, ·) = Σ_i e^{-λ_i t} φ_i(x) φ_i(·)`` are made
 from the eigenvectors a block at a time and reduced at once (a max-min over the columns of the
 current exemplars, or a dot product with a region's log-density). Memory is O(n·k + b·n) for
-k eigenpairs and blocks of b rows; the measurements that set the block size are in
-``docs/heatwalk.md``.
+k eigenpairs and blocks of b rows, plus the plateau merge's table of the heat flow between
+every two of the r walk regions: 8·r² bytes, checked against the memory budget (r is tens with
+the default ``tol``; ``tol = 0`` leaves thousands: 3,740 regions, 112 MB, on ball_and_cube's
+8,000 points). The merge sorts and sweeps only the region pairs that can ever merge. The
+measurements that set the block size are in ``docs/heatwalk.md``.
 """
 from __future__ import annotations
 
+import functools
 import time
 from typing import Any, Callable, Iterator
 
@@ -45,9 +49,9 @@ MAX_POINTS = 50_000
 
 def _auto_block(n_cols: int, block_size: int | None) -> int:
     if block_size is not None:
-        if int(block_size) < 1:
-            raise ValueError(f"block_size must be >= 1, got {block_size}")
-        return int(block_size)
+        from .._args import count
+
+        return count(block_size, "block_size")
     return max(1, int(BLOCK_BYTES // (8 * max(n_cols, 1))))
 
 
@@ -60,13 +64,11 @@ def _row_blocks(n: int, block: int, report: Any = None) -> Iterator[slice]:
             report(stop, n)
 
 
-def _check_eig(eig: Any, t: float) -> tuple[np.ndarray, np.ndarray]:
+def _check_eig(eig: Any) -> tuple[np.ndarray, np.ndarray]:
     values = np.asarray(getattr(eig, "values", None), dtype=np.float64)
     vectors = np.asarray(getattr(eig, "vectors", None), dtype=np.float64)
     if vectors.ndim != 2 or values.ndim != 1 or vectors.shape[1] != len(values):
         raise ValueError("eig must be an Eigensystem with values (k,) and vectors (n, k)")
-    if not np.isfinite(t) or t <= 0:
-        raise ValueError(f"t must be a positive number, got {t}")
     if not (np.isfinite(values).all() and np.isfinite(vectors).all()):
         raise ValueError("eig has NaN or inf eigenvalues or eigenvectors")
     return values, vectors
@@ -157,25 +159,25 @@ def propagate_labels(op: Any, samples: np.ndarray, sample_labels: np.ndarray) ->
     return labels
 
 
-def _roots(link: dict[int, int]) -> dict[int, int]:
-    """Roots of a functional graph ``y -> link[y]``; a cycle's root is its smallest member."""
-    root_of: dict[int, int] = {}
-    for y in link:
-        path: list[int] = []
-        z = y
-        while z not in root_of and link[z] != z and z not in path:
-            path.append(z)
-            z = link[z]
-        if z in root_of:
-            r = root_of[z]
-        elif link[z] == z:
-            r = z
-        else:  # z closes a cycle (equal capacities): its smallest member becomes the root
-            r = min(path[path.index(z):])
-        for p in path:
-            root_of[p] = r
-        root_of.setdefault(z, r)
-    return root_of
+def _roots(link: np.ndarray) -> np.ndarray:
+    """Roots of the functional graph ``y -> link[y]`` on ``0..m-1``: the smallest member of
+    the cycle each path ends in (a fixed point, or a cycle of mutual votes on equal
+    capacities).
+
+    Pointer jumping, vectorised: after K doublings with 2^K ≥ m, ``jump[y] = link^(2^K)(y)``
+    lies on y's cycle (a path has fewer than m nodes before it) and ``low[z]`` is the smallest
+    of the 2^K nodes from z, which for a cycle node is the whole cycle. O(m log m); the
+    Python walk it replaces tested ``z not in path`` on a list (a 10,000-chain: 0.85 s).
+    """
+    link = np.asarray(link, dtype=np.int64)
+    jump = link.copy()
+    low = np.arange(len(link))
+    span = 1
+    while span < len(link):
+        np.minimum(low, low[jump], out=low)
+        jump = jump[jump]
+        span *= 2
+    return low[jump]
 
 
 def _vote(scaled: np.ndarray, vectors: np.ndarray, s: np.ndarray, exemplars: np.ndarray,
@@ -229,22 +231,20 @@ def _accumulate(scaled: np.ndarray, vectors: np.ndarray, s1: np.ndarray, max_ite
     s = s1.copy()
     converged = False
     it = 0
-    root_of: dict[int, int] = {}
+    keys = root_of = exemplars
     choice = exemplars
     for it in range(1, max_iter + 1):
         choice, s = _vote(scaled, vectors, s, exemplars, tol, block, report)
-        root_of = _roots(dict(zip(exemplars.tolist(), choice[exemplars].tolist())))
-        new_exemplars = np.unique(np.fromiter(root_of.values(), dtype=np.int64))
+        # the exemplars' own votes, as positions among the (sorted) exemplars
+        keys = exemplars
+        root_of = exemplars[_roots(np.searchsorted(exemplars, choice[exemplars]))]
+        new_exemplars = np.unique(root_of)
         if np.array_equal(new_exemplars, exemplars):
             converged = True
             break
         exemplars = new_exemplars
-    keys = np.fromiter(root_of.keys(), dtype=np.int64)
-    vals = np.fromiter(root_of.values(), dtype=np.int64)
-    order = np.argsort(keys)
-    keys, vals = keys[order], vals[order]
-    # every choice is one of the round's exemplars, i.e. a key of root_of
-    return vals[np.searchsorted(keys, choice)], it, converged
+    # every choice is one of the round's exemplars, i.e. one of keys
+    return root_of[np.searchsorted(keys, choice)], it, converged
 
 
 def _dissipators(scaled: np.ndarray, vectors: np.ndarray, labels: np.ndarray, n_regions: int,
@@ -303,10 +303,15 @@ def _flows_and_noise(scaled: np.ndarray, vectors: np.ndarray, s1: np.ndarray,
     shows between neighbouring samples.
     Returns ``(flow, noise, decay)``.
     """
+    from ..memory import check_budget
+
     n = len(s1)
+    # the one r × r array of the walk: 8 r² bytes (tol = 0 leaves thousands of regions)
+    check_budget(8.0 * n_regions * n_regions,
+                 f"the {n_regions}×{n_regions} region flow table of the heat walk's merge",
+                 hint="raise tol (fewer walk regions), walk on decimate= samples, or merge=0")
     flow = np.full((n_regions, n_regions), -np.inf)
     order = np.argsort(labels, kind="stable")
-    bounds = np.searchsorted(labels[order], np.arange(n_regions))
     nearest = np.empty(n, dtype=np.int64)
     k_near = np.empty(n)
     b = _auto_block(n, block)
@@ -314,11 +319,13 @@ def _flows_and_noise(scaled: np.ndarray, vectors: np.ndarray, s1: np.ndarray,
     pos = np.empty(n, dtype=np.int64)
     pos[order] = np.arange(n)
     half_potential = 0.5 * s1[order]
+    col_labels = np.ascontiguousarray(labels[order], dtype=np.int64)
+    region_max = _region_max_kernel()
     for rows in _row_blocks(n, b, report):
         kb = scaled[rows] @ v_sorted.T                    # columns in label order
         r = np.arange(rows.stop - rows.start)
         kb[r, pos[rows]] = -np.inf                         # exclude k_t(x, x)
-        np.maximum.at(flow, labels[rows], np.maximum.reduceat(kb, bounds, axis=1))
+        region_max(kb, labels[rows], col_labels, flow)
         # the diffusion distance to y, less the row's constant k_t(x, x): -2 (k - s¹(y)/2)
         jn = np.argmax(kb - half_potential, axis=1)
         nearest[rows] = order[jn]
@@ -327,8 +334,105 @@ def _flows_and_noise(scaled: np.ndarray, vectors: np.ndarray, s1: np.ndarray,
     noise = float(np.median(rel) / (0.6745 * np.sqrt(2.0)))
     hx, hy = np.maximum(s1, 1e-300), np.maximum(s1[nearest], 1e-300)
     decay = float(np.median(1.0 - k_near / np.sqrt(hx * hy)))
-    flow = np.maximum(flow, flow.T)
+    # flow = max(flow, flow.T), a block of rows at a time (no second r × r array): a block's
+    # rows and columns are final once written, so later blocks read symmetric values there
+    for rows in _row_blocks(n_regions, _auto_block(n_regions, None)):
+        sym = np.maximum(flow[rows], flow[:, rows].T)
+        flow[rows] = sym
+        flow[:, rows] = sym.T
     return flow, noise, max(decay, 0.0)
+
+
+@functools.lru_cache(maxsize=None)
+def _region_max_kernel():
+    import numba
+
+    @numba.njit(cache=True, nogil=True)
+    def region_max(kb, row_labels, col_labels, flow):  # pragma: no cover - compiled
+        # flow[a, b] = max(flow[a, b], kb[i, j]) for the rows i of region a and the columns j
+        # of region b, NaN kept as np.maximum keeps it. np.maximum.reduceat over the columns
+        # and np.maximum.at over the rows took 3.8 s of the 7 s pass at 3,740 regions
+        for i in range(kb.shape[0]):
+            a = row_labels[i]
+            for j in range(kb.shape[1]):
+                v = kb[i, j]
+                b = col_labels[j]
+                f = flow[a, b]
+                if f == f and (v > f or v != v):
+                    flow[a, b] = v
+
+    return region_max
+
+
+@functools.lru_cache(maxsize=None)
+def _merge_kernel():
+    import numba
+
+    from .persistence import _find
+
+    @numba.njit(cache=True, nogil=True)
+    def merge(r, iu, ju, f, order, potential, factor):  # pragma: no cover - compiled
+        parent = np.arange(r)
+        best = potential.copy()                    # the highest exemplar of each group
+        for p in order:
+            a = _find(parent, iu[p])
+            b = _find(parent, ju[p])
+            if a == b:
+                continue
+            high = best[b] if best[b] > best[a] else best[a]   # Python's max(best[a], best[b])
+            if f[p] >= factor * high:
+                if best[a] >= best[b]:
+                    parent[b] = a
+                else:
+                    parent[a] = b
+        group = np.empty(r, dtype=np.int64)
+        for a in range(r):
+            group[a] = _find(parent, a)
+        return group
+
+    return merge
+
+
+def _merge_candidates(flow: np.ndarray, potential: np.ndarray, factor: float
+                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The pairs ``i < j`` (row-major order) that the merge can ever join, and their flows.
+
+    A group's best potential only grows as groups merge and never exceeds the largest
+    potential P, so the threshold ``factor · max(best)`` a pair meets is at least
+    ``factor · max(pot_i, pot_j)`` (``factor ≥ 0``) or ``factor · P`` (``factor < 0``): a
+    pair whose flow is below that, or not finite, is skipped by the sweep whatever happens
+    before it. The table is scanned a block of rows at a time: the extra memory is the
+    candidates (checked against the memory budget), never a second r × r array.
+    """
+    from ..memory import check_budget
+
+    r = len(potential)
+    pot = np.asarray(potential, dtype=np.float64)
+    cols = np.arange(r)
+    b = _auto_block(r, None)
+    survivors = []
+    total = 0
+    for rows in _row_blocks(r, b):
+        block = flow[rows]                                      # (b, r)
+        if factor >= 0:
+            bound = factor * np.maximum(pot[rows, None], pot[None, :])
+        else:
+            bound = factor * pot.max()
+        with np.errstate(invalid="ignore"):
+            keep = np.isfinite(block) & (block >= bound)
+        keep &= cols[None, :] > np.arange(rows.start, rows.stop)[:, None]
+        i, j = np.nonzero(keep)
+        total += len(i)
+        # two int32 indices, the flow and the sort's int64 order a candidate, with the
+        # sort's temporaries
+        check_budget(32.0 * total, f"{total} candidate region pairs of the heat walk's merge",
+                     hint="raise tol (fewer walk regions) or walk on decimate= samples")
+        survivors.append((i.astype(np.int32) + rows.start, j.astype(np.int32),
+                          block[i, j].astype(np.float64)))
+    if not survivors:
+        empty = np.empty(0, dtype=np.int32)
+        return empty, empty, np.empty(0)
+    return tuple(np.concatenate(parts) for parts in zip(*survivors))  # type: ignore[return-value]
 
 
 def _merge_plateaus(flow: np.ndarray, potential: np.ndarray, delta: float) -> np.ndarray:
@@ -341,30 +445,19 @@ def _merge_plateaus(flow: np.ndarray, potential: np.ndarray, delta: float) -> np
     own. A region below a real drop (a neck, or a lower sphere next to a higher one) keeps
     its exemplar. ``delta = max(plateau, merge·σ) + d``: σ the HKS noise level and d the
     median kernel decay to the diffusion-nearest point (both from :func:`_flows_and_noise`).
+
+    ``flow[a, b]`` is read for ``a < b`` only (:func:`_flows_and_noise` symmetrises it). Only
+    the pairs that can ever merge are sorted and swept (:func:`_merge_candidates`), by a
+    compiled union-find; ties in the flow go in row-major pair order. On ball_and_cube (8,000 points, ``tol = 0``: 3,740
+    walk regions) this took 71 s as a Python loop over all r(r-1)/2 pairs
+    (docs/heatwalk.md).
     """
     r = len(potential)
-    parent = np.arange(r)
-    best = potential.astype(np.float64).copy()      # the highest exemplar of each group
-
-    def find(a: int) -> int:
-        while parent[a] != a:
-            parent[a] = parent[parent[a]]
-            a = parent[a]
-        return a
-
-    iu, ju = np.triu_indices(r, 1)
-    f = flow[iu, ju]
-    for p in np.argsort(-f, kind="stable"):
-        a, b = find(int(iu[p])), find(int(ju[p]))
-        if a == b or not np.isfinite(f[p]):
-            continue
-        # against the groups' best exemplars, not the pair's own: comparing only neighbours
-        # would chain small steps down a slope into one region (measured: the 6 balls of
-        # ball_and_cube at t = 0.03 keep distinct regions this way, not pairwise)
-        if f[p] >= (1.0 - delta) * max(best[a], best[b]):
-            keep, drop = (a, b) if best[a] >= best[b] else (b, a)
-            parent[drop] = keep
-    return np.array([find(a) for a in range(r)], dtype=np.int64)
+    factor = 1.0 - float(delta)
+    iu, ju, f = _merge_candidates(flow, potential, factor)
+    order = np.argsort(-f, kind="stable")
+    return _merge_kernel()(r, iu, ju, f, order,
+                           np.ascontiguousarray(potential, dtype=np.float64), factor)
 
 
 def check_walk_arguments(*, tol: float = TOL, max_iter: int = 100, merge: float = MERGE,
@@ -393,9 +486,10 @@ def check_walk_size(n_walk: int, k: int, max_points: int = MAX_POINTS, *,
     eigensystem (a 100,000-point eigensystem took 31 s at k = 10 before the walk refused);
     ``advice`` is the way out in the caller's own terms (``--decimate 10000`` on the
     command line)."""
+    from .._args import count
     from ..errors import InputError
 
-    if n_walk > max_points:
+    if n_walk > count(max_points, "max_points"):
         raise InputError(f"heat walk on {n_walk} points would take O(n²·k) = "
                          f"{n_walk**2 * k:.1e} operations; run it on farthest-point samples, "
                          f"e.g. {advice}")
@@ -445,7 +539,9 @@ def heat_walk(eig: Any, t: float | None, *, max_iter: int = 100, dissipator: boo
     max_points : int
         Walks on more points than this are refused up front with an
         :class:`~pcshape.errors.InputError` that suggests ``decimate=``: the time grows as
-        n²·k (memory does not: it stays O(n·k + block)).
+        n²·k. Memory does not: O(n·k + block) for the kernel, plus 8·r² bytes for the
+        merge's flow table of r walk regions (checked against the memory budget, a
+        :class:`~pcshape.errors.MemoryBudgetError` up front when over it).
     merge, plateau : float
         After the walk, merge accumulator regions joined by a heat plateau: when the largest
         kernel value between two regions is below the higher exemplar's potential by less
@@ -472,11 +568,19 @@ def heat_walk(eig: Any, t: float | None, *, max_iter: int = 100, dissipator: boo
         None), ``n_accumulators``, ``decimate``, ``noise``, ``decay``, ``n_walk_regions``
         (accumulators before the merge), ``seconds``.
     """
+    from .._args import count, positive
+
     start = time.perf_counter()
     if eig is not None:
-        values, vectors = _check_eig(eig, 1.0 if t is None else t)
+        values, vectors = _check_eig(eig)
         n = vectors.shape[0]
+    if t is not None:
+        t = positive(t, "t")
     check_walk_arguments(tol=tol, max_iter=max_iter, merge=merge, plateau=plateau)
+    if block_size is not None:
+        block_size = count(block_size, "block_size")
+    k = count(k, "k")
+    max_points = count(max_points, "max_points")
     if progress is not None and not callable(progress):
         raise TypeError(f"progress must be a callable progress(done, total), got {progress!r}")
     if not isinstance(dissipator, (bool, np.bool_)):
@@ -495,8 +599,6 @@ def heat_walk(eig: Any, t: float | None, *, max_iter: int = 100, dissipator: boo
         if op is None:
             raise ValueError("decimate= needs op= (the operator, for its points and neighbour "
                              "graph)")
-        from .._args import count
-
         # the samples get an operator of their own, which needs 4 points (2.7 ran as 2)
         m = count(decimate, "decimate", minimum=4)
         if m < len(op.points):
@@ -517,8 +619,8 @@ def heat_walk(eig: Any, t: float | None, *, max_iter: int = 100, dissipator: boo
         sub = pts if samples is None else pts[samples]
         mark = time.perf_counter()
         sub_eig = eigensystem(laplacian(sub, method=getattr(op, "method", "spcl")),
-                              min(int(k), len(sub) - 1))
-        values, vec = _check_eig(sub_eig, 1.0 if t is None else t)
+                              min(k, len(sub) - 1))
+        values, vec = _check_eig(sub_eig)
         stages["eigensystem"] = time.perf_counter() - mark
         n = len(pts)
     else:
@@ -526,9 +628,9 @@ def heat_walk(eig: Any, t: float | None, *, max_iter: int = 100, dissipator: boo
     if t is None:
         from .pipeline import default_t
 
-        t = default_t(type("E", (), {"values": values})())
-    if not np.isfinite(t) or t <= 0:
-        raise ValueError(f"t must be a positive number, got {t}")
+        # the eigensystem itself, not its values alone: default_t skips the zero modes by
+        # its params["zero_tol"] (dropped, the default t was 0.051 where default_t gave 0.017)
+        t = positive(default_t(eig if eig is not None else sub_eig), "the default t")
 
     coef = np.exp(-values * float(t))
     scaled = vec * coef                      # rows A_x with k_t(x, y) = A_x · φ(y)
