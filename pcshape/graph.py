@@ -9,6 +9,7 @@ ring neighbourhoods) can run on the very same graph as the segmentation.
 from __future__ import annotations
 
 import contextlib
+import warnings
 import weakref
 from dataclasses import dataclass
 from typing import Any, Literal
@@ -211,6 +212,44 @@ def neighbor_graph(op: Any, nu: int = 10, kind: GraphKind = "spcl", *,
     return a
 
 
+def _knn_length_graph(nbr: np.ndarray, pts: np.ndarray, keep: np.ndarray | None = None,
+                      edge_ok: np.ndarray | None = None) -> sp.csr_matrix:
+    """The symmetric kNN graph with Euclidean edge lengths.
+
+    ``keep`` restricts it to those points; ``edge_ok`` (one flag per entry of ``nbr``,
+    row-major) drops the other graph edges.
+    """
+    n, k = nbr.shape
+    rows = np.repeat(np.arange(n), k)
+    cols = nbr.ravel()
+    ok = np.ones(len(rows), dtype=bool) if edge_ok is None else np.asarray(edge_ok).ravel()
+    if keep is not None:
+        ok = ok & keep[rows] & keep[cols]
+    rows, cols = rows[ok], cols[ok]
+    w = np.maximum(np.linalg.norm(pts[rows] - pts[cols], axis=1), 1e-300)
+    g = sp.csr_matrix((w, (rows, cols)), shape=(n, n))
+    return g.maximum(g.T).tocsr()
+
+
+def _nearest_seed_labels(graph: sp.csr_matrix, seeds: np.ndarray, seed_labels: np.ndarray,
+                         n: int) -> np.ndarray:
+    """Each point takes the label of its graph-nearest seed (-1 when none is reachable):
+    one multi-source Dijkstra. (heatwalk.propagate_labels holds a copy of this and of
+    :func:`_knn_length_graph`, with a Euclidean fallback for the unreached.)"""
+    from scipy.sparse.csgraph import dijkstra
+
+    labels = np.full(n, -1, dtype=np.int64)
+    if len(seeds) == 0:
+        return labels
+    _, _, src = dijkstra(graph, directed=False, indices=seeds, min_only=True,
+                         return_predecessors=True)
+    index_of = np.full(n, -1, dtype=np.int64)
+    index_of[seeds] = np.arange(len(seeds))
+    ok = src >= 0
+    labels[ok] = seed_labels[index_of[src[ok]]]
+    return labels
+
+
 def neighbor_lists(graph: sp.csr_matrix) -> list[np.ndarray]:
     """Each row's neighbours as a list of index arrays (the form GUDHI's ToMATo takes)."""
     g = sp.csr_matrix(graph)
@@ -238,6 +277,7 @@ RingMethod = Literal["delaunay", "kmeans"]
 # points triangulated around a point for its rings: a hexagonal 3-ring (6 + 12 + 18), i.e. the
 # estimated 2-ring and the ring that closes it (measurements: docs/heatwalk.md, "Rings")
 LOCAL_POINTS = 36
+KMEANS_ITER = 50  # Lloyd iterations of the 1-D k-means (rings and curvature classes)
 
 
 def _row(w: sp.csr_matrix, i: int) -> tuple[np.ndarray, np.ndarray]:
@@ -248,16 +288,27 @@ def _row(w: sp.csr_matrix, i: int) -> tuple[np.ndarray, np.ndarray]:
     return cols[keep], vals[keep]
 
 
-def _kmeans_rings(cols: np.ndarray, vals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The paper's rule: k-means (3 clusters) on a row's values; largest values = 1-ring."""
+def _kmeans_1d(values: np.ndarray, k: int) -> np.ndarray:
+    """Labels of a 1-D k-means: SciPy's kmeans2, 50 Lloyd iterations from centres at the
+    quantiles ``(j + ½) / k`` (deterministic: no random restarts, same answer every time).
+    An empty class keeps its centre and labels nothing; SciPy's warning about it is dropped,
+    as it says nothing a caller could act on. Used for the rings' 3 classes (sextiles) and
+    the curvature classes; :func:`_kmeans_row` is the rings' compiled copy."""
     from scipy.cluster.vq import kmeans2
 
+    v = np.asarray(values).reshape(-1, 1)
+    init = np.quantile(values, (np.arange(k) + 0.5) / k).reshape(-1, 1)
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message="One of the clusters is empty")
+        _, lab = kmeans2(v, init, minit="matrix", iter=KMEANS_ITER)
+    return lab.astype(np.int64)
+
+
+def _kmeans_rings(cols: np.ndarray, vals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The paper's rule: k-means (3 clusters) on a row's values; largest values = 1-ring."""
     if len(cols) < 3:
         return cols, cols
-    v = vals.reshape(-1, 1)
-    # deterministic start at the row's sextiles: no random restarts, same answer every time
-    init = np.quantile(vals, [1 / 6, 1 / 2, 5 / 6]).reshape(-1, 1)
-    _, lab = kmeans2(v, init, minit="matrix", iter=50)
+    lab = _kmeans_1d(vals, 3)
     cent = np.array([vals[lab == c].mean() if (lab == c).any() else -np.inf for c in range(3)])
     order = np.argsort(-cent)
     one = cols[lab == order[0]]
@@ -484,6 +535,135 @@ def _delaunay_screen(indptr, indices, data, nbr, pts, normals, f, local_points):
     return out
 
 
+# a k-means decision closer than this (× the row's largest affinity) to a tie is left to SciPy
+KMEANS_TIE = 1e-9
+
+
+@njit(cache=True)
+def _kmeans_row(vals, pick, tol):  # pragma: no cover - compiled
+    """:func:`_kmeans_rings` on one row without SciPy: (certain, member of the ring).
+
+    The same Lloyd iterations as ``kmeans2(v, sextiles, minit="matrix", iter=50)``: squared
+    distances with the first nearest centre, centres as sequential sums over the row's order,
+    an empty cluster's centre left in place; it stops at a fixed point, where the labels of
+    every later iteration are the same. Its decisions are those of SciPy's run unless one is
+    within ``tol`` of a tie (a value about as near two centres, two cluster means that the
+    ring's choice depends on about equal: rounding may then decide), which returns
+    ``certain=False``. ``pick``: 1 the top cluster, 2 the top two.
+    """
+    m = len(vals)
+    s = np.sort(vals)
+    codes = np.empty(3)
+    for c in range(3):
+        h = (1.0 / 6.0, 0.5, 5.0 / 6.0)[c] * (m - 1)
+        lo = int(np.floor(h))
+        hi = min(lo + 1, m - 1)
+        codes[c] = s[lo] + (s[hi] - s[lo]) * (h - lo)
+    lab = np.empty(m, dtype=np.int64)
+    prev = np.full(m, -1, dtype=np.int64)
+    member = np.zeros(m, dtype=np.bool_)
+    for it in range(KMEANS_ITER):
+        same = True
+        for a in range(m):
+            x = vals[a]
+            best, bd = 0, np.inf
+            for c in range(3):
+                d = x - codes[c]
+                d = d * d
+                if d < bd:
+                    best, bd = c, d
+            ab = abs(x - codes[best])
+            for c in range(3):
+                if c != best and abs(abs(x - codes[c]) - ab) <= tol:
+                    return False, member
+            lab[a] = best
+            same = same and best == prev[a]
+        if same or it == KMEANS_ITER - 1:
+            break
+        sums = np.zeros(3)
+        cnt = np.zeros(3)
+        for a in range(m):
+            sums[lab[a]] += vals[a]
+            cnt[lab[a]] += 1.0
+        for c in range(3):
+            if cnt[c] > 0:
+                codes[c] = sums[c] / cnt[c]
+        prev[:] = lab
+    sums = np.zeros(3)
+    cnt = np.zeros(3)
+    for a in range(m):
+        sums[lab[a]] += vals[a]
+        cnt[lab[a]] += 1.0
+    # the rings' order of the clusters: by mean value, empty clusters last
+    if pick == 1:
+        top = -1
+        for c in range(3):
+            if cnt[c] > 0 and (top < 0 or sums[c] / cnt[c] > sums[top] / cnt[top]):
+                top = c
+        for c in range(3):
+            if c != top and cnt[c] > 0 and sums[c] / cnt[c] >= sums[top] / cnt[top] - tol:
+                return False, member
+        for a in range(m):
+            member[a] = lab[a] == top
+        return True, member
+    bottom = -1
+    nonempty = 0
+    for c in range(3):
+        if cnt[c] > 0:
+            nonempty += 1
+            if bottom < 0 or sums[c] / cnt[c] < sums[bottom] / cnt[bottom]:
+                bottom = c
+    if nonempty < 3:  # the top two hold every value
+        member[:] = True
+        return True, member
+    for c in range(3):
+        if c != bottom and sums[c] / cnt[c] <= sums[bottom] / cnt[bottom] + tol:
+            return False, member
+    for a in range(m):
+        member[a] = lab[a] != bottom
+    return True, member
+
+
+@njit(cache=True)
+def _kmeans_screen(indptr, indices, data, f, pick, rel_tol):  # pragma: no cover - compiled
+    """Per point of ``local_maxima(method="kmeans")``: 0 no maximum, 1 a maximum, 2 left to
+    the SciPy path (a k-means decision within ``rel_tol`` of a tie, see :func:`_kmeans_row`).
+
+    A row of fewer than 3 affinities is its own 1- and 2-ring, and the 6-ring is the row
+    whatever the clusters (the 2-ring is part of it), so neither needs the k-means.
+    """
+    n = len(indptr) - 1
+    out = np.full(n, 2, dtype=np.int8)
+    for i in range(n):
+        lo, hi = indptr[i], indptr[i + 1]
+        m = 0
+        for e in range(lo, hi):
+            if indices[e] != i and data[e] < 0:
+                m += 1
+        cols = np.empty(m, dtype=np.int64)
+        vals = np.empty(m)
+        m = 0
+        for e in range(lo, hi):
+            if indices[e] != i and data[e] < 0:
+                cols[m] = indices[e]
+                vals[m] = -data[e]
+                m += 1
+        if m >= 3 and pick != 6:
+            certain, member = _kmeans_row(vals, pick, rel_tol * vals.max())
+            if not certain:
+                continue
+        else:
+            member = np.ones(m, dtype=np.bool_)
+        top = 1
+        for a in range(m):
+            j = cols[a]
+            if member[a] and not (f[i] > f[j] or (f[i] == f[j] and i < j)):
+                top = 0
+                break
+        out[i] = top
+    return out
+
+
 def local_maxima(op: Any, f: Any, rings: int = 2, *, method: RingMethod = "delaunay"
                  ) -> np.ndarray:
     """Feature points of a signature: points maximal within their estimated ring.
@@ -532,9 +712,16 @@ def local_maxima(op: Any, f: Any, rings: int = 2, *, method: RingMethod = "delau
             np.ascontiguousarray(op.neighbors, dtype=np.int64),
             np.ascontiguousarray(op.points, dtype=np.float64),
             np.ascontiguousarray(op.normals, dtype=np.float64), f, LOCAL_POINTS))[0]
+        out = []
+    elif w.dtype != np.float64:  # SciPy's k-means would run in that precision: all exact
+        candidates, out = np.arange(n), []
     else:
-        candidates = np.arange(n)
-    out = []
+        # the 1-D k-means of every row compiled, the same decisions as SciPy's; the rows
+        # where one is within rounding of a tie take the SciPy path
+        status = _kmeans_screen(w.indptr.astype(np.int64), w.indices.astype(np.int64), w.data,
+                                f, int(rings), KMEANS_TIE)
+        candidates = np.nonzero(status == 2)[0]
+        out = np.nonzero(status == 1)[0].tolist()
     for i in candidates.tolist():
         ring = getattr(_rings(op, w, i, method), pick)
         if ring.size == 0:
@@ -543,5 +730,5 @@ def local_maxima(op: Any, f: Any, rings: int = 2, *, method: RingMethod = "delau
         fr = f[ring]
         if ((f[i] > fr) | ((f[i] == fr) & (i < ring))).all():
             out.append(i)
-    out = np.asarray(out, dtype=np.int64)
+    out = np.sort(np.asarray(out, dtype=np.int64))  # ties of f: the lower index first
     return out[np.argsort(-f[out], kind="stable")]

@@ -166,3 +166,120 @@ def test_local_maxima_screen_is_exact_near_degenerate_neighbourhoods(case):
             every = [i for i, r_ in enumerate(all_rings)
                      if all(f[i] > f[j] or (f[i] == f[j] and i < j) for j in getattr(r_, pick))]
             assert sorted(local_maxima(op, f, rings=rings).tolist()) == every
+
+
+def _reference_kmeans_rings(op):
+    """The rings of ``method="kmeans"`` as local_maxima computed them before the compiled
+    k-means (one SciPy kmeans2 per point: 230 s on a 50,000-point torus), kept as the
+    reference: (one, two, six) per point."""
+    from scipy.cluster.vq import kmeans2
+
+    w = sp.csr_matrix(op.stiffness)
+    out = []
+    for i in range(w.shape[0]):
+        lo, hi = w.indptr[i], w.indptr[i + 1]
+        cols, vals = w.indices[lo:hi], w.data[lo:hi]
+        keep = (cols != i) & (vals < 0)
+        cols, vals = cols[keep], -vals[keep]
+        if len(cols) < 3:
+            out.append((cols, cols, cols))
+            continue
+        init = np.quantile(vals, [1 / 6, 1 / 2, 5 / 6]).reshape(-1, 1)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            _, lab = kmeans2(vals.reshape(-1, 1), init, minit="matrix", iter=50)
+        cent = np.array([vals[lab == c].mean() if (lab == c).any() else -np.inf
+                         for c in range(3)])
+        order = np.argsort(-cent)
+        two = cols[(lab == order[0]) | (lab == order[1])]
+        out.append((cols[lab == order[0]], two, np.union1d(cols, two)))
+    return out
+
+
+def _reference_maxima(all_rings, f, rings):
+    pick = {1: 0, 2: 1, 6: 2}[rings]
+    out = []
+    for i, r in enumerate(all_rings):
+        ring = r[pick]
+        if ring.size == 0 or ((f[i] > f[ring]) | ((f[i] == f[ring]) & (i < ring))).all():
+            out.append(i)
+    out = np.asarray(out, dtype=np.int64)
+    return out[np.argsort(-f[out], kind="stable")]
+
+
+@pytest.fixture(scope="module")
+def kmeans_clouds():
+    clouds = {"torus": datasets.torus(400, seed=1).points, "grid": datasets.square_grid(15).points,
+              "noisy sphere": datasets.sphere(n=250).with_noise(0.05).points}
+    ops = {k: pcshape.laplacian(p, method="spcl") for k, p in clouds.items()}
+    return {k: (op, _reference_kmeans_rings(op)) for k, op in ops.items()}
+
+
+def test_kmeans_local_maxima_match_the_per_point_scipy_rule(kmeans_clouds):
+    # the compiled k-means decides each point as SciPy's kmeans2 did
+    for op, all_rings in kmeans_clouds.values():
+        n = len(all_rings)
+        for i in range(0, n, 20):   # the rings themselves: the k-means shared with curvature
+            r = ring_neighborhoods(op, i, method="kmeans")
+            want = all_rings[i]
+            assert all(np.array_equal(a, np.sort(b)) for a, b in zip((r.one, r.two, r.six), want))
+        rng = np.random.default_rng(2)
+        for f in (rng.random(n), np.round(4 * op.points[:, 0]), op.points[:, 1] ** 2):
+            for rings in (1, 2, 6):
+                got = local_maxima(op, f, rings=rings, method="kmeans")
+                assert np.array_equal(got, _reference_maxima(all_rings, f, rings))
+
+
+def test_kmeans_local_maxima_mix_the_scipy_path_in(kmeans_clouds, monkeypatch):
+    # a wide tie margin sends part of the points to the SciPy path, as near-ties are
+    import pcshape.graph as graph
+
+    monkeypatch.setattr(graph, "KMEANS_TIE", 1e-4)
+    op, all_rings = kmeans_clouds["torus"]
+    w = sp.csr_matrix(op.stiffness)
+    f = np.round(4 * op.points[:, 0])   # ties of f: the order of equal values is checked too
+    for rings in (1, 2):
+        status = graph._kmeans_screen(w.indptr.astype(np.int64), w.indices.astype(np.int64),
+                                      w.data, f, rings, 1e-4)
+        assert 0 < (status == 2).sum() < 0.6 * len(f)
+        got = local_maxima(op, f, rings=rings, method="kmeans")
+        assert np.array_equal(got, _reference_maxima(all_rings, f, rings))
+
+
+def test_kmeans_local_maxima_run_scipy_on_near_ties_only(kmeans_clouds, monkeypatch):
+    import pcshape.graph as graph
+
+    calls = []
+    real = graph._kmeans_rings
+    monkeypatch.setattr(graph, "_kmeans_rings", lambda c, v: calls.append(1) or real(c, v))
+    op, _ = kmeans_clouds["torus"]
+    f = np.random.default_rng(0).random(len(op.points))
+    for rings in (1, 2, 6):
+        local_maxima(op, f, rings=rings, method="kmeans")
+    assert len(calls) <= 0.01 * 3 * len(op.points)   # was one kmeans2 per point and ring
+
+
+def test_compiled_kmeans_row_is_scipy_s_or_says_it_is_unsure():
+    # rows built to sit near ties: values an ulp apart, repeated tenths, a clump 1e-12 wide
+    from scipy.cluster.vq import kmeans2
+
+    from pcshape.graph import _kmeans_row
+
+    rng = np.random.default_rng(0)
+    unsure = 0
+    for t in range(600):
+        m = int(rng.integers(3, 50))
+        v = [rng.random(m), 1 + rng.integers(0, 3, m) * 2.0 ** -52,
+             0.1 * rng.integers(1, 4, m),
+             np.concatenate([rng.random(m // 2), 0.5 + 1e-12 * rng.random(m - m // 2)])][t % 4]
+        init = np.quantile(v, [1 / 6, 1 / 2, 5 / 6]).reshape(-1, 1)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            _, lab = kmeans2(v.reshape(-1, 1), init, minit="matrix", iter=50)
+        cent = np.array([v[lab == c].mean() if (lab == c).any() else -np.inf for c in range(3)])
+        order = np.argsort(-cent)
+        for pick, want in ((1, lab == order[0]), (2, (lab == order[0]) | (lab == order[1]))):
+            sure, member = _kmeans_row(v, pick, 1e-9 * v.max())
+            unsure += not sure
+            assert not sure or np.array_equal(member, want)
+    assert 0 < unsure < 600   # both ways taken
