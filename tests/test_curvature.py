@@ -99,12 +99,56 @@ def test_segments_are_labelled_by_size_with_flat_peaks(noisy_cube):
 
 @pytest.mark.parametrize("kwargs", [{"n_segments": 0}, {"n_classes": 0}, {"n_segments": 1.5},
                                     {"n_classes": 2.5}, {"min_size": 0}, {"min_seed": True},
-                                    {"threshold_ratio": -0.5}])
+                                    {"threshold_ratio": -0.5}, {"threshold": "6"},
+                                    {"threshold_ratio": None}, {"edge_angle": None},
+                                    {"edge_angle": "30"}, {"barrier_radius": "2"},
+                                    {"threshold": float("nan")}, {"refine": "yes"},
+                                    {"refine": 0.5}, {"refine": None}])
 def test_bad_arguments(noisy_cube, kwargs):
-    # 1.5 segments ran as 1 and stayed 1.5 in params
+    # 1.5 segments ran as 1 and stayed 1.5 in params; threshold="6" and edge_angle=None died
+    # in NumPy ("ufunc 'isfinite' not supported", "'<' not supported") without naming them
     _, op = noisy_cube
     with pytest.raises(ValueError, match=next(iter(kwargs))):
         curvature_segmentation(op, **kwargs)
+    if "edge_angle" in kwargs or "refine" in kwargs:
+        with pytest.raises(ValueError, match=next(iter(kwargs))):
+            curvature(op, **kwargs)
+
+
+def test_numpy_scalars_are_numbers(noisy_cube):
+    _, op = noisy_cube
+    a = curvature_segmentation(op)
+    b = curvature_segmentation(op, threshold=np.float32(6), edge_angle=np.int64(30),
+                               barrier_radius=np.float64(3), threshold_ratio=np.float16(0.6),
+                               refine=np.bool_(True))
+    assert np.array_equal(a.labels, b.labels)
+
+
+def test_params_record_the_refine_ratio_used(noisy_cube):
+    # refine=8.0 was recorded as True, like the default's ratio 1
+    _, op = noisy_cube
+    assert curvature_segmentation(op, refine=8.0).params["refine"] == 8.0
+    assert curvature_segmentation(op).params["refine"] == 1.0
+    assert curvature_segmentation(op, refine=False).params["refine"] is False
+
+
+def test_one_segmentation_refines_the_normals_once(noisy_cube, monkeypatch):
+    # curvature, the normal turns and the sharp-edge barrier each refined them (3 PCAs of all
+    # points: 3.9 s of 8.2 s at 100,000 points); all three steps read the same normals
+    from dataclasses import replace
+
+    import pcshape.segmentation.curvature as cm
+
+    _, op = noisy_cube
+    calls = []
+    real = cm.refined_normals
+    monkeypatch.setattr(cm, "refined_normals", lambda *a, **k: calls.append(k) or real(*a, **k))
+    seg = curvature_segmentation(op)
+    assert calls == [{"ratio": 1.0}]
+    monkeypatch.setattr(cm, "refined_normals", real)
+    given = curvature_segmentation(replace(op, normals=real(op, ratio=1.0)), refine=False)
+    assert np.array_equal(seg.labels, given.labels)
+    assert seg.params["sharp"] == given.params["sharp"]
 
 
 def test_clumped_curvatures_warn_of_nothing():

@@ -104,11 +104,23 @@ def test_orientation_of_normals_does_not_matter():
 
 
 @pytest.mark.parametrize("kwargs", [{"angle": 0}, {"angle": 95}, {"radius": 0},
-                                    {"rule": "nearest"}])
+                                    {"rule": "nearest"}, {"radius": "2"}, {"angle": None},
+                                    {"angle": "30"}, {"radius": float("inf")},
+                                    {"radius": None}, {"refine": "no"}, {"refine": 0.5}])
 def test_bad_arguments(kwargs):
+    # radius="2" died with "ufunc 'isfinite' not supported", angle=None with "'<' not
+    # supported": neither named the argument
     op = pcshape.laplacian(datasets.sphere(n=500).points, method="robust")
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match=next(iter(kwargs))):
         sharp_edges(op, **kwargs)
+
+
+def test_numpy_scalars_are_numbers():
+    op = pcshape.laplacian(datasets.cube(n=1500).points, method="spcl")
+    want = sharp_edges(op)
+    assert want.any()
+    assert np.array_equal(sharp_edges(op, np.float32(30), radius=np.int64(2),
+                                      refine=np.float64(8)), want)
 
 
 @pytest.mark.slow

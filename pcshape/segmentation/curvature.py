@@ -27,9 +27,9 @@ import numpy as np
 import scipy.sparse as sp
 from numba import njit, prange
 
-from .._args import expect
+from .._args import expect, is_real, positive
 from ..errors import PcshapeWarning
-from ..graph import distinct_points
+from ..graph import _kmeans_1d, _knn_length_graph, _nearest_seed_labels, distinct_points
 from . import Segmentation
 
 # Defaults (measured: docs/curvature.md)
@@ -82,6 +82,28 @@ def _spacing(pts: np.ndarray, nbr: np.ndarray) -> float:
     return float(d.mean()) if len(d) else 1.0
 
 
+def _degrees(value: Any, name: str) -> float:
+    """``value`` as an angle strictly between 0 and 90 degrees."""
+    if not is_real(value) or not 0 < value < 90:
+        raise ValueError(f"{name} must be a number of degrees between 0 and 90, got {value!r}")
+    return float(value)
+
+
+def _non_negative(value: Any, name: str) -> float:
+    if not is_real(value) or not (np.isfinite(value) and value >= 0):
+        raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+    return float(value)
+
+
+def _refine_ratio(refine: Any, default_ratio: float) -> float | None:
+    """The ratio ``refine`` asks for (None: the operator's own normals); see :func:`_normals`."""
+    if isinstance(refine, (bool, np.bool_)) or (is_real(refine) and refine == 0):
+        return default_ratio if refine else None  # 0: off, as its truthiness said
+    if not (is_real(refine) and refine >= 1.0):  # a string, None, NaN or a ratio below 1
+        raise ValueError(f"refine must be True, False or a ratio >= 1, got {refine!r}")
+    return float(refine)
+
+
 def _angles(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Orientation-free angle in degrees between unit vectors (broadcast over rows)."""
     c = np.abs(np.einsum("...i,...i->...", a, b))
@@ -92,14 +114,9 @@ def _normals(op: Any, refine: bool | float, default_ratio: float) -> np.ndarray:
     """The normals a step works with: ``refine`` False → the operator's; True → refined at
     ``default_ratio``; a number ≥ 1 → refined at that ratio (1: wherever a shifted
     neighbourhood is more planar at all)."""
-    if isinstance(refine, (bool, np.bool_)) or refine == 0:  # 0: off, as its truthiness said
-        if not refine:
-            return np.asarray(op.normals, dtype=np.float64)
-        ratio = default_ratio
-    else:
-        ratio = float(refine)
-    if not ratio >= 1.0:
-        raise ValueError(f"refine must be True, False or a ratio >= 1, got {refine!r}")
+    ratio = _refine_ratio(refine, default_ratio)
+    if ratio is None:
+        return np.asarray(op.normals, dtype=np.float64)
     return refined_normals(op, ratio=ratio)
 
 
@@ -184,11 +201,16 @@ def curvature(op: Any, *, edge_angle: float = EDGE_ANGLE, refine: bool | float =
     :func:`refined_normals`' default 8; a number gives the ratio.
     """
     expect(op, "operator", "curvature", "op")
+    edge_angle = _degrees(edge_angle, "edge_angle")
     twins = distinct_points(op)
     if twins is not None:
         return curvature(twins.op, edge_angle=edge_angle, refine=refine)[twins.group]
+    return _curvature(op, _normals(op, refine, SEGMENT_REFINE_RATIO), edge_angle)
+
+
+def _curvature(op: Any, nrm: np.ndarray, edge_angle: float) -> np.ndarray:
+    """:func:`curvature` from the normals ``nrm`` (a cloud without coinciding points)."""
     _, nbr = _points_neighbors(op)
-    nrm = _normals(op, refine, SEGMENT_REFINE_RATIO)
     dev = normal_deviation(op, nrm, below=edge_angle)
     return 0.5 * (dev + dev[nbr].mean(axis=1))
 
@@ -231,18 +253,22 @@ def sharp_edges(op: Any, angle: float = EDGE_ANGLE, *, radius: float = EDGE_RADI
     (n,) bool
     """
     expect(op, "operator", "sharp_edges", "op")
-    if not 0 < angle < 90:
-        raise ValueError(f"angle must be between 0 and 90 degrees, got {angle}")
-    if not (np.isfinite(radius) and radius > 0):
-        raise ValueError(f"radius must be finite and positive, got {radius}")
+    angle = _degrees(angle, "angle")
+    radius = positive(radius, "radius")
     if rule not in ("crease", "pairs"):
         raise ValueError(f"unknown sharp-edge rule {rule!r}; choose 'crease' or 'pairs'")
+    _refine_ratio(refine, REFINE_RATIO)  # a bad refine is named before any work
     twins = distinct_points(op)
     if twins is not None:
         return sharp_edges(twins.op, angle, radius=radius, refine=refine,
                            rule=rule)[twins.group]
+    return _sharp_edges(op, _normals(op, refine, REFINE_RATIO), angle, radius, rule)
+
+
+def _sharp_edges(op: Any, nrm: np.ndarray, angle: float, radius: float, rule: str
+                 ) -> np.ndarray:
+    """:func:`sharp_edges` from the normals ``nrm`` (a cloud without coinciding points)."""
     pts, nbr = _points_neighbors(op)
-    nrm = _normals(op, refine, REFINE_RATIO)
     spacing = _spacing(pts, nbr)
     n, k = nbr.shape
     if rule == "crease":
@@ -314,59 +340,6 @@ def _crease_distance(pts, nrm, rows, idx, dist, cos_max, n):  # pragma: no cover
         sin = np.sqrt(max(1.0 - dot * dot, 1e-12))
         out[r] = abs(off) / sin
     return out
-
-
-def _graph(nbr: np.ndarray, pts: np.ndarray, keep: np.ndarray | None = None,
-           edge_ok: np.ndarray | None = None) -> sp.csr_matrix:
-    """The symmetric kNN graph with Euclidean edge lengths.
-
-    ``keep`` restricts it to those points; ``edge_ok`` (one flag per entry of ``nbr``,
-    row-major) drops the other graph edges.
-    """
-    n, k = nbr.shape
-    rows = np.repeat(np.arange(n), k)
-    cols = nbr.ravel()
-    ok = np.ones(len(rows), dtype=bool) if edge_ok is None else np.asarray(edge_ok).ravel()
-    if keep is not None:
-        ok = ok & keep[rows] & keep[cols]
-    rows, cols = rows[ok], cols[ok]
-    w = np.maximum(np.linalg.norm(pts[rows] - pts[cols], axis=1), 1e-300)
-    g = sp.csr_matrix((w, (rows, cols)), shape=(n, n))
-    return g.maximum(g.T).tocsr()
-
-
-def _grow(graph: sp.csr_matrix, seeds: np.ndarray, seed_labels: np.ndarray, n: int
-          ) -> np.ndarray:
-    """Each point takes the label of its graph-nearest seed (-1 when none is reachable)."""
-    from scipy.sparse.csgraph import dijkstra
-
-    labels = np.full(n, -1, dtype=np.int64)
-    if len(seeds) == 0:
-        return labels
-    _, _, src = dijkstra(graph, directed=False, indices=seeds, min_only=True,
-                         return_predecessors=True)
-    index_of = np.full(n, -1, dtype=np.int64)
-    index_of[seeds] = np.arange(len(seeds))
-    ok = src >= 0
-    labels[ok] = seed_labels[index_of[src[ok]]]
-    return labels
-
-
-def _kmeans_1d(values: np.ndarray, k: int, seed: int = 0) -> np.ndarray:
-    from scipy.cluster.vq import kmeans2
-
-    v = values.reshape(-1, 1).astype(np.float64)
-    k = int(min(k, len(np.unique(values))))
-    if k <= 1:
-        return np.zeros(len(values), dtype=np.int64)
-    # deterministic start: centres at evenly spaced quantiles
-    init = np.quantile(values, (np.arange(k) + 0.5) / k).reshape(-1, 1)
-    with warnings.catch_warnings():
-        # clumped values (a noise-free cube: most curvatures 0) leave a class empty; its
-        # centre stays put and no point carries its label, so the warning says nothing to act on
-        warnings.filterwarnings("ignore", message="One of the clusters is empty")
-        _, lab = kmeans2(v, init, minit="matrix", iter=50, seed=seed)
-    return lab.astype(np.int64)
 
 
 def _merge(labels: np.ndarray, curv: np.ndarray, jump: np.ndarray, nbr: np.ndarray,
@@ -520,7 +493,8 @@ def curvature_segmentation(op: Any, *, n_segments: int | None = None,
     Segmentation
         Labels ordered by region size (0 the largest); ``peak`` the flattest point of each
         region, ``peak_value`` its mean curvature in degrees; ``params["sharp"]`` the number
-        of sharp-edge points.
+        of sharp-edge points, ``params["refine"]`` the ratio the normals were refined at
+        (1.0 for ``refine=True``; False when they were not).
     """
     expect(op, "operator", "curvature_segmentation", "op")
     from .._args import count
@@ -532,14 +506,11 @@ def curvature_segmentation(op: Any, *, n_segments: int | None = None,
     min_seed = count(min_seed, "min_seed")
     if min_size is not None:
         min_size = count(min_size, "min_size")
-    if not 0 < edge_angle < 90:
-        raise ValueError(f"edge_angle must be between 0 and 90 degrees, got {edge_angle}")
-    if not (np.isfinite(threshold) and threshold >= 0):
-        raise ValueError(f"threshold must be finite and >= 0 (degrees), got {threshold}")
-    if not (np.isfinite(threshold_ratio) and threshold_ratio >= 0):
-        raise ValueError(f"threshold_ratio must be finite and >= 0, got {threshold_ratio}")
-    if not (np.isfinite(barrier_radius) and barrier_radius > 0):
-        raise ValueError(f"barrier_radius must be finite and positive, got {barrier_radius}")
+    edge_angle = _degrees(edge_angle, "edge_angle")
+    threshold = _non_negative(threshold, "threshold")
+    threshold_ratio = _non_negative(threshold_ratio, "threshold_ratio")
+    barrier_radius = positive(barrier_radius, "barrier_radius")
+    _refine_ratio(refine, SEGMENT_REFINE_RATIO)  # a bad refine is named before any work
     settings = dict(n_segments=n_segments, edge_angle=edge_angle, n_classes=n_classes,
                     threshold=threshold, threshold_ratio=threshold_ratio, min_seed=min_seed,
                     min_size=min_size, refine=refine, barrier_radius=barrier_radius)
@@ -555,7 +526,7 @@ def curvature_segmentation(op: Any, *, n_segments: int | None = None,
 def _segment_by_curvature(op: Any, *, n_segments: int | None, edge_angle: float,
                           n_classes: int, threshold: float, threshold_ratio: float,
                           min_seed: int,
-                          min_size: int | None, refine: bool, barrier_radius: float,
+                          min_size: int | None, refine: bool | float, barrier_radius: float,
                           copies: np.ndarray | None) -> Segmentation:
     """The five steps on a cloud without coinciding points; ``copies`` (per point, or None)
     counts the original points each stands for in ``params["sharp"]``."""
@@ -567,18 +538,23 @@ def _segment_by_curvature(op: Any, *, n_segments: int | None, edge_angle: float,
         # 1 %: at n // 200, 41-46-point slivers straddling a cube's crease stayed segments
         # (2 of 12 noisy cubes gave 7-8 faces; docs/curvature.md)
         min_size = max(int(min_seed), n // 100)
-    seg_refine = SEGMENT_REFINE_RATIO if isinstance(refine, (bool, np.bool_)) and refine \
-        else refine
-    curv = curvature(op, edge_angle=edge_angle, refine=seg_refine)         # step 1
-    nrm = _normals(op, seg_refine, SEGMENT_REFINE_RATIO)
+    # one set of normals for every step (refined at SEGMENT_REFINE_RATIO when refine is True):
+    # each step used to refine them anew, 3 PCAs of all points (3.9 s of 8.2 s at 100,000)
+    ratio = _refine_ratio(refine, SEGMENT_REFINE_RATIO)
+    nrm = np.asarray(op.normals, dtype=np.float64) if ratio is None else \
+        refined_normals(op, ratio=ratio)
+    curv = _curvature(op, nrm, edge_angle)                                  # step 1
     # step 2, as a barrier: the pair rule's band has no gaps for growing to leak through
     # (the crease rule's estimate does, where it is noisy: cube 8 regions instead of 6,
     # fandisk Rand index 0.907 instead of 0.930)
-    edge = sharp_edges(op, edge_angle, radius=barrier_radius, refine=seg_refine, rule="pairs")
+    edge = _sharp_edges(op, nrm, edge_angle, barrier_radius, "pairs")
     smooth = ~edge
     cls = np.full(n, -1, dtype=np.int64)
     if smooth.any():
-        cls[smooth] = _kmeans_1d(curv[smooth], n_classes)                  # step 3
+        v = curv[smooth]
+        # no more classes than distinct values (one class: all 0)
+        k = int(min(n_classes, len(np.unique(v))))
+        cls[smooth] = _kmeans_1d(v, k) if k > 1 else 0                     # step 3
     # seeds: connected patches of one class among the smooth points
     rows = np.repeat(np.arange(n), nbr.shape[1])
     cols = nbr.ravel()
@@ -598,14 +574,16 @@ def _segment_by_curvature(op: Any, *, n_segments: int | None, edge_angle: float,
     seeds = np.nonzero(seed_mask)[0]
     _, seed_lab = np.unique(comp[seeds], return_inverse=True)
     # step 4: grow over smooth points only, then hand edge points to the nearest region
-    labels = _grow(_graph(nbr, pts, smooth, no_jump), seeds, seed_lab, n)
+    labels = _nearest_seed_labels(_knn_length_graph(nbr, pts, smooth, no_jump), seeds,
+                                  seed_lab, n)
     labels[~smooth] = -1
     done = labels >= 0
     if not done.all():
-        rest = _grow(_graph(nbr, pts), np.nonzero(done)[0], labels[done], n)
+        rest = _nearest_seed_labels(_knn_length_graph(nbr, pts), np.nonzero(done)[0],
+                                    labels[done], n)
         labels = np.where(done, labels, rest)
     if (labels < 0).any():  # parts of the graph without a seed become their own regions
-        _, comp_all = connected_components(_graph(nbr, pts), directed=False)
+        _, comp_all = connected_components(_knn_length_graph(nbr, pts), directed=False)
         free = labels < 0
         _, extra = np.unique(comp_all[free], return_inverse=True)
         labels[free] = labels.max() + 1 + extra
@@ -627,7 +605,9 @@ def _segment_by_curvature(op: Any, *, n_segments: int | None, edge_angle: float,
     params = {"edge_angle": float(edge_angle), "n_classes": int(n_classes),
               "threshold": float(threshold), "threshold_ratio": float(threshold_ratio),
               "min_seed": int(min_seed),
-              "min_size": int(min_size), "refine": bool(refine), "n_segments": n_segments,
+              "min_size": int(min_size), "n_segments": n_segments,
+              # the ratio the normals were refined at (refine=True: 1), False when not
+              "refine": False if ratio is None else ratio,
               "sharp": int(edge.sum() if copies is None else copies[edge].sum()),
               "n_seeds": int(len(seed_lab) and seed_lab.max() + 1)}
     return Segmentation(labels=labels, n_segments=r, peak=peak.astype(np.int64),
