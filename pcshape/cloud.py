@@ -114,27 +114,29 @@ def _voxel_cells(points: np.ndarray, size: float) -> tuple[np.ndarray, int]:
 
 def _voxel_size_for(points: np.ndarray, n_target: int, *, tol: float = 0.02,
                     iterations: int = 40) -> float:
-    """A cell size whose grid has about ``n_target`` occupied cells (within ``tol`` where the
-    grid allows: cell counts jump in steps).
+    """A cell size whose grid has at most ``n_target`` occupied cells and, where the grid's
+    steps allow, no fewer than ``(1 - tol) n_target`` (a run sized to a memory budget can
+    ask for n and get no more); the closest count found otherwise, under n if any was.
 
     Secant steps in log-log space (the count falls like size^-d, d ≈ 2 on a surface, 3 in
     a volume, measured from the last two tries) inside a bracket that bisection keeps
-    shrinking when a step would leave it. (``pcshape.solvers.voxel_subsample`` does the same
-    search with d fixed at 2 for the fast eigensolver.)
+    shrinking when a step would leave it. (``pcshape.solvers.voxel_subsample`` does a
+    looser search, d fixed at 2 and 5 % either side, for the fast eigensolver.)
     """
     extent = float((points.max(axis=0) - points.min(axis=0)).max())
     if extent <= 0:
         return 1.0
+    goal = n_target * (1.0 - tol / 2)           # aim inside the accepted band
     size = extent / np.sqrt(n_target)
     small, big = 0.0, np.inf          # sizes known to give too many / too few cells
-    best, best_err = size, np.inf
+    best, best_key = size, (True, np.inf)   # key: (over n_target, distance to it)
     prev = None
     for _ in range(iterations):
         count = _voxel_cells(points, size)[1]
-        err = abs(count - n_target)
-        if err < best_err:
-            best, best_err = size, err
-        if err <= tol * n_target:
+        key = (count > n_target, abs(count - n_target))
+        if key < best_key:
+            best, best_key = size, key
+        if (1.0 - tol) * n_target <= count <= n_target:
             break
         if count > n_target:
             small = max(small, size)
@@ -145,7 +147,7 @@ def _voxel_size_for(points: np.ndarray, n_target: int, *, tol: float = 0.02,
             d = -np.log(count / prev[1]) / np.log(size / prev[0])
             d = float(np.clip(d, 1.0, 3.0)) if np.isfinite(d) else 2.0
         prev = (size, count)
-        step = size * (count / n_target) ** (1.0 / d)
+        step = size * (count / goal) ** (1.0 / d)
         if not small < step < big:
             step = np.sqrt(small * big) if np.isfinite(big) and small > 0 else (
                 2.0 * size if count > n_target else 0.5 * size)
@@ -292,8 +294,9 @@ class PointCloud:
         Parameters
         ----------
         n : int, optional
-            How many points to keep. ``voxel``: the cell size is searched so that about ``n``
-            cells are occupied (within 2 % where the grid's steps allow); ``farthest``:
+            How many points to keep. ``voxel``: the cell size is searched so that at most
+            ``n`` cells are occupied, and no fewer than 0.98 n where the grid's steps allow
+            (on a few hundred points they may not: the closest count then); ``farthest``:
             exactly ``n`` (fewer when the cloud has fewer distinct positions); ``random``:
             exactly ``n``. ``n >= len(self)`` keeps every point.
         voxel : float, optional

@@ -44,7 +44,19 @@ def eigensystem_run_bytes(n: int, k: int, *, fast: bool = False) -> float:
     return EIGENSYSTEM_RUN_BYTES * n * k + per_point * n
 
 
-def check_run_budget(n: int, k: int, *, fast: bool = False) -> None:
+def points_within_budget(k: int, budget: float, *, fast: bool = False) -> int:
+    """The most points whose run of ``k`` eigenpairs fits ``budget`` bytes (the estimate
+    :func:`eigensystem_run_bytes` is linear in n), rounded down to two significant digits."""
+    per_point = eigensystem_run_bytes(1, k, fast=fast)
+    n = int(budget // per_point)
+    if n >= 100:
+        scale = 10 ** (len(str(n)) - 2)
+        n = n // scale * scale
+    return n
+
+
+def check_run_budget(n: int, k: int, *, fast: bool = False,
+                     subsample_option: str | None = "--subsample") -> None:
     """Refuse (:class:`MemoryBudgetError`) a command-line run of ``k`` eigenpairs on ``n``
     points over the budget, before the operator is built (``pcshape hks`` and ``segment``).
 
@@ -52,11 +64,21 @@ def check_run_budget(n: int, k: int, *, fast: bool = False) -> None:
     ----------
     n, k, fast :
         As for :func:`eigensystem_run_bytes`.
+    subsample_option : str or None
+        The command's option that subsamples the cloud (default ``--subsample``): the
+        refusal names it with a size that fits the budget; None for a command without one.
     """
+    hint = "ask for fewer eigenpairs with -k, or subsample the cloud"
+    budget = memory_budget()
+    fit = points_within_budget(k, budget, fast=fast) if budget is not None else 0
+    if subsample_option is not None and 4 <= fit < n:
+        # k pairs need more than k points: a smaller k then comes with the subsample
+        hint = (f"subsample the cloud with {subsample_option} {fit} (fits the budget"
+                + (f" at -k {k})" if fit > k else f" only with -k under {fit})")
+                + ", or ask for fewer eigenpairs with -k")
     check_budget(eigensystem_run_bytes(n, k, fast=fast),
                  f"the eigensystem of {k} eigenpairs on {n} points (operator, solver "
-                 "workspace, result)", hint="ask for fewer eigenpairs with -k, or subsample "
-                 "the cloud")
+                 "workspace, result)", hint=hint)
 
 _UNITS = {
     "": 1, "b": 1,

@@ -283,3 +283,86 @@ def test_heat_walk_shows_its_progress_on_a_terminal(tmp_path, capsys, monkeypatc
     rc, _, err = run_cli(["segment", path, "--method", "heatwalk", "-k", "30", "-o",
                           tmp_path / "hw"], capsys)
     assert rc == 0 and "segmentation... " in err and "/600)" in err
+
+
+# ------------------------------------------------------------------ --subsample
+def test_subsample_labels_every_input_row(xyz_with_nan, tmp_path, capsys):
+    # the segmentation runs on a voxel subsample; labels.txt still has one row per input
+    # row, -1 exactly on the NaN rows, and every point the label of a nearby subsample point
+    import pcshape
+    from scipy.spatial import cKDTree
+
+    path, n_rows = xyz_with_nan
+    out = tmp_path / "sub"
+    rc, stdout, err = run_cli(["segment", path, "--segments", "4", "--types", "2", "-k", "15",
+                               "--subsample", "250", "-o", out], capsys)
+    assert rc == 0, err
+    assert "segmented on a" in stdout
+    labels = np.loadtxt(out / "labels.txt", dtype=int)
+    assert len(labels) == n_rows
+    np.testing.assert_array_equal(np.nonzero(labels < 0)[0], [5, 301])
+    summary = json.loads((out / "segments.json").read_text())
+    with pytest.warns(pcshape.PcshapeWarning, match="dropped 2 of"):
+        cloud = pcshape.read(path)
+    sub = cloud.subsample(250)
+    rows = np.nonzero(cloud.valid_mask)[0]
+    sub_rows = rows[sub.index]
+    info = summary["subsample"]
+    assert info["n_points"] == len(sub.index) and info["voxel"] == pytest.approx(sub.voxel)
+    assert summary["n_points"] == n_rows - 2 and summary["n_input_points"] == n_rows
+    sizes = np.bincount(labels[rows], minlength=4)
+    sub_sizes = np.bincount(labels[sub_rows], minlength=4)
+    for s in summary["segments"]:
+        assert s["size"] == sizes[s["id"]] and s["subsample_size"] == sub_sizes[s["id"]]
+        assert s["peak"] in set(sub_rows.tolist()) and labels[s["peak"]] == s["id"]
+    assert sum(s["size"] for s in summary["segments"]) == n_rows - 2
+    assert set(summary["diagram"]["peaks"]) <= set(sub_rows.tolist())
+    # the subsample's own segmentation: the same as segmenting the subsample directly
+    work = sub.cloud.normalized()
+    op = pcshape.spcl(work)
+    seg = pcshape.segment(work, op=op, eig=pcshape.eigensystem(op, k=15), n_segments=4)
+    from pcshape.evaluate import rand_index_error
+
+    assert rand_index_error(labels[sub_rows], seg.labels) < 1e-9
+    # other points: the label of their nearest subsample point, but for a few at borders
+    nearest = cKDTree(sub.cloud.points).query(cloud.points)[1]
+    assert (labels[rows] == labels[sub_rows][nearest]).mean() > 0.97
+    ply = pcshape.read(out / "segments.ply")
+    assert len(ply.points) == n_rows - 2
+    seg_type = np.array([s["type"] for s in summary["segments"]])
+    np.testing.assert_array_equal(ply.fields["type"], seg_type[labels[rows]])
+
+
+def test_subsample_refusals_and_notes(xyz_with_nan, tmp_path, capsys):
+    path, n_rows = xyz_with_nan
+    rc, _, err = run_cli(["segment", path, "--method", "heatwalk", "--decimate", "100",
+                          "--subsample", "300", "-o", tmp_path / "x"], capsys)
+    assert rc == 2 and "--subsample and --decimate cannot be used together" in err
+    assert not (tmp_path / "x").exists()
+    rc, _, err = run_cli(["segment", path, "--subsample", "3", "-o", tmp_path / "x"], capsys)
+    assert rc == 2 and "at least 4 points" in err
+    # N at least the cloud's size: a note, and the run of all points
+    out = tmp_path / "all"
+    rc, stdout, err = run_cli(["segment", path, "--segments", "4", "-k", "15",
+                               "--subsample", "5000", "-o", out], capsys)
+    assert rc == 0, err
+    assert "--subsample 5000 is not fewer than the 600 points: running on all of them" in stdout
+    summary = json.loads((out / "segments.json").read_text())
+    assert "subsample" not in summary and summary["n_points"] == n_rows - 2
+
+
+def test_memory_refusal_names_a_subsample_that_fits(xyz_with_nan, tmp_path, capsys):
+    from pcshape.memory import eigensystem_run_bytes
+
+    path, _ = xyz_with_nan
+    budget = 0.5 * eigensystem_run_bytes(600, 15)
+    rc, _, err = run_cli(["segment", path, "--segments", "4", "-k", "15", "-o", tmp_path / "x",
+                          "--memory-budget", str(int(budget))], capsys)
+    assert rc == 1 and "the eigensystem of 15 eigenpairs on 600 points" in err
+    import re
+
+    n_fit = int(re.search(r"--subsample (\d+)", err).group(1))
+    assert 250 <= n_fit <= 300   # the most that fits, rounded down to 2 digits
+    rc, _, err = run_cli(["segment", path, "--segments", "4", "-k", "15", "-o", tmp_path / "x",
+                          "--memory-budget", str(int(budget)), "--subsample", n_fit], capsys)
+    assert rc == 0, err

@@ -212,7 +212,7 @@ def test_voxel_subsample_honours_n(shape, n):
     else:
         c = getattr(datasets, shape)(12000, seed=3)
     m = len(c.subsample(n).index)
-    assert abs(m - n) <= 0.03 * n, m
+    assert 0.97 * n <= m <= n, m   # never more: a run sized to a memory budget asks for n
 
 
 def test_subsample_small_requests_and_seeds():

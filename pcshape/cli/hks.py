@@ -13,6 +13,8 @@ pcshape hks bunny.ply -k 300 --times 15 -o bunny-hks.ply
     # 15 log-spaced t from 4 ln10/λ_max to 4 ln10/λ_1; properties hks_t…, coloured by the first
 pcshape hks armadillo.obj -t 0.001 0.01 0.1 -o armadillo-hks.ply --save-eig armadillo-eig.npz
     # the paper's t values (cloud scaled into the unit box first); keeps the eigensystem
+pcshape hks kinect-frame.pcd --subsample 30000 -o frame-hks.ply
+    # solved on a 30,000-point voxel subsample, interpolated to every point of the frame
 """
 
 DEFAULT_K = 300
@@ -42,6 +44,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="work in the file's own units instead of scaling into the unit "
                              "bounding box (the written coordinates are the file's either way)")
     add_fast_argument(parser)
+    parser.add_argument("--subsample", type=subsample_arg, metavar="N", default=None,
+                        help="solve on an N-point voxel subsample (one original point per "
+                             "occupied cell) and interpolate the HKS to every point from its 4 "
+                             "nearest subsample points; for clouds too large for the memory "
+                             "budget (--save-eig then saves the subsample's eigensystem)")
     parser.add_argument("--save-eig", metavar="EIG.npz", default=None,
                         help="also save the eigensystem (reload with pcshape.Eigensystem.load)")
     parser.add_argument("--cache", metavar="DIR", default=None,
@@ -53,12 +60,33 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_png_argument(parser)
 
 
+def subsample_arg(text: str) -> int:
+    """``--subsample N``: a whole number of at least 4 (the subsample gets an operator)."""
+    value = parse_positive_int(text)
+    if value < 4:
+        raise argparse.ArgumentTypeError(f"must be at least 4 points, got {value}")
+    return value
+
+
+def subsample_for(cloud, n_sub: int | None, stages: Stages):
+    """``cloud.subsample(n_sub)`` (voxel) for ``--subsample``, or None for every point (no
+    option, or ``n_sub`` at least the cloud's size: said in a note)."""
+    if n_sub is None:
+        return None
+    if n_sub >= len(cloud):
+        stages.note(f"note: --subsample {n_sub} is not fewer than the {len(cloud)} points: "
+                    "running on all of them")
+        return None
+    return cloud.subsample(n_sub, method="voxel")
+
+
 def compute(cloud, *, k: int, t=None, n_times: int | None = None, method: str = "spcl",
             scale: str = "none", normalize: bool = True, stages: Stages | None = None,
-            cache=None, eigen: str = "exact"):
+            cache=None, eigen: str = "exact", subsample_option: str | None = None):
     """Operator, eigensystem and HKS of ``cloud``: returns ``(op, eig, times, hks (n, len(t)))``.
 
     Shared by ``pcshape hks`` and ``pcshape example`` so that both run exactly one code path.
+    ``subsample_option``: the command's subsampling option, named by the memory refusal.
     """
     import contextlib
 
@@ -74,7 +102,7 @@ def compute(cloud, *, k: int, t=None, n_times: int | None = None, method: str = 
     k_used = min(k, n - 1)
     # refuse before minutes of operator building: the k eigenvectors plus the Lanczos basis
     # (about 2k vectors) are the largest allocation of the run
-    check_run_budget(n, k_used, fast=eigen == "fast")
+    check_run_budget(n, k_used, fast=eigen == "fast", subsample_option=subsample_option)
     work = cloud.normalized() if normalize else cloud
     with stage("operator"):
         op = laplacian(work, method=method)
@@ -121,19 +149,32 @@ def run(args: argparse.Namespace) -> int:
     with stages.stage("read"):
         cloud = load_cloud(args.file)
     with about_file(args.file):
-        op, eig, times, h = compute(cloud, k=args.k, t=args.t, n_times=args.times,
-                                    method=args.method, scale=args.scale,
+        sub = subsample_for(cloud, args.subsample, stages)
+        op, eig, times, h = compute(cloud if sub is None else sub.cloud, k=args.k, t=args.t,
+                                    n_times=args.times, method=args.method, scale=args.scale,
                                     normalize=args.normalize, stages=stages,
-                                    cache=args.cache, eigen=args.eigen)
+                                    cache=args.cache, eigen=args.eigen,
+                                    subsample_option="--subsample")
+        if sub is not None:
+            from ..solvers import interpolation_matrix
+
+            with stages.stage("interpolate"):
+                # every point from its 4 nearest subsample points, inverse-squared-distance
+                # weights (as the fast eigensolver extends its eigenvectors); a subsample
+                # point keeps its own value. Weights are scale-free: the file's units do.
+                h = interpolation_matrix(sub.cloud.points, cloud.points) @ h
     with stages.stage("write"):
         colored = replace(cloud, colors=colorize(h[:, 0]))
         colored.write(out, **beside_input_fields(cloud, hks_fields(times, h)))
         if args.save_eig is not None:
             eig.save(args.save_eig)
     stages.note(f"wrote {out}: {len(cloud)} points, {len(times)} HKS field(s) "
-                f"(t = {', '.join(f'{t:.3g}' for t in times)}), k = {eig.k}, operator {op.method}")
+                f"(t = {', '.join(f'{t:.3g}' for t in times)}), k = {eig.k}, operator {op.method}"
+                + ("" if sub is None else
+                   f"; solved on a {len(sub.index)}-point voxel subsample, interpolated"))
     if args.save_eig is not None:
-        stages.note(f"wrote {args.save_eig}: {eig.k} eigenpairs")
+        stages.note(f"wrote {args.save_eig}: {eig.k} eigenpairs"
+                    + ("" if sub is None else f" of the {len(sub.index)}-point subsample"))
     if args.png is not None:
         from ..plot import save_field_png
 

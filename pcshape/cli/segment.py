@@ -7,6 +7,7 @@ from typing import Any
 from ._common import (Stages, about_file, add_fast_argument, add_operator_argument,
                       beside_input_fields, check_output_path, drop_stale_viewer, load_cloud,
                       parse_positive_float, parse_positive_int)
+from .hks import subsample_arg, subsample_for
 
 HELP = "segment a point cloud (persistence of HKS maxima, heat walk or curvature) into parts"
 EXAMPLE = """\
@@ -18,6 +19,9 @@ pcshape segment parts.pcd --auto --types auto -o parts-seg
     # number of segments at the widest relative gap of the lifespans, then segment types by
     # the minimum of the clustering balance
 pcshape segment scan.xyz --tau 0.02 -t 0.001 --remove-outliers -o scan-seg
+pcshape segment kinect-frame.pcd --subsample 30000 -o frame-seg
+    # segments a 30,000-point voxel subsample; every point of the frame takes the label of its
+    # nearest subsample point along the neighbour graph (labels.txt: one row per input row)
 """
 
 DEFAULT_K = 300
@@ -82,6 +86,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="heat walk only: run on M farthest-point samples (operator and "
                              "eigenpairs on the samples) and carry the labels back to every point; "
                              "needed above 50,000 points")
+    parser.add_argument("--subsample", type=subsample_arg, metavar="N", default=None,
+                        help="segment an N-point voxel subsample (one original point per occupied "
+                             "cell) and give every point the label of its nearest subsample point "
+                             "along the 8-nearest-neighbour graph; for clouds too large for the "
+                             "memory budget (any method; not with --decimate)")
     parser.add_argument("--remove-outliers", action="store_true",
                         help="drop never-merged segments under 1%% of the points (label -1)")
     add_fast_argument(parser)
@@ -143,6 +152,38 @@ def segments_summary(seg: Any, types: Any, to_input: Any) -> dict[str, Any]:
     return summary
 
 
+#: neighbours per point of the graph along which --subsample's labels reach every point
+SPREAD_NEIGHBORS = 8
+
+
+def spread_labels(points: Any, index: Any, sub_labels: Any) -> Any:
+    """Labels of ``points[index]`` carried to every point: each point takes the label of the
+    subsample point nearest to it along the symmetric ``SPREAD_NEIGHBORS``-nearest-neighbour
+    graph (multi-source Dijkstra, Euclidean edge lengths), so labels do not jump across thin
+    gaps; a point in a graph component without a subsample point takes the Euclidean nearest.
+
+    ``propagate_labels`` reads only ``op.points`` and ``op.neighbors``: it gets a KD-tree's
+    neighbour lists on all points (n × 8 indices, 40 MB on 241k points), not an operator,
+    whose building on all points is what the subsample is there to avoid.
+    """
+    from types import SimpleNamespace
+
+    import numpy as np
+    from scipy.spatial import cKDTree
+
+    try:  # the helper may live in pcshape.graph
+        from ..graph import propagate_labels
+    except ImportError:
+        from ..segmentation.heatwalk import propagate_labels
+
+    pts = np.asarray(points, dtype=np.float64)
+    kk = min(SPREAD_NEIGHBORS + 1, len(pts))
+    _, nbr = cKDTree(pts).query(pts, k=kk)
+    graph = SimpleNamespace(points=pts, neighbors=np.asarray(nbr, dtype=np.int64)[:, 1:])
+    return np.asarray(propagate_labels(graph, np.asarray(index, dtype=np.int64),
+                                       np.asarray(sub_labels, dtype=np.int64)), dtype=np.int64)
+
+
 def run(args: argparse.Namespace) -> int:
     import json
     import os
@@ -175,6 +216,10 @@ def run(args: argparse.Namespace) -> int:
                          "heatwalk (the walk finds its own regions)")
     if args.decimate is not None and args.method != "heatwalk":
         raise InputError(f"--decimate applies to --method heatwalk only, not {args.method}")
+    if args.subsample is not None and args.decimate is not None:
+        raise InputError("--subsample and --decimate cannot be used together: both run the "
+                         "heat walk on fewer points (--decimate: farthest-point samples, "
+                         "--subsample: a voxel subsample); choose one")
     if args.nu is not None and args.method != "persistence":
         raise InputError(f"--nu applies to --method persistence only, not {args.method}")
     # the curvature segmentation solves no eigensystem; a decimated walk solves its own, exact
@@ -200,17 +245,23 @@ def run(args: argparse.Namespace) -> int:
         cloud = load_cloud(args.file)
     n = len(cloud)
     with about_file(args.file):
+        with stages.stage("subsample"):
+            sub = subsample_for(cloud, args.subsample, stages)
+        base = cloud if sub is None else sub.cloud   # the points segmented
+        n_work = len(base)
         if args.method == "heatwalk" and args.decimate is None:
             from ..segmentation.heatwalk import check_walk_size
 
-            check_walk_size(n, min(args.k, n - 1), advice="--decimate 10000")
-        work = cloud.normalized()
+            check_walk_size(n_work, min(args.k, n_work - 1),
+                            advice="--decimate 10000" if sub is None else "--subsample 10000")
+        work = base.normalized()
         # a decimated heat walk solves its own, small eigensystem on the samples
         need_eig = args.method == "persistence" or (args.method == "heatwalk"
                                                     and args.decimate is None)
         if need_eig:
-            k_used = min(args.k, n - 1)
-            check_run_budget(n, k_used, fast=args.eigen == "fast")
+            k_used = min(args.k, n_work - 1)
+            check_run_budget(n_work, k_used, fast=args.eigen == "fast",
+                             subsample_option="--subsample")
         with stages.stage("operator"):
             op = laplacian(work, method=args.operator)
         eig = None
@@ -261,6 +312,13 @@ def run(args: argparse.Namespace) -> int:
             types = group_segments(seg, n_types=n_types) if n_types is not None else None
 
     labels = seg.labels
+    point_types = None if types is None else types.point_types
+    if sub is not None:
+        with stages.stage("spread labels"):
+            labels = spread_labels(cloud.points, sub.index, seg.labels)
+            if types is not None:
+                point_types = np.where(labels >= 0,
+                                       types.segment_types[np.maximum(labels, 0)], -1)
     with stages.stage("write"):
         os.makedirs(outdir, exist_ok=True)
         input_labels = cloud.to_input_order(labels, fill=-1)
@@ -269,12 +327,28 @@ def run(args: argparse.Namespace) -> int:
         colors[labels >= 0] = pal[labels[labels >= 0]]
         fields = {"segment": labels.astype(np.int32)}
         if types is not None:
-            fields["type"] = types.point_types.astype(np.int32)
+            fields["type"] = point_types.astype(np.int32)
         to_input = (np.arange(n) if cloud.valid_mask is None
                     else np.nonzero(np.asarray(cloud.valid_mask))[0])
         summary = {"file": os.fspath(args.file), "n_points": n,
                    "n_input_points": int(len(input_labels)),
-                   **segments_summary(seg, types, to_input)}
+                   **segments_summary(seg, types,
+                                      to_input if sub is None else to_input[sub.index])}
+        if sub is not None:
+            # sizes count every point; the subsample's own counts are kept beside them
+            sizes = np.bincount(labels[labels >= 0], minlength=seg.n_segments)
+            for entry in summary["segments"]:
+                entry["subsample_size"] = entry["size"]
+                entry["size"] = int(sizes[entry["id"]])
+            summary["unassigned_points"] = int((labels < 0).sum())
+            summary["subsample"] = {
+                "n_points": int(len(sub.index)), "method": "voxel",
+                "voxel": float(sub.voxel), "spread_neighbors": SPREAD_NEIGHBORS,
+                "note": "the segmentation ran on these input points (one per occupied cell of "
+                        "side voxel, file units); every point took the label of its nearest "
+                        "subsample point along the spread_neighbors-nearest-neighbour graph. "
+                        "size counts every point, subsample_size the subsample's; peaks "
+                        "(and diagram peaks) are input rows of subsample points"}
         # the three files describe one result: a failure while writing any of them leaves
         # the previous run's set untouched
         with atomic_outputs() as outputs:
@@ -290,6 +364,7 @@ def run(args: argparse.Namespace) -> int:
     drop_stale_viewer(outdir, stages)
     stages.note(f"wrote {outdir}: {seg.n_segments} segment{'s' if seg.n_segments != 1 else ''}"
                 f"{extra} of {n} points"
+                + ("" if sub is None else f" (segmented on a {len(sub.index)}-point subsample)")
                 + (f" (τ = {tau:.4g})" if tau is not None else ""))
     if args.png is not None:
         from ..plot import save_field_png
