@@ -250,6 +250,44 @@ def _nearest_seed_labels(graph: sp.csr_matrix, seeds: np.ndarray, seed_labels: n
     return labels
 
 
+def knn_component_sizes(points: np.ndarray, k: int) -> np.ndarray:
+    """Sizes of the connected components of the symmetrised k-nearest-neighbour graph.
+
+    Computed on the distinct points (copies join their position's component), as the
+    operator and the spacing are: 25 copies of each of a cube's 8 corners filled every
+    corner's k nearest with its own copies, 8 "components" for one cube. ``pcshape info``
+    reports these; the operator's own components come from its kernel's reach.
+
+    Parameters
+    ----------
+    points : (n, 3) array
+    k : int
+        Neighbours per point (clamped to the distinct points available).
+
+    Returns
+    -------
+    (n_components,) int64 array
+        Points per component (copies counted), in component order.
+    """
+    from scipy.sparse.csgraph import connected_components
+
+    from .operator.local import duplicate_groups, knn
+
+    points = np.asarray(points, dtype=np.float64)
+    group, first, _ = duplicate_groups(points)
+    distinct = points[first]
+    n = len(distinct)
+    idx = (knn(distinct, min(int(k), n - 1))[0] if n > 1 and k >= 1
+           else np.zeros((n, 0), dtype=np.int64))
+    rows = np.repeat(np.arange(n), idx.shape[1])
+    cols = idx.ravel()
+    found = cols < n  # the KD-tree's "no neighbour" is index n
+    graph = sp.csr_matrix((np.ones(int(found.sum()), dtype=np.int8), (rows[found], cols[found])),
+                          shape=(n, n))
+    n_comp, labels = connected_components(graph, directed=True, connection="weak")
+    return np.bincount(labels[group], minlength=n_comp).astype(np.int64)
+
+
 def neighbor_lists(graph: sp.csr_matrix) -> list[np.ndarray]:
     """Each row's neighbours as a list of index arrays (the form GUDHI's ToMATo takes)."""
     g = sp.csr_matrix(graph)

@@ -151,3 +151,16 @@ def test_many_copies_of_one_point_are_grouped_without_quadratic_cost():
     np.testing.assert_array_equal(group[28000:], group[:5])  # near-copies join their points
     np.testing.assert_array_equal(group[:20000], np.arange(20000))  # first points keep order
 
+
+
+def test_knn_components_count_copies_with_their_position():
+    # 25 copies of each of a cube's 8 corners filled every corner's k nearest with its own
+    # copies: 8 "components" for one cube (pcshape info's report)
+    from pcshape.graph import knn_component_sizes
+
+    cube = datasets.cube(600, seed=0).points
+    corners = np.array([[x, y, z] for x in (-0.5, 0.5) for y in (-0.5, 0.5) for z in (-0.5, 0.5)])
+    cloud = np.concatenate([cube, np.repeat(corners, 25, axis=0)])
+    assert knn_component_sizes(cloud, 8).tolist() == [len(cloud)]
+    apart = np.concatenate([cube, cube + 10.0])
+    assert sorted(knn_component_sizes(apart, 8).tolist()) == [600, 600]

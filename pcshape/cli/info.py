@@ -39,6 +39,7 @@ def summarize(cloud, *, neighbors: int = DEFAULT_NEIGHBORS) -> dict:
 
     from .. import memory
     from ..cloud import distinct_spacing
+    from ..graph import knn_component_sizes
     from ..errors import PcshapeWarning
 
     pts = cloud.points
@@ -55,7 +56,7 @@ def summarize(cloud, *, neighbors: int = DEFAULT_NEIGHBORS) -> dict:
     eps_unit = distinct_spacing(unit)
     eps: float | None = None if eps_unit is None else eps_unit * size
     k = int(min(neighbors, n - 1))
-    sizes = _component_sizes(unit, k) if k >= 1 else np.array([n])
+    sizes = knn_component_sizes(unit, k) if k >= 1 else np.array([n])
     if size > HUGE:
         merged = n_unique - len(np.unique(unit, axis=0))
         warnings.warn(f"{cloud.source + ': ' if cloud.source else ''}the bounding box is "
@@ -110,27 +111,6 @@ def _unit_box(pts, lo, hi, source):
     return ((pts - lo) / size if size > 0 else np.zeros_like(pts)), size
 
 
-def _component_sizes(points, k: int):
-    import numpy as np
-    import scipy.sparse as sp
-    from scipy.sparse.csgraph import connected_components
-
-    from ..operator.local import duplicate_groups, knn
-
-    # on the distinct points, as the operator and the spacing: 25 copies of each of 8 corners
-    # filled every corner's k nearest with its own copies (8 "components" for one cube)
-    group, first, _ = duplicate_groups(points)
-    distinct = points[first]
-    idx, _ = knn(distinct, min(k, len(distinct) - 1)) if len(distinct) > 1 else (
-        np.zeros((len(distinct), 0), dtype=np.int64), None)
-    n = len(distinct)
-    rows = np.repeat(np.arange(n), idx.shape[1])
-    cols = idx.ravel()
-    found = cols < n  # the KD-tree's "no neighbour" is index n
-    graph = sp.csr_matrix((np.ones(int(found.sum()), dtype=np.int8), (rows[found], cols[found])),
-                          shape=(n, n))
-    n_comp, labels = connected_components(graph, directed=True, connection="weak")
-    return np.bincount(labels[group], minlength=n_comp)
 
 
 def _fmt(v: float) -> str:
