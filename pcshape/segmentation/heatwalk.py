@@ -368,15 +368,17 @@ def _region_max_kernel():
 def _merge_kernel():
     import numba
 
-    from .persistence import _find
+    from . import persistence   # its union-find; a module, not the function, in the closure:
+    # numba keys its cache on the closure's pickled values, which differ per process for a
+    # compiled function (the kernel was compiled anew in every process)
 
     @numba.njit(cache=True, nogil=True)
     def merge(r, iu, ju, f, order, potential, factor):  # pragma: no cover - compiled
         parent = np.arange(r)
         best = potential.copy()                    # the highest exemplar of each group
         for p in order:
-            a = _find(parent, iu[p])
-            b = _find(parent, ju[p])
+            a = persistence._find(parent, iu[p])
+            b = persistence._find(parent, ju[p])
             if a == b:
                 continue
             high = best[b] if best[b] > best[a] else best[a]   # Python's max(best[a], best[b])
@@ -387,7 +389,7 @@ def _merge_kernel():
                     parent[a] = b
         group = np.empty(r, dtype=np.int64)
         for a in range(r):
-            group[a] = _find(parent, a)
+            group[a] = persistence._find(parent, a)
         return group
 
     return merge
