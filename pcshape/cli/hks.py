@@ -149,7 +149,8 @@ def run(args: argparse.Namespace) -> int:
     with stages.stage("read"):
         cloud = load_cloud(args.file)
     with about_file(args.file):
-        sub = subsample_for(cloud, args.subsample, stages)
+        with stages.stage("subsample"):
+            sub = subsample_for(cloud, args.subsample, stages)
         op, eig, times, h = compute(cloud if sub is None else sub.cloud, k=args.k, t=args.t,
                                     n_times=args.times, method=args.method, scale=args.scale,
                                     normalize=args.normalize, stages=stages,
