@@ -333,6 +333,11 @@ class PointCloud:
                 raise ValueError(f"voxel= is the cell size of method 'voxel'; method "
                                  f"{method!r} takes n")
             voxel = positive(voxel, "voxel")
+            extent = float((self.points.max(axis=0) - self.points.min(axis=0)).max())
+            if not extent / voxel < 2.0 ** 52:
+                # cell numbers past 2^52 are no longer exact integers (1e-300 gave 2 cells)
+                raise ValueError(f"voxel {voxel:g} is too small for the cloud's extent "
+                                 f"{extent:g}: over 2^52 cells per axis")
         elif n is None:
             raise ValueError("subsample needs n (points to keep)"
                              + (" or voxel (the cell size)" if method == "voxel" else ""))

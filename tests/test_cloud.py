@@ -241,6 +241,7 @@ def test_subsample_small_requests_and_seeds():
     ({"voxel": 0.1, "method": "random"}, "method 'random' takes n"),
     ({"voxel": -1.0}, "voxel must be finite and > 0"),
     ({"voxel": float("nan")}, "voxel must be finite and > 0"),
+    ({"voxel": 1e-300}, "voxel 1e-300 is too small for the cloud's extent"),
     ({"n": 10, "method": "grid"}, "one of voxel, farthest, random"),
     ({"n": 10, "method": "random", "seed": -1}, "seed must be >= 0"),
     ({"n": 10, "method": "random", "seed": "x"}, "seed must be an integer"),
