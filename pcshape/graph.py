@@ -234,8 +234,7 @@ def _knn_length_graph(nbr: np.ndarray, pts: np.ndarray, keep: np.ndarray | None 
 def _nearest_seed_labels(graph: sp.csr_matrix, seeds: np.ndarray, seed_labels: np.ndarray,
                          n: int) -> np.ndarray:
     """Each point takes the label of its graph-nearest seed (-1 when none is reachable):
-    one multi-source Dijkstra. (heatwalk.propagate_labels holds a copy of this and of
-    :func:`_knn_length_graph`, with a Euclidean fallback for the unreached.)"""
+    one multi-source Dijkstra."""
     from scipy.sparse.csgraph import dijkstra
 
     labels = np.full(n, -1, dtype=np.int64)
@@ -247,6 +246,41 @@ def _nearest_seed_labels(graph: sp.csr_matrix, seeds: np.ndarray, seed_labels: n
     index_of[seeds] = np.arange(len(seeds))
     ok = src >= 0
     labels[ok] = seed_labels[index_of[src[ok]]]
+    return labels
+
+
+def propagate_labels(op: Any, samples: np.ndarray, sample_labels: np.ndarray) -> np.ndarray:
+    """Carry labels from ``samples`` to every point through the operator's neighbour graph.
+
+    Each point takes the label of the sample nearest to it along the k-nearest-neighbour graph
+    (multi-source Dijkstra with Euclidean edge lengths), so labels do not jump across thin gaps
+    the way a plain nearest-sample rule would. Points in a graph component without a sample
+    fall back to the Euclidean nearest sample.
+
+    Parameters
+    ----------
+    op : LaplaceOperator
+        Its ``points`` and ``neighbors`` (the kNN lists) give the graph.
+    samples : (m,) int
+        Indices of the labelled points.
+    sample_labels : (m,) int
+        Their labels.
+
+    Returns
+    -------
+    (n,) int64 array
+    """
+    from scipy.spatial import cKDTree
+
+    pts = np.asarray(op.points, dtype=np.float64)
+    samples = np.asarray(samples, dtype=np.int64)
+    sample_labels = np.asarray(sample_labels, dtype=np.int64)
+    graph = _knn_length_graph(np.asarray(op.neighbors, dtype=np.int64), pts)
+    labels = _nearest_seed_labels(graph, samples, sample_labels, len(pts))
+    unreached = labels < 0
+    if unreached.any() and len(samples):
+        _, nearest = cKDTree(pts[samples]).query(pts[unreached])
+        labels[unreached] = sample_labels[nearest]
     return labels
 
 

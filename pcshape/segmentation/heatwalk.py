@@ -27,6 +27,7 @@ from typing import Any, Callable, Iterator
 
 import numpy as np
 
+from ..graph import propagate_labels  # noqa: F401  (public here too, where it began)
 from . import Segmentation
 
 # Target size of one block of kernel rows. 32 MB keeps the block in a few cache-friendly GEMMs
@@ -123,40 +124,6 @@ def farthest_point_sample(points: np.ndarray, m: int) -> np.ndarray:
     m = int(min(max(m, 1), n))
     first = int(np.argmax(((pts - pts.mean(axis=0)) ** 2).sum(axis=1)))
     return _fps_kernel()(pts, first, m)
-
-
-def propagate_labels(op: Any, samples: np.ndarray, sample_labels: np.ndarray) -> np.ndarray:
-    """Carry labels from ``samples`` to every point through the operator's neighbour graph.
-
-    Each point takes the label of the sample nearest to it along the k-nearest-neighbour graph
-    (multi-source Dijkstra with Euclidean edge lengths), so labels do not jump across thin gaps
-    the way a plain nearest-sample rule would. Points in a graph component without a sample
-    fall back to the Euclidean nearest sample.
-    """
-    import scipy.sparse as sp
-    from scipy.sparse.csgraph import dijkstra
-    from scipy.spatial import cKDTree
-
-    pts = np.asarray(op.points, dtype=np.float64)
-    nbr = np.asarray(op.neighbors, dtype=np.int64)
-    n, k = nbr.shape
-    rows = np.repeat(np.arange(n), k)
-    cols = nbr.ravel()
-    w = np.linalg.norm(pts[rows] - pts[cols], axis=1)
-    w = np.maximum(w, 1e-300)  # csgraph reads explicit zeros as missing edges
-    graph = sp.csr_matrix((w, (rows, cols)), shape=(n, n))
-    graph = graph.maximum(graph.T)
-    _, _, sources = dijkstra(graph, directed=False, indices=samples, min_only=True,
-                             return_predecessors=True)
-    index_of = np.full(n, -1, dtype=np.int64)
-    index_of[samples] = np.arange(len(samples))
-    labels = np.full(n, -1, dtype=np.int64)
-    reached = sources >= 0
-    labels[reached] = sample_labels[index_of[sources[reached]]]
-    if not reached.all():
-        _, nearest = cKDTree(pts[samples]).query(pts[~reached])
-        labels[~reached] = sample_labels[nearest]
-    return labels
 
 
 def _roots(link: np.ndarray) -> np.ndarray:
