@@ -4,10 +4,11 @@ from __future__ import annotations
 import os
 import warnings
 from dataclasses import dataclass, field, replace
-from typing import Any, NamedTuple
+from typing import Any, Mapping, NamedTuple
 
 import numpy as np
 
+from ._args import count, is_real
 from .errors import InputError, PcshapeWarning
 
 MIN_POINTS = 4
@@ -61,6 +62,7 @@ def check_points(points: Any, *, name: str = "points", min_points: int = MIN_POI
     kept_mask : (n,) bool array
         True for the input rows that were kept.
     """
+    min_points = count(min_points, "min_points", minimum=0)
     arr = _as_float(points, name, path)
     if arr.ndim != 2 or arr.shape[1] != 3:
         raise InputError(f"{name} must have shape (n, 3), got {arr.shape}", path)
@@ -242,6 +244,9 @@ class PointCloud:
                 colors = np.clip(np.nan_to_num(np.rint(colors.astype(np.float64))), 0, 255)
                 colors = colors.astype(np.uint8)
             object.__setattr__(self, "colors", np.ascontiguousarray(colors))
+        if not isinstance(self.fields, Mapping):
+            raise TypeError(f"fields must be a mapping of name -> (n,) array, got "
+                            f"{type(self.fields).__name__}")
         fields = {}
         for key, value in self.fields.items():
             arr = np.asarray(value)
@@ -278,6 +283,19 @@ class PointCloud:
     def subset(self, index: np.ndarray) -> "PointCloud":
         """The cloud restricted to ``index`` (an index array or a boolean mask), fields too."""
         index = np.asarray(index)
+        n = len(self.points)
+        if index.dtype == bool:
+            if index.shape != (n,):
+                raise ValueError(f"a boolean index must have one entry per point ({n}), got "
+                                 f"shape {index.shape}")
+        elif index.size == 0:
+            index = index.astype(np.int64)
+        elif index.dtype.kind not in "iu" or index.ndim != 1:
+            raise ValueError(f"index must be a 1-D array of point indices or a boolean mask, "
+                             f"got {index.dtype} of shape {index.shape}")
+        elif index.min() < -n or index.max() >= n:
+            bad = int(index.max()) if index.max() >= n else int(index.min())
+            raise ValueError(f"index {bad} is out of range for a cloud of {n} points")
         pick = (lambda a: None if a is None else a[index])
         return replace(self, points=self.points[index], normals=pick(self.normals),
                        colors=pick(self.colors),
@@ -373,8 +391,11 @@ class PointCloud:
         has one row per row of the file, -1 for the NaN points :func:`pcshape.read` dropped.
         """
         values = np.asarray(values)
-        if len(values) != len(self.points):
-            raise ValueError(f"values have {len(values)} rows for {len(self.points)} points")
+        if values.ndim == 0 or len(values) != len(self.points):
+            rows = len(values) if values.ndim else 0
+            raise ValueError(f"values have {rows} rows for {len(self.points)} points")
+        if not is_real(fill):  # a string fill made the whole result a string array
+            raise ValueError(f"fill must be a number, got {fill!r}")
         if self.valid_mask is None:
             return values.copy()
         out_dtype = np.result_type(values.dtype, np.min_scalar_type(fill))
@@ -417,8 +438,13 @@ class PointCloud:
         return replace(self, points=(self.points - lo) / size)
 
     def with_noise(self, p: float, seed: int | None = 0) -> "PointCloud":
-        """Add Gaussian noise with σ = p·ε per coordinate (the paper's model-scale noise)."""
-        if not (np.isfinite(p) and p >= 0):
+        """Add Gaussian noise with σ = p·ε per coordinate (the paper's model-scale noise).
+
+        Only the coordinates move: normals, colours and fields are kept as they were, so the
+        normals stay those of the clean surface (a ground truth to compare the noisy cloud's
+        estimates with; the operators estimate their own from the points).
+        """
+        if not (is_real(p) and np.isfinite(p) and p >= 0):
             raise ValueError(f"noise level p must be a finite number >= 0, got {p}")
         rng = np.random.default_rng(seed)
         sigma = p * self.spacing()

@@ -249,3 +249,28 @@ def test_subsample_small_requests_and_seeds():
 def test_subsample_refuses_bad_arguments(kwargs, match):
     with pytest.raises(ValueError, match=match):
         datasets.sphere(200, seed=0).subsample(**kwargs)
+
+
+def test_cloud_arguments_get_one_clear_error():
+    cloud = datasets.sphere(100, seed=0)
+    with pytest.raises(ValueError, match="out of range for a cloud of 100"):
+        cloud.subset([0, 1, 105])
+    with pytest.raises(ValueError, match="one entry per point"):
+        cloud.subset(np.ones(50, dtype=bool))
+    with pytest.raises(ValueError, match="point indices"):
+        cloud.subset([0.5, 1.5])
+    assert len(cloud.subset([])) == 0 and len(cloud.subset(np.int64(3) == np.arange(100))) == 1
+    assert np.array_equal(cloud.subset([-1]).points, cloud.points[-1:])
+    with pytest.raises(TypeError, match="fields must be a mapping"):
+        pcshape.PointCloud(cloud.points, fields=[1])
+    with pytest.raises(ValueError, match="fill must be a number"):
+        cloud.to_input_order(np.arange(100), fill="x")
+    with pytest.raises(ValueError, match="min_points must be an integer"):
+        pcshape.check_points(cloud.points, min_points="4")
+    for p in ("0.5", True, float("nan"), -1.0):
+        with pytest.raises(ValueError, match="noise level"):
+            cloud.with_noise(p)
+    # numpy scalars are numbers
+    noisy = cloud.with_noise(np.float32(0.5), seed=1)
+    assert np.allclose(noisy.points, cloud.with_noise(0.5, seed=1).points)
+    assert noisy.normals is cloud.normals or np.array_equal(noisy.normals, cloud.normals)
