@@ -27,6 +27,7 @@ _EXPORTS: dict[str, str] = {
     # clouds and input/output
     "PointCloud": ".cloud",
     "check_points": ".cloud",
+    "Subsample": ".cloud",
     "read": ".io",
     "read_mesh": ".io",
     "sample_mesh": ".io.mesh",
