@@ -224,19 +224,15 @@ def label_for(name: str, labels: dict[str, str]) -> str | None:
 
 
 def _check_labels(names: list[str], labels: dict[str, str], where: str, source: Any) -> None:
-    """Warn about label rows that name no file (typos: those shapes silently got no label),
-    about files no row names (they are indexed unlabelled) and about files two rows give
-    different labels (``a/x.ply`` and ``x``)."""
+    """Warn about label rows that name no file (typos: those shapes silently got no label)
+    and about files two rows give different labels (``a/x.ply`` and ``x``)."""
     from .errors import PcshapeWarning
 
     used: set[str] = set()
     clashes: list[tuple[str, str, str]] = []
-    unlabelled: list[str] = []
     for name in names:
         keys = [k for k in _label_keys(name) if k in labels]
         used.update(keys)
-        if not keys:
-            unlabelled.append(name)
         other = next((k for k in keys[1:] if labels[k] != labels[keys[0]]), None) if keys else None
         if other is not None:
             clashes.append((name, keys[0], other))
@@ -247,10 +243,6 @@ def _check_labels(names: list[str], labels: dict[str, str], where: str, source: 
         warnings.warn(f"{where}: {len(unused)} of {len(labels)} label(s) name no file of "
                       f"{place}: {shown} (a name matches with or without its folder and "
                       "extension)", PcshapeWarning, stacklevel=3)
-    if unlabelled and labels:
-        shown = ", ".join(repr(k) for k in unlabelled[:5]) + (", ..." if len(unlabelled) > 5 else "")
-        warnings.warn(f"{where}: {len(unlabelled)} of {len(names)} file(s) have no label there "
-                      f"and are indexed unlabelled: {shown}", PcshapeWarning, stacklevel=3)
     if clashes:
         name, key, other = clashes[0]
         warnings.warn(f"{where}: {len(clashes)} file(s) are given two different labels (first: "
@@ -652,6 +644,22 @@ def index_files(source: Any, db: str | os.PathLike, *, build: dict[str, Any] | N
         def label_of(name: str) -> str | None:
             return label_for(name, label_map)
     index = _assemble(files, results, build, label_of, fail)
+    if labels is not None and label_map:
+        # a shape added to the folder but not to the labels file: no row names it (a row that
+        # says "no label" is meant; a file that failed is no shape; a shape that loses the
+        # label the old database gave it is named by the warning below)
+        unlabelled = [n for n in index.names if label_for(n, label_map) is None
+                      and not any(k in label_map for k in _label_keys(n))
+                      and n not in old_labels]
+        if unlabelled:
+            from .errors import PcshapeWarning
+
+            where = os.fspath(labels) if isinstance(labels, (str, os.PathLike)) else "labels"
+            shown = ", ".join(repr(k) for k in unlabelled[:5]) + (", ..." if len(unlabelled) > 5
+                                                                 else "")
+            warnings.warn(f"{where}: {len(unlabelled)} of {len(index)} shape(s) have no label "
+                          f"there and are indexed unlabelled: {shown}", PcshapeWarning,
+                          stacklevel=2)
     # a file described but then refused by the index counted as computed and as skipped
     computed = [n for n in computed if n in index]
     reused = [n for n in reused if n in index]

@@ -702,9 +702,9 @@ def test_files_the_labels_do_not_name_are_warned_about(collection, tmp_path):
     with pytest.warns(pcshape.PcshapeWarning) as caught:
         report = index_files(folder, tmp_path / "db.npz", build=BUILD, labels=labels, jobs=0)
     texts = [str(w.message) for w in caught]
-    # broken.ply (which then fails to read) has no row either
-    assert any(t.startswith(f"{labels}: 2 of 7 file(s) have no label there and are indexed "
-                            "unlabelled: 'broken.ply', 'cube0.npy'") for t in texts), texts
+    # of the shapes indexed: broken.ply has no row either, but it is no shape
+    assert any(t.startswith(f"{labels}: 1 of 6 shape(s) have no label there and are indexed "
+                            "unlabelled: 'cube0.npy'") for t in texts), texts
     assert report.index.labels[report.index.names.index("cube0.npy")] is None
 
 
