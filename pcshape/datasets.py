@@ -11,6 +11,10 @@ density uniform over what remains.
 
 ``names()`` lists the registered shapes and ``load(name, n=, seed=)`` builds one (what the
 command line uses).
+
+A seed is None or an integer ≥ 0 (NumPy's too); a size whose generation would not fit the
+memory budget (``POINT_BYTES`` per point, :mod:`pcshape.memory`) is refused with a
+:class:`~pcshape.errors.MemoryBudgetError` before anything is allocated.
 """
 from __future__ import annotations
 
@@ -156,10 +160,41 @@ def _check_sizes(*named: tuple[str, float]) -> None:
         positive(value, name)
 
 
-def _check_n(n: int) -> int:
-    from ._args import count
+#: bytes a generator peaks at per point asked for (points, normals, fields, the rejected
+#: samples of a union): measured 64-206 with tracemalloc at 200,000 points; the memory budget
+#: refuses a size above it before anything is allocated (sphere(10**9) asked numpy for 22 GiB)
+POINT_BYTES = 256
 
-    return count(n, "n (the number of points)")
+
+def _check_n(n: int, name: str = "n (the number of points)", *, minimum: int = 1,
+             points_per: int = 1) -> int:
+    """``n`` as a count, refused (MemoryBudgetError) when ``n ** points_per`` points would
+    not fit the memory budget (:mod:`pcshape.memory`)."""
+    from ._args import count
+    from .memory import check_budget
+
+    n = count(n, name, minimum=minimum)
+    total = n ** points_per
+    check_budget(POINT_BYTES * float(total), f"a built-in shape of {total:,} points",
+                 hint="ask for fewer points")
+    return n
+
+
+def _rng(seed: int | None) -> np.random.Generator:
+    """``numpy.random.default_rng(seed)`` for a seed that is None or an integer >= 0 (a
+    NumPy integer too); anything else was passed to NumPy, whose SeedSequence error did not
+    say which argument it was."""
+    return np.random.default_rng(_check_seed(seed))
+
+
+def _check_seed(seed: int | None) -> int | None:
+    from ._args import is_real
+
+    if seed is None:
+        return None
+    if not is_real(seed) or not np.isfinite(seed) or int(seed) != seed or seed < 0:
+        raise ValueError(f"seed must be a non-negative integer or None, got {seed!r}")
+    return int(seed)
 
 
 # ------------------------------------------------------------------------ shapes
@@ -183,7 +218,7 @@ def sphere(n: int = 5000, seed: int | None = 0, *, radius: float = 1.0) -> Point
         With the exact normals.
     """
     _check_sizes(("radius", radius))
-    rng = np.random.default_rng(seed)
+    rng = _rng(seed)
     u = _unit_vectors(_check_n(n), rng)
     return PointCloud(radius * u, normals=u)
 
@@ -210,6 +245,7 @@ def fibonacci_sphere(n: int = 5000, seed: int | None = 0, *, radius: float = 1.0
         With the exact normals.
     """
     _check_sizes(("radius", radius))
+    seed = _check_seed(seed)
     n = _check_n(n)
     i = np.arange(n, dtype=np.float64)
     z = 1.0 - (2.0 * i + 1.0) / n
@@ -247,7 +283,15 @@ def torus(n: int = 5000, seed: int | None = 0, *, major: float = 1.0,
     """
     _check_sizes(("major", major), ("minor", minor))
     n = _check_n(n)
-    rng = np.random.default_rng(seed)
+    rng = _rng(seed)
+    if minor >= major:
+        import warnings
+
+        from .errors import PcshapeWarning
+
+        warnings.warn(f"torus with minor={minor!r} >= major={major!r}: the tube reaches the "
+                      "z axis, so the surface intersects itself (a spindle or horn torus)",
+                      PcshapeWarning, stacklevel=2)
     vs = []
     have = 0
     while have < n:
@@ -284,18 +328,26 @@ def fused_spheres(n: int = 8000, seed: int | None = 0, *, count: int = 8,
     radii : (float, float)
         The big and the small radius, > 0 (default (1, 0.6)).
     overlap : float
-        Overlap of consecutive spheres, as a share of the smaller radius (default 0.25).
+        Overlap of consecutive spheres, as a share of the smaller radius (default 0.25);
+        finite and below 2 (at 2 a small sphere lies inside its big neighbour); a negative
+        overlap leaves gaps between the spheres.
 
     Returns
     -------
     PointCloud
         With the exact normals and ``fields["part"]``, ``fields["kind"]``.
     """
+    from ._args import count as _count, is_real
+
+    if isinstance(radii, (str, bytes)) or not hasattr(radii, "__len__") or len(radii) != 2:
+        raise ValueError(f"radii must be a pair (big, small) of positive numbers, got {radii!r}")
     _check_sizes(("radii[0]", radii[0]), ("radii[1]", radii[1]))
+    if not (is_real(overlap) and np.isfinite(overlap) and overlap < 2):
+        raise ValueError("overlap must be a finite number below 2 (a share of the smaller "
+                         f"radius; at 2 a small sphere lies inside its neighbour), got {overlap!r}")
     n = _check_n(n)
-    if count < 1:
-        raise ValueError(f"count must be at least 1, got {count}")
-    rng = np.random.default_rng(seed)
+    count = _count(count, "count (the number of spheres)")
+    rng = _rng(seed)
     r = [radii[i % 2] for i in range(count)]
     centers = [0.0]
     for i in range(1, count):
@@ -334,11 +386,14 @@ def ball_and_cube(n: int = 8000, seed: int | None = 0, *, side: float = 1.0,
     PointCloud
         With the exact normals and ``fields["part"]``, ``fields["face"]``.
     """
+    from ._args import count
+
     _check_sizes(("side", side), ("radius", radius))
     n = _check_n(n)
-    if not 1 <= balls <= 6:
-        raise ValueError(f"balls must be between 1 and 6, got {balls}")
-    rng = np.random.default_rng(seed)
+    balls = count(balls, "balls (the number of balls, 1..6)")
+    if balls > 6:
+        raise ValueError(f"balls must be between 1 and 6, got {balls!r}")
+    rng = _rng(seed)
     h = side / 2
     solids = [_box_solid((-h, -h, -h), (h, h, h), 0)]
     directions = [(1, 0, 0), (-1, 0, 0), (0, 1, 0), (0, -1, 0), (0, 0, 1), (0, 0, -1)]
@@ -370,7 +425,7 @@ def cube(n: int = 6000, seed: int | None = 0, *, side: float = 1.0) -> PointClou
         With the exact normals and ``fields["face"]``.
     """
     _check_sizes(("side", side))
-    rng = np.random.default_rng(seed)
+    rng = _rng(seed)
     h = side / 2
     pts, nrm, face = _box_solid((-h, -h, -h), (h, h, h), 0).sample(_check_n(n), rng)
     return PointCloud(pts, normals=nrm, fields={"face": face})
@@ -399,7 +454,7 @@ def capped_cylinder(n: int = 6000, seed: int | None = 0, *, radius: float = 0.5,
         With the exact normals and ``fields["part"]``.
     """
     _check_sizes(("radius", radius), ("height", height))
-    rng = np.random.default_rng(seed)
+    rng = _rng(seed)
     solid = _cylinder_solid(radius, -height / 2, height / 2, 0)
     pts, nrm, part = solid.sample(_check_n(n), rng)
     return PointCloud(pts, normals=nrm, fields={"part": part})
@@ -441,10 +496,11 @@ def mechanical_part(n: int = 10000, seed: int | None = 0, *, fins: int = 4,
     """
     _check_sizes(("radius", radius), ("height", height), ("fin_length", fin_length),
                  ("fin_thickness", fin_thickness), ("fin_height", fin_height))
+    from ._args import count
+
     n = _check_n(n)
-    if fins < 0:
-        raise ValueError(f"fins must be >= 0, got {fins}")
-    rng = np.random.default_rng(seed)
+    fins = count(fins, "fins (the number of fins)", minimum=0)
+    rng = _rng(seed)
     solids = [_cylinder_solid(radius, -height / 2, height / 2, 0)]
     for f in range(fins):
         angle = 2 * np.pi * f / max(fins, 1)
@@ -494,9 +550,8 @@ def square_grid(m: int = 100, seed: int | None = 0, *, side: float = 1.0) -> Poi
         With normals (0, 0, 1).
     """
     _check_sizes(("side", side))
-    m = int(m)
-    if m < 2:
-        raise ValueError(f"m must be at least 2, got {m}")
+    _check_seed(seed)
+    m = _check_n(m, "m (the points per side)", minimum=2, points_per=2)
     h = side / m
     g = (np.arange(m) + 0.5) * h
     x, y = np.meshgrid(g, g, indexing="ij")
@@ -507,6 +562,7 @@ def square_grid(m: int = 100, seed: int | None = 0, *, side: float = 1.0) -> Poi
 
 # ---------------------------------------------------------------------- registry
 def _square_n(n: int = 10000, seed: int | None = 0) -> PointCloud:
+    n = _check_n(n)
     return square_grid(max(2, int(round(np.sqrt(n)))), seed)
 
 
@@ -542,6 +598,9 @@ def describe(name: str) -> str:
 
 
 def _canonical(name: str) -> str:
+    if not isinstance(name, str):
+        raise TypeError(f"name must be a str, one of: {', '.join(names())}; got "
+                        f"{type(name).__name__} {name!r}")
     key = name.strip().lower().replace("-", "_").replace(" ", "_")
     if key not in _REGISTRY:
         raise ValueError(f"unknown built-in shape {name!r}; choose from: {', '.join(names())}")

@@ -171,3 +171,124 @@ def test_square_grid():
     assert len(c) == 100 and np.all(c.points[:, 2] == 0)
     np.testing.assert_allclose(np.sort(np.unique(c.points[:, 0])), (np.arange(10) + 0.5) / 10)
     assert c.spacing() == pytest.approx(0.1)
+
+
+# ----------------------------------------------------------------- argument checks
+def _digest(cloud) -> str:
+    import hashlib
+
+    h = hashlib.sha256(cloud.points.tobytes())
+    h.update(cloud.normals.tobytes())
+    for key in sorted(cloud.fields):
+        h.update(np.asarray(cloud.fields[key]).tobytes())
+    return h.hexdigest()[:16]
+
+
+@pytest.mark.parametrize("call, digest", [
+    # digests of the clouds before the argument checks were added (same n, same seed: the
+    # same bits; these generators use only correctly rounded arithmetic, so any machine)
+    (lambda: datasets.load("sphere", n=300, seed=0), "f91ae8167c24aaba"),
+    (lambda: datasets.load("sphere", n=1000, seed=7), "5cdc434a2b10b2b5"),
+    (lambda: datasets.load("fused_spheres", n=1000, seed=7), "dbe41add6b386e17"),
+    (lambda: datasets.load("cube", n=300, seed=0), "62e979c2f0c00ee6"),
+    (lambda: datasets.load("square_grid", n=1000, seed=7), "d73b3bf3709c323c"),
+    # NumPy scalars are integers like any other
+    (lambda: datasets.sphere(np.int64(200), seed=np.int32(3)), "7d14265b3b0314e3"),
+    (lambda: datasets.fused_spheres(np.int64(500), np.uint8(2), count=np.int64(3),
+                                    radii=(1.0, np.float32(0.5)), overlap=np.float64(0.1)),
+     "931f10bb4afa996a"),
+])
+def test_valid_calls_give_the_same_clouds_as_before(call, digest):
+    assert _digest(call()) == digest
+
+
+GENERATORS = [datasets.sphere, datasets.fibonacci_sphere, datasets.torus, datasets.fused_spheres,
+              datasets.ball_and_cube, datasets.cube, datasets.capped_cylinder,
+              datasets.mechanical_part]
+
+
+@pytest.mark.parametrize("make", GENERATORS + [lambda n, seed: datasets.square_grid(10, seed)],
+                         ids=[g.__name__ for g in GENERATORS] + ["square_grid"])
+@pytest.mark.parametrize("seed", ["x", -1, 2.5, True, [1], float("nan")])
+def test_a_bad_seed_is_named(make, seed):
+    # NumPy's own "SeedSequence expects int or sequence of ints" named no argument, and
+    # square_grid ignored any seed at all
+    with pytest.raises(ValueError, match=r"seed must be a non-negative integer or None"):
+        make(100, seed=seed)
+
+
+@pytest.mark.parametrize("make", GENERATORS, ids=[g.__name__ for g in GENERATORS])
+def test_a_size_over_the_memory_budget_is_refused_up_front(make, monkeypatch):
+    from pcshape.errors import MemoryBudgetError
+
+    monkeypatch.setenv("PCSHAPE_MEMORY_BUDGET", "1GB")
+    # numpy was asked for 22 GiB ("Unable to allocate"), or the machine swapped
+    with pytest.raises(MemoryBudgetError, match="1,000,000,000 points.*ask for fewer points"):
+        make(10**9)
+
+
+def test_square_grid_checks_its_side_count(monkeypatch):
+    from pcshape.errors import MemoryBudgetError
+
+    for bad in ("20", 20.5, float("inf"), None, True):  # coerced, truncated, OverflowError
+        with pytest.raises(ValueError, match=r"m \(the points per side\) must be an integer"):
+            datasets.square_grid(bad)
+    with pytest.raises(ValueError, match=">= 2"):
+        datasets.square_grid(1)
+    monkeypatch.setenv("PCSHAPE_MEMORY_BUDGET", "1GB")
+    with pytest.raises(MemoryBudgetError, match="10,000,000,000 points"):
+        datasets.square_grid(10**5)
+    with pytest.raises(ValueError, match=r"n \(the number of points\) must be an integer"):
+        datasets.load("square_grid", n="400")
+    assert len(datasets.square_grid(np.int64(5))) == 25 == len(datasets.square_grid(5.0))
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    (dict(overlap=float("nan")), "overlap must be a finite number below 2"),  # was 800 NaN points
+    (dict(overlap=float("inf")), "overlap must be a finite number below 2"),
+    (dict(overlap=2.0), "overlap must be a finite number below 2"),
+    (dict(overlap="0.25"), "overlap must be a finite number below 2"),
+    (dict(radii=(1.0,)), r"radii must be a pair \(big, small\)"),  # was an IndexError
+    (dict(radii=None), r"radii must be a pair \(big, small\)"),
+    (dict(radii=(1.0, 0.5, 0.2)), r"radii must be a pair \(big, small\)"),
+    (dict(count=2.5), r"count \(the number of spheres\) must be an integer"),
+    (dict(count=True), r"count \(the number of spheres\) must be an integer"),
+    (dict(count=0), r"count \(the number of spheres\) must be >= 1"),
+])
+def test_fused_spheres_checks_its_shape_arguments(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        datasets.fused_spheres(200, **kwargs)
+
+
+def test_fused_spheres_overlap_range_that_still_works():
+    for overlap in (-0.5, 0.0, 1.9):  # gaps between the spheres; a small sphere nearly inside
+        c = datasets.fused_spheres(300, overlap=overlap)
+        assert len(c) == 300 and np.isfinite(c.points).all()
+
+
+def test_part_counts_are_integers():
+    with pytest.raises(ValueError, match=r"fins \(the number of fins\) must be an integer"):
+        datasets.mechanical_part(200, fins=2.5)
+    with pytest.raises(ValueError, match=r"fins \(the number of fins\) must be >= 0"):
+        datasets.mechanical_part(200, fins=-1)
+    with pytest.raises(ValueError, match=r"balls \(the number of balls, 1..6\) must be an integer"):
+        datasets.ball_and_cube(200, balls=1.5)
+    with pytest.raises(ValueError, match="balls must be between 1 and 6"):
+        datasets.ball_and_cube(200, balls=7)
+    assert len(datasets.mechanical_part(200, fins=np.int64(0))) == 200
+
+
+@pytest.mark.parametrize("name", [None, 5, ["sphere"]])
+def test_a_shape_name_that_is_no_string_is_named(name):
+    # "'NoneType' object has no attribute 'strip'"
+    with pytest.raises(TypeError, match="name must be a str, one of: sphere"):
+        datasets.load(name)
+    with pytest.raises(TypeError, match="name must be a str"):
+        datasets.describe(name)
+
+
+def test_a_self_intersecting_torus_is_warned_about():
+    from pcshape.errors import PcshapeWarning
+
+    with pytest.warns(PcshapeWarning, match="intersects itself"):
+        datasets.torus(200, major=1.0, minor=1.0)
