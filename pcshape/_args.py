@@ -33,6 +33,35 @@ def positive(value: Any, name: str) -> float:
     return float(value)
 
 
+def real(value: Any, name: str, lo: float | None = None, hi: float | None = None, *,
+         lo_open: bool = False, hi_open: bool = False) -> float:
+    """``value`` as a finite float in ``[lo, hi]`` (``(lo`` / ``hi)`` with ``lo_open`` /
+    ``hi_open``; no bound where None); never a bool, a string or None."""
+    left, right = ("(" if lo_open else "[") if lo is not None else "(", \
+        (")" if hi_open else "]") if hi is not None else ")"
+    span = f"{left}{'-inf' if lo is None else f'{lo:g}'}, {'inf' if hi is None else f'{hi:g}'}{right}"
+    if not is_real(value) or not np.isfinite(value) or (
+            lo is not None and (value <= lo if lo_open else value < lo)) or (
+            hi is not None and (value >= hi if hi_open else value > hi)):
+        raise ValueError(f"{name} must be a finite number in {span}, got {value!r}")
+    return float(value)
+
+
+def flag(value: Any, name: str) -> bool:
+    """``value`` as a bool: True or False (NumPy's too), not 'yes', None or 2."""
+    if not isinstance(value, (bool, np.bool_)):
+        raise ValueError(f"{name} must be True or False, got {value!r}")
+    return bool(value)
+
+
+def choice(value: Any, name: str, options: tuple[str, ...]) -> str:
+    """``value`` if it is one of the strings ``options``."""
+    if not isinstance(value, str) or value not in options:
+        raise ValueError(f"unknown {name} {value!r}; choose " +
+                         ", ".join(repr(o) for o in options[:-1]) + f" or {options[-1]!r}")
+    return value
+
+
 def same_points(a: Any, b: Any, tol: float = 1e-9) -> bool:
     """Whether two (n, 3) point arrays are one cloud, up to translation and uniform scale
     (an operator built on ``cloud.normalized()`` still belongs to ``cloud``). Another cloud

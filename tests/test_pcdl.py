@@ -112,3 +112,21 @@ def test_an_indefinite_stiffness_moves_the_shift_below_its_spectrum(backend):
     dense = scipy.linalg.eigh(stiffness.toarray(), eigvals_only=True)[:10]
     np.testing.assert_allclose(eig.values, dense, atol=1e-8)
     assert eig.params["info"]["sigma"] < -0.5
+
+
+@pytest.mark.parametrize("name, value", [
+    *[(name, v) for name in ("kernel_width", "cutoff", "epsilon")
+      for v in ("1", [1.0], 1j, True, 1e300)],
+    ("kernel_width", None), ("cutoff", None), ("truncation_correction", "yes"),
+    ("truncation_correction", None), ("truncation_correction", 2),
+])
+def test_pcdl_arguments_are_checked_by_name(name, value):
+    with pytest.raises(ValueError, match=name):
+        pcdl(random_sphere(300), **{name: value})
+
+
+def test_pcdl_numpy_scalars_give_the_same_operator():
+    x = random_sphere(300)
+    ref, same = pcdl(x), pcdl(x, kernel_width=np.float64(1.0), cutoff=np.float64(4.5),
+                              n_neighbors=np.int32(12), truncation_correction=np.bool_(True))
+    assert (ref.stiffness != same.stiffness).nnz == 0 and np.array_equal(ref.mass, same.mass)

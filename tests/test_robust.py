@@ -35,3 +35,24 @@ def test_degenerate_clouds_are_input_errors(points, message):
 def test_smallest_surface_works():
     op = pcshape.laplacian(np.random.default_rng(0).normal(size=(4, 3)), method="robust")
     assert op.n_points == 4 and (op.mass > 0).all()
+
+
+@pytest.mark.parametrize("value", ["1", None, [1e-5], 1j, True, np.inf, np.nan, -1.0])
+def test_mollify_factor_is_checked_by_name(value):
+    with pytest.raises(ValueError, match="mollify_factor"):
+        pcshape.robust_laplacian(pcshape.datasets.sphere(200, seed=0), mollify_factor=value)
+
+
+def test_overflowing_mollify_factor_is_refused():
+    # 1e300 gave mass = inf and a NaN stiffness, refused only later by eigensystem
+    with pytest.raises(ValueError, match="mollify_factor=1e\\+300 is too large"):
+        pcshape.robust_laplacian(pcshape.datasets.sphere(200, seed=0), mollify_factor=1e300)
+
+
+def test_whole_float_and_numpy_neighbour_counts_work():
+    c = pcshape.datasets.sphere(200, seed=0)
+    ref = pcshape.robust_laplacian(c)
+    for kwargs in ({"n_neighbors": 30.0}, {"n_neighbors": np.int64(30),
+                                           "mollify_factor": np.float64(1e-5)}):
+        op = pcshape.robust_laplacian(c, **kwargs)  # 30.0 died inside robust_laplacian before
+        assert (op.stiffness != ref.stiffness).nnz == 0 and op.params["n_neighbors"] == 30

@@ -232,3 +232,62 @@ def test_one_far_outlier_does_not_merge_the_scan_into_duplicates():
     from pcshape.operator.local import duplicate_groups
     group, first, _ = duplicate_groups(np.vstack([pts, pts[:5], [1e9, 0, 0]]))
     assert len(first) == 401
+
+
+# --- arguments (session 11's hostile-argument battery): one ValueError naming each -------
+
+_CLOUD_300 = None
+
+
+def _cloud_300() -> np.ndarray:
+    global _CLOUD_300
+    if _CLOUD_300 is None:
+        _CLOUD_300 = random_sphere(300)
+    return _CLOUD_300
+
+
+_NOT_NUMBERS = ["1", None, [1.0], 1j, True, {}]
+
+
+@pytest.mark.parametrize("name, value", [
+    *[(name, v) for name in ("kernel_width", "cutoff") for v in _NOT_NUMBERS],
+    *[("epsilon", v) for v in _NOT_NUMBERS if v is not None],
+    *[(name, v) for name in ("max_slope", "slope_keep", "min_rate")
+      for v in _NOT_NUMBERS + [np.nan, np.inf]],
+    ("max_slope", 0.0), ("max_slope", 1.5), ("min_rate", -0.1), ("min_rate", 2.0),
+    ("slope_keep", -1.0),
+    # out of floating-point range: OverflowError (34, 'Numerical result out of range') before
+    ("kernel_width", 1e300), ("cutoff", 1e300), ("epsilon", 1e300), ("kernel_width", 1e-300),
+    ("epsilon", 1e-300),
+])
+def test_spcl_arguments_are_checked_by_name(name, value):
+    with pytest.raises(ValueError, match=name):
+        spcl(_cloud_300(), **{name: value})
+
+
+@pytest.mark.parametrize("value", ["yes", None, 2, 0])
+def test_truncation_correction_must_be_a_bool(value):
+    with pytest.raises(ValueError, match="truncation_correction must be True or False"):
+        spcl(_cloud_300(), truncation_correction=value)
+
+
+def test_numpy_scalars_and_whole_floats_give_the_same_operator():
+    x = _cloud_300()
+    ref = spcl(x)
+    same = spcl(x, n_neighbors=np.int64(12), kernel_width=np.float64(1.0), cutoff=np.float32(4.5),
+                max_slope=np.float64(0.6), slope_keep=np.float64(2.5), min_rate=np.float32(0.5),
+                truncation_correction=np.bool_(True))
+    assert (ref.stiffness != same.stiffness).nnz == 0
+    assert np.array_equal(ref.mass, same.mass)
+    assert type(same.params["n_neighbors"]) is int and spcl(x, n_neighbors=12.0).params[
+        "n_neighbors"] == 12
+
+
+def test_huge_slope_keep_is_the_uncut_operator_without_overflow():
+    # slope_keep only spares pairs from the slope cut, and no pair beyond the kernel's reach
+    # has a weight: 1e300 (which overflowed when squared) spares every pair, as no cut does
+    x = _cloud_300()
+    huge = spcl(x, max_slope=0.05, slope_keep=1e300)
+    uncut = spcl(x, max_slope=1.0)
+    assert (huge.stiffness != uncut.stiffness).nnz == 0
+    assert (spcl(x, max_slope=0.05).stiffness != uncut.stiffness).nnz > 0  # a steep cut does cut

@@ -20,8 +20,8 @@ import scipy.sparse as sp
 from scipy.spatial import Delaunay
 
 from . import LaplaceOperator
-from .spcl import (CUTOFF, KERNEL_WIDTH, N_NEIGHBORS, _as_points, _check_kernel_arguments, _geometry,
-                   kernel_pairs, truncation_factor)
+from .spcl import (CUTOFF, KERNEL_WIDTH, N_NEIGHBORS, _as_points, _check_kernel_arguments,
+                   _check_kernel_range, _geometry, kernel_pairs, truncation_factor)
 
 
 def row_triangulation_weights(uv: np.ndarray, rows: np.ndarray, n_rows: int) -> np.ndarray:
@@ -101,12 +101,17 @@ def pcdl(cloud: Any, *, n_neighbors: int = N_NEIGHBORS, kernel_width: float = KE
     """
     pts, source = _as_points(cloud)
     n = len(pts)
-    _check_kernel_arguments(n_neighbors, kernel_width, cutoff, epsilon)
+    n_neighbors, kernel_width, cutoff, epsilon = _check_kernel_arguments(
+        n_neighbors, kernel_width, cutoff, epsilon)
+    from .._args import flag
+
+    truncation_correction = flag(truncation_correction, "truncation_correction")
     geo = _geometry(pts, n_neighbors, source)
     mass = geo.mass
     epsilon_given = epsilon is not None
     if epsilon is None:
         epsilon = geo.epsilon
+        _check_kernel_range(kernel_width, cutoff, epsilon, False)
     t = (kernel_width * epsilon) ** 2
     radius = cutoff * math.sqrt(t)
     scale = 1.0 / (4.0 * math.pi * t * t)

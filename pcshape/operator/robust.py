@@ -60,12 +60,11 @@ def robust_laplacian(cloud: Any, *, n_neighbors: int = 30, mollify_factor: float
 
     from ..errors import InputError
 
-    from .._args import count
+    from .._args import count, real
 
-    count(n_neighbors, "n_neighbors", 3)
-    count(normal_neighbors, "normal_neighbors", 3)
-    if not (np.isfinite(mollify_factor) and mollify_factor >= 0):
-        raise ValueError(f"mollify_factor must be finite and >= 0, got {mollify_factor}")
+    n_neighbors = count(n_neighbors, "n_neighbors", 3)
+    normal_neighbors = count(normal_neighbors, "normal_neighbors", 3)
+    mollify_factor = real(mollify_factor, "mollify_factor", 0.0)
     pts, source = _as_points(cloud)
     _check_surface(pts, source)
     try:
@@ -76,6 +75,11 @@ def robust_laplacian(cloud: Any, *, n_neighbors: int = 30, mollify_factor: float
     L = sp.csr_matrix(L, dtype=np.float64)
     L = (L + L.T) * 0.5
     mass = np.asarray(M.diagonal(), dtype=np.float64)
+    if not (np.isfinite(mass).all() and np.isfinite(L.data).all()):
+        # mollify_factor=1e300 gave mass = inf and a NaN stiffness, refused only later
+        raise ValueError(f"mollify_factor={mollify_factor:g} is too large: robust_laplacian's "
+                         "mass or stiffness overflowed to inf/NaN (the package's default is 1e-5; "
+                         "the mollification is mollify_factor × the mean edge length)")
     neighbors, dist = knn(pts, normal_neighbors)
     normals = pca_frames(pts, neighbors)[2]
     eps = float(dist[:, 0].mean())

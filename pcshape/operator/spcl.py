@@ -82,7 +82,10 @@ def truncation_factor(cutoff_over_sqrt_t: float) -> float:
     cut-off, so the truncated estimator converges to this factor times Δ; dividing by it
     removes the bias of the cut-off without fitting anything.
     """
-    u = cutoff_over_sqrt_t ** 2 / 4.0
+    try:
+        u = cutoff_over_sqrt_t ** 2 / 4.0
+    except OverflowError:  # a cut-off beyond 1e154 √t keeps all of it (e^{-u}(1+u) < 1e-300)
+        return 1.0
     return 1.0 - math.exp(-u) * (1.0 + u)
 
 
@@ -246,17 +249,40 @@ class _Geometry(NamedTuple):
 
 
 def _check_kernel_arguments(n_neighbors: int, kernel_width: float, cutoff: float,
-                            epsilon: float | None = None) -> None:
-    """The argument checks the SPCL and the PCDL share (all before any work)."""
-    from .._args import count
+                            epsilon: float | None = None) -> tuple[int, float, float, float | None]:
+    """The argument checks the SPCL and the PCDL share (all before any work); returns them
+    as an int and floats. Each is named in its own error ("'<' not supported between 'float'
+    and 'str'" and OverflowError (34, 'Numerical result out of range') before)."""
+    from .._args import count, positive
 
-    count(n_neighbors, "n_neighbors", 3)
-    if not (np.isfinite(kernel_width) and np.isfinite(cutoff) and kernel_width > 0
-            and cutoff > 0):
-        raise ValueError(f"kernel_width and cutoff must be finite and > 0, got {kernel_width}, "
-                         f"{cutoff}")
-    if epsilon is not None and not (np.isfinite(epsilon) and epsilon > 0):
-        raise ValueError(f"epsilon must be finite and > 0, got {epsilon}")
+    n_neighbors = count(n_neighbors, "n_neighbors", 3)
+    kernel_width = positive(kernel_width, "kernel_width")
+    cutoff = positive(cutoff, "cutoff")
+    if epsilon is not None:
+        epsilon = positive(epsilon, "epsilon")
+        _check_kernel_range(kernel_width, cutoff, epsilon, True)
+    return n_neighbors, kernel_width, cutoff, epsilon
+
+
+def _check_kernel_range(kernel_width: float, cutoff: float, epsilon: float,
+                        epsilon_given: bool) -> None:
+    """ValueError unless the kernel's time t = (kernel_width·ε)², its constant 1/(4π t²) and
+    its reach cutoff·√t (and that squared) are finite and > 0 in floating point: beyond, the
+    weights overflowed to inf/NaN or vanished (kernel_width=1e300 raised a bare
+    OverflowError)."""
+    try:
+        t = (kernel_width * epsilon) ** 2
+        scale = 1.0 / (4.0 * math.pi * t * t)
+        reach = cutoff * math.sqrt(t)
+        ok = 0.0 < t < math.inf and 0.0 < scale < math.inf and 0.0 < reach * reach < math.inf
+    except (OverflowError, ZeroDivisionError):
+        ok = False
+    if not ok:
+        what = "kernel_width × epsilon" if epsilon_given else "kernel_width × the cloud's ε"
+        raise ValueError(f"{what} = {kernel_width:g} × {epsilon:g} with cutoff {cutoff:g} puts the "
+                         "kernel (t = (kernel_width·ε)², 1/(4π t²), its reach cutoff·√t) out of "
+                         "floating-point range; use values of the cloud's own scale (defaults: "
+                         f"kernel_width {KERNEL_WIDTH}, cutoff {CUTOFF}, ε measured)")
 
 
 def _trim_mean(a: np.ndarray, cut: float) -> float:
@@ -378,14 +404,16 @@ def spcl(cloud: Any, *, n_neighbors: int = N_NEIGHBORS, kernel_width: float = KE
         ``stiffness`` = Ŵ (symmetric positive semi-definite, rows summing to zero),
         ``mass`` = A/3.
     """
+    from .._args import flag, real
+
     pts, source = _as_points(cloud)
-    _check_kernel_arguments(n_neighbors, kernel_width, cutoff, epsilon)
-    if not 0.0 < max_slope <= 1.0 or slope_keep < 0.0:
-        raise ValueError(f"max_slope must be in (0, 1] and slope_keep >= 0, got {max_slope}, "
-                         f"{slope_keep}")
-    if not 0.0 <= min_rate <= 1.0:
-        raise ValueError(f"min_rate must be in [0, 1], got {min_rate}")
-    if area not in ("3d", "plane"):
+    n_neighbors, kernel_width, cutoff, epsilon = _check_kernel_arguments(
+        n_neighbors, kernel_width, cutoff, epsilon)
+    truncation_correction = flag(truncation_correction, "truncation_correction")
+    max_slope = real(max_slope, "max_slope", 0.0, 1.0, lo_open=True)
+    slope_keep = real(slope_keep, "slope_keep", 0.0)
+    min_rate = real(min_rate, "min_rate", 0.0, 1.0)
+    if not isinstance(area, str) or area not in ("3d", "plane"):
         raise ValueError(f"area must be '3d' or 'plane', got {area!r}")
     geo = _geometry(pts, n_neighbors, source, area,
                     n_query=_query_size(n_neighbors, kernel_width, cutoff, epsilon))
@@ -393,6 +421,7 @@ def spcl(cloud: Any, *, n_neighbors: int = N_NEIGHBORS, kernel_width: float = KE
     epsilon_given = epsilon is not None
     if epsilon is None:
         epsilon = geo.epsilon
+        _check_kernel_range(kernel_width, cutoff, epsilon, False)
     t = (kernel_width * epsilon) ** 2
     coarse = None
     if not epsilon_given:
@@ -416,7 +445,10 @@ def spcl(cloud: Any, *, n_neighbors: int = N_NEIGHBORS, kernel_width: float = KE
     if truncation_correction:
         scale /= truncation_factor(cutoff)
     L, deg = _kernel(pts, mass, geo.table, scale=scale, t=t, radius=radius, normals=geo.normals,
-                     max_slope=max_slope, keep_radius=slope_keep * epsilon)
+                     max_slope=max_slope,
+                     # pairs beyond the reach get no weight anyway: the same operator, and
+                     # slope_keep=1e300 no longer overflows when squared
+                     keep_radius=min(slope_keep * epsilon, radius))
     L, deg, raised = floor_rates(L, mass, min_rate)
     isolated = int((deg == 0).sum())
     if isolated:
