@@ -4,11 +4,18 @@ The feature vector comes twice: ours and the paper's literal one (``fv_paper``).
 
 Each mesh (19 classes of 5; the class is read from the model id, see
 ``../shared/data/README.md``) becomes a cloud of 5,000 area-uniform samples scaled into
-the unit box. Three conditions:
+the unit box. Four conditions:
 
 * ``clean``       the samples as they are;
 * ``noisy``       Gaussian noise σ = 0.5·ε per coordinate (the paper's model-scale noise, p = 0.5);
-* ``incomplete``  30 % of the points removed by a plane cut with a random normal.
+* ``incomplete``  30 % of the points removed by a plane cut with a random normal;
+* ``rotated``     the clean clouds under a random rotation (seeded by the model id), not put
+  back into the unit box. The operator is rotation-invariant (its matrices agree to 1e-14), so
+  the clean operators and eigensystems are reused with the rotated points: only what the
+  descriptors read from the points (their scale, D2) sees the rotation.
+
+``--scales box,area,...`` adds rows of the feature vector and the HKS histogram under other
+``scale=`` options than the default (``fv_paper`` always uses ``"box"``, the paper's unit box).
 
 For every condition it prints the retrieval metrics of :func:`pcshape.evaluate.retrieval`
 (NN, first tier, second tier, E-measure, DCG, top-5 hit rate) of each descriptor side by
@@ -16,7 +23,8 @@ side, and the run time. Eigensystems are cached (``--cache``), so a rerun costs 
 
 Usage::
 
-    python benchmarks/retrieval.py [--k 100] [--method spcl] [--cache DIR] [--conditions clean,noisy] [--fv JSON]
+    python benchmarks/retrieval.py [--k 100] [--method spcl] [--cache DIR] [--conditions clean,noisy]
+                                   [--fv JSON] [--scales box,pca_box,area,rms]
 """
 from __future__ import annotations
 
@@ -80,6 +88,31 @@ def plane_cut(points: np.ndarray, fraction: float, seed: int) -> np.ndarray:
     return points[height > np.quantile(height, fraction)]
 
 
+def random_rotation(seed: int) -> np.ndarray:
+    """A uniformly random rotation matrix (QR of a Gaussian matrix, signs fixed, det +1)."""
+    q, r = np.linalg.qr(np.random.default_rng(seed).normal(size=(3, 3)))
+    q = q * np.sign(np.diag(r))
+    if np.linalg.det(q) < 0:
+        q[:, 0] = -q[:, 0]
+    return q
+
+
+def rotated(item, model_id: int):
+    """``(cloud, op, eig)`` of the clean cloud rotated about its centroid by
+    :func:`random_rotation` (seed 2000 + id): the operator's points and normals rotated, its
+    matrices and the eigensystem reused (the SPCL is rotation-invariant)."""
+    from dataclasses import replace
+
+    from pcshape.cloud import PointCloud
+
+    cloud, op, eig = item
+    rot = random_rotation(2000 + model_id)
+    centre = op.points.mean(axis=0)
+    points = (op.points - centre) @ rot.T + centre
+    op = replace(op, points=points, normals=op.normals @ rot.T)
+    return PointCloud(points), op, eig
+
+
 def make_cloud(model_id: int, condition: str):
     from pcshape.cloud import PointCloud
 
@@ -140,24 +173,37 @@ def spectrum(model_id: int, condition: str, *, method: str, k: int, cache: Path)
 # "fv_paper": the paper's feature vector exactly (t = 0.001, array scaled to a maximum of 1);
 # "feature_vector": what `pcshape index` builds (log-scaled columns, t = 0.005 for k = 100)
 DESCRIPTORS = ("feature_vector", "fv_paper", "shapedna", "hks_histogram", "d2")
+SCALED = ("feature_vector", "hks_histogram")  # the descriptors with a scale= option
 METRICS = (("NN", "nearest_neighbor"), ("FT", "first_tier"), ("ST", "second_tier"),
            ("E", "e_measure"), ("DCG", "dcg"), ("top5", "top5_hit_rate"))
 
 
-def describe_all(items, *, fv_params=None):
-    """The five descriptors of every ``(cloud, op, eig)``, and the seconds each kind took."""
+def row_names(scales=()) -> list[str]:
+    """The table's rows: :data:`DESCRIPTORS`, then ``"NAME scale=S"`` for each extra scale."""
+    return list(DESCRIPTORS) + [f"{name} scale={s}" for s in scales for name in SCALED]
+
+
+def describe_all(items, *, fv_params=None, scales=()):
+    """The descriptors of every ``(cloud, op, eig)`` (:func:`row_names`), and the seconds each
+    row took."""
     from pcshape.similarity import (DEFAULT_BUILD, d2_distribution, feature_vector, hks_histogram,
                                     shapedna)
 
     fv_params = {**DEFAULT_BUILD["descriptor_params"], **(fv_params or {})}
-    out = {name: [] for name in DESCRIPTORS}
-    seconds = dict.fromkeys(DESCRIPTORS, 0.0)
+    names = row_names(scales)
+    out = {name: [] for name in names}
+    seconds = dict.fromkeys(names, 0.0)
     for cloud, op, eig in items:
-        for name, fn in (("feature_vector", lambda: feature_vector(eig, op, **fv_params)),
-                         ("fv_paper", lambda: feature_vector(eig, op, normalization="max")),
-                         ("shapedna", lambda: shapedna(eig, op=op)),
-                         ("hks_histogram", lambda: hks_histogram(eig, op)),
-                         ("d2", lambda: d2_distribution(cloud))):
+        fns = [("feature_vector", lambda: feature_vector(eig, op, **fv_params)),
+               ("fv_paper", lambda: feature_vector(eig, op, normalization="max", scale="box")),
+               ("shapedna", lambda: shapedna(eig, op=op)),
+               ("hks_histogram", lambda: hks_histogram(eig, op)),
+               ("d2", lambda: d2_distribution(cloud))]
+        for s in scales:
+            fns += [(f"feature_vector scale={s}",
+                     lambda s=s: feature_vector(eig, op, **{**fv_params, "scale": s})),
+                    (f"hks_histogram scale={s}", lambda s=s: hks_histogram(eig, op, scale=s))]
+        for name, fn in fns:
             start = time.perf_counter()
             out[name].append(fn())
             seconds[name] += time.perf_counter() - start
@@ -175,16 +221,19 @@ def distance_matrix(descriptors) -> np.ndarray:
 
 
 def run_condition(condition: str, ids: list[int], *, method: str, k: int, cache: Path,
-                  fv_params=None) -> dict:
+                  fv_params=None, scales=()) -> dict:
     from pcshape.evaluate.retrieval import retrieval
 
     labels = [class_of(i) for i in ids]
     start = time.perf_counter()
-    items = [spectrum(i, condition, method=method, k=k, cache=cache) for i in ids]
+    if condition == "rotated":  # the clean spectra, rotated points (see the module's doc)
+        items = [rotated(spectrum(i, "clean", method=method, k=k, cache=cache), i) for i in ids]
+    else:
+        items = [spectrum(i, condition, method=method, k=k, cache=cache) for i in ids]
     spectra_s = time.perf_counter() - start
-    descriptors, seconds = describe_all(items, fv_params=fv_params)
+    descriptors, seconds = describe_all(items, fv_params=fv_params, scales=scales)
     scores = {}
-    for name in DESCRIPTORS:
+    for name in row_names(scales):
         start = time.perf_counter()
         d = distance_matrix(descriptors[name])
         seconds[name] += time.perf_counter() - start
@@ -197,12 +246,12 @@ def print_table(condition: str, result: dict, *, method: str, k: int) -> None:
     print(f"\n== {condition}: {len(CLASS_STARTS) * 5} clouds, mean {result['n_points']:.0f} points, "
           f"operator {method}, k = {k}; operators + eigensystems {result['spectra_s']:.1f} s "
           f"(0 when cached)")
-    header = f"{'descriptor':<16}" + "".join(f"{m:>7}" for m, _ in METRICS) + f"{'time s':>9}"
+    width = max(16, *(len(name) + 1 for name in result["scores"]))
+    header = f"{'descriptor':<{width}}" + "".join(f"{m:>7}" for m, _ in METRICS) + f"{'time s':>9}"
     print(header)
     print("-" * len(header))
-    for name in DESCRIPTORS:
-        s = result["scores"][name]
-        row = f"{name:<16}" + "".join(f"{getattr(s, f):>7.3f}" for _, f in METRICS)
+    for name, s in result["scores"].items():
+        row = f"{name:<{width}}" + "".join(f"{getattr(s, f):>7.3f}" for _, f in METRICS)
         print(row + f"{result['seconds'][name]:>9.1f}")
 
 
@@ -214,7 +263,11 @@ def main(argv=None) -> int:
                         default=Path(os.environ.get("PCSHAPE_BENCH_CACHE",
                                                     "/tmp/pcshape-retrieval-cache")),
                         help="folder of cached operators and eigensystems")
-    parser.add_argument("--conditions", default="clean,noisy,incomplete")
+    parser.add_argument("--conditions", default="clean,noisy,incomplete",
+                        help="comma-separated: clean, noisy, incomplete, rotated")
+    parser.add_argument("--scales", default="", metavar="LIST",
+                        help="extra rows: feature_vector and hks_histogram with these scale= "
+                             "options (comma-separated, e.g. box,pca_box,area,rms)")
     parser.add_argument("--fv", default=None, metavar="JSON",
                         help="extra feature_vector parameters, e.g. '{\"t\": 0.01}'")
     args = parser.parse_args(argv)
@@ -222,6 +275,13 @@ def main(argv=None) -> int:
     import json
 
     fv_params = {} if args.fv is None else json.loads(args.fv)
+    scales = [s for s in args.scales.split(",") if s]
+    from pcshape.similarity.descriptors import SCALES
+
+    bad = [s for s in scales if s not in SCALES] + \
+        [c for c in args.conditions.split(",") if c not in ("clean", "noisy", "incomplete", "rotated")]
+    if bad:
+        parser.error(f"unknown scale(s) or condition(s): {', '.join(bad)}")
     # load every pcshape module the run uses now, next to the fingerprint (memoised at its first
     # call), so that an edit of the sources during a long run cannot slip in under the same key
     import importlib
@@ -235,13 +295,18 @@ def main(argv=None) -> int:
     nn = {}
     for condition in args.conditions.split(","):
         result = run_condition(condition, ids, method=args.method, k=args.k, cache=args.cache,
-                               fv_params=fv_params)
+                               fv_params=fv_params, scales=scales)
         print_table(condition, result, method=args.method, k=args.k)
         nn[condition] = result["scores"]
         sys.stdout.flush()
     if "clean" in nn and "noisy" in nn:
         drop = nn["clean"]["feature_vector"].nearest_neighbor - nn["noisy"]["feature_vector"].nearest_neighbor
         print(f"\nfeature vector NN drop clean -> noisy: {drop:+.3f}")
+    if "clean" in nn and "rotated" in nn:
+        for name in nn["clean"]:
+            a, b = nn["clean"][name], nn["rotated"][name]
+            print(f"{name}: NN / FT clean {a.nearest_neighbor:.3f} / {a.first_tier:.3f}, "
+                  f"rotated {b.nearest_neighbor:.3f} / {b.first_tier:.3f}")
     print(f"total {time.perf_counter() - total:.1f} s")
     return 0
 

@@ -81,8 +81,9 @@ def test_fewer_maxima_are_padded_with_zero_rows(torus_spectrum):
 
 def test_log_normalization_is_the_log_of_the_scale_normalised_hks(torus_spectrum):
     _, op, eig = torus_spectrum
-    fv = feature_vector(eig, op)
-    paper = feature_vector(eig, op, normalization="max")
+    # the unit box's scale, s = 1 on this cloud: the spectrum as solved
+    fv = feature_vector(eig, op, scale="box")
+    paper = feature_vector(eig, op, normalization="max", scale="box")
     h = pcshape.hks(eig, fv.times)[fv.peaks]
     mean_heat = np.exp(-np.outer(eig.values, fv.times)).sum(axis=0) / eig.mass.sum()
     assert np.allclose(fv.values[: fv.n_valid], np.log(h / mean_heat))
@@ -787,3 +788,173 @@ def test_shapedna_of_a_shape_in_two_pieces_fits_the_index(tmp_path):
     index.add("one", a)
     index.add("two", b)
     assert len(index) == 2
+
+
+# ------------------------------------------------------------------------------ scale
+def _rotation(seed: int) -> np.ndarray:
+    q, r = np.linalg.qr(np.random.default_rng(seed).normal(size=(3, 3)))
+    q = q * np.sign(np.diag(r))
+    return q if np.linalg.det(q) > 0 else q * np.array([-1.0, 1.0, 1.0])
+
+
+def _rotated(op, seed):
+    """``op`` with its points and normals rotated (its matrices, rotation-invariant, kept:
+    the eigensystem stays valid)."""
+    from dataclasses import replace
+
+    rot = _rotation(seed)
+    return replace(op, points=op.points @ rot.T + 5.0, normals=op.normals @ rot.T)
+
+
+@pytest.fixture(scope="module")
+def capsule_spectrum():
+    """A capped cylinder, in the unit box: its box changes under
+    rotation (a torus's hardly does)."""
+    cloud = datasets.capped_cylinder(n=600, seed=1).normalized()
+    op = pcshape.laplacian(cloud, method="robust")
+    return cloud, op, pcshape.eigensystem(op, 30)
+
+
+def test_the_default_scale_is_rotation_invariant(capsule_spectrum):
+    """The axis-aligned box (the old and only scale) moved a PSB human rotated 45° to
+    feature-vector distance 0.773 from itself (other humans 0.53-0.71)."""
+    _, op, eig = capsule_spectrum
+    for seed in (1, 2):
+        turned = _rotated(op, seed)
+        fv, fv_turned = feature_vector(eig, op), feature_vector(eig, turned)
+        assert np.array_equal(fv.peaks, fv_turned.peaks)
+        assert np.allclose(fv.values, fv_turned.values, rtol=0, atol=1e-9)
+        h, h_turned = hks_histogram(eig, op), hks_histogram(eig, turned)
+        assert np.allclose(h.values, h_turned.values, rtol=0, atol=1e-9)
+    # the paper's box is not (what the test above would see with it)
+    assert shape_distance(feature_vector(eig, op, scale="box"),
+                          feature_vector(eig, _rotated(op, 1), scale="box")) > 0.05
+    assert hks_histogram_distance(hks_histogram(eig, op, scale="box"),
+                                  hks_histogram(eig, _rotated(op, 1), scale="box")) > 0.05
+
+
+@pytest.mark.parametrize("scale", ["area", "pca_box", "rms"])
+def test_each_invariant_scale_is_rotation_and_scale_invariant(capsule_spectrum, scale):
+    from dataclasses import replace
+
+    _, op, eig = capsule_spectrum
+    s = 10.0
+    big_op = replace(_rotated(op, 3), points=_rotated(op, 3).points * s, mass=op.mass * s * s)
+    big_eig = pcshape.Eigensystem(eig.values / s**2, eig.vectors / s, eig.mass * s * s, eig.params)
+    a, b = feature_vector(eig, op, scale=scale), feature_vector(big_eig, big_op, scale=scale)
+    assert np.array_equal(a.peaks, b.peaks) and np.allclose(a.values, b.values, rtol=0, atol=1e-9)
+    a, b = hks_histogram(eig, op, scale=scale), hks_histogram(big_eig, big_op, scale=scale)
+    assert np.allclose(a.values, b.values, rtol=0, atol=1e-9)
+    assert a.params["scale"] == scale
+
+
+def _resized(op, eig, s):
+    """The same surface with every length divided by s (as if normalised to size s → 1)."""
+    from dataclasses import replace
+
+    return (replace(op, points=op.points / s, mass=op.mass / s**2),
+            pcshape.Eigensystem(eig.values * s**2, eig.vectors * s, eig.mass / s**2, eig.params))
+
+
+def test_the_scales_are_their_formulas(capsule_spectrum):
+    """"box" divides by the axis-aligned box's longest side (the paper's unit box: a cloud
+    in it is described unchanged, as before scale= existed), "area" by √(area)."""
+    _, op, eig = capsule_spectrum
+    turned = _rotated(op, 4)
+    side = float(np.ptp(turned.points, axis=0).max())
+    assert side > 1.05  # the rotated capsule is no longer in the unit box
+    unit_op, unit_eig = _resized(turned, eig, side)
+    for fn in (feature_vector, hks_histogram):
+        assert np.array_equal(fn(eig, turned, scale="box").values,
+                              fn(unit_eig, unit_op, scale="box").values) or \
+            np.allclose(fn(eig, turned, scale="box").values,
+                        fn(unit_eig, unit_op, scale="box").values, rtol=0, atol=1e-12)
+    # a cloud in the unit box: "box" leaves the spectrum as it is (s = 1), which is what
+    # hks_histogram without an operator does too
+    assert np.ptp(op.points, axis=0).max() == pytest.approx(1.0)
+    assert np.array_equal(hks_histogram(eig, op, scale="box").values,
+                          hks_histogram(eig, None, scale="box").values)
+    area = float(eig.mass.sum())
+    area_op, area_eig = _resized(op, eig, np.sqrt(area))
+    assert float(area_eig.mass.sum()) == pytest.approx(1.0)
+    assert np.allclose(hks_histogram(eig, op).values, hks_histogram(area_eig, None, scale="box").values,
+                       rtol=0, atol=1e-12)
+    assert np.allclose(hks_histogram(eig, None).values, hks_histogram(eig, op).values,
+                       rtol=0, atol=1e-12)  # "area" needs no points
+
+
+@pytest.mark.parametrize("scale", ["unit_box", "", None, 1, "BOX"])
+def test_a_bad_scale_is_refused(torus_spectrum, scale):
+    from pcshape.similarity import build_params
+
+    _, op, eig = torus_spectrum
+    match = r"scale must be one of 'area', 'box', 'pca_box', 'rms', got "
+    with pytest.raises(ValueError, match=match):
+        feature_vector(eig, op, scale=scale)
+    with pytest.raises(ValueError, match=match):
+        hks_histogram(eig, op, scale=scale)
+    # refused before any shape is described
+    with pytest.raises(ValueError, match=match):
+        build_params(descriptor_params={"t": 0.005, "scale": scale})
+
+
+def test_an_index_written_before_scale_is_read_as_box(tmp_path):
+    """Files of the code before scale= record no scale; their descriptors were "box" ones, and
+    a query with a file must be described so (the new default gave another descriptor)."""
+    import json
+
+    build = {**BUILD, "descriptor_params": {"t": 0.005, "scale": "box"}}
+    clouds = {"torus": datasets.torus(n=400, seed=0), "sphere": datasets.sphere(n=400, seed=0)}
+    index = ShapeIndex("feature_vector", build=build)
+    for name, cloud in clouds.items():
+        index.add(name, describe(cloud, build), name)
+    index.save(tmp_path / "new.npz")
+    params = {k: v for k, v in index.params.items() if k != "scale"}
+    old = _rewritten(tmp_path, tmp_path / "new.npz", "old.npz",
+                     params=json.dumps(params, sort_keys=True),
+                     build=json.dumps({**BUILD, "descriptor_params": {"t": 0.005}}))
+    back = ShapeIndex.load(old)
+    assert back.params["scale"] == "box" and back.build["descriptor_params"]["scale"] == "box"
+    result = back.query(clouds["torus"], top=2)
+    assert result.names[0] == "torus" and result.distances[0] == pytest.approx(0.0, abs=1e-9)
+    # a descriptor of the new default is refused by name
+    with pytest.raises(ValueError, match="scale='area' \\(index: 'box'\\)"):
+        back.query(describe(clouds["torus"], BUILD))
+    # an old HKS-histogram file likewise
+    hb = {"method": "robust", "k": 30, "descriptor": "hks_histogram"}
+    hindex = ShapeIndex("hks_histogram", build={**hb, "descriptor_params": {"scale": "box"}})
+    hindex.add("torus", describe(clouds["torus"], {**hb, "descriptor_params": {"scale": "box"}}))
+    hindex.save(tmp_path / "h.npz")
+    hparams = {k: v for k, v in hindex.params.items() if k != "scale"}
+    hold = _rewritten(tmp_path, tmp_path / "h.npz", "hold.npz",
+                      params=json.dumps(hparams), build=json.dumps(hb))
+    hback = ShapeIndex.load(hold)
+    assert hback.query(clouds["torus"], top=1).distances[0] == pytest.approx(0.0, abs=1e-12)
+
+
+def test_the_retrieval_benchmark_rotated_condition_and_scale_rows(capsule_spectrum):
+    """benchmarks/retrieval.py: "rotated" reuses the clean spectrum with rotated points, and
+    --scales adds a row of each scaled descriptor per scale."""
+    import importlib.util
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parents[1] / "benchmarks" / "retrieval.py"
+    spec = importlib.util.spec_from_file_location("retrieval_benchmark", script)
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    rot = bench.random_rotation(7)
+    assert np.allclose(rot @ rot.T, np.eye(3)) and np.linalg.det(rot) == pytest.approx(1.0)
+    item = capsule_spectrum
+    op = item[1]
+    turned = bench.rotated(item, 3)
+    assert turned[2] is item[2]
+    assert np.allclose(np.linalg.norm(turned[1].points - turned[1].points.mean(axis=0), axis=1),
+                       np.linalg.norm(op.points - op.points.mean(axis=0), axis=1))
+    out, _ = bench.describe_all([item, turned], fv_params={"n_times": 4}, scales=("box",))
+    assert list(out) == bench.row_names(("box",)) == list(bench.DESCRIPTORS) + [
+        "feature_vector scale=box", "hks_histogram scale=box"]
+    for name in ("feature_vector", "hks_histogram", "shapedna"):   # the default: invariant
+        assert np.allclose(out[name][0].values, out[name][1].values, rtol=0, atol=1e-9)
+    assert out["fv_paper"][0].params["scale"] == "box"
+    assert not np.allclose(out["hks_histogram scale=box"][0].values,
+                           out["hks_histogram scale=box"][1].values, rtol=0, atol=1e-3)

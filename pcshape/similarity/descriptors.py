@@ -8,10 +8,10 @@
 
 Every descriptor is a :class:`Descriptor` (``kind``, ``values``, ``params``); two descriptors
 are comparable only when kind and params agree (:func:`descriptor_distance` refuses the
-rest). Scale: eigenvalues are rescaled as if the cloud had been normalised to the unit
-bounding box (``λ · s²``, s the box's longest side), so ``t = 0.001`` means what it means in
-the paper whatever the cloud's units. See ``docs/similarity.md`` for the measurements that
-chose the defaults.
+rest). Scale: eigenvalues are rescaled as if the cloud had been normalised to size 1
+(``λ · s²``; s is √(area) by default, the paper's longest side of the bounding box with
+``scale="box"``, see :data:`SCALES`), so the times mean the same whatever the cloud's units
+and orientation. See ``docs/similarity.md`` for the measurements that chose the defaults.
 """
 from __future__ import annotations
 
@@ -108,6 +108,21 @@ class FeatureVector(Descriptor):
 
 
 # ----------------------------------------------------------------------------- helpers
+#: the ways to measure a shape's size s for unit-box times (``scale=`` of :func:`feature_vector`
+#: and :func:`hks_histogram`; docs/similarity.md, "Scale"). Each is 1 on the unit square (a
+#: face of the unit box) and scales with the shape.
+SCALES = ("area", "box", "pca_box", "rms")
+#: the RMS distance of the unit square from its centre, √(1/12 + 1/12)
+_RMS_UNIT_SQUARE = float(np.sqrt(1.0 / 6.0))
+
+
+def _check_scale(scale: Any) -> str:
+    if not isinstance(scale, str) or scale not in SCALES:
+        raise ValueError(f"scale must be one of {', '.join(repr(s) for s in SCALES)}, "
+                         f"got {scale!r}")
+    return scale
+
+
 def _box_scale(points: np.ndarray) -> float:
     """s: the longest side of the bounding box (1 for a cloud already in the unit box)."""
     points = np.asarray(points, dtype=np.float64)
@@ -117,10 +132,38 @@ def _box_scale(points: np.ndarray) -> float:
     return s
 
 
-def _unit_box_spectrum(eig: Any, points: np.ndarray | None, main: np.ndarray | None = None
-                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``(λ, φ, mass)`` rescaled to the unit-box normalisation of ``points`` (of
-    ``points[main]`` when a mask of the shape's own parts is given).
+def _shape_scale(scale: str, points: np.ndarray | None, mass: np.ndarray) -> float:
+    """The size s of the shape (``points`` and their ``mass``, the kept parts only) under
+    ``scale`` (one of :data:`SCALES`); every one is 1 on the unit square and proportional
+    to a uniform scaling of the shape."""
+    mass = np.asarray(mass, dtype=np.float64)
+    if scale == "area":
+        s = float(np.sqrt(mass.sum()))
+        if not np.isfinite(s) or s <= 0:
+            raise ValueError("the shape has zero area (the eigensystem's mass sums to 0)")
+        return s
+    if points is None:
+        return 1.0
+    if scale == "box":
+        return _box_scale(points)
+    points = np.asarray(points, dtype=np.float64)
+    w = mass / mass.sum() if mass.sum() > 0 else np.full(len(points), 1.0 / len(points))
+    centred = points - w @ points
+    if scale == "rms":
+        s = float(np.sqrt(w @ np.einsum("ij,ij->i", centred, centred))) / _RMS_UNIT_SQUARE
+    else:  # "pca_box": the bounding box in the area-weighted principal axes
+        _, axes = np.linalg.eigh((centred * w[:, None]).T @ centred)
+        s = float(np.ptp(centred @ axes, axis=0).max())
+    if not np.isfinite(s) or s <= 0:
+        raise ValueError("the cloud's points all coincide: it has no size")
+    return s
+
+
+def _unit_box_spectrum(eig: Any, points: np.ndarray | None, main: np.ndarray | None = None,
+                       scale: str = "box") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(λ, φ, mass)`` rescaled to the unit-size normalisation of ``points`` (of
+    ``points[main]`` when a mask of the shape's own parts is given), the size s measured as
+    ``scale`` says (:func:`_shape_scale`).
 
     Scaling a surface by 1/s multiplies λ by s², areas (mass) by 1/s² and, to keep
     ``Φᵀ M Φ = I``, the eigenvectors by s.
@@ -128,11 +171,14 @@ def _unit_box_spectrum(eig: Any, points: np.ndarray | None, main: np.ndarray | N
     if points is not None and len(points) != np.shape(eig.vectors)[0]:
         raise ValueError(f"eig has {np.shape(eig.vectors)[0]} points but op {len(points)}: "
                          "they must describe the same cloud")
-    s = 1.0 if points is None else _box_scale(points if main is None
-                                              else np.asarray(points)[main])
     _check_finite(eig, "values", "vectors", "mass")
+    mass = np.asarray(eig.mass, dtype=np.float64)
+    if main is None:
+        s = _shape_scale(scale, points, mass)
+    else:
+        s = _shape_scale(scale, None if points is None else np.asarray(points)[main], mass[main])
     values = np.clip(np.asarray(eig.values, dtype=np.float64), 0.0, None) * s * s
-    return values, np.asarray(eig.vectors, dtype=np.float64) * s, np.asarray(eig.mass) / (s * s)
+    return values, np.asarray(eig.vectors, dtype=np.float64) * s, mass / (s * s)
 
 
 def _check_finite(eig: Any, *names: str) -> None:
@@ -164,7 +210,7 @@ def _hks_rows(values: np.ndarray, vectors: np.ndarray, times: np.ndarray,
 # ----------------------------------------------------------------------- feature vector
 def feature_vector(eig: Any, op: Any, *, n_points: int = 15, n_times: int = 15, t: float = 0.001,
                    t_max: float = 1.0, nu: int = 10, normalization: str = "log",
-                   min_component: float = MIN_COMPONENT) -> FeatureVector:
+                   min_component: float = MIN_COMPONENT, scale: str = "area") -> FeatureVector:
     """The persistent-HKS feature vector of a shape (paper: "Feature Points and Feature Vectors").
 
     1. HKS ``k_t(x, x) = Σ exp(-λ_i t) φ_i(x)²`` at the small time ``t``;
@@ -180,19 +226,21 @@ def feature_vector(eig: Any, op: Any, *, n_points: int = 15, n_times: int = 15, 
     eig : Eigensystem
         Eigenpairs of ``op`` (``L φ = λ M φ``).
     op : LaplaceOperator
-        The operator (its points set the scale; its neighbour graph the clusters).
+        The operator (its points set the scale, see ``scale``; its neighbour graph the
+        clusters).
     n_points, n_times : int
         Size of the vector (the paper: 15 × 15).
     t : float
-        Time of the clustering HKS, **in unit-box units**: eigenvalues are rescaled by s²
-        (s = the longest side of the bounding box of the parts kept by ``min_component``,
-        so far stray points do not shrink the shape), which is exactly what normalising the cloud
-        to the unit box (as the paper does) would give; a cloud already in the unit box is
-        unchanged. The paper's 0.001 needs enough eigenpairs for the truncated HKS sum to
+        Time of the clustering HKS, **in units of the shape's size**: eigenvalues are
+        rescaled by s² (s given by ``scale``, measured on the parts kept by
+        ``min_component``, so far stray points do not shrink the shape), which is exactly
+        what normalising the cloud to size 1 would give; ``scale="box"`` is the paper's unit
+        box. The paper's 0.001 needs enough eigenpairs for the truncated HKS sum to
         converge, ``t >= 4 ln 10 / λ_max`` (Sun et al. 2009): about 460 eigenpairs on a
         unit-box PSB cloud, where λ_k ≈ 20 k.
         With k = 100 (λ_max ≈ 2000) use t ≈ 0.005 — what :func:`pcshape.similarity.describe`
-        and ``pcshape index`` do (``docs/similarity.md``).
+        and ``pcshape index`` do (``docs/similarity.md``; in the default area units Weyl's
+        law, λ_k A ≈ 4π k, gives λ_100 ≈ 1250 on any surface).
     t_max : float
         Largest time of the columns (unit-box units); default chosen on the PSB benchmark
         (``docs/similarity.md``: 0.3 to 4 score alike, 0.1 worse).
@@ -217,6 +265,23 @@ def feature_vector(eig: Any, op: Any, *, n_points: int = 15, n_times: int = 15, 
         the unit box of ``t`` are taken over the same points. Parts under the fraction that
         together hold most of the points are no strays (a shape of many small pieces): then
         every point counts.
+    scale : {"area", "box", "pca_box", "rms"}
+        How the size s that rescales the spectrum (``λ s²``, so that ``t`` means the same on
+        every shape) is measured, over the parts kept by ``min_component``; each is 1 on the
+        unit square:
+
+        * ``"area"`` (default): ``s = √A``, A the surface area (the eigensystem's total
+          mass) — the shape scaled to unit area, as ShapeDNA (Reuter et al. 2006) and Sun et
+          al.'s scale-normalised HKS do. Invariant to rigid motions and to bending.
+        * ``"box"``: the longest side of the axis-aligned bounding box — the paper's unit-box
+          normalisation, in the cloud's own coordinates; **not** rotation invariant (a PSB
+          human rotated 45° came out farther from itself than the other humans are,
+          docs/similarity.md).
+        * ``"pca_box"``: the longest side of the bounding box in the area-weighted principal
+          axes; rotation invariant unless two principal moments are equal (a cube, a sphere),
+          where the axes are arbitrary.
+        * ``"rms"``: the area-weighted RMS distance from the area centroid, ÷ √(1/6) (its
+          value on the unit square); rotation invariant.
 
     Returns
     -------
@@ -240,6 +305,7 @@ def feature_vector(eig: Any, op: Any, *, n_points: int = 15, n_times: int = 15, 
     if not (is_real(min_component) and 0.0 <= min_component < 1.0):
         raise ValueError(f"min_component must be a number in [0, 1), got {min_component!r}")
     min_component = float(min_component)
+    scale = _check_scale(scale)
     points = getattr(op, "points", None)
     check_same_operator(eig, op)
 
@@ -252,7 +318,7 @@ def feature_vector(eig: Any, op: Any, *, n_points: int = 15, n_times: int = 15, 
     main, n_stray = _large_components(graph, min_component)
     # the unit box of the shape's own parts: one stray point 1e3 away made the box 6,500 times
     # the bunny's, so t = 0.001 diffused it flat and every such shape got one vector
-    values, vectors, mass = _unit_box_spectrum(eig, points, main)
+    values, vectors, mass = _unit_box_spectrum(eig, points, main, scale)
     f = _hks_rows(values, vectors, np.array([t]))[:, 0]
     # the filtration of the main part alone: components share no edge, so its bars are the
     # same as in the whole graph's, but a stray component's bars (its never-dying one and
@@ -287,7 +353,7 @@ def feature_vector(eig: Any, op: Any, *, n_points: int = 15, n_times: int = 15, 
     span = float(f_main.max() - f_main.min()) or 1.0
     params = {"n_points": n_points, "n_times": n_times, "t": t, "t_max": t_max, "nu": nu,
               "normalization": normalization, "min_component": min_component,
-              **_eig_source(eig, op)}
+              "scale": scale, **_eig_source(eig, op)}
     return FeatureVector(kind=FEATURE_VECTOR, values=out, params=_plain(params),
                          n_valid=len(peaks), peaks=peaks.astype(np.int64),
                          persistence=lifespans / span, times=times)
@@ -438,16 +504,17 @@ def _euclidean(a: np.ndarray, b: np.ndarray) -> float:
 
 # ------------------------------------------------------------------------ HKS histogram
 def hks_histogram(eig: Any, op: Any = None, *, n_times: int = 8, t_min: float = 0.001,
-                  t_max: float = 0.1, bins: int = 32, upper: float = 4.0) -> Descriptor:
+                  t_max: float = 0.1, bins: int = 32, upper: float = 4.0,
+                  scale: str = "area") -> Descriptor:
     """Histograms of the scale-normalised HKS at ``n_times`` log-spaced times.
 
     At each time t the HKS is divided by its area mean (``Σ e^{-λ_i t} / A``; Sun et al.'s
     scaling, so the values have mean 1 on any shape) and histogrammed over ``[0, upper]``
     into ``bins`` bins weighted by the points' areas (values above ``upper`` count in the last
-    bin). ``values`` is ``(n_times, bins)``, each row summing to 1. Times are in unit-box
-    units (eigenvalues rescaled by s², s the box's longest side of ``op.points``; pass
-    ``op=None`` for a cloud already in the unit box; the box is that of the connected parts
-    holding at least 1 % of the points, as in :func:`feature_vector`). An eigensystem with NaN or inf values,
+    bin). ``values`` is ``(n_times, bins)``, each row summing to 1. Times are in units of the
+    shape's size (eigenvalues rescaled by s², s given by ``scale``, by default √(area); the
+    size is that of the connected parts holding at least 1 % of the points, as in
+    :func:`feature_vector`). An eigensystem with NaN or inf values,
     vectors or mass is refused (``ValueError``) rather than histogrammed without those points.
 
     The HKS is the paper's eq. ``hks:def``, ``k_t(x, x) = Σ_i e^{-λ_i t} φ_i(x)²``.
@@ -456,9 +523,10 @@ def hks_histogram(eig: Any, op: Any = None, *, n_times: int = 8, t_min: float = 
     ----------
     eig : Eigensystem
     op : LaplaceOperator, optional
-        The operator ``eig`` came from (same points): its points set the unit-box scale s
-        and its neighbour graph the parts that count. None: ``eig`` is taken as already in
-        the unit box (s = 1) and every point counts.
+        The operator ``eig`` came from (same points): its points set the scale s (see
+        ``scale``) and its neighbour graph the parts that count. None: every point counts,
+        and s comes from ``eig``'s mass alone (``"area"``) or is 1 (the other scales: the
+        cloud is taken as already of size 1).
     n_times : int
         Number of times (rows), log-spaced from ``t_min`` to ``t_max``; default 8.
     t_min, t_max : float
@@ -467,6 +535,11 @@ def hks_histogram(eig: Any, op: Any = None, *, n_times: int = 8, t_min: float = 
         Histogram bins per time over ``[0, upper]``; default 32.
     upper : float
         Upper end of the histogram range, in units of the area mean (default 4, > 0).
+    scale : {"area", "box", "pca_box", "rms"}
+        How the size s of the shape is measured, as in :func:`feature_vector` (default
+        ``"area"``, ``s = √A``; ``"box"`` is the paper's axis-aligned box, not rotation
+        invariant). With ``op=None``, ``"area"`` still rescales (it needs only the mass) and
+        the others take s = 1.
 
     Returns
     -------
@@ -483,6 +556,7 @@ def hks_histogram(eig: Any, op: Any = None, *, n_times: int = 8, t_min: float = 
     upper = positive(upper, "upper")
     if t_max < t_min:
         raise ValueError(f"t_max ({t_max}) must be >= t_min ({t_min})")
+    scale = _check_scale(scale)
     points = getattr(op, "points", None)
     check_same_operator(eig, op)
     main = None
@@ -492,7 +566,7 @@ def hks_histogram(eig: Any, op: Any = None, *, n_times: int = 8, t_min: float = 
         # the unit box of the shape's own parts, as in feature_vector (a far stray point
         # made t_min mean a time thousands of times longer)
         main = _large_components(neighbor_graph(op), MIN_COMPONENT)[0]
-    values, vectors, mass = _unit_box_spectrum(eig, points, main)
+    values, vectors, mass = _unit_box_spectrum(eig, points, main, scale)
     times = np.geomspace(t_min, t_max, n_times)
     h = _hks_rows(values, vectors, times)
     if main is not None and not main.all():
@@ -509,7 +583,7 @@ def hks_histogram(eig: Any, op: Any = None, *, n_times: int = 8, t_min: float = 
         hist[j] = np.histogram(np.clip(h[:, j], 0.0, upper), bins=edges, weights=weights)[0]
     hist /= hist.sum(axis=1, keepdims=True)
     params = {"n_times": n_times, "t_min": t_min, "t_max": t_max, "bins": bins, "upper": upper,
-              **_eig_source(eig, op)}
+              "scale": scale, **_eig_source(eig, op)}
     return Descriptor(kind=HKS_HISTOGRAM, values=hist, params=_plain(params))
 
 

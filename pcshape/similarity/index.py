@@ -271,6 +271,7 @@ class ShapeIndex:
             raise
         except Exception as exc:  # zip errors, missing arrays, bad JSON
             raise InputError(f"cannot read shape index ({type(exc).__name__}: {exc})", path) from None
+        params, build = _before_scale(kind, params, build)
         names, labels, values, n_valid = _checked_contents(
             kind, params, build, names_raw, labels_raw, has_label, values, n_valid, path)
         index = cls(kind, params, build)
@@ -299,6 +300,27 @@ class ShapeIndex:
 # where a descriptor's shape comes from its params (files written by pcshape have them)
 _SHAPE_PARAMS = {"feature_vector": ("n_points", "n_times"), "shapedna": ("k",),
                  "hks_histogram": ("n_times", "bins"), "d2": ("bins",)}
+
+
+def _before_scale(kind: str, params: Any, build: Any) -> tuple[Any, Any]:
+    """The records of a file written before the descriptors had ``scale``: its feature vectors
+    and HKS histograms were scaled by the axis-aligned bounding box, ``scale="box"``, which
+    is said in both records (so that a query with a file is described the same way) instead
+    of leaving the new default to describe queries unlike the entries."""
+    from .pipeline import descriptor_defaults
+
+    if kind not in ("feature_vector", "hks_histogram") or not isinstance(params, dict):
+        return params, build
+    # what those descriptors recorded: every parameter of today's but scale (hand-made
+    # descriptors may record fewer, and are left as they are)
+    if "scale" in params or not set(descriptor_defaults(kind)) - {"scale"} <= set(params):
+        return params, build
+    params = {**params, "scale": "box"}
+    if isinstance(build, dict) and build.get("descriptor", "feature_vector") == kind:
+        old = build.get("descriptor_params", {})
+        if isinstance(old, dict) and "scale" not in old:
+            build = {**build, "descriptor_params": {**old, "scale": "box"}}
+    return params, build
 
 
 def _check_text(value: Any, what: str, kinds: str) -> None:

@@ -83,6 +83,10 @@ def _check_descriptor_params(kind: str, params: Any) -> None:
     if unknown:
         raise ValueError(f"{kind} has no parameter(s) {', '.join(unknown)}; its parameters: "
                          f"{', '.join(known)}")
+    if "scale" in params:
+        from .descriptors import _check_scale
+
+        _check_scale(params["scale"])
     if kind == FEATURE_VECTOR:
         t, t_max = params.get("t", known["t"]), params.get("t_max", known["t_max"])
         if isinstance(t, (int, float)) and isinstance(t_max, (int, float)) and t > t_max:
@@ -134,9 +138,11 @@ def _ply_has_faces(path: str) -> bool:
 def describe(shape: Any, build: dict[str, Any] | None = None, *, cache: Any = False) -> Descriptor:
     """The descriptor of ``shape`` (PointCloud, ``(n, 3)`` array or file path) under ``build``.
 
-    The cloud is first normalised to the unit bounding box (as the paper does), so the
-    descriptors' times and histograms mean the same on every shape; then the operator
-    (``build["method"]``), ``build["k"]`` eigenpairs and the descriptor are computed.
+    The cloud is first normalised to the unit bounding box (as the paper does); then the
+    operator (``build["method"]``), ``build["k"]`` eigenpairs and the descriptor are computed.
+    The spectral descriptors rescale the spectrum to their own ``scale`` (by default the
+    shape's area, which a rotation does not change, unlike its axis-aligned box), so their
+    times mean the same on every shape in any orientation.
     ``cache`` is passed to :func:`pcshape.eigensystem`.
     """
     from ..cloud import PointCloud
