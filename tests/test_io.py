@@ -645,3 +645,79 @@ def test_ply_property_of_an_unknown_type_is_named(tmp_path, prop):
     path = _write(tmp_path, "quat.ply", (head + "1 2\n3 4\n5 6\n").encode())
     with pytest.raises(InputError, match="quat.ply: PLY property 'x' has an unknown type"):
         pcshape.read(path)
+
+
+# ----------------------------------------------------------------- argument checks
+def test_sample_mesh_defaults_work():
+    # sample_mesh(mesh) with its own defaults (n=None, method="area") raised "area sampling
+    # needs a positive number of points n, got None"; None now means one sample per vertex
+    mesh = _two_triangles()
+    s = sample_mesh(mesh)
+    assert len(s.cloud) == mesh.n_vertices and len(s.face_index) == mesh.n_vertices
+    np.testing.assert_array_equal(s.cloud.points, sample_mesh(mesh, mesh.n_vertices).cloud.points)
+
+
+def test_sample_mesh_same_points_as_before_for_valid_calls():
+    import hashlib
+
+    v = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], float)
+    f = np.array([[0, 2, 4], [2, 1, 4], [1, 3, 4], [3, 0, 4], [2, 0, 5], [1, 2, 5], [3, 1, 5],
+                  [0, 3, 5]])
+    mesh = Mesh(v * [1, 2, 3], f)
+    s = sample_mesh(mesh, np.int64(500), seed=np.int32(4))  # NumPy scalars are integers too
+    np.testing.assert_array_equal(s.cloud.points, sample_mesh(mesh, 500, seed=4).cloud.points)
+    # the digest of what was drawn before the argument checks were added (correctly rounded
+    # arithmetic only: the same bits on any machine)
+    digest = hashlib.sha256(s.cloud.points.tobytes() + s.cloud.normals.tobytes()
+                            + s.face_index.tobytes()).hexdigest()[:16]
+    assert digest == "a9511af2132d3052"
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    (dict(n="300"), "n must be an integer number of points or None"),  # was coerced to 300
+    (dict(n=[3]), "n must be an integer number of points or None"),
+    (dict(n={}), "n must be an integer number of points or None"),
+    (dict(n=1j), "n must be an integer number of points or None"),
+    (dict(n=float("nan")), "n must be an integer number of points or None"),
+    (dict(n=10, seed="x"), "seed must be a non-negative integer or None"),  # NumPy's TypeError
+    (dict(n=10, seed=-1), "seed must be a non-negative integer or None"),
+    (dict(n=10, seed=2.5), "seed must be a non-negative integer or None"),
+    (dict(n=10, method=5), "method must be 'area' or 'vertices'"),
+    (dict(n=0), "positive number of points"),
+    (dict(n=0, method="vertices"), "n must be positive"),
+])
+def test_sample_mesh_names_a_bad_argument(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        sample_mesh(_two_triangles(), **kwargs)
+
+
+def test_mesh_faces_must_be_vertex_indices():
+    v = _two_triangles().vertices
+    # 0.5 and 1.7 were truncated to vertices 0 and 1
+    with pytest.raises(InputError, match="mesh faces must be integer vertex indices"):
+        Mesh(v, np.array([[0.5, 1.7, 2.0]]))
+    with pytest.raises(InputError, match="mesh faces must be integer vertex indices"):
+        Mesh(v, np.array([["a", "b", "c"]]))
+    m = Mesh(v, np.array([[0.0, 1.0, 2.0]]))  # whole floats (a text file's) are indices
+    assert m.faces.dtype == np.int64 and m.faces.tolist() == [[0, 1, 2]]
+
+
+@pytest.mark.parametrize("extension, function, error, message", [
+    (5, lambda p: None, TypeError, "extension must be a str"),  # died in .lower()
+    ("", lambda p: None, ValueError, "extension must be one file extension"),
+    (".", lambda p: None, ValueError, "extension must be one file extension"),
+    (".tar.gz", lambda p: None, ValueError, "extension must be one file extension"),
+    ("a/b", lambda p: None, ValueError, "extension must be one file extension"),
+    # accepted, then every read of a .foo file failed: "'NoneType' object is not callable"
+    ("foo", None, TypeError, "function must be a callable"),
+])
+def test_register_reader_checks_its_arguments(extension, function, error, message):
+    from pcshape.io import READERS, register_reader
+
+    before = dict(READERS)
+    with pytest.raises(error, match=message):
+        register_reader(extension, function)
+    assert READERS == before
+    with pytest.raises(TypeError, match="name must be a str"):
+        register_reader(".foo", lambda p: None, name=5)
+    assert ".foo" not in READERS

@@ -64,6 +64,21 @@ def register_reader(extension: str, function: Callable[[str], RawCloud], *,
     name : str, optional
         Format name used in messages; default the extension in upper case.
     """
+    # checked here: an int died in .lower(), and a None function was accepted and failed at
+    # the first read with "'NoneType' object is not callable"
+    if not isinstance(extension, str):
+        raise TypeError(f"extension must be a str such as '.xyz' or 'xyz', got "
+                        f"{type(extension).__name__} {extension!r}")
+    body = extension[1:] if extension.startswith(".") else extension
+    if not body or any(c in body for c in "./\\ \t\n"):
+        raise ValueError("extension must be one file extension such as '.xyz' or 'xyz' (no "
+                         f"other dot, no separator or space), got {extension!r}")
+    if not callable(function):
+        raise TypeError(f"function must be a callable function(path) -> RawCloud, got "
+                        f"{type(function).__name__}")
+    if name is not None and not isinstance(name, str):
+        raise TypeError(f"name must be a str (the format's name in messages) or None, got "
+                        f"{type(name).__name__}")
     ext = extension.lower() if extension.startswith(".") else "." + extension.lower()
     READERS[ext] = function
     _READERS.pop(ext, None)

@@ -38,7 +38,16 @@ class Mesh:
 
     def __post_init__(self) -> None:
         v = np.ascontiguousarray(np.asarray(self.vertices, dtype=np.float64))
-        f = np.ascontiguousarray(np.asarray(self.faces, dtype=np.int64))
+        f = np.asarray(self.faces)
+        if f.dtype.kind not in "iub" and f.size:
+            # float faces were truncated (1.7 -> vertex 1); whole floats (from a text file)
+            # are vertex indices all the same
+            with np.errstate(invalid="ignore"):
+                whole = f.dtype.kind == "f" and bool(np.all(np.isfinite(f) & (f == np.round(f))))
+            if not whole:
+                raise InputError(f"mesh faces must be integer vertex indices, got {f.dtype} "
+                                 "values that are not", self.source)
+        f = np.ascontiguousarray(f.astype(np.int64, copy=False))
         if v.ndim != 2 or v.shape[1] != 3:
             raise InputError(f"mesh vertices must have shape (n, 3), got {v.shape}", self.source)
         if f.ndim != 2 or f.shape[1] != 3:
@@ -110,17 +119,19 @@ def sample_mesh(mesh_or_path: Any, n: int | None = None, method: str = "area",
     Parameters
     ----------
     mesh_or_path : Mesh, path, or any object with ``vertices`` and ``faces``
-    n : int
-        Number of points. Required for ``"area"``. For ``"vertices"``, ``None`` (or
-        ``n >= n_vertices``) gives all vertices in file order; a smaller ``n`` picks a
-        seeded random subset (kept in file order), whose vertex ids are in
+    n : int or None
+        Number of points (an integer ≥ 1, or a whole float). For ``"area"``, ``None``
+        (the default) draws as many points as the mesh has vertices. For ``"vertices"``,
+        ``None`` (or ``n >= n_vertices``) gives all vertices in file order; a smaller ``n``
+        picks a seeded random subset (kept in file order), whose vertex ids are in
         ``cloud.fields["vertex"]``.
     method : {"area", "vertices"}
         ``"area"``: points uniform over the surface — a face is drawn with probability
         proportional to its area, then a point uniformly inside it (barycentric
         coordinates ``(1-√u, √u(1-v), √u·v)``). ``"vertices"``: the mesh's vertices.
     seed : int or None
-        Seed for NumPy's ``default_rng``; the same seed gives the same points.
+        Seed for NumPy's ``default_rng`` (an integer ≥ 0, or None); the same seed gives the
+        same points.
 
     Returns
     -------
@@ -128,8 +139,19 @@ def sample_mesh(mesh_or_path: Any, n: int | None = None, method: str = "area",
         ``(cloud, face_index)``: ``face_index`` (n,) int64 is the face each point lies in
         (``None`` for vertices). Area samples carry the face normals as ``cloud.normals``.
     """
-    if n is not None and (isinstance(n, bool) or not float(n).is_integer()):
-        raise ValueError(f"n must be an integer number of points, got {n!r}")
+    from .._args import is_real
+
+    if n is not None:
+        # '300' was coerced, a list or a dict died in float(); bools are no counts
+        if not is_real(n) or not np.isfinite(n) or int(n) != n:
+            raise ValueError(f"n must be an integer number of points or None, got {n!r}")
+        n = int(n)
+    if seed is not None:
+        if not is_real(seed) or not np.isfinite(seed) or int(seed) != seed or seed < 0:
+            raise ValueError(f"seed must be a non-negative integer or None, got {seed!r}")
+        seed = int(seed)
+    if not isinstance(method, str) or method not in ("area", "vertices"):
+        raise ValueError(f"method must be 'area' or 'vertices', got {method!r}")
     mesh = _as_mesh(mesh_or_path)
     rng = np.random.default_rng(seed)
     if method == "vertices":
@@ -143,11 +165,10 @@ def sample_mesh(mesh_or_path: Any, n: int | None = None, method: str = "area",
         normals = None if mesh.normals is None else mesh.normals[pick]
         return MeshSample(PointCloud(mesh.vertices[pick], normals=normals, source=mesh.source,
                                      fields={"vertex": pick}), None)
-    if method != "area":
-        raise ValueError(f"method must be 'area' or 'vertices', got {method!r}")
-    if n is None or int(n) < 1:
+    if n is None:  # the default: as many samples as the mesh has vertices
+        n = mesh.n_vertices
+    if n < 1:
         raise ValueError(f"area sampling needs a positive number of points n, got {n}")
-    n = int(n)
     from ..memory import check_budget
 
     # points, normals, the draws and the face index: about ten doubles per sample
