@@ -30,7 +30,11 @@ def _eig_values(eig: Any, caller: str, kind: str = "eigenvalues") -> np.ndarray:
     from ._args import expect
 
     expect(eig, kind, caller, "eig")
-    return np.asarray(eig.values, dtype=np.float64)
+    values = np.asarray(eig.values, dtype=np.float64)
+    if not np.isfinite(values).all():  # k numbers: free to check
+        raise ValueError(f"{caller}: the eigensystem has NaN or inf eigenvalues "
+                         f"({int((~np.isfinite(values)).sum())} of {values.size})")
+    return values
 
 
 def _eig_arrays(eig: Any, caller: str) -> tuple[np.ndarray, np.ndarray]:
@@ -41,7 +45,28 @@ def _eig_arrays(eig: Any, caller: str) -> tuple[np.ndarray, np.ndarray]:
     return values, vectors
 
 
+def _finite_result(out: np.ndarray, vectors: np.ndarray, caller: str, what: str) -> np.ndarray:
+    """``out`` if it is finite, else the reason as a ValueError: a NaN or inf eigenvector entry
+    (NaN·0 is NaN, so one the result uses reaches it: checking the result, ~1 % of the work,
+    finds it, where an isfinite pass over 150k × 300 vectors costs a third of the HKS
+    itself), or an overflow (``what`` says of what). By row blocks: no n × n mask for the
+    dense kernel."""
+    step = max(1, (1 << 22) // max(1, out.size // max(1, len(out))))
+    if all(np.isfinite(out[s:s + step]).all() for s in range(0, len(out), step)):
+        return out
+    bad = int(vectors.size - np.count_nonzero(np.isfinite(vectors)))
+    if bad:
+        raise ValueError(f"{caller}: the eigensystem has {bad} NaN or inf eigenvector entries "
+                         "(a solve by pcshape.eigensystem has none): recompute it")
+    raise ValueError(f"{caller}: {what} overflows to inf/NaN")
+
+
 def _times(t: Any) -> tuple[np.ndarray, bool]:
+    # numbers only: '0.1' was coerced, True taken for 1, a dict died in NumPy's float()
+    kind = np.asarray(t).dtype.kind if not isinstance(t, (str, bytes, bool, np.bool_)) else "S"
+    if kind not in "iuf":
+        raise ValueError(f"diffusion times t must be numbers >= 0 (a float or a sequence of "
+                         f"floats), got {t!r}")
     arr = np.asarray(t, dtype=np.float64)
     scalar = arr.ndim == 0
     arr = np.atleast_1d(arr).ravel()
@@ -115,6 +140,10 @@ def hks(eig: Any, t: float | Sequence[float] | np.ndarray, *,
     """
     values, vectors = _eig_arrays(eig, "hks")
     times, scalar = _times(t)
+    from .memory import check_budget
+
+    check_budget(8.0 * vectors.shape[0] * len(times), f"the HKS of {vectors.shape[0]} points at "
+                 f"{len(times)} times", hint="ask for fewer times at once")
     # round-off below zero (a zero mode at -5e-16) is zero: at t = 1e300 its e^{-λt} would
     # overflow. Subtracting λ_min keeps any larger negative value from overflowing the sum;
     # it is restored exactly below
@@ -123,16 +152,19 @@ def hks(eig: Any, t: float | Sequence[float] | np.ndarray, *,
     lam0 = min(float(values.min()), 0.0)
     decay = np.exp(-np.outer(values - lam0, times))  # (k, T)
     out = np.empty((vectors.shape[0], len(times)))
-    for s in range(0, vectors.shape[0], _BLOCK):
-        block = vectors[s:s + _BLOCK]
-        out[s:s + _BLOCK] = (block * block) @ decay
-    out *= np.exp(-lam0 * times)[None, :]
+    with np.errstate(over="ignore", invalid="ignore"):  # an inf or NaN is named below
+        for s in range(0, vectors.shape[0], _BLOCK):
+            block = vectors[s:s + _BLOCK]
+            out[s:s + _BLOCK] = (block * block) @ decay
+        out *= np.exp(-lam0 * times)[None, :]
     if scale == "max":
         out /= out.max(axis=0, keepdims=True)
     elif scale == "trace":
         out /= (decay.sum(axis=0) * np.exp(-lam0 * times))[None, :]
     elif scale is not None:
         raise ValueError(f"unknown HKS scale {scale!r}; choose None, 'max' or 'trace'")
+    _finite_result(out, vectors, "hks", f"e^(-λ t) for λ_min = {lam0:.3g} at t up to "
+                   f"{float(times.max()):.3g}")
     return out[:, 0] if scalar else out
 
 
@@ -197,6 +229,9 @@ def hks_times(eig: Any, n: int = 15) -> np.ndarray:
     from ._args import count
 
     n = count(n, "n")
+    from .memory import check_budget
+
+    check_budget(8.0 * n, f"{n} diffusion times", hint="ask for fewer times (n)")
     values = _eig_values(eig, "hks_times")
     nz = values[nonzero_modes(eig)]
     if len(nz) == 0:
@@ -250,7 +285,8 @@ def heat_kernel(eig: Any, t: float, rows: Any) -> np.ndarray:
         check_budget(8.0 * n * n, f"the dense {n}×{n} heat kernel",
                      hint="ask for the rows you need with heat_kernel(eig, t, rows=...) or "
                           "stream blocks with heat_kernel_rows(eig, t)")
-        return _kernel_rows(values, vectors, t, np.arange(n))
+        return _finite_result(_kernel_rows(values, vectors, t, np.arange(n)), vectors,
+                              "heat_kernel", f"e^(-λ t) at t = {t:.3g}")
     if isinstance(rows, str):
         raise ValueError(f"rows must be indices, a mask, None or 'all'; got {rows!r}")
     idx, scalar_row = _rows_index(rows, n)
@@ -258,7 +294,8 @@ def heat_kernel(eig: Any, t: float, rows: Any) -> np.ndarray:
 
     check_budget(8.0 * len(idx) * n, f"{len(idx)} heat-kernel rows of {n} points",
                  hint="ask for fewer rows at a time, or stream with heat_kernel_rows()")
-    out = _kernel_rows(values, vectors, t, idx)
+    out = _finite_result(_kernel_rows(values, vectors, t, idx), vectors, "heat_kernel",
+                         f"e^(-λ t) at t = {t:.3g}")
     return out[0] if scalar_row else out
 
 
@@ -288,9 +325,9 @@ def heat_kernel_rows(eig: Any, t: float, *, block: int = 1024, rows: Any = None
     values, vectors = _eig_arrays(eig, "heat_kernel_rows")
     t = _one_time(t, "heat_kernel_rows")
     n = vectors.shape[0]
-    block = int(block)
-    if block < 1:
-        raise ValueError(f"block must be >= 1, got {block}")
+    from ._args import count
+
+    block = count(block, "block")  # 2.5 and True were truncated, None died in int()
     idx = np.arange(n) if rows is None else _rows_index(rows, n)[0]
     from .memory import check_budget
 
@@ -300,7 +337,8 @@ def heat_kernel_rows(eig: Any, t: float, *, block: int = 1024, rows: Any = None
     for s in range(0, len(idx), block):
         r = idx[s:s + block]
         # vectors.T is a transposed view: BLAS reads it in place, no n×k copy
-        yield r, (vectors[r] * weights[None, :]) @ vectors.T
+        yield r, _finite_result((vectors[r] * weights[None, :]) @ vectors.T, vectors,
+                                "heat_kernel_rows", f"e^(-λ t) at t = {t:.3g}")
 
 
 def wks(eig: Any, energies: Sequence[float] | np.ndarray | None = None, *, n: int = 100,
@@ -338,7 +376,19 @@ def wks(eig: Any, energies: Sequence[float] | np.ndarray | None = None, *, n: in
     -------
     (n_points, len(energies)) array.
     """
+    from ._args import positive
+
     values, vectors = _eig_arrays(eig, "wks")
+    # each checked under its own name (variance=-1 was reported as "sigma must be positive")
+    variance = positive(variance, "variance")
+    if sigma is not None:
+        sigma = positive(sigma, "sigma")
+    if energies is not None:
+        kind = (np.asarray(energies).dtype.kind
+                if not isinstance(energies, (str, bytes, bool, np.bool_)) else "S")
+        if kind not in "iuf":
+            raise ValueError(f"energies must be finite log-energies (a sequence of floats), got "
+                             f"{energies!r}")
     nz = nonzero_modes(eig)
     if len(nz) == 0:
         raise no_nonzero_eigenvalue(values)
@@ -348,6 +398,10 @@ def wks(eig: Any, energies: Sequence[float] | np.ndarray | None = None, *, n: in
         from ._args import count
 
         n = count(n, "n")
+        from .memory import check_budget
+
+        check_budget(8.0 * vectors.shape[0] * n, f"the WKS of {vectors.shape[0]} points at {n} "
+                     "energies", hint="ask for fewer energies (n)")
         if sigma is None:
             sigma = variance * max(hi - lo, 1e-12) / n
         if hi - lo > 4 * sigma:
@@ -358,27 +412,39 @@ def wks(eig: Any, energies: Sequence[float] | np.ndarray | None = None, *, n: in
         e = np.atleast_1d(np.asarray(energies, dtype=np.float64)).ravel()
         if len(e) == 0 or not np.isfinite(e).all():
             raise ValueError("energies must be finite log-energies, at least one")
+        from .memory import check_budget
+
+        check_budget(8.0 * vectors.shape[0] * len(e), f"the WKS of {vectors.shape[0]} points at "
+                     f"{len(e)} energies", hint="ask for fewer energies")
         if sigma is None:
             span = float(e.max() - e.min()) if len(e) > 1 else max(hi - lo, 1e-12)
             sigma = variance * max(span, 1e-12) / max(len(e), 1)
     sigma = float(sigma)
-    if not np.isfinite(sigma) or sigma <= 0:
-        raise ValueError(f"sigma must be positive, got {sigma}")
-    filters = np.exp(-((e[None, :] - log_l[:, None]) ** 2) / (2 * sigma ** 2))  # (k', E)
+    if not np.isfinite(sigma) or sigma <= 0:  # the default from a huge or tiny variance
+        raise ValueError(f"variance={variance:g} gives the filter width sigma = {sigma:g}: "
+                         "it must be finite and > 0")
+    try:
+        width = 2 * sigma ** 2
+    except OverflowError:  # sigma=1e300: every filter is flat, as its limit says
+        width = np.inf
+    if width == 0:
+        raise ValueError(f"sigma = {sigma:g} is too small: 2σ² underflows to 0")
+    filters = np.exp(-((e[None, :] - log_l[:, None]) ** 2) / width)  # (k', E)
     norm = filters.sum(axis=0)
     norm[norm == 0] = 1.0
     out = np.empty((vectors.shape[0], len(e)))
     for s in range(0, vectors.shape[0], _BLOCK):
         block = vectors[s:s + _BLOCK][:, nz]
         out[s:s + _BLOCK] = (block * block) @ filters
-    return out / norm[None, :]
+    return _finite_result(out / norm[None, :], vectors, "wks", "the WKS")
 
 
 def gps(eig: Any, k: int | None = None) -> np.ndarray:
     r"""Global point signature (Rustamov 2007): :math:`(φ_1/\sqrt{λ_1}, …, φ_k/\sqrt{λ_k})`.
 
     Zero modes (constants on each connected component) are skipped. ``k`` limits the
-    number of non-zero modes used (default: all computed). Returns (n, k).
+    number of non-zero modes used (default: all computed). Returns (n, k), or fewer
+    columns, with a :class:`~pcshape.PcshapeWarning`, when fewer non-zero modes were computed.
 
     Parameters
     ----------
@@ -394,11 +460,21 @@ def gps(eig: Any, k: int | None = None) -> np.ndarray:
     values, vectors = _eig_arrays(eig, "gps")
     nz = nonzero_modes(eig)
     if k is not None:
-        k = int(k)
-        if k < 1:
-            raise ValueError(f"k must be >= 1, got {k}")
+        from ._args import count
+
+        k = count(k, "k")  # 10.5, True and '10' were truncated or coerced
+        if k > len(nz):
+            # gps(eig, 21) of 20 pairs (19 non-zero) gave 19 columns without a word
+            import warnings
+
+            from .errors import PcshapeWarning
+
+            warnings.warn(f"gps: k={k} non-zero modes asked of an eigensystem with {len(nz)}; "
+                          f"using {len(nz)} (compute more eigenpairs for more)", PcshapeWarning,
+                          stacklevel=2)
         nz = nz[:k]
-    return vectors[:, nz] / np.sqrt(values[nz])[None, :]
+    return _finite_result(vectors[:, nz] / np.sqrt(values[nz])[None, :], vectors, "gps",
+                          "the GPS")
 
 
 __all__ = ["hks", "hks_times", "check_times", "heat_kernel", "heat_kernel_rows", "wks", "gps",

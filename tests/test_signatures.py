@@ -211,3 +211,121 @@ def test_check_times_does_not_ask_for_eigenpairs_the_cloud_lacks():
     with pytest.warns(pcshape.PcshapeWarning, match="no more eigenpairs"):
         (msg,) = check_times(eig, 1e-6)
     assert "ask for more" not in msg
+
+
+# --- arguments (session 11's hostile-argument battery) ---------------------------------
+
+@pytest.fixture(scope="module")
+def small():
+    return eigensystem(pcshape.spcl(datasets.sphere(400, seed=0)), k=20)
+
+
+def test_gps_clamps_k_with_a_warning_and_never_truncates(small):
+    from pcshape.errors import PcshapeWarning
+
+    nz = len(pcshape.signatures.nonzero_modes(small))
+    for k in (nz + 1, 10**9):  # gave (n, nz) without a word, though documented (n, k)
+        with pytest.warns(PcshapeWarning, match=f"k={k} non-zero modes asked .* using {nz}"):
+            assert gps(small, k).shape == (400, nz)
+    for k in (10.5, True, "10", [1], np.nan, np.inf, 1j, 0):
+        with pytest.raises(ValueError, match="k must be"):
+            gps(small, k)
+    np.testing.assert_array_equal(gps(small, np.int64(5)), gps(small, 5.0))
+    assert gps(small, 5).shape == (400, 5)
+
+
+def _spoiled(eig, where: str, value: float) -> Eigensystem:
+    values, vectors = eig.values.copy(), eig.vectors.copy()
+    if where == "vectors":
+        vectors[0, 1] = value
+    else:
+        values[3] = value
+    return Eigensystem(values, vectors, eig.mass)
+
+
+_SIGNATURES = {
+    "hks": lambda e: hks(e, [0.0, 0.1, 1e300]),
+    "heat_kernel": lambda e: heat_kernel(e, 0.1, [5]),
+    "heat_kernel_all": lambda e: heat_kernel(e, 0.1, "all"),
+    "heat_kernel_rows": lambda e: list(heat_kernel_rows(e, 0.1, block=64)),
+    "wks": lambda e: wks(e),
+    "gps": lambda e: gps(e),
+}
+
+
+@pytest.mark.parametrize("name", sorted(_SIGNATURES))
+@pytest.mark.parametrize("where, value", [("vectors", np.nan), ("vectors", np.inf),
+                                          ("values", np.nan), ("values", np.inf)])
+def test_signatures_refuse_a_non_finite_eigensystem(small, name, where, value):
+    # hks and heat_kernel returned NaN rows in silence (shapedna refused the same input)
+    with pytest.raises(ValueError, match=f"eigensystem has .*NaN or inf eigen"):
+        _SIGNATURES[name](_spoiled(small, where, value))
+    _SIGNATURES[name](small)  # the intact one is fine
+
+
+def test_hks_overflow_is_named_not_returned_as_inf():
+    from types import SimpleNamespace
+
+    e = SimpleNamespace(values=np.array([-1.0, 0.0, 2.0]), vectors=np.eye(3))
+    assert np.isfinite(hks(e, 10.0)).all()
+    with pytest.raises(ValueError, match="overflows"):  # e^{1000}: inf before
+        hks(e, 1000.0)
+
+
+@pytest.mark.parametrize("t", ["0.1", True, {1: 2}, {0.1}, object(), 1j, ["0.1"], [True]])
+def test_diffusion_times_must_be_numbers(small, t):
+    # '0.1' was coerced and True taken for 1; a dict or a set died inside NumPy
+    for call in (lambda: hks(small, t), lambda: heat_kernel(small, t, 0),
+                 lambda: next(heat_kernel_rows(small, t))):
+        with pytest.raises(ValueError, match="diffusion times t must be numbers"):
+            call()
+
+
+def test_numpy_scalar_times_and_blocks_give_the_same_numbers(small):
+    np.testing.assert_array_equal(hks(small, np.float64(0.1)), hks(small, 0.1))
+    np.testing.assert_array_equal(hks(small, np.int64(1)), hks(small, 1.0))
+    np.testing.assert_array_equal(heat_kernel(small, np.float64(0.1), np.int64(3)),
+                                  heat_kernel(small, 0.1, 3))
+    a = np.vstack([K for _, K in heat_kernel_rows(small, 0.1, block=np.int32(100))])
+    np.testing.assert_array_equal(a, heat_kernel(small, 0.1, "all"))
+    np.testing.assert_array_equal(wks(small, n=np.int64(7), sigma=np.float64(0.3)),
+                                  wks(small, n=7, sigma=0.3))
+    np.testing.assert_array_equal(wks(small, energies=np.float32([1, 2])),
+                                  wks(small, energies=[1.0, 2.0]))
+
+
+@pytest.mark.parametrize("block", [None, [1], {}, np.nan, np.inf, 1j, "2", True, 2.5, 0])
+def test_heat_kernel_rows_block_is_a_count(small, block):
+    with pytest.raises(ValueError, match="block must be"):
+        next(heat_kernel_rows(small, 0.1, block=block))
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    *[({"sigma": v}, "sigma must be") for v in ("a", [1], 1j, {}, True, 0.0, -1.0, np.nan)],
+    *[({"variance": v}, "variance must be") for v in ("a", None, [1], 1j, True, -1.0, 0, np.nan)],
+    ({"variance": -1.0, "sigma": None}, "variance must be finite and > 0, got -1.0"),
+    *[({"energies": v}, "energies must be") for v in ("abc", [1j], [True], {"a": 1})],
+    ({"sigma": 1e-300}, "sigma = 1e-300 is too small"),
+])
+def test_wks_arguments_are_named(small, kwargs, match):
+    # variance=-1 was reported as "sigma must be positive, got -0.0213"; strings and lists
+    # died in float() or a comparison
+    with pytest.raises(ValueError, match=match):
+        wks(small, **kwargs)
+
+
+def test_wks_of_a_huge_sigma_is_its_flat_limit(small):
+    # 1e300 raised OverflowError (34); every filter is then flat: the mean of φ_i² over
+    # the non-zero modes
+    nz = pcshape.signatures.nonzero_modes(small)
+    flat = (small.vectors[:, nz] ** 2).mean(axis=1)
+    np.testing.assert_allclose(wks(small, energies=[0.0, 3.0], sigma=1e300),
+                               np.stack([flat, flat], axis=1), rtol=1e-12)
+
+
+def test_signature_sizes_are_checked_against_the_budget(small, monkeypatch):
+    monkeypatch.setenv("PCSHAPE_MEMORY_BUDGET", "1GB")
+    for call in (lambda: hks_times(small, 10**9), lambda: wks(small, n=10**9),
+                 lambda: hks(small, np.zeros(10**6))):
+        with pytest.raises(MemoryBudgetError):  # numpy's MemoryError (or swapping) before
+            call()
