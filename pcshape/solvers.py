@@ -23,6 +23,43 @@ import scipy.sparse as sp
 Progress = Callable[[int, "int | None"], Any]
 
 
+def _problem(L: Any, mass: Any, caller: str) -> int:
+    """``n`` once ``L`` is a square (n, n) matrix and ``mass`` (n,) finite and > 0 (a mass of
+    the wrong length died in SciPy, a negative one gave NaN eigenpairs)."""
+    shape = getattr(L, "shape", None)
+    if shape is None or len(shape) != 2 or shape[0] != shape[1] or shape[0] == 0:
+        raise ValueError(f"{caller}: L must be a non-empty square (n, n) matrix, got "
+                         f"{type(L).__name__} of shape {shape}")
+    n = int(shape[0])
+    m = np.asarray(mass)
+    if m.shape != (n,) or m.dtype.kind not in "iuf":
+        raise ValueError(f"{caller}: mass must be a numeric (n,) = ({n},) vector, got "
+                         f"{m.dtype} of shape {m.shape}")
+    if not (np.isfinite(m).all() and (m > 0).all()):
+        raise ValueError(f"{caller}: mass must be finite and > 0; "
+                         f"{int((~(np.isfinite(m) & (m > 0))).sum())} of {n} entries are not")
+    return n
+
+
+def _options(caller: str, **given: Any) -> None:
+    """The solvers' shared options, each checked by name before any work."""
+    from ._args import choice, count, real
+
+    for name, value in given.items():
+        if name in ("ncv", "block", "maxiter", "converge", "max_basis") and value is not None:
+            count(value, name)
+        elif name == "seed" and (isinstance(value, (bool, np.bool_))
+                                 or not isinstance(value, (int, np.integer)) or value < 0):
+            raise ValueError(f"seed must be an integer >= 0, got {value!r}")
+        elif name == "tol":
+            real(value, "tol", 0.0, 1.0, hi_open=True)
+        elif name == "backend":
+            choice(value, "factorisation backend", ("auto", "cholmod", "superlu"))
+        elif name == "progress" and value is not None and not callable(value):
+            raise TypeError(f"{caller}: progress must be a callable progress(done, total) or "
+                            f"None, got {value!r}")
+
+
 def have_cholmod() -> bool:
     """True if scikit-sparse's CHOLMOD wrapper can be imported."""
     return _cholmod_module() is not None
@@ -139,7 +176,12 @@ def dense_eigh(L: sp.spmatrix, mass: np.ndarray, k: int) -> tuple[np.ndarray, np
     """
     import scipy.linalg as sla
 
-    n = L.shape[0]
+    from ._args import count
+
+    n = _problem(L, mass, "dense_eigh")
+    k = count(k, "k")
+    if k > n:
+        raise ValueError(f"dense_eigh: k={k} eigenpairs asked of an {n}×{n} problem (at most n)")
     s = 1.0 / np.sqrt(mass)
     C = L.toarray() if sp.issparse(L) else np.array(L, dtype=np.float64)
     C *= s[:, None]
@@ -169,7 +211,14 @@ class Factor:
     """
 
     def __init__(self, A: sp.spmatrix, backend: str = "auto", *, own_solves: bool | None = None):
+        from ._args import choice, flag
+
+        backend = choice(backend, "factorisation backend", ("auto", "cholmod", "superlu"))
+        if own_solves is not None:
+            own_solves = flag(own_solves, "own_solves")
         A = sp.csc_matrix(A)
+        if A.shape[0] != A.shape[1] or A.shape[0] == 0:
+            raise ValueError(f"Factor: A must be a non-empty square matrix, got shape {A.shape}")
         if backend == "auto":
             backend = "cholmod" if have_cholmod() else "superlu"
         self.backend = backend
@@ -294,6 +343,7 @@ def default_shift(L: sp.spmatrix, mass: np.ndarray) -> float:
     float
         ``σ = −10⁻³ · median(L_ii / m_i)`` (``−10⁻³`` when that median is not positive).
     """
+    _problem(L, mass, "default_shift")
     scale = float(np.median(L.diagonal() / mass))
     if not np.isfinite(scale) or scale <= 0:
         scale = 1.0
@@ -344,10 +394,12 @@ def shift_invert(L: sp.spmatrix, mass: np.ndarray, k: int, *, sigma: float, tol:
     k : int
         Number of eigenpairs.
     sigma : float
-        The shift σ (e.g. :func:`default_shift`). If ``L − σM`` is indefinite it is moved
-        down (at most to a Gershgorin bound); ``info["sigma"]`` then says where to.
+        The shift σ < 0, finite and within 1e6 × the largest ``L_ii / m_i`` (e.g.
+        :func:`default_shift`). If ``L − σM`` is indefinite it is moved down by factors of 4
+        (after 8 moves straight to a Gershgorin bound, never below it); ``info["sigma"]``
+        then says where to.
     tol : float
-        Relative residual tolerance of the Ritz pairs (default 1e-9).
+        Relative residual tolerance of the Ritz pairs, in [0, 1) (default 1e-9).
     ncv : int, optional
         ARPACK's Lanczos basis size; default ``max(2k + 1, 20)`` (at most n).
     backend : {"auto", "cholmod", "superlu"}
@@ -374,9 +426,24 @@ def shift_invert(L: sp.spmatrix, mass: np.ndarray, k: int, *, sigma: float, tol:
     """
     import scipy.sparse.linalg as spla
 
-    if solver not in ("krylov", "arpack"):
-        raise ValueError(f"unknown solver {solver!r}; choose 'krylov' or 'arpack'")
-    n = L.shape[0]
+    from ._args import choice, count, real
+
+    # every argument by name, before any work: sigma = 0, 1, True, 1e300 or inf hung in the
+    # shift-moving loop below (0 stayed 0, a positive one grew), -inf gave NaN eigenvalues
+    n = _problem(L, mass, "shift_invert")
+    k = count(k, "k")
+    if k >= n:
+        raise ValueError(f"shift_invert: k={k} must be < n = {n} (dense_eigh solves all n)")
+    solver = choice(solver, "solver", ("krylov", "arpack"))
+    sigma = real(sigma, "sigma", hi=0.0, hi_open=True)
+    _options("shift_invert", tol=tol, ncv=ncv, backend=backend, block=block, seed=seed,
+             maxiter=maxiter, converge=converge, progress=progress)
+    rate = np.asarray(L.diagonal(), dtype=np.float64) / np.asarray(mass, dtype=np.float64)
+    top = float(np.max(np.abs(rate)))
+    if top > 0 and -sigma > 1e6 * top:
+        raise ValueError(f"sigma = {sigma:g} is more than 1e6 × the operator's largest rate "
+                         f"L_ii/m_i ({top:.3g}): the shifted spectrum drowns in round-off; use "
+                         "default_shift(L, mass)")
     M = sp.diags(mass)
     t0 = time.perf_counter()
     # L - σM indefinite: the operator has eigenvalues below σ (the PCDL's symmetrised rows are
@@ -395,8 +462,11 @@ def shift_invert(L: sp.spmatrix, mass: np.ndarray, k: int, *, sigma: float, tol:
             if floor is not None and sigma <= floor:
                 raise
             if floor is None:
-                moved_from, floor = sigma, _gershgorin_floor(L, mass, sigma)
-            sigma = max(4.0 * sigma, floor)
+                moved_from, floor, moves = sigma, _gershgorin_floor(L, mass, sigma), 0
+            # after 8 moves (4^8 = 65,536 x) straight to the floor: a tiny sigma = -1e-300
+            # would otherwise be factorised ~500 times on its way down
+            moves += 1
+            sigma = max(4.0 * sigma, floor) if moves <= 8 else floor
     del A
     t_factor = time.perf_counter() - t0
     info: dict[str, Any] = {"backend": factor.backend, "ordering": factor.ordering,
@@ -544,7 +614,22 @@ def block_krylov(solve: Callable[[np.ndarray], np.ndarray], mass: np.ndarray, k:
     (values, vectors, info) or None
         ``values`` (k,) ascending, ``vectors`` (n, k) M-orthonormal, ``info`` a dict.
     """
+    from ._args import count, real
+
+    if not callable(solve):
+        raise TypeError(f"block_krylov: solve must be a callable solve(B) -> (L - σM)⁻¹ B, got "
+                        f"{solve!r}")
+    mass = np.asarray(mass)
+    if mass.ndim != 1 or mass.dtype.kind not in "iuf" or not (
+            np.isfinite(mass).all() and (mass > 0).all()):
+        raise ValueError("block_krylov: mass must be an (n,) vector, finite and > 0")
     n = len(mass)
+    k = count(k, "k")
+    if k >= n:
+        raise ValueError(f"block_krylov: k={k} must be < n = {n}")
+    sigma = real(sigma, "sigma")
+    _options("block_krylov", tol=tol, block=block, max_basis=max_basis, converge=converge,
+             seed=seed, progress=progress)
     converge = k if converge is None else int(min(max(converge, 1), k))
     if block is None:
         # measured (docs/performance.md): smaller blocks need a smaller basis (15k SPCL,
@@ -726,9 +811,21 @@ def voxel_subsample(points: np.ndarray, n_target: int, *, iterations: int = 24) 
     (m,) int64 array
         Sorted indices into ``points``.
     """
+    from ._args import count
+
+    points = np.asarray(points)
+    if points.ndim != 2 or points.shape[1] != 3 or points.dtype.kind not in "iuf":
+        raise ValueError(f"voxel_subsample: points must be a numeric (n, 3) array, got "
+                         f"{points.dtype} of shape {points.shape}")
+    n_target = count(n_target, "n_target")  # 0 divided by zero; 2.5 and True were taken
+    iterations = count(iterations, "iterations")
     n = len(points)
     if n_target >= n:
         return np.arange(n)
+    if not np.isfinite(points).all():
+        # all-NaN points gave [0]: the grid has no cells
+        raise ValueError(f"voxel_subsample: {int((~np.isfinite(points).all(axis=1)).sum())} of "
+                         f"{n} points have NaN or inf coordinates (PointCloud drops them)")
     lo = points.min(axis=0)
     extent = float((points.max(axis=0) - lo).max()) or 1.0
     h = extent / np.sqrt(n_target)
@@ -814,6 +911,17 @@ def interpolation_matrix(source: np.ndarray, target: np.ndarray, *, neighbors: i
     """
     from scipy.spatial import cKDTree
 
+    from ._args import count
+
+    neighbors = count(neighbors, "neighbors")
+    source, target = np.asarray(source), np.asarray(target)
+    for name, arr in (("source", source), ("target", target)):
+        if arr.ndim != 2 or arr.dtype.kind not in "iuf" or not np.isfinite(arr).all():
+            raise ValueError(f"interpolation_matrix: {name} must be a finite numeric (m, d) "
+                             f"array, got {arr.dtype} of shape {arr.shape}")
+    if len(source) == 0 or source.shape[1] != target.shape[1]:
+        raise ValueError(f"interpolation_matrix: source {source.shape} and target "
+                         f"{target.shape} must be non-empty point sets of one dimension")
     kk = int(min(neighbors, len(source)))
     dist, nb = cKDTree(source).query(target, k=kk, workers=-1)
     if dist.ndim == 1:
@@ -856,8 +964,13 @@ def jacobi_radius(L: sp.spmatrix, *, steps: int = 24) -> float:
     float
         The estimate of ρ(D⁻¹L); 2 when n < 3 or a diagonal entry is ≤ 0.
     """
+    from ._args import count
+
+    steps = count(steps, "steps")
     L = sp.csr_matrix(L, dtype=np.float64)
     n = L.shape[0]
+    if L.shape[1] != n:
+        raise ValueError(f"jacobi_radius: L must be square, got shape {L.shape}")
     d = L.diagonal()
     if n < 3 or np.any(d <= 0):
         return 2.0
@@ -890,6 +1003,19 @@ def jacobi_radius(L: sp.spmatrix, *, steps: int = 24) -> float:
 
     top = float(eigvalsh_tridiagonal(np.array(alpha), np.array(beta[1:len(alpha)]))[-1])
     return float(min(1.05 * top, gershgorin))
+
+
+def check_fast_options(n_sub: int | None = None, extra: float = 1.2, smoothing_steps: int = 1,
+                       sweeps: int = 10, omega: float | None = None, sub_tol: float = 1e-2
+                       ) -> tuple[int | None, float, int, int, float | None, float]:
+    """:func:`fast_subspace`'s tuning options, checked by name (``n_sub=-1`` was taken and
+    ``sweeps='a'`` died in int()); returns them as ints and floats."""
+    from ._args import count, positive, real
+
+    return (None if n_sub is None else count(n_sub, "n_sub"), positive(extra, "extra"),
+            count(smoothing_steps, "smoothing_steps"), count(sweeps, "sweeps", 0),
+            None if omega is None else positive(omega, "omega"),
+            real(sub_tol, "sub_tol", 0.0, 1.0, hi_open=True))
 
 
 def fast_subspace(op: Any, L: sp.csr_matrix, mass: np.ndarray, k: int, *,
@@ -972,14 +1098,16 @@ def fast_subspace(op: Any, L: sp.csr_matrix, mass: np.ndarray, k: int, *,
     if getattr(op, "points", None) is None or getattr(op, "method", None) is None:
         raise ValueError("method='fast' needs a LaplaceOperator (it rebuilds the operator on a "
                          "subsample of op.points); use method='exact' for bare matrices")
-    if int(smoothing_steps) < 1:
-        raise ValueError(f"smoothing_steps must be >= 1, got {smoothing_steps}")
-    if int(sweeps) < 0:
-        raise ValueError(f"sweeps must be >= 0, got {sweeps}")
-    if omega is not None and not float(omega) > 0:
-        raise ValueError(f"omega must be positive, got {omega}")
+    from ._args import count
+
+    n = _problem(L, mass, "fast_subspace")
+    k = count(k, "k")
+    if k > n - 2:
+        raise ValueError(f"fast_subspace: k={k} must be at most n - 2 = {n - 2}")
+    n_sub, extra, smoothing_steps, sweeps, omega, sub_tol = check_fast_options(
+        n_sub, extra, smoothing_steps, sweeps, omega, sub_tol)
+    _options("fast_subspace", seed=seed, progress=progress)
     t0 = time.perf_counter()
-    n = L.shape[0]
     kx = int(min(max(k + 8, round(extra * k)), n - 2))
     if n_sub is None:
         # measured at 150k×300 (docs/performance.md): n/10 gave HKS(t=0.001) correlation 0.976

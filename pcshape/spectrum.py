@@ -63,7 +63,10 @@ class Eigensystem:
 
     def truncated(self, k: int) -> "Eigensystem":
         """The first ``k`` eigenpairs (1 ≤ k ≤ ``self.k``)."""
-        if isinstance(k, bool) or int(k) != k or not 1 <= k <= len(self.values):
+        from ._args import is_real
+
+        # None, NaN, inf and a list died in int() with their own messages
+        if not is_real(k) or not np.isfinite(k) or int(k) != k or not 1 <= k <= len(self.values):
             raise ValueError(f"k must be an integer in 1..{len(self.values)}, got {k!r}")
         k = int(k)
         return Eigensystem(self.values[:k], self.vectors[:, :k], self.mass, dict(self.params))
@@ -211,11 +214,12 @@ def eigensystem(op: Any, k: int = 300, *, method: Literal["exact", "fast"] = "ex
         key is a hash of the stiffness and mass arrays and every solver parameter; an
         unreadable or foreign cache file is recomputed (with a warning) and replaced.
     sigma : float, optional
-        Shift for shift-invert; negative so that ``L - σM`` is positive definite. Default
+        Shift for shift-invert; finite and negative so that ``L - σM`` is positive definite
+        (checked on every path, like every option here, though the dense one ignores it). Default
         ``-1e-3 · median(L_ii / m_i)``; where ``L - σM`` is indefinite even so, σ moves down
         by factors of 4 (at most to Gershgorin's bound) and ``params["info"]`` records it.
     tol : float
-        ARPACK's relative tolerance on the Ritz residuals (0 = machine precision). At the
+        ARPACK's relative tolerance on the Ritz residuals, in [0, 1) (0 = machine precision). At the
         default 1e-9 the eigenvalues agree with a 1e-12 solve to machine precision and the
         HKS to 4e-11 (15k armadillo points, k = 300; docs/performance.md).
     backend : {"auto", "cholmod", "superlu"}
@@ -253,38 +257,48 @@ def eigensystem(op: Any, k: int = 300, *, method: Literal["exact", "fast"] = "ex
     L, mass = _matrices(op)
     n = L.shape[0]
     k = count(k, "k")
-    if not isinstance(tol, (int, float, np.integer, np.floating)) or not (np.isfinite(tol)
-                                                                         and tol >= 0):
-        raise ValueError(f"tol must be a finite number >= 0, got {tol!r}")
-    if sigma is not None and not (isinstance(sigma, (int, float, np.integer, np.floating))
-                                  and np.isfinite(sigma)):
-        raise ValueError(f"sigma must be a finite negative number, got {sigma!r}")
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)):
-        raise ValueError(f"seed must be an integer, got {seed!r}")
+    # every option checked here, whatever the path: the dense path (n <= 600) ignored a
+    # backend='cholmd', ncv=-5 or sigma=True that the iterative one refused or took
+    from ._args import choice, real
+
+    tol = real(tol, "tol", 0.0, 1.0, hi_open=True)  # a relative tolerance: 1e300 converged nothing
+    if sigma is not None:
+        sigma = real(sigma, "sigma", hi=0.0, hi_open=True)
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f"seed must be an integer >= 0, got {seed!r}")
     if cache is not None and not isinstance(cache, (str, os.PathLike, bool)):
         raise TypeError(f"cache must be a folder path, True or None, got {cache!r}")
+    method = choice(method, "eigensystem method", ("exact", "fast"))
+    solver = choice(solver, "solver", ("auto", "krylov", "arpack"))
+    backend = choice(backend, "backend", ("auto", "cholmod", "superlu"))
+    if ncv is not None:
+        ncv = count(ncv, "ncv")
+    if progress is not None and not callable(progress):
+        raise TypeError(f"progress must be a callable progress(done, total) or None, got "
+                        f"{progress!r}")
+    if fast_options is not None and not isinstance(fast_options, dict):
+        raise TypeError(f"fast_options must be a dict of pcshape.solvers.fast_subspace's "
+                        f"options, got {fast_options!r}")
     if k > n:
         warnings.warn(f"k={k} eigenpairs asked of a {n}-point cloud; using k={n}",
                       PcshapeWarning, stacklevel=2)
         k = n
-    if solver not in ("auto", "krylov", "arpack"):
-        raise ValueError(f"unknown solver {solver!r}; choose 'auto', 'krylov' or 'arpack'")
     if solver == "auto":
         solver = "krylov" if k >= KRYLOV_MIN_K else "arpack"
-    if method not in ("exact", "fast"):
-        raise ValueError(f"unknown eigensystem method {method!r}; choose 'exact' or 'fast'")
     fast_options = dict(fast_options or {})
     if fast_options and method != "fast":
         raise ValueError("fast_options apply to method='fast' only")
     unknown = sorted(set(fast_options) - _FAST_OPTIONS)
     if unknown:
         raise ValueError(f"unknown fast_options {unknown}; choose from {sorted(_FAST_OPTIONS)}")
+    if fast_options:
+        from .solvers import check_fast_options
+
+        check_fast_options(**fast_options)
     if converge is not None:
         if method != "exact":
             raise ValueError("converge applies to method='exact' only")
-        if int(converge) != converge or converge < 1:
-            raise ValueError(f"converge must be a positive integer, got {converge}")
-        converge = int(min(converge, k))
+        converge = int(min(count(converge, "converge"), k))
     _warn_components(L, k)
     dense = k >= n - 1 or n <= DENSE_MAX_POINTS
     from .memory import check_budget  # issue 8: refuse up front, never meet the OOM killer

@@ -315,7 +315,7 @@ def test_converge_stops_once_the_lowest_pairs_meet_the_tolerance():
                               axis=0) / np.maximum(part.values, 1.0)
     assert residual[:150].max() < 1e-6
     assert residual[150:].max() > 10 * residual[:150].max()
-    for bad, match in ((0, "positive integer"), (1.5, "positive integer")):
+    for bad, match in ((0, "converge must be >= 1"), (1.5, "converge must be an integer")):
         with pytest.raises(ValueError, match=match):
             eigensystem(op, k=180, converge=bad)
     with pytest.raises(ValueError, match="method='exact' only"):
@@ -633,3 +633,140 @@ def test_cached_eigensystems_of_older_versions_get_the_zero_tolerance(tmp_path):
     assert again.params["zero_tol"] == pytest.approx(first.params["zero_tol"])
     with pytest.raises(InputError, match="are zero"):
         pcshape.hks_times(again, 3)
+
+
+# --- arguments (session 11's hostile-argument battery) ---------------------------------
+
+_BAD_OPTIONS = [
+    ({"backend": "cholmd"}, "backend"), ({"backend": None}, "backend"), ({"backend": 3}, "backend"),
+    ({"solver": "x"}, "solver"), ({"method": None}, "method"),
+    ({"sigma": True}, "sigma"), ({"sigma": 1e300}, "sigma"), ({"sigma": 0.0}, "sigma"),
+    ({"sigma": "a"}, "sigma"), ({"tol": True}, "tol"), ({"tol": 1e300}, "tol"),
+    ({"tol": -1.0}, "tol"), ({"ncv": "abc"}, "ncv"), ({"ncv": -5}, "ncv"), ({"ncv": True}, "ncv"),
+    ({"ncv": 2.5}, "ncv"), ({"converge": True}, "converge"), ({"converge": [1]}, "converge"),
+    ({"converge": np.nan}, "converge"), ({"converge": np.inf}, "converge"),
+    ({"progress": 5}, "progress"), ({"fast_options": [1]}, "fast_options"),
+    ({"seed": -1}, "seed"),
+    ({"method": "fast", "fast_options": {"n_sub": -1}}, "n_sub"),
+    ({"method": "fast", "fast_options": {"sweeps": "a"}}, "sweeps"),
+    ({"method": "fast", "fast_options": {"extra": np.inf}}, "extra"),
+    ({"method": "fast", "fast_options": {"omega": 0.0}}, "omega"),
+    ({"method": "fast", "fast_options": {"sub_tol": 2.0}}, "sub_tol"),
+    ({"method": "fast", "fast_options": {"smoothing_steps": 0}}, "smoothing_steps"),
+]
+
+
+@pytest.mark.parametrize("n", [10, 1000])  # the dense path (n <= 600) and the iterative one
+@pytest.mark.parametrize("kwargs, name", _BAD_OPTIONS)
+def test_every_option_is_checked_whatever_the_path(n, kwargs, name):
+    # the dense path ignored backend='cholmd', sigma=True, ncv=-5 that n=3000 refused (or took)
+    with pytest.raises((ValueError, TypeError), match=name):
+        eigensystem((path_operator(n), np.ones(n)), **{"k": 5, **kwargs})
+
+
+def test_numpy_scalar_options_give_the_same_eigensystem():
+    op = (path_operator(1000), np.ones(1000))
+    ref = eigensystem(op, k=8, sigma=-0.01, ncv=40, converge=6, tol=1e-9)
+    same = eigensystem(op, k=np.int64(8), sigma=np.float64(-0.01), ncv=np.int64(40),
+                       converge=np.int32(6), tol=np.float64(1e-9), seed=np.int64(0))
+    np.testing.assert_array_equal(ref.values, same.values)
+    np.testing.assert_array_equal(ref.vectors, same.vectors)
+    assert eigensystem(op, k=8, sigma=np.float32(-0.01)).k == 8
+
+
+@pytest.mark.parametrize("k", [None, [1], {}, np.nan, np.inf, 1j, True, 2.5, 0, 21])
+def test_truncated_k_is_checked(k):
+    e = eigensystem((path_operator(30), np.ones(30)), k=20)
+    with pytest.raises(ValueError, match="k must be an integer in 1..20"):
+        e.truncated(k)  # None, NaN, inf, a list died in int() with their own messages
+    assert e.truncated(np.int64(3)).k == 3 and e.truncated(3.0).k == 3
+
+
+@pytest.mark.timeout(60)
+@pytest.mark.parametrize("sigma", [0.0, 1.0, True, 1e300, np.inf, -np.inf, np.nan, "a", None, 1j,
+                                   -1e300])
+def test_shift_invert_refuses_a_bad_shift_at_once(sigma):
+    # 0, 1, True, 1e300 and inf hung in the shift-moving loop (0 stayed 0, a positive one
+    # grew; one run survived SIGTERM for 7 minutes); -inf gave NaN eigenvalues, -1e300 drowns
+    # every eigenvalue in round-off
+    from pcshape.solvers import shift_invert
+
+    with pytest.raises(ValueError, match="sigma"):
+        shift_invert(path_operator(50), np.ones(50), 5, sigma=sigma)
+
+
+def test_a_tiny_shift_reaches_the_floor_in_few_factorisations(monkeypatch):
+    # sigma = -1e-300 moved down by factors of 4: ~500 factorisations on its way
+    from pcshape import solvers
+
+    built = []
+    real = solvers.Factor
+
+    def counting(*args, **kwargs):
+        built.append(1)
+        return real(*args, **kwargs)
+
+    op = pcshape.spcl(pcshape.datasets.sphere(600, seed=0))
+    ref = np.sort(solvers.shift_invert(op.stiffness, op.mass, 6, sigma=-0.01)[0])
+    monkeypatch.setattr(solvers, "Factor", counting)
+    vals, _, info = solvers.shift_invert(op.stiffness, op.mass, 6, sigma=-1e-300)
+    assert info["sigma_moved_from"] == -1e-300 and len(built) <= 10
+    np.testing.assert_allclose(np.sort(vals)[1:], ref[1:], rtol=1e-9)
+
+
+def _solver_calls():
+    from pcshape import solvers as S
+
+    L, m = path_operator(50), np.ones(50)
+    pts = sphere(60)
+    return [
+        ("shift_invert mass length", lambda: S.shift_invert(L, m[:-1], 5, sigma=-0.1), "mass"),
+        ("shift_invert k >= n", lambda: S.shift_invert(L, m, 50, sigma=-0.1), "k=50 must be < n"),
+        *[(f"shift_invert {kw}", lambda kw=kw: S.shift_invert(L, m, **{"k": 5, "sigma": -0.1, **kw}),
+           next(iter(kw)))
+          for kw in ({"k": 2.5}, {"tol": 1e300}, {"tol": True}, {"ncv": -5}, {"ncv": "a"},
+                     {"backend": "cholmd"}, {"block": 2.5}, {"seed": -1}, {"maxiter": 0},
+                     {"converge": True}, {"progress": 5}, {"solver": "x"})],
+        *[(f"dense_eigh k={k!r}", lambda k=k: S.dense_eigh(L, m, k), "k")
+          for k in ("a", None, [1], np.nan, 0, 1j, True, 2.5, np.inf, 10**9)],
+        ("dense_eigh mass length", lambda: S.dense_eigh(L, m[:-1], 3), "mass"),
+        ("dense_eigh mass < 0", lambda: S.dense_eigh(L, -m, 3), "mass"),
+        ("dense_eigh non-square", lambda: S.dense_eigh(L[:, :-1], m, 3), "square"),
+        *[(f"interpolation_matrix neighbors={v!r}",
+           lambda v=v: S.interpolation_matrix(pts, pts, neighbors=v), "neighbors")
+          for v in ("a", None, [1], np.nan, 0, 1j, True, 2.5, np.inf)],
+        ("interpolation_matrix (n, 2)", lambda: S.interpolation_matrix(pts, pts[:, :2]), "target"),
+        *[(f"jacobi_radius steps={v!r}", lambda v=v: S.jacobi_radius(L, steps=v), "steps")
+          for v in ("a", None, [1], np.nan, 0, 1j, True, 2.5, np.inf)],
+        *[(f"voxel_subsample n_target={v!r}", lambda v=v: S.voxel_subsample(pts, v), "n_target")
+          for v in ("a", None, [1], 0, 1j, True, 2.5, np.nan, np.inf, -1)],
+        ("voxel_subsample NaN points", lambda: S.voxel_subsample(np.full((50, 3), np.nan), 10),
+         "NaN"),
+        ("voxel_subsample (n, 2)", lambda: S.voxel_subsample(pts[:, :2], 10), r"\(n, 3\)"),
+        ("default_shift mass length", lambda: S.default_shift(L, m[:-1]), "mass"),
+        ("Factor non-square", lambda: S.Factor(L[:, :-1]), "square"),
+        ("Factor backend", lambda: S.Factor(L + sp.eye(50), "cholmd"), "backend"),
+        ("block_krylov solve", lambda: S.block_krylov(5, m, 5, sigma=-0.1), "solve must be"),
+        ("block_krylov k", lambda: S.block_krylov(lambda b: b, m, 2.5, sigma=-0.1), "k must be"),
+    ]
+
+
+@pytest.mark.parametrize("label, call, match", _solver_calls(), ids=lambda x: x
+                         if isinstance(x, str) else "")
+def test_solver_arguments_are_checked_by_name(label, call, match):
+    with pytest.raises((ValueError, TypeError), match=match):
+        call()
+
+
+def test_solvers_take_numpy_scalars():
+    from pcshape import solvers as S
+
+    L, m = path_operator(300), np.ones(300)
+    ref = S.shift_invert(L, m, 4, sigma=-0.01)[0]
+    np.testing.assert_array_equal(S.shift_invert(L, m, np.int64(4), sigma=np.float64(-0.01),
+                                                 tol=np.float64(1e-9), seed=np.int64(0))[0], ref)
+    pts = sphere(500)
+    assert np.array_equal(S.voxel_subsample(pts, np.int64(100)), S.voxel_subsample(pts, 100))
+    assert S.interpolation_matrix(pts, pts, neighbors=np.int32(3)).nnz == 3 * 500
+    assert S.jacobi_radius(L, steps=np.int64(10)) == S.jacobi_radius(L, steps=10)
+    np.testing.assert_array_equal(S.dense_eigh(L, m, np.int64(3))[0], S.dense_eigh(L, m, 3)[0])
