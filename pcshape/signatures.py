@@ -30,7 +30,11 @@ def _eig_values(eig: Any, caller: str, kind: str = "eigenvalues") -> np.ndarray:
     from ._args import expect
 
     expect(eig, kind, caller, "eig")
-    values = np.asarray(eig.values, dtype=np.float64)
+    try:
+        values = np.asarray(eig.values, dtype=np.float64)
+    except (TypeError, ValueError):  # a dict has .values too (a method): died in float()
+        raise TypeError(f"{caller}: eig must be an Eigensystem (pcshape.eigensystem(op)), got "
+                        f"{type(eig).__name__}") from None
     if not np.isfinite(values).all():  # k numbers: free to check
         raise ValueError(f"{caller}: the eigensystem has NaN or inf eigenvalues "
                          f"({int((~np.isfinite(values)).sum())} of {values.size})")
@@ -39,7 +43,12 @@ def _eig_values(eig: Any, caller: str, kind: str = "eigenvalues") -> np.ndarray:
 
 def _eig_arrays(eig: Any, caller: str) -> tuple[np.ndarray, np.ndarray]:
     values = _eig_values(eig, caller, "eigensystem")
-    vectors = np.asarray(eig.vectors, dtype=np.float64)
+    try:
+        vectors = np.asarray(eig.vectors, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise TypeError(f"{caller}: eig must be an Eigensystem (pcshape.eigensystem(op)), got "
+                        f"{type(eig).__name__} with vectors of {type(eig.vectors).__name__}"
+                        ) from None
     if vectors.ndim != 2 or vectors.shape[1] != len(values):
         raise ValueError(f"eigenvectors {vectors.shape} do not match {len(values)} eigenvalues")
     return values, vectors

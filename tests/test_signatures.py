@@ -329,3 +329,11 @@ def test_signature_sizes_are_checked_against_the_budget(small, monkeypatch):
                  lambda: hks(small, np.zeros(10**6))):
         with pytest.raises(MemoryBudgetError):  # numpy's MemoryError (or swapping) before
             call()
+
+
+def test_a_dict_is_not_taken_for_an_eigensystem():
+    # a dict has .values (a method): hks_times died in float() with "not
+    # 'builtin_function_or_method'"
+    for call in (lambda: hks_times({"vectors": 1}), lambda: hks({"vectors": 1}, 0.1)):
+        with pytest.raises(TypeError, match="eig must be an Eigensystem"):
+            call()
