@@ -310,6 +310,8 @@ def test_index_and_query_commands(collection, tmp_path, capsys):
     # the option, not the folder, is at fault (it said "FOLDER: -t applies to ...")
     (["index", "{folder}", "-o", "{out}", "--descriptor", "d2", "-t", "0.1"],
      "pcshape: error: -t is the feature vector's HKS time; --descriptor d2 has no such parameter"),
+    (["index", "{folder}", "-o", "{out}", "--descriptor", "shapedna", "--scale", "box"],
+     "pcshape: error: --scale applies to the feature vector and the HKS histogram"),
 ])
 def test_command_errors_are_one_line(collection, tmp_path, capsys, argv, message):
     folder, _ = collection
@@ -326,6 +328,19 @@ def test_command_errors_are_one_line(collection, tmp_path, capsys, argv, message
     assert subs["eig"].read_bytes() == before
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("pcshape: error: ") and message in err[0]
+
+
+def test_index_scale_option_reaches_the_descriptors(collection, tmp_path):
+    # the paper's axis-aligned box, on request; the default is the rotation-invariant area
+    folder, _ = collection
+    for scale in ("box", None):
+        db = tmp_path / f"{scale}.npz"
+        argv = ["index", str(folder), "-o", str(db), "--jobs", "0", "--method", "robust",
+                "-k", "20", "-t", "0.1"] + (["--scale", scale] if scale else [])
+        assert main(argv) == 0
+        index = ShapeIndex.load(db)
+        assert index.build["descriptor_params"].get("scale", "area") == (scale or "area")
+        assert index.params["scale"] == (scale or "area")
 
 
 def test_query_warns_about_an_index_of_other_code(collection, tmp_path, capsys):

@@ -68,9 +68,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="descriptor (default: feature_vector, the paper's persistent-HKS "
                              "feature vector; see docs/similarity.md)")
     parser.add_argument("-t", "--t", dest="t", type=parse_positive_float, default=None,
-                        help="feature vector: HKS time of the feature points, unit-box units "
-                             "(default 0.005, where the HKS of 100 eigenpairs has converged; "
-                             "about 0.5/k for other k)")
+                        help="feature vector: HKS time of the feature points, in the units of "
+                             "--scale (default 0.005, where the HKS of 100 eigenpairs has "
+                             "converged; about 0.5/k for other k)")
+    parser.add_argument("--scale", choices=("area", "box", "pca_box", "rms"), default=None,
+                        help="feature vector and HKS histogram: the size that gives t its "
+                             "meaning (default area: the shape scaled to unit area, rotation "
+                             "invariant; box: the paper's axis-aligned unit box, which moves "
+                             "with a rotation; docs/similarity.md)")
     add_operator_argument(parser)
     parser.add_argument("-k", type=_int_at_least(MIN_K), default=100,
                         help="eigenpairs per shape (default 100)")
@@ -94,6 +99,13 @@ def run(args: argparse.Namespace) -> int:
                              "has no such parameter (leave -t out, or use --descriptor "
                              "feature_vector)")
         build["descriptor_params"] = {"t": args.t}
+    if args.scale is not None:
+        if args.descriptor not in ("feature_vector", "hks_histogram"):
+            from ..errors import InputError
+
+            raise InputError(f"--scale applies to the feature vector and the HKS histogram; "
+                             f"--descriptor {args.descriptor} has no scale")
+        build["descriptor_params"] = {**build.get("descriptor_params", {}), "scale": args.scale}
     from ..similarity.pipeline import build_params
 
     try:  # what the parser cannot check (-t above the feature vector's t_max): before any work
