@@ -958,3 +958,14 @@ def test_the_retrieval_benchmark_rotated_condition_and_scale_rows(capsule_spectr
     assert out["fv_paper"][0].params["scale"] == "box"
     assert not np.allclose(out["hks_histogram scale=box"][0].values,
                            out["hks_histogram scale=box"][1].values, rtol=0, atol=1e-3)
+
+
+def test_a_huge_t_max_gives_no_nan():
+    # the constant mode's round-off eigenvalue (1e-15) times t_max = 1e20 underflowed e^{-λt}
+    # to 0 for every mode: 45 of 225 feature-vector values and 160 of 256 histogram bins NaN
+    cloud = datasets.sphere(600, seed=0)
+    op = pcshape.spcl(cloud)
+    eig = pcshape.eigensystem(op, k=20)
+    for t_max in (1e20, 1e300):
+        assert np.isfinite(pcshape.feature_vector(eig, op, t_max=t_max).values).all()
+        assert np.isfinite(pcshape.hks_histogram(eig, op, t_max=t_max).values).all()

@@ -178,6 +178,13 @@ def _unit_box_spectrum(eig: Any, points: np.ndarray | None, main: np.ndarray | N
     else:
         s = _shape_scale(scale, None if points is None else np.asarray(points)[main], mass[main])
     values = np.clip(np.asarray(eig.values, dtype=np.float64), 0.0, None) * s * s
+    # a zero mode's round-off eigenvalue (1e-15) times a huge t underflowed e^{-λt} of the
+    # constant mode too: every HKS 0, and the heat-trace normalisation 0/0 (t_max=1e20 gave NaN)
+    from ..signatures import nonzero_modes
+
+    zero = np.ones(len(values), dtype=bool)
+    zero[nonzero_modes(eig)] = False
+    values[zero] = 0.0
     return values, np.asarray(eig.vectors, dtype=np.float64) * s, mass / (s * s)
 
 
