@@ -487,6 +487,20 @@ def test_load_refuses_damaged_contents(tmp_path, name, changes, match):
         ShapeIndex.load(_rewritten(tmp_path, good, name, **changes))
 
 
+def test_an_index_without_one_of_its_arrays_is_called_corrupt(tmp_path):
+    # it said "cannot read shape index (KeyError: 'labels is not a file in the archive')"
+    index = ShapeIndex("shapedna", build={"descriptor": "shapedna", "k": 30})
+    index.add("a", _vector([0, 0]), "x")
+    good = tmp_path / "good.npz"
+    index.save(good)
+    with np.load(good, allow_pickle=False) as data:
+        arrays = {k: data[k] for k in data.files if k != "labels"}
+    np.savez(tmp_path / "nolabels.npz", **arrays)
+    with pytest.raises(InputError, match="nolabels.npz: corrupt shape index: it has no "
+                                         "'labels' array"):
+        ShapeIndex.load(tmp_path / "nolabels.npz")
+
+
 def test_an_empty_index_round_trips(tmp_path):
     index = ShapeIndex("d2", build={"descriptor": "d2"})
     index.save(tmp_path / "empty.npz")

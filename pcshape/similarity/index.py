@@ -269,7 +269,11 @@ class ShapeIndex:
                 code = str(data["code"]) if "code" in data else ""  # older files: unknown
         except InputError:
             raise
-        except Exception as exc:  # zip errors, missing arrays, bad JSON
+        except KeyError as exc:  # NumPy: "labels is not a file in the archive"
+            missing = str(exc.args[0]).split(" is not a file")[0] if exc.args else "?"
+            raise InputError(f"corrupt shape index: it has no {missing!r} array (pcshape "
+                             "index writes them all; rebuild it)", path) from None
+        except Exception as exc:  # zip errors, bad JSON
             raise InputError(f"cannot read shape index ({type(exc).__name__}: {exc})", path) from None
         params, build = _before_scale(kind, params, build)
         names, labels, values, n_valid = _checked_contents(
