@@ -291,3 +291,15 @@ def test_huge_slope_keep_is_the_uncut_operator_without_overflow():
     uncut = spcl(x, max_slope=1.0)
     assert (huge.stiffness != uncut.stiffness).nnz == 0
     assert (spcl(x, max_slope=0.05).stiffness != uncut.stiffness).nnz > 0  # a steep cut does cut
+
+
+def test_a_kernel_wider_than_the_cloud_is_checked_against_the_memory_budget(monkeypatch):
+    # cutoff 1e3 pairs nearly every point with every other: the n² entries were allocated
+    # unannounced (swapping, or NumPy's MemoryError)
+    from pcshape.errors import MemoryBudgetError
+
+    monkeypatch.setenv("PCSHAPE_MEMORY_BUDGET", "50MB")
+    cloud = datasets.sphere(4000, seed=0)
+    with pytest.raises(MemoryBudgetError, match="the kernel matrix .* per point"):
+        spcl(cloud, cutoff=1e3)
+    assert spcl(cloud).stiffness.nnz > 0  # the default kernel fits easily

@@ -1235,6 +1235,13 @@ def radius_kernel_matrix(points: np.ndarray, mass: np.ndarray, *, scale: float, 
     nnz = int(counts.sum())
     # the index dtype scipy itself would pick (int32 unless too large), so no copy follows
     itype = np.int32 if max(nnz, n) < 2 ** 31 else np.int64
+    from ..memory import check_budget
+
+    # a kernel wider than the cloud (cutoff or kernel_width of 1e6) pairs every point with
+    # every other: n² entries, which asked NumPy for the memory unannounced
+    check_budget(nnz * (8.0 + np.dtype(itype).itemsize) * 2.5,
+                 f"the kernel matrix ({nnz:,} entries, {nnz / max(n, 1):.0f} per point)",
+                 hint="a narrower kernel (kernel_width, cutoff or epsilon) or fewer points")
     indptr = np.zeros(n + 1, dtype=itype)
     np.cumsum(counts, out=indptr[1:])
     indices = np.empty(nnz, dtype=itype)
