@@ -62,6 +62,19 @@ def choice(value: Any, name: str, options: tuple[str, ...]) -> str:
     return value
 
 
+def per_point(values: Any, name: str) -> np.ndarray:
+    """``values`` as a 1-D float64 array (one value per point), or a ValueError naming it
+    ("could not convert string to float: 'abc'" said neither which argument nor why)."""
+    try:
+        arr = np.asarray(values, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be real numbers, one per point, got "
+                         f"{type(values).__name__}") from None
+    if arr.ndim != 1 and not (arr.ndim == 2 and 1 in arr.shape):
+        raise ValueError(f"{name} must be one value per point, got shape {arr.shape}")
+    return arr.ravel()
+
+
 def same_points(a: Any, b: Any, tol: float = 1e-9) -> bool:
     """Whether two (n, 3) point arrays are one cloud, up to translation and uniform scale
     (an operator built on ``cloud.normalized()`` still belongs to ``cloud``). Another cloud

@@ -18,7 +18,7 @@ import numpy as np
 import scipy.sparse as sp
 from numba import njit
 
-from ._args import expect, is_real
+from ._args import expect, is_real, per_point
 
 GraphKind = Literal["spcl", "knn"]
 
@@ -757,7 +757,7 @@ def local_maxima(op: Any, f: Any, rings: int = 2, *, method: RingMethod = "delau
         the lower index), in decreasing order of ``f``.
     """
     expect(op, "operator", "local_maxima", "op")
-    f = np.asarray(f, dtype=np.float64).ravel()
+    f = per_point(f, "f")
     n = op.stiffness.shape[0]
     if len(f) != n:
         raise ValueError(f"f has {len(f)} values for {n} points")

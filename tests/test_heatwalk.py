@@ -546,3 +546,10 @@ def test_progress_is_reported_per_block_of_rows(spheres):
     assert len(calls) >= passes * (n // 97)
     with pytest.raises(TypeError, match="progress must be a callable"):
         heat_walk(eig, 0.01, progress="yes")
+
+
+def test_op_must_be_an_operator():
+    cloud = datasets.sphere(300, seed=0)
+    eig = pcshape.eigensystem(pcshape.spcl(cloud), k=20)
+    with pytest.raises(TypeError, match="op"):
+        pcshape.heat_walk(eig, None, op=eig)

@@ -267,3 +267,17 @@ def test_keeping_every_maximum_reports_tau_zero():
     tied = PersistenceDiagram(births=np.array([3.0, 1.0]), deaths=np.array([-np.inf, 1.0]),
                               peaks=np.array([0, 1]))
     assert tau_for_segments(tied, 2) == (-np.inf, 2)
+
+
+def test_values_that_are_not_numbers_are_named():
+    cloud = datasets.sphere(300, seed=0)
+    op = pcshape.spcl(cloud)
+    for call in (lambda f: persistence_segmentation(op, f, tau=0.1),
+                 lambda f: pcshape.local_maxima(op, f)):
+        with pytest.raises(ValueError, match="f must be real numbers, one per point"):
+            call("abc")
+        with pytest.raises(ValueError, match="f must be one value per point"):
+            call(np.zeros((300, 3)))
+    f = cloud.points[:, 2]
+    assert persistence_segmentation(op, f[:, None], tau=0.1).n_segments == \
+        persistence_segmentation(op, f, tau=0.1).n_segments  # an (n, 1) column is fine

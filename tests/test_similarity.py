@@ -983,3 +983,8 @@ def test_a_huge_t_max_gives_no_nan():
     for t_max in (1e20, 1e300):
         assert np.isfinite(pcshape.feature_vector(eig, op, t_max=t_max).values).all()
         assert np.isfinite(pcshape.hks_histogram(eig, op, t_max=t_max).values).all()
+
+
+def test_from_descriptors_wants_triples():
+    with pytest.raises(TypeError, match="triples; item 0 is"):
+        ShapeIndex.from_descriptors([_vector([0, 1])])

@@ -557,6 +557,10 @@ def heat_walk(eig: Any, t: float | None, *, max_iter: int = 100, dissipator: boo
         raise ValueError(f"dissipator must be True or False, got {dissipator!r}")
     samples = None
     stages: dict[str, float] = {}
+    if op is not None:
+        from .._args import expect
+
+        expect(op, "operator", "heat_walk", "op")  # an Eigensystem here died on .points
     if eig is not None and op is not None and len(op.points) != n:
         raise ValueError(f"op has {len(op.points)} points but the eigensystem {n}: "
                          "they must describe the same cloud")

@@ -28,6 +28,7 @@ import numpy as np
 import scipy.sparse as sp
 from numba import njit
 
+from .._args import per_point
 from ..errors import PcshapeWarning
 from . import PersistenceDiagram, Segmentation
 
@@ -139,7 +140,7 @@ def persistence_diagram(graph: sp.csr_matrix, f: np.ndarray) -> PersistenceDiagr
     One entry per local maximum, ordered by decreasing birth; ``deaths`` is ``-inf`` for the
     clusters that never merge (one per connected component).
     """
-    f = np.asarray(f, dtype=np.float64).ravel()
+    f = per_point(f, "f")
     graph = _as_graph(graph, len(f))
     order, rank = _order(f)
     _, is_peak, death = _run(graph, f, np.inf, 0, order, rank)
@@ -277,7 +278,7 @@ def persistence_segmentation(op: Any, f: Any, *, tau: float | str | None = None,
         raise ValueError("give at most one of tau and n_segments")
     if rule not in ("persistence", "peaks"):
         raise ValueError(f"unknown merge rule {rule!r}; choose 'persistence' or 'peaks'")
-    f = np.asarray(f, dtype=np.float64).ravel()
+    f = per_point(f, "f")
     if not np.isfinite(f).all():
         raise ValueError("f has NaN or inf values")
     graph_given = graph is not None

@@ -292,6 +292,11 @@ class ShapeIndex:
         items = list(items)
         if not items:
             raise ValueError("no descriptors given")
+        bad = next((i for i, item in enumerate(items)
+                    if not isinstance(item, (tuple, list)) or len(item) != 3), None)
+        if bad is not None:
+            raise TypeError(f"items must be (name, descriptor, label) triples; item {bad} is "
+                            f"{type(items[bad]).__name__}")
         index = cls(items[0][1].kind, build=build)
         for name, descriptor, label in items:
             index.add(name, descriptor, label)
