@@ -44,6 +44,11 @@ _BASE_PALETTE = (
 )  # 0-255
 
 
+#: The most colours :func:`palette` gives: the 2**24 colours of 8-bit RGB, more than any
+#: plot or screen can tell apart (``palette(10**9)`` was a Python loop of 10⁹ steps).
+MAX_COLOURS = 2 ** 24
+
+
 def palette(k: int) -> np.ndarray:
     """``k`` categorical RGB colours in [0, 1], shape ``(k, 3)``.
 
@@ -53,18 +58,36 @@ def palette(k: int) -> np.ndarray:
     Parameters
     ----------
     k : int
-        Number of colours.
+        Number of colours, 0 to ``MAX_COLOURS`` (2**24, the colours of 8-bit RGB); more is
+        a ``ValueError``.
     """
     import numpy as np
+
+    from ._args import count
+
+    k = count(k, "k (the number of colours)", minimum=0)
+    if k > MAX_COLOURS:
+        raise ValueError(f"k (the number of colours) must be at most {MAX_COLOURS:,} (the "
+                         f"colours of 8-bit RGB), got {k:,}")
     base = np.array(_BASE_PALETTE, dtype=np.float64) / 255.0
     if k <= len(base):
         return base[:k]
-    extra = []
-    for i in range(k - len(_BASE_PALETTE)):
-        hue = (0.13 + i * 0.618033988749895) % 1.0
-        light = (0.45, 0.62, 0.35)[i % 3]
-        extra.append(colorsys.hls_to_rgb(hue, light, 0.75))
-    return np.vstack([base, np.array(extra)])
+    # colorsys.hls_to_rgb(hue, light, 0.75) for every extra colour at once, with the same
+    # floating-point operations in the same order (the same bits as the loop it replaced)
+    i = np.arange(k - len(_BASE_PALETTE))
+    hue = (0.13 + i * 0.618033988749895) % 1.0
+    extra = np.empty((len(i), 3))
+    for phase, light in enumerate((0.45, 0.62, 0.35)):
+        rows = slice(phase, None, 3)
+        m2 = light * (1.0 + 0.75) if light <= 0.5 else light + 0.75 - (light * 0.75)
+        m1 = 2.0 * light - m2
+        for channel, shift in enumerate((colorsys.ONE_THIRD, 0.0, -colorsys.ONE_THIRD)):
+            h = (hue[rows] + shift) % 1.0 if shift else hue[rows] % 1.0
+            extra[rows, channel] = np.select(
+                [h < colorsys.ONE_SIXTH, h < 0.5, h < colorsys.TWO_THIRD],
+                [m1 + (m2 - m1) * h * 6.0, np.full_like(h, m2),
+                 m1 + (m2 - m1) * (colorsys.TWO_THIRD - h) * 6.0], m1)
+    return np.vstack([base, extra])
 
 
 def is_categorical(values: np.ndarray) -> bool:
@@ -144,8 +167,10 @@ def view_basis(elev: float, azim: float, up: str = "y") -> np.ndarray:
     """
     import numpy as np
     axes = {"x": (1, 2, 0), "y": (2, 0, 1), "z": (0, 1, 2)}
-    if up not in axes:
+    if not isinstance(up, str) or up not in axes:
         raise ValueError(f"up must be 'x', 'y' or 'z', got {up!r}")
+    _degrees(elev, "elev")  # NaN gave an all-NaN basis
+    _degrees(azim, "azim")
     a, b, c = axes[up]  # horizontal axes a (front), b (side), vertical c
     e, z = np.radians(elev), np.radians(azim)
     toward = np.zeros(3)
@@ -176,12 +201,81 @@ def project(points: np.ndarray, elev: float, azim: float, up: str = "y"
     """
     import numpy as np
     basis = view_basis(elev, azim, up)
-    centred = np.asarray(points, dtype=np.float64) - points.mean(axis=0)
+    points = np.asarray(points, dtype=np.float64)
+    if points.ndim != 2 or points.shape[1] != 3 or len(points) == 0:
+        raise ValueError(f"points must be an (n, 3) array with n >= 1, got shape {points.shape}")
+    centred = points - points.mean(axis=0)
     proj = centred @ basis.T
     return proj[:, :2], proj[:, 2]
 
 
 # ---------------------------------------------------------------------------- helpers
+#: The largest ``dpi`` and ``panel`` (inches) a plot accepts, and the most pixels a raster
+#: picture may have (400 MB of RGBA): ``dpi=1e300`` asked Agg for an impossible canvas.
+MAX_DPI = 1200.0
+MAX_PANEL = 50.0
+MAX_PIXELS = 10 ** 8
+
+
+def _length(obj: Any) -> str:
+    try:
+        return str(len(obj))
+    except TypeError:
+        return "none"
+
+
+def _degrees(value: Any, name: str) -> float:
+    import numpy as np
+
+    from ._args import is_real
+
+    if not is_real(value) or not np.isfinite(value):
+        raise ValueError(f"{name} must be a finite angle in degrees, got {value!r}")
+    return float(value)
+
+
+def _check_view(view: Any, name: str = "view") -> tuple[float, float]:
+    """An ``(elev, azim)`` pair of finite degrees (``views=[(1,)]`` died in an IndexError)."""
+    if isinstance(view, (str, bytes)) or not hasattr(view, "__len__") or len(view) != 2:
+        raise ValueError(f"{name} must be an (elev, azim) pair of angles in degrees, "
+                         f"got {view!r}")
+    return _degrees(view[0], f"{name}[0] (elev)"), _degrees(view[1], f"{name}[1] (azim)")
+
+
+def _check_figure(*, dpi: Any, panel: Any, shade: Any = 0.0, clip: Any = None) -> None:
+    """The options every cloud plot shares, checked by name before anything is drawn."""
+    import numpy as np
+
+    from ._args import is_real
+
+    if not is_real(dpi) or not (np.isfinite(dpi) and 0 < dpi <= MAX_DPI):
+        raise ValueError(f"dpi must be a number in (0, {MAX_DPI:g}], got {dpi!r}")
+    if not is_real(panel) or not (np.isfinite(panel) and 0 < panel <= MAX_PANEL):
+        raise ValueError(f"panel must be a size in inches in (0, {MAX_PANEL:g}], got {panel!r}")
+    if not is_real(shade) or not 0.0 <= shade <= 1.0:  # NaN fails too
+        raise ValueError(f"shade must be a number in [0, 1], got {shade!r}")
+    if clip is not None and (not is_real(clip) or not 0 <= clip < 50):
+        raise ValueError(f"clip must be a percentage in [0, 50) or None, got {clip!r}")
+
+
+def _colormap(cmap: Any) -> Any:
+    """A matplotlib colour map from its name (or a Colormap); a typo was matplotlib's
+    KeyError, which did not say which argument it came from."""
+    import matplotlib
+    from matplotlib.colors import Colormap
+
+    if isinstance(cmap, Colormap):
+        return cmap
+    if not isinstance(cmap, str) or cmap not in matplotlib.colormaps:
+        import difflib
+
+        close = difflib.get_close_matches(str(cmap), list(matplotlib.colormaps), n=3)
+        hint = f"did you mean {', '.join(close)}?" if close else "e.g. viridis, magma, coolwarm"
+        raise ValueError(f"cmap must be the name of a matplotlib colour map, got {cmap!r} "
+                         f"({hint})")
+    return matplotlib.colormaps[cmap]
+
+
 def _figure(width: float, height: float) -> Any:
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
@@ -203,6 +297,12 @@ def _save(fig: Any, path: str | os.PathLike | None, dpi: float) -> None:
     if ext and ext not in supported:
         raise ValueError(f"{os.fspath(path)}: cannot write a '.{ext}' picture; "
                          f"formats: {', '.join(sorted(supported))}")
+    width, height = fig.get_size_inches() * dpi
+    if (ext or "png") not in ("pdf", "ps", "eps", "svg", "svgz", "pgf") and \
+            width * height > MAX_PIXELS:
+        raise ValueError(f"{os.fspath(path)}: a {width:.0f}×{height:.0f}-pixel picture is over "
+                         f"{MAX_PIXELS:.0e} pixels; lower dpi ({dpi:g}) or panel, or write a "
+                         ".pdf or .svg")
     with atomic_write(path, "wb") as fh:
         # "tight" keeps titles that an equal-aspect panel pushed past the edge in the picture
         fig.savefig(fh, format=ext or "png", dpi=dpi, bbox_inches="tight", pad_inches=0.05)
@@ -232,7 +332,11 @@ def _resolve_field(field: Any, fields: dict[str, np.ndarray], n: int, source: st
             raise InputError(f"no per-point field {field!r} (fields: {have})", source)
         return np.asarray(fields[field]), field
     values = np.asarray(field)
-    if len(values) != n or not (values.ndim == 1 or (values.ndim == 2 and values.shape[1] == 3)):
+    if values.dtype.kind not in "biuf":
+        raise InputError(f"field must be per-point numbers, colours or a field's name; got "
+                         f"{values.dtype} values ({type(field).__name__})", source)
+    if values.ndim == 0 or len(values) != n or not (values.ndim == 1 or
+                                                    (values.ndim == 2 and values.shape[1] == 3)):
         raise InputError(f"field has shape {values.shape}, expected ({n},) for {n} points "
                          f"(or ({n}, 3) colours)", source)
     return values, None
@@ -377,22 +481,25 @@ def plot_cloud(points_or_cloud: Any, field: Any = None, *, path: str | os.PathLi
     cmap, vmin, vmax : colour map and its range for scalar fields (default: the data range).
     clip : float, optional
         Percent clipped at each end of the colour range (e.g. 1: the 1st to 99th percentile),
-        for signatures whose few extreme values would flatten the rest; the colour bar then
-        shows arrows.
+        in [0, 50), for signatures whose few extreme values would flatten the rest; the
+        colour bar then shows arrows.
     point_size : float, optional
-        Marker area in pt²; default: markers ``SPACING_TO_DIAMETER`` times the mean point
-        spacing wide, so the surface closes.
+        Marker area in pt², in (0, (72·panel)²] (at most a marker as wide as the panel);
+        default: markers ``SPACING_TO_DIAMETER`` times the mean point spacing wide, so the
+        surface closes.
     shade : float
         Depth cue in [0, 1]: far points are darkened by up to this fraction.
     up : {"x", "y", "z"}
         The shape's vertical axis (meshes from OBJ/OFF are usually y-up).
     title, label : figure title; the colour bar's (or legend's) label.
     panel : float
-        Panel size in inches.
+        Panel size in inches, in (0, ``MAX_PANEL``] (50).
     dpi : float
-        Resolution of raster formats (default 100).
+        Resolution of raster formats, in (0, ``MAX_DPI``] (1200; default 100); a raster
+        picture over ``MAX_PIXELS`` (10⁸) pixels is refused.
     max_points : int
-        Larger clouds are drawn from a seeded random subsample of this size (noted in the title).
+        Larger clouds are drawn from a seeded random subsample of this size (noted in the
+        title); an integer ≥ 1.
     seed : int
         Seed of that subsample (default 0: the same points every time).
 
@@ -401,15 +508,38 @@ def plot_cloud(points_or_cloud: Any, field: Any = None, *, path: str | os.PathLi
     matplotlib.figure.Figure
     """
     import numpy as np
+
+    from ._args import count, is_real
+
+    # every option checked by name before anything is read or drawn: a NaN dpi, a point size
+    # of 1e300 (Agg hung for minutes) or a negative max_points died deep in matplotlib/NumPy
+    _check_figure(dpi=dpi, panel=panel, shade=shade, clip=clip)
+    if isinstance(views, (str, bytes)) or not hasattr(views, "__iter__"):
+        raise ValueError(f"views must be a sequence of (elev, azim) pairs, got {views!r}")
+    views = [_check_view(v, f"views[{i}]") for i, v in enumerate(views)]
+    if not views:
+        raise ValueError("views must name at least one (elev, azim) pair")
+    max_points = count(max_points, "max_points")
+    max_size = (72.0 * panel) ** 2  # pt²: a marker as wide as the panel
+    if point_size is not None and (not is_real(point_size) or
+                                   not (np.isfinite(point_size) and 0 < point_size <= max_size)):
+        raise ValueError(f"point_size must be a marker area in pt² in (0, {max_size:.0f}] (a "
+                         f"marker as wide as the panel) or None, got {point_size!r}")
+    for name, value in (("vmin", vmin), ("vmax", vmax)):
+        if value is not None and (not is_real(value) or not np.isfinite(value)):
+            raise ValueError(f"{name} must be a finite number or None, got {value!r}")
+    if vmin is not None and vmax is not None and vmin > vmax:
+        raise ValueError(f"vmin must not exceed vmax, got vmin={vmin!r} > vmax={vmax!r}")
+    if categorical is not None and not isinstance(categorical, (bool, np.bool_)):
+        raise ValueError(f"categorical must be True, False or None, got {categorical!r}")
+    if seed is not None and (not is_real(seed) or not np.isfinite(seed) or int(seed) != seed
+                             or seed < 0):
+        raise ValueError(f"seed must be a non-negative integer or None, got {seed!r}")
+    _colormap(cmap)
     points, fields, source = _as_points_and_fields(points_or_cloud)
     n = len(points)
     values, field_name = _resolve_field(field, fields, n, source)
     label = label if label is not None else field_name
-    views = [tuple(map(float, v)) for v in views]
-    if not views:
-        raise ValueError("views must name at least one (elev, azim) pair")
-    if not 0.0 <= shade <= 1.0:
-        raise ValueError(f"shade must be in [0, 1], got {shade}")
 
     note = None
     if n > max_points:
@@ -436,7 +566,6 @@ def plot_cloud(points_or_cloud: Any, field: Any = None, *, path: str | os.PathLi
             if (present < 0).any():
                 legend.append((-1, np.array(UNASSIGNED_RGB)))
         else:
-            import matplotlib
             from matplotlib.colors import Normalize
             from matplotlib.cm import ScalarMappable
 
@@ -447,7 +576,7 @@ def plot_cloud(points_or_cloud: Any, field: Any = None, *, path: str | os.PathLi
             if hi <= lo:
                 hi = lo + 1.0  # a constant field: one colour, but a valid colour bar
             norm = Normalize(lo, hi, clip=True)
-            cm = matplotlib.colormaps[cmap]
+            cm = _colormap(cmap)
             sub = vals[keep]
             rgb = cm(norm(np.where(np.isfinite(sub), sub, lo)))[:, :3]
             rgb[~np.isfinite(sub)] = UNASSIGNED_RGB
@@ -527,8 +656,21 @@ def plot_panels(panels: Sequence[tuple[Any, Any, str]], *, path: str | os.PathLi
     matplotlib.figure.Figure
     """
     import numpy as np
+    if isinstance(panels, (str, bytes)) or not hasattr(panels, "__iter__"):
+        raise ValueError(f"panels must be a sequence of (cloud, field, title) triples, got "
+                         f"{type(panels).__name__}")
+    panels = list(panels)
     if not panels:
         raise ValueError("panels must not be empty")
+    for i, entry in enumerate(panels):  # "not enough values to unpack" said nothing
+        if not isinstance(entry, (tuple, list)) or len(entry) != 3:
+            raise ValueError(f"panels[{i}] must be a (cloud, field, title) triple, got "
+                             f"{type(entry).__name__} of length {_length(entry)}")
+    _check_figure(dpi=dpi, panel=panel, shade=shade, clip=clip)
+    view = _check_view(view)
+    if not isinstance(up, str) or up not in ("x", "y", "z"):
+        raise ValueError(f"up must be 'x', 'y' or 'z', got {up!r}")
+    _colormap(cmap)
     # elongated shapes (a chain of spheres from the side) get shorter panels, not white bands
     aspect = 0.0
     for cloud, _, _ in panels:
@@ -559,7 +701,7 @@ def plot_panels(panels: Sequence[tuple[Any, Any, str]], *, path: str | os.PathLi
             vals = np.asarray(values, dtype=np.float64)
             lo, hi = _colour_range(vals, clip)
             norm = Normalize(lo, hi if hi > lo else lo + 1.0, clip=True)
-            cm = matplotlib.colormaps[cmap]
+            cm = _colormap(cmap)
             rgb = cm(norm(np.where(np.isfinite(vals), vals, lo)))[:, :3]
             rgb[~np.isfinite(vals)] = UNASSIGNED_RGB
             mappable = ScalarMappable(norm=norm, cmap=cm)
@@ -567,7 +709,7 @@ def plot_panels(panels: Sequence[tuple[Any, Any, str]], *, path: str | os.PathLi
         ax.set_title(name, fontsize=9)
         if colorbar:
             # every panel gets a colour bar's room (hidden for labels) so all keep one size
-            shown = mappable if mappable is not None else ScalarMappable(cmap=cmap)
+            shown = mappable if mappable is not None else ScalarMappable(cmap=_colormap(cmap))
             extend = _extend(vals, mappable.norm) if mappable is not None else "neither"
             cb = fig.colorbar(shown, ax=ax, orientation="horizontal", fraction=0.05, pad=0.02,
                               shrink=0.8, extend=extend)
@@ -595,8 +737,9 @@ def plot_persistence_diagram(diagram: Any, tau: float | None = None, *,
 
     Parameters
     ----------
-    diagram : PersistenceDiagram
-        With ``births`` and ``deaths`` arrays (e.g. ``Segmentation.diagram``).
+    diagram : PersistenceDiagram or Segmentation
+        With ``births`` and ``deaths`` arrays (e.g. ``Segmentation.diagram``), or a
+        persistence segmentation, whose diagram is drawn.
     tau : float, optional
         The persistence threshold τ to draw; clusters are then coloured kept / merged.
     path : path, optional
@@ -612,6 +755,20 @@ def plot_persistence_diagram(diagram: Any, tau: float | None = None, *,
     matplotlib.figure.Figure
     """
     import numpy as np
+
+    from ._args import is_real
+
+    if not (hasattr(diagram, "births") and hasattr(diagram, "deaths")) and \
+            getattr(diagram, "diagram", None) is not None:
+        diagram = diagram.diagram  # a persistence Segmentation: its diagram
+    if not (hasattr(diagram, "births") and hasattr(diagram, "deaths")):
+        what = ("a Segmentation without a diagram (only the persistence segmentation has "
+                "one)" if hasattr(diagram, "labels") else type(diagram).__name__)
+        raise TypeError("plot_persistence_diagram: diagram must be a PersistenceDiagram "
+                        "(Segmentation.diagram) or a persistence Segmentation, got " + what)
+    if tau is not None and (not is_real(tau) or not np.isfinite(tau)):
+        raise ValueError(f"tau must be a finite number or None, got {tau!r}")
+    _check_figure(dpi=dpi, panel=1.0)
     births = np.asarray(diagram.births, dtype=np.float64)
     deaths = np.asarray(diagram.deaths, dtype=np.float64)
     finite = np.isfinite(deaths)
@@ -654,8 +811,9 @@ def plot_balance(types: Any, *, path: str | os.PathLike | None = None, title: st
 
     Parameters
     ----------
-    types : SegmentTypes
-        From :func:`pcshape.group_segments` (its ``balance`` and ``n_types``).
+    types : SegmentTypes or Segmentation
+        From :func:`pcshape.group_segments` (its ``balance`` and ``n_types``), or a
+        segmentation made with ``segment(..., types=...)``, which keeps one.
     path : path, optional
         Write the picture there (atomically), in the format its extension names (``.png``,
         ``.pdf``, ``.svg``, ...; PNG without one).
@@ -669,6 +827,15 @@ def plot_balance(types: Any, *, path: str | os.PathLike | None = None, title: st
     matplotlib.figure.Figure
     """
     import numpy as np
+
+    if not hasattr(types, "balance") and hasattr(getattr(types, "params", None), "get") and \
+            types.params.get("types") is not None:
+        types = types.params["types"]  # segment(..., types=...) keeps its SegmentTypes there
+    if not (hasattr(types, "balance") and hasattr(types, "n_types")):
+        raise TypeError("plot_balance: types must be a SegmentTypes (pcshape.group_segments(seg)"
+                        ", or a Segmentation from segment(..., types=...)), got "
+                        f"{type(types).__name__}")
+    _check_figure(dpi=dpi, panel=1.0)
     balance = np.asarray(types.balance, dtype=np.float64)
     ks = np.arange(1, len(balance) + 1)
     fig = _figure(4.6, 3.2)
@@ -713,12 +880,17 @@ def plot_spectrum(eig: Any, *, path: str | os.PathLike | None = None, title: str
     matplotlib.figure.Figure
     """
     import numpy as np
+
+    from ._args import expect
+
+    expect(eig, "eigenvalues", "plot_spectrum", "eig")  # an operator: "no attribute 'values'"
+    _check_figure(dpi=dpi, panel=1.0)
     values = np.asarray(eig.values, dtype=np.float64)
     idx = np.arange(len(values))
     fig = _figure(4.6, 3.2)
     ax = fig.subplots()
     ax.plot(idx, values, ".", color="C0", ms=4, label="λ_i")
-    area = float(np.sum(eig.mass))
+    area = float(np.sum(eig.mass)) if getattr(eig, "mass", None) is not None else 0.0
     if area > 0:
         ax.plot(idx, 4 * np.pi * idx / area, "--", color="C3", lw=1,
                 label=f"Weyl 4πi/area (area {area:.3g})")
@@ -767,6 +939,23 @@ def plot_retrieval(query_cloud: Any, matches: Sequence[tuple[str, Any, float]], 
     matplotlib.figure.Figure
     """
     import numpy as np
+
+    from ._args import is_real
+
+    if isinstance(matches, (str, bytes)) or not hasattr(matches, "__iter__"):
+        raise ValueError(f"matches must be a sequence of (name, cloud, distance) triples, got "
+                         f"{type(matches).__name__}")
+    matches = list(matches)
+    for i, entry in enumerate(matches):  # "not enough values to unpack" said nothing
+        if not isinstance(entry, (tuple, list)) or len(entry) != 3:
+            raise ValueError(f"matches[{i}] must be a (name, cloud, distance) triple, got "
+                             f"{type(entry).__name__} of length {_length(entry)}")
+        if not is_real(entry[2]):
+            raise ValueError(f"matches[{i}]: the distance must be a number, got {entry[2]!r}")
+    _check_figure(dpi=dpi, panel=panel)
+    view = _check_view(view)
+    if not isinstance(up, str) or up not in ("x", "y", "z"):
+        raise ValueError(f"up must be 'x', 'y' or 'z', got {up!r}")
     panels = [(f"query{': ' + query_name if query_name else ''}", query_cloud, None)]
     panels += [(str(name), cloud, float(dist)) for name, cloud, dist in matches]
     fig = _figure(panel * len(panels), panel + 0.5)

@@ -319,3 +319,132 @@ def test_commands_draw_their_field_with_png(tmp_path, command, capsys):
     # a bad picture name is refused up front, in one line, with exit status 2
     assert main(argv + ["--png", str(tmp_path / "pic.jpg")]) == 2
     assert "must end with .png" in capsys.readouterr().err
+
+
+# ---------------------------------------------------------------------- argument checks
+def test_palette_is_bounded_and_vectorised_with_the_same_colours():
+    import colorsys
+
+    # the loop it replaced, colour for colour (the HTML viewer and the plots share them)
+    def loop(k):
+        base = np.array(plot._BASE_PALETTE, dtype=np.float64) / 255.0
+        extra = [colorsys.hls_to_rgb((0.13 + i * 0.618033988749895) % 1.0,
+                                     (0.45, 0.62, 0.35)[i % 3], 0.75) for i in range(k - 20)]
+        return np.vstack([base] + ([np.array(extra)] if extra else []))[:k]
+
+    for k in (0, 1, 20, 21, 23, 997):
+        assert plot.palette(k).tobytes() == loop(k).tobytes()
+    assert plot.palette(np.int64(30)).shape == (30, 3)
+    # palette(10**9) was a Python loop of 10⁹ steps with memory growing
+    with pytest.raises(ValueError, match=r"at most 16,777,216 \(the colours of 8-bit RGB\)"):
+        plot.palette(10**9)
+    for bad in (2.5, True, None, "3", float("nan"), -1):
+        with pytest.raises(ValueError, match=r"k \(the number of colours\) must be"):
+            plot.palette(bad)
+
+
+def test_view_basis_and_project_check_their_arguments():
+    for elev, azim in ((np.nan, 0.0), (0.0, np.inf), ("20", 0.0), (None, 0.0)):
+        # NaN gave an all-NaN basis, silently
+        with pytest.raises(ValueError, match="must be a finite angle in degrees"):
+            plot.view_basis(elev, azim)
+    np.testing.assert_array_equal(plot.view_basis(np.float64(20), np.int64(35)),
+                                  plot.view_basis(20.0, 35.0))
+    with pytest.raises(ValueError, match=r"points must be an \(n, 3\) array"):
+        plot.project(sphere(50)[:, :2], 0, 0)
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    (dict(point_size=1e300), "point_size must be a marker area"),  # Agg drew for > 150 s
+    (dict(point_size=float("nan")), "point_size must be a marker area"),
+    (dict(point_size=-1.0), "point_size must be a marker area"),
+    (dict(point_size=0), "point_size must be a marker area"),
+    (dict(point_size="3"), "point_size must be a marker area"),
+    (dict(cmap="virdis"), r"cmap must be the name of a matplotlib colour map, got 'virdis' "
+                          r"\(did you mean viridis"),  # matplotlib's KeyError
+    (dict(views=[(1,)]), r"views\[0\] must be an \(elev, azim\) pair"),  # IndexError
+    (dict(views=[(np.nan, 0)]), r"views\[0\]\[0\] \(elev\) must be a finite angle"),
+    (dict(max_points=float("nan")), "max_points must be an integer"),
+    (dict(max_points=0), "max_points must be >= 1"),
+    (dict(max_points=-5), "max_points must be >= 1"),
+    (dict(max_points=2.5), "max_points must be an integer"),
+    (dict(max_points="10"), "max_points must be an integer"),
+    (dict(dpi=float("nan")), r"dpi must be a number in \(0, 1200\]"),  # "cannot convert NaN"
+    (dict(dpi=True), r"dpi must be a number in \(0, 1200\]"),  # FreeType "invalid ppem"
+    (dict(dpi=1e300), r"dpi must be a number in \(0, 1200\]"),
+    (dict(dpi=0), r"dpi must be a number in \(0, 1200\]"),
+    (dict(vmin=float("nan")), "vmin must be a finite number or None"),  # silently accepted
+    (dict(vmin=2.0, vmax=1.0), "vmin must not exceed vmax"),
+    (dict(clip=True), r"clip must be a percentage in \[0, 50\)"),
+    (dict(clip={}), r"clip must be a percentage in \[0, 50\)"),
+    (dict(shade="a"), r"shade must be a number in \[0, 1\]"),
+    (dict(panel=1e300), r"panel must be a size in inches"),
+    (dict(categorical="yes"), "categorical must be True, False or None"),
+    (dict(seed="x"), "seed must be a non-negative integer or None"),
+])
+def test_plot_cloud_names_a_bad_option(tmp_path, kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        plot.plot_cloud(sphere(300), sphere(300)[:, 0], path=tmp_path / "p.png", **kwargs)
+    assert not (tmp_path / "p.png").exists()
+
+
+def test_plot_cloud_takes_numpy_scalars(tmp_path):
+    pts = sphere(300)
+    fig = plot.plot_cloud(pts, pts[:, 0], max_points=np.int64(200), dpi=np.float32(60),
+                          point_size=np.float64(4), vmin=np.float32(-1), vmax=np.int64(1),
+                          clip=np.float64(1), views=[(np.float32(10), np.int32(20))],
+                          path=tmp_path / "p.png")
+    assert len(fig.axes[0].collections[0].get_offsets()) == 200
+    with pytest.raises(InputError, match="field must be per-point numbers"):
+        plot.plot_cloud(pts, np.ones(300, complex))  # complex values were cast, imaginary lost
+    with pytest.raises(ValueError, match="lower dpi"):  # 3.9e8 pixels: refused, not allocated
+        plot.plot_cloud(pts[:50], views=[(0, 0)] * 10, panel=40, dpi=100, point_size=1,
+                        path=tmp_path / "big.png")
+
+
+def test_sheets_name_entries_that_are_not_triples(tmp_path):
+    pts = sphere(200)
+    with pytest.raises(ValueError, match=r"panels\[1\] must be a \(cloud, field, title\) triple, "
+                                         r"got tuple of length 2"):
+        plot.plot_panels([(pts, None, "a"), (pts, None)])  # "not enough values to unpack"
+    with pytest.raises(ValueError, match=r"view\[1\] \(azim\) must be a finite angle"):
+        plot.plot_panels([(pts, None, "a")], view=(0, np.nan))
+    with pytest.raises(ValueError, match="cmap must be the name"):
+        plot.plot_panels([(pts, pts[:, 0], "a")], cmap="virdis")
+    with pytest.raises(ValueError, match=r"matches\[0\] must be a \(name, cloud, distance\) "
+                                         r"triple"):
+        plot.plot_retrieval(pts, [("a", pts)])
+    with pytest.raises(ValueError, match=r"matches\[0\]: the distance must be a number"):
+        plot.plot_retrieval(pts, [("a", pts, "near")])
+    plot.plot_retrieval(pts, [("a", pts, np.float32(0.5))], path=tmp_path / "r.png")
+
+
+def test_diagram_balance_and_spectrum_take_what_they_say(tmp_path):
+    from pcshape.segmentation import Segmentation
+    from pcshape.spectrum import Eigensystem as Eig
+
+    diagram = PersistenceDiagram(np.array([1.0, 0.5]), np.array([-np.inf, 0.2]), np.arange(2))
+    types = SegmentTypes(segment_types=np.array([0, 1]), point_types=np.zeros(4, int),
+                         n_types=2, balance=np.array([0.3, 0.1]))
+    seg = Segmentation(labels=np.array([0, 0, 1, 1]), n_segments=2, peak=np.array([0, 2]),
+                       peak_value=np.array([1.0, 0.5]), diagram=diagram,
+                       params={"types": types})
+    # a Segmentation died in "'Segmentation' object has no attribute 'births'"
+    fig = plot.plot_persistence_diagram(seg, tau=0.1)
+    assert "2 clusters" in fig.axes[0].get_title()
+    assert "2 segments → 2 types" in plot.plot_balance(seg).axes[0].get_title()
+    without = Segmentation(labels=np.array([0, 1]), n_segments=2, peak=np.array([0, 1]),
+                           peak_value=np.array([1.0, 0.5]))
+    with pytest.raises(TypeError, match="a Segmentation without a diagram"):
+        plot.plot_persistence_diagram(without)
+    with pytest.raises(TypeError, match="diagram must be a PersistenceDiagram"):
+        plot.plot_persistence_diagram(None)
+    with pytest.raises(ValueError, match="tau must be a finite number"):
+        plot.plot_persistence_diagram(diagram, tau=np.nan)
+    with pytest.raises(TypeError, match="types must be a SegmentTypes"):
+        plot.plot_balance(without)
+    with pytest.raises(TypeError, match="plot_spectrum: eig must be an Eigensystem"):
+        plot.plot_spectrum(diagram)  # "no attribute 'values'"
+    eig = Eig(values=np.arange(5.0), vectors=np.zeros((8, 5)), mass=np.ones(8))
+    with pytest.raises(ValueError, match="dpi must be"):
+        plot.plot_spectrum(eig, dpi=-1)
