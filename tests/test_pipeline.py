@@ -147,3 +147,46 @@ def test_curvature_refuses_a_diffusion_time(prepared):
     cloud, op, _ = prepared
     with pytest.raises(ValueError, match="not to curvature"):
         pcshape.segment(cloud, method="curvature", t=0.1, op=op)
+
+
+# ----------------------------------------------------------------- argument checks
+@pytest.mark.parametrize("kwargs, error, message", [
+    # coerced to 0.1 / run as 1.0 / died in float(): now refused before the operator is built
+    (dict(t="0.1"), ValueError, r"t \(the HKS's diffusion time\) must be a positive number"),
+    (dict(t=True), ValueError, r"t \(the HKS's diffusion time\) must be a positive number"),
+    (dict(t=[0.1]), ValueError, r"t \(the HKS's diffusion time\) must be a positive number"),
+    (dict(t=1j), ValueError, r"t \(the HKS's diffusion time\) must be a positive number"),
+    (dict(t={}), ValueError, r"t \(the HKS's diffusion time\) must be a positive number"),
+    (dict(t=-1.0), ValueError, r"t \(the HKS's diffusion time\) must be finite and > 0"),
+    (dict(t=float("nan")), ValueError, r"t \(the HKS's diffusion time\) must be finite"),
+    (dict(k="20"), ValueError, r"k \(the number of eigenpairs\) must be an integer"),
+    (dict(types="many"), ValueError, "types must be an integer or 'auto'"),
+    (dict(types=2.5), ValueError, r"types \(the number of segment types\) must be an integer"),
+    # a typo died in persistence_segmentation, after the eigensystem had been solved
+    (dict(n_segment=5), TypeError, r"segment\(method='persistence'\) got unknown option\(s\) "
+                                   r"'n_segment'; besides segment's own it takes: rule, graph"),
+    (dict(max_iter=10), TypeError, r"unknown option\(s\) 'max_iter'"),
+    (dict(method="heatwalk", rule="peaks"), TypeError,
+     r"segment\(method='heatwalk'\) got unknown option\(s\) 'rule'"),
+    (dict(method="curvature", nope=1), TypeError,
+     r"segment\(method='curvature'\) got unknown option\(s\) 'nope'"),
+])
+def test_segment_names_a_bad_argument_before_computing(kwargs, error, message, monkeypatch):
+    import pcshape.operator
+
+    def no_operator(*args, **kw):  # the check must come first: nothing is computed
+        raise AssertionError("the operator was built before the arguments were checked")
+
+    monkeypatch.setattr(pcshape.operator, "laplacian", no_operator)
+    with pytest.raises(error, match=message):
+        pcshape.segment(datasets.torus(300, seed=0), **kwargs)
+
+
+def test_segment_takes_numpy_scalars(prepared):
+    cloud, op, eig = prepared
+    a = pcshape.segment(cloud, op=op, eig=eig, n_segments=4, t=np.float32(0.05),
+                        types=np.int64(2), k=np.int64(30))
+    b = pcshape.segment(cloud, op=op, eig=eig, n_segments=4, t=float(np.float32(0.05)),
+                        types=2, k=30)
+    np.testing.assert_array_equal(a.labels, b.labels)
+    assert a.params["types"].n_types == 2 and isinstance(a.params["t"], float)

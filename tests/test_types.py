@@ -193,3 +193,36 @@ def test_clustering_balance_matches_its_definition():
                 want.append(alpha * ((v - cent[t]) ** 2).sum()
                             + (1 - alpha) * ((cent - v.mean()) ** 2).sum())
             np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-12 * max(1.0, np.ptp(v)) ** 2)
+
+
+# ----------------------------------------------------------------- argument checks
+@pytest.mark.parametrize("alpha", ["0.5", None, [0.5], 0.5j, {}, True, float("nan"), 1.5, -0.1])
+def test_group_segments_names_a_bad_alpha(alpha):
+    seg = fake_segmentation([1.0, 1.1, 5.0], [4, 4, 4])
+    # alpha='0.5' died in "'<=' not supported between instances of 'float' and 'str'"
+    with pytest.raises(ValueError, match="alpha must be a number between 0 and 1"):
+        group_segments(seg, alpha=alpha)
+
+
+@pytest.mark.parametrize("values", ["abc", np.array([1, 2, 3j]), [None, 1.0, 2.0]])
+def test_group_segments_names_bad_values(values):
+    seg = fake_segmentation([1.0, 1.1, 5.0], [4, 4, 4])
+    with pytest.raises(ValueError, match="values must be one real number per segment"):
+        group_segments(seg, values=values)
+
+
+def test_group_segments_takes_numpy_scalars():
+    seg = fake_segmentation([1.0, 1.1, 5.0, 5.1], [4, 4, 4, 4])
+    a = group_segments(seg, n_types=np.int64(2), alpha=np.float32(0.5))
+    b = group_segments(seg, n_types=2, alpha=0.5)
+    assert a.segment_types.tolist() == b.segment_types.tolist()
+    np.testing.assert_array_equal(a.balance, b.balance)
+
+
+@pytest.mark.parametrize("bad", ["0.01", None, [0.01], 0.01j, {}, True, float("nan"), 1.0, -0.1])
+def test_remove_small_segments_names_a_bad_min_fraction(bad):
+    seg = fake_segmentation([1.0, 2.0], [99, 1], leaves=[1, 1])
+    with pytest.raises(ValueError, match=r"min_fraction must be a share of the points in \[0, 1\)"):
+        remove_small_segments(seg, min_fraction=bad)
+    keep, _ = remove_small_segments(seg, min_fraction=np.float64(0.05))
+    assert keep.sum() == 99

@@ -40,9 +40,14 @@ def remove_small_segments(seg: Segmentation, min_fraction: float = 0.01
         Same points; dropped points get label −1, the remaining segments are renumbered
         0..K'−1 in their old order, with their peaks, values and leaf counts.
     """
+    from .._args import is_real
+
     expect(seg, "segmentation", "remove_small_segments", "seg")
-    if not 0 <= min_fraction < 1:
-        raise ValueError(f"min_fraction must be in [0, 1), got {min_fraction}")
+    # min_fraction='0.01' or None died in "'<=' not supported between 'int' and 'str'"
+    if not is_real(min_fraction) or not 0 <= min_fraction < 1:  # NaN fails too
+        raise ValueError(f"min_fraction must be a share of the points in [0, 1), got "
+                         f"{min_fraction!r}")
+    min_fraction = float(min_fraction)
     labels = np.asarray(seg.labels)
     n = len(labels)
     sizes = seg.sizes

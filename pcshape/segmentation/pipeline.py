@@ -45,6 +45,30 @@ def default_t(eig: Any, factor: float = T_FACTOR, modes: int = T_MODES) -> float
     return float(factor / np.median(nz[: int(modes)]))
 
 
+#: what segment() passes to each method itself; the rest of its keyword arguments go on
+_OWN_OPTIONS = {"persistence": {"op", "f", "tau", "n_segments", "nu", "neighbors"},
+                "heatwalk": {"eig", "t", "op", "k"},
+                "curvature": {"op", "n_segments"}}
+_METHODS = {"persistence": (".persistence", "persistence_segmentation"),
+            "heatwalk": (".heatwalk", "heat_walk"),
+            "curvature": (".curvature", "curvature_segmentation")}
+
+
+def _check_options(method: str, kwargs: dict[str, Any]) -> None:
+    """TypeError for a keyword the method does not take, before any eigenvector is computed
+    (a typo such as ``n_segment=5`` died in the method, after the eigensystem)."""
+    import inspect
+
+    module, name = _METHODS[method]
+    func = getattr(importlib.import_module(module, __package__), name)
+    takes = [p for p in inspect.signature(func).parameters if p not in _OWN_OPTIONS[method]]
+    unknown = sorted(set(kwargs) - set(takes))
+    if unknown:
+        raise TypeError(f"segment(method={method!r}) got unknown option(s) "
+                        f"{', '.join(map(repr, unknown))}; besides segment's own it takes: "
+                        f"{', '.join(takes) or 'none'}")
+
+
 def _as_cloud(cloud: Any):
     from ..cloud import PointCloud
 
@@ -107,8 +131,18 @@ def segment(cloud: Any, method: Method = "persistence", *, n_segments: int | Non
     if method == "curvature" and t is not None:
         raise ValueError("t (the HKS's diffusion time) applies to the persistence "
                          "segmentation and the heat walk, not to curvature")
-    from .._args import expect
+    from .._args import count, expect, positive
 
+    # checked before the operator and the eigensystem are computed (t='0.1' was coerced,
+    # t=True ran as 1.0, t=[0.1] died in float())
+    if t is not None:
+        t = positive(t, "t (the HKS's diffusion time)")
+    k = count(k, "k (the number of eigenpairs)")
+    if types is not None and not (isinstance(types, str) and types == "auto"):
+        if isinstance(types, str):
+            raise ValueError(f"types must be an integer or 'auto', got {types!r}")
+        count(types, "types (the number of segment types)")
+    _check_options(method, kwargs)
     if op is not None:
         expect(op, "operator", "segment", "op")
     if eig is not None:
@@ -153,7 +187,6 @@ def segment(cloud: Any, method: Method = "persistence", *, n_segments: int | Non
         else:
             from ..signatures import check_times
 
-            t = float(t)
             check_times(eig, t, stacklevel=3)  # a t the eigensystem cannot show: say so
         extra.update(t=t, k=int(eig.k))
     if method == "persistence":

@@ -109,8 +109,18 @@ def group_segments(seg: Segmentation, values: Any = None, n_types: int | str | N
     SegmentTypes
         Type 0 holds the segments of highest value; ``balance[K-1]`` is ε(K).
     """
+    from .._args import is_real
+
     expect(seg, "segmentation", "group_segments", "seg")
-    v = np.asarray(seg.peak_value if values is None else values, dtype=np.float64).ravel()
+    # alpha='0.5' died in "'<=' not supported between 'float' and 'str'", values='abc' in
+    # NumPy's "could not convert", complex values lost their imaginary part
+    if not is_real(alpha) or not 0.0 <= alpha <= 1.0:  # NaN fails too
+        raise ValueError(f"alpha must be a number between 0 and 1, got {alpha!r}")
+    alpha = float(alpha)  # a float32 alpha made the whole balance float32 (NumPy 2)
+    raw = np.asarray(seg.peak_value if values is None else values)
+    if raw.dtype.kind not in "biuf":
+        raise ValueError(f"values must be one real number per segment, got {raw.dtype} values")
+    v = raw.astype(np.float64).ravel()
     m = int(seg.n_segments)
     if len(v) != m:
         raise ValueError(f"values has {len(v)} entries for {m} segments")
@@ -118,8 +128,6 @@ def group_segments(seg: Segmentation, values: Any = None, n_types: int | str | N
         raise ValueError("the segmentation has no segments")
     if not np.isfinite(v).all():
         raise ValueError("values has NaN or inf entries")
-    if not 0.0 <= alpha <= 1.0:  # NaN fails too
-        raise ValueError(f"alpha must be between 0 and 1, got {alpha}")
     balance = clustering_balance(v, alpha)
     if n_types is None or (isinstance(n_types, str) and n_types == "auto"):
         k = int(np.argmin(balance)) + 1  # argmin returns the first: ties go to fewer types
