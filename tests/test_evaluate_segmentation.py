@@ -161,3 +161,35 @@ def test_labels_must_be_integers():
     for bad in (np.full(len(f), 0.5), np.full(len(f), np.nan)):
         with pytest.raises(ValueError, match="must be integers"):
             compare((v, f), bad, lab)
+
+
+# ----------------------------------------------------------------- argument checks
+def test_a_mesh_that_is_no_mesh_is_named():
+    import pcshape
+
+    cloud = pcshape.PointCloud(V)
+    # None: "'NoneType' object has no attribute 'points'"; a cloud: "... no attribute 'faces'"
+    with pytest.raises(TypeError, match=r"mesh must be a Mesh .* got NoneType"):
+        compare(None, A, A)
+    with pytest.raises(TypeError, match=r"got PointCloud \(a point cloud: it has no faces\)"):
+        compare(cloud, A, A)
+    with pytest.raises(TypeError, match="mesh must be a Mesh"):
+        score(None, A, [A])
+    with pytest.raises(ValueError, match=r"mesh faces refer to vertices 0..9, but the mesh has 6"):
+        compare((V, np.array([[0, 1, 9]] * 4)), A, A)  # was an IndexError
+    with pytest.raises(ValueError, match="mesh faces must be integer vertex indices"):
+        compare((V, F + 0.5), A, A)  # were truncated
+    # whole floats and a Mesh object keep working, with the same scores
+    ref = compare(MESH, A, C)
+    assert compare((V, F.astype(float)), A, C) == ref
+    assert compare(pcshape.io.Mesh(V, F), A, C) == ref
+
+
+def test_empty_labelings_are_refused():
+    # consistency_error died in "zero-size array to reduction operation maximum";
+    # rand_index_error said 0.0, a perfect score for nothing
+    with pytest.raises(ValueError, match="a and b are empty"):
+        consistency_error([], [])
+    with pytest.raises(ValueError, match="a and b are empty"):
+        rand_index_error([], [])
+    assert rand_index_error([3], [5]) == 0.0 and consistency_error(np.int64([1, 1]), [0, 0]) == (0, 0)

@@ -104,6 +104,15 @@ def test_bad_input(d, labels, match):
         retrieval(d, labels)
 
 
+@pytest.mark.parametrize("labels", [None, 5, "aabb"])
+def test_labels_that_are_no_sequence_are_named(labels):
+    # None died in "'NoneType' object is not iterable"; a string counted its characters
+    with pytest.raises(TypeError, match="labels must be a sequence of class labels"):
+        retrieval(np.zeros((4, 4)), labels)
+    with pytest.raises(ValueError, match="distance_matrix must be a square array of numbers"):
+        retrieval([["a", "b"], ["c", "d"]], [0, 0])
+
+
 def test_callable_as_pcshape_evaluate_retrieval():
     import pcshape
 

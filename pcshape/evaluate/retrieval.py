@@ -73,7 +73,14 @@ def retrieval(distance_matrix: Any, labels: Sequence[Any]) -> RetrievalScores:
     RetrievalScores
         The mean of each figure over the queries whose class has another member.
     """
-    d = np.asarray(distance_matrix, dtype=np.float64)
+    if labels is None or isinstance(labels, (str, bytes)) or not hasattr(labels, "__iter__"):
+        # None died in "'NoneType' object is not iterable"
+        raise TypeError(f"labels must be a sequence of class labels, one per shape, got "
+                        f"{type(labels).__name__}")
+    try:
+        d = np.asarray(distance_matrix, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError("distance_matrix must be a square array of numbers") from None
     labels = list(labels)
     if d.ndim != 2 or d.shape[0] != d.shape[1]:
         raise ValueError(f"distance_matrix must be square, got shape {d.shape}")

@@ -43,12 +43,33 @@ def _mesh_arrays(mesh: Any) -> tuple[np.ndarray, np.ndarray]:
     else:
         v = getattr(mesh, "vertices", None)
         if v is None:
-            v = getattr(mesh, "points")
-        f = getattr(mesh, "faces")
-    v = np.asarray(v, dtype=np.float64)
-    f = np.asarray(f, dtype=np.int64)
+            v = getattr(mesh, "points", None)
+        f = getattr(mesh, "faces", None)
+        if v is None or f is None:
+            # None died in "'NoneType' object has no attribute 'points'", a PointCloud in
+            # "... no attribute 'faces'"
+            what = type(mesh).__name__ + (" (a point cloud: it has no faces)" if v is not None
+                                          else "")
+            raise TypeError("mesh must be a Mesh (pcshape.read_mesh), a trimesh.Trimesh or a "
+                            f"(vertices, faces) pair, got {what}")
+    try:
+        v = np.asarray(v, dtype=np.float64)
+        f = np.asarray(f)
+    except (TypeError, ValueError):
+        raise ValueError("mesh must have (n, 3) vertices and (m, 3) triangle faces, got "
+                         "arrays that are not numbers") from None
     if v.ndim != 2 or v.shape[1] != 3 or f.ndim != 2 or f.shape[1] != 3:
         raise ValueError("mesh must have (n, 3) vertices and (m, 3) triangle faces")
+    if f.size and f.dtype.kind not in "iu":
+        with np.errstate(invalid="ignore"):
+            whole = f.dtype.kind == "f" and bool(np.all(np.isfinite(f) & (f == np.round(f))))
+        if not whole:
+            raise ValueError(f"mesh faces must be integer vertex indices, got {f.dtype} values "
+                             "that are not")
+    f = f.astype(np.int64, copy=False)
+    if f.size and (f.min() < 0 or f.max() >= len(v)):
+        raise ValueError(f"mesh faces refer to vertices {int(f.min())}..{int(f.max())}, but the "
+                         f"mesh has {len(v)} vertices")
     return v, f
 
 
@@ -270,6 +291,8 @@ def rand_index_error(a: Any, b: Any) -> float:
     a = _compact(a, len(np.ravel(a)), "a")
     b = _compact(b, len(a), "b")
     n = len(a)
+    if n == 0:  # was 0.0, a perfect score for nothing
+        raise ValueError("a and b are empty: the metric needs at least one labelled face")
     if n < 2:
         return 0.0
     c2 = lambda x: x * (x - 1) / 2.0  # noqa: E731
@@ -294,6 +317,8 @@ def consistency_error(a: Any, b: Any) -> tuple[float, float]:
     a = _compact(a, len(np.ravel(a)), "a")
     b = _compact(b, len(a), "b")
     n = len(a)
+    if n == 0:  # died in "zero-size array to reduction operation maximum"
+        raise ValueError("a and b are empty: the metric needs at least one labelled face")
     nij = _contingency(a, b).astype(np.float64)
     s1, s2 = nij.shape
     if s1 in (1, n) or s2 in (1, n):
