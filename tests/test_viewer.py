@@ -496,3 +496,34 @@ def test_a_segment_folder_of_a_scan_with_dropped_points_says_what_labels_txt_is(
     out = capsys.readouterr().out
     assert "labels.txt: one row per input point (500, dropped points included) for the 490 " \
            "shown; its labels are the 'segment' field" in out and "left out" not in out
+
+
+# ----------------------------------------------------------------- argument checks
+@pytest.mark.parametrize("kwargs, error, message", [
+    (dict(max_points=float("nan")), ValueError, "max_points must be an integer"),  # accepted
+    (dict(max_points=float("inf")), ValueError, "max_points must be an integer"),
+    (dict(max_points="10"), ValueError, "max_points must be an integer"),
+    (dict(max_points=None), ValueError, "max_points must be an integer"),
+    (dict(max_points=True), ValueError, "max_points must be an integer"),
+    (dict(max_points=2.5), ValueError, "max_points must be an integer"),
+    (dict(max_points=0), ValueError, "max_points must be >= 1"),
+    # "'list' object has no attribute 'items'"
+    (dict(fields=[np.zeros(50)]), TypeError, "fields must be a mapping name -> "),
+    (dict(fields={"c": np.ones(50, complex)}), InputError, "field 'c' must hold numbers"),
+    (dict(up=None), ValueError, "up must be one of"),
+    (dict(seed="x"), ValueError, "seed must be a non-negative integer or None"),
+    (dict(initial=3), TypeError, "initial must be a str or None"),
+    (dict(title=["t"]), TypeError, "title must be a str or None"),
+])
+def test_write_viewer_names_a_bad_argument(tmp_path, kwargs, error, message):
+    pts = np.random.default_rng(0).normal(size=(50, 3))
+    with pytest.raises(error, match=message):
+        write_viewer(PointCloud(pts), tmp_path / "v.html", **kwargs)
+    assert not (tmp_path / "v.html").exists()
+
+
+def test_write_viewer_takes_numpy_scalars(tmp_path):
+    pts = np.random.default_rng(0).normal(size=(50, 3))
+    info = write_viewer(PointCloud(pts), tmp_path / "v.html", max_points=np.int64(20),
+                        seed=np.int32(1), fields={"x": pts[:, 0]})
+    assert info.n_shown == 20 and "x" in info.fields

@@ -238,10 +238,22 @@ def write_viewer(source: Any, path: str | os.PathLike, *, fields: Mapping[str, A
     from ..io.atomic import atomic_write
     from ..plot import _display_spacing, palette
 
-    if max_points < 1:
-        raise ValueError(f"max_points must be >= 1, got {max_points}")
-    if up not in UP_AXES:
+    from .._args import count, is_real
+
+    # max_points=nan, '10', None died in a comparison or in NumPy, fields=[f] in
+    # "'list' object has no attribute 'items'"
+    max_points = count(max_points, "max_points")
+    if not isinstance(up, str) or up not in UP_AXES:
         raise ValueError(f"up must be one of {', '.join(UP_AXES)}, got {up!r}")
+    if fields is not None and not isinstance(fields, Mapping):
+        raise TypeError(f"fields must be a mapping name -> (n,) array, e.g. "
+                        f"{{'hks': h}}, got {type(fields).__name__}")
+    if seed is not None and (not is_real(seed) or not np.isfinite(seed) or int(seed) != seed
+                             or seed < 0):
+        raise ValueError(f"seed must be a non-negative integer or None, got {seed!r}")
+    for name, value in (("initial", initial), ("title", title)):
+        if value is not None and not isinstance(value, str):
+            raise TypeError(f"{name} must be a str or None, got {type(value).__name__}")
     notes: list[str] = []
     extra: dict[str, Any] = {}
     if isinstance(source, PointCloud):
@@ -260,6 +272,9 @@ def write_viewer(source: Any, path: str | os.PathLike, *, fields: Mapping[str, A
     all_fields: dict[str, np.ndarray] = {}
     for name, values in list(cloud.fields.items()) + list(extra.items()) + list((fields or {}).items()):
         values = np.asarray(values)
+        if values.dtype.kind not in "biuf":  # complex values were cast, strings died in NumPy
+            raise InputError(f"field {name!r} must hold numbers, got {values.dtype} values",
+                             cloud.source)
         if values.shape[:1] != (n,) or values.ndim > 2:
             raise InputError(f"field {name!r} has shape {values.shape}, expected ({n},)",
                              cloud.source)
