@@ -226,3 +226,16 @@ def test_remove_small_segments_names_a_bad_min_fraction(bad):
         remove_small_segments(seg, min_fraction=bad)
     keep, _ = remove_small_segments(seg, min_fraction=np.float64(0.05))
     assert keep.sum() == 99
+
+
+def test_remove_small_segments_warns_when_nothing_is_left():
+    from pcshape.errors import PcshapeWarning
+
+    seg = fake_segmentation([1.0, 2.0, 3.0], [30, 30, 40], leaves=[1, 1, 1])
+    # all points unassigned, silently, looked like a result
+    with pytest.warns(PcshapeWarning, match="min_fraction=0.5 drops every segment"):
+        keep, clean = remove_small_segments(seg, min_fraction=0.5)
+    assert not keep.any() and clean.n_segments == 0
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert remove_small_segments(seg, min_fraction=0.35)[1].n_segments == 1
