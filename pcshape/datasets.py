@@ -533,7 +533,7 @@ def square_grid(m: int = 100, seed: int | None = 0, *, side: float = 1.0) -> Poi
 
     Points sit at ((i + 1/2)·h, (j + 1/2)·h) with h = side/m. The Neumann eigenvalues of the
     unit square are π²(a² + b²): π², π², 2π², 4π², ... Deterministic: ``seed`` is accepted
-    for a uniform signature and unused.
+    (and checked, as every generator's) for a uniform signature, and unused.
 
     Parameters
     ----------

@@ -680,7 +680,6 @@ def plot_panels(panels: Sequence[tuple[Any, Any, str]], *, path: str | os.PathLi
     height = panel * float(np.clip(aspect, 0.35, 1.3))
     fig = _figure(panel * len(panels), height + (0.45 if colorbar else 0.2) + (0.3 if title else 0))
     axes = fig.subplots(1, len(panels), squeeze=False)[0]
-    import matplotlib
     from matplotlib.cm import ScalarMappable
     from matplotlib.colors import Normalize
 

@@ -192,4 +192,5 @@ def test_empty_labelings_are_refused():
         consistency_error([], [])
     with pytest.raises(ValueError, match="a and b are empty"):
         rand_index_error([], [])
-    assert rand_index_error([3], [5]) == 0.0 and consistency_error(np.int64([1, 1]), [0, 0]) == (0, 0)
+    assert rand_index_error([3], [5]) == 0.0
+    assert consistency_error(np.int64([1, 1]), [0, 0]) == (0, 0)
