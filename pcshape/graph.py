@@ -231,22 +231,29 @@ def _knn_length_graph(nbr: np.ndarray, pts: np.ndarray, keep: np.ndarray | None 
     return g.maximum(g.T).tocsr()
 
 
-def _nearest_seed_labels(graph: sp.csr_matrix, seeds: np.ndarray, seed_labels: np.ndarray,
-                         n: int) -> np.ndarray:
-    """Each point takes the label of its graph-nearest seed (-1 when none is reachable):
-    one multi-source Dijkstra."""
+def _nearest_seed(graph: sp.csr_matrix, seeds: np.ndarray, n: int) -> np.ndarray:
+    """For each point, the position in ``seeds`` of its graph-nearest seed (-1 when none is
+    reachable): one multi-source Dijkstra."""
     from scipy.sparse.csgraph import dijkstra
 
-    labels = np.full(n, -1, dtype=np.int64)
+    nearest = np.full(n, -1, dtype=np.int64)
     if len(seeds) == 0:
-        return labels
+        return nearest
     _, _, src = dijkstra(graph, directed=False, indices=seeds, min_only=True,
                          return_predecessors=True)
     index_of = np.full(n, -1, dtype=np.int64)
     index_of[seeds] = np.arange(len(seeds))
     ok = src >= 0
-    labels[ok] = seed_labels[index_of[src[ok]]]
-    return labels
+    nearest[ok] = index_of[src[ok]]
+    return nearest
+
+
+def _nearest_seed_labels(graph: sp.csr_matrix, seeds: np.ndarray, seed_labels: np.ndarray,
+                         n: int) -> np.ndarray:
+    """Each point takes the label of its graph-nearest seed (-1 when none is reachable)."""
+    nearest = _nearest_seed(graph, seeds, n)
+    return np.where(nearest >= 0, np.asarray(seed_labels)[np.maximum(nearest, 0)],
+                    -1).astype(np.int64)
 
 
 def propagate_labels(op: Any, samples: np.ndarray, sample_labels: np.ndarray) -> np.ndarray:
@@ -276,11 +283,15 @@ def propagate_labels(op: Any, samples: np.ndarray, sample_labels: np.ndarray) ->
     samples = np.asarray(samples, dtype=np.int64)
     sample_labels = np.asarray(sample_labels, dtype=np.int64)
     graph = _knn_length_graph(np.asarray(op.neighbors, dtype=np.int64), pts)
-    labels = _nearest_seed_labels(graph, samples, sample_labels, len(pts))
-    unreached = labels < 0
+    # reached-ness from the search itself: a sample may carry the label -1 (a dropped
+    # segment), and its points must keep it, not take a label across a gap
+    nearest = _nearest_seed(graph, samples, len(pts))
+    unreached = nearest < 0
     if unreached.any() and len(samples):
-        _, nearest = cKDTree(pts[samples]).query(pts[unreached])
-        labels[unreached] = sample_labels[nearest]
+        _, nearest[unreached] = cKDTree(pts[samples]).query(pts[unreached])
+    labels = np.full(len(pts), -1, dtype=np.int64)
+    found = nearest >= 0
+    labels[found] = sample_labels[nearest[found]]
     return labels
 
 

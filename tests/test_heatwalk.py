@@ -131,11 +131,10 @@ def test_merge_matches_the_reference_sweep(monkeypatch):
         assert np.array_equal(got, expected), (trial, r, delta)
 
 
-def test_merge_of_thousands_of_regions_is_fast():
+def test_merge_of_thousands_of_regions():
     # 3,000 regions (ball_and_cube at tol = 0 gives 3,740): the Python sweep over all 4.5M
-    # pairs took 66 s; the regions' groups are checked against the rule on a smaller copy above
-    import time
-
+    # pairs took 66 s (benchmarks/heatwalk_merge.py times it: no timed unit tests); the
+    # regions' groups are checked against the rule on smaller copies above
     from pcshape.segmentation.heatwalk import _merge_plateaus
 
     rng = np.random.default_rng(1)
@@ -143,11 +142,8 @@ def test_merge_of_thousands_of_regions_is_fast():
     pot = rng.uniform(1, 2, r)
     flow = np.minimum(rng.uniform(0.5, 2, (r, r)), np.minimum.outer(pot, pot) * 1.02)
     flow = np.minimum(flow, flow.T)
-    _merge_plateaus(flow[:5, :5], pot[:5], 0.1)      # compile outside the timing
-    start = time.perf_counter()
     group = _merge_plateaus(flow, pot, 0.1)
-    assert time.perf_counter() - start < 5.0
-    assert len(np.unique(group)) < r
+    assert len(group) == r and 1 <= len(np.unique(group)) < r
 
 
 def test_merge_tables_are_checked_against_the_memory_budget(monkeypatch, spheres):
@@ -190,8 +186,6 @@ def test_roots_of_the_votes_match_a_plain_walk():
     """_roots: the smallest member of the cycle each vote path ends in, by pointer jumping;
     checked against following every path by hand, and on a long chain (the Python walk with
     ``z not in path`` on a list took 37 s for 50,000 links)."""
-    import time
-
     from pcshape.segmentation.heatwalk import _roots
 
     def plain(link):
@@ -212,9 +206,7 @@ def test_roots_of_the_votes_match_a_plain_walk():
             link = np.where(rng.random(m) < 0.3, np.arange(m), link)   # fixed points
         assert _roots(link).tolist() == plain(link), link
     chain = np.append(np.arange(1, 50_000), 49_998)    # ends in the 2-cycle 49998 <-> 49999
-    start = time.perf_counter()
-    roots = _roots(chain)
-    assert time.perf_counter() - start < 2.0
+    roots = _roots(chain)   # a path of 50,000 links: the list walk took 37 s
     assert (roots == 49_998).all()
 
 
@@ -553,3 +545,19 @@ def test_op_must_be_an_operator():
     eig = pcshape.eigensystem(pcshape.spcl(cloud), k=20)
     with pytest.raises(TypeError, match="op"):
         pcshape.heat_walk(eig, None, op=eig)
+
+
+def test_propagated_labels_keep_a_samples_minus_one():
+    # a sample labelled -1 (a segment --remove-outliers dropped) was taken for "not reached":
+    # its points took the label of the straight-line nearest sample, across the gap
+    from types import SimpleNamespace
+
+    from scipy.spatial import cKDTree
+
+    t = np.linspace(0, 1, 200)
+    arms = np.vstack([np.c_[t, 0 * t, 0 * t], np.c_[t, 0 * t + 0.05, 0 * t]])
+    _, nbr = cKDTree(arms).query(arms, k=4)
+    graph = SimpleNamespace(points=arms, neighbors=nbr[:, 1:])   # each arm its own chain
+    labels = propagate_labels(graph, np.array([0, 199, 300]), np.array([0, -1, 1]))
+    assert set(labels[:200]) == {0, -1} and (labels[:200] == -1).sum() == 100
+    assert (labels[200:] == 1).all()
