@@ -281,3 +281,14 @@ def test_values_that_are_not_numbers_are_named():
     f = cloud.points[:, 2]
     assert persistence_segmentation(op, f[:, None], tau=0.1).n_segments == \
         persistence_segmentation(op, f, tau=0.1).n_segments  # an (n, 1) column is fine
+
+
+def test_a_given_graph_keeps_its_stored_zeros_as_edges():
+    # a distance graph stores 0.0 between coinciding points: still an edge ("only its pattern
+    # is read"); dropping it split a path in two
+    from pcshape.segmentation.persistence import persistence_diagram
+
+    rows, cols = [0, 1, 1, 2, 2, 3], [1, 0, 2, 1, 3, 2]
+    graph = sp.csr_matrix(([1.0, 1.0, 0.0, 0.0, 1.0, 1.0], (rows, cols)), shape=(4, 4))
+    diagram = persistence_diagram(graph, np.array([3.0, 1.0, 0.5, 2.0]))
+    assert diagram.deaths.tolist() == [-np.inf, 0.5]

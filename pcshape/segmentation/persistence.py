@@ -165,7 +165,11 @@ def _as_graph(graph: Any, n_values: int) -> sp.csr_matrix:
                          f"{graph.shape}")
     if graph.shape[0] != n_values:
         raise ValueError(f"f has {n_values} values for a graph of {graph.shape[0]} points")
-    pattern = (graph != 0).astype(np.int8)
+    # every stored entry is an edge, a stored 0 too (the distance between coinciding points)
+    pattern = sp.csr_matrix((np.ones(graph.nnz, dtype=np.int8), graph.indices, graph.indptr),
+                            shape=graph.shape)
+    pattern.sum_duplicates()
+    pattern.data[:] = 1
     if (pattern != pattern.T).nnz:
         warnings.warn("graph is not symmetric: using its symmetrised pattern (an edge where "
                       "either direction has one), as neighbor_graph builds it", PcshapeWarning,
