@@ -112,3 +112,14 @@ def test_a_command_without_subsample_keeps_the_plain_hint(monkeypatch):
     with pytest.raises(MemoryBudgetError) as exc:
         check_run_budget(10_000, 10)
     assert "--subsample" not in str(exc.value)
+
+
+def test_a_heat_walk_on_a_large_subsample_is_refused_in_its_own_terms(tmp_path, capsys):
+    # the advice named --subsample as "farthest-point samples" (it is a voxel subsample)
+    path = tmp_path / "big.npy"
+    np.save(path, datasets.sphere(60_000, seed=0).points)
+    rc, _, err = run_cli(["segment", path, "--method", "heatwalk", "--subsample", "55000",
+                          "-o", tmp_path / "out"], capsys)
+    assert rc == 2
+    assert "ask for a smaller subsample, e.g. --subsample 10000, or add --decimate" in err
+    assert "farthest-point samples, e.g. --subsample" not in err

@@ -171,10 +171,7 @@ def spread_labels(points: Any, index: Any, sub_labels: Any) -> Any:
     import numpy as np
     from scipy.spatial import cKDTree
 
-    try:  # the helper may live in pcshape.graph
-        from ..graph import propagate_labels
-    except ImportError:
-        from ..segmentation.heatwalk import propagate_labels
+    from ..graph import propagate_labels
 
     pts = np.asarray(points, dtype=np.float64)
     kk = min(SPREAD_NEIGHBORS + 1, len(pts))
@@ -187,6 +184,7 @@ def spread_labels(points: Any, index: Any, sub_labels: Any) -> Any:
 def run(args: argparse.Namespace) -> int:
     import json
     import os
+    import warnings
     from dataclasses import replace
 
     import numpy as np
@@ -196,7 +194,7 @@ def run(args: argparse.Namespace) -> int:
     from ..memory import check_run_budget
     from ..segmentation.outliers import remove_small_segments
     from ..segmentation.pipeline import segment
-    from ..errors import InputError
+    from ..errors import InputError, PcshapeWarning
     from ..segmentation.types import group_segments
 
     stages = Stages(args)
@@ -253,7 +251,10 @@ def run(args: argparse.Namespace) -> int:
             from ..segmentation.heatwalk import check_walk_size
 
             check_walk_size(n_work, min(args.k, n_work - 1),
-                            advice="--decimate 10000" if sub is None else "--subsample 10000")
+                            advice=("run it on farthest-point samples, e.g. --decimate 10000"
+                                    if sub is None else
+                                    "ask for a smaller subsample, e.g. --subsample 10000, or "
+                                    "add --decimate 10000"))
         work = base.normalized()
         # a decimated heat walk solves its own, small eigensystem on the samples
         need_eig = args.method == "persistence" or (args.method == "heatwalk"
@@ -284,11 +285,15 @@ def run(args: argparse.Namespace) -> int:
             # methods without a merge record (heat walk, curvature): every small segment
             # counts, as remove_small_segments does (a walk on a featureless sphere left
             # 1-point regions that nothing pointed out)
-            keep, cleaned = remove_small_segments(seg)
+            with warnings.catch_warnings():
+                if not args.remove_outliers:  # only counted for the note: nothing is dropped
+                    warnings.simplefilter("ignore", PcshapeWarning)
+                keep, cleaned = remove_small_segments(seg)
             n_small = seg.n_segments - cleaned.n_segments
             if n_small:
                 dropped = int((~keep).sum() - (seg.labels < 0).sum())
-                patches = f"{n_small} segment(s) of {dropped} points"
+                of = "" if sub is None else " of the subsample"  # not input rows: said so
+                patches = f"{n_small} segment(s) of {dropped} points{of}"
                 how = (" never merged and" if seg.leaves is not None else "")
                 if args.remove_outliers:
                     # --segments 6 that ends with 3 must say why
@@ -302,10 +307,6 @@ def run(args: argparse.Namespace) -> int:
                 seg = cleaned
             n_types = args.types
             if isinstance(n_types, int) and n_types > seg.n_segments:
-                import warnings
-
-                from ..errors import PcshapeWarning
-
                 warnings.warn(f"{n_types} types asked of {seg.n_segments} segments; using "
                               f"{seg.n_segments}", PcshapeWarning, stacklevel=1)
                 n_types = seg.n_segments
