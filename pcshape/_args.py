@@ -7,7 +7,10 @@ import numpy as np
 
 
 def is_real(value: Any) -> bool:
-    """A real number: an int or a float (NumPy's too), not a bool, a string or None."""
+    """A real number: an int or a float (NumPy's too, and a 0-d array of one), not a bool, a
+    string or None."""
+    if isinstance(value, np.ndarray) and value.ndim == 0:
+        value = value[()]
     return not isinstance(value, (bool, np.bool_)) and isinstance(
         value, (int, np.integer, float, np.floating))
 

@@ -988,3 +988,18 @@ def test_a_huge_t_max_gives_no_nan():
 def test_from_descriptors_wants_triples():
     with pytest.raises(TypeError, match="triples; item 0 is"):
         ShapeIndex.from_descriptors([_vector([0, 1])])
+
+
+def test_zero_d_arrays_and_a_none_seed_are_accepted():
+    # the new argument checks refused np.array(0.1) (a 0-d array is a number) and
+    # d2_distribution(seed=None), which worked before
+    cloud = datasets.sphere(600, seed=0)
+    op = pcshape.spcl(cloud)
+    eig = pcshape.eigensystem(op, k=20)
+    assert pcshape.gps(eig, np.array(5)).shape == (600, 5)
+    assert len(cloud.with_noise(np.array(0.1)).points) == 600
+    np.testing.assert_allclose(pcshape.feature_vector(eig, op, t=np.array(0.005)).values,
+                               pcshape.feature_vector(eig, op, t=0.005).values)
+    assert pcshape.d2_distribution(cloud, seed=None).values.sum() == pytest.approx(1.0)
+    with pytest.raises(ValueError, match="k must be an integer"):
+        pcshape.gps(eig, np.array(True))

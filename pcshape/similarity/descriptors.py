@@ -633,8 +633,9 @@ def d2_distribution(cloud: Any, *, n_pairs: int = 200_000, bins: int = 64, upper
         Histogram bins over ``[0, upper]``; default 64.
     upper : float
         Upper end of the range, in units of the mean pair distance (default 3, > 0).
-    seed : int
-        Seed of :func:`numpy.random.default_rng` for the pairs (default 0).
+    seed : int or None
+        Seed of :func:`numpy.random.default_rng` for the pairs (default 0; None: fresh
+        entropy, so two calls differ).
 
     Returns
     -------
@@ -651,7 +652,7 @@ def d2_distribution(cloud: Any, *, n_pairs: int = 200_000, bins: int = 64, upper
                  hint="ask for fewer n_pairs")
     bins = count(bins, "bins")
     upper = positive(upper, "upper")
-    seed = count(seed, "seed", minimum=0)
+    seed = None if seed is None else count(seed, "seed", minimum=0)
     pts = cloud.points if isinstance(cloud, PointCloud) else check_points(cloud, min_points=2)[0]
     source = cloud.source if isinstance(cloud, PointCloud) else None
     with np.errstate(over="ignore"):
