@@ -15,7 +15,6 @@ Usage::
 """
 from __future__ import annotations
 
-import sys
 import time
 
 import numpy as np
@@ -63,8 +62,14 @@ def walk(eig, op) -> tuple[pcshape.Segmentation, float]:
 
 
 def main() -> None:
-    n = int(sys.argv[1]) if len(sys.argv) > 1 else 8000
-    shape = sys.argv[2] if len(sys.argv) > 2 else "ball_and_cube"
+    import argparse
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("n", nargs="?", type=int, default=8000, help="points (default 8000)")
+    ap.add_argument("shape", nargs="?", default="ball_and_cube",
+                    help="a built-in shape (default ball_and_cube)")
+    args = ap.parse_args()
+    n, shape = args.n, args.shape
     cloud = datasets.load(shape, n=n)
     op = pcshape.laplacian(cloud.points)
     eig = pcshape.eigensystem(op, 100)
