@@ -121,5 +121,6 @@ def test_a_heat_walk_on_a_large_subsample_is_refused_in_its_own_terms(tmp_path, 
     rc, _, err = run_cli(["segment", path, "--method", "heatwalk", "--subsample", "55000",
                           "-o", tmp_path / "out"], capsys)
     assert rc == 2
-    assert "ask for a smaller subsample, e.g. --subsample 10000, or add --decimate" in err
-    assert "farthest-point samples, e.g. --subsample" not in err
+    assert "ask for a smaller subsample, e.g. --subsample 10000" in err  # not --decimate:
+    assert "farthest-point samples, e.g. --subsample" not in err   # refused with it
+    assert "--decimate" not in err

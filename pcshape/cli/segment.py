@@ -253,8 +253,7 @@ def run(args: argparse.Namespace) -> int:
             check_walk_size(n_work, min(args.k, n_work - 1),
                             advice=("run it on farthest-point samples, e.g. --decimate 10000"
                                     if sub is None else
-                                    "ask for a smaller subsample, e.g. --subsample 10000, or "
-                                    "add --decimate 10000"))
+                                    "ask for a smaller subsample, e.g. --subsample 10000"))
         work = base.normalized()
         # a decimated heat walk solves its own, small eigensystem on the samples
         need_eig = args.method == "persistence" or (args.method == "heatwalk"
