@@ -36,14 +36,33 @@ MAX_IMAGE_BYTES = 150_000
 
 SECTIONS: dict[str, Callable[["Run"], None]] = {}
 NEEDS: dict[str, str] = {}
+#: the sections whose files (under build/tutorial/) a section reads
+AFTER: dict[str, tuple[str, ...]] = {}
 
 
-def section(name: str, needs: str = ""):
+def section(name: str, needs: str = "", after: tuple[str, ...] = ()):
     def register(fn):
         SECTIONS[name] = fn
         NEEDS[name] = needs
+        AFTER[name] = after
         return fn
     return register
+
+
+def with_prerequisites(asked: list[str]) -> list[str]:
+    """``asked`` and the sections they read the files of, in the tutorial's order (``hks``
+    alone failed on a fresh tree: it reads the clouds the ``clouds`` section writes)."""
+    wanted: set[str] = set()
+
+    def add(name: str) -> None:
+        if name not in wanted:
+            wanted.add(name)
+            for before in AFTER[name]:
+                add(before)
+
+    for name in asked:
+        add(name)
+    return [name for name in SECTIONS if name in wanted]
 
 
 class Run:
@@ -115,7 +134,7 @@ def clouds(r: Run) -> None:
     """)
 
 
-@section("hks", "pcshape hks")
+@section("hks", "pcshape hks", after=("clouds",))
 def hks(r: Run) -> None:
     r.sh("pcshape hks build/tutorial/camel_b.ply -k 100 -t 0.005 0.02 0.1 "
          "-o build/tutorial/camel-hks.ply --save-eig build/tutorial/camel-eig.npz")
@@ -132,7 +151,7 @@ def hks(r: Run) -> None:
     r.image("build/tutorial/armadillo-hks.png", "armadillo-hks.png")
 
 
-@section("noise", "pcshape hks, PointCloud.with_noise")
+@section("noise", "pcshape hks, PointCloud.with_noise", after=("clouds",))
 def noise(r: Run) -> None:
     r.py("""
         import pcshape
@@ -157,7 +176,7 @@ def noise(r: Run) -> None:
     r.image("build/tutorial/camel-noise.png", "camel-noise.png")
 
 
-@section("segment", "persistence_segmentation")
+@section("segment", "persistence_segmentation", after=("hks",))
 def segment(r: Run) -> None:
     r.py("""
         import pcshape
@@ -225,7 +244,7 @@ def types_t(r: Run) -> None:
     """)
 
 
-@section("heatwalk", "heat_walk")
+@section("heatwalk", "heat_walk", after=("hks",))
 def heatwalk(r: Run) -> None:
     r.py("""
         import pcshape
@@ -244,7 +263,7 @@ def heatwalk(r: Run) -> None:
     r.image("build/tutorial/armadillo-heatwalk.png", "armadillo-heatwalk.png")
 
 
-@section("edges", "pcshape edges, pcshape segment --method curvature")
+@section("edges", "pcshape edges, pcshape segment --method curvature", after=("clouds",))
 def edges(r: Run) -> None:
     r.sh("pcshape edges build/tutorial/fandisk.ply -o build/tutorial/fandisk-edges.ply")
     r.sh("pcshape segment build/tutorial/fandisk.ply --method curvature -o build/tutorial/fandisk-curv")
@@ -291,14 +310,14 @@ def retrieval(r: Run) -> None:
     r.image("build/tutorial/query-25.png", "query-25.png")
 
 
-@section("cli", "pcshape segment --png")
+@section("cli", "pcshape segment --png", after=("clouds",))
 def cli(r: Run) -> None:
     r.sh("pcshape segment build/tutorial/camel_b.ply --segments 7 -t 0.02 -k 100 "
          "-o build/tutorial/camel-seg --png build/tutorial/camel-seg.png")
     r.image("build/tutorial/camel-seg.png", "camel-seg-cli.png")
 
 
-@section("viewer", "pcshape view (and Chromium, for the screenshot)")
+@section("viewer", "pcshape view (and Chromium, for the screenshot)", after=("hks",))
 def viewer(r: Run) -> None:
     r.sh("pcshape view build/tutorial/armadillo-hks.ply -o build/tutorial/armadillo.html")
     chromium = shutil.which("chromium") or shutil.which("chromium-browser")
@@ -332,7 +351,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.list:
         for name, needs in NEEDS.items():
-            print(f"{name:10s} needs {needs}")
+            first = f" (runs {', '.join(AFTER[name])} first)" if AFTER[name] else ""
+            print(f"{name:10s} needs {needs}{first}")
         return 0
     if not DATA.is_dir() and not args.dry_run:
         print(f"make_figures: {DATA} is missing (the shared data)", file=sys.stderr)
@@ -343,7 +363,11 @@ def main(argv: list[str] | None = None) -> int:
     WORK.mkdir(parents=True, exist_ok=True)
     shown: list[str] = []
     failed: list[str] = []
-    for name in args.sections or list(SECTIONS):
+    sections = with_prerequisites(args.sections) if args.sections else list(SECTIONS)
+    extra = [name for name in sections if name not in args.sections] if args.sections else []
+    if extra:
+        print(f"(also running {' '.join(extra)}, whose files the sections asked for read)")
+    for name in sections:
         print(f"\n=== {name}", flush=True)
         run = Run(dry=args.dry_run)
         try:
