@@ -159,7 +159,7 @@ def _shape_scale(scale: str, points: np.ndarray | None, mass: np.ndarray) -> flo
     return s
 
 
-def _unit_box_spectrum(eig: Any, points: np.ndarray | None, main: np.ndarray | None = None,
+def _unit_size_spectrum(eig: Any, points: np.ndarray | None, main: np.ndarray | None = None,
                        scale: str = "box") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``(λ, φ, mass)`` rescaled to the unit-size normalisation of ``points`` (of
     ``points[main]`` when a mask of the shape's own parts is given), the size s measured as
@@ -325,7 +325,7 @@ def feature_vector(eig: Any, op: Any, *, n_points: int = 15, n_times: int = 15, 
     main, n_stray = _large_components(graph, min_component)
     # the unit box of the shape's own parts: one stray point 1e3 away made the box 6,500 times
     # the bunny's, so t = 0.001 diffused it flat and every such shape got one vector
-    values, vectors, mass = _unit_box_spectrum(eig, points, main, scale)
+    values, vectors, mass = _unit_size_spectrum(eig, points, main, scale)
     f = _hks_rows(values, vectors, np.array([t]))[:, 0]
     # the filtration of the main part alone: components share no edge, so its bars are the
     # same as in the whole graph's, but a stray component's bars (its never-dying one and
@@ -573,7 +573,7 @@ def hks_histogram(eig: Any, op: Any = None, *, n_times: int = 8, t_min: float = 
         # the unit box of the shape's own parts, as in feature_vector (a far stray point
         # made t_min mean a time thousands of times longer)
         main = _large_components(neighbor_graph(op), MIN_COMPONENT)[0]
-    values, vectors, mass = _unit_box_spectrum(eig, points, main, scale)
+    values, vectors, mass = _unit_size_spectrum(eig, points, main, scale)
     times = np.geomspace(t_min, t_max, n_times)
     h = _hks_rows(values, vectors, times)
     if main is not None and not main.all():
