@@ -65,6 +65,16 @@ def choice(value: Any, name: str, options: tuple[str, ...]) -> str:
     return value
 
 
+def seed(value: Any, name: str = "seed") -> int | None:
+    """A random seed: None, or an integer >= 0 (a NumPy integer, a whole float too). Anything
+    else was passed to NumPy, whose SeedSequence error did not say which argument it was."""
+    if value is None:
+        return None
+    if not is_real(value) or not np.isfinite(value) or int(value) != value or value < 0:
+        raise ValueError(f"{name} must be a non-negative integer or None, got {value!r}")
+    return int(value)
+
+
 def per_point(values: Any, name: str) -> np.ndarray:
     """``values`` as a 1-D float64 array (one value per point), or a ValueError naming it
     ("could not convert string to float: 'abc'" said neither which argument nor why)."""

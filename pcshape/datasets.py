@@ -188,13 +188,9 @@ def _rng(seed: int | None) -> np.random.Generator:
 
 
 def _check_seed(seed: int | None) -> int | None:
-    from ._args import is_real
+    from ._args import seed as checked_seed
 
-    if seed is None:
-        return None
-    if not is_real(seed) or not np.isfinite(seed) or int(seed) != seed or seed < 0:
-        raise ValueError(f"seed must be a non-negative integer or None, got {seed!r}")
-    return int(seed)
+    return checked_seed(seed)
 
 
 # ------------------------------------------------------------------------ shapes

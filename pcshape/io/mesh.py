@@ -140,16 +140,14 @@ def sample_mesh(mesh_or_path: Any, n: int | None = None, method: str = "area",
         (``None`` for vertices). Area samples carry the face normals as ``cloud.normals``.
     """
     from .._args import is_real
+    from .._args import seed as checked_seed
 
     if n is not None:
         # '300' was coerced, a list or a dict died in float(); bools are no counts
         if not is_real(n) or not np.isfinite(n) or int(n) != n:
             raise ValueError(f"n must be an integer number of points or None, got {n!r}")
         n = int(n)
-    if seed is not None:
-        if not is_real(seed) or not np.isfinite(seed) or int(seed) != seed or seed < 0:
-            raise ValueError(f"seed must be a non-negative integer or None, got {seed!r}")
-        seed = int(seed)
+    seed = checked_seed(seed)
     if not isinstance(method, str) or method not in ("area", "vertices"):
         raise ValueError(f"method must be 'area' or 'vertices', got {method!r}")
     mesh = _as_mesh(mesh_or_path)

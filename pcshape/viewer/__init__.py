@@ -238,7 +238,8 @@ def write_viewer(source: Any, path: str | os.PathLike, *, fields: Mapping[str, A
     from ..io.atomic import atomic_write
     from ..plot import _display_spacing, palette
 
-    from .._args import count, is_real
+    from .._args import count
+    from .._args import seed as checked_seed
 
     # max_points=nan, '10', None died in a comparison or in NumPy, fields=[f] in
     # "'list' object has no attribute 'items'"
@@ -248,9 +249,7 @@ def write_viewer(source: Any, path: str | os.PathLike, *, fields: Mapping[str, A
     if fields is not None and not isinstance(fields, Mapping):
         raise TypeError(f"fields must be a mapping name -> (n,) array, e.g. "
                         f"{{'hks': h}}, got {type(fields).__name__}")
-    if seed is not None and (not is_real(seed) or not np.isfinite(seed) or int(seed) != seed
-                             or seed < 0):
-        raise ValueError(f"seed must be a non-negative integer or None, got {seed!r}")
+    checked_seed(seed)
     for name, value in (("initial", initial), ("title", title)):
         if value is not None and not isinstance(value, str):
             raise TypeError(f"{name} must be a str or None, got {type(value).__name__}")
