@@ -167,8 +167,7 @@ def view_basis(elev: float, azim: float, up: str = "y") -> np.ndarray:
     """
     import numpy as np
     axes = {"x": (1, 2, 0), "y": (2, 0, 1), "z": (0, 1, 2)}
-    if not isinstance(up, str) or up not in axes:
-        raise ValueError(f"up must be 'x', 'y' or 'z', got {up!r}")
+    _check_up(up)
     _degrees(elev, "elev")  # NaN gave an all-NaN basis
     _degrees(azim, "azim")
     a, b, c = axes[up]  # horizontal axes a (front), b (side), vertical c
@@ -222,6 +221,25 @@ def _length(obj: Any) -> str:
         return str(len(obj))
     except TypeError:
         return "none"
+
+
+def _triples(items: Any, name: str, what: str) -> list:
+    """``items`` as a list of 3-tuples (``what`` names their parts, e.g. "cloud, field,
+    title"), or a ValueError naming the entry ("not enough values to unpack" said nothing)."""
+    if isinstance(items, (str, bytes)) or not hasattr(items, "__iter__"):
+        raise ValueError(f"{name} must be a sequence of ({what}) triples, got "
+                         f"{type(items).__name__}")
+    items = list(items)
+    for i, entry in enumerate(items):
+        if not isinstance(entry, (tuple, list)) or len(entry) != 3:
+            raise ValueError(f"{name}[{i}] must be a ({what}) triple, got "
+                             f"{type(entry).__name__} of length {_length(entry)}")
+    return items
+
+
+def _check_up(up: Any) -> None:
+    if not isinstance(up, str) or up not in ("x", "y", "z"):
+        raise ValueError(f"up must be 'x', 'y' or 'z', got {up!r}")
 
 
 def _degrees(value: Any, name: str) -> float:
@@ -510,6 +528,7 @@ def plot_cloud(points_or_cloud: Any, field: Any = None, *, path: str | os.PathLi
     import numpy as np
 
     from ._args import count, is_real
+    from ._args import seed as checked_seed
 
     # every option checked by name before anything is read or drawn: a NaN dpi, a point size
     # of 1e300 (Agg hung for minutes) or a negative max_points died deep in matplotlib/NumPy
@@ -532,9 +551,7 @@ def plot_cloud(points_or_cloud: Any, field: Any = None, *, path: str | os.PathLi
         raise ValueError(f"vmin must not exceed vmax, got vmin={vmin!r} > vmax={vmax!r}")
     if categorical is not None and not isinstance(categorical, (bool, np.bool_)):
         raise ValueError(f"categorical must be True, False or None, got {categorical!r}")
-    if seed is not None and (not is_real(seed) or not np.isfinite(seed) or int(seed) != seed
-                             or seed < 0):
-        raise ValueError(f"seed must be a non-negative integer or None, got {seed!r}")
+    checked_seed(seed)
     _colormap(cmap)
     points, fields, source = _as_points_and_fields(points_or_cloud)
     n = len(points)
@@ -656,20 +673,12 @@ def plot_panels(panels: Sequence[tuple[Any, Any, str]], *, path: str | os.PathLi
     matplotlib.figure.Figure
     """
     import numpy as np
-    if isinstance(panels, (str, bytes)) or not hasattr(panels, "__iter__"):
-        raise ValueError(f"panels must be a sequence of (cloud, field, title) triples, got "
-                         f"{type(panels).__name__}")
-    panels = list(panels)
+    panels = _triples(panels, "panels", "cloud, field, title")
     if not panels:
         raise ValueError("panels must not be empty")
-    for i, entry in enumerate(panels):  # "not enough values to unpack" said nothing
-        if not isinstance(entry, (tuple, list)) or len(entry) != 3:
-            raise ValueError(f"panels[{i}] must be a (cloud, field, title) triple, got "
-                             f"{type(entry).__name__} of length {_length(entry)}")
     _check_figure(dpi=dpi, panel=panel, shade=shade, clip=clip)
     view = _check_view(view)
-    if not isinstance(up, str) or up not in ("x", "y", "z"):
-        raise ValueError(f"up must be 'x', 'y' or 'z', got {up!r}")
+    _check_up(up)
     _colormap(cmap)
     # elongated shapes (a chain of spheres from the side) get shorter panels, not white bands
     aspect = 0.0
@@ -941,20 +950,13 @@ def plot_retrieval(query_cloud: Any, matches: Sequence[tuple[str, Any, float]], 
 
     from ._args import is_real
 
-    if isinstance(matches, (str, bytes)) or not hasattr(matches, "__iter__"):
-        raise ValueError(f"matches must be a sequence of (name, cloud, distance) triples, got "
-                         f"{type(matches).__name__}")
-    matches = list(matches)
-    for i, entry in enumerate(matches):  # "not enough values to unpack" said nothing
-        if not isinstance(entry, (tuple, list)) or len(entry) != 3:
-            raise ValueError(f"matches[{i}] must be a (name, cloud, distance) triple, got "
-                             f"{type(entry).__name__} of length {_length(entry)}")
+    matches = _triples(matches, "matches", "name, cloud, distance")
+    for i, entry in enumerate(matches):
         if not is_real(entry[2]):
             raise ValueError(f"matches[{i}]: the distance must be a number, got {entry[2]!r}")
     _check_figure(dpi=dpi, panel=panel)
     view = _check_view(view)
-    if not isinstance(up, str) or up not in ("x", "y", "z"):
-        raise ValueError(f"up must be 'x', 'y' or 'z', got {up!r}")
+    _check_up(up)
     panels = [(f"query{': ' + query_name if query_name else ''}", query_cloud, None)]
     panels += [(str(name), cloud, float(dist)) for name, cloud, dist in matches]
     fig = _figure(panel * len(panels), panel + 0.5)
