@@ -275,6 +275,17 @@ def _contingency(a: np.ndarray, b: np.ndarray, weights: np.ndarray | None = None
     return np.bincount(a * nb + b, weights=weights, minlength=na * nb).reshape(na, nb)
 
 
+def _two_labelings(a: Any, b: Any) -> tuple[np.ndarray, np.ndarray]:
+    """Two labelings of the same faces, compacted; empty ones are refused (the Rand index
+    scored them 0.0, a perfect score for nothing; the consistency error died in a
+    zero-size reduction)."""
+    a = _compact(a, len(np.ravel(a)), "a")
+    b = _compact(b, len(a), "b")
+    if len(a) == 0:
+        raise ValueError("a and b are empty: the metric needs at least one labelled face")
+    return a, b
+
+
 def rand_index_error(a: Any, b: Any) -> float:
     """``1 − RI`` between two labelings of the same faces (counts of faces).
 
@@ -288,11 +299,8 @@ def rand_index_error(a: Any, b: Any) -> float:
     float
         In [0, 1]; 0 for identical partitions.
     """
-    a = _compact(a, len(np.ravel(a)), "a")
-    b = _compact(b, len(a), "b")
+    a, b = _two_labelings(a, b)
     n = len(a)
-    if n == 0:  # was 0.0, a perfect score for nothing
-        raise ValueError("a and b are empty: the metric needs at least one labelled face")
     if n < 2:
         return 0.0
     c2 = lambda x: x * (x - 1) / 2.0  # noqa: E731
@@ -314,11 +322,8 @@ def consistency_error(a: Any, b: Any) -> tuple[float, float]:
     (float, float)
         Both in [0, 1]; (0, 0) when either labeling is trivial.
     """
-    a = _compact(a, len(np.ravel(a)), "a")
-    b = _compact(b, len(a), "b")
+    a, b = _two_labelings(a, b)
     n = len(a)
-    if n == 0:  # died in "zero-size array to reduction operation maximum"
-        raise ValueError("a and b are empty: the metric needs at least one labelled face")
     nij = _contingency(a, b).astype(np.float64)
     s1, s2 = nij.shape
     if s1 in (1, n) or s2 in (1, n):
