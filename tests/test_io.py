@@ -274,31 +274,43 @@ def test_pts_count_line_is_a_header(tmp_path):
 
 def test_one_long_row_of_numbers_is_refused_fast(tmp_path):
     """np.savetxt of a flattened array: one line of 2M numbers took 39 s and 968 MB to be
-    refused (one field per column); now one line, at once, naming the count and the limit."""
-    import time
+    refused (one field per column); now one line, at once, naming the count and the limit.
+    "At once" is checked by the memory the refusal takes (the line is never split whole),
+    not by a clock: a timed assertion fails on a loaded machine."""
+    import tracemalloc
 
     from pcshape.io.text import MAX_COLUMNS
 
-    row = np.ones((1, 2_000_000), dtype=np.int64)
+    row = np.full((1, 2_000_000), 1.5)  # not "1": CPython shares one-character strings
     cases = {"flat.xyz": None, "flat.csv": ",", "flat.pts": None}
     for name, sep in cases.items():
         path = tmp_path / name
         if name.endswith(".pts"):  # a count line first: the reader's other route
-            path.write_text("1\n" + " ".join(["1"] * 2_000_000) + "\n")
+            path.write_text("1\n" + " ".join(["1.5"] * 2_000_000) + "\n")
         else:
-            np.savetxt(path, row, fmt="%d", delimiter=sep or " ")
-        start = time.perf_counter()
-        with pytest.raises(InputError) as info:
-            pcshape.read(path)
-        assert time.perf_counter() - start < 1.0
+            np.savetxt(path, row, fmt="%.1f", delimiter=sep or " ")
+        size = path.stat().st_size
+        tracemalloc.start()
+        try:
+            with pytest.raises(InputError) as info:
+                pcshape.read(path)
+            peak = tracemalloc.get_traced_memory()[1]
+        finally:
+            tracemalloc.stop()
+        # a few copies of the text at most; split whole, the line was 2M str objects (> 100 MB)
+        assert peak < 8 * size, (name, peak, size)
         line = 2 if name.endswith(".pts") else 1
         assert str(info.value).startswith(f"{path}: line {line}: 2000000 values in one line; ")
         assert f"at most {MAX_COLUMNS - 3} more fields ({MAX_COLUMNS} columns)" in str(info.value)
     np.save(tmp_path / "flat.npy", np.ones((5, 400_000)))
-    start = time.perf_counter()
-    with pytest.raises(InputError, match=r"shape \(5, 400000\): 400000 values in one row; "):
-        pcshape.read(tmp_path / "flat.npy")
-    assert time.perf_counter() - start < 1.0
+    tracemalloc.start()
+    try:
+        with pytest.raises(InputError, match=r"shape \(5, 400000\): 400000 values in one row; "):
+            pcshape.read(tmp_path / "flat.npy")
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert peak < 1_000_000, peak  # refused from the header: the 16 MB of data never read
     # the limit itself is still a cloud, and a long comment or header line is skipped
     wide = np.column_stack([PTS, np.ones((len(PTS), MAX_COLUMNS - 3))])
     path = tmp_path / "wide.xyz"

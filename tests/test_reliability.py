@@ -60,13 +60,21 @@ def test_dense_heat_kernel_refused_up_front(small, monkeypatch):
 def test_oversized_eigensystem_refused_before_solving(small, monkeypatch):
     from pcshape import eigensystem
 
+    import pcshape.solvers
+    import pcshape.spectrum
+
     _, op, _ = small
     monkeypatch.setenv("PCSHAPE_MEMORY_BUDGET", "100kB")
-    start = time.perf_counter()
+
+    def attempted(*args, **kwargs):
+        raise AssertionError("the solve was attempted before the budget refused it")
+
+    # refused, not attempted: neither solver may be entered
+    monkeypatch.setattr(pcshape.spectrum, "dense_solve", attempted)
+    monkeypatch.setattr(pcshape.solvers, "shift_invert", attempted)
     with pytest.raises(MemoryBudgetError, match=r"eigensystem of 20 eigenpairs on 600 points.*"
                                                 r"fewer eigenpairs"):
         eigensystem(op, k=20)
-    assert time.perf_counter() - start < 1.0  # refused, not attempted
 
 
 def test_default_budget_is_half_the_machine(monkeypatch):

@@ -32,14 +32,22 @@ _TO_SPACE = str.maketrans({",": " ", ";": " "})
 # x y z plus fields: real clouds carry tens of columns (normals, colours, descriptors); a
 # row of 2 million numbers made one field per column and took 39 s and 1 GB to be refused
 MAX_COLUMNS = 1000
-_SEPARATORS = np.frombuffer(b" \t\v\f\r,;", dtype=np.uint8)
+# a byte -> "is a separator" table: one bool per byte of the line (np.isin sorted int copies)
+_IS_SEPARATOR = np.zeros(256, dtype=bool)
+_IS_SEPARATOR[np.frombuffer(b" \t\v\f\r,;", dtype=np.uint8)] = True
 
 
 def _count_values(line: str) -> int:
     """How many values ``line`` holds (runs of non-separators), without splitting it."""
     b = np.frombuffer(line.encode("utf-8", "replace"), dtype=np.uint8)
-    word = ~np.isin(b, _SEPARATORS)
+    word = ~_IS_SEPARATOR[b]
     return int(word[0]) + int(np.count_nonzero(word[1:] & ~word[:-1])) if len(b) else 0
+
+
+def _words(line: str, limit: int) -> list[str]:
+    """The values of ``line``, split at most ``limit`` times (a longer line keeps its tail
+    whole), so that a line of millions of values costs one copy, not millions of strings."""
+    return [w for w in _SPLIT.split(line, maxsplit=limit) if w]
 
 
 def too_many_columns(n: int, row: str = "line") -> str:
@@ -124,10 +132,11 @@ def _fast_table(rest: list[str]) -> tuple[np.ndarray | None, int]:
         joined = "\n".join(ln for ln in rest if not ln.lstrip().startswith(_COMMENT))
     joined = joined.translate(_TO_SPACE).strip()
     head, _, tail = joined.partition("\n")
-    ncol = len(head.split())
+    # bounded splits: a line of millions of values is counted to the limit, never split whole
+    ncol = len(head.split(None, MAX_COLUMNS))
     if ncol == 1 and tail:  # a count line (.pts style)
         joined = tail
-        ncol = len(tail.partition("\n")[0].split())
+        ncol = len(tail.partition("\n")[0].split(None, MAX_COLUMNS))
     if ncol < 3 or ncol > MAX_COLUMNS:  # the line-by-line reader says what is wrong
         return None, ncol
     try:
@@ -148,21 +157,23 @@ def _slow_table(lines: list[str], first: int, path: str) -> tuple[np.ndarray, in
         s = lines[j].strip()
         if s and not s.startswith(_COMMENT):
             data_lines.append((j, s))
-    ncol = len([w for w in _SPLIT.split(data_lines[0][1]) if w])
+    ncol = len(_words(data_lines[0][1], MAX_COLUMNS + 1))
     # a one-number first line followed by wider lines is a count header (.pts style)
     if ncol == 1 and len(data_lines) > 1:
         data_lines = data_lines[1:]
-        ncol = len([w for w in _SPLIT.split(data_lines[0][1]) if w])
+        ncol = len(_words(data_lines[0][1], MAX_COLUMNS + 1))
     if ncol < 3:
         raise InputError(f"line {data_lines[0][0] + 1} has {ncol} value(s); at least 3 "
                          "(x y z) are needed per point", path)
     if ncol > MAX_COLUMNS:
-        raise InputError(f"line {data_lines[0][0] + 1}: " + too_many_columns(ncol), path)
+        raise InputError(f"line {data_lines[0][0] + 1}: "
+                         + too_many_columns(_count_values(data_lines[0][1])), path)
     tokens: list[str] = []
     for j, s in data_lines:
-        words = [w for w in _SPLIT.split(s) if w]
+        words = _words(s, ncol + 1)
         if len(words) != ncol:
-            raise InputError(f"line {j + 1} has {len(words)} values, expected {ncol} like the "
+            found = len(words) if len(words) < ncol else _count_values(s)
+            raise InputError(f"line {j + 1} has {found} values, expected {ncol} like the "
                              "first data line", path)
         tokens.extend(words)
     try:
