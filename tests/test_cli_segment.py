@@ -9,20 +9,13 @@ import pytest
 from pcshape import datasets
 from pcshape.cli import main
 
+from _clihelp import run_cli, spheres_xyz_with_nan
+
 
 @pytest.fixture(scope="module")
 def xyz_with_nan(tmp_path_factory):
-    pts = datasets.fused_spheres(600, seed=4).points
-    pts = np.insert(pts, [5, 300], np.nan, axis=0)  # rows 5 and 301 of the file are invalid
-    path = tmp_path_factory.mktemp("in") / "spheres.xyz"
-    np.savetxt(path, pts)
-    return path, len(pts)
-
-
-def run_cli(args, capsys):
-    rc = main([str(a) for a in args])
-    cap = capsys.readouterr()
-    return rc, cap.out, cap.err
+    # rows 5 and 301 of the file are invalid
+    return spheres_xyz_with_nan(tmp_path_factory.mktemp("in"), 600, seed=4, rows=[5, 300])
 
 
 def test_a_failed_write_leaves_the_previous_result_whole(xyz_with_nan, tmp_path, capsys,

@@ -8,22 +8,14 @@ import pytest
 
 import pcshape
 from pcshape import datasets
-from pcshape.cli import main
+
+from _clihelp import run_cli, spheres_xyz_with_nan
 
 
 @pytest.fixture(scope="module")
 def spheres_with_nan(tmp_path_factory):
-    pts = datasets.fused_spheres(800, seed=5).points
-    pts = np.insert(pts, [3, 500], np.nan, axis=0)  # rows 3 and 501 of the file are invalid
-    path = tmp_path_factory.mktemp("in") / "spheres.xyz"
-    np.savetxt(path, pts)
-    return path, len(pts)
-
-
-def run_cli(args, capsys):
-    rc = main([str(a) for a in args])
-    cap = capsys.readouterr()
-    return rc, cap.out, cap.err
+    # rows 3 and 501 of the file are invalid
+    return spheres_xyz_with_nan(tmp_path_factory.mktemp("in"), 800, seed=5, rows=[3, 500])
 
 
 def test_hks_subsample_writes_every_valid_point(spheres_with_nan, tmp_path, capsys):
