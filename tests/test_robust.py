@@ -56,3 +56,19 @@ def test_whole_float_and_numpy_neighbour_counts_work():
                                            "mollify_factor": np.float64(1e-5)}):
         op = pcshape.robust_laplacian(c, **kwargs)  # 30.0 died inside robust_laplacian before
         assert (op.stiffness != ref.stiffness).nnz == 0 and op.params["n_neighbors"] == 30
+
+
+def test_far_from_the_origin_gives_the_same_operator():
+    """A georeferenced scan (x ~ 5e5 m, y ~ 4.2e6 m): robust_laplacian's own local Delaunay
+    lost its precision there (masses 48 % off, eigenvalues up to 8.5 %); the adapter centres
+    the points first, and keeps the caller's coordinates on the operator."""
+    cloud = pcshape.datasets.fused_spheres(3000, seed=0)
+    offset = np.array([6e4, 4.2e6, 300.0])
+    near = pcshape.laplacian(cloud, method="robust")
+    far = pcshape.laplacian(pcshape.PointCloud(cloud.points + offset), method="robust")
+    np.testing.assert_array_equal(far.points, cloud.points + offset)
+    scale = abs(near.stiffness).max()
+    assert abs(far.stiffness - near.stiffness).max() <= 1e-6 * scale
+    np.testing.assert_allclose(far.mass, near.mass, rtol=1e-7)
+    values = [pcshape.eigensystem(op, k=20).values[1:] for op in (near, far)]
+    np.testing.assert_allclose(values[1], values[0], rtol=1e-8)

@@ -68,7 +68,10 @@ def robust_laplacian(cloud: Any, *, n_neighbors: int = 30, mollify_factor: float
     pts, source = _as_points(cloud)
     _check_surface(pts, source)
     try:
-        L, M = rl.point_cloud_laplacian(pts, mollify_factor=mollify_factor,
+        # centred: far from the origin (a georeferenced scan at x ~ 5e5 m, y ~ 4e6 m) the
+        # library's local Delaunay loses its precision (measured: masses 48 % off, the first
+        # 30 eigenvalues up to 8.5 %); a translation does not change the Laplacian
+        L, M = rl.point_cloud_laplacian(pts - pts.mean(axis=0), mollify_factor=mollify_factor,
                                         n_neighbors=min(n_neighbors, len(pts) - 1))
     except RuntimeError as exc:  # the library's own refusal of a degenerate cloud
         raise InputError(f"robust_laplacian could not build a Laplacian: {exc}", source) from None
