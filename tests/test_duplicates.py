@@ -164,3 +164,22 @@ def test_knn_components_count_copies_with_their_position():
     assert knn_component_sizes(cloud, 8).tolist() == [len(cloud)]
     apart = np.concatenate([cube, cube + 10.0])
     assert sorted(knn_component_sizes(apart, 8).tolist()) == [600, 600]
+
+
+@pytest.mark.parametrize("copies", ["every", "every tenth"])
+def test_the_rate_floor_raises_a_doubled_cloud_where_it_raises_the_cloud(copies):
+    """The floor's rates counted the weight between two copies of a point (the kernel at
+    distance 0, which the single point does not have): on a doubled mechanical part other
+    points were raised and the eigenvalues moved by 1e-3, the HKS by 7 %."""
+    pts = datasets.load("mechanical_part", n=4000).points
+    more = pts if copies == "every" else pts[::10]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        clean = pcshape.spcl(pts)
+        doubled = pcshape.spcl(np.vstack([pts, more]))
+        e_clean, e_doubled = (pcshape.eigensystem(op, 40) for op in (clean, doubled))
+    assert clean.params["rates_raised"] > 0  # the floor is at work on this cloud
+    np.testing.assert_allclose(e_doubled.values[1:], e_clean.values[1:], rtol=1e-9)
+    t = 0.1 / e_clean.values[1]
+    np.testing.assert_allclose(pcshape.hks(e_doubled, t)[:len(pts)], pcshape.hks(e_clean, t),
+                               rtol=1e-9)

@@ -124,7 +124,8 @@ def _query_size(n_neighbors: int, kernel_width: float, cutoff: float, epsilon: f
     return int(max(24, 2 * n_neighbors))
 
 
-def floor_rates(stiffness: Any, mass: np.ndarray, min_rate: float = MIN_RATE):
+def floor_rates(stiffness: Any, mass: np.ndarray, min_rate: float = MIN_RATE,
+                group: np.ndarray | None = None):
     """Raise the points whose kernel rate falls below ``min_rate`` × the median rate.
 
     A point's rate Σ_j W_ij / m_i = S Σ_j m_j e^{-d_ij²/4t} is the kernel's quadrature of the
@@ -139,24 +140,39 @@ def floor_rates(stiffness: Any, mass: np.ndarray, min_rate: float = MIN_RATE):
     none of its neighbours is raised); the diagonal is set again so that rows sum to zero.
 
     ``stiffness`` is Ŵ as assembled (CSR, each diagonal the minus sum of its row, so that the
-    diagonal over the mass is the rate). Returns ``(stiffness, degree, raised)``; the matrix
+    diagonal over the mass is the rate). ``group``: each point's duplicate group (None: all
+    distinct). Copies of one point share its area, so the weight between two copies is the
+    kernel's value at distance 0, which the single point does not have: the rates leave those
+    weights out and the median counts each distinct point once, so a doubled cloud is raised
+    exactly where the cloud is (its spectrum is the cloud's; counting the copies' weights,
+    their rates came out 0-59 % high and other points were raised, moving the eigenvalues of
+    a doubled mechanical part by 1e-3). Returns ``(stiffness, degree, raised)``; the matrix
     is returned unchanged when no point is below the floor.
     """
     deg = stiffness.diagonal()
     n = len(deg)
-    rate = np.divide(deg, mass, out=np.zeros(n), where=mass > 0)
+    rows = np.repeat(np.arange(n), np.diff(stiffness.indptr))
+    cols = stiffness.indices
+    kernel_deg = deg
+    if group is not None:
+        twins = (group[rows] == group[cols]) & (rows != cols)
+        # off-diagonal weights are negative: adding them takes the copies' share out
+        kernel_deg = deg + np.bincount(rows[twins], weights=stiffness.data[twins], minlength=n)
+    rate = np.divide(kernel_deg, mass, out=np.zeros(n), where=mass > 0)
     connected = rate > 0
     if min_rate <= 0.0 or not connected.any():
         return stiffness, deg, 0
-    floor = min_rate * float(np.median(rate[connected]))
+    if group is None:
+        floor = min_rate * float(np.median(rate[connected]))
+    else:
+        _, one_each = np.unique(group[connected], return_index=True)
+        floor = min_rate * float(np.median(rate[connected][one_each]))
     low = connected & (rate < floor)
     raised = int(low.sum())
     if not raised:
         return stiffness, deg, 0
     f = np.ones(n)
     f[low] = floor / rate[low]
-    rows = np.repeat(np.arange(n), np.diff(stiffness.indptr))
-    cols = stiffness.indices
     touched = low[rows] | low[cols]
     data = stiffness.data.copy()
     off = touched & (rows != cols)
@@ -246,6 +262,7 @@ class _Geometry(NamedTuple):
     epsilon: float
     n_duplicates: int
     table: tuple[np.ndarray, np.ndarray] | None  # (idx, dist) of the distinct points, if no duplicates
+    group: np.ndarray | None = None  # each point's duplicate group (its distinct point), if any
 
 
 def _check_kernel_arguments(n_neighbors: int, kernel_width: float, cutoff: float,
@@ -346,7 +363,8 @@ def _geometry(pts: np.ndarray, n_neighbors: int, source: str | None, area: str =
     return _Geometry(areas=areas, mass=areas / 3.0, normals=geo.normals[group],
                      neighbors=first[geo.neighbors][group], tangents=geo.tangents[group],
                      epsilon=epsilon, n_duplicates=int(len(pts) - len(upts)),
-                     table=table if len(upts) == len(pts) else None)
+                     table=table if len(upts) == len(pts) else None,
+                     group=group if len(upts) < len(pts) else None)
 
 
 def spcl(cloud: Any, *, n_neighbors: int = N_NEIGHBORS, kernel_width: float = KERNEL_WIDTH,
@@ -449,7 +467,7 @@ def spcl(cloud: Any, *, n_neighbors: int = N_NEIGHBORS, kernel_width: float = KE
                      # pairs beyond the reach get no weight anyway: the same operator, and
                      # slope_keep=1e300 no longer overflows when squared
                      keep_radius=min(slope_keep * epsilon, radius))
-    L, deg, raised = floor_rates(L, mass, min_rate)
+    L, deg, raised = floor_rates(L, mass, min_rate, group=geo.group)
     isolated = int((deg == 0).sum())
     if isolated:
         warnings.warn(f"{isolated} point(s) have no neighbour within the kernel's cut-off "
