@@ -159,17 +159,25 @@ def _voxel_size_for(points: np.ndarray, n_target: int, *, tol: float = 0.02,
 
 def voxel_representatives(points: np.ndarray, size: float) -> np.ndarray:
     """Sorted indices of one point per occupied cubic cell of side ``size``: the point
-    nearest the centroid of the cell's points (ties: the lowest index), so that a voxel
-    subsample keeps real samples rather than averaged positions."""
-    cell, cells = _voxel_cells(points, size)
+    nearest the centroid of the cell's points (ties: the lexicographically smallest
+    coordinates), so that a voxel subsample keeps real samples rather than averaged positions.
+
+    The same points in any row order give the same kept points: everything is computed in
+    the coordinates' lexicographic order (by index, the two points of a cell, always an exact
+    tie, were decided by which came first, and the centroid's sums by the order of the rows:
+    28 of 983 representatives of a mechanical part changed under a permutation).
+    """
+    canonical = np.lexsort((points[:, 2], points[:, 1], points[:, 0]))
+    pts = points[canonical]
+    cell, cells = _voxel_cells(pts, size)
     counts = np.bincount(cell, minlength=cells).astype(np.float64)
-    centroid = np.stack([np.bincount(cell, weights=points[:, j], minlength=cells)
+    centroid = np.stack([np.bincount(cell, weights=pts[:, j], minlength=cells)
                          for j in range(3)], axis=1) / counts[:, None]
-    d2 = ((points - centroid[cell]) ** 2).sum(axis=1)
-    order = np.lexsort((np.arange(len(points)), d2, cell))
+    d2 = ((pts - centroid[cell]) ** 2).sum(axis=1)
+    order = np.lexsort((np.arange(len(pts)), d2, cell))
     first = np.ones(len(order), dtype=bool)
     first[1:] = cell[order][1:] != cell[order][:-1]
-    return np.sort(order[first]).astype(np.int64)
+    return np.sort(canonical[order[first]]).astype(np.int64)
 
 
 class Subsample(NamedTuple):

@@ -215,6 +215,17 @@ def test_voxel_subsample_honours_n(shape, n):
     assert 0.97 * n <= m <= n, m   # never more: a run sized to a memory budget asks for n
 
 
+@pytest.mark.parametrize("shape", ["mechanical_part", "torus"])
+def test_voxel_subsample_keeps_the_same_points_in_any_row_order(shape):
+    # by index, the two points of a cell (an exact tie about their midpoint) went to the
+    # first row, and the centroids' sums followed the rows: 28 of 983 kept points changed
+    c = datasets.load(shape, n=6000)
+    perm = np.random.default_rng(1).permutation(len(c.points))
+    sub = c.subsample(1000)
+    moved = PointCloud(c.points[perm]).subsample(voxel=sub.voxel)
+    np.testing.assert_array_equal(np.sort(perm[moved.index]), sub.index)
+
+
 def test_subsample_small_requests_and_seeds():
     c = datasets.sphere(500, seed=0)
     whole = c.subsample(500)
