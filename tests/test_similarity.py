@@ -1,6 +1,8 @@
 """Descriptors, their distances, and the ShapeIndex."""
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import pytest
 
@@ -714,6 +716,33 @@ def test_a_far_stray_point_does_not_shrink_the_shape(torus_spectrum):
     h_alone, h_stray = hks_histogram(eig, main), hks_histogram(both, op)
     # (not hks_histogram_distance: the eigenpair counts differ, 40 and 41)
     assert np.abs(h_alone.values - h_stray.values).sum(axis=1).mean() < 0.01
+
+
+@pytest.mark.parametrize("extra", ["point", "island"])
+def test_shapedna_is_that_of_the_shapes_own_parts(extra):
+    """A stray point 3 box sizes off took 11 % of the torus's area (its star reaches the
+    body) and a 5-point island added its own eigenvalues: ShapeDNA 0.87 and 1.42 from the
+    clean torus (a resample: 0.03, a ball-and-cube: 1.30). Now the kept parts' A and modes."""
+    from pcshape.similarity.descriptors import shapedna, shapedna_distance
+
+    pts = datasets.torus(n=2000, seed=0).points
+    far = pts.mean(axis=0) + [3 * np.ptp(pts, axis=0).max(), 0.0, 0.0]
+    if extra == "point":
+        more = far[None, :]
+    else:
+        more = far + 0.01 * np.random.default_rng(0).normal(size=(5, 3))
+
+    def dna(points):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            op = pcshape.spcl(pcshape.PointCloud(points).normalized())
+            return shapedna(pcshape.eigensystem(op, 30), op=op, k=25)
+
+    clean = dna(pts)
+    assert shapedna_distance(clean, dna(np.vstack([pts, more]))) < 0.01
+    # without the operator every point and mode counts, as documented
+    op = pcshape.spcl(pcshape.PointCloud(np.vstack([pts, more])).normalized())
+    assert shapedna_distance(clean, shapedna(pcshape.eigensystem(op, 30), k=25)) > 0.1
 
 
 def test_a_descriptor_that_is_not_finite_is_an_input_error_naming_the_file(tmp_path, monkeypatch,

@@ -457,6 +457,13 @@ def shapedna(eig: Any, *, k: int = 50, op: Any = None) -> Descriptor:
     the zero modes) and the clamped value is part of ``params``. An eigensystem with only
     zero modes is an :class:`~pcshape.InputError`; NaN or inf values or mass a ``ValueError``.
 
+    With ``op``, only the shape's own parts count, as in :func:`feature_vector`: the
+    components of its neighbour graph that hold at least 1 % of the points. A and the
+    eigenvalues are theirs (a mode belongs to them when they hold most of its mass,
+    Σ_main m_i φ_i² ≥ ½). A stray point's star reaches the body and took 11 % of a torus's
+    area, and a 5-point island adds its own eigenvalues: ShapeDNA distances of 0.87 and 1.42
+    from the clean torus, against 0.03 for a resample and 1.30 for a ball-and-cube.
+
     Parameters
     ----------
     eig : Eigensystem
@@ -464,8 +471,9 @@ def shapedna(eig: Any, *, k: int = 50, op: Any = None) -> Descriptor:
     k : int
         Number of non-zero eigenvalues (default 50), clamped as above.
     op : LaplaceOperator, optional
-        The operator ``eig`` came from; only its ``method`` is recorded in ``params``
-        (otherwise the eigensystem's own record of it).
+        The operator ``eig`` came from (same points): its neighbour graph gives the parts
+        that count (above), and its ``method`` is recorded in ``params`` (otherwise the
+        eigensystem's own record of it). None: every point and every mode counts.
 
     Returns
     -------
@@ -482,12 +490,25 @@ def shapedna(eig: Any, *, k: int = 50, op: Any = None) -> Descriptor:
     if len(values) < 2:
         raise ValueError("shapedna needs at least 2 eigenpairs")
     _check_finite(eig, "values", "mass")
+    check_same_operator(eig, op)
+    mass = np.asarray(eig.mass, dtype=np.float64)
     # skipping values[0] alone left the other components' zero modes as the first entries
-    nonzero = np.sort(values[nonzero_modes(eig)])
+    modes = nonzero_modes(eig)
+    area = float(np.sum(mass))
+    if op is not None:
+        from ..graph import neighbor_graph
+
+        main = _large_components(neighbor_graph(op), MIN_COMPONENT)[0]
+        if not main.all():
+            _check_finite(eig, "vectors")
+            vectors = np.asarray(eig.vectors, dtype=np.float64)[main][:, modes]
+            share = mass[main] @ vectors ** 2   # each mode's M-mass on the shape's own parts
+            modes = modes[share >= 0.5]
+            area = float(np.sum(mass[main]))
+    nonzero = np.sort(values[modes])
     if not len(nonzero):
         raise no_nonzero_eigenvalue(values)
     k = min(k, len(nonzero))
-    area = float(np.sum(eig.mass))
     i = np.arange(1, k + 1)
     dna = nonzero[:k] * area / (4.0 * np.pi * i)
     params = {"k": k, **_eig_source(eig, op)}
