@@ -401,3 +401,27 @@ def test_common_flags_may_come_before_the_command(small_cloud, capsys):
     assert main(["-v", "info", str(small_cloud)]) == 0
     out, err = capsys.readouterr()
     assert "points: 800" in out and "total:" in err
+
+
+def test_info_box_has_the_digits_to_tell_min_from_max_far_from_the_origin(capsys, tmp_path):
+    # 6 significant digits printed y of 4.2e6 ± 1 as "4.2e+06 .. 4.2e+06"
+    import re
+
+    pts = sphere_points(400, seed=5) + np.array([5e5, 4.2e6, 300.0])
+    path = tmp_path / "far.npy"
+    np.save(path, pts)
+    rc, out, _ = run_cli(capsys, "info", path)
+    assert rc == 0
+    line = next(ln for ln in out.splitlines() if ln.startswith("bounding box:"))
+    lo, hi = re.match(r"bounding box: \[(.*)\] \.\. \[(.*)\] \(size", line).groups()
+    lo = [float(v) for v in lo.split(", ")]
+    hi = [float(v) for v in hi.split(", ")]
+    assert all(a < b for a, b in zip(lo, hi)), line
+    # the extent can be read back from the printed corners to 4 digits
+    assert np.allclose(np.subtract(hi, lo), pts.max(0) - pts.min(0), rtol=1e-3)
+    # near the origin the box keeps its 6 digits
+    np.save(path, sphere_points(400, seed=5))
+    rc, out, _ = run_cli(capsys, "info", path)
+    line = next(ln for ln in out.splitlines() if ln.startswith("bounding box:"))
+    assert max(len(v.strip("-").replace(".", "").lstrip("0"))
+               for v in re.findall(r"-?[\d.]+(?:e[-+]\d+)?", line.split("(size")[0])) <= 6

@@ -733,3 +733,79 @@ def test_register_reader_checks_its_arguments(extension, function, error, messag
     with pytest.raises(TypeError, match="name must be a str"):
         register_reader(".foo", lambda p: None, name=5)
     assert ".foo" not in READERS
+
+
+# --------------------------------------------------------- storage resolution (float32 far out)
+# a georeferenced offset: float32 steps 0.5 at 4.2e6, 20 times the torus' median spacing 0.0246
+FAR = np.array([5e5, 4.2e6, 300.0])
+
+
+def _ply_xyz(path, points, dtype):
+    from plyfile import PlyData, PlyElement
+
+    v = np.empty(len(points), dtype=[("x", dtype), ("y", dtype), ("z", dtype)])
+    v["x"], v["y"], v["z"] = np.asarray(points).T
+    PlyData([PlyElement.describe(v, "vertex")]).write(str(path))
+    return str(path)
+
+
+def _pcd_xyz(tmp_path, name, points, data="binary"):
+    cols = {"x": points[:, 0], "y": points[:, 1], "z": points[:, 2]}
+    return _write(tmp_path, name, pcd_bytes(cols, ["F"] * 3, [4] * 3, data=data))
+
+
+def _quantised(path):
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        pcshape.read(path)
+    return [str(w.message) for w in caught
+            if issubclass(w.category, PcshapeWarning) and "quantised" in str(w.message)]
+
+
+@pytest.mark.parametrize("n", [3000, 12000])  # 12000: past the 5000-point sample's shortcut
+def test_float32_far_from_the_origin_warns_once_naming_the_file(tmp_path, n):
+    torus = pcshape.datasets.torus(n, seed=0).points
+    for path in (_ply_xyz(tmp_path / "far.ply", torus + FAR, "f4"),
+                 _pcd_xyz(tmp_path, "far.pcd", torus + FAR),
+                 _pcd_xyz(tmp_path, "far_ascii.pcd", torus + FAR, data="ascii")):
+        found = _quantised(path)
+        assert len(found) == 1, found
+        msg = found[0]
+        assert msg.startswith(f"{path}: ") and "\n" not in msg
+        assert "float32" in msg and "|y| = 4.2e+06 is 0.5" in msg
+        assert "float64" in msg and "offset" in msg  # what to do
+
+
+def test_float32_npy_far_from_the_origin_warns(tmp_path):
+    path = tmp_path / "far.npy"
+    np.save(path, (pcshape.datasets.torus(2000, seed=1).points + FAR).astype(np.float32))
+    assert len(_quantised(str(path))) == 1
+
+
+@pytest.mark.parametrize("n", [3000, 12000])
+def test_float32_near_the_origin_and_float64_far_out_do_not_warn(tmp_path, n):
+    torus = pcshape.datasets.torus(n, seed=0).points
+    paths = [_ply_xyz(tmp_path / "near.ply", torus, "f4"),
+             _pcd_xyz(tmp_path, "near.pcd", torus),
+             _ply_xyz(tmp_path / "far64.ply", torus + FAR, "f8"),
+             _write(tmp_path, "far64.pcd", pcd_bytes(
+                 {"x": torus[:, 0] + FAR[0], "y": torus[:, 1] + FAR[1],
+                  "z": torus[:, 2] + FAR[2]}, ["F"] * 3, [8] * 3, data="binary"))]
+    for path in paths:
+        with warnings.catch_warnings():
+            warnings.simplefilter("error", PcshapeWarning)
+            cloud = pcshape.read(path)
+        assert len(cloud) == n
+
+
+def test_resolution_check_threshold_is_ten_percent_of_the_spacing():
+    from pcshape.io._precision import LIMIT, check_resolution
+
+    grid = np.stack(np.meshgrid(np.arange(30.0), np.arange(30.0), [0.0]), -1).reshape(-1, 3)
+    # a unit grid in int16 steps 1 = its spacing: warned; spacing 10 * 1 / LIMIT: step at the limit
+    with pytest.warns(PcshapeWarning, match=r"as integers \(int16\)"):
+        assert check_resolution(grid, np.dtype(np.int16), "g.ply") == pytest.approx(1.0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", PcshapeWarning)
+        assert check_resolution(grid / LIMIT, np.dtype(np.int16), "g.ply") == pytest.approx(LIMIT)
+        assert check_resolution(grid, np.dtype(np.float64), "g.ply") is None

@@ -113,8 +113,26 @@ def _unit_box(pts, lo, hi, source):
 
 
 
-def _fmt(v: float) -> str:
-    return f"{v:.6g}"
+def _fmt(v: float, digits: int = 6) -> str:
+    return f"{v:.{digits}g}"
+
+
+def _box_digits(lo: list[float], hi: list[float]) -> list[int]:
+    """Per axis, the significant digits that show the box's extent to 4 digits.
+
+    6 digits printed 4.2e6 ± 1.35 as ``4.2e+06 .. 4.2e+06``: a coordinate needs
+    log10(|coordinate| / extent) more digits than the extent's own 4 (at least 6, at most
+    17, float64's round-trip digits)."""
+    import math
+
+    out = []
+    for a, b in zip(lo, hi):
+        extent, top = b - a, max(abs(a), abs(b))
+        if not (extent > 0 and math.isfinite(extent)) or top == 0:
+            out.append(6)
+            continue
+        out.append(min(17, max(6, math.ceil(math.log10(top / extent)) + 4)))
+    return out
 
 
 def run(args: argparse.Namespace) -> int:
@@ -129,13 +147,14 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps(s, indent=2))
         stages.done()
         return 0
+    digits = _box_digits(s["bbox_min"], s["bbox_max"])
     lines = [
         f"file: {s['file'] or args.file}",
         f"points: {s['points']} ({s['dropped']} dropped of {s['points_in_file']} in the file"
         + (f"; {s['duplicates']} exact duplicates" if s["duplicates"] else "") + ")",
-        "bounding box: [" + ", ".join(map(_fmt, s["bbox_min"])) + "] .. ["
-        + ", ".join(map(_fmt, s["bbox_max"])) + "] (size " + " x ".join(map(_fmt, s["bbox_size"]))
-        + ")",
+        "bounding box: [" + ", ".join(map(_fmt, s["bbox_min"], digits)) + "] .. ["
+        + ", ".join(map(_fmt, s["bbox_max"], digits)) + "] (size "
+        + " x ".join(map(_fmt, s["bbox_size"])) + ")",
         "spacing ε (mean nearest-neighbour distance): "
         + (_fmt(s["spacing"]) if s["spacing"] is not None else "undefined (all points identical)"),
     ]

@@ -214,7 +214,10 @@ def read(path: str | os.PathLike, *, min_points: int = MIN_POINTS) -> PointCloud
     Warns
     -----
     PcshapeWarning
-        When points with NaN or inf coordinates were dropped (says how many).
+        When points with NaN or inf coordinates were dropped (says how many); when the file
+        stores the coordinates in a type (float32, float16, integers) whose step at the
+        cloud's largest |coordinate| exceeds 10 % of the median nearest-neighbour distance:
+        the shape is quantised (float32 steps 0.5 at 4.2e6), see ``docs/io.md``.
     """
     path = os.fspath(path)
     _, raw = _parse(path)
@@ -231,6 +234,9 @@ def read(path: str | os.PathLike, *, min_points: int = MIN_POINTS) -> PointCloud
     points, kept = check_points(raw.points, name="the file", min_points=min_points,
                                 drop_nonfinite=True, path=path)
     all_kept = bool(kept.all())
+    from ._precision import check_resolution
+
+    check_resolution(points, getattr(raw, "coord_dtype", None), path)
 
     def pick(values: np.ndarray | None) -> np.ndarray | None:
         if values is None:

@@ -30,6 +30,11 @@ class RawCloud:
     fields : dict of str to (n,) arrays
         Other per-point properties of the file, by name.
     faces : (m, 3) int64 array or None
+    coord_dtype : numpy dtype or None
+        The type the file stores the coordinates in (float32 for most scanners' PLY and
+        PCD files, and binary STL), for the storage-resolution check of
+        :func:`pcshape.read`; float64 or None where the file holds decimal text (its
+        resolution, the digits written, is not checked).
     """
 
     points: np.ndarray
@@ -37,6 +42,7 @@ class RawCloud:
     colors: np.ndarray | None = None
     fields: dict[str, np.ndarray] = field(default_factory=dict)
     faces: np.ndarray | None = None
+    coord_dtype: np.dtype | None = None
 
 
 def _find_triple(columns: dict[str, np.ndarray], options) -> tuple[str, str, str] | None:
@@ -83,7 +89,8 @@ def split_columns(columns: dict[str, np.ndarray], path: str, *, faces=None) -> R
         colors = to_uint8_colors(np.column_stack([columns[c] for c in rgb]))
         used |= set(rgb)
     fields = {name: np.asarray(v) for name, v in columns.items() if name not in used}
-    return RawCloud(points, normals, colors, fields, faces)
+    stored = np.result_type(*(np.asarray(columns[c]).dtype for c in xyz))
+    return RawCloud(points, normals, colors, fields, faces, coord_dtype=stored)
 
 
 def unpack_rgb(packed: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -216,7 +216,9 @@ def _merge(corners: np.ndarray, path: str) -> RawCloud:
 def _stl_binary(path: str, count: int) -> RawCloud:
     dtype = np.dtype([("normal", "<f4", (3,)), ("corners", "<f4", (3, 3)), ("attr", "<u2")])
     data = np.fromfile(path, dtype=dtype, count=count, offset=84)
-    return _merge(data["corners"].reshape(-1, 3).astype(np.float64), path)
+    raw = _merge(data["corners"].reshape(-1, 3).astype(np.float64), path)
+    raw.coord_dtype = np.dtype(np.float32)  # binary STL is float32 only
+    return raw
 
 
 def _stl_ascii(path: str) -> RawCloud:

@@ -69,4 +69,6 @@ def read_npy(path: str) -> RawCloud:
     if arr.ndim != 2 or arr.shape[1] < 3:
         raise InputError(f"the .npy array must have shape (n, 3) or (n, k>=3), got {arr.shape}",
                          path)
-    return _unnamed(arr.astype(np.float64), path)
+    raw = _unnamed(arr.astype(np.float64), path)
+    raw.coord_dtype = arr.dtype  # float32 arrays are quantised like float32 PLY files
+    return raw
