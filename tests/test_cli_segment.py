@@ -359,3 +359,30 @@ def test_memory_refusal_names_a_subsample_that_fits(xyz_with_nan, tmp_path, caps
     rc, _, err = run_cli(["segment", path, "--segments", "4", "-k", "15", "-o", tmp_path / "x",
                           "--memory-budget", str(int(budget)), "--subsample", n_fit], capsys)
     assert rc == 0, err
+
+
+def test_tau_is_documented_in_unit_box_units_and_the_api_reproduces_the_cli(xyz_with_nan,
+                                                                             tmp_path, capsys):
+    # the command normalises the cloud before segmenting: --tau, t and peak_value are
+    # unit-box values, and pcshape.segment(read(f).normalized(), ...) gives labels.txt
+    import pcshape
+
+    try:
+        main(["segment", "--help"])
+    except SystemExit:
+        pass
+    text = " ".join(capsys.readouterr().out.split())
+    assert "unit box" in text and "pcshape.segment(pcshape.read(FILE).normalized()" in text
+    path, _ = xyz_with_nan
+    out = tmp_path / "seg"
+    rc, _, err = run_cli(["segment", path, "--tau", "0.05", "-k", "20", "-q", "-o", out], capsys)
+    assert rc == 0, err
+    with pytest.warns(pcshape.PcshapeWarning, match="dropped 2"):
+        cloud = pcshape.read(path)
+    seg = pcshape.segment(cloud.normalized(), tau=0.05, k=20)
+    labels = np.loadtxt(out / "labels.txt", dtype=np.int64)
+    assert np.array_equal(labels, cloud.to_input_order(seg.labels))
+    summary = json.loads((out / "segments.json").read_text())
+    assert summary["tau"] == pytest.approx(0.05)
+    assert summary["segments"][0]["peak_value"] == pytest.approx(
+        float(seg.peak_value.max()), rel=1e-9)

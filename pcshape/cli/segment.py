@@ -14,7 +14,8 @@ EXAMPLE = """\
 pcshape segment camel.ply --segments 7 -o camel-seg
     # camel-seg/labels.txt (one label per input point, -1 for dropped points),
     # camel-seg/segments.ply (coloured by segment), camel-seg/segments.json (sizes, peaks, τ,
-    # the persistence diagram)
+    # the persistence diagram; τ, t and peak values are those of the cloud scaled into the
+    # unit box, as pcshape.segment(pcshape.read("camel.ply").normalized(), n_segments=7) gives)
 pcshape segment parts.pcd --auto --types auto -o parts-seg
     # number of segments at the widest relative gap of the lifespans, then segment types by
     # the minimum of the clustering balance
@@ -67,7 +68,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     how.add_argument("--segments", type=parse_positive_int, metavar="K",
                      help="number of segments (τ chosen from the sorted lifespans)")
     how.add_argument("--tau", type=_tau_arg, metavar="X",
-                     help="merge threshold τ in HKS units (a segment survives if its lifespan > τ)")
+                     help="merge threshold τ (a segment survives if its lifespan > τ), in HKS "
+                          "values of the cloud scaled into the unit box, as this command works "
+                          "(the same τ on the file's own units gives other segments); "
+                          "pcshape.segment(pcshape.read(FILE).normalized(), tau=X) gives these "
+                          "segments")
     how.add_argument("--auto", action="store_true",
                      help="choose the number of segments at the widest relative lifespan gap (the default)")
     parser.add_argument("--types", type=_types_arg, metavar="auto|N", default=None,
