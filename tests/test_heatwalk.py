@@ -56,7 +56,7 @@ def test_spheres_get_their_own_regions(spheres):
     assert share.min() >= 0.85
 
 
-@pytest.mark.xfail(strict=True, reason="the big sphere next to the hot end sphere gives 11-16% "
+@pytest.mark.xfail(strict=True, reason="the big sphere next to the hot end sphere gives 11-14% "
                    "of its points (the cap facing it) to that sphere's region: the HKS rises "
                    "monotonically across that neck (docs/heatwalk.md)")
 def test_each_sphere_mostly_in_its_region(spheres):
@@ -561,3 +561,60 @@ def test_propagated_labels_keep_a_samples_minus_one():
     labels = propagate_labels(graph, np.array([0, 199, 300]), np.array([0, -1, 1]))
     assert set(labels[:200]) == {0, -1} and (labels[:200] == -1).sum() == 100
     assert (labels[200:] == 1).all()
+
+
+def _permuted(cloud, k, seed=5):
+    """The cloud's SPCL and k eigenpairs, and the same for a row permutation of it: the
+    operator built anew on the permuted points, the eigenvectors' rows permuted (the walk's
+    own part, without the solver's round-off)."""
+    pts = np.asarray(cloud.points, dtype=np.float64)
+    op = pcshape.spcl(pts)
+    eig = pcshape.eigensystem(op, k)
+    perm = np.random.default_rng(seed).permutation(len(pts))
+    p_op = pcshape.spcl(pts[perm])
+    p_eig = Eigensystem(eig.values, np.ascontiguousarray(eig.vectors[perm]), p_op.mass,
+                        dict(eig.params or {}))
+    return op, eig, p_op, p_eig, perm
+
+
+@pytest.mark.parametrize("name, n, k", [("mechanical_part", 1500, 20),
+                                        ("ball_and_cube", 2000, 30)])
+def test_row_order_does_not_change_the_walk(name, n, k):
+    """A row permutation P of the cloud gives P·labels, label for label, and the same peaks.
+    Cycles of mutual votes collapsed to their smallest input index, so the walk regions
+    depended on the order of the rows: mechanical_part 1500 / 20 eigenpairs, Rand index
+    0.9987 against the permuted run; ball_and_cube 2000 / 30, 158 walk regions against 146,
+    Rand index 0.9768."""
+    op, eig, p_op, p_eig, perm = _permuted(datasets.load(name, n=n), k)
+    a = heat_walk(eig, None, op=op)
+    b = heat_walk(p_eig, None, op=p_op)
+    assert a.params["n_walk_regions"] == b.params["n_walk_regions"]
+    assert np.array_equal(b.labels, a.labels[perm])
+    assert np.array_equal(perm[b.peak], a.peak)
+    assert np.array_equal(b.peak_value, a.peak_value)
+    # the decimated walk too (farthest-point samples of the permuted cloud, same eigenvectors)
+    a = heat_walk(eig, None, op=op, decimate=400)
+    b = heat_walk(p_eig, None, op=p_op, decimate=400)
+    assert np.array_equal(b.labels, a.labels[perm])
+
+
+def test_accumulators_are_numbered_by_decreasing_peak():
+    """Labels follow the heat, not the input order: accumulators by decreasing exemplar HKS,
+    then the dissipator."""
+    op, eig, *_ = _permuted(datasets.load("mechanical_part", n=1500), 20)
+    seg = heat_walk(eig, None, op=op)
+    acc = seg.params["n_accumulators"]
+    assert acc > 3
+    assert (np.diff(seg.peak_value[:acc]) <= 0).all()
+    assert np.array_equal(seg.labels[seg.peak[:acc]], np.arange(acc))
+
+
+def test_farthest_point_sample_ignores_the_row_order():
+    """On a grid many distances tie; they went to the lower index, so the 50 samples of a
+    30 × 30 grid and of a row permutation of it shared 22 positions. Now the same positions,
+    in the same order."""
+    g = datasets.square_grid(30).points
+    perm = np.random.default_rng(1).permutation(len(g))
+    a = farthest_point_sample(g, 50)
+    b = perm[farthest_point_sample(g[perm], 50)]
+    assert np.array_equal(g[a], g[b])

@@ -75,6 +75,7 @@ def _check_eig(eig: Any) -> tuple[np.ndarray, np.ndarray]:
     return values, vectors
 
 
+@functools.lru_cache(maxsize=None)
 def _fps_kernel():
     import numba
 
@@ -95,6 +96,15 @@ def _fps_kernel():
             for i in range(n):
                 if dist[i] > dist[best]:
                     best = i
+                elif dist[i] == dist[best]:
+                    # a tie goes to the lexicographically smallest position, never the lower
+                    # index: the samples must not depend on the order of the rows (a grid
+                    # ties). Inline: a compiled helper in the closure defeats numba's cache
+                    for c in range(3):
+                        if pts[i, c] != pts[best, c]:
+                            if pts[i, c] < pts[best, c]:
+                                best = i
+                            break
             if dist[best] == 0.0:  # every distinct position is taken: the rest are copies
                 return chosen[:j]
             chosen[j] = best
@@ -118,18 +128,28 @@ def farthest_point_sample(points: np.ndarray, m: int) -> np.ndarray:
     than ``m`` when the cloud has fewer distinct positions (copies are never sampled twice). The
     O(n·m) loop is compiled with numba: in NumPy each of the m steps allocates n-vectors, 117 s
     for 10,000 of 100,000 points on the loaded development machine (docs/heatwalk.md).
+
+    The samples do not depend on the order of the rows: the centroid is summed over sorted
+    coordinates (the same bits for any order), and equal distances go to the
+    lexicographically smallest position (a 30 × 30 grid's 50 samples differed under a row
+    permutation while ties went to the lower index). Only copies of one position, which are
+    interchangeable, are told apart by their index.
     """
     pts = np.ascontiguousarray(np.asarray(points, dtype=np.float64)[:, :3])
     n = len(pts)
     m = int(min(max(m, 1), n))
-    first = int(np.argmax(((pts - pts.mean(axis=0)) ** 2).sum(axis=1)))
+    centre = np.sort(pts, axis=0).mean(axis=0)
+    d2 = ((pts - centre) ** 2).sum(axis=1)
+    far = np.flatnonzero(d2 == d2.max())
+    first = int(far[np.lexsort(pts[far].T[::-1])[0]])
     return _fps_kernel()(pts, first, m)
 
 
 def _roots(link: np.ndarray) -> np.ndarray:
     """Roots of the functional graph ``y -> link[y]`` on ``0..m-1``: the smallest member of
-    the cycle each path ends in (a fixed point, or a cycle of mutual votes on equal
-    capacities).
+    the cycle each path ends in (a fixed point, or a cycle of mutual votes). The walk numbers
+    its points in :func:`_walk_order`, so the smallest member is the one with the highest
+    HKS, not the one that came first in the input.
 
     Pointer jumping, vectorised: after K doublings with 2^K ≥ m, ``jump[y] = link^(2^K)(y)``
     lies on y's cycle (a path has fewer than m nodes before it) and ``low[z]`` is the smallest
@@ -145,6 +165,24 @@ def _roots(link: np.ndarray) -> np.ndarray:
         jump = jump[jump]
         span *= 2
     return low[jump]
+
+
+def _walk_order(s1: np.ndarray, points: np.ndarray | None) -> np.ndarray:
+    """The order in which the walk numbers its points: decreasing HKS ``s¹``, equal values
+    by position (x, then y, then z; when the points are known), then the input order.
+
+    Everything in the walk that an index decides -- a cycle of mutual votes collapsing to
+    its first member, ``argmax`` ties, the regions' numbers and so the merge's order among
+    equal flows, the order of the sums over a region -- then follows the heat and the
+    geometry, not the order of the input rows: a row permutation of the cloud gives the
+    same segmentation, permuted. (Before, a cycle went to its smallest input index:
+    mechanical_part, 4,000 points, 60 eigenpairs: 32 segments, 36 after a permutation.)
+    """
+    keys: list[np.ndarray] = [-s1]
+    if points is not None:
+        p = np.asarray(points, dtype=np.float64)
+        keys = [p[:, 2], p[:, 1], p[:, 0], -s1]
+    return np.lexsort(keys)   # the last key first; stable, so the input order decides last
 
 
 def _vote(scaled: np.ndarray, vectors: np.ndarray, s: np.ndarray, exemplars: np.ndarray,
@@ -529,7 +567,10 @@ def heat_walk(eig: Any, t: float | None, *, max_iter: int = 100, dissipator: boo
     Returns
     -------
     Segmentation
-        ``labels`` in 0..n_segments-1 (accumulator regions first, then the dissipator);
+        ``labels`` in 0..n_segments-1 (accumulator regions first, in decreasing order of their
+        exemplar's HKS, then the dissipator). They follow the heat and the positions, not the
+        order of the rows: permuting the cloud's rows (and the eigenvectors') permutes
+        ``labels`` and ``peak`` alike (:func:`_walk_order`);
         ``peak`` the exemplar of each accumulator region (for the dissipator, its point whose
         HKS is closest to the region's mean HKS); ``peak_value`` the heat potential s¹ = HKS
         at the exemplar (for the dissipator: the mean HKS of its points);
@@ -608,6 +649,16 @@ def heat_walk(eig: Any, t: float | None, *, max_iter: int = 100, dissipator: boo
     coef = np.exp(-values * float(t))
     scaled = vec * coef                      # rows A_x with k_t(x, y) = A_x · φ(y)
     s1 = np.einsum("ij,ij->i", scaled, vec)  # step 3: s¹(x) = k_t(x, x), the HKS
+    # walk in the order of decreasing heat (then position), so that no tie or cycle is
+    # decided by the order of the input rows; labels and peaks are mapped back below
+    walk_points = None
+    if op is not None:
+        walk_points = np.asarray(op.points, dtype=np.float64)
+        walk_points = walk_points if samples is None else walk_points[samples]
+    walk_order = _walk_order(s1, walk_points)
+    scaled = np.ascontiguousarray(scaled[walk_order])
+    vec = np.ascontiguousarray(vec[walk_order])
+    s1 = s1[walk_order]
 
     mark = time.perf_counter()
     root, iterations, converged = _accumulate(scaled, vec, s1, max_iter, block_size, tol,
@@ -638,6 +689,7 @@ def heat_walk(eig: Any, t: float | None, *, max_iter: int = 100, dissipator: boo
         is_diss[exemplars] = False  # an exemplar represents its region by definition
         if is_diss.any():
             # drop regions the dissipator emptied; renumber the rest in exemplar order
+            # (the walk's order: decreasing HKS)
             labels = np.where(is_diss, -1, labels)
             kept = np.unique(labels[labels >= 0])
             remap = np.full(n_acc, -1, dtype=np.int64)
@@ -653,6 +705,11 @@ def heat_walk(eig: Any, t: float | None, *, max_iter: int = 100, dissipator: boo
             peak_value = np.append(peak_value, mean_hks)
 
     stages["dissipator"] = time.perf_counter() - mark
+    # back from the walk's order to the input's
+    in_walk_order = np.empty(len(walk_order), dtype=np.int64)
+    in_walk_order[walk_order] = np.arange(len(walk_order))
+    labels = labels[in_walk_order]
+    peak = walk_order[np.asarray(peak, dtype=np.int64)]
     if samples is not None:
         peak = samples[peak]
         mark = time.perf_counter()
