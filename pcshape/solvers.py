@@ -228,7 +228,12 @@ class Factor:
         if backend == "cholmod":
             cholmod = _cholmod_module()
             if cholmod is None:
-                raise ValueError("backend 'cholmod' needs scikit-sparse, which is not installed")
+                from .errors import MissingDependency
+
+                raise MissingDependency(
+                    "backend 'cholmod' needs scikit-sparse, which is not installed: "
+                    "apt-get install libsuitesparse-dev && pip install 'scikit-sparse<0.5' "
+                    "(docs/performance.md), or backend='auto'")
 
             # Nested dissection suits surfaces (separators grow like √n). CHOLMOD's default
             # orders by AMD first and tries METIS only when AMD fills too much; asking for

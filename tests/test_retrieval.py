@@ -16,9 +16,15 @@ def _from_rankings(rankings: dict[int, list[int]], n: int) -> np.ndarray:
     return d
 
 
+def _same(labels) -> np.ndarray:
+    """labels[i] == labels[j] for every pair (np.equal.outer refuses strings before numpy 1.24)."""
+    arr = np.asarray(labels)
+    return arr[:, None] == arr[None, :]
+
+
 def test_perfect_two_classes_of_three():
     labels = ["a", "a", "a", "b", "b", "b"]
-    d = np.where(np.equal.outer(labels, labels), 0.1, 1.0)
+    d = np.where(_same(labels), 0.1, 1.0)
     s = retrieval(d, labels)
     assert s.nearest_neighbor == s.first_tier == s.second_tier == s.dcg == s.top5_hit_rate == 1.0
     # 5 results (fewer than 32): P = 2/5, R = 2/2 -> E = 2PR/(P+R) = 0.8/1.4
@@ -69,7 +75,7 @@ def test_worst_case_relevant_last():
 
 def test_e_measure_uses_the_first_32_results():
     labels = [0] * 20 + [1] * 20
-    d = np.where(np.equal.outer(labels, labels), 0.0, 1.0)
+    d = np.where(_same(labels), 0.0, 1.0)
     s = retrieval(d, labels)
     p, r = 19 / 32, 1.0  # all 19 relevant within the first 32
     assert s.e_measure == pytest.approx(2 * p * r / (p + r))
@@ -117,7 +123,7 @@ def test_callable_as_pcshape_evaluate_retrieval():
     import pcshape
 
     labels = ["a", "a", "b", "b"]
-    d = np.where(np.equal.outer(labels, labels), 0.1, 1.0)
+    d = np.where(_same(labels), 0.1, 1.0)
     assert pcshape.evaluate.retrieval(d, labels) == retrieval(d, labels)
 
 

@@ -770,3 +770,15 @@ def test_solvers_take_numpy_scalars():
     assert S.interpolation_matrix(pts, pts, neighbors=np.int32(3)).nnz == 3 * 500
     assert S.jacobi_radius(L, steps=np.int64(10)) == S.jacobi_radius(L, steps=10)
     np.testing.assert_array_equal(S.dense_eigh(L, m, np.int64(3))[0], S.dense_eigh(L, m, 3)[0])
+
+
+def test_cholmod_without_scikit_sparse_says_how_to_install_it(monkeypatch):
+    # a bare ValueError before, naming no package to install
+    import scipy.sparse as sp
+
+    import pcshape.solvers as solvers
+    from pcshape.errors import MissingDependency
+
+    monkeypatch.setattr(solvers, "_cholmod_module", lambda: None)
+    with pytest.raises(MissingDependency, match=r"pip install 'scikit-sparse<0\.5'"):
+        solvers.Factor(sp.identity(4, format="csc"), backend="cholmod")
