@@ -76,6 +76,16 @@ def test_main_help_and_version(capsys):
     assert "COMMAND" in capsys.readouterr().err
 
 
+def test_the_version_is_the_installed_packages():
+    # written twice (pyproject.toml and pcshape/__init__.py); the installed metadata is the
+    # pyproject's, so a bump of one alone fails here
+    from importlib.metadata import version
+
+    import pcshape
+
+    assert version("pcshape") == pcshape.__version__
+
+
 def test_registry_modules_follow_the_contract():
     import importlib
 
@@ -425,3 +435,18 @@ def test_info_box_has_the_digits_to_tell_min_from_max_far_from_the_origin(capsys
     line = next(ln for ln in out.splitlines() if ln.startswith("bounding box:"))
     assert max(len(v.strip("-").replace(".", "").lstrip("0"))
                for v in re.findall(r"-?[\d.]+(?:e[-+]\d+)?", line.split("(size")[0])) <= 6
+
+
+def test_no_help_imports_numba_or_matplotlib():
+    """`pcshape edges --help` imported the curvature module (numba, scipy) to show two
+    defaults: 1.3-1.6 s against 0.1-0.2 s for the other commands. Checked by what is
+    imported, not by a clock."""
+    code = ("import sys\nfrom pcshape.cli import COMMANDS, main\nheavy = {}\n"
+            "for name in COMMANDS:\n"
+            "    try:\n        main([name, '--help'])\n    except SystemExit:\n        pass\n"
+            "    heavy[name] = sorted(m for m in ('numba', 'matplotlib', 'dask') if m in sys.modules)\n"
+            "print(repr(heavy), file=sys.stderr)\n")
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    heavy = eval(run.stderr.strip().splitlines()[-1])
+    assert set(heavy) == set(COMMANDS)
+    assert all(not mods for mods in heavy.values()), heavy

@@ -21,7 +21,7 @@ OTHER_COLOR = (190, 190, 190)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from ..segmentation.curvature import EDGE_ANGLE, EDGE_RADIUS
+    from ..segmentation import EDGE_ANGLE, EDGE_RADIUS  # not .curvature: it imports numba
 
     parser.add_argument("file", metavar="FILE", help="point cloud or mesh to analyse")
     parser.add_argument("-o", "--output", metavar="OUT.ply", required=True,

@@ -9,6 +9,11 @@ from typing import Any
 
 import numpy as np
 
+# sharp-edge defaults of segmentation.curvature, kept in this light module so that
+# `pcshape edges --help` shows them without importing numba (1.3-1.6 s against 0.1-0.2 s)
+EDGE_ANGLE = 30.0      # degrees: normals that differ by more meet at a sharp edge
+EDGE_RADIUS = 2.0      # × spacing: half-width of the flagged band about the crease
+
 
 @dataclass(frozen=True, eq=False)
 class PersistenceDiagram:

@@ -30,11 +30,9 @@ from numba import njit, prange
 from .._args import expect, is_real, positive
 from ..errors import PcshapeWarning
 from ..graph import _kmeans_1d, _knn_length_graph, _nearest_seed_labels, distinct_points
-from . import Segmentation
+from . import EDGE_ANGLE, EDGE_RADIUS, Segmentation  # noqa: F401  (edge defaults live there)
 
-# Defaults (measured: docs/curvature.md)
-EDGE_ANGLE = 30.0      # degrees: normals that differ by more meet at a sharp edge
-EDGE_RADIUS = 2.0      # × spacing: half-width of the flagged band about the crease
+# Defaults (measured: docs/curvature.md; EDGE_ANGLE 30°, EDGE_RADIUS 2 × spacing)
 BARRIER_RADIUS = 3.0   # × spacing: the wider band that region growing may not cross
 N_CLASSES = 3          # k-means classes of curvature (flat, curved, crease)
 THRESHOLD = 6.0        # degrees: stop merging when the most similar pair differs by more
