@@ -72,3 +72,15 @@ def test_far_from_the_origin_gives_the_same_operator():
     np.testing.assert_allclose(far.mass, near.mass, rtol=1e-7)
     values = [pcshape.eigensystem(op, k=20).values[1:] for op in (near, far)]
     np.testing.assert_allclose(values[1], values[0], rtol=1e-8)
+
+
+def test_row_order_gives_the_same_operator():
+    # robust_laplacian's own result depends on the row order (masses up to 4 % apart on
+    # 2,000 fused-sphere points under a permutation); the adapter feeds it a fixed order
+    pts = pcshape.datasets.fused_spheres(2000, seed=0).points
+    perm = np.random.default_rng(5).permutation(len(pts))
+    a = pcshape.laplacian(pts, method="robust")
+    b = pcshape.laplacian(pts[perm], method="robust")
+    np.testing.assert_allclose(b.mass, a.mass[perm], rtol=1e-12)
+    diff = b.stiffness - a.stiffness[perm][:, perm]
+    assert abs(diff).max() <= 1e-12 * abs(a.stiffness).max()

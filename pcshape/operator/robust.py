@@ -70,14 +70,20 @@ def robust_laplacian(cloud: Any, *, n_neighbors: int = 30, mollify_factor: float
     try:
         # centred: far from the origin (a georeferenced scan at x ~ 5e5 m, y ~ 4e6 m) the
         # library's local Delaunay loses its precision (measured: masses 48 % off, the first
-        # 30 eigenvalues up to 8.5 %); a translation does not change the Laplacian
-        L, M = rl.point_cloud_laplacian(pts - pts.mean(axis=0), mollify_factor=mollify_factor,
+        # 30 eigenvalues up to 8.5 %); a translation does not change the Laplacian. And in
+        # the coordinates' lexicographic order, mapped back after: the library's result
+        # depends on the row order (masses up to 4 % apart under a permutation)
+        order = np.lexsort((pts[:, 2], pts[:, 1], pts[:, 0]))
+        L, M = rl.point_cloud_laplacian(pts[order] - pts.mean(axis=0),
+                                        mollify_factor=mollify_factor,
                                         n_neighbors=min(n_neighbors, len(pts) - 1))
     except RuntimeError as exc:  # the library's own refusal of a degenerate cloud
         raise InputError(f"robust_laplacian could not build a Laplacian: {exc}", source) from None
-    L = sp.csr_matrix(L, dtype=np.float64)
+    rank = np.empty_like(order)
+    rank[order] = np.arange(len(order))   # row i of the caller is row rank[i] of the library's
+    L = sp.csr_matrix(L, dtype=np.float64)[rank][:, rank]
     L = (L + L.T) * 0.5
-    mass = np.asarray(M.diagonal(), dtype=np.float64)
+    mass = np.asarray(M.diagonal(), dtype=np.float64)[rank]
     if not (np.isfinite(mass).all() and np.isfinite(L.data).all()):
         # mollify_factor=1e300 gave mass = inf and a NaN stiffness, refused only later
         raise ValueError(f"mollify_factor={mollify_factor:g} is too large: robust_laplacian's "
