@@ -809,3 +809,46 @@ def test_resolution_check_threshold_is_ten_percent_of_the_spacing():
         warnings.simplefilter("error", PcshapeWarning)
         assert check_resolution(grid / LIMIT, np.dtype(np.int16), "g.ply") == pytest.approx(LIMIT)
         assert check_resolution(grid, np.dtype(np.float64), "g.ply") is None
+
+
+@pytest.mark.parametrize("name", ["far.xyz", "far.csv", "far.pts"])
+def test_decimal_text_with_too_few_digits_far_from_the_origin_warns(tmp_path, name):
+    # np.savetxt(..., fmt="%g") of a georeferenced scan: 6 digits, "4.2e+06" on every row,
+    # 4,789 of 5,000 points copies of others, read without a word before
+    torus = pcshape.datasets.torus(3000, seed=0).points * 0.3 + FAR
+    path = tmp_path / name
+    if name.endswith(".pts"):  # the count line first
+        body = "\n".join(" ".join(f"{v:g}" for v in p) for p in torus)
+        path.write_text(f"{len(torus)}\n{body}\n")
+    else:
+        np.savetxt(path, torus, fmt="%g", delimiter="," if name.endswith(".csv") else " ")
+    found = _quantised(str(path))
+    assert len(found) == 1, found
+    assert found[0].startswith(f"{path}: coordinates are stored as decimal text, whose last "
+                               "digit written at |z| = 300.") and "exact copies" in found[0]
+    assert "more digits" in found[0]
+    coarse = tmp_path / "coarse.xyz"  # near the origin, one decimal: 96.6 % of points merged
+    np.savetxt(coarse, torus - FAR, fmt="%.1f")
+    assert len(_quantised(str(coarse))) == 1
+
+
+def test_decimal_text_with_enough_digits_or_on_an_exact_grid_does_not_warn(tmp_path):
+    torus = pcshape.datasets.torus(3000, seed=0).points * 0.3
+    grid = np.stack(np.meshgrid(np.arange(40), np.arange(40), [0]), -1).reshape(-1, 3)
+    plane = np.c_[torus[:, :2], np.full(len(torus), 5.0)]  # z "5.0" on every row: exact
+    files = {"far17.xyz": (torus + FAR, "%.17g"), "near.xyz": (torus, "%g"),
+             "grid.xyz": (grid, "%d"),  # integers at their own spacing: nothing was lost
+             "plane.xyz": (plane, None), "zeros.xyz": (plane * [1, 1, 0], None),
+             "digits3.xyz": (torus, "%.3f")}  # a digit at 0.14 spacings, 0.28 % copies
+    for name, (points, fmt) in files.items():
+        if fmt is None:  # pcshape's own writer: the shortest repr, "5.0" and "0.0"
+            pcshape.PointCloud(points).write(tmp_path / name)
+        else:
+            np.savetxt(tmp_path / name, points, fmt=fmt)
+        with warnings.catch_warnings():
+            warnings.simplefilter("error", PcshapeWarning)
+            pcshape.read(tmp_path / name)
+    header = tmp_path / "named.txt"  # named columns, x y z not first
+    header.write_text("i x y z\n" + "\n".join(f"{i} {p[0]:g} {p[1]:g} {p[2]:g}"
+                                               for i, p in enumerate(torus + FAR)) + "\n")
+    assert len(_quantised(str(header))) == 1

@@ -236,7 +236,8 @@ def read(path: str | os.PathLike, *, min_points: int = MIN_POINTS) -> PointCloud
     all_kept = bool(kept.all())
     from ._precision import check_resolution
 
-    check_resolution(points, getattr(raw, "coord_dtype", None), path)
+    check_resolution(points, getattr(raw, "coord_dtype", None), path,
+                     step=getattr(raw, "coord_step", None))
 
     def pick(values: np.ndarray | None) -> np.ndarray | None:
         if values is None:

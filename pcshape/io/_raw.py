@@ -33,8 +33,10 @@ class RawCloud:
     coord_dtype : numpy dtype or None
         The type the file stores the coordinates in (float32 for most scanners' PLY and
         PCD files, and binary STL), for the storage-resolution check of
-        :func:`pcshape.read`; float64 or None where the file holds decimal text (its
-        resolution, the digits written, is not checked).
+        :func:`pcshape.read`; float64 or None where the file holds decimal text.
+    coord_step : (3,) array or None
+        Decimal text only: per axis, the place of the last digit written at the largest
+        |coordinate| (the text's resolution), for the same check.
     """
 
     points: np.ndarray
@@ -43,6 +45,7 @@ class RawCloud:
     fields: dict[str, np.ndarray] = field(default_factory=dict)
     faces: np.ndarray | None = None
     coord_dtype: np.dtype | None = None
+    coord_step: np.ndarray | None = None
 
 
 def _find_triple(columns: dict[str, np.ndarray], options) -> tuple[str, str, str] | None:

@@ -23,7 +23,7 @@ import warnings
 import numpy as np
 
 from ..errors import InputError
-from ._raw import RawCloud, split_columns, to_uint8_colors
+from ._raw import POINT_NAMES, RawCloud, _find_triple, split_columns, to_uint8_colors
 
 _SPLIT = re.compile(r"[,;\s]+")
 _COMMENT = ("#", "//", "%", ";")
@@ -119,8 +119,66 @@ def read_text(path: str) -> RawCloud:
         if {"x", "y", "z"} <= lower:
             raw = split_columns(columns, path)
             _integer_fields(raw)
+            keys = list(columns)
+            raw.coord_step = _written_step(lines, first, ncol,
+                                           [keys.index(c) for c in _find_triple(columns, POINT_NAMES)])
             return raw
-    return _unnamed(table, path)
+    raw = _unnamed(table, path)
+    raw.coord_step = _written_step(lines, first, ncol, [0, 1, 2])
+    return raw
+
+
+#: data lines :func:`_written_step` reads the digits of
+STEP_SAMPLE_LINES = 2000
+_NUMBER = re.compile(r"^[+-]?(\d*)(?:\.(\d*))?(?:[eE]([+-]?\d+))?$")
+
+
+def _written_step(lines: list[str], first: int, ncol: int, xyz: list[int]) -> np.ndarray | None:
+    """Per axis, the place of the last digit written, at the largest |coordinate| of the
+    first :data:`STEP_SAMPLE_LINES` data lines (``4.2e+06`` -> 1e5, ``4200001.35`` -> 0.01):
+    the resolution of decimal text, for :func:`pcshape.io._precision.check_resolution`.
+
+    The smallest place among the largest-magnitude values counts (a value whose last digits
+    happen to be zeros is written shorter, so the longest one tells the digits kept). Zeros
+    and an axis whose values are all equal (a plane z = 5.0) say nothing about rounding: the
+    writer's "0.0" or "5.0" is exact, and a constant axis has nothing to resolve (step 0).
+    None when no axis could be read.
+    """
+    step = np.full(3, np.nan)
+    top = np.zeros(3)
+    seen = np.full(3, np.nan)       # the first value of each axis
+    varies = np.zeros(3, dtype=bool)
+    taken = 0
+    for j in range(first, len(lines)):
+        if taken >= STEP_SAMPLE_LINES:
+            break
+        s = lines[j].strip()
+        if not s or s.startswith(_COMMENT):
+            continue
+        words = _words(s, ncol + 1)
+        if len(words) != ncol:
+            continue  # the .pts count line, or an irregular line the reader already judged
+        taken += 1
+        for axis, col in enumerate(xyz):
+            m = _NUMBER.match(words[col])
+            if m is None or not (m.group(1) or m.group(2)):
+                continue  # nan, inf
+            decimals = len(m.group(2) or "")
+            place = 10.0 ** (int(m.group(3) or 0) - decimals)
+            value = float(words[col])
+            if np.isnan(seen[axis]):
+                seen[axis] = value
+            elif value != seen[axis]:
+                varies[axis] = True
+            value = abs(value)
+            if value == 0.0:
+                continue
+            if value > 2.0 * top[axis]:  # a new magnitude: its places are what count now
+                top[axis], step[axis] = value, place
+            elif value >= 0.5 * top[axis]:
+                step[axis] = min(step[axis], place) if np.isfinite(step[axis]) else place
+    step[~varies] = 0.0
+    return None if np.isnan(step).all() else np.nan_to_num(step, nan=0.0)
 
 
 def _fast_table(rest: list[str]) -> tuple[np.ndarray | None, int]:
