@@ -291,15 +291,17 @@ def test_index_and_query_commands(collection, tmp_path, capsys):
     assert code == 0
     assert "6 shapes (6 computed, 0 from checkpoints, 1 skipped)" in out
     assert "skipped broken.ply: " in err
-    code = main(["query", str(folder / "sub" / "torus1.xyz"), "--db", str(db), "--top", "3"])
+    # the sphere: its twin lies 0.006 away, every other shape 0.012 or more (the torus's
+    # twin, 0.016, is farther than a cube, 0.010, at 300 points and 20 eigenpairs)
+    code = main(["query", str(folder / "sub" / "sphere1.xyz"), "--db", str(db), "--top", "3"])
     out, _ = capsys.readouterr()
     assert code == 0
     lines = out.strip().splitlines()
     assert lines[0].split() == ["rank", "distance", "name", "label"]
     assert len(lines) == 4
     first = lines[1].split()
-    assert first[2] == "sub/torus1.xyz" and float(first[1]) == pytest.approx(0.0, abs=1e-9)
-    assert lines[2].split()[3] == "torus"
+    assert first[2] == "sub/sphere1.xyz" and float(first[1]) == pytest.approx(0.0, abs=1e-9)
+    assert lines[2].split()[3] == "sphere"
 
 
 @pytest.mark.parametrize("argv, message", [
