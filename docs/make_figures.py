@@ -186,7 +186,7 @@ def segment(r: Run) -> None:
         eig = pcshape.Eigensystem.load("build/tutorial/camel-eig.npz")
         f = pcshape.hks(eig, 0.02)
         seg = pcshape.persistence_segmentation(op, f, n_segments=7)
-        print(seg.n_segments, "segments, tau =", seg.params["tau"], "sizes", seg.sizes)
+        print(seg.n_segments, f"segments, tau = {seg.params['tau']:.4f}", "sizes", seg.sizes)
         plot.plot_cloud(camel, seg.labels, views=((15, 60), (15, 240)), label="segment",
                         path="build/tutorial/camel-segments.png")
         plot.plot_persistence_diagram(seg.diagram, tau=seg.params["tau"],
