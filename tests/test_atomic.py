@@ -251,3 +251,294 @@ def test_output_check_tries_the_folder(tmp_path):
         check_output_path("/proc/out.ply")
     assert check_output_path(tmp_path / "sub" / "out.ply") == str(tmp_path / "sub" / "out.ply")
     assert list(tmp_path.iterdir()) == []
+
+
+# ---------------------------------------------------------------- sets, locks, names, links
+_LOCKED_COMMIT = textwrap.dedent(r"""
+    import sys
+    from pathlib import Path
+    from pcshape.io.atomic import atomic_outputs
+    folder = Path(sys.argv[1])
+    with atomic_outputs() as outputs:
+        for name in ("labels.txt", "segments.ply", "segments.json"):
+            Path(outputs.path(folder / name)).write_text("new " + name)
+        print("written", flush=True)
+""")
+
+
+def _flock_waiters(pid: int) -> bool:
+    """Whether ``pid`` waits for a flock (``/proc/locks`` lists waiters after ``->``)."""
+    with open("/proc/locks") as fh:
+        return any("->" in line and "FLOCK" in line and f" {pid} " in line for line in fh)
+
+
+@pytest.mark.skipif(not os.path.exists("/proc/locks"), reason="needs Linux's /proc/locks")
+def test_set_commit_waits_for_the_folder_lock(tmp_path):
+    """Two commands committing the same set at once interleaved their renames (3 of 25 races
+    of two `pcshape segment -o out` left labels/json of one run and the PLY of the other):
+    a set's renames now hold an exclusive flock on the folder."""
+    import fcntl
+
+    names = ("labels.txt", "segments.ply", "segments.json")
+    for name in names:
+        (tmp_path / name).write_text("old " + name)
+    fd = os.open(tmp_path, os.O_RDONLY)
+    fcntl.flock(fd, fcntl.LOCK_EX)  # as another committer would, mid-commit
+    proc = subprocess.Popen([sys.executable, "-c", _LOCKED_COMMIT, str(tmp_path)], cwd=ROOT,
+                            stdout=subprocess.PIPE, text=True)
+    try:
+        assert proc.stdout.readline().strip() == "written"
+        deadline = time.monotonic() + 60  # a generous bound on waiting, not a timing check
+        while not _flock_waiters(proc.pid):
+            assert proc.poll() is None, "the set was committed without taking the lock"
+            assert time.monotonic() < deadline, "the committer never waited for the lock"
+            time.sleep(0.01)
+        assert all((tmp_path / n).read_text() == "old " + n for n in names)
+    finally:
+        os.close(fd)  # releases the lock
+        proc.wait(timeout=60)
+        proc.stdout.close()
+    assert proc.returncode == 0
+    assert all((tmp_path / n).read_text() == "new " + n for n in names)
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(names)
+
+
+def test_racing_sets_leave_one_complete_set(tmp_path):
+    """Threads committing different versions of one set: after each race, one version."""
+    import threading
+
+    from pcshape.io.atomic import atomic_outputs
+
+    names = [f"f{i}.txt" for i in range(6)]
+
+    def commit(version, barrier):
+        with atomic_outputs() as outputs:
+            temps = [outputs.path(tmp_path / name) for name in names]
+            for tmp in temps:
+                Path(tmp).write_text(version)
+            barrier.wait()
+    for _ in range(30):
+        barrier = threading.Barrier(2)
+        threads = [threading.Thread(target=commit, args=(v, barrier)) for v in "ab"]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join(timeout=60)
+        assert len({(tmp_path / n).read_text() for n in names}) == 1
+    assert sorted(p.name for p in tmp_path.iterdir()) == names
+
+
+def test_writes_inside_a_set_join_it(tmp_path):
+    """PointCloud.write / Eigensystem.save / pictures use atomic_write; inside atomic_outputs
+    they are replaced with the set, at its end, or not at all (pcshape example wrote hks.ply
+    and eigenvalues.txt before segmenting, and the picture after the set)."""
+    from pcshape.io.atomic import atomic_outputs
+
+    a, b = tmp_path / "a.ply", tmp_path / "b.npz"
+    a.write_text("old a")
+    b.write_text("old b")
+    with pytest.raises(RuntimeError):
+        with atomic_outputs():
+            with atomic_write(a, "w") as fh:
+                fh.write("new a")
+            with atomic_path(b) as tmp:
+                Path(tmp).write_text("new b")
+            assert a.read_text() == "old a"
+            raise RuntimeError("the picture failed")
+    assert (a.read_text(), b.read_text()) == ("old a", "old b")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.ply", "b.npz"]
+    with atomic_outputs() as outputs:
+        with atomic_write(a, "w") as fh:
+            fh.write("new a")
+        with atomic_path(b) as tmp:
+            Path(tmp).write_text("new b")
+        c = outputs.path(tmp_path / "c.ply")
+        with atomic_write(c, "w") as fh:  # a writer given one of the set's temporaries
+            fh.write("new c")
+        assert a.read_text() == "old a"
+    assert (a.read_text(), b.read_text(), (tmp_path / "c.ply").read_text()) == \
+        ("new a", "new b", "new c")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.ply", "b.npz", "c.ply"]
+
+
+def test_write_errors_name_the_output(tmp_path, monkeypatch):
+    """A full disk said only 'No space left on device', naming no file."""
+    from pcshape.io.atomic import atomic_outputs
+
+    target = tmp_path / "out.ply"
+    target.write_text("old")
+    with pytest.raises(OSError) as info:
+        with atomic_write(target, "w") as fh:
+            fh.write("x")
+            raise OSError(28, "No space left on device")  # what fh.write raises
+    assert info.value.filename == str(target) and info.value.errno == 28
+
+    def full(fd):
+        raise OSError(28, "No space left on device")
+    monkeypatch.setattr(os, "fsync", full)
+    for writer in ("write", "path", "set"):
+        with pytest.raises(OSError) as info:
+            if writer == "write":
+                with atomic_write(target, "w") as fh:
+                    fh.write("x")
+            elif writer == "path":
+                with atomic_path(target) as tmp:
+                    Path(tmp).write_text("x")
+            else:
+                with atomic_outputs() as outputs:
+                    Path(outputs.path(target)).write_text("x")
+        assert info.value.filename == str(target), writer
+        assert info.value.errno == 28
+    with pytest.raises(OSError) as info:  # a bare error while the set's file is written
+        with atomic_outputs() as outputs:
+            outputs.path(target)
+            raise OSError(28, "No space left on device")
+    assert info.value.filename == str(target)
+    assert target.read_text() == "old"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out.ply"]
+
+
+def test_long_names_fit(tmp_path):
+    """A 250-character name (any name the file system takes) failed: the temporary's ~14
+    extra characters passed the 255-byte limit."""
+    from pcshape.io.atomic import atomic_outputs
+
+    limit = os.pathconf(tmp_path, "PC_NAME_MAX")
+    names = ["a" * (limit - 4) + ".ply", "é" * ((limit - 5) // 2) + ".json", "b" * limit]
+    for name in names:
+        with atomic_write(tmp_path / name, "w") as fh:
+            fh.write(name)
+        with atomic_path(tmp_path / name) as tmp:
+            assert len(os.fsencode(os.path.basename(tmp))) <= limit
+            assert tmp.endswith(os.path.splitext(name)[1])
+            Path(tmp).write_text(name)
+    with atomic_outputs() as outputs:
+        for name in names:
+            Path(outputs.path(tmp_path / name)).write_text("set " + name)
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(names)
+    assert all((tmp_path / n).read_text() == "set " + n for n in names)
+
+
+@pytest.mark.parametrize("writer", ["write", "path", "set"])
+def test_symbolic_link_written_through(tmp_path, writer):
+    """An output that was a link became a regular file (the link lost, its target stale):
+    the target is replaced, atomically in its own folder, and the link stays."""
+    from pcshape.io.atomic import atomic_outputs
+
+    (tmp_path / "data").mkdir()
+    real = tmp_path / "data" / "real.ply"
+    real.write_text("old")
+    real.chmod(0o640)
+    link = tmp_path / "link.ply"
+    link.symlink_to(os.path.join("data", "real.ply"))
+    dangling = tmp_path / "dangling.ply"
+    dangling.symlink_to(os.path.join("data", "new.ply"))
+    for path in (link, dangling):
+        if writer == "write":
+            with atomic_write(path, "w") as fh:
+                fh.write("new")
+        elif writer == "path":
+            with atomic_path(path) as tmp:
+                assert os.path.dirname(tmp) == str(tmp_path / "data")
+                Path(tmp).write_text("new")
+        else:
+            with atomic_outputs() as outputs:
+                Path(outputs.path(path)).write_text("new")
+        assert path.is_symlink() and path.read_text() == "new"
+    assert real.read_text() == "new" and real.stat().st_mode & 0o777 == 0o640
+    assert sorted(p.name for p in (tmp_path / "data").iterdir()) == ["new.ply", "real.ply"]
+
+
+def test_stale_temporaries_of_dead_processes_removed(tmp_path):
+    """kill -9 leaves a full-size temporary; the next write into the folder removes those of
+    pcshape's own pattern whose process is gone, on this machine, and nothing else."""
+    import pcshape.io.atomic as atomic
+
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait(timeout=60)
+    alive = os.getppid()
+    host = atomic._HOST
+    other = "0" * 6 if host != "0" * 6 else "1" * 6
+    stale = [f".out.pcshape-{host}-{dead.pid}-abcd_123.tmp",
+             f".labels.pcshape-{host}-{dead.pid}-x1y2z3w4.tmp.txt"]
+    kept = [f".out.pcshape-{host}-{alive}-abcd_123.tmp",       # its process still runs
+            f".out.pcshape-{other}-{dead.pid}-abcd_123.tmp",   # another machine's (NFS)
+            f".out.pcshape-{host}-{dead.pid}-abc.tmp",         # not our pattern
+            ".out.ply.tmp", "notes.txt", "out.ply"]
+    for name in stale + kept:
+        (tmp_path / name).write_text("x")
+    (tmp_path / f".d.pcshape-{host}-{dead.pid}-abcd_123.tmp").mkdir()  # not a file
+    kept.append(f".d.pcshape-{host}-{dead.pid}-abcd_123.tmp")
+    with atomic_write(tmp_path / "out.ply", "w") as fh:
+        fh.write("new")
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(kept)
+
+
+# ------------------------------------------------------------ the commands' output sets
+def _snapshot(folder: Path) -> dict[str, bytes]:
+    return {p.name: p.read_bytes() for p in sorted(folder.iterdir())}
+
+
+def test_example_files_are_one_set(tmp_path, monkeypatch, capsys):
+    """pcshape example wrote hks.ply and eigenvalues.txt before segmenting and the picture
+    after its set: a failure (or Ctrl-C) late left new HKS files beside old segments, which
+    pcshape view combined. Now all six are replaced together or not at all."""
+    import pcshape.plot
+    from pcshape.cli import main
+
+    out = tmp_path / "ex"
+    args = ["example", "-o", str(out), "-n", "300", "-k", "10", "-q"]
+    assert main(args + ["--shape", "torus"]) == 0
+    before = _snapshot(out)
+    assert sorted(before) == ["eigenvalues.txt", "example.png", "hks.ply", "labels.txt",
+                              "segmented.ply", "segments.json"]
+
+    def picture_fails(*a, **k):
+        raise OSError(28, "No space left on device", str(out / "example.png"))
+    monkeypatch.setattr(pcshape.plot, "plot_panels", picture_fails)
+    capsys.readouterr()
+    assert main(args + ["--shape", "sphere"]) == 1
+    assert "example.png: No space left on device" in capsys.readouterr().err
+    assert _snapshot(out) == before  # hidden temporaries gone too
+    monkeypatch.undo()
+    assert main(args + ["--shape", "sphere"]) == 0
+    after = _snapshot(out)
+    assert sorted(after) == sorted(before)
+    assert all(after[name] != before[name] for name in after)
+
+
+def test_hks_png_and_save_eig_are_one_set(tmp_path, monkeypatch, capsys):
+    """With --png/--save-eig the PLY (and the npz) had been replaced when a later file
+    failed; a full disk named no file."""
+    import pcshape.plot
+    from pcshape import datasets
+    from pcshape.cli import main
+
+    shape = datasets.sphere(300, seed=1)
+    src = tmp_path / "s.xyz"
+    np.savetxt(src, np.asarray(getattr(shape, "points", shape)), fmt="%.6f")
+    outs = [tmp_path / "h.ply", tmp_path / "e.npz", tmp_path / "h.png"]
+    for p in outs:
+        p.write_bytes(b"old")
+    args = ["hks", str(src), "-k", "10", "-t", "0.1", "-q", "-o", str(outs[0]),
+            "--save-eig", str(outs[1]), "--png", str(outs[2])]
+
+    def picture_fails(*a, **k):
+        raise RuntimeError("no picture")
+    monkeypatch.setattr(pcshape.plot, "save_field_png", picture_fails)
+    assert main(args) == 1
+    assert all(p.read_bytes() == b"old" for p in outs)
+    monkeypatch.undo()
+
+    def full(fd):
+        raise OSError(28, "No space left on device")
+    monkeypatch.setattr(os, "fsync", full)
+    capsys.readouterr()
+    assert main(args) == 1
+    err = capsys.readouterr().err.strip()
+    assert err == f"pcshape: error: {outs[0]}: No space left on device"
+    assert all(p.read_bytes() == b"old" for p in outs)
+    monkeypatch.undo()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["e.npz", "h.ply", "h.png", "s.xyz"]
+    assert main(args) == 0
+    assert all(p.read_bytes() != b"old" for p in outs)

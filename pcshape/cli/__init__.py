@@ -4,15 +4,21 @@ Each subcommand lives in its own module of this package and exposes ``HELP``
 (one line), ``EXAMPLE`` (a worked example shown by ``--help``), ``add_arguments(parser)``
 and ``run(args) -> int``. Heavy imports happen inside ``run`` so start-up stays fast.
 
-Exit status: 0 success, 2 bad input (``pcshape: error: FILE: what is wrong``), 1 failure.
+Exit status: 0 success, 2 bad input (``pcshape: error: FILE: what is wrong``), 1 failure;
+interrupted: 130 (Ctrl-C), 143 (SIGTERM: ``timeout``, ``kill``, SLURM, ``docker stop``), 129
+(SIGHUP), each after one line ``pcshape: error: interrupted`` and the removal of the
+command's temporary files.
 """
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
 import re
+import signal
 import sys
-from typing import Sequence
+import threading
+from typing import Iterator, Sequence
 
 # subcommand -> module in this package; a module that is absent is simply not offered yet
 COMMANDS: dict[str, str] = {
@@ -92,8 +98,60 @@ def _common_flags_after_command(argv: list[str]) -> list[str]:
     return argv
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM or SIGHUP, raised in the main thread as Ctrl-C is.
+
+    A KeyboardInterrupt, so that every ``except KeyboardInterrupt``/``except BaseException``
+    that cleans up after Ctrl-C (temporary files, checkpoints) does the same for these."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+
+
+@contextlib.contextmanager
+def _termination_as_interrupt(received: list[int]) -> Iterator[None]:
+    """SIGTERM/SIGHUP raise :class:`Terminated` while the command runs; handlers restored after.
+
+    Python's default for them is to die at once, leaving full-size temporary files behind
+    (up to 69 MB each, measured). Only the first signal raises: a second one while cleaning
+    up must not cut the cleanup short (SIGKILL still ends the process)."""
+    names = [n for n in ("SIGTERM", "SIGHUP") if hasattr(signal, n)]
+    if threading.current_thread() is not threading.main_thread():
+        yield  # signal handlers can only be set in the main thread (main() called elsewhere)
+        return
+
+    def handler(signum, frame):
+        received.append(signum)
+        if len(received) == 1:
+            raise Terminated(signum)
+
+    previous = {}
+    try:
+        for name in names:
+            num = getattr(signal, name)
+            previous[num] = signal.signal(num, handler)
+        yield
+    finally:
+        for num, old in previous.items():
+            signal.signal(num, old)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``pcshape`` console script; returns the exit status."""
+    received: list[int] = []
+    try:
+        with _termination_as_interrupt(received):
+            status = _main(argv)
+    except KeyboardInterrupt:  # a signal between the command's end and the handlers' removal
+        from ._common import error
+
+        error("interrupted")
+        status = 130
+    return 128 + received[0] if received else status
+
+
+def _main(argv: Sequence[str] | None) -> int:
     from ._common import EXIT_FAILURE, error, run_command
 
     try:

@@ -69,52 +69,54 @@ def run(args: argparse.Namespace) -> int:
     with stages.stage("shape"):
         cloud = make_shape(args.shape, args.n, args.seed)
     op, eig, times, h = compute(cloud, k=args.k, n_times=DEFAULT_TIMES, stages=stages)
+    labels, point_types, summary = _segment(op, eig, stages)
     written: list[tuple[str, str]] = []
 
     def path(name: str) -> str:
         return os.path.join(outdir, name)
 
-    with stages.stage("write"):
-        os.makedirs(outdir, exist_ok=True)
-        cloud.__class__(cloud.points, colors=colorize(h[:, 0])).write(
-            path("hks.ply"), **hks_fields(times, h))
-        written.append(("hks.ply", f"{len(cloud)} points, HKS at {len(times)} times "
-                                   "(properties hks_t...), coloured by the smallest t"))
-        with atomic_write(path("eigenvalues.txt"), "w") as fh:
-            fh.write(f"# {eig.k} smallest eigenvalues of L phi = lambda M phi "
-                     f"({op.method} operator, {len(cloud)} points of {args.shape}, unit box)\n")
-            np.savetxt(fh, eig.values, fmt="%.10g")
-        written.append(("eigenvalues.txt", f"{eig.k} eigenvalues, ascending"))
+    # the six files describe one run: written to temporaries and renamed together at the end,
+    # so an interruption, a full disk or a failing picture leaves the previous run's set
+    # whole (they were written in three steps: a Ctrl-C after the HKS left the new hks.ply
+    # beside the old labels, which pcshape view then combined)
+    with atomic_outputs():
+        with stages.stage("write"):
+            os.makedirs(outdir, exist_ok=True)
+            cloud.__class__(cloud.points, colors=colorize(h[:, 0])).write(
+                path("hks.ply"), **hks_fields(times, h))
+            written.append(("hks.ply", f"{len(cloud)} points, HKS at {len(times)} times "
+                                       "(properties hks_t...), coloured by the smallest t"))
+            with atomic_write(path("eigenvalues.txt"), "w") as fh:
+                fh.write(f"# {eig.k} smallest eigenvalues of L phi = lambda M phi "
+                         f"({op.method} operator, {len(cloud)} points of {args.shape}, "
+                         "unit box)\n")
+                np.savetxt(fh, eig.values, fmt="%.10g")
+            written.append(("eigenvalues.txt", f"{eig.k} eigenvalues, ascending"))
+            with atomic_write(path("labels.txt"), "w") as fh:
+                np.savetxt(fh, labels, fmt="%d")
+            palette = _label_colors(labels)
+            # the properties pcshape segment's PLY has, so one reader serves both
+            fields = {"segment": labels.astype(np.int32)}
+            if point_types is not None:
+                fields["type"] = point_types.astype(np.int32)
+            cloud.__class__(cloud.points, colors=palette).write(path("segmented.ply"), **fields)
+            with atomic_write(path("segments.json"), "w") as fh:
+                json.dump(summary, fh, indent=2)
+                fh.write("\n")
+        written.append(("labels.txt", f"segment label of each point "
+                                      f"({summary['n_segments']} segments)"))
+        written.append(("segmented.ply", "the points coloured by segment (properties "
+                                         "'segment' and 'type')"))
+        written.append(("segments.json", "segment sizes, peaks, types and parameters (the "
+                                         "layout of pcshape segment's)"))
+        with stages.stage("picture"):
+            from ..plot import plot_panels
 
-    labels, point_types, summary = _segment(op, eig, stages)
-    with stages.stage("write segmentation"), atomic_outputs() as outputs:
-        # one result in three files: replaced together or not at all
-        with open(outputs.path(path("labels.txt")), "w") as fh:
-            np.savetxt(fh, labels, fmt="%d")
-        palette = _label_colors(labels)
-        # the properties pcshape segment's PLY has, so one reader serves both
-        fields = {"segment": labels.astype(np.int32)}
-        if point_types is not None:
-            fields["type"] = point_types.astype(np.int32)
-        cloud.__class__(cloud.points, colors=palette).write(outputs.path(path("segmented.ply")),
-                                                            **fields)
-        with open(outputs.path(path("segments.json")), "w") as fh:
-            json.dump(summary, fh, indent=2)
-            fh.write("\n")
-    written.append(("labels.txt", f"segment label of each point "
-                                  f"({summary['n_segments']} segments)"))
-    written.append(("segmented.ply", "the points coloured by segment (properties 'segment' "
-                                     "and 'type')"))
-    written.append(("segments.json", "segment sizes, peaks, types and parameters (the layout "
-                                     "of pcshape segment's)"))
-    with stages.stage("picture"):
-        from ..plot import plot_panels
-
-        plot_panels([(cloud, h[:, 0], f"HKS, t = {times[0]:.3g}"),
-                     (cloud, labels, f"{summary['n_segments']} segments")],
-                    clip=1, up="z", view=(20, 70), path=path("example.png"))
-    written.append(("example.png", "picture of the HKS and the segments "
-                                   "(pcshape view OUTDIR: an interactive one)"))
+            plot_panels([(cloud, h[:, 0], f"HKS, t = {times[0]:.3g}"),
+                         (cloud, labels, f"{summary['n_segments']} segments")],
+                        clip=1, up="z", view=(20, 70), path=path("example.png"))
+        written.append(("example.png", "picture of the HKS and the segments "
+                                       "(pcshape view OUTDIR: an interactive one)"))
 
     drop_stale_viewer(outdir, stages)
     stages.note(f"pcshape example: {args.shape}, {len(cloud)} points, k = {eig.k}; "

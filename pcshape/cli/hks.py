@@ -138,6 +138,7 @@ def hks_fields(times, h) -> dict:
 def run(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
+    from ..io.atomic import atomic_outputs
     from ._common import colorize
 
     stages = Stages(args)
@@ -164,11 +165,19 @@ def run(args: argparse.Namespace) -> int:
                 # weights (as the fast eigensolver extends its eigenvectors); a subsample
                 # point keeps its own value. Weights are scale-free: the file's units do.
                 h = interpolation_matrix(sub.cloud.points, cloud.points) @ h
-    with stages.stage("write"):
-        colored = replace(cloud, colors=colorize(h[:, 0]))
-        colored.write(out, **beside_input_fields(cloud, hks_fields(times, h)))
-        if args.save_eig is not None:
-            eig.save(args.save_eig)
+    # the PLY, --save-eig's npz and --png's picture are replaced together, at the end
+    with atomic_outputs():
+        with stages.stage("write"):
+            colored = replace(cloud, colors=colorize(h[:, 0]))
+            colored.write(out, **beside_input_fields(cloud, hks_fields(times, h)))
+            if args.save_eig is not None:
+                eig.save(args.save_eig)
+        if args.png is not None:
+            from ..plot import save_field_png
+
+            with stages.stage("picture"):
+                save_field_png(args, cloud, h[:, 0], title=f"HKS, t = {times[0]:.3g}",
+                               label="HKS", clip=1)
     stages.note(f"wrote {out}: {len(cloud)} points, {len(times)} HKS field(s) "
                 f"(t = {', '.join(f'{t:.3g}' for t in times)}), k = {eig.k}, operator {op.method}"
                 + ("" if sub is None else
@@ -177,10 +186,6 @@ def run(args: argparse.Namespace) -> int:
         stages.note(f"wrote {args.save_eig}: {eig.k} eigenpairs"
                     + ("" if sub is None else f" of the {len(sub.index)}-point subsample"))
     if args.png is not None:
-        from ..plot import save_field_png
-
-        with stages.stage("picture"):
-            save_field_png(args, cloud, h[:, 0], title=f"HKS, t = {times[0]:.3g}", label="HKS", clip=1)
         stages.note(f"wrote {args.png}")
     stages.done()
     return 0

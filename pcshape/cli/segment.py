@@ -363,6 +363,11 @@ def run(args: argparse.Namespace) -> int:
             replace(cloud, colors=colors).write(ply, **beside_input_fields(cloud, fields))
             with open(outputs.path(os.path.join(outdir, "segments.json")), "w") as fh:
                 json.dump(summary, fh, indent=1)
+            if args.png is not None:  # --png's picture belongs to the set (timed in "write")
+                from ..plot import save_field_png
+
+                save_field_png(args, cloud, labels, categorical=True, label="segment",
+                               title=f"{seg.method}: {seg.n_segments} segments")
     extra = (f", {types.n_types} type{'s' if types.n_types != 1 else ''}" if types is not None
              else "")
     tau = summary["tau"]
@@ -372,11 +377,6 @@ def run(args: argparse.Namespace) -> int:
                 + ("" if sub is None else f" (segmented on a {len(sub.index)}-point subsample)")
                 + (f" (τ = {tau:.4g})" if tau is not None else ""))
     if args.png is not None:
-        from ..plot import save_field_png
-
-        with stages.stage("picture"):
-            save_field_png(args, cloud, labels, categorical=True, label="segment",
-                           title=f"{seg.method}: {seg.n_segments} segments")
         stages.note(f"wrote {args.png}")
     stages.done()
     return 0
