@@ -106,11 +106,14 @@ def expand(source: str | os.PathLike | Sequence[str | os.PathLike]) -> list[tupl
     elif glob.has_magic(source):
         paths = glob.glob(source, recursive=True)
         root = _fixed_prefix(source)
-    elif os.path.isfile(source):
+    elif os.path.lexists(source):  # a FIFO or dangling link too: index_files says what it is
         return [(os.path.basename(source), source)]
     else:
         raise InputError("no such file or folder, and no file matches it as a pattern", source)
-    paths = [p for p in paths if os.path.isfile(p) and os.path.splitext(p)[1].lower() in EXTENSIONS
+    # FIFOs, devices and dangling links stay in: index_files names each as skipped (isfile
+    # left them out without a word)
+    paths = [p for p in paths if not os.path.isdir(p)
+             and os.path.splitext(p)[1].lower() in EXTENSIONS
              and not os.path.basename(p).startswith(".")]
     out = sorted((Path(os.path.relpath(p, root)).as_posix(), p) for p in paths)
     if not out:
@@ -157,7 +160,10 @@ def read_labels(path: str | os.PathLike) -> dict[str, str]:
     """
     from .errors import PcshapeWarning
 
-    path = os.fspath(path)
+    from .io import check_file
+
+    # a FIFO blocked open() forever, a device never ends: refused as pcshape.read refuses them
+    path = check_file(path, allow_empty=True)
     try:
         # utf-8-sig: Excel's "CSV UTF-8" starts with a BOM, which would stick to the first name
         with open(path, newline="", encoding="utf-8-sig") as fh:
@@ -579,9 +585,15 @@ def index_files(source: Any, db: str | os.PathLike, *, build: dict[str, Any] | N
     notes: dict[str, tuple[str, ...]] = {}  # the warnings describing each file gave
     reused: list[str] = []
     todo: list[tuple[str, str]] = []
+    from .io import check_file
+
     for name, path in files:
         try:
+            check_file(path)  # hashing a FIFO would block forever: refused by name first
             keys[name] = part_key(path, build)
+        except InputError as exc:
+            fail(name, exc.reason)
+            continue
         except OSError as exc:
             fail(name, f"cannot read ({exc.strerror or exc})")
             continue

@@ -91,6 +91,8 @@ class Eigensystem:
 
         if not os.path.exists(path):
             raise InputError("no such eigensystem file", path)
+        if not os.path.isfile(path):  # a FIFO would block open() forever, a device never end
+            raise InputError("not a regular file (an eigensystem is an .npz file)", path)
         try:
             with open(path, "rb") as fh:
                 magic = fh.read(4)
@@ -327,7 +329,7 @@ def eigensystem(op: Any, k: int = 300, *, method: Literal["exact", "fast"] = "ex
     if folder is not None:
         key = operator_key(L, mass, params)
         path = folder / f"eig-{key}.npz"
-        if path.exists():
+        if path.exists() or path.is_symlink():  # a non-file entry is a bad one: load says so
             from .errors import InputError
             try:
                 cached = Eigensystem.load(path, key=key)

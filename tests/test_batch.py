@@ -872,3 +872,37 @@ def test_the_local_cluster_silences_distributed_logs(monkeypatch):
         assert isinstance(client, FakeClient)
     assert made["silence_logs"] >= logging.CRITICAL and made["n_workers"] == 2
     assert made["closed"]
+
+
+# ------------------------------------------------ FIFOs and dangling links among the inputs
+def _run_with_timeout(code: str, cwd: Path) -> subprocess.CompletedProcess:
+    """``code`` in a fresh interpreter: a FIFO that blocks fails the test instead of hanging it."""
+    return subprocess.run([sys.executable, "-c", code], cwd=cwd, capture_output=True, text=True,
+                          timeout=120)
+
+
+def test_read_labels_refuses_a_fifo(tmp_path):
+    os.mkfifo(tmp_path / "labels.csv")
+    done = _run_with_timeout(
+        "from pcshape.batch import read_labels\nfrom pcshape import InputError\n"
+        "try:\n    read_labels('labels.csv')\nexcept InputError as e:\n    print('REFUSED', e)\n",
+        tmp_path)
+    assert "REFUSED labels.csv: not a regular file" in done.stdout, done.stderr
+
+
+def test_fifos_and_dangling_links_are_named_as_skipped(tmp_path):
+    shp = tmp_path / "shp"
+    shp.mkdir()
+    for name in ("sphere", "torus"):
+        np.savetxt(shp / f"{name}.xyz", SHAPES[name](300, seed=0).points)
+    os.mkfifo(shp / "fifo.xyz")
+    os.symlink("nowhere.xyz", shp / "dangling.xyz")
+    assert [n for n, _ in expand(shp)] == ["dangling.xyz", "fifo.xyz", "sphere.xyz", "torus.xyz"]
+    assert expand(shp / "fifo.xyz") == [("fifo.xyz", str(shp / "fifo.xyz"))]
+    done = _run_with_timeout(
+        "from pcshape.batch import index_files\n"
+        "r = index_files('shp', 'db.npz', build={'k': 10}, jobs=0)\n"
+        "print(sorted(r.computed), sorted(r.failed))\n", tmp_path)
+    assert done.stdout.strip() == (
+        "['sphere.xyz', 'torus.xyz'] [('dangling.xyz', 'no such file (a dangling symbolic "
+        "link)'), ('fifo.xyz', 'not a regular file')]"), done.stderr

@@ -852,3 +852,49 @@ def test_decimal_text_with_enough_digits_or_on_an_exact_grid_does_not_warn(tmp_p
     header.write_text("i x y z\n" + "\n".join(f"{i} {p[0]:g} {p[1]:g} {p[2]:g}"
                                                for i, p in enumerate(torus + FAR)) + "\n")
     assert len(_quantised(str(header))) == 1
+
+
+# ------------------------------------------- huge files: refused before being read whole
+HUGE = 20 * 2**30  # sparse: no disk used, but 18 s and 21 GB when read whole
+
+
+@pytest.mark.parametrize("ext, reason", [(".pcd", "not a PCD file"), (".xyz", "NUL bytes"),
+                                         (".txt", "NUL bytes"), (".off", "NUL bytes"),
+                                         (".obj", "NUL bytes")])
+def test_a_huge_file_of_zeros_is_refused_from_its_first_bytes(tmp_path, monkeypatch, ext,
+                                                               reason):
+    # the budget would refuse it too: unlimited, so only the look at the head refuses it
+    monkeypatch.setenv("PCSHAPE_MEMORY_BUDGET", "none")
+    path = tmp_path / f"z{ext}"
+    with open(path, "wb") as fh:
+        fh.truncate(HUGE)
+    with pytest.raises(InputError, match=reason) as info:
+        pcshape.read(path)
+    assert str(path) in str(info.value)
+
+
+PCD_HEAD = (b"VERSION .7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 1\n"
+            b"WIDTH 100000000\nHEIGHT 1\nPOINTS 100000000\nDATA binary\n")
+
+
+# text heads longer than the 64 kB a reader looks at first (then the sparse zeros follow)
+@pytest.mark.parametrize("ext, head", [(".xyz", b"1 2 3\n" * 20000),
+                                       (".off", b"OFF\n1 0 0\n" + b"0 0 0\n" * 20000),
+                                       (".obj", b"v 1 2 3\n" * 20000), (".pcd", PCD_HEAD)],
+                         ids=["xyz", "off", "obj", "pcd"])
+def test_a_file_whose_parse_is_over_the_budget_is_refused_before_it_is_read(
+        tmp_path, monkeypatch, ext, head):
+    from pcshape.errors import MemoryBudgetError
+
+    monkeypatch.setenv("PCSHAPE_MEMORY_BUDGET", "1GB")
+    path = tmp_path / f"big{ext}"
+    with open(path, "wb") as fh:  # a real head, then 2 GB of sparse zeros
+        fh.write(head)
+        fh.truncate(2 * 2**30)
+    with pytest.raises(MemoryBudgetError, match="over the memory budget of 1 GB") as info:
+        pcshape.read(path)
+    message = str(info.value)
+    assert message.startswith(f"{path}: reading this 2.15 GB ") and "\n" not in message
+    # an ordinary file is read under that budget
+    np.savetxt(tmp_path / "ok.xyz", PTS)
+    assert len(pcshape.read(tmp_path / "ok.xyz")) == len(PTS)

@@ -782,3 +782,64 @@ def test_cholmod_without_scikit_sparse_says_how_to_install_it(monkeypatch):
     monkeypatch.setattr(solvers, "_cholmod_module", lambda: None)
     with pytest.raises(MissingDependency, match=r"pip install 'scikit-sparse<0\.5'"):
         solvers.Factor(sp.identity(4, format="csc"), backend="cholmod")
+
+
+# ------------------------------------------------ FIFOs and non-files where a file should be
+def _run_with_timeout(code: str, cwd) -> "subprocess.CompletedProcess[str]":
+    """Run ``code`` in a fresh interpreter: a FIFO that blocks must fail the test, not hang it."""
+    import subprocess
+    import sys
+
+    return subprocess.run([sys.executable, "-c", code], cwd=cwd, capture_output=True,
+                          text=True, timeout=60)
+
+
+def test_load_refuses_a_fifo(tmp_path):
+    import os
+
+    os.mkfifo(tmp_path / "f.npz")
+    done = _run_with_timeout(
+        "import pcshape\ntry:\n    pcshape.Eigensystem.load('f.npz')\n"
+        "except pcshape.InputError as e:\n    print('REFUSED', e)\n", tmp_path)
+    assert "REFUSED f.npz: not a regular file" in done.stdout, done.stderr
+
+
+def test_a_fifo_in_the_cache_is_a_bad_entry_recomputed(tmp_path):
+    import os
+
+    n = 300
+    op = (path_operator(n), np.linspace(1, 2, n))
+    eigensystem(op, k=6, cache=tmp_path / "c")
+    (entry,) = (tmp_path / "c").glob("eig-*.npz")
+    entry.unlink()
+    os.mkfifo(entry)
+    code = ("import warnings, numpy as np, scipy.sparse as sp\n"
+            "from pcshape.spectrum import eigensystem\n"
+            f"n = {n}\nmain = np.full(n, 2.0); main[[0, -1]] = 1.0\n"
+            "L = sp.diags([main, -np.ones(n - 1), -np.ones(n - 1)], [0, 1, -1], format='csr')\n"
+            "with warnings.catch_warnings(record=True) as w:\n"
+            "    warnings.simplefilter('always')\n"
+            "    e = eigensystem((L, np.linspace(1, 2, n)), k=6, cache='c')\n"
+            "print(len(e.values), [str(x.message) for x in w])\n")
+    done = _run_with_timeout(code, tmp_path)
+    assert done.stdout.startswith("6 ") and "bad cache file" in done.stdout, done.stderr
+    assert "not a regular file" in done.stdout
+    Eigensystem.load(entry)  # replaced by a good file
+
+
+def test_cache_option_naming_a_file_is_refused_up_front(tmp_path, capsys, monkeypatch):
+    from pcshape import datasets
+    from pcshape.cli import main
+
+    cloud = tmp_path / "s.xyz"
+    np.savetxt(cloud, datasets.sphere(200).points)
+    (tmp_path / "cf").write_text("")
+    assert main(["hks", str(cloud), "-k", "5", "-o", str(tmp_path / "a.ply"),
+                 "--cache", str(tmp_path / "cf"), "-q"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == (f"pcshape: error: --cache: {tmp_path / 'cf'} exists and is not a folder; "
+                   "the eigensystem cache is a folder: name another one, or move the file away")
+    assert not (tmp_path / "a.ply").exists()
+    monkeypatch.setenv("PCSHAPE_CACHE", str(tmp_path / "cf"))
+    assert main(["hks", str(cloud), "-k", "5", "-o", str(tmp_path / "a.ply"), "-q"]) == 2
+    assert "PCSHAPE_CACHE=" in capsys.readouterr().err

@@ -527,3 +527,14 @@ def test_write_viewer_takes_numpy_scalars(tmp_path):
     info = write_viewer(PointCloud(pts), tmp_path / "v.html", max_points=np.int64(20),
                         seed=np.int32(1), fields={"x": pts[:, 0]})
     assert info.n_shown == 20 and "x" in info.fields
+
+
+def test_names_and_titles_that_are_not_utf8_are_shown_with_a_replacement(tmp_path):
+    # os.fsdecode keeps the byte \xff as the surrogate \udcff, which UTF-8 cannot encode: the
+    # page crashed with UnicodeEncodeError
+    name = os.fsdecode(b"\xff.xyz")
+    np.savetxt(tmp_path / name, two_colour_torus(300).points)
+    write_viewer(tmp_path / name, tmp_path / "a.html")
+    assert "<title>\ufffd.xyz" in (tmp_path / "a.html").read_text(encoding="utf-8")
+    write_viewer(tmp_path / name, tmp_path / "b.html", title=os.fsdecode(b"t\xfe"))
+    assert "<title>t\ufffd" in (tmp_path / "b.html").read_text(encoding="utf-8")

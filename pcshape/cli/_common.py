@@ -73,6 +73,19 @@ def _oserror_message(exc: OSError) -> str:
     return reason
 
 
+def _bad_cache(option: str | None) -> str | None:
+    """Why the eigensystem cache folder (``--cache``, else ``PCSHAPE_CACHE``) is unusable:
+    an existing entry that is not a folder; None when it is usable or not asked for."""
+    from ..spectrum import CACHE_ENV
+
+    folder = option if option is not None else os.environ.get(CACHE_ENV, "").strip() or None
+    if folder is None or os.path.isdir(folder) or not os.path.lexists(folder):
+        return None
+    where = "--cache" if option is not None else f"{CACHE_ENV}={folder!r}"
+    return (f"{where}: {folder} exists and is not a folder; the eigensystem cache "
+            "is a folder: name another one, or move the file away")
+
+
 def run_command(module: Any, args: argparse.Namespace) -> int:
     """Run a subcommand, turning every failure into one line and an exit status."""
     from ..errors import InputError, MemoryBudgetError, MissingDependency, PcshapeWarning
@@ -105,6 +118,11 @@ def run_command(module: Any, args: argparse.Namespace) -> int:
                     return EXIT_BAD_INPUT
             if budget is not None:
                 os.environ[ENV_VAR] = budget
+            if hasattr(args, "cache"):
+                bad = _bad_cache(args.cache)
+                if bad:  # found only when the cache was written, as "File exists", exit 1
+                    error(bad)
+                    return EXIT_BAD_INPUT
             return int(module.run(args) or 0)
         except InputError as exc:
             error(str(exc))

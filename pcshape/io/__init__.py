@@ -19,7 +19,7 @@ from typing import Any, Callable
 import numpy as np
 
 from ..cloud import MIN_POINTS, PointCloud, check_points
-from ..errors import InputError
+from ..errors import InputError, MemoryBudgetError
 from ._raw import RawCloud
 from .mesh import Mesh, MeshSample, sample_mesh
 
@@ -160,6 +160,81 @@ def check_file(path: str | os.PathLike, *, allow_empty: bool = False) -> str:
     return path
 
 
+#: bytes a reader looks at before it reads a file whole: enough for a PCD header and a few
+#: hundred lines of text, so a file that is not of its format (20 GB of zeros) is refused at
+#: once instead of after reading it all
+HEAD_BYTES = 1 << 16
+#: a parse this small is not checked against the memory budget: no budget is set so low (the
+#: interpreter with NumPy and SciPy takes about 100 MB)
+_NO_BUDGET_BELOW = 64e6
+
+
+def read_whole(path: str, fmt: str, head_check: Callable[[bytes, int], float], *,
+               hint: str = "convert it to a binary format (.npy, binary .ply), or subsample "
+                           "or split it") -> bytes:
+    """Read a file whole, once its first bytes and the memory its parse will take pass.
+
+    Parameters
+    ----------
+    path : str
+        The file (already :func:`check_file`-ed).
+    fmt : str
+        Format name for the messages ("text", "OFF", ...).
+    head_check : callable ``head_check(head, size) -> float``
+        Given the first :data:`HEAD_BYTES` bytes (all of a shorter file) and the file's size,
+        raises :class:`InputError` (its path may be None: the file's is added) when they show
+        it is not of the format, else returns the bytes the parse will hold at its peak (the
+        reader's measured expansion).
+    hint : str
+        The way out the refusal names.
+
+    Raises
+    ------
+    InputError
+        From ``head_check``.
+    MemoryBudgetError
+        The parse would take more than :func:`pcshape.memory.memory_budget`: refused before
+        the file is read (a 20 GB file took 18 s and 21 GB before its first bytes were
+        looked at).
+    """
+    from ..memory import check_budget, format_size
+
+    with open(path, "rb") as fh:
+        size = os.fstat(fh.fileno()).st_size
+        head = fh.read(HEAD_BYTES)
+        try:
+            need = head_check(head, size)
+        except InputError as exc:
+            if exc.path is not None:
+                raise
+            raise InputError(exc.reason, path) from None
+        if need > _NO_BUDGET_BELOW:  # psutil's look at the memory cost 0.14 ms a read
+            check_budget(need, f"{path}: reading this {format_size(size)} {fmt} file",
+                         hint=hint)
+        if len(head) < HEAD_BYTES:  # the whole file is already here
+            return head
+        fh.seek(0)
+        return fh.read()
+
+
+def text_head_check(base: float, per_line: float,
+                    not_text: str) -> Callable[[bytes, int], float]:
+    """A ``head_check`` for :func:`read_whole` of a line-based text format.
+
+    The parse holds about ``base`` bytes per byte of file plus ``per_line`` bytes per line
+    (Python strings and lists per line); the lines are counted in the head. A NUL byte in the
+    head is ``not_text`` (binary data, or a sparse file of zeros).
+    """
+
+    def check(head: bytes, size: int) -> float:
+        if b"\x00" in head:
+            raise InputError(not_text, None)
+        lines_per_byte = (head.count(b"\n") + 1) / max(len(head), 1)
+        return size * (base + per_line * min(lines_per_byte, 0.5))
+
+    return check
+
+
 def _one_line(text: Any) -> str:
     return " ".join(str(text).split())
 
@@ -170,7 +245,7 @@ def _parse(path: str) -> tuple[str, RawCloud]:
     fmt, reader = _reader_for(path)
     try:
         raw = reader(path)
-    except InputError:
+    except (InputError, MemoryBudgetError):  # the budget's refusal names size and way out
         raise
     except MemoryError:
         raise InputError(f"not enough memory to read this {fmt} file", path) from None

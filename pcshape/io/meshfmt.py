@@ -18,9 +18,18 @@ from ..errors import InputError
 from ._raw import RawCloud, check_faces, triangulate
 
 
+# the parse's peak per byte of file and per line (tracemalloc, 200k-300k lines): OFF 17x for
+# "%.6f" vertices, 48x for "1 2 3" lines; OBJ 17x, 42x for short face lines
+_PEAK_PER_BYTE, _PEAK_PER_LINE = 10.0, 340.0
+
+
 def _lines(path: str, fmt: str) -> list[str]:
-    with open(path, "rb") as fh:
-        blob = fh.read()
+    from . import read_whole, text_head_check
+
+    # NULs in the first bytes (binary data, a sparse file) and a parse over the memory budget
+    # are refused before the file is read whole
+    blob = read_whole(path, fmt, text_head_check(
+        _PEAK_PER_BYTE, _PEAK_PER_LINE, f"not a text {fmt} file (it contains NUL bytes)"))
     if b"\x00" in blob:
         raise InputError(f"not a text {fmt} file (it contains NUL bytes)", path)
     try:

@@ -68,12 +68,14 @@ def _parse_header(blob: bytes, path: str) -> tuple[dict[str, list[str]], int]:
     raise InputError("PCD header has no DATA line (not a PCD file, or truncated header)", path)
 
 
-def read_pcd(path: str) -> RawCloud:
-    with open(path, "rb") as fh:
-        blob = fh.read()
-    if b"\x00" in blob[:64] and not blob.lstrip().startswith((b"#", b"VERSION", b"FIELDS")):
-        raise InputError("not a PCD file (binary data where the header should be)", path)
-    header, start = _parse_header(blob, path)
+# bytes per value the parse holds besides the file (tracemalloc, 200k-300k points): the
+# float64 table, its columns and the points' copy (binary: 16x the file for uint8 fields,
+# 6x for float32), plus one bytes object per token for ascii (8.6x for "%.6f" values)
+_PEAK_PER_VALUE = {"binary": 24, "binary_compressed": 24, "ascii": 80}
+
+
+def _layout(header: dict[str, list[str]], path: str) -> tuple:
+    """Check the header's fields and counts; return (names, types, counts, n, dtype, data_kind)."""
     names = header.get("FIELDS")
     if not names:
         raise InputError("PCD header has no FIELDS line", path)
@@ -109,6 +111,45 @@ def read_pcd(path: str) -> RawCloud:
 
     dtype = np.dtype([(f"f{i}", f"<{_KIND[t]}{s}", (c,) if c > 1 else ())
                       for i, (t, s, c) in enumerate(zip(types, sizes, counts))])
+    return names, types, counts, n, dtype, data_kind
+
+
+def _header_from(head: bytes, size: int, path: str) -> tuple[dict[str, list[str]], int]:
+    """The header, from the first bytes (a line cut at the end of ``head`` is left out)."""
+    if b"\x00" in head[:64] and not head.lstrip().startswith((b"#", b"VERSION", b"FIELDS")):
+        raise InputError("not a PCD file (binary data where the header should be)", path)
+    if len(head) < size:
+        head = head[:head.rfind(b"\n") + 1]
+    return _parse_header(head, path)
+
+
+def read_pcd(path: str) -> RawCloud:
+    from . import HEAD_BYTES, read_whole
+
+    parsed: list = []  # the header and its end, when the head held them
+
+    def head_check(head: bytes, size: int) -> float:
+        # the header is in the first bytes: a file that is not PCD, or whose parse is over
+        # the memory budget, is refused before the rest is read
+        try:
+            header, start = _header_from(head, size, path)
+        except InputError as exc:
+            if len(head) < HEAD_BYTES or "no DATA line" not in exc.reason:
+                raise
+            return 20.0 * size  # a header longer than the head: judged after the read
+        parsed.extend([header, start])
+        _, _, counts, n, dtype, kind = _layout(header, path)
+        values, body = sum(counts), size - start
+        if kind == "binary_compressed":
+            body *= _LZF_MAX_RATIO
+        per_point = dtype.itemsize if kind != "ascii" else 2 * values  # "0 " per value
+        points = min(n, body // max(per_point, 1))
+        extra = points * dtype.itemsize if kind == "binary_compressed" else 0
+        return size + extra + points * values * _PEAK_PER_VALUE.get(kind, 80)
+
+    blob = read_whole(path, "PCD", head_check, hint="subsample or split it")
+    header, start = parsed if parsed else _header_from(blob, len(blob), path)
+    names, types, counts, n, dtype, data_kind = _layout(header, path)
     body = memoryview(blob)[start:]
     if data_kind == "ascii":
         table = _read_ascii(bytes(body), n, dtype, path)

@@ -65,9 +65,18 @@ def _is_number(word: str) -> bool:
     return True
 
 
+# the parse's peak (tracemalloc, 200k-300k points): about 10 bytes per byte of file plus 100
+# per line (each line's str and list entry): 12.3x for "%.6f" xyz, 24x for "1 2 3" lines
+_PEAK_PER_BYTE, _PEAK_PER_LINE = 10.0, 100.0
+
+
 def read_text(path: str) -> RawCloud:
-    with open(path, "rb") as fh:
-        blob = fh.read()
+    from . import read_whole, text_head_check
+
+    # the first bytes show NULs (binary data, a sparse file) and the line length: a huge or
+    # binary file is refused before it is read whole
+    blob = read_whole(path, "text", text_head_check(
+        _PEAK_PER_BYTE, _PEAK_PER_LINE, "not a text file (it contains NUL bytes)"))
     if b"\x00" in blob:
         raise InputError("not a text file (it contains NUL bytes)", path)
     try:

@@ -58,6 +58,16 @@ class ViewerInfo:
     notes: tuple[str, ...] = ()  # files of a result folder that were left out, and why
 
 
+def _displayable(text: str) -> str:
+    """``text`` with bytes that are not UTF-8 (a file name's, kept by ``os.fsdecode`` as
+    surrogates) shown as U+FFFD: the page is UTF-8, and encoding a surrogate crashed it."""
+    try:
+        raw = text.encode("utf-8", "surrogateescape")
+    except UnicodeEncodeError:  # lone surrogates that are no escaped bytes
+        raw = text.encode("utf-8", "replace")
+    return raw.decode("utf-8", "replace")
+
+
 def _b64(array: np.ndarray) -> str:
     return base64.b64encode(np.ascontiguousarray(array).tobytes()).decode("ascii")
 
@@ -317,7 +327,8 @@ def write_viewer(source: Any, path: str | os.PathLike, *, fields: Mapping[str, A
     lut = (matplotlib.colormaps["viridis"](np.linspace(0, 1, 256))[:, :3] * 255).round()
     n_labels = max([len(e.get("labels", [])) for e in entries] + [20])
     data = {
-        "title": title or (os.path.basename(cloud.source) if cloud.source else "point cloud"),
+        "title": _displayable(title or (os.path.basename(cloud.source) if cloud.source
+                                        else "point cloud")),
         "note": page_note,
         "up": up,
         "n_total": n,
