@@ -76,9 +76,10 @@ def test_armadillo_no_spurious_localised_modes(armadillo):
     assert r.max() <= 50
 
 
-@pytest.mark.xfail(strict=True, reason="not met: Pearson 0.868 with 300 modes (0.90 with 150); "
-                   "robust_laplacian's own HKS correlates only 0.864 with the mesh's, the SPCL's "
-                   "0.875 (the test below, docs/operator.md); was 0.63 before the slope cut")
+@pytest.mark.xfail(strict=True, reason="not met: Pearson 0.898 with 300 modes (0.868 before the "
+                   "robust adapter centred its points); robust_laplacian's own HKS correlates "
+                   "0.892 with the mesh's, the SPCL's 0.875 (the test below, docs/operator.md); "
+                   "was 0.63 before the slope cut")
 def test_armadillo_hks_fine_scale_agrees_with_robust_laplacian(armadillo):
     c = pearson(hks(armadillo["spcl"], 0.001), hks(armadillo["robust"], 0.001))
     print(f"HKS t=0.001 Pearson spcl vs robust: {c:.3f}")
@@ -114,12 +115,15 @@ def test_armadillo_low_eigenvalues_converge_to_the_surfaces():
     assert errors[1] < errors[0] and errors[1] < 0.04
 
 
-def test_armadillo_hks_fine_scale_matches_the_surface_better_than_robust_laplacian(armadillo):
+def test_armadillo_hks_fine_scale_near_the_surfaces_own(armadillo):
     """The reference neither point-cloud operator sees: the mesh's own intrinsic-Delaunay
     cotangent Laplacian on its 43,243 vertices, eigenvectors interpolated barycentrically
-    to the samples (benchmarks/hks_ground_truth.py, docs/operator.md). robust_laplacian's
-    HKS at t = 0.001 correlates only ~0.86 with it, so the issue's ≥ 0.9 against
-    robust_laplacian (the strict xfail above) asks for agreement with robust's own error."""
+    to the samples (benchmarks/hks_ground_truth.py, docs/operator.md). At t = 0.001 the
+    SPCL's HKS correlates 0.875 with it and robust_laplacian's 0.892 (0.864 before the
+    adapter centred the points: the library's result depends on where the origin lies).
+    Even robust_laplacian stays below the issue's 0.9 against the surface, so the strict
+    xfail above asks for more agreement with robust_laplacian than robust_laplacian has
+    with the surface; if this second assertion ever fails, that reading must be redone."""
     pytest.importorskip("robust_laplacian")
     pytest.importorskip("trimesh")
     bench = _ground_truth_bench()
@@ -129,7 +133,8 @@ def test_armadillo_hks_fine_scale_matches_the_surface_better_than_robust_laplaci
     ours = pearson(hks(armadillo["spcl"], 0.001), truth)
     theirs = pearson(hks(armadillo["robust"], 0.001), truth)
     print(f"HKS t=0.001 Pearson with the mesh's own: spcl {ours:.3f}, robust_laplacian {theirs:.3f}")
-    assert ours >= theirs and ours >= 0.85
+    assert ours >= 0.85
+    assert theirs < 0.9
 
 
 def test_armadillo_hks_fine_scale_survives_noise(armadillo):
