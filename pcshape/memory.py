@@ -19,13 +19,33 @@ from .errors import MemoryBudgetError
 ENV_VAR = "PCSHAPE_MEMORY_BUDGET"
 #: what a whole ``pcshape hks`` / ``segment`` run peaks at (operator, factorisation, Krylov
 #: basis, result): ``EIGENSYSTEM_RUN_BYTES`` per point and eigenpair plus a per-point term,
-#: fitted above the measured peaks on real scans of 167k-241k points at k = 300 and k = 50
-#: (docs/reliability.md, "Memory guards"); 64 bytes per point and eigenpair alone let a
-#: k = 50 run of 3.0 GB through a 1 GB budget. The fast mode's subsample tries on a scan in
-#: many fragments take more (``FAST_POINT_BYTES``).
-EIGENSYSTEM_RUN_BYTES = 32.0
-EIGENSYSTEM_POINT_BYTES = 11_500.0
+#: above the measured peaks (docs/reliability.md, "Memory guards"). 32 B per point and pair
+#: plus 11.5 kB per point, fitted on Kinect scans of 167k-241k points, undercounted a voxel
+#: subsample of a 2M-point sphere by 2x at k = 300: 44.5 kB per point measured (1.32 / 2.07 /
+#: 4.11 GB at 29.5k / 46.6k / 92.8k points) against 21.1 kB estimated, so a 1 GB budget's
+#: suggested --subsample 47000 peaked at 2.07 GB. 120 B per pair and 9 kB per point cover the
+#: sphere at k = 300 and at k = 10 (0.64 GB at 70k). The fast mode's subsample tries on a scan
+#: in many fragments take more (``FAST_POINT_BYTES``: milk_cartoon, 241k points at k = 50,
+#: 4.34 GB; the table scene 3.0 GB).
+EIGENSYSTEM_RUN_BYTES = 120.0
+EIGENSYSTEM_POINT_BYTES = 9_000.0
 FAST_POINT_BYTES = 16_500.0
+#: what a process holds before its largest stage: the interpreter with NumPy/SciPy, the cloud
+#: read (the intercept of the measured peaks below: 179-246 MB; a refusal exits at 120-150 MB)
+RUN_BASE_BYTES = 260e6
+#: per point of the whole cloud, what ``--subsample``'s stages on every point hold beside the
+#: subsample's eigensystem (2M- and 500k-point spheres, --subsample 2000 -k 20, peak RSS):
+#: segment spreads the labels along an 8-nearest-neighbour graph of every point (1.78 / 0.58 GB,
+#: 803 B per point), hks interpolates the HKS to every point (0.81 / 0.40 GB, 279 B per point)
+FULL_CLOUD_POINT_BYTES = {"segment": 850.0, "hks": 300.0}
+#: ``pcshape edges``: operator, normals and edge detection on every point (fandisk 250k / 1M:
+#: 0.93 / 3.18 GB peak; a 500k-point sphere 1.88 GB: 3.25 kB per point above the base)
+EDGES_POINT_BYTES = 3_400.0
+#: ``pcshape info``: per point, the K-nearest-neighbour graph (48 B per neighbour: the kNN
+#: arrays, the symmetrised CSR and its CSC copy) plus the duplicate and spacing passes (250 B;
+#: 2M-point sphere 1.45 GB at K = 10, 1M 0.87 GB at K = 10 and 1.67 GB at K = 30)
+INFO_NEIGHBOR_BYTES = 48.0
+INFO_POINT_BYTES = 250.0
 
 
 def eigensystem_run_bytes(n: int, k: int, *, fast: bool = False) -> float:
@@ -55,8 +75,41 @@ def points_within_budget(k: int, budget: float, *, fast: bool = False) -> int:
     return n
 
 
+def full_cloud_bytes(n_full: int, command: str) -> float:
+    """Peak memory (bytes) of ``command``'s stages that run on all ``n_full`` points of a cloud
+    solved on a subsample (``"segment"``: spreading the labels; ``"hks"``: interpolating the
+    HKS), with the process itself (:data:`RUN_BASE_BYTES`)."""
+    return RUN_BASE_BYTES + FULL_CLOUD_POINT_BYTES[command] * n_full
+
+
+def subsample_run_bytes(n_full: int, n_sub: int, k: int, command: str, *,
+                        fast: bool = False) -> float:
+    """Peak memory (bytes) of ``pcshape <command> --subsample n_sub`` on ``n_full`` points.
+
+    The subsample's eigensystem (:func:`eigensystem_run_bytes`) plus the stages on every point
+    (:func:`full_cloud_bytes`): added, not the larger of the two, since the cloud and the
+    subsample's results stay held across both (an upper bound: 2M-point sphere, segment
+    --subsample 30000 peaked at 1.92 GB, estimate 3.3 GB).
+
+    Parameters
+    ----------
+    n_full : int
+        Points of the whole cloud.
+    n_sub : int
+        Points of the subsample the eigensystem is solved on.
+    k : int
+        Eigenpairs solved.
+    command : {"segment", "hks"}
+        The command, whose stages on every point differ.
+    fast : bool
+        Whether the fast mode (``--fast``) solves them.
+    """
+    return eigensystem_run_bytes(n_sub, k, fast=fast) + full_cloud_bytes(n_full, command)
+
+
 def check_run_budget(n: int, k: int, *, fast: bool = False,
-                     subsample_option: str | None = "--subsample") -> None:
+                     subsample_option: str | None = "--subsample",
+                     n_full: int | None = None, command: str | None = None) -> None:
     """Refuse (:class:`MemoryBudgetError`) a command-line run of ``k`` eigenpairs on ``n``
     points over the budget, before the operator is built (``pcshape hks`` and ``segment``).
 
@@ -67,18 +120,65 @@ def check_run_budget(n: int, k: int, *, fast: bool = False,
     subsample_option : str or None
         The command's option that subsamples the cloud (default ``--subsample``): the
         refusal names it with a size that fits the budget; None for a command without one.
+    n_full : int, optional
+        Points of the whole cloud, when ``n`` may be a subsample of it: a run on fewer than
+        ``n_full`` points also pays for ``command``'s stages on every point
+        (:func:`full_cloud_bytes`), and so does the subsample the refusal suggests.
+    command : {"segment", "hks"}, optional
+        The command (needed with ``n_full``).
     """
-    hint = "ask for fewer eigenpairs with -k, or subsample the cloud"
     budget = memory_budget()
-    fit = points_within_budget(k, budget, fast=fast) if budget is not None else 0
-    if subsample_option is not None and 4 <= fit < n:
-        # k pairs need more than k points: a smaller k then comes with the subsample
-        hint = (f"subsample the cloud with {subsample_option} {fit} (fits the budget"
-                + (f" at -k {k})" if fit > k else f" only with -k under {fit})")
-                + ", or ask for fewer eigenpairs with -k")
-    check_budget(eigensystem_run_bytes(n, k, fast=fast),
-                 f"the eigensystem of {k} eigenpairs on {n} points (operator, solver "
-                 "workspace, result)", hint=hint)
+    full = 0.0
+    if n_full is not None:
+        if command not in FULL_CLOUD_POINT_BYTES:
+            raise ValueError(f"command must be one of {sorted(FULL_CLOUD_POINT_BYTES)}, "
+                             f"got {command!r}")
+        full = full_cloud_bytes(n_full, command)
+    need = eigensystem_run_bytes(n, k, fast=fast) + (full if n_full is not None and n < n_full
+                                                     else 0.0)
+    what = (f"the eigensystem of {k} eigenpairs on {n} points (operator, solver "
+            "workspace, result)")
+    if n_full is not None and n < n_full:
+        what += f" with the {command} stages on all {n_full} points"
+    hint = "ask for fewer eigenpairs with -k, or subsample the cloud"
+    if budget is not None and need > budget and subsample_option is not None:
+        room = budget - full
+        fit = points_within_budget(k, room, fast=fast) if room > 0 else 0
+        if n_full is not None and fit < 4:
+            # no subsample helps: the stages on every point alone fill the budget; say what
+            # a budget must hold for a modest subsample to run
+            example = min(10_000, n)
+            hint = (f"no {subsample_option} fits: {command}'s stages on all {n_full} points "
+                    f"alone need {format_size(full)}; {subsample_option} {example} at -k {k} "
+                    f"needs {format_size(full + eigensystem_run_bytes(example, k, fast=fast))}"
+                    f", so run on a smaller cloud (a crop or a voxel subsample of the file)")
+        elif 4 <= fit < n:
+            # k pairs need more than k points: a smaller k then comes with the subsample
+            hint = (f"subsample the cloud with {subsample_option} {fit} (fits the budget"
+                    + (f" at -k {k})" if fit > k else f" only with -k under {fit})")
+                    + ", or ask for fewer eigenpairs with -k")
+    check_budget(need, what, hint=hint)
+
+
+def edges_run_bytes(n: int) -> float:
+    """Peak memory (bytes) of ``pcshape edges`` on ``n`` points (:data:`EDGES_POINT_BYTES`)."""
+    return RUN_BASE_BYTES + EDGES_POINT_BYTES * n
+
+
+def info_run_bytes(n: int, neighbors: int) -> float:
+    """Peak memory (bytes) of ``pcshape info --neighbors neighbors`` on ``n`` points."""
+    return RUN_BASE_BYTES + (INFO_NEIGHBOR_BYTES * neighbors + INFO_POINT_BYTES) * n
+
+
+def largest_fitting(per_point: float, budget: float, base: float = RUN_BASE_BYTES) -> int:
+    """The most points ``n`` with ``base + per_point * n <= budget``, rounded down to two
+    significant digits (0 when none fits)."""
+    n = int(max(budget - base, 0) // per_point)
+    if n >= 100:
+        scale = 10 ** (len(str(n)) - 2)
+        n = n // scale * scale
+    return n
+
 
 _UNITS = {
     "": 1, "b": 1,
@@ -160,4 +260,5 @@ def check_budget(nbytes: float, what: str, *, hint: str | None = None) -> None:
         f"(e.g. {ENV_VAR}=64GB)")
 
 
-__all__ = ["check_budget", "memory_budget", "parse_size", "format_size", "ENV_VAR"]
+__all__ = ["check_budget", "memory_budget", "parse_size", "format_size", "ENV_VAR",
+           "subsample_run_bytes", "full_cloud_bytes", "check_run_budget"]

@@ -186,3 +186,96 @@ def test_ctrl_c_is_one_line_and_leaves_no_output(tmp_path):
     assert err.strip().splitlines()[-1] == "pcshape: error: interrupted"
     assert "Traceback" not in err
     assert not out.exists() and list(tmp_path.glob(".o*")) == []
+
+
+# ----------------------------------------------------------------- memory guards at scale
+# exp12 large-input audit: following the refusal's --subsample 47000 at a 1 GB budget, the
+# 2M-point sphere peaked at 2.02 GB (segment) and 2.07 GB (hks); the guard counted neither the
+# stages on every point nor a smooth surface's eigensystem. Measured peaks (docs/reliability.md).
+def test_subsample_estimate_covers_the_measured_peaks():
+    from pcshape.memory import eigensystem_run_bytes, full_cloud_bytes, subsample_run_bytes
+
+    assert eigensystem_run_bytes(29_540, 300) >= 1.32e9
+    assert eigensystem_run_bytes(92_827, 300) >= 4.11e9
+    assert subsample_run_bytes(2_000_000, 46_622, 300, "hks") >= 2.07e9
+    assert subsample_run_bytes(2_000_000, 46_622, 300, "segment") >= 2.02e9
+    # --subsample 2000 -k 20: what the stages on every point hold, 2M and 500k points
+    assert full_cloud_bytes(2_000_000, "segment") >= 1.78e9
+    assert full_cloud_bytes(500_000, "segment") >= 0.58e9
+    assert full_cloud_bytes(2_000_000, "hks") >= 0.81e9
+    assert full_cloud_bytes(500_000, "hks") >= 0.40e9
+
+
+@pytest.mark.parametrize("command", ["hks", "segment"])
+def test_suggested_subsample_fits_beside_the_full_cloud(monkeypatch, command):
+    from pcshape.memory import ENV_VAR, check_run_budget, subsample_run_bytes
+
+    monkeypatch.setenv(ENV_VAR, "3GB")
+    with pytest.raises(MemoryBudgetError) as exc:
+        check_run_budget(2_000_000, 300, n_full=2_000_000, command=command)
+    import re
+
+    n_fit = int(re.search(r"--subsample (\d+) \(fits the budget", str(exc.value)).group(1))
+    # the most that fits the budget less the stages on every point, to two digits
+    assert subsample_run_bytes(2_000_000, n_fit, 300, command) <= 3e9
+    assert subsample_run_bytes(2_000_000, int(n_fit * 1.1), 300, command) > 3e9
+    check_run_budget(n_fit, 300, n_full=2_000_000, command=command)   # and it then passes
+
+
+def test_no_subsample_is_suggested_when_the_full_cloud_alone_is_over(monkeypatch):
+    from pcshape.memory import ENV_VAR, check_run_budget
+
+    # the audit's case: segment on 2M points at 1 GB, where the label spreading alone peaks
+    # at 1.78 GB; the same on a small cloud under a tiny budget
+    for budget, n in (("1GB", 2_000_000), ("100MB", 5_000)):
+        monkeypatch.setenv(ENV_VAR, budget)
+        with pytest.raises(MemoryBudgetError) as exc:
+            check_run_budget(n, 300, n_full=n, command="segment")
+        msg = str(exc.value)
+        assert f"no --subsample fits: segment's stages on all {n} points alone need" in msg
+        assert "(fits the budget" not in msg and "\n" not in msg
+        # a run already on a subsample is priced with the stages on every point
+        with pytest.raises(MemoryBudgetError, match="with the segment stages on all"):
+            check_run_budget(min(n, 1_000), 10, n_full=n, command="segment")
+
+
+def test_edges_refuses_before_the_operator_in_its_own_options(tmp_path, monkeypatch):
+    # it refused after 22.7 s and 1.37 GB on 1M points, naming kernel_width, cutoff, epsilon
+    import pcshape.operator
+    from pcshape import datasets
+    from pcshape.memory import RUN_BASE_BYTES, edges_run_bytes
+
+    assert edges_run_bytes(1_000_000) >= 3.18e9 and edges_run_bytes(500_000) >= 1.88e9
+
+    def no_operator(*args, **kwargs):
+        raise AssertionError("the operator was built before the budget check")
+
+    monkeypatch.setattr(pcshape.operator, "laplacian", no_operator)
+    path = tmp_path / "c.npy"
+    np.save(path, datasets.sphere(2_000, seed=0).points)
+    out = tmp_path / "e.ply"
+    budget = str(int(RUN_BASE_BYTES + 1e6))   # room for about 290 points beside the process
+    rc, _, err = run_cli("edges", path, "-o", out, "--memory-budget", budget)
+    assert rc == 1 and not out.exists() and err.count("\n") == 1, err
+    assert "edges on 2000 points" in err and "give it at most 290 points" in err
+    assert "kernel_width" not in err and "epsilon" not in err
+
+
+def test_info_estimate_covers_the_measured_peaks(tmp_path):
+    from pcshape import datasets
+    from pcshape.memory import RUN_BASE_BYTES, info_run_bytes
+
+    # n·K·48 B put the 2M-point sphere at 0.96 GB; it peaked at 1.45 GB (1M: 0.87 GB; K = 30: 1.67)
+    assert info_run_bytes(2_000_000, 10) >= 1.45e9
+    assert info_run_bytes(1_000_000, 10) >= 0.87e9
+    assert info_run_bytes(1_000_000, 30) >= 1.67e9
+    assert info_run_bytes(250_000, 10) >= 0.357e9
+    path = tmp_path / "c.npy"
+    np.save(path, datasets.sphere(1_000, seed=0).points)
+    # room for K = 3 on 1000 points, not the default 10: told which K fits
+    budget = str(int(RUN_BASE_BYTES + 1_000 * (250 + 48 * 3.5)))
+    rc, out, err = run_cli("info", path, "--memory-budget", budget)
+    assert rc == 1 and "use --neighbors 3 or fewer" in err and err.count("\n") == 1, err
+    assert run_cli("info", path, "--neighbors", "3", "--memory-budget", budget)[0] == 0
+    rc, _, err = run_cli("info", path, "--memory-budget", "1MB")
+    assert rc == 1 and "no --neighbors fits" in err

@@ -46,6 +46,24 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_png_argument(parser)
 
 
+def check_edges_budget(n: int, path: str) -> None:
+    """Refuse (:class:`~pcshape.errors.MemoryBudgetError`) ``pcshape edges`` on ``n`` points
+    over the memory budget before the operator is built: the operator's own check came after
+    the neighbour search (23 s and 1.37 GB into a 1M-point run under a 1 GB budget) and named
+    library parameters the command does not have."""
+    from ..memory import check_budget, edges_run_bytes, largest_fitting, memory_budget
+    from ..memory import EDGES_POINT_BYTES
+
+    budget = memory_budget()
+    fit = largest_fitting(EDGES_POINT_BYTES, budget) if budget is not None else 0
+    way = (f"pcshape edges has no --subsample: give it at most {fit} points, e.g. a voxel "
+           f"subsample written with python -c \"import pcshape; pcshape.read('{path}')"
+           f".subsample({fit}).cloud.write('sub.ply')\"" if fit >= 4 else
+           "no cloud fits beside the process itself")
+    check_budget(edges_run_bytes(n), f"edges on {n} points (operator, normals, edge "
+                 f"detection: {EDGES_POINT_BYTES / 1e3:.1f} kB per point)", hint=way)
+
+
 def run(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
@@ -63,6 +81,7 @@ def run(args: argparse.Namespace) -> int:
         check_output_path(args.png, suffixes=(".png",))
     with stages.stage("read"):
         cloud = load_cloud(args.file)
+    check_edges_budget(len(cloud), args.file)
     with about_file(args.file):
         with stages.stage("operator"):
             op = laplacian(cloud.normalized(), method=args.method)

@@ -46,9 +46,19 @@ def summarize(cloud, *, neighbors: int = DEFAULT_NEIGHBORS) -> dict:
     n = len(pts)
     n_input = len(cloud.valid_mask) if cloud.valid_mask is not None else n
     lo, hi = cloud.bounds()
+    # before the first pass over the points: np.unique(axis=0) alone sorts a copy of them.
+    # n·K·48 B (the graph alone) put a 2M-point sphere at 0.96 GB; it peaked at 1.45 GB
+    need = memory.info_run_bytes(n, neighbors)
+    hint = "use a smaller --neighbors"
+    budget = memory.memory_budget()
+    if budget is not None and need > budget:
+        k_fit = int(((budget - memory.RUN_BASE_BYTES) / max(n, 1) - memory.INFO_POINT_BYTES)
+                    // memory.INFO_NEIGHBOR_BYTES)
+        hint = (f"use --neighbors {k_fit} or fewer" if 1 <= k_fit < neighbors else
+                "no --neighbors fits: summarise a smaller cloud (a crop or a subsample)")
+    memory.check_budget(need, f"the {neighbors}-nearest-neighbour graph, duplicate and "
+                        f"spacing passes of {n} points", hint=hint)
     n_unique = len(np.unique(pts, axis=0))
-    memory.check_budget(n * neighbors * 16.0 * 3, f"the {neighbors}-nearest-neighbour graph of "
-                        f"{n} points", hint="use a smaller --neighbors")
     # ε and the components are computed on the unit-box points, as every command works: in
     # the file's units, squared distances overflow past ~1e154 (the KD-tree then returns
     # neighbour n) and underflow below ~1e-154 (every distance 0)
