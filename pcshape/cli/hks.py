@@ -82,11 +82,15 @@ def subsample_for(cloud, n_sub: int | None, stages: Stages):
 
 def compute(cloud, *, k: int, t=None, n_times: int | None = None, method: str = "spcl",
             scale: str = "none", normalize: bool = True, stages: Stages | None = None,
-            cache=None, eigen: str = "exact", subsample_option: str | None = None):
+            cache=None, eigen: str = "exact", subsample_option: str | None = None,
+            n_full: int | None = None):
     """Operator, eigensystem and HKS of ``cloud``: returns ``(op, eig, times, hks (n, len(t)))``.
 
     Shared by ``pcshape hks`` and ``pcshape example`` so that both run exactly one code path.
     ``subsample_option``: the command's subsampling option, named by the memory refusal.
+    ``n_full``: the points of the whole cloud when ``cloud`` may be its subsample: the memory
+    check then also counts the interpolation to every point (and the suggested subsample
+    leaves room for it).
     """
     import contextlib
 
@@ -102,7 +106,8 @@ def compute(cloud, *, k: int, t=None, n_times: int | None = None, method: str = 
     k_used = min(k, n - 1)
     # refuse before minutes of operator building: the k eigenvectors plus the Lanczos basis
     # (about 2k vectors) are the largest allocation of the run
-    check_run_budget(n, k_used, fast=eigen == "fast", subsample_option=subsample_option)
+    check_run_budget(n, k_used, fast=eigen == "fast", subsample_option=subsample_option,
+                     n_full=n_full, command="hks" if n_full is not None else None)
     work = cloud.normalized() if normalize else cloud
     with stage("operator"):
         op = laplacian(work, method=method)
@@ -156,7 +161,7 @@ def run(args: argparse.Namespace) -> int:
                                     n_times=args.times, method=args.method, scale=args.scale,
                                     normalize=args.normalize, stages=stages,
                                     cache=args.cache, eigen=args.eigen,
-                                    subsample_option="--subsample")
+                                    subsample_option="--subsample", n_full=len(cloud))
         if sub is not None:
             from ..solvers import interpolation_matrix
 

@@ -265,8 +265,9 @@ def run(args: argparse.Namespace) -> int:
                                                     and args.decimate is None)
         if need_eig:
             k_used = min(args.k, n_work - 1)
+            # n_full: the labels' spreading to every point counts too (1.78 GB on 2M points)
             check_run_budget(n_work, k_used, fast=args.eigen == "fast",
-                             subsample_option="--subsample")
+                             subsample_option="--subsample", n_full=n, command="segment")
         with stages.stage("operator"):
             op = laplacian(work, method=args.operator)
         eig = None
