@@ -344,17 +344,24 @@ def test_subsample_refusals_and_notes(xyz_with_nan, tmp_path, capsys):
     assert "subsample" not in summary and summary["n_points"] == n_rows - 2
 
 
-def test_memory_refusal_names_a_subsample_that_fits(xyz_with_nan, tmp_path, capsys):
-    from pcshape.memory import eigensystem_run_bytes
+def test_memory_refusal_names_a_subsample_that_fits(xyz_with_nan, tmp_path, capsys,
+                                                     monkeypatch):
+    import pcshape.memory
+    from pcshape.memory import eigensystem_run_bytes, full_cloud_bytes
+
+    # the process base (260 MB) would let any 600-point run through: this checks the
+    # arithmetic of the suggestion; tests/test_reliability.py checks the constants
+    monkeypatch.setattr(pcshape.memory, "RUN_BASE_BYTES", 0.0)
 
     path, _ = xyz_with_nan
-    budget = 0.5 * eigensystem_run_bytes(600, 15)
+    # the stages on every point come first (spreading the labels), then half the full solve
+    budget = full_cloud_bytes(600, "segment") + 0.5 * eigensystem_run_bytes(600, 15)
     rc, _, err = run_cli(["segment", path, "--segments", "4", "-k", "15", "-o", tmp_path / "x",
                           "--memory-budget", str(int(budget))], capsys)
     assert rc == 1 and "the eigensystem of 15 eigenpairs on 600 points" in err
     import re
 
-    n_fit = int(re.search(r"--subsample (\d+)", err).group(1))
+    n_fit = int(re.search(r"--subsample (\d+) \(fits", err).group(1))
     assert 250 <= n_fit <= 300   # the most that fits, rounded down to 2 digits
     rc, _, err = run_cli(["segment", path, "--segments", "4", "-k", "15", "-o", tmp_path / "x",
                           "--memory-budget", str(int(budget)), "--subsample", n_fit], capsys)

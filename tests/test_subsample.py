@@ -64,17 +64,24 @@ def test_hks_subsample_not_smaller_runs_on_all_points(spheres_with_nan, tmp_path
 
 
 def test_hks_memory_refusal_names_a_subsample_that_then_passes(spheres_with_nan, tmp_path,
-                                                               capsys):
-    from pcshape.memory import eigensystem_run_bytes
+                                                               capsys, monkeypatch):
+    import pcshape.memory
+    from pcshape.memory import eigensystem_run_bytes, full_cloud_bytes
+
+    # the process base (260 MB) would let any 800-point run through: this checks the
+    # arithmetic of the suggestion; tests/test_reliability.py checks the constants
+    monkeypatch.setattr(pcshape.memory, "RUN_BASE_BYTES", 0.0)
 
     path, _ = spheres_with_nan
-    budget = str(int(0.4 * eigensystem_run_bytes(800, 12)))
+    # the stages on every point (interpolating the HKS), then 0.4 of the full solve
+    budget = str(int(full_cloud_bytes(800, "hks") + 0.4 * eigensystem_run_bytes(800, 12)))
     out = tmp_path / "h.ply"
     rc, _, err = run_cli(["hks", path, "-k", "12", "--times", "2", "-o", out,
                           "--memory-budget", budget], capsys)
     assert rc == 1 and not out.exists()
-    assert "subsample the cloud with --subsample 320 (fits the budget at -k 12)" in err
-    n_fit = int(re.search(r"--subsample (\d+)", err).group(1))
+    n_fit = int(re.search(r"subsample the cloud with --subsample (\d+) \(fits the budget at "
+                          r"-k 12\)", err).group(1))
+    assert 300 <= n_fit <= 320  # 0.4 of the points, rounded down to 2 digits
     rc, _, err = run_cli(["hks", path, "-k", "12", "--times", "2", "-o", out,
                           "--memory-budget", budget, "--subsample", n_fit], capsys)
     assert rc == 0, err
@@ -88,7 +95,7 @@ def test_points_within_budget_inverts_the_estimate():
         n = points_within_budget(k, budget, fast=fast)
         assert eigensystem_run_bytes(n, k, fast=fast) <= budget
         assert eigensystem_run_bytes(n * 1.1, k, fast=fast) > budget   # 2 significant digits
-    assert points_within_budget(300, 3e9) == 140_000
+    assert points_within_budget(300, 3e9) == 66_000
 
 
 def test_a_command_without_subsample_keeps_the_plain_hint(monkeypatch):
