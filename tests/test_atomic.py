@@ -542,3 +542,59 @@ def test_hks_png_and_save_eig_are_one_set(tmp_path, monkeypatch, capsys):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["e.npz", "h.ply", "h.png", "s.xyz"]
     assert main(args) == 0
     assert all(p.read_bytes() != b"old" for p in outs)
+
+
+def test_the_temporaries_written_are_the_ones_the_sweep_knows(tmp_path):
+    """OutputSet.path and atomic_path put the extension on twice (".tmp.txt.txt"), a name
+    the stale-temporary pattern did not match: a SIGKILLed `pcshape segment` left its
+    temporaries for good."""
+    import os
+
+    from pcshape.io.atomic import _TEMP_NAME, atomic_outputs, atomic_path
+
+    seen = []
+    with atomic_outputs() as outputs:
+        seen.append(outputs.path(tmp_path / "labels.txt"))
+        with open(seen[-1], "w") as fh:
+            fh.write("x")
+    with atomic_path(tmp_path / "cloud.ply") as tmp:
+        seen.append(tmp)
+        with open(tmp, "w") as fh:
+            fh.write("x")
+    for tmp in seen:
+        name = os.path.basename(tmp)
+        assert _TEMP_NAME.match(name), name
+        assert name.count(".txt") + name.count(".ply") == 1, name
+
+
+def test_a_signal_during_the_renames_waits_for_them(tmp_path, monkeypatch):
+    """Blocking the signals in the main thread alone let the kernel give Ctrl-C to another
+    thread, and Python raised between the renames: a.txt new, b.txt old."""
+    import os
+    import signal
+    import threading
+
+    import pcshape.io.atomic as atomic
+
+    for name in ("a.txt", "b.txt"):
+        (tmp_path / name).write_text("old")
+    stop = threading.Event()
+    other = threading.Thread(target=stop.wait, daemon=True)  # any other thread
+    other.start()
+    real = os.replace
+
+    def replace(src, dst):
+        real(src, dst)
+        if str(dst).endswith("a.txt"):
+            os.kill(os.getpid(), signal.SIGINT)  # Ctrl-C arriving between the two renames
+
+    monkeypatch.setattr(atomic.os, "replace", replace)
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            with atomic.atomic_outputs() as outputs:
+                for name in ("a.txt", "b.txt"):
+                    with open(outputs.path(tmp_path / name), "w") as fh:
+                        fh.write("new")
+    finally:
+        stop.set()
+    assert [(tmp_path / n).read_text() for n in ("a.txt", "b.txt")] == ["new", "new"]

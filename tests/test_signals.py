@@ -53,6 +53,13 @@ def cloud(tmp_path) -> Path:
     return path
 
 
+def _default_signals() -> None:
+    # under nohup or `trap '' TERM` the child would inherit ignored signals, which pcshape
+    # then leaves ignored (as it should): the tests send them, so they start at the default
+    for name in ("SIGINT", "SIGTERM", "SIGHUP"):
+        signal.signal(getattr(signal, name), signal.SIG_DFL)
+
+
 def _start(tmp_path: Path, args: list[str]) -> tuple[subprocess.Popen, Path]:
     hook = tmp_path / "hook"
     hook.mkdir(exist_ok=True)
@@ -63,7 +70,8 @@ def _start(tmp_path: Path, args: list[str]) -> tuple[subprocess.Popen, Path]:
     env = dict(os.environ, OMP_NUM_THREADS="1", PCSHAPE_TEST_FSYNC_MARKER=str(marker),
                PYTHONPATH=os.pathsep.join([str(hook), str(ROOT), os.environ.get("PYTHONPATH", "")]))
     proc = subprocess.Popen([sys.executable, "-m", "pcshape", *args], cwd=ROOT, env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=_default_signals)
     deadline = time.monotonic() + WAIT
     while not marker.exists():
         if proc.poll() is not None or time.monotonic() > deadline:
@@ -88,7 +96,12 @@ def test_signal_mid_write_cleans_up(tmp_path, cloud, sig):
     assert _hidden(out), "the temporary file should exist while the write is held"
     signum = getattr(signal, sig)
     proc.send_signal(signum)
-    _, err = proc.communicate(timeout=WAIT)
+    try:
+        _, err = proc.communicate(timeout=WAIT)
+    finally:
+        if proc.poll() is None:  # never leave a held child behind a failed test
+            proc.kill()
+            proc.communicate()
     assert proc.returncode == 128 + signum, err
     assert err.strip().splitlines() == ["pcshape: error: interrupted"]
     assert (out / "old.ply").read_bytes() == b"old output"
@@ -132,3 +145,18 @@ def test_sigkill_leftover_removed_by_next_run(tmp_path, cloud):
     assert done.returncode == 0, done.stderr
     assert sorted(p.name for p in out.iterdir()) == [".mine.tmp", "b.ply"]
 
+
+
+def test_ignored_signals_stay_ignored():
+    """`nohup pcshape ...` was killed by SIGHUP (exit 129, no output): the handler replaced
+    the SIG_IGN the caller had asked for."""
+    from pcshape.cli import _termination_as_interrupt
+
+    old = signal.signal(signal.SIGHUP, signal.SIG_IGN)
+    try:
+        with _termination_as_interrupt([]):
+            assert signal.getsignal(signal.SIGHUP) == signal.SIG_IGN
+            assert signal.getsignal(signal.SIGTERM) != signal.SIG_IGN
+        assert signal.getsignal(signal.SIGHUP) == signal.SIG_IGN
+    finally:
+        signal.signal(signal.SIGHUP, old)

@@ -130,6 +130,8 @@ def _termination_as_interrupt(received: list[int]) -> Iterator[None]:
     try:
         for name in names:
             num = getattr(signal, name)
+            if signal.getsignal(num) == signal.SIG_IGN:
+                continue  # nohup, `trap '' TERM`: the caller asked for the signal to be ignored
             previous[num] = signal.signal(num, handler)
         yield
     finally:

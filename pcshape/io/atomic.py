@@ -247,7 +247,7 @@ def atomic_path(path: str | os.PathLike) -> "contextlib.AbstractContextManager[s
 def _atomic_path(shown: str) -> Iterator[str]:
     final = _resolve(shown)
     outputs = _ACTIVE.get()
-    fd, tmp = _temp_beside(final, ".tmp" + os.path.splitext(final)[1], shown)
+    fd, tmp = _temp_beside(final, ".tmp", shown)  # _temp_affixes adds the extension
     os.close(fd)
     try:
         try:
@@ -312,18 +312,28 @@ def _signals_held() -> Iterator[None]:
     """Ctrl-C, SIGTERM and SIGHUP wait until the renames are done (in the main thread).
 
     A signal between two renames would leave half a new set beside half the old one; the
-    renames take microseconds, so holding the signals off costs nothing."""
-    held = {s for s in (getattr(signal, n, None) for n in ("SIGINT", "SIGTERM", "SIGHUP"))
-            if s is not None}
-    if (not hasattr(signal, "pthread_sigmask")
-            or threading.current_thread() is not threading.main_thread()):
-        yield
+    renames take microseconds, so holding the signals off costs nothing. The Python-level
+    handlers are swapped for ones that only note the signal, which is then raised again
+    after the renames: blocking the signal in this thread alone (pthread_sigmask) let the
+    kernel hand it to another thread (the progress ticker, a BLAS thread), and Python then
+    raised in this one between two renames anyway. Ignored signals stay ignored."""
+    if threading.current_thread() is not threading.main_thread():
+        yield  # handlers can only be set in the main thread; other threads never run them
         return
-    previous = signal.pthread_sigmask(signal.SIG_BLOCK, held)
+    noted: list[int] = []
+    previous = {}
+    for name in ("SIGINT", "SIGTERM", "SIGHUP"):
+        num = getattr(signal, name, None)
+        if num is None or signal.getsignal(num) in (signal.SIG_IGN, None):
+            continue
+        previous[num] = signal.signal(num, lambda signum, frame: noted.append(signum))
     try:
         yield
     finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, previous)  # pending signals land here
+        for num, old in previous.items():
+            signal.signal(num, old)
+        if noted:
+            signal.raise_signal(noted[0])  # now, with the caller's own handler
 
 
 class OutputSet:
@@ -342,7 +352,7 @@ class OutputSet:
         """A temporary path to write ``final``'s new content to."""
         shown = os.fspath(final)
         resolved = _resolve(shown)
-        fd, tmp = _temp_beside(resolved, ".tmp" + os.path.splitext(resolved)[1], shown)
+        fd, tmp = _temp_beside(resolved, ".tmp", shown)  # _temp_affixes adds the extension
         os.close(fd)
         self._add(tmp, resolved, shown, False)
         self._current = shown
