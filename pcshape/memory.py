@@ -67,12 +67,7 @@ def eigensystem_run_bytes(n: int, k: int, *, fast: bool = False) -> float:
 def points_within_budget(k: int, budget: float, *, fast: bool = False) -> int:
     """The most points whose run of ``k`` eigenpairs fits ``budget`` bytes (the estimate
     :func:`eigensystem_run_bytes` is linear in n), rounded down to two significant digits."""
-    per_point = eigensystem_run_bytes(1, k, fast=fast)
-    n = int(budget // per_point)
-    if n >= 100:
-        scale = 10 ** (len(str(n)) - 2)
-        n = n // scale * scale
-    return n
+    return largest_fitting(eigensystem_run_bytes(1, k, fast=fast), budget, base=0.0)
 
 
 def full_cloud_bytes(n_full: int, command: str) -> float:
@@ -134,11 +129,12 @@ def check_run_budget(n: int, k: int, *, fast: bool = False,
             raise ValueError(f"command must be one of {sorted(FULL_CLOUD_POINT_BYTES)}, "
                              f"got {command!r}")
         full = full_cloud_bytes(n_full, command)
-    need = eigensystem_run_bytes(n, k, fast=fast) + (full if n_full is not None and n < n_full
-                                                     else 0.0)
+    subsampled = n_full is not None and n < n_full
+    need = (subsample_run_bytes(n_full, n, k, command, fast=fast) if subsampled
+            else eigensystem_run_bytes(n, k, fast=fast))
     what = (f"the eigensystem of {k} eigenpairs on {n} points (operator, solver "
             "workspace, result)")
-    if n_full is not None and n < n_full:
+    if subsampled:
         what += f" with the {command} stages on all {n_full} points"
     hint = "ask for fewer eigenpairs with -k, or subsample the cloud"
     if budget is not None and need > budget and subsample_option is not None:
@@ -148,9 +144,10 @@ def check_run_budget(n: int, k: int, *, fast: bool = False,
             # no subsample helps: the stages on every point alone fill the budget; say what
             # a budget must hold for a modest subsample to run
             example = min(10_000, n)
+            example_need = subsample_run_bytes(n_full, example, k, command, fast=fast)
             hint = (f"no {subsample_option} fits: {command}'s stages on all {n_full} points "
                     f"alone need {format_size(full)}; {subsample_option} {example} at -k {k} "
-                    f"needs {format_size(full + eigensystem_run_bytes(example, k, fast=fast))}"
+                    f"needs {format_size(example_need)}"
                     f", so run on a smaller cloud (a crop or a voxel subsample of the file)")
         elif 4 <= fit < n:
             # k pairs need more than k points: a smaller k then comes with the subsample
