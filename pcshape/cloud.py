@@ -80,20 +80,40 @@ def check_points(points: Any, *, name: str = "points", min_points: int = MIN_POI
     return np.ascontiguousarray(arr), finite
 
 
-def distinct_spacing(points: np.ndarray) -> float | None:
-    """The mean distance from a point to its nearest *distinct* point; None if all coincide.
+def lexicographic_order(points: np.ndarray) -> np.ndarray:
+    """Indices that sort ``points`` by x, then y, then z (stable: copies keep their row order).
 
-    The nearest neighbour of each distinct point among the distinct points, spread back over
-    the copies: many copies of a point cannot hide its neighbours (a KD-tree query for the 9
-    nearest saw only copies where a point had 9 of them: 8 cube corners repeated 25 times
-    were "all identical")."""
+    Computing in this order makes a result depend on the points, not on the order of the
+    rows they came in (the voxel subsample, the robust adapter, farthest-point sampling's
+    start)."""
+    points = np.asarray(points)
+    return np.lexsort((points[:, 2], points[:, 1], points[:, 0]))
+
+
+def nearest_distinct_distances(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(d, inverse)``: for each distinct position of ``points``, the distance to the nearest
+    other position (NaN when there is only one), and each point's position (``np.unique``'s
+    inverse). Copies of a point cannot hide its neighbours: a KD-tree query for the 9 nearest
+    saw only copies where a point had 9 of them (8 cube corners repeated 25 times were "all
+    identical"), and storage so coarse that nearly every point is a copy of another left no
+    distance at all."""
     from scipy.spatial import cKDTree
 
     uniq, inverse = np.unique(np.asarray(points, dtype=np.float64), axis=0, return_inverse=True)
+    inverse = np.ravel(inverse)
     if len(uniq) < 2:
+        return np.full(len(uniq), np.nan), inverse
+    dist, _ = cKDTree(uniq, balanced_tree=False).query(uniq, k=2)
+    return dist[:, 1], inverse
+
+
+def distinct_spacing(points: np.ndarray) -> float | None:
+    """The mean distance from a point to its nearest *distinct* point; None if all coincide
+    (:func:`nearest_distinct_distances`, spread back over the copies)."""
+    d, inverse = nearest_distinct_distances(points)
+    if len(d) < 2:
         return None
-    dist, _ = cKDTree(uniq).query(uniq, k=2)
-    return float(dist[:, 1][np.ravel(inverse)].mean())
+    return float(d[inverse].mean())
 
 
 SUBSAMPLE_METHODS = ("voxel", "farthest", "random")
@@ -167,7 +187,7 @@ def voxel_representatives(points: np.ndarray, size: float) -> np.ndarray:
     tie, were decided by which came first, and the centroid's sums by the order of the rows:
     28 of 983 representatives of a mechanical part changed under a permutation).
     """
-    canonical = np.lexsort((points[:, 2], points[:, 1], points[:, 0]))
+    canonical = lexicographic_order(points)
     pts = points[canonical]
     cell, cells = _voxel_cells(pts, size)
     counts = np.bincount(cell, minlength=cells).astype(np.float64)

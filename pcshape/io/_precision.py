@@ -14,6 +14,7 @@ import warnings
 
 import numpy as np
 
+from ..cloud import nearest_distinct_distances
 from ..errors import PcshapeWarning
 
 # warn when the storage resolution exceeds this fraction of the median nearest-neighbour
@@ -53,18 +54,10 @@ def resolution(dtype: np.dtype, points: np.ndarray) -> np.ndarray | None:
     return np.spacing(top).astype(np.float64)
 
 
-def _median_spacing(points: np.ndarray) -> float | None:
-    """Median distance from a point to its nearest point at a positive distance (None if none)."""
-    from scipy.spatial import cKDTree
-
-    # exact copies of a point say nothing about the sampling; and where coarse storage made
-    # nearly every point a copy of another (a scan at 4.2e6 written with 6 digits), the
-    # second-nearest of each point was a copy and no distance was left to compare with
-    points = np.unique(points, axis=0)
-    if len(points) < 2:
-        return None
-    dist, _ = cKDTree(points, balanced_tree=False).query(points, k=2)
-    return float(np.median(dist[:, 1]))
+def _median_spacing(nearest: np.ndarray) -> float | None:
+    """The median over distinct positions of ``nearest``
+    (:func:`pcshape.cloud.nearest_distinct_distances`); None for fewer than 2 positions."""
+    return float(np.median(nearest)) if len(nearest) >= 2 else None
 
 
 def check_resolution(points: np.ndarray, dtype: np.dtype | None,
@@ -105,12 +98,14 @@ def check_resolution(points: np.ndarray, dtype: np.dtype | None,
         # distinct indices drawn with replacement: choice(replace=False) permutes all n
         sample = points[np.unique(rng.integers(0, n, _SAMPLE))]
         m = len(sample)
-        h_s = _median_spacing(sample)
+        h_s = _median_spacing(nearest_distinct_distances(sample)[0])
         if h_s is not None and step.max() < limit * h_s * m / n:
             return None
-    if text and n - len(np.unique(points, axis=0)) < TEXT_COPIES * n:
+    nearest = nearest_distinct_distances(points)[0]
+    copies = n - len(nearest)
+    if text and copies < TEXT_COPIES * n:
         return None  # nothing merged: whatever the digits, no information was lost
-    h = _median_spacing(points)
+    h = _median_spacing(nearest)
     if h is None:
         return None
     ratio = step / h
@@ -118,8 +113,7 @@ def check_resolution(points: np.ndarray, dtype: np.dtype | None,
     if ratio[axis] <= limit:
         return float(ratio[axis])
     name = "xyz"[axis]
-    distinct = len(np.unique(points[:, axis]))
-    copies = n - len(np.unique(points, axis=0))
+    values = len(np.unique(points[:, axis]))
     top = float(np.abs(points[:, axis]).max())
     if text:
         kind, unit = "as decimal text", "last digit written"
@@ -131,7 +125,7 @@ def check_resolution(points: np.ndarray, dtype: np.dtype | None,
     warnings.warn(
         f"{where}coordinates are stored {kind}, whose {unit} at |{name}| = {top:.6g} is "
         f"{step[axis]:.3g}, {ratio[axis]:.3g} times the median nearest-neighbour distance "
-        f"{h:.3g} (only {distinct} distinct {name} values among {n} points"
+        f"{h:.3g} (only {values} distinct {name} values among {n} points"
         + (f", {copies} points exact copies of others" if copies else "") + "): the shape is "
         f"quantised and eigenvalues and segments will be off; store the coordinates "
         + ("with more digits (e.g. %.17g)" if text else "as float64")

@@ -142,7 +142,7 @@ STEP_SAMPLE_LINES = 2000
 _NUMBER = re.compile(r"^[+-]?(\d*)(?:\.(\d*))?(?:[eE]([+-]?\d+))?$")
 
 
-def _written_step(lines: list[str], first: int, ncol: int, xyz: list[int]) -> np.ndarray | None:
+def _written_step(lines: list[str], first: int, ncol: int, xyz: list[int]) -> np.ndarray:
     """Per axis, the place of the last digit written, at the largest |coordinate| of the
     first :data:`STEP_SAMPLE_LINES` data lines (``4.2e+06`` -> 1e5, ``4200001.35`` -> 0.01):
     the resolution of decimal text, for :func:`pcshape.io._precision.check_resolution`.
@@ -150,8 +150,8 @@ def _written_step(lines: list[str], first: int, ncol: int, xyz: list[int]) -> np
     The smallest place among the largest-magnitude values counts (a value whose last digits
     happen to be zeros is written shorter, so the longest one tells the digits kept). Zeros
     and an axis whose values are all equal (a plane z = 5.0) say nothing about rounding: the
-    writer's "0.0" or "5.0" is exact, and a constant axis has nothing to resolve (step 0).
-    None when no axis could be read.
+    writer's "0.0" or "5.0" is exact, and a constant axis (or one with no number read) has
+    nothing to resolve: step 0.
     """
     step = np.full(3, np.nan)
     top = np.zeros(3)
@@ -186,8 +186,8 @@ def _written_step(lines: list[str], first: int, ncol: int, xyz: list[int]) -> np
                 top[axis], step[axis] = value, place
             elif value >= 0.5 * top[axis]:
                 step[axis] = min(step[axis], place) if np.isfinite(step[axis]) else place
-    step[~varies] = 0.0
-    return None if np.isnan(step).all() else np.nan_to_num(step, nan=0.0)
+    step[~varies] = 0.0  # a varying axis has a non-zero value, hence a place: no NaN is left
+    return step
 
 
 def _fast_table(rest: list[str]) -> tuple[np.ndarray | None, int]:
