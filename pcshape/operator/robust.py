@@ -6,6 +6,7 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 
+from ..cloud import lexicographic_order
 from . import LaplaceOperator
 from .spcl import _as_points  # one check of the points (and of their scale) for every operator
 
@@ -73,7 +74,7 @@ def robust_laplacian(cloud: Any, *, n_neighbors: int = 30, mollify_factor: float
         # 30 eigenvalues up to 8.5 %); a translation does not change the Laplacian. And in
         # the coordinates' lexicographic order, mapped back after: the library's result
         # depends on the row order (masses up to 4 % apart under a permutation)
-        order = np.lexsort((pts[:, 2], pts[:, 1], pts[:, 0]))
+        order = lexicographic_order(pts)
         L, M = rl.point_cloud_laplacian(pts[order] - pts.mean(axis=0),
                                         mollify_factor=mollify_factor,
                                         n_neighbors=min(n_neighbors, len(pts) - 1))

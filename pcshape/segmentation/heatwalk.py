@@ -27,6 +27,7 @@ from typing import Any, Callable, Iterator
 
 import numpy as np
 
+from ..cloud import lexicographic_order
 from ..graph import propagate_labels  # noqa: F401  (public here too, where it began)
 from . import Segmentation
 
@@ -141,7 +142,7 @@ def farthest_point_sample(points: np.ndarray, m: int) -> np.ndarray:
     centre = np.sort(pts, axis=0).mean(axis=0)
     d2 = ((pts - centre) ** 2).sum(axis=1)
     far = np.flatnonzero(d2 == d2.max())
-    first = int(far[np.lexsort(pts[far].T[::-1])[0]])
+    first = int(far[lexicographic_order(pts[far])[0]])
     return _fps_kernel()(pts, first, m)
 
 
