@@ -99,6 +99,12 @@ def test_labels_csv_with_a_byte_order_mark(tmp_path):
     assert read_labels(path) == {"x": "sphere"}
 
 
+def _checkpoints(parts: Path) -> list[Path]:
+    """The finished checkpoints: a write in flight is a hidden ``.NAME.pcshape-....tmp.npz``
+    beside them, which ``*.npz`` also matches (a kill then counted 3 where the rerun found 2)."""
+    return [p for p in parts.glob("*.npz") if not p.name.startswith(".")]
+
+
 def test_in_process_batch_skips_bad_files_and_resumes(collection, tmp_path):
     folder, labels = collection
     db = tmp_path / "db.npz"
@@ -260,7 +266,7 @@ def test_kill_9_then_resume_gives_the_same_database(tmp_path):
     try:
         deadline = time.monotonic() + 240
         while time.monotonic() < deadline and proc.poll() is None:
-            if len(list(parts.glob("*.npz"))) >= 3:
+            if len(_checkpoints(parts)) >= 3:
                 break
             time.sleep(0.05)
         assert proc.poll() is None, "the run finished before it could be killed"
@@ -269,7 +275,7 @@ def test_kill_9_then_resume_gives_the_same_database(tmp_path):
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
-    done = len(list(parts.glob("*.npz")))
+    done = len(_checkpoints(parts))
     assert 3 <= done < 12
     assert not db.exists()
     rerun = subprocess.run(_index_command(folder, db, labels, jobs=1), env=env,
@@ -540,7 +546,7 @@ def test_ctrl_c_with_local_workers_is_one_line(tmp_path, when):
                     workers = []
                 if len(workers) >= 2:
                     break
-            elif any(parts.glob("*.npz")):
+            elif _checkpoints(parts):
                 break
             time.sleep(0.02)
         assert proc.poll() is None, "the run finished before it could be interrupted"
