@@ -801,12 +801,19 @@ def test_float32_near_the_origin_and_float64_far_out_do_not_warn(tmp_path, n):
 def test_resolution_check_threshold_is_ten_percent_of_the_spacing():
     from pcshape.io._precision import LIMIT, check_resolution
 
+    from pcshape.cloud import nearest_distinct_distances
+
     grid = np.stack(np.meshgrid(np.arange(30.0), np.arange(30.0), [0.0]), -1).reshape(-1, 3)
-    # a unit grid in int16 steps 1 = its spacing: warned; spacing 10 * 1 / LIMIT: step at the limit
+    # the torus (spacing 0.0246 * 40) rounded to whole units, int16: step 1 over its median
+    # spacing, warned; a unit grid steps 1 = its spacing too, but is a lattice of its own
+    # (tests/test_precision.py): not warned; spacing 1 / LIMIT: step at the limit
+    snapped = np.round(pcshape.datasets.torus(3000, seed=0).points * 40)
+    h = np.median(nearest_distinct_distances(snapped)[0])
     with pytest.warns(PcshapeWarning, match=r"as integers \(int16\)"):
-        assert check_resolution(grid, np.dtype(np.int16), "g.ply") == pytest.approx(1.0)
+        assert check_resolution(snapped, np.dtype(np.int16), "s.ply") == pytest.approx(1 / h)
     with warnings.catch_warnings():
         warnings.simplefilter("error", PcshapeWarning)
+        assert check_resolution(grid, np.dtype(np.int16), "g.ply") == pytest.approx(1.0)
         assert check_resolution(grid / LIMIT, np.dtype(np.int16), "g.ply") == pytest.approx(LIMIT)
         assert check_resolution(grid, np.dtype(np.float64), "g.ply") is None
 

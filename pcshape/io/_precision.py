@@ -4,8 +4,9 @@ A float32 coordinate has 24 significant bits: at |y| = 4.2e6 consecutive values 
 apart, so a scan with 1 cm spacing stored that way in georeferenced coordinates is snapped
 onto planes 0.5 apart and every operator then sees a different shape (eigenvalues ~100 %
 off). :func:`check_resolution` compares the storage resolution at the cloud's largest
-|coordinate| with the median nearest-neighbour distance and warns when it exceeds
-:data:`LIMIT` of it.
+|coordinate| with the median nearest-neighbour distance of the distinct positions and warns
+when it exceeds :data:`LIMIT` of it (decimal text: :data:`LIMIT_TEXT` of the last digit's
+place), unless the positions are a lattice of their own at that step (an integer grid).
 """
 from __future__ import annotations
 
@@ -22,17 +23,25 @@ from ..errors import PcshapeWarning
 # of step r, first 19 non-zero SPCL eigenvalues, largest relative change: r = 0.001 h 0.06 %
 # (the operator's own floor), 0.01 h 0.14 %, 0.1 h 0.47 %, 0.3 h 0.86 %, h 5.4 %, 3 h 23 %
 LIMIT = 0.1
-# Decimal text. Digits say where the text stops, not whether the values were rounded there:
-# a grid written as integers ("3 7 0", spacing 1) ends at its spacing and lost nothing. What
-# rounding leaves and a grid does not is points made copies of each other, so text warns
-# when at least TEXT_COPIES of the points are exact copies of another AND the last digit
-# written is at least LIMIT_TEXT of the distinct points' median spacing (rounding could have
-# merged them). A 5000-point torus (spacing 0.0074) written with %.1f / %.2f / %.3f: 96.6 % /
-# 16.9 % / 0.28 % copies at a digit 1 / 1 / 0.14 spacings; "%g" at |y| = 4.2e6: 95.8 %.
-# Under TEXT_MIN_POINTS points a copy or two is no evidence either way.
+# Decimal text: its digits say where the text stops, not whether the values were rounded
+# there, so it warns when the last digit written exceeds LIMIT_TEXT of the median spacing of
+# the distinct positions (and the positions are not a lattice of their own, below). A
+# 5000-point torus (spacing 0.0074) written with %.1f / %.2f / %.3f: a digit at 1 / 1 /
+# 0.14 spacings; "%g" at |y| = 4.2e6: 1. Under TEXT_MIN_POINTS points nothing is judged.
 LIMIT_TEXT = 0.5
-TEXT_COPIES = 0.05
 TEXT_MIN_POINTS = 100
+# A lattice of the data's own (a grid written as integers "3 7 0", voxel indices, a depth
+# image's pixels, an int16 .npy): at least LATTICE_SHARE of the distinct positions have their
+# nearest other position the same whole number of steps away, and at most MERGED of the points
+# are copies of others (the same point recorded twice is half the points at most). Storage
+# represents such a cloud exactly, whatever the ratio: the copies are the data's own. Rounding
+# a sampling of spacing h to a step s >= h / 2 leaves holes next to its merges: measured on
+# the torus written as integers (spacing 0.0246 * scale), the share of positions one step
+# from their nearest is 0.27 / 0.51 / 0.71 / 0.93 at scale 60 / 40 / 30 / 20 (4.4 / 10 / 17
+# / 31 % copies), 1.00 at scale 10 (71 % copies); a 60 x 60 grid, the voxel indices of a torus
+# (step 1/20 .. 1/80 of its radius) and either with 10 % of its rows repeated: 1.00.
+LATTICE_SHARE = 0.99
+MERGED = 0.5
 # points the cheap first estimate of the spacing looks at
 _SAMPLE = 5000
 
@@ -60,14 +69,56 @@ def _median_spacing(nearest: np.ndarray) -> float | None:
     return float(np.median(nearest)) if len(nearest) >= 2 else None
 
 
+def _own_lattice(nearest: np.ndarray, step: float, n: int) -> bool:
+    """Whether the distinct positions, whose nearest-other distances are ``nearest`` (of
+    ``n`` points), form a lattice of their own at whole multiples of ``step``: at least
+    :data:`LATTICE_SHARE` of them the same whole number k >= 1 of steps from their nearest,
+    and at most :data:`MERGED` of the points copies of others."""
+    if n - len(nearest) > MERGED * n:
+        return False  # more than one copy per point on average: storage merged them
+    k = nearest / step
+    whole = np.round(k)
+    # 1e-3 of a step: float64 differences of text values at 4.2e6 are ~1e-7 steps off, and
+    # the lengths rounding leaves (sqrt 2, sqrt 3, sqrt 5 steps) are 0.24+ steps from a whole
+    on = (whole >= 1) & (np.abs(k - whole) <= 1e-3)
+    if not on.any():
+        return False
+    _, counts = np.unique(whole[on], return_counts=True)
+    return bool(counts.max() >= LATTICE_SHARE * len(nearest))
+
+
+def _place_of(values: np.ndarray, step: float) -> float:
+    """The power of ten, ``step`` or below, on whose non-zero multiples at least half of the
+    non-zero ``values`` lie (of a random :data:`_SAMPLE` of them): ``step`` where the text was
+    rounded there; 0 where none is above 1e-12 of their median magnitude (float64 values are
+    all "multiples" of a place that fine). A value rounded to 0 was written "0": no evidence."""
+    if len(values) > _SAMPLE:
+        values = values[np.random.default_rng(1).integers(0, len(values), _SAMPLE)]
+    values = np.abs(values[values != 0])
+    if len(values) == 0:
+        return 0.0
+    floor = 1e-12 * float(np.median(values))
+    place = int(np.round(np.log10(step)))
+    while 10.0 ** place > floor:
+        q = values / 10.0 ** place
+        # 1e-3 of a place: q below 1e12 carries errors under 2e-4
+        whole = np.round(q)
+        if np.mean((whole >= 1) & (np.abs(q - whole) <= 1e-3)) >= 0.5:
+            return 10.0 ** place
+        place -= 1
+    return 0.0
+
+
 def check_resolution(points: np.ndarray, dtype: np.dtype | None,
                      path: str | os.PathLike | None, *,
                      step: np.ndarray | None = None) -> float | None:
     """Warn (:class:`PcshapeWarning`) when ``dtype`` quantises ``points`` at their spacing.
 
     ``step``: for decimal text, the per-axis place of the last digit written (the reader's
-    ``coord_step``), judged as :data:`LIMIT_TEXT` and :data:`TEXT_COPIES` say instead of by
-    the type's resolution.
+    ``coord_step``), judged against :data:`LIMIT_TEXT` instead of the type's resolution
+    against :data:`LIMIT`. Either way a cloud whose distinct positions form a lattice of
+    their own at the step (:func:`_own_lattice`: an integer grid, voxel indices) does not
+    warn: the storage represents it exactly, and its copies are its own.
 
     Costs one KD-tree on at most :data:`_SAMPLE` points for most files: a random sample's
     median nearest-neighbour distance h_s, scaled by ``m / n`` (the thinnest a d-dimensional
@@ -103,14 +154,19 @@ def check_resolution(points: np.ndarray, dtype: np.dtype | None,
             return None
     nearest = nearest_distinct_distances(points)[0]
     copies = n - len(nearest)
-    if text and copies < TEXT_COPIES * n:
-        return None  # nothing merged: whatever the digits, no information was lost
     h = _median_spacing(nearest)
     if h is None:
         return None
     ratio = step / h
+    if text and (ratio > limit).any():
+        # the place written at the largest |coordinate| (an outlier's "1.7e+308" beside a
+        # sphere written to 19 digits) must be the one the points sit on to have rounded them
+        coarse = ratio > limit
+        step = step.copy()
+        step[coarse] = [_place_of(points[:, k], float(step[k])) for k in np.flatnonzero(coarse)]
+        ratio = step / h
     axis = int(np.argmax(ratio))
-    if ratio[axis] <= limit:
+    if ratio[axis] <= limit or _own_lattice(nearest, float(step[axis]), n):
         return float(ratio[axis])
     name = "xyz"[axis]
     values = len(np.unique(points[:, axis]))

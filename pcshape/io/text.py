@@ -152,11 +152,23 @@ def _written_step(lines: list[str], first: int, ncol: int, xyz: list[int]) -> np
     and an axis whose values are all equal (a plane z = 5.0) say nothing about rounding: the
     writer's "0.0" or "5.0" is exact, and a constant axis (or one with no number read) has
     nothing to resolve: step 0.
+
+    A writer that kept S significant digits somewhere (``%g``: 6) kept them on every value:
+    an axis written shorter at its magnitude holds values that end there, and its step is
+    the place S digits give (a depth camera's z in whole millimetres, ``0.891``, next to
+    ``0.140083``: 1e-6, not 1e-3), but never finer than the finest place written anywhere:
+    fixed decimals (``%.2f``) keep 0.01 on every axis, however many digits 4200000.50 has.
+    An axis with a value whose decimals end in 0 (``0.80``) was padded to its place by its
+    writer, which ``%g`` never does: its place is kept (``fmt=["%.6f", "%.6f", "%.2f"]``).
     """
-    step = np.full(3, np.nan)
+    step = np.full(3, np.nan)       # as 10 ** place, place an integer
     top = np.zeros(3)
+    top_lead = np.zeros(3, dtype=np.int64)  # the place of the leading digit of ``top``
+    sig_max = 0                     # the most significant digits any value was written with
+    finest = None                   # the finest place any value was written to (exponent)
     seen = np.full(3, np.nan)       # the first value of each axis
     varies = np.zeros(3, dtype=bool)
+    padded = np.zeros(3, dtype=bool)  # a value's decimals end in 0: written to a fixed place
     taken = 0
     for j in range(first, len(lines)):
         if taken >= STEP_SAMPLE_LINES:
@@ -173,7 +185,8 @@ def _written_step(lines: list[str], first: int, ncol: int, xyz: list[int]) -> np
             if m is None or not (m.group(1) or m.group(2)):
                 continue  # nan, inf
             decimals = len(m.group(2) or "")
-            place = 10.0 ** (int(m.group(3) or 0) - decimals)
+            place_exp = int(m.group(3) or 0) - decimals
+            place = 10.0 ** place_exp
             value = float(words[col])
             if np.isnan(seen[axis]):
                 seen[axis] = value
@@ -182,10 +195,20 @@ def _written_step(lines: list[str], first: int, ncol: int, xyz: list[int]) -> np
             value = abs(value)
             if value == 0.0:
                 continue
+            sig = len(((m.group(1) or "") + (m.group(2) or "")).lstrip("0"))
+            sig_max = max(sig_max, sig)
+            finest = place_exp if finest is None else min(finest, place_exp)
+            padded[axis] |= (m.group(2) or "").endswith("0")
+            lead = place_exp + sig - 1
             if value > 2.0 * top[axis]:  # a new magnitude: its places are what count now
-                top[axis], step[axis] = value, place
+                top[axis], step[axis], top_lead[axis] = value, place, lead
             elif value >= 0.5 * top[axis]:
                 step[axis] = min(step[axis], place) if np.isfinite(step[axis]) else place
+                top_lead[axis] = max(top_lead[axis], lead)
+    # the place sig_max digits give at each axis's magnitude (an exact power of ten)
+    if finest is not None:  # some value was not zero
+        kept = np.array([10.0 ** int(max(e - sig_max + 1, finest)) for e in top_lead])
+        step = np.where(padded, step, np.fmin(step, kept))
     step[~varies] = 0.0  # a varying axis has a non-zero value, hence a place: no NaN is left
     return step
 
