@@ -190,3 +190,25 @@ def test_more_segments_than_regions_warns():
     with warnings.catch_warnings():
         warnings.simplefilter("error", PcshapeWarning)
         assert pcshape.curvature_segmentation(op, n_segments=6).n_segments == 6
+
+
+@pytest.mark.parametrize("cloud", [datasets.torus(200, seed=1), datasets.fibonacci_sphere(100),
+                                   datasets.cube(100)], ids=["torus200", "sphere100", "cube100"])
+def test_sparse_clouds_without_a_seed_patch_give_one_region(cloud):
+    # no patch reaches min_seed: the fallback seed used to be the flattest point of all, here
+    # a sharp-edge point whose label was then erased, and the cloud crashed with IndexError
+    op = pcshape.spcl(cloud)
+    seg = curvature_segmentation(op)
+    assert seg.n_segments == 1 and seg.params["n_seeds"] == 1
+    assert np.array_equal(seg.labels, np.zeros(len(cloud.points), dtype=np.int64))
+    assert pcshape.segment(cloud, method="curvature", op=op).n_segments == 1
+
+
+def test_a_cloud_all_on_sharp_edges_is_one_region_per_component(monkeypatch):
+    from pcshape.segmentation import curvature as mod
+
+    op = pcshape.spcl(datasets.torus(200, seed=1))
+    monkeypatch.setattr(mod, "_sharp_edges", lambda op, nrm, *a: np.ones(len(nrm), dtype=bool))
+    seg = curvature_segmentation(op)
+    assert seg.n_segments == 1 and seg.params["n_seeds"] == 0
+    assert len(seg.labels) == 200 and (seg.labels == 0).all()

@@ -493,6 +493,15 @@ def curvature_segmentation(op: Any, *, n_segments: int | None = None,
         region, ``peak_value`` its mean curvature in degrees; ``params["sharp"]`` the number
         of sharp-edge points, ``params["refine"]`` the ratio the normals were refined at
         (1.0 for ``refine=True``; False when they were not).
+
+    Notes
+    -----
+    When no same-class patch reaches ``min_seed`` points (small or sparse clouds: a 200-point
+    torus or a 100-point sphere), the flattest point off the sharp edges seeds a single
+    region, so each connected part of the neighbour graph that it reaches is one region.
+    Parts of the graph no seed reaches, and a cloud whose every point is on a sharp edge,
+    get one region per connected component. The result is always a partition into at least
+    one segment; ``params["n_seeds"]`` is 0 in the last case.
     """
     expect(op, "operator", "curvature_segmentation", "op")
     from .._args import count
@@ -564,19 +573,23 @@ def _segment_by_curvature(op: Any, *, n_segments: int | None, edge_angle: float,
     g_same = sp.csr_matrix((np.ones(same.sum()), (rows[same], cols[same])), shape=(n, n))
     _, comp = connected_components(g_same, directed=False)
     comp = np.where(smooth, comp, -1)
-    counts = np.bincount(comp[comp >= 0], minlength=comp.max() + 1 if smooth.any() else 0)
-    seed_mask = smooth & (counts[np.maximum(comp, 0)] >= min_seed)
-    if not seed_mask.any():  # nothing seeds: everything is one region
+    counts = np.bincount(comp[comp >= 0], minlength=comp.max() + 1)
+    seed_mask = smooth & (counts[np.maximum(comp, 0)] >= min_seed) if smooth.any() else smooth
+    if not seed_mask.any() and smooth.any():
+        # nothing seeds: the flattest smooth point seeds one region. It must be smooth: the
+        # sharp-edge points' labels are erased before they are handed out, and an edge seed
+        # (torus(200): point 3) left no region at all and crashed (IndexError)
         seed_mask = np.zeros(n, dtype=bool)
-        seed_mask[int(np.argmin(curv))] = True
+        seed_mask[np.nonzero(smooth)[0][int(np.argmin(curv[smooth]))]] = True
     seeds = np.nonzero(seed_mask)[0]
     _, seed_lab = np.unique(comp[seeds], return_inverse=True)
     # step 4: grow over smooth points only, then hand edge points to the nearest region
+    # no seed at all (every point on a sharp edge): the component rule below gives the regions
     labels = _nearest_seed_labels(_knn_length_graph(nbr, pts, smooth, no_jump), seeds,
-                                  seed_lab, n)
+                                  seed_lab, n) if len(seeds) else np.full(n, -1, np.int64)
     labels[~smooth] = -1
     done = labels >= 0
-    if not done.all():
+    if done.any() and not done.all():
         rest = _nearest_seed_labels(_knn_length_graph(nbr, pts), np.nonzero(done)[0],
                                     labels[done], n)
         labels = np.where(done, labels, rest)
