@@ -116,9 +116,28 @@ def same_mass(a: Any, b: Any, rtol: float = 1e-6) -> bool:
     return bool(np.abs(ratio - np.median(ratio)).max() <= rtol * abs(np.median(ratio)))
 
 
+def point_count(obj: Any) -> int | None:
+    """How many points an eigensystem or operator describes: the length of its ``points``,
+    ``mass`` or the rows of its ``vectors`` (the first it has), None when it has none."""
+    for attr in ("points", "mass", "vectors"):
+        value = getattr(obj, attr, None)
+        if value is not None and np.ndim(value) >= 1:
+            return int(np.shape(value)[0])
+    return None
+
+
 def check_same_operator(eig: Any, op: Any) -> None:
-    """ValueError when ``eig`` carries a mass that is not ``op``'s (see :func:`same_mass`);
-    sizes and NaN are left to the checks that name them."""
+    """ValueError when ``eig`` and ``op`` describe clouds of different sizes, or ``eig``
+    carries a mass that is not ``op``'s (see :func:`same_mass`); NaN is left to the checks
+    that name it. ``op=None`` passes. The size check is here so that no (eig, op) function
+    can skip it: ``shapedna(eig, op=...)`` had none, and gave an IndexError or, with an op
+    of one component, the unfiltered spectrum."""
+    if op is None:
+        return
+    n_eig, n_op = point_count(eig), point_count(op)
+    if n_eig is not None and n_op is not None and n_eig != n_op:
+        raise ValueError(f"eig has {n_eig} points but op {n_op}: they must describe the same "
+                         "cloud")
     mass, op_mass = getattr(eig, "mass", None), getattr(op, "mass", None)
     if mass is None or op_mass is None or np.shape(mass) != np.shape(op_mass) or \
             not np.isfinite(np.asarray(mass, dtype=np.float64)).all():

@@ -328,6 +328,25 @@ def test_shapedna_skips_the_zero_mode_of_every_component():
         shapedna(_Eig([0.0, np.nan, 3.0], np.ones(4)), k=2)
 
 
+def test_shapedna_refuses_an_op_of_another_size():
+    # shapedna never compared op's points with eig's: an op of two components and another
+    # size died in a boolean-index IndexError; an op of one component was ignored, leaving the
+    # 5-point island's eigenvalues in (5.27 where the clean sphere gives 1.95)
+    sphere = pcshape.laplacian(datasets.sphere(n=300, seed=3))
+    pts = datasets.sphere(n=400, seed=0).points
+    two = pcshape.laplacian(np.vstack([pts, 0.01 * pts[:5] + 100.0]))
+    with pytest.warns(pcshape.PcshapeWarning, match="2 connected components"):
+        eig_two = pcshape.eigensystem(two, 12)
+    eig_sphere = pcshape.eigensystem(sphere, 12)
+    with pytest.raises(ValueError, match="eig has 300 points but op 405"):
+        shapedna(eig_sphere, op=two)
+    with pytest.raises(ValueError, match="eig has 405 points but op 300"):
+        shapedna(eig_two, op=sphere)
+    # the other (eig, op) functions say the same
+    with pytest.raises(ValueError, match="eig has 405 points but op 300"):
+        hks_histogram(eig_two, sphere)
+
+
 def test_hks_histogram(torus_spectrum):
     cloud, op, eig = torus_spectrum
     h = hks_histogram(eig, op)

@@ -471,8 +471,9 @@ def shapedna(eig: Any, *, k: int = 50, op: Any = None) -> Descriptor:
     k : int
         Number of non-zero eigenvalues (default 50), clamped as above.
     op : LaplaceOperator, optional
-        The operator ``eig`` came from (same points): its neighbour graph gives the parts
-        that count (above), and its ``method`` is recorded in ``params`` (otherwise the
+        The operator ``eig`` came from (same points; an op of another size, or whose mass
+        is not ``eig``'s, is a ``ValueError``): its neighbour graph gives the parts that
+        count (above), and its ``method`` is recorded in ``params`` (otherwise the
         eigensystem's own record of it). None: every point and every mode counts.
 
     Returns
