@@ -114,16 +114,35 @@ def _zero_tol(eig: Any) -> float | None:
     return params.get("zero_tol") if isinstance(params, dict) else None
 
 
-def no_nonzero_eigenvalue(values: np.ndarray) -> Exception:
-    """The error for an eigensystem whose eigenvalues are all zero (an ``InputError``)."""
+def no_nonzero_eigenvalue(values: Any) -> Exception:
+    """The error (an ``InputError``) for an eigensystem without a positive non-zero
+    eigenvalue: ``values`` is the eigensystem (its ``params["zero_tol"]`` then sets the zero
+    threshold) or its eigenvalues.
+
+    All zero: one per connected component, so more eigenpairs (k) help. Some negative
+    beyond the zero threshold (PCDL on a 1000:1 needle: all 20 below 0, the lowest -2.6e4):
+    the operator is not positive semi-definite on this cloud and more k will not help; the
+    error says so and names the SPCL, which is positive semi-definite by construction.
+    """
     from .errors import InputError
 
+    zero_tol = _zero_tol(values) if hasattr(values, "values") else None
+    values = np.asarray(getattr(values, "values", values), dtype=np.float64)
+    negative = values < -zero_threshold(values, zero_tol)
+    if negative.any():
+        return InputError(f"{int(negative.sum())} of the {len(values)} eigenvalue(s) of the "
+                          f"eigensystem are negative (lowest {values.min():.3g}) and none is "
+                          "positive: the operator is not positive semi-definite on this cloud, "
+                          "so more eigenpairs will not help; use the SPCL operator "
+                          "(method='spcl', --operator spcl)")
     return InputError(f"all {len(values)} eigenvalue(s) of the eigensystem are zero (one per "
                       "connected component): compute more eigenpairs (k)")
 
 
 def nonzero_modes(eig: Any) -> np.ndarray:
-    """Indices of the eigenpairs with a non-zero eigenvalue (see :func:`zero_threshold`)."""
+    """Indices of the eigenpairs with a positive eigenvalue above the zero threshold (see
+    :func:`zero_threshold`). Negative ones (an operator that is not positive semi-definite,
+    as PCDL can be) are left out with the zero modes: ``e^{-λt}`` of them grows with t."""
     values = _eig_values(eig, "nonzero_modes")
     return np.nonzero(values > zero_threshold(values, _zero_tol(eig)))[0]
 
@@ -233,7 +252,9 @@ def hks_times(eig: Any, n: int = 15) -> np.ndarray:
     Returns
     -------
     (n,) array
-        Ascending times, for :func:`hks` (paper eq. ``hks:def``).
+        Ascending times, for :func:`hks` (paper eq. ``hks:def``). When the non-zero
+        eigenvalues are all one value (k = 2 on a connected cloud), the range is a single
+        time: a (1,) array, with a :class:`~pcshape.PcshapeWarning`, instead of ``n`` copies.
     """
     from ._args import count
 
@@ -244,9 +265,22 @@ def hks_times(eig: Any, n: int = 15) -> np.ndarray:
     values = _eig_values(eig, "hks_times")
     nz = values[nonzero_modes(eig)]
     if len(nz) == 0:
-        raise no_nonzero_eigenvalue(values)
+        raise no_nonzero_eigenvalue(eig)
     c = 4.0 * np.log(10.0)
-    return np.geomspace(c / nz.max(), c / nz.min(), n)
+    lo, hi = float(nz.min()), float(nz.max())
+    if n > 1 and hi - lo <= 1e-9 * hi:
+        # one distinct non-zero eigenvalue (k = 2, one component): the range is one point and
+        # geomspace gave n copies of it, which the command line wrote as n equal columns
+        import warnings
+
+        from .errors import PcshapeWarning
+
+        warnings.warn(f"hks_times: the eigensystem has {len(nz)} non-zero eigenvalue(s), all "
+                      f"{lo:.6g}, so its range of diffusion times is the single t = "
+                      f"{c / lo:.6g}: returning 1 time instead of {n} (compute more "
+                      "eigenpairs, k, for a range)", PcshapeWarning, stacklevel=2)
+        return np.array([c / lo])
+    return np.geomspace(c / hi, c / lo, n)
 
 
 def _kernel_rows(values: np.ndarray, vectors: np.ndarray, t: float,
@@ -400,7 +434,7 @@ def wks(eig: Any, energies: Sequence[float] | np.ndarray | None = None, *, n: in
                              f"{energies!r}")
     nz = nonzero_modes(eig)
     if len(nz) == 0:
-        raise no_nonzero_eigenvalue(values)
+        raise no_nonzero_eigenvalue(eig)
     log_l = np.log(values[nz])
     lo, hi = float(log_l.min()), float(log_l.max())
     if energies is None:

@@ -337,3 +337,40 @@ def test_a_dict_is_not_taken_for_an_eigensystem():
     for call in (lambda: hks_times({"vectors": 1}), lambda: hks({"vectors": 1}, 0.1)):
         with pytest.raises(TypeError, match="eig must be an Eigensystem"):
             call()
+
+
+def _eig_of(values, zero_tol):
+    n = 30
+    vectors = np.linalg.qr(np.random.default_rng(0).normal(size=(n, len(values))))[0]
+    return Eigensystem(values=np.asarray(values, float), vectors=vectors, mass=np.ones(n),
+                       params={"zero_tol": zero_tol})
+
+
+def test_an_all_negative_spectrum_is_not_called_zero():
+    # PCDL on a 1000:1 needle: all 20 eigenvalues negative (-2.6e4 .. -9.7e3). They were
+    # counted as zero modes and the advice was "compute more eigenpairs (k)"
+    from pcshape.errors import InputError
+    from pcshape.segmentation.pipeline import default_t
+
+    neg = _eig_of(-np.geomspace(9.7e3, 2.6e4, 20)[::-1], 7.6e-6)
+    for call in (lambda: hks_times(neg), lambda: pcshape.shapedna(neg), lambda: wks(neg),
+                 lambda: default_t(neg)):
+        with pytest.raises(InputError, match="20 of the 20 eigenvalue.s. of the eigensystem "
+                                             "are negative .lowest -2.6e.04.*not positive "
+                                             "semi-definite.*spcl"):
+            call()
+    # round-off zero modes of either sign are still zero modes
+    with pytest.raises(InputError, match="all 2 eigenvalue.s. of the eigensystem are zero"):
+        hks_times(_eig_of([-1e-13, 1e-15], 1e-9))
+
+
+def test_hks_times_with_one_nonzero_eigenvalue_is_one_time():
+    # k = 2 on a connected cloud: geomspace over a one-point range returned 15 equal times,
+    # silently, and `pcshape hks -k 2` wrote 15 equal columns
+    eig = eigensystem(pcshape.laplacian(datasets.sphere(n=400, seed=0)), 2)
+    with pytest.warns(pcshape.PcshapeWarning, match="returning 1 time instead of 15"):
+        times = hks_times(eig)
+    assert times.shape == (1,)
+    assert times[0] == pytest.approx(4 * np.log(10) / eig.values[1])
+    assert len(np.unique(hks_times(eigensystem(pcshape.laplacian(datasets.sphere(n=400, seed=0)),
+                                               8)))) == 15

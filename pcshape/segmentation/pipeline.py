@@ -39,7 +39,7 @@ def default_t(eig: Any, factor: float = T_FACTOR, modes: int = T_MODES) -> float
     values = np.asarray(eig.values, dtype=np.float64)
     nz = np.sort(values[nonzero_modes(eig)])
     if len(nz) == 0:
-        raise no_nonzero_eigenvalue(values)
+        raise no_nonzero_eigenvalue(eig)
     if int(modes) < 1:
         raise ValueError(f"modes must be >= 1, got {modes}")
     return float(factor / np.median(nz[: int(modes)]))

@@ -508,7 +508,7 @@ def shapedna(eig: Any, *, k: int = 50, op: Any = None) -> Descriptor:
             area = float(np.sum(mass[main]))
     nonzero = np.sort(values[modes])
     if not len(nonzero):
-        raise no_nonzero_eigenvalue(values)
+        raise no_nonzero_eigenvalue(eig)
     k = min(k, len(nonzero))
     i = np.arange(1, k + 1)
     dna = nonzero[:k] * area / (4.0 * np.pi * i)
