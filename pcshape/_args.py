@@ -88,6 +88,38 @@ def per_point(values: Any, name: str) -> np.ndarray:
     return arr.ravel()
 
 
+class IndexOutOfRange(IndexError, ValueError):
+    """A point index outside ``0..n-1``: an ``IndexError`` (what it always was) that is also a
+    ``ValueError``, the type of every other bad-argument error, so either ``except`` works."""
+
+
+def point_indices(values: Any, n: int, name: str = "rows") -> np.ndarray:
+    """``values`` (an int, a sequence of ints, a boolean mask of length n, or empty) as int64
+    point indices in ``0..n-1``, in the order given.
+
+    A negative index is refused (:class:`IndexOutOfRange`): ``rows=[-1]`` used to mean the
+    last point here while ``ring_neighborhoods(op, -1)`` refused it, and an index past the
+    end gave "row index out of range" without the bound. An empty sequence is no indices
+    (``np.asarray([])`` is float64, which was refused as "got float64").
+    """
+    arr = np.atleast_1d(np.asarray(values)).ravel()
+    if arr.size == 0:
+        return np.zeros(0, dtype=np.int64)
+    if arr.dtype == bool:
+        if arr.shape != (n,):
+            raise ValueError(f"a boolean {name} mask must have length {n}, got {arr.shape}")
+        return np.nonzero(arr)[0].astype(np.int64)
+    if not np.issubdtype(arr.dtype, np.integer):
+        raise ValueError(f"{name} must be integer indices or a boolean mask, got {arr.dtype}")
+    if arr.min() < 0:
+        raise IndexOutOfRange(f"{name} index {int(arr.min())} is negative: point indices are "
+                              f"0..{n - 1} (no counting from the end)")
+    if arr.max() >= n:
+        raise IndexOutOfRange(f"{name} index {int(arr.max())} out of range: point indices are "
+                              f"0..{n - 1} for {n} points")
+    return arr.astype(np.int64)
+
+
 def same_points(a: Any, b: Any, tol: float = 1e-9) -> bool:
     """Whether two (n, 3) point arrays are one cloud, up to translation and uniform scale
     (an operator built on ``cloud.normalized()`` still belongs to ``cloud``). Another cloud

@@ -290,18 +290,10 @@ def _kernel_rows(values: np.ndarray, vectors: np.ndarray, t: float,
 
 
 def _rows_index(rows: Any, n: int) -> tuple[np.ndarray, bool]:
-    arr = np.asarray(rows)
-    scalar = arr.ndim == 0
-    arr = np.atleast_1d(arr).ravel()
-    if arr.dtype == bool:
-        if arr.shape != (n,):
-            raise ValueError(f"a boolean row mask must have length {n}, got {arr.shape}")
-        arr = np.nonzero(arr)[0]
-    if not np.issubdtype(arr.dtype, np.integer):
-        raise ValueError(f"rows must be integer indices or a boolean mask, got {arr.dtype}")
-    if arr.size and (arr.min() < -n or arr.max() >= n):
-        raise IndexError(f"row index out of range for {n} points")
-    return arr.astype(np.int64) % n if arr.size else arr.astype(np.int64), scalar
+    """Row indices (:func:`pcshape._args.point_indices`) and whether one int was given."""
+    from ._args import point_indices
+
+    return point_indices(rows, n, "rows"), np.ndim(rows) == 0
 
 
 def heat_kernel(eig: Any, t: float, rows: Any) -> np.ndarray:
@@ -314,7 +306,9 @@ def heat_kernel(eig: Any, t: float, rows: Any) -> np.ndarray:
         One diffusion time.
     rows : int, sequence of ints, boolean mask, "all" or None
         The points x whose rows are wanted (required: the dense kernel is never built
-        unasked). An int gives an (n,) row, a sequence or mask a (len(rows), n) array.
+        unasked). An int gives an (n,) row, a sequence or mask a (len(rows), n) array
+        (an empty sequence a (0, n) one). Indices are 0..n-1: a negative one or one past the
+        end is an ``IndexError`` that is also a ``ValueError``, naming the bound.
         ``"all"`` (or an explicit None) builds the dense (n, n) kernel — refused with
         :class:`~pcshape.errors.MemoryBudgetError` before allocating if over the budget
         (``PCSHAPE_MEMORY_BUDGET``); stream it with :func:`heat_kernel_rows` instead.

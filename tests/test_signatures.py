@@ -374,3 +374,20 @@ def test_hks_times_with_one_nonzero_eigenvalue_is_one_time():
     assert times[0] == pytest.approx(4 * np.log(10) / eig.values[1])
     assert len(np.unique(hks_times(eigensystem(pcshape.laplacian(datasets.sphere(n=400, seed=0)),
                                                8)))) == 15
+
+
+def test_heat_kernel_rows_are_indices_0_to_n_minus_1(small):
+    # rows=[] was refused as "got float64"; rows=[-1] silently meant the last point (while
+    # ring_neighborhoods(op, -1) refused it); past the end said "out of range" without the bound
+    n = small.n_points
+    assert heat_kernel(small, 0.05, []).shape == (0, n)
+    assert heat_kernel(small, 0.05, np.array([], dtype=np.int64)).shape == (0, n)
+    for rows, what in (([-1], "rows index -1 is negative"), (-1, "rows index -1 is negative"),
+                       ([0, n + 3], f"rows index {n + 3} out of range: point indices are "
+                                    f"0..{n - 1}")):
+        for exc in (IndexError, ValueError):
+            with pytest.raises(exc, match=what):
+                heat_kernel(small, 0.05, rows)
+    with pytest.raises(ValueError, match="rows index -2 is negative"):
+        next(heat_kernel_rows(small, 0.05, rows=[3, -2]))
+    np.testing.assert_allclose(heat_kernel(small, 0.05, n - 1), heat_kernel(small, 0.05, [n - 1])[0])
