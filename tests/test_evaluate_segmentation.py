@@ -194,3 +194,28 @@ def test_empty_labelings_are_refused():
         rand_index_error([], [])
     assert rand_index_error([3], [5]) == 0.0
     assert consistency_error(np.int64([1, 1]), [0, 0]) == (0, 0)
+
+
+def test_unlabelled_faces_are_not_a_segment():
+    # label -1 (what pcshape writes for dropped points) was scored as an ordinary segment:
+    # an all -1 prediction got 1-RI 0.667 against a two-part reference, silently
+    import pcshape
+    from pcshape.evaluate import MeshScorer, score
+
+    V = np.random.default_rng(0).random((6, 3))
+    F = np.array([[0, 1, 2], [1, 2, 3], [2, 3, 4], [3, 4, 5]])
+    human = [np.array([0, 0, 1, 1])]
+    with pytest.raises(ValueError, match="every one of the 4 faces -1"):
+        score((V, F), np.array([-1, -1, -1, -1]), human)
+    # the -1 faces take their labelled neighbours' labels: a perfect score, with a warning
+    for split in (False, True):
+        with pytest.warns(pcshape.PcshapeWarning, match="2 of 4 faces are unlabelled"):
+            s = score((V, F), np.array([0, -1, -1, 1]), human, split_components=split)
+        assert s.ri == 0.0 and s.hd == 0.0
+    # a second mesh component with no label at all is one segment of its own
+    V2, F2 = np.vstack([V, V + 5]), np.vstack([F, F + 6])
+    with pytest.warns(pcshape.PcshapeWarning, match="4 in parts of the mesh with no label"):
+        s = MeshScorer((V2, F2), [np.array([0, 0, 1, 1, 2, 2, 2, 2])]).score(
+            np.array([0, 0, 1, 1, -1, -1, -1, -1]))
+    assert s.ri == 0.0
+    assert compare((V, F), [0, 0, 1, 1], [0, 0, 1, 1]).ri == 0.0

@@ -269,6 +269,49 @@ def sample_labels_to_faces(faces: Any, face_index: Any, sample_labels: Any, *,
     return _fill_unlabelled(f, out) if fill else out
 
 
+def _unlabelled_resolved(f: np.ndarray, labels: Any, what: str) -> np.ndarray:
+    """A predicted face labeling with its unlabelled faces (label −1, or any negative one)
+    given labels, so that every metric sees a partition of the faces.
+
+    The benchmark's labelings have no −1; pcshape writes it for dropped points
+    (:func:`pcshape.remove_small_segments`) and :func:`point_labels_to_faces` for faces
+    without a labelled vertex. They used to be scored as one ordinary segment (an all −1
+    prediction got 1 − RI = 0.667 against a two-part reference). Now an unlabelled face takes
+    an adjacent labelled face's label (the ``fill`` rule of :func:`point_labels_to_faces`);
+    faces still unlabelled, whole edge-connected parts of the mesh without any label, become
+    one segment per part. A :class:`~pcshape.PcshapeWarning` says how many faces were
+    resolved; a labeling with no labelled face is a ``ValueError``.
+    """
+    lab = np.asarray(labels).ravel()
+    if len(lab) != len(f):
+        raise ValueError(f"{what} has {len(lab)} labels for {len(f)} faces")
+    lab = _integral_labels(lab, what)
+    free = lab < 0
+    if not free.any():
+        return lab
+    if free.all():
+        raise ValueError(f"{what} labels every one of the {len(lab)} faces -1 (unlabelled): "
+                         "there is no segmentation to score")
+    lab = _fill_unlabelled(f, np.where(free, -1, lab))
+    rest = lab < 0
+    if rest.any():  # parts of the mesh with no label at all: one segment each
+        _, pairs, _ = _edge_faces(f)
+        p = pairs[rest[pairs[:, 0]] & rest[pairs[:, 1]]]
+        m = len(f)
+        g = sp.csr_matrix((np.ones(len(p)), (p[:, 0], p[:, 1])), shape=(m, m))
+        _, comp = connected_components(g, directed=False)
+        lab[rest] = lab.max() + 1 + np.unique(comp[rest], return_inverse=True)[1].ravel()
+    import warnings
+
+    from ..errors import PcshapeWarning
+
+    warnings.warn(f"{what}: {int(free.sum())} of {len(lab)} faces are unlabelled (-1); "
+                  f"{int(free.sum() - rest.sum())} took an adjacent face's label"
+                  + (f", {int(rest.sum())} in parts of the mesh with no label at all are one "
+                     "segment per part" if rest.any() else ""), PcshapeWarning, stacklevel=3)
+    return lab
+
+
 # ---------------------------------------------------------------------------------- metrics
 def _contingency(a: np.ndarray, b: np.ndarray, weights: np.ndarray | None = None) -> np.ndarray:
     na, nb = int(a.max()) + 1, int(b.max()) + 1
@@ -492,7 +535,8 @@ def compare(mesh: Any, predicted: Any, reference: Any, *, _graph: _MeshGraph | N
     mesh : Mesh, trimesh.Trimesh or (vertices, faces)
         A triangle mesh ((n, 3) vertices, (m, 3) faces).
     predicted : (m,) int
-        The segmentation scored, one label per face.
+        The segmentation scored, one label per face; −1 marks an unlabelled face, resolved
+        as :func:`score` says.
     reference : (m,) int
         The reference (human) segmentation.
 
@@ -502,7 +546,7 @@ def compare(mesh: Any, predicted: Any, reference: Any, *, _graph: _MeshGraph | N
         With ``n = 1``.
     """
     g = _graph if _graph is not None else _MeshGraph(mesh)
-    a = _compact(predicted, len(g.f), "predicted")
+    a = _compact(_unlabelled_resolved(g.f, predicted, "predicted"), len(g.f), "predicted")
     b = _compact(reference, len(g.f), "reference")
     cd = cut_discrepancy(None, a, b, _graph=g)
     hd, rm, rf = _hamming(_contingency(a, b, g.area), float(g.area.sum()))
@@ -554,9 +598,10 @@ class MeshScorer:
         Parameters
         ----------
         predicted_face_labels : (m,) int
-            One label per face.
+            One label per face; −1 (unlabelled) as :func:`score` says.
         """
-        pred = np.asarray(predicted_face_labels)
+        # unlabelled faces are resolved before splitting: a split made the -1 faces segments
+        pred = _unlabelled_resolved(self.graph.f, predicted_face_labels, "predicted")
         if self.split:
             pred = _split(self.graph.f, pred)
         return _mean([compare(None, pred, r, _graph=self.graph) for r in self.humans])
@@ -579,12 +624,16 @@ def score(mesh: Any, predicted_face_labels: Any, human_segmentations: Sequence[A
     ----------
     mesh : Mesh, trimesh.Trimesh or (vertices, faces)
     predicted_face_labels : (m,) int
-        One label per face (see :func:`point_labels_to_faces`).
+        One label per face (see :func:`point_labels_to_faces`). A face labelled −1 (any
+        negative label: unlabelled, as pcshape writes for dropped points) is not a segment
+        of its own: it takes an adjacent labelled face's label, and the faces of a part of
+        the mesh with no label at all are one segment per edge-connected part; a
+        :class:`~pcshape.PcshapeWarning` says how many. Every face −1 is a ``ValueError``.
     human_segmentations : sequence of (m,) int
         The reference segmentations (the benchmark's ``N_K.seg`` files).
     split_components : bool
         Split every segment (predicted and human) into edge-connected components first, as
-        the benchmark's own reader does.
+        the benchmark's own reader does (after the unlabelled faces are resolved).
 
     Returns
     -------
