@@ -88,6 +88,26 @@ def per_point(values: Any, name: str) -> np.ndarray:
     return arr.ravel()
 
 
+def segment_labels(seg: Any, caller: str) -> np.ndarray:
+    """``seg.labels`` as int64, or a ValueError saying what makes ``seg`` inconsistent: labels
+    must be -1 (unassigned) or 0..n_segments-1. A hand-edited Segmentation (``dataclasses.replace(seg, labels=...)``) with a label 99 of 28
+    segments died in group_segments' "index 99 is out of bounds" and in
+    remove_small_segments' "operands could not be broadcast together"."""
+    labels = np.asarray(seg.labels)
+    if labels.ndim != 1 or (labels.size and labels.dtype.kind not in "iu"):
+        raise ValueError(f"{caller}: seg.labels must be one integer label per point, got "
+                         f"shape {labels.shape} of {labels.dtype}")
+    m = seg.n_segments
+    if not is_real(m) or int(m) != m or m < 0:
+        raise ValueError(f"{caller}: seg.n_segments must be a count, got {m!r}")
+    m = int(m)
+    if labels.size and (labels.min() < -1 or labels.max() >= m):
+        bad = int(labels.max()) if labels.max() >= m else int(labels.min())
+        raise ValueError(f"{caller}: seg has label {bad} but n_segments = {m}: labels must be "
+                         f"-1 (unassigned) or 0..{m - 1}")
+    return labels.astype(np.int64, copy=False)
+
+
 class IndexOutOfRange(IndexError, ValueError):
     """A point index outside ``0..n-1``: an ``IndexError`` (what it always was) that is also a
     ``ValueError``, the type of every other bad-argument error, so either ``except`` works."""

@@ -239,3 +239,24 @@ def test_remove_small_segments_warns_when_nothing_is_left():
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         assert remove_small_segments(seg, min_fraction=0.35)[1].n_segments == 1
+
+
+def test_a_label_past_n_segments_is_refused_clearly():
+    # a hand-edited Segmentation with label 99 of 3 segments died in group_segments'
+    # "index 99 is out of bounds" and remove_small_segments' broadcast ValueError
+    from dataclasses import replace
+
+    from pcshape.segmentation import Segmentation
+
+    seg = Segmentation(labels=np.array([0, 0, 1, 1, 2, 2, -1]), n_segments=3,
+                       peak=np.array([0, 2, 4]), peak_value=np.array([3.0, 2.0, 1.0]))
+    assert group_segments(seg, n_types=2).n_types == 2
+    for labels, bad in ((np.where(seg.labels == 0, 99, seg.labels), 99),
+                        (np.where(seg.labels == 0, -3, seg.labels), -3)):
+        broken = replace(seg, labels=labels)
+        for call in (lambda: group_segments(broken), lambda: remove_small_segments(broken)):
+            with pytest.raises(ValueError, match=f"seg has label {bad} but n_segments = 3: "
+                                                 r"labels must be -1 \(unassigned\) or 0..2"):
+                call()
+    with pytest.raises(ValueError, match="seg has 2 peak_value entries for 3 segments"):
+        remove_small_segments(replace(seg, peak_value=np.array([1.0, 2.0])))

@@ -40,15 +40,19 @@ def remove_small_segments(seg: Segmentation, min_fraction: float = 0.01
         Same points; dropped points get label −1, the remaining segments are renumbered
         0..K'−1 in their old order, with their peaks, values and leaf counts.
     """
-    from .._args import is_real
+    from .._args import is_real, segment_labels
 
     expect(seg, "segmentation", "remove_small_segments", "seg")
+    labels = segment_labels(seg, "remove_small_segments")
+    for name in ("peak", "peak_value") + (("leaves",) if seg.leaves is not None else ()):
+        if np.size(getattr(seg, name)) != seg.n_segments:  # they are indexed per segment
+            raise ValueError(f"remove_small_segments: seg has {np.size(getattr(seg, name))} "
+                             f"{name} entries for {seg.n_segments} segments")
     # min_fraction='0.01' or None died in "'<=' not supported between 'int' and 'str'"
     if not is_real(min_fraction) or not 0 <= min_fraction < 1:  # NaN fails too
         raise ValueError(f"min_fraction must be a share of the points in [0, 1), got "
                          f"{min_fraction!r}")
     min_fraction = float(min_fraction)
-    labels = np.asarray(seg.labels)
     n = len(labels)
     sizes = seg.sizes
     never_merged = (np.ones(seg.n_segments, dtype=bool) if seg.leaves is None

@@ -109,9 +109,10 @@ def group_segments(seg: Segmentation, values: Any = None, n_types: int | str | N
     SegmentTypes
         Type 0 holds the segments of highest value; ``balance[K-1]`` is ε(K).
     """
-    from .._args import is_real
+    from .._args import is_real, segment_labels
 
     expect(seg, "segmentation", "group_segments", "seg")
+    labels = segment_labels(seg, "group_segments")
     # alpha='0.5' died in "'<=' not supported between 'float' and 'str'", values='abc' in
     # NumPy's "could not convert", complex values lost their imaginary part
     if not is_real(alpha) or not 0.0 <= alpha <= 1.0:  # NaN fails too
@@ -140,7 +141,6 @@ def group_segments(seg: Segmentation, values: Any = None, n_types: int | str | N
         if not 1 <= k <= m:
             raise ValueError(f"n_types must be in 1..{m} (the number of segments), got {n_types}")
     segment_types = _single_linkage_1d(v, k)
-    labels = np.asarray(seg.labels)
     point_types = np.where(labels >= 0, segment_types[np.maximum(labels, 0)], -1)
     return SegmentTypes(segment_types=segment_types, point_types=point_types.astype(np.int64),
                         n_types=k, balance=balance, values=v)
