@@ -47,6 +47,11 @@ def test_feature_vector_shape_scale_and_order(torus_spectrum):
     f = pcshape.hks(eig, 0.001)
     assert f[fv.peaks[0]] == pytest.approx(f.max())
     assert np.allclose(np.geomspace(0.001, 1.0, 15), fv.times)
+    # the times are unit-area times by default (the docstrings said unit-box): the rows are
+    # the cloud's own HKS at times · A, the area of its kept parts (all of the torus)
+    area = float(np.asarray(eig.mass).sum())
+    raw = pcshape.hks(eig, paper.times * area)[paper.peaks]
+    assert np.allclose(raw / raw.max(), paper.values[:paper.n_valid])
 
 
 def test_feature_vector_times_are_unit_box_units(torus_spectrum):
@@ -266,6 +271,21 @@ def test_the_retrieval_benchmark_ranks_with_the_index():
     with pytest.raises(ValueError, match="incompatible parameters"):
         bench.distance_matrix([ds[0], Descriptor(kind=ds[0].kind, values=ds[1].values,
                                                  params={"by": "other hand"})])
+
+
+@pytest.mark.parametrize("kind", sorted(_SHAPES))
+def test_per_kind_distances_refuse_other_kinds(kind):
+    # each applied its own metric to any kind: shape_distance of two HKS histograms gave 0.527
+    # (their histogram distance 1.152), of two ShapeDNA SciPy's "XA must be a 2-dimensional
+    # array"; hks_histogram_distance of feature vectors 2.39, outside its [0, 2]
+    rng = np.random.default_rng(3)
+    a, b = _descriptors(kind, [rng.random(_SHAPES[kind]) for _ in range(2)])
+    assert descriptor_distance(a, b) == _PUBLIC_DISTANCE[kind](a, b)
+    for other, fn in _PUBLIC_DISTANCE.items():
+        if other == kind:
+            continue
+        with pytest.raises(TypeError, match=f"expects '{other}' descriptors, got a '{kind}'"):
+            fn(a, b)
 
 
 def test_incompatible_descriptors_refused():

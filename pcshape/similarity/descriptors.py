@@ -98,7 +98,10 @@ class FeatureVector(Descriptor):
         HKS at ``t`` (``inf`` for the global maximum), relative to the HKS range over the
         points kept by ``min_component``.
     times : (n_times,) float64
-        The times (unit-box scale) of the columns.
+        The times of the columns, in units of the shape's size s (``params["scale"]``, as
+        ``t``): with the default ``"area"`` the shape scaled to unit area, so the HKS of the
+        cloud itself at ``times * A`` (A the area of the parts kept by ``min_component``);
+        unit-box units only for ``"box"``.
     """
 
     n_valid: int = 0
@@ -108,7 +111,7 @@ class FeatureVector(Descriptor):
 
 
 # ----------------------------------------------------------------------------- helpers
-#: the ways to measure a shape's size s for unit-box times (``scale=`` of :func:`feature_vector`
+#: the ways to measure a shape's size s for unit-size times (``scale=`` of :func:`feature_vector`
 #: and :func:`hks_histogram`; docs/similarity.md, "Scale"). Each is 1 on the unit square (a
 #: face of the unit box) and scales with the shape.
 SCALES = ("area", "box", "pca_box", "rms")
@@ -249,8 +252,10 @@ def feature_vector(eig: Any, op: Any, *, n_points: int = 15, n_times: int = 15, 
         and ``pcshape index`` do (``docs/similarity.md``; in the default area units Weyl's
         law, λ_k A ≈ 4π k, gives λ_100 ≈ 1250 on any surface).
     t_max : float
-        Largest time of the columns (unit-box units); default chosen on the PSB benchmark
-        (``docs/similarity.md``: 0.3 to 4 score alike, 0.1 worse).
+        Largest time of the columns, in the same units as ``t`` (of the shape's size s,
+        see ``scale``; unit-area units by default, unit-box only for ``scale="box"``);
+        default chosen on the PSB benchmark (``docs/similarity.md``: 0.3 to 4 score alike,
+        0.1 worse).
     nu : int
         Neighbours per point of the clustering graph (the paper's ν).
     normalization : {"log", "max"}
@@ -269,7 +274,7 @@ def feature_vector(eig: Any, op: Any, *, n_points: int = 15, n_times: int = 15, 
         never-dying cluster with a huge HKS (heat has nowhere to go) and take the first rows.
         The persistence is computed on those parts alone, so a stray part's bars take no
         row (nor count in the HKS range of ``persistence``); the mean heat of ``"log"`` and
-        the unit box of ``t`` are taken over the same points. Parts under the fraction that
+        the size s of ``t`` are taken over the same points. Parts under the fraction that
         together hold most of the points are no strays (a shape of many small pieces): then
         every point counts.
     scale : {"area", "box", "pca_box", "rms"}
@@ -323,7 +328,7 @@ def feature_vector(eig: Any, op: Any, *, n_points: int = 15, n_times: int = 15, 
 
     graph = neighbor_graph(op, nu=nu)
     main, n_stray = _large_components(graph, min_component)
-    # the unit box of the shape's own parts: one stray point 1e3 away made the box 6,500 times
+    # the size of the shape's own parts: one stray point 1e3 away made the box 6,500 times
     # the bunny's, so t = 0.001 diffused it flat and every such shape got one vector
     values, vectors, mass = _unit_size_spectrum(eig, points, main, scale)
     f = _hks_rows(values, vectors, np.array([t]))[:, 0]
@@ -422,7 +427,7 @@ def shape_distance(a: FeatureVector, b: FeatureVector) -> float:
     ----------
     a, b : FeatureVector
         From :func:`feature_vector` with equal ``params`` and shapes (else ``ValueError``);
-        other objects are a ``TypeError``.
+        other objects, and descriptors of another kind, are a ``TypeError``.
 
     Returns
     -------
@@ -522,7 +527,8 @@ def shapedna_distance(a: Descriptor, b: Descriptor) -> float:
     Parameters
     ----------
     a, b : Descriptor
-        ShapeDNA descriptors with equal ``params`` (else ``ValueError``).
+        ShapeDNA descriptors with equal ``params`` (else ``ValueError``); other objects,
+        and descriptors of another kind, are a ``TypeError``.
     """
     return _distance(SHAPEDNA, a, b)
 
@@ -559,7 +565,9 @@ def hks_histogram(eig: Any, op: Any = None, *, n_times: int = 8, t_min: float = 
     n_times : int
         Number of times (rows), log-spaced from ``t_min`` to ``t_max``; default 8.
     t_min, t_max : float
-        First and last time, > 0, in unit-box units, ``t_max ≥ t_min``; default 0.001 and 0.1.
+        First and last time, > 0, ``t_max ≥ t_min``, in units of the shape's size s (see
+        ``scale``: unit-area units by default, unit-box only for ``scale="box"``); default
+        0.001 and 0.1.
     bins : int
         Histogram bins per time over ``[0, upper]``; default 32.
     upper : float
@@ -592,7 +600,7 @@ def hks_histogram(eig: Any, op: Any = None, *, n_times: int = 8, t_min: float = 
     if op is not None:
         from ..graph import neighbor_graph
 
-        # the unit box of the shape's own parts, as in feature_vector (a far stray point
+        # the size of the shape's own parts, as in feature_vector (a far stray point
         # made t_min mean a time thousands of times longer)
         main = _large_components(neighbor_graph(op), MIN_COMPONENT)[0]
     values, vectors, mass = _unit_size_spectrum(eig, points, main, scale)
@@ -622,7 +630,8 @@ def hks_histogram_distance(a: Descriptor, b: Descriptor) -> float:
     Parameters
     ----------
     a, b : Descriptor
-        HKS-histogram descriptors with equal ``params`` (else ``ValueError``).
+        HKS-histogram descriptors with equal ``params`` (else ``ValueError``); other
+        objects, and descriptors of another kind, are a ``TypeError``.
     """
     return _distance(HKS_HISTOGRAM, a, b)
 
@@ -716,7 +725,8 @@ def d2_distance(a: Descriptor, b: Descriptor) -> float:
     Parameters
     ----------
     a, b : Descriptor
-        D2 descriptors with equal ``params`` (else ``ValueError``).
+        D2 descriptors with equal ``params`` (else ``ValueError``); other objects, and
+        descriptors of another kind, are a ``TypeError``.
     """
     return _distance(D2, a, b)
 
@@ -734,18 +744,33 @@ _VALUE_DISTANCES = {FEATURE_VECTOR: _assignment_distance, SHAPEDNA: _euclidean,
                     HKS_HISTOGRAM: _mean_row_l1, D2: _l1}
 
 
+_DISTANCE_NAMES = {FEATURE_VECTOR: "shape_distance", SHAPEDNA: "shapedna_distance",
+                   HKS_HISTOGRAM: "hks_histogram_distance", D2: "d2_distance"}
+
+
 def _distance(kind: str, a: Descriptor, b: Descriptor) -> float:
-    """``kind``'s distance between two comparable descriptors (checked first)."""
+    """``kind``'s distance between two comparable descriptors of that kind (checked first)."""
+    _check_descriptors(a, b)
+    for d in (a, b):
+        # the kind picks the metric, so a descriptor of another kind would silently get the
+        # wrong one (a histogram's rows matched as feature points) or SciPy's own error
+        if d.kind != kind:
+            raise TypeError(f"{_DISTANCE_NAMES[kind]} expects {kind!r} descriptors, got a "
+                            f"{d.kind!r} descriptor; use descriptor_distance for any kind")
     _check_comparable(a, b)
     return distance_function(kind)(np.asarray(a.values, dtype=np.float64),
                                    np.asarray(b.values, dtype=np.float64))
 
 
-def _check_comparable(a: Descriptor, b: Descriptor) -> None:
+def _check_descriptors(a: Any, b: Any) -> None:
     for d in (a, b):
         if not isinstance(d, Descriptor):
             raise TypeError(f"expected descriptors (e.g. pcshape.feature_vector(eig)), got a "
                             f"{type(d).__name__}; describe the shape first")
+
+
+def _check_comparable(a: Descriptor, b: Descriptor) -> None:
+    _check_descriptors(a, b)
     if a.kind != b.kind:
         raise ValueError(f"cannot compare a {a.kind!r} descriptor with a {b.kind!r} descriptor")
     pa, pb = _plain(a.params), _plain(b.params)
@@ -767,8 +792,11 @@ def descriptor_distance(a: Descriptor, b: Descriptor) -> float:
     Parameters
     ----------
     a, b : Descriptor
-        Of the same kind and with equal ``params``.
+        Of the same kind (any of ``KINDS``) and with equal ``params``; else ``ValueError``.
     """
+    # comparable first: descriptors of two kinds are a ValueError here (either kind is
+    # legitimate input), where the per-kind functions raise TypeError for the wrong kind
+    _check_comparable(a, b)
     try:
         fn = _DISTANCES[a.kind]
     except KeyError:
