@@ -131,6 +131,47 @@ def test_segment_refuses_options_its_method_ignores():
         pcshape.segment(cloud, method="curvature", tau=0.1)
 
 
+@pytest.mark.parametrize("method, kwargs, name", [
+    # each ran silently ignoring the argument (same labels, params["k"] None), while tau and
+    # t were refused there and the CLI refuses --nu / -k / --fast in the same cases
+    ("curvature", dict(nu=3), "nu"),
+    ("curvature", dict(neighbors="knn"), "neighbors"),
+    ("curvature", dict(k=7), "k"),
+    ("curvature", dict(eigen="fast"), "eigen"),
+    ("curvature", dict(eig="EIG"), "eig"),
+    ("heatwalk", dict(nu=6, eig="EIG"), "nu"),
+    ("heatwalk", dict(neighbors="knn", eig="EIG"), "neighbors"),
+])
+def test_segment_refuses_arguments_its_method_does_not_use(prepared, method, kwargs, name):
+    cloud, op, eig = prepared
+    kwargs = {key: eig if value == "EIG" else value for key, value in kwargs.items()}
+    with pytest.raises(ValueError, match=rf"^{name} \(.*\) does not apply to method='{method}'"):
+        pcshape.segment(cloud, method=method, op=op, **kwargs)
+
+
+def test_segment_refuses_eigen_where_no_eigensystem_is_solved(prepared):
+    cloud, op, eig = prepared
+    with pytest.raises(ValueError, match="eigen='fast' does not apply when eig is given"):
+        pcshape.segment(cloud, op=op, eig=eig, eigen="fast", n_segments=3)
+    with pytest.raises(ValueError, match="eigen='fast' does not apply to the heat walk with "
+                                         "decimate"):
+        pcshape.segment(cloud, method="heatwalk", op=op, eigen="fast", decimate=300)
+
+
+def test_segment_accepts_the_arguments_its_method_uses_and_defaults(prepared):
+    cloud, op, eig = prepared
+    # the CLI passes its resolved k (300) to every method, curvature too
+    cube = datasets.cube(600, seed=0)
+    a = pcshape.segment(cube, method="curvature")
+    b = pcshape.segment(cube, method="curvature", k=300, nu=10, neighbors="spcl",
+                        eigen="exact", eig=None)
+    assert np.array_equal(a.labels, b.labels)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        seg = pcshape.segment(cloud, op=op, eig=eig, nu=6, neighbors="knn", n_segments=3)
+    assert seg.n_segments == 3
+
+
 def test_subpackages_are_attributes_after_a_plain_import():
     """The docs write pcshape.solvers.cholmod_blas(), pcshape.io.supported_extensions(), ..."""
     import subprocess

@@ -69,6 +69,50 @@ def _check_options(method: str, kwargs: dict[str, Any]) -> None:
                         f"{', '.join(takes) or 'none'}")
 
 
+#: segment()'s own arguments that not every method uses, and the methods that use them
+_USED_BY = {"nu": ("persistence",), "neighbors": ("persistence",),
+            "k": ("persistence", "heatwalk"), "eigen": ("persistence", "heatwalk"),
+            "eig": ("persistence", "heatwalk")}
+_WHY = {"nu": "the neighbour graph of the persistence segmentation",
+        "neighbors": "the neighbour graph of the persistence segmentation",
+        "k": "the eigenpairs to compute; the curvature segmentation solves no eigensystem",
+        "eigen": "how the eigensystem is solved; the curvature segmentation solves none",
+        "eig": "an eigensystem; the curvature segmentation uses none"}
+
+
+def _is_default(value: Any, default: Any) -> bool:
+    if value is default or default is None or isinstance(value, bool):
+        return value is default
+    try:
+        return bool(np.all(value == default)) and np.ndim(value) == 0
+    except (TypeError, ValueError):
+        return False
+
+
+def _check_unused(method: str, given: dict[str, Any], decimate: Any) -> None:
+    """ValueError for an argument ``method`` would silently ignore, as the CLI refuses
+    ``--nu`` / ``-k`` / ``--fast`` there. An argument at its default is the same run as
+    one left out, so it passes (the CLI passes its resolved ``k`` to every method)."""
+    import inspect
+
+    defaults = inspect.signature(segment).parameters
+    for name, value in given.items():
+        default = defaults[name].default
+        if _is_default(value, default):
+            continue
+        if method not in _USED_BY[name]:
+            raise ValueError(f"{name} ({_WHY[name]}) does not apply to method={method!r}; "
+                             "leave it out")
+    if not _is_default(given["eigen"], defaults["eigen"].default):
+        # the method uses it, but only when segment() solves the eigensystem itself
+        if given["eig"] is not None:
+            raise ValueError(f"eigen={given['eigen']!r} does not apply when eig is given: "
+                             "no eigensystem is solved")
+        if method == "heatwalk" and decimate is not None:
+            raise ValueError(f"eigen={given['eigen']!r} does not apply to the heat walk with "
+                             "decimate: the walk solves its own exact eigensystem on the samples")
+
+
 def _as_cloud(cloud: Any):
     from ..cloud import PointCloud
 
@@ -84,6 +128,11 @@ def segment(cloud: Any, method: Method = "persistence", *, n_segments: int | Non
             eigen: Literal["exact", "fast"] = "exact", **kwargs: Any) -> Segmentation:
     """Segment a point cloud in one call.
 
+    An argument the chosen method does not use (``nu``, ``neighbors``, ``k``, ``eigen``,
+    ``eig``, ``tau``, ``t``, ``n_segments``: see each below) is a ``ValueError`` naming it and
+    the method, as ``pcshape segment`` refuses ``--nu`` or ``-k`` there, rather than silently
+    ignored; one passed at its default value (the same run as leaving it out) is accepted.
+
     Parameters
     ----------
     cloud : PointCloud or (n, 3) array
@@ -96,20 +145,23 @@ def segment(cloud: Any, method: Method = "persistence", *, n_segments: int | Non
     t : float, optional
         Diffusion time of the HKS; default ``T_FACTOR / λ_1`` (:func:`default_t`).
     k : int
-        Eigenpairs to compute (clamped to the cloud's size).
+        Eigenpairs to compute (clamped to the cloud's size); not for ``"curvature"``, which
+        solves no eigensystem.
     types : int or "auto", optional
         Also group the segments into types (:func:`pcshape.group_segments`); the result is
         stored as ``params["types"]`` (a :class:`SegmentTypes`).
     operator : str
         Laplacian method (``"spcl"``, ``"robust"``, ``"pcdl"``).
     nu, neighbors :
-        The neighbour graph of Algorithm 1.
+        The neighbour graph of Algorithm 1 (``"persistence"`` only).
     op, eig : optional
         A precomputed operator and/or eigensystem of this cloud (re-segmenting then costs
-        no new eigenvectors).
+        no new eigenvectors); ``eig`` not for ``"curvature"``, which uses none.
     eigen : {"exact", "fast"}
         How the eigensystem is solved when ``eig`` is not given (:func:`pcshape.eigensystem`'s
-        ``method``; ``"fast"`` is approximate, for large clouds: docs/performance.md).
+        ``method``; ``"fast"`` is approximate, for large clouds: docs/performance.md). Not
+        for ``"curvature"``, with ``eig``, or for a heat walk with ``decimate`` (which solves
+        its own exact eigensystem on the samples).
 
     Returns
     -------
@@ -131,6 +183,8 @@ def segment(cloud: Any, method: Method = "persistence", *, n_segments: int | Non
     if method == "curvature" and t is not None:
         raise ValueError("t (the HKS's diffusion time) applies to the persistence "
                          "segmentation and the heat walk, not to curvature")
+    _check_unused(method, {"nu": nu, "neighbors": neighbors, "k": k, "eigen": eigen, "eig": eig},
+                  kwargs.get("decimate"))
     from .._args import count, expect, positive
 
     # checked before the operator and the eigensystem are computed (t='0.1' was coerced,
