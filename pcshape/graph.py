@@ -459,7 +459,11 @@ def ring_neighborhoods(op: Any, i: int, *, method: RingMethod = "delaunay") -> R
     -------
     Rings
         ``six`` is the support of the operator's row (the paper: the SPCL's ε-ball holds
-        the 6-ring); ``one`` and ``two`` as above.
+        the 6-ring) joined with ``two``, so that ``one`` ⊂ ``two`` ⊂ ``six``; ``one`` and
+        ``two`` as above. With ``"kmeans"`` the 2-ring lies in the row and ``six`` is the
+        row's support; with ``"delaunay"`` the 2-ring can reach neighbours outside the row,
+        and ``six`` is then larger (fused_spheres(2000), SPCL: 274 of the 2000 points, by
+        up to 5 points; point 7: 69 points, its row 65).
     """
     expect(op, "operator", "ring_neighborhoods", "op")
     w = sp.csr_matrix(op.stiffness)

@@ -89,6 +89,20 @@ def test_rings_are_nested_and_local(sphere_op, method):
         assert d[r.two].max() <= d[r.six].max() + 1e-12
 
 
+def test_six_is_the_row_support_joined_with_two():
+    # the docstring said "six is the support of the operator's row"; with the Delaunay rings
+    # it is that and the 2-ring (point 7 of fused_spheres(2000): 69 points, its row 65)
+    op = pcshape.laplacian(datasets.load("fused_spheres", n=2000), method="spcl")
+    w = sp.csr_matrix(op.stiffness)
+    for i in (0, 7, 100):
+        row = w.indices[w.indptr[i]:w.indptr[i + 1]]
+        row = row[row != i]
+        r = ring_neighborhoods(op, i)
+        assert np.array_equal(r.six, np.union1d(row, r.two))
+        assert np.array_equal(ring_neighborhoods(op, i, method="kmeans").six, np.sort(row))
+    assert len(ring_neighborhoods(op, 7).six) > len(w.indices[w.indptr[7]:w.indptr[8]]) - 1
+
+
 def test_fibonacci_sphere_rings_are_hexagonal(sphere_op):
     sizes = [len(ring_neighborhoods(sphere_op, i).one) for i in range(0, 1500, 50)]
     assert 5.5 <= np.mean(sizes) <= 6.5
