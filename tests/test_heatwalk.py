@@ -429,6 +429,16 @@ def test_refuses_huge_clouds_up_front():
         heat_walk(eig, 0.1, max_points=5)
 
 
+def test_size_refusal_suggests_a_decimate_that_fits():
+    # the hint was always decimate=10000: under max_points=1000 following it was refused again
+    eig = Eigensystem(np.zeros(2), np.zeros((2000, 2)), np.ones(2000))
+    with pytest.raises(InputError, match=r"e\.g\. decimate=1000 \(or raise max_points\)"):
+        heat_walk(eig, 0.1, max_points=1000)
+    eig = Eigensystem(np.zeros(2), np.zeros((60_000, 2)), np.ones(60_000))
+    with pytest.raises(InputError, match=r"e\.g\. decimate=10000 \(or raise max_points\)"):
+        heat_walk(eig, 0.1)
+
+
 def test_segment_refuses_a_long_walk_before_the_eigensystem(monkeypatch):
     import pcshape.spectrum
 

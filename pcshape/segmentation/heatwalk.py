@@ -487,18 +487,22 @@ def check_walk_arguments(*, tol: float = TOL, max_iter: int = 100, merge: float 
 
 
 def check_walk_size(n_walk: int, k: int, max_points: int = MAX_POINTS, *,
-                    advice: str = "run it on farthest-point samples, e.g. decimate=10000 "
-                                  "(or raise max_points)") -> None:
+                    advice: str | None = None) -> None:
     """Refuse a walk on more than ``max_points`` points, before anything is computed.
 
     :func:`pcshape.segment` and the command line call it before the operator and the
     eigensystem (a 100,000-point eigensystem took 31 s at k = 10 before the walk refused);
     ``advice`` is the way out in the caller's own terms (``--decimate 10000`` on the
-    command line, a smaller ``--subsample`` there when one is given)."""
+    command line, a smaller ``--subsample`` there when one is given); None: a ``decimate=``
+    that ``max_points`` allows, ``min(10000, max_points)``."""
     from .._args import count
     from ..errors import InputError
 
     if n_walk > count(max_points, "max_points"):
+        if advice is None:
+            # a fixed decimate=10000 under max_points=1000 was refused in turn when followed
+            advice = (f"run it on farthest-point samples, e.g. decimate="
+                      f"{min(10_000, int(max_points))} (or raise max_points)")
         raise InputError(f"heat walk on {n_walk} points would take O(n²·k) = "
                          f"{n_walk**2 * k:.1e} operations; {advice}")
 
