@@ -69,6 +69,16 @@ def test_every_command_help_shows_a_worked_example(capsys):
         assert "example:" in out and f"pcshape {name}" in out.split("example:")[1], name
 
 
+def test_info_help_lists_every_format_read_accepts(capsys):
+    # it left out .asc and .pts; the list is written out (no numpy at start), so checked here
+    from pcshape.io import supported_extensions
+
+    assert main(["info", "--help"]) == 0
+    out = capsys.readouterr().out
+    listed = out.split("point cloud or mesh (")[1].split(")")[0].split()
+    assert sorted(listed) == supported_extensions()
+
+
 def test_main_help_and_version(capsys):
     assert main(["--version"]) == 0
     assert "pcshape" in capsys.readouterr().out

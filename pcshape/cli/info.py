@@ -22,8 +22,10 @@ DEFAULT_NEIGHBORS = 10
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    # the suffixes of pcshape.io's readers, written out: importing pcshape.io (and numpy) to
+    # list them would slow every command's start; tests/test_cli.py checks they agree
     parser.add_argument("file", metavar="FILE", help="point cloud or mesh (.ply .pcd .xyz .txt "
-                                                     ".csv .npy .off .obj .stl)")
+                                                     ".csv .pts .asc .npy .off .obj .stl)")
     parser.add_argument("--neighbors", type=parse_positive_int, default=DEFAULT_NEIGHBORS,
                         metavar="K",
                         help="components are those of the symmetrised K-nearest-neighbour graph "
