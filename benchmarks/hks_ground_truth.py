@@ -11,6 +11,8 @@ the HKS of all three is compared with the same number of modes.
     python benchmarks/hks_ground_truth.py             # 150 / 300 / 600 modes (~3 min)
     python benchmarks/hks_ground_truth.py --shortcuts # + kernel pairs cut by mesh geodesics
     python benchmarks/hks_ground_truth.py --by-n 5000,15000,50000,100000   # low eigenvalues
+    python benchmarks/hks_ground_truth.py --held-out   # every model of shared/data/models
+    python benchmarks/hks_ground_truth.py --held-out --compare n_neighbors=16,slope_keep=2
 
 ``--shortcuts`` asks how much of the SPCL's gap to the surface comes from kernel pairs that
 short-circuit it (a chord across a thin claw or a gap between two fingers). The mesh tells
@@ -18,6 +20,13 @@ the geodesic distance of every pair (Dijkstra over its edges, each sample joined
 corners of its face), which a point cloud does not know; the SPCL is re-solved without the
 pairs whose geodesic exceeds a multiple of the chord, and the same correlations are printed,
 next to the same rule with geodesics taken on the cloud's own k-nearest-neighbour graph.
+
+``--held-out`` asks whether a finding on the test's cloud holds elsewhere: the same check on
+the other samplings of the armadillo (seeds 1, 2) and on the other models. Their meshes are
+coarser than 15,000 samples (2,032-7,229 vertices), too coarse for 300 converged modes, so
+each is first split by midpoint subdivision, which keeps the very same polyhedral surface,
+until it has at least 30,000 vertices. ``--compare`` adds SPCL settings (``name=value``
+pairs, ``;`` between settings) next to the defaults.
 
 Figures and their reading: docs/operator.md ("Against the surface's own HKS").
 """
@@ -167,6 +176,82 @@ def eigenvalues_by_n(path: Path, sizes: list[int], k: int = 51) -> None:
         print(f"  {n:8d}  {a}  {b}", flush=True)
 
 
+HELD_OUT = [("armadillo.obj", 1), ("armadillo.obj", 2), ("camel_b.obj", 0), ("bunny.off", 0),
+            ("cow.off", 0), ("elephant.obj", 0), ("fertility.off", 0), ("cheburashka.off", 0),
+            ("screwdriver.off", 0), ("fandisk.off", 0)]
+
+
+def subdivided_reference(path: Path, n: int, modes: int, seed: int = 0, min_vertices: int = 30000):
+    """As :func:`mesh_reference`, on the mesh split by midpoint subdivision (the same surface)
+    until it has ``min_vertices``: each sample is placed in the child of its face that holds
+    it (the children are coplanar with their parent, so barycentric coordinates find it)."""
+    import robust_laplacian
+    import trimesh
+
+    cloud, vertices, faces, face_index = _normalised_mesh(path, n, seed)
+    parent = np.arange(len(faces))
+    while len(vertices) < min_vertices:
+        vertices, faces, children = trimesh.remesh.subdivide(vertices, faces, return_index=True)
+        owner = np.empty(len(faces), dtype=np.int64)
+        owner[np.concatenate(list(children.values()))] = np.repeat(
+            np.fromiter(children.keys(), dtype=np.int64), [len(c) for c in children.values()])
+        parent = parent[owner]
+    order = np.argsort(parent, kind="stable")
+    starts = np.searchsorted(parent[order], np.arange(parent.max() + 2))
+    best, score = face_index.copy(), np.full(n, -np.inf)
+    for c in range(int(np.diff(starts).max())):
+        child = order[np.minimum(starts[face_index] + c, starts[face_index + 1] - 1)]
+        inside = trimesh.triangles.points_to_barycentric(vertices[faces[child]], cloud.points).min(axis=1)
+        better = inside > score
+        best[better], score[better] = child[better], inside[better]
+    L, M = robust_laplacian.mesh_laplacian(np.asarray(vertices), np.asarray(faces))
+    eig = pcshape.eigensystem((L.tocsr(), M.diagonal()), k=modes)
+    corners = faces[best]
+    bary = trimesh.triangles.points_to_barycentric(vertices[corners], cloud.points)
+    return cloud, eig.values, np.einsum("ij,ijk->ik", bary, eig.vectors[corners]), len(vertices)
+
+
+def max_ipr(op: Any, eig: Any) -> float:
+    m = op.mass
+    return float((m.sum() * (m[:, None] * eig.vectors ** 4).sum(axis=0)).max())
+
+
+def _settings(text: str | None) -> list[dict[str, Any]]:
+    out: list[dict[str, Any]] = [{}]
+    for item in filter(None, (text or "").split(";")):
+        kw = {}
+        for pair in item.split(","):
+            name, value = pair.split("=")
+            kw[name.strip()] = int(value) if value.strip().isdigit() else float(value)
+        out.append(kw)
+    return out
+
+
+def held_out(n: int, t: float, modes: int, settings: list[dict[str, Any]]) -> None:
+    """HKS at ``t`` against the surface's (subdivided mesh) and robust_laplacian's, and the
+    largest IPR, for each setting on every held-out cloud."""
+    print(f"held-out clouds: {n} area samples, HKS t = {t}, {modes} modes; per setting: "
+          f"Pearson ~ mesh / ~ robust, max IPR")
+    names = ["defaults" if not kw else ",".join(f"{k}={v}" for k, v in kw.items()) for kw in settings]
+    print(f"  {'model':18s} {'vertices':>8s} {'robust~mesh':>11s}  " + "  ".join(f"{x:>24s}" for x in names))
+    for name, seed in HELD_OUT:
+        path = ARMADILLO.parent / name
+        if not path.exists():
+            continue
+        cloud, mesh_vals, mesh_phi, nv = subdivided_reference(path, n, modes, seed)
+        truth = hks(mesh_vals, mesh_phi, t, modes)
+        robust = pcshape.eigensystem(pcshape.laplacian(cloud, method="robust"), k=modes)
+        rob = hks(robust.values, robust.vectors, t, modes)
+        cells = []
+        for kw in settings:
+            op = pcshape.spcl(cloud, **kw)
+            eig = pcshape.eigensystem(op, k=modes)
+            h = hks(eig.values, eig.vectors, t, modes)
+            cells.append(f"{pearson(h, truth):.3f} / {pearson(h, rob):.3f} / {max_ipr(op, eig):4.0f}")
+        print(f"  {name + ':' + str(seed):18s} {nv:8d} {pearson(rob, truth):11.3f}  "
+              + "  ".join(f"{c:>24s}" for c in cells), flush=True)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, default=15000)
@@ -178,9 +263,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--by-n", default=None, metavar="N1,N2,...",
                     help="only print the low eigenvalues against the mesh's for these sample "
                          "counts")
+    ap.add_argument("--held-out", action="store_true",
+                    help="the same check on the armadillo's other samplings and the other "
+                         "models, against their subdivided meshes (300 modes)")
+    ap.add_argument("--compare", default=None, metavar="K=V,...;K=V,...",
+                    help="with --held-out: SPCL settings to show beside the defaults")
     args = ap.parse_args(argv)
     if not ARMADILLO.exists():
         print(f"shared data absent: {ARMADILLO}")
+        return 0
+    if args.held_out:
+        held_out(args.n, args.t, 300, _settings(args.compare))
         return 0
     if args.by_n:
         eigenvalues_by_n(ARMADILLO, [int(v) for v in args.by_n.split(",")])
