@@ -167,6 +167,12 @@ def info_run_bytes(n: int, neighbors: int) -> float:
     return RUN_BASE_BYTES + (INFO_NEIGHBOR_BYTES * neighbors + INFO_POINT_BYTES) * n
 
 
+def info_neighbors_within_budget(n: int, budget: float) -> int:
+    """The largest ``--neighbors`` K with :func:`info_run_bytes` (n, K) within ``budget``
+    (below 1 when none fits)."""
+    return int(((budget - RUN_BASE_BYTES) / max(n, 1) - INFO_POINT_BYTES) // INFO_NEIGHBOR_BYTES)
+
+
 def largest_fitting(per_point: float, budget: float, base: float = RUN_BASE_BYTES) -> int:
     """The most points ``n`` with ``base + per_point * n <= budget``, rounded down to two
     significant digits (0 when none fits)."""

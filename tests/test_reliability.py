@@ -279,3 +279,12 @@ def test_info_estimate_covers_the_measured_peaks(tmp_path):
     assert run_cli("info", path, "--neighbors", "3", "--memory-budget", budget)[0] == 0
     rc, _, err = run_cli("info", path, "--memory-budget", "1MB")
     assert rc == 1 and "no --neighbors fits" in err
+
+
+def test_info_neighbors_within_budget_is_the_largest_that_fits():
+    from pcshape.memory import info_neighbors_within_budget, info_run_bytes
+
+    for n, budget in ((1_000, 3e8), (250_000, 1e9), (2_000_000, 4e9)):
+        k = info_neighbors_within_budget(n, budget)
+        assert k >= 1 and info_run_bytes(n, k) <= budget < info_run_bytes(n, k + 1)
+    assert info_neighbors_within_budget(2_000_000, 1e8) < 1

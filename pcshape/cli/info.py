@@ -54,8 +54,7 @@ def summarize(cloud, *, neighbors: int = DEFAULT_NEIGHBORS) -> dict:
     hint = "use a smaller --neighbors"
     budget = memory.memory_budget()
     if budget is not None and need > budget:
-        k_fit = int(((budget - memory.RUN_BASE_BYTES) / max(n, 1) - memory.INFO_POINT_BYTES)
-                    // memory.INFO_NEIGHBOR_BYTES)
+        k_fit = memory.info_neighbors_within_budget(n, budget)
         hint = (f"use --neighbors {k_fit} or fewer" if 1 <= k_fit < neighbors else
                 "no --neighbors fits: summarise a smaller cloud (a crop or a subsample)")
     memory.check_budget(need, f"the {neighbors}-nearest-neighbour graph, duplicate and "
