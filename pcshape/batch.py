@@ -413,8 +413,10 @@ def describe_file(path: str, build: dict[str, Any]) -> "Described | Failure":
 # -------------------------------------------------------------------------- Dask
 @contextlib.contextmanager
 def _sigint_held(block: bool = True) -> Iterator[Callable[[], bool]]:
-    """Hold Ctrl-C off, and raise it (KeyboardInterrupt) on leaving; yields ``interrupted()``,
-    true once one has come, for loops that stop themselves at a point of their choosing.
+    """Hold Ctrl-C off (and SIGTERM / SIGHUP where the command line turns them into
+    :class:`~pcshape.cli.Terminated`), and deliver the first that came on leaving; yields
+    ``interrupted()``, true once one has come, for loops that stop themselves at a point of
+    their choosing (and leave the block, which then raises).
 
     A Ctrl-C at a terminal goes to the whole process group: the Dask workers got it too and
     each printed a KeyboardInterrupt traceback (2-6 of them, 36-117 lines, before the
@@ -424,7 +426,11 @@ def _sigint_held(block: bool = True) -> Iterator[Callable[[], bool]]:
     the command alone stops, and closes its cluster, which ends the workers. Without
     ``block`` (while waiting for results) a KeyboardInterrupt raised inside Dask's own calls
     left its event loop logging tracebacks of its own; ``interrupted()`` lets the caller
-    stop between them instead.
+    stop between them instead. SIGTERM and SIGHUP (``timeout``, ``kill``, a closed terminal)
+    are sent to this process, not its workers, so they are deferred the same way but never
+    blocked: a worker that inherited a blocked SIGTERM would outlive its cluster's close.
+    A signal the caller ignores (``nohup``, ``trap '' INT``) or left at the system's default
+    is not touched.
     """
     import signal
     import threading
@@ -434,24 +440,33 @@ def _sigint_held(block: bool = True) -> Iterator[Callable[[], bool]]:
             or not hasattr(signal, "pthread_sigmask")):
         yield lambda: False
         return
-    if block:
+    held = [num for num in (getattr(signal, name, None) for name in ("SIGINT", "SIGTERM", "SIGHUP"))
+            if num is not None and callable(signal.getsignal(num))]
+    if not held:
+        yield lambda: False
+        return
+    if block and signal.SIGINT in held:
         from multiprocessing import resource_tracker
 
         # started now, not by the first worker's queue: starting it unblocks SIGINT in the
         # starting thread (CPython's bpo-33613 guard), and that thread then spawns the workers
         resource_tracker.ensure_running()
-    previous = signal.signal(signal.SIGINT, lambda signum, frame: pending.append(signum))
-    mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT}) if block else None
+    previous = {num: signal.signal(num, lambda signum, frame: pending.append(signum))
+                for num in held}
+    mask = (signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+            if block and signal.SIGINT in held else None)
     try:
         yield lambda: bool(pending)
     finally:
         if mask is not None:
             signal.pthread_sigmask(signal.SIG_SETMASK, mask)  # a pending Ctrl-C lands here,
-        signal.signal(signal.SIGINT, previous)               # in `pending`
-    if pending and previous is signal.default_int_handler:
-        raise KeyboardInterrupt
-    if pending and callable(previous):
-        previous(signal.SIGINT, None)
+        for num, handler in previous.items():                 # in `pending`
+            signal.signal(num, handler)
+    if pending:
+        first = pending[0]
+        if previous[first] is signal.default_int_handler:
+            raise KeyboardInterrupt
+        previous[first](first, None)
 
 
 @contextlib.contextmanager
@@ -634,9 +649,11 @@ def index_files(source: Any, db: str | os.PathLike, *, build: dict[str, Any] | N
                                      key=f"pcshape-describe-{keys[name]}-{i}"): name
                        for i, (name, path) in enumerate(todo)}
             finished = as_completed(futures)
+            stopped = False
             while not finished.is_empty():
-                if interrupted():  # Ctrl-C: stop here, between Dask's calls, not inside one
-                    raise KeyboardInterrupt
+                if interrupted():  # stop here, between Dask's calls, not inside one:
+                    stopped = True  # leaving the block delivers the signal (Ctrl-C, SIGTERM)
+                    break
                 if not finished.has_ready():
                     time.sleep(0.02)
                     continue
@@ -648,6 +665,8 @@ def index_files(source: Any, db: str | os.PathLike, *, build: dict[str, Any] | N
                     outcome = Failure(f"{type(exc).__name__}: {exc}")
                 done_one(name, outcome)
                 future.release()
+        if stopped:  # the signal's handler returned: the results are incomplete all the same
+            raise KeyboardInterrupt
 
     if labels is None:  # labels belong to names: a rerun without --labels keeps them
         def label_of(name: str) -> str | None:

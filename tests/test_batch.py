@@ -912,3 +912,42 @@ def test_fifos_and_dangling_links_are_named_as_skipped(tmp_path):
     assert done.stdout.strip() == (
         "['sphere.xyz', 'torus.xyz'] [('dangling.xyz', 'no such file (a dangling symbolic "
         "link)'), ('fifo.xyz', 'not a regular file')]"), done.stderr
+
+
+def test_dask_waits_hold_sigterm_as_they_hold_ctrl_c():
+    """SIGTERM and SIGHUP, which the command line turns into Terminated, are deferred around
+    Dask's calls like Ctrl-C and delivered on leaving; an ignored signal stays ignored."""
+    import os
+    import signal
+
+    from pcshape.batch import _sigint_held
+
+    class Stop(Exception):
+        pass
+
+    def stop(signum, frame):
+        raise Stop(signum)
+
+    before = {num: signal.getsignal(num) for num in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
+    try:
+        for num in (signal.SIGTERM, signal.SIGHUP):
+            signal.signal(num, stop)
+            with pytest.raises(Stop) as caught:
+                with _sigint_held(block=False) as interrupted:
+                    os.kill(os.getpid(), num)
+                    for _ in range(100):  # a handler runs between bytecodes: let it
+                        if interrupted():
+                            break
+                        time.sleep(0.01)
+                    assert interrupted()  # held: nothing was raised in the block
+            assert caught.value.args == (num,)
+            assert signal.getsignal(num) is stop  # the caller's handler is back
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        with _sigint_held(block=True) as interrupted:
+            assert signal.getsignal(signal.SIGINT) == signal.SIG_IGN
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(0.05)
+            assert not interrupted()
+    finally:
+        for num, handler in before.items():
+            signal.signal(num, handler)
