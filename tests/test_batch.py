@@ -932,6 +932,7 @@ def test_dask_waits_hold_sigterm_as_they_hold_ctrl_c():
     try:
         for num in (signal.SIGTERM, signal.SIGHUP):
             signal.signal(num, stop)
+            reached_the_end = False
             with pytest.raises(Stop) as caught:
                 with _sigint_held(block=False) as interrupted:
                     os.kill(os.getpid(), num)
@@ -939,7 +940,9 @@ def test_dask_waits_hold_sigterm_as_they_hold_ctrl_c():
                         if interrupted():
                             break
                         time.sleep(0.01)
-                    assert interrupted()  # held: nothing was raised in the block
+                    held = interrupted()
+                    reached_the_end = True  # a signal not held raised Stop before here
+            assert reached_the_end and held
             assert caught.value.args == (num,)
             assert signal.getsignal(num) is stop  # the caller's handler is back
         signal.signal(signal.SIGINT, signal.SIG_IGN)
