@@ -77,14 +77,28 @@ def test_a_surface_rounded_to_integers_still_warns(tmp_path, scale, copies):
         assert len(found) == 1 and found[0].startswith(f"{path}: "), found
 
 
-@pytest.mark.parametrize("scale", [0.6, 0.7])
+@pytest.mark.parametrize("scale", [0.5, 0.6])
 def test_text_rounded_to_a_step_near_the_spacing_warns_with_few_copies(tmp_path, scale):
-    # "%.2f" on the torus scaled 0.6 / 0.7 (spacing 0.0147 / 0.0172): 4.4 % / 3.4 % copies,
-    # under the 5 % that was needed before, the digit 0.71 / 0.50 of the snapped spacing
+    # "%.2f" on the torus scaled 0.5 / 0.6 (spacing 0.0123 / 0.0147): 6.4 % / 4.4 % copies,
+    # 4.4 % under the 5 % that was needed before, the digit 0.71 of the snapped spacing
     path = _save(tmp_path / "t.xyz", pcshape.datasets.torus(5000, seed=0).points * scale,
                  "%.2f")
     found = _quantised(path)
     assert len(found) == 1 and "decimal text" in found[0] and "is 0.01," in found[0]
+
+
+def test_text_digit_exactly_half_the_spacing_does_not_warn(tmp_path):
+    # "%.2f" on the torus * 0.7: the snapped median spacing is exactly two digits, computed
+    # 0.01999999999999999, so the ratio 0.5000000000000002 warned by float noise alone; the
+    # rule is "more than half" (eigenvalues 2.2 % off, 2.5 % at * 0.6, 1.6 % at * 0.8)
+    from pcshape.io._precision import LIMIT_TEXT, check_resolution
+
+    pts = np.round(pcshape.datasets.torus(5000, seed=0).points * 0.7, 2)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", PcshapeWarning)
+        ratio = check_resolution(pts, None, None, step=np.full(3, 0.01))
+    assert ratio == pytest.approx(LIMIT_TEXT, rel=1e-12)
+    assert _quantised(_save(tmp_path / "t.xyz", pts, "%.2f")) == []
 
 
 def test_more_copies_than_points_on_a_lattice_warns(tmp_path):
@@ -92,6 +106,45 @@ def test_more_copies_than_points_on_a_lattice_warns(tmp_path):
     # lattice of its own, to look at) but 71 % of the points are copies: merged by storage
     snapped = np.round(pcshape.datasets.torus(5000, seed=0).points * 10)
     assert len(_quantised(_save(tmp_path / "m.xyz", snapped, "%d"))) == 1
+
+
+def test_a_dense_plane_rounded_to_integers_warns(tmp_path):
+    # 4000 random points on z = 0 at 1.5 per unit cell (true spacing 0.38) rounded to whole
+    # units: every cell is filled (99.5 % of the positions one unit from their nearest) and
+    # 48.2 % are copies, under MERGED; but 24 % of the positions hold 3 or more points, which
+    # rows recorded twice never give
+    rng = np.random.default_rng(0)
+    pts = np.round(np.c_[rng.uniform(0, np.sqrt(4000 / 1.5), (4000, 2)), np.zeros(4000)])
+    for path in (_save(tmp_path / "p.xyz", pts, "%d"),
+                 _save(tmp_path / "p.npy", pts.astype(np.int32))):
+        assert len(_quantised(path)) == 1, path
+
+
+def test_a_grid_with_rows_drawn_again_at_random_does_not_warn(tmp_path):
+    # 30 % more rows drawn with replacement (23 % copies): 3.9 % of the positions hold 3 or
+    # 4 points, under MULTIPLE
+    grid = np.r_[GRID, GRID[np.random.default_rng(0).integers(0, len(GRID), 1080)]]
+    assert _quantised(_save(tmp_path / "g.xyz", grid, "%d")) == []
+
+
+def test_a_checkerboard_of_a_grid_does_not_warn(tmp_path):
+    # the (i + j) even cells of the 60 x 60 grid: every nearest neighbour sqrt 2 steps away,
+    # exactly represented; only whole numbers of steps counted as a lattice, and it warned
+    board = GRID[(GRID[:, 0] + GRID[:, 1]) % 2 == 0]
+    assert _quantised(_save(tmp_path / "c.xyz", board, "%d")) == []
+    assert _quantised(_save(tmp_path / "c.npy", _with_repeats(board).astype(np.int16))) == []
+
+
+def test_an_integer_column_beside_fixed_decimals_keeps_its_step(tmp_path):
+    # the torus * 40 (spacing 0.98) to 3 decimals, z to whole units, fmt "%.3f %.3f %d": the
+    # 5 digits of "52.123" made z's step 0.001 and nothing warned; written all "%d" it warns
+    pts = np.round(pcshape.datasets.torus(5000, seed=0).points * 40, 3)
+    pts[:, 2] = np.round(pts[:, 2])
+    path = _save(tmp_path / "m.xyz", pts, ["%.3f", "%.3f", "%d"])
+    lines = path.read_text().splitlines()
+    np.testing.assert_allclose(_written_step(lines, 0, 3, [0, 1, 2]), [1e-3, 1e-3, 1])
+    found = _quantised(path)
+    assert len(found) == 1 and "at |z| = " in found[0] and " is 1, " in found[0], found
 
 
 def test_written_step_takes_the_significant_digits_the_writer_kept():
@@ -107,6 +160,9 @@ def test_written_step_takes_the_significant_digits_the_writer_kept():
     # a format per column, z to two decimals ("0.80" padded): z keeps its 0.01
     lines = ["0.140083 -0.263780 0.80", "0.139100 -0.263781 0.89"]
     np.testing.assert_allclose(_written_step(lines, 0, 3, [0, 1, 2]), [1e-6, 1e-6, 0.01])
+    # fixed decimals beside an integer column: the padded columns' digits are no count of S
+    lines = ["52.120 -3.451 13", "51.903 -3.400 -12", "-0.125 50.010 7"]
+    np.testing.assert_allclose(_written_step(lines, 0, 3, [0, 1, 2]), [1e-3, 1e-3, 1])
 
 
 def test_g_text_of_a_cloud_with_millimetre_z_does_not_warn(tmp_path):

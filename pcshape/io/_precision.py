@@ -29,19 +29,35 @@ LIMIT = 0.1
 # 5000-point torus (spacing 0.0074) written with %.1f / %.2f / %.3f: a digit at 1 / 1 /
 # 0.14 spacings; "%g" at |y| = 4.2e6: 1. Under TEXT_MIN_POINTS points nothing is judged.
 LIMIT_TEXT = 0.5
+# "exceeds" by more than float noise: %.2f of the torus * 0.7 has a median spacing of
+# exactly two digits, computed 0.01999999999999999 (ratio 0.5000000000000002); exactly
+# half does not warn, as the documented "more than half" says
+_ABOVE = 1 + 1e-9
 TEXT_MIN_POINTS = 100
 # A lattice of the data's own (a grid written as integers "3 7 0", voxel indices, a depth
-# image's pixels, an int16 .npy): at least LATTICE_SHARE of the distinct positions have their
-# nearest other position the same whole number of steps away, and at most MERGED of the points
-# are copies of others (the same point recorded twice is half the points at most). Storage
-# represents such a cloud exactly, whatever the ratio: the copies are the data's own. Rounding
-# a sampling of spacing h to a step s >= h / 2 leaves holes next to its merges: measured on
-# the torus written as integers (spacing 0.0246 * scale), the share of positions one step
-# from their nearest is 0.27 / 0.51 / 0.71 / 0.93 at scale 60 / 40 / 30 / 20 (4.4 / 10 / 17
-# / 31 % copies), 1.00 at scale 10 (71 % copies); a 60 x 60 grid, the voxel indices of a torus
-# (step 1/20 .. 1/80 of its radius) and either with 10 % of its rows repeated: 1.00.
+# image's pixels, an int16 .npy, a checkerboard of a grid): at least LATTICE_SHARE of the
+# distinct positions have their nearest other position the same distance away, that distance
+# at least a step, at most MERGED of the points are copies of others (the same point recorded
+# twice is half the points at most) and at most MULTIPLE of the positions hold 3 or more
+# points (rows recorded twice: pairs). Storage represents such a cloud exactly, whatever the
+# ratio: the copies are the data's own. It is the share that tells, not the length: every
+# position of text or integers lies on the step's lattice, so any nearest distance is
+# sqrt(a^2 + b^2 + c^2) steps, and the checkerboard's sqrt 2 is as much its own as a grid's 1.
+# Rounding a sampling of spacing h to a step s >= h / 2 leaves holes next to its merges:
+# measured on the torus written as integers (spacing 0.0246 * scale), the share of positions
+# at the median distance (1 step; sqrt 2 at scale 60) is 0.25 / 0.51 / 0.71 / 0.93 / 0.989
+# at scale 60 / 40 / 30 / 20 / 15 (4.4 / 10 / 17 / 31 / 47 % copies), 0.999 at scale 10
+# (71 % copies); a 60 x 60 grid, its checkerboard, the voxel indices of a torus (step 1/20 ..
+# 1/80 of its radius) and either with 10 % of its rows repeated: 1.00.
 LATTICE_SHARE = 0.99
 MERGED = 0.5
+# A sampling denser than the step fills every cell, so its positions are a lattice by share;
+# its copies come 3, 4, 5 to a position, which rows recorded twice never give: 4000 random
+# points on a plane at 1.3 / 1.5 / 2 per unit cell rounded to integers (share 0.990 / 0.995 /
+# 0.997, 43 / 48 / 56 % copies) have 18 / 24 / 36 % of their positions holding 3 or more;
+# random points in a cube at 1.5 per cell (share 0.993) 19 %, the torus * 10 62 %; a 60 x 60
+# grid with 10 % / 30 % / 50 % more rows drawn at random (with replacement) 0 / 3.9 / 9.2 %
+MULTIPLE = 0.05
 # points the cheap first estimate of the spacing looks at
 _SAMPLE = 5000
 
@@ -69,22 +85,24 @@ def _median_spacing(nearest: np.ndarray) -> float | None:
     return float(np.median(nearest)) if len(nearest) >= 2 else None
 
 
-def _own_lattice(nearest: np.ndarray, step: float, n: int) -> bool:
-    """Whether the distinct positions, whose nearest-other distances are ``nearest`` (of
-    ``n`` points), form a lattice of their own at whole multiples of ``step``: at least
-    :data:`LATTICE_SHARE` of them the same whole number k >= 1 of steps from their nearest,
-    and at most :data:`MERGED` of the points copies of others."""
+def _own_lattice(nearest: np.ndarray, inverse: np.ndarray, step: float) -> bool:
+    """Whether the distinct positions, whose nearest-other distances are ``nearest`` and
+    whose points ``inverse`` (:func:`pcshape.cloud.nearest_distinct_distances`), form a
+    lattice of their own at ``step``: at least :data:`LATTICE_SHARE` of them the same
+    distance (``step`` or more) from their nearest, at most :data:`MERGED` of the points
+    copies of others and at most :data:`MULTIPLE` of the positions holding 3 or more points."""
+    n = len(inverse)
     if n - len(nearest) > MERGED * n:
         return False  # more than one copy per point on average: storage merged them
-    k = nearest / step
-    whole = np.round(k)
+    if np.mean(np.bincount(inverse) >= 3) > MULTIPLE:
+        return False  # copies by threes and fours: a denser sampling merged by storage
+    mode = float(np.median(nearest))  # the value LATTICE_SHARE > 1/2 of them have, if any
     # 1e-3 of a step: float64 differences of text values at 4.2e6 are ~1e-7 steps off, and
-    # the lengths rounding leaves (sqrt 2, sqrt 3, sqrt 5 steps) are 0.24+ steps from a whole
-    on = (whole >= 1) & (np.abs(k - whole) <= 1e-3)
-    if not on.any():
+    # distinct lattice lengths (1, sqrt 2, sqrt 3, 2 steps) are 0.2+ steps apart; a mode under
+    # a step is a finer axis's (float32 x at 5e5 beside y at 4.2e6), not this one's lattice
+    if not mode >= (1 - 1e-3) * step:
         return False
-    _, counts = np.unique(whole[on], return_counts=True)
-    return bool(counts.max() >= LATTICE_SHARE * len(nearest))
+    return bool(np.mean(np.abs(nearest - mode) <= 1e-3 * step) >= LATTICE_SHARE)
 
 
 def _place_of(values: np.ndarray, step: float) -> float:
@@ -152,21 +170,21 @@ def check_resolution(points: np.ndarray, dtype: np.dtype | None,
         h_s = _median_spacing(nearest_distinct_distances(sample)[0])
         if h_s is not None and step.max() < limit * h_s * m / n:
             return None
-    nearest = nearest_distinct_distances(points)[0]
+    nearest, inverse = nearest_distinct_distances(points)
     copies = n - len(nearest)
     h = _median_spacing(nearest)
     if h is None:
         return None
     ratio = step / h
-    if text and (ratio > limit).any():
+    if text and (ratio > limit * _ABOVE).any():
         # the place written at the largest |coordinate| (an outlier's "1.7e+308" beside a
         # sphere written to 19 digits) must be the one the points sit on to have rounded them
-        coarse = ratio > limit
+        coarse = ratio > limit * _ABOVE
         step = step.copy()
         step[coarse] = [_place_of(points[:, k], float(step[k])) for k in np.flatnonzero(coarse)]
         ratio = step / h
     axis = int(np.argmax(ratio))
-    if ratio[axis] <= limit or _own_lattice(nearest, float(step[axis]), n):
+    if ratio[axis] <= limit * _ABOVE or _own_lattice(nearest, inverse, float(step[axis])):
         return float(ratio[axis])
     name = "xyz"[axis]
     values = len(np.unique(points[:, axis]))

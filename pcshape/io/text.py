@@ -159,12 +159,16 @@ def _written_step(lines: list[str], first: int, ncol: int, xyz: list[int]) -> np
     ``0.140083``: 1e-6, not 1e-3), but never finer than the finest place written anywhere:
     fixed decimals (``%.2f``) keep 0.01 on every axis, however many digits 4200000.50 has.
     An axis with a value whose decimals end in 0 (``0.80``) was padded to its place by its
-    writer, which ``%g`` never does: its place is kept (``fmt=["%.6f", "%.6f", "%.2f"]``).
+    writer, which ``%g`` never does: its place is kept (``fmt=["%.6f", "%.6f", "%.2f"]``),
+    and its digits do not count towards S: ``fmt=["%.3f", "%.3f", "%d"]`` kept 5 digits on
+    ``52.123`` by its place, not by a count, so z's ``13`` keeps its 1 (it had read 0.001).
     """
     step = np.full(3, np.nan)       # as 10 ** place, place an integer
     top = np.zeros(3)
     top_lead = np.zeros(3, dtype=np.int64)  # the place of the leading digit of ``top``
-    sig_max = 0                     # the most significant digits any value was written with
+    # per axis, the most significant digits a value was written with: S is taken from the
+    # unpadded axes only, a fixed-decimal column's count comes from its place
+    sig_max = np.zeros(3, dtype=np.int64)
     finest = None                   # the finest place any value was written to (exponent)
     seen = np.full(3, np.nan)       # the first value of each axis
     varies = np.zeros(3, dtype=bool)
@@ -196,7 +200,7 @@ def _written_step(lines: list[str], first: int, ncol: int, xyz: list[int]) -> np
             if value == 0.0:
                 continue
             sig = len(((m.group(1) or "") + (m.group(2) or "")).lstrip("0"))
-            sig_max = max(sig_max, sig)
+            sig_max[axis] = max(sig_max[axis], sig)
             finest = place_exp if finest is None else min(finest, place_exp)
             padded[axis] |= (m.group(2) or "").endswith("0")
             lead = place_exp + sig - 1
@@ -205,9 +209,10 @@ def _written_step(lines: list[str], first: int, ncol: int, xyz: list[int]) -> np
             elif value >= 0.5 * top[axis]:
                 step[axis] = min(step[axis], place) if np.isfinite(step[axis]) else place
                 top_lead[axis] = max(top_lead[axis], lead)
-    # the place sig_max digits give at each axis's magnitude (an exact power of ten)
-    if finest is not None:  # some value was not zero
-        kept = np.array([10.0 ** int(max(e - sig_max + 1, finest)) for e in top_lead])
+    # the place S digits give at each axis's magnitude (an exact power of ten)
+    if finest is not None and not padded.all():  # some value was not zero
+        sig = int(sig_max[~padded].max())
+        kept = np.array([10.0 ** int(max(e - sig + 1, finest)) for e in top_lead])
         step = np.where(padded, step, np.fmin(step, kept))
     step[~varies] = 0.0  # a varying axis has a non-zero value, hence a place: no NaN is left
     return step
