@@ -22,7 +22,7 @@ pairs whose geodesic exceeds a multiple of the chord, and the same correlations 
 next to the same rule with geodesics taken on the cloud's own k-nearest-neighbour graph.
 
 ``--held-out`` asks whether a finding on the test's cloud holds elsewhere: the same check on
-the other samplings of the armadillo (seeds 1, 2) and on the other models. Their meshes are
+that cloud, then on the other samplings of the armadillo (seeds 1, 2) and on the other models. Their meshes are
 coarser than 15,000 samples (2,032-7,229 vertices), too coarse for 300 converged modes, so
 each is first split by midpoint subdivision, which keeps the very same polyhedral surface,
 until it has at least 30,000 vertices. ``--compare`` adds SPCL settings (``name=value``
@@ -176,7 +176,8 @@ def eigenvalues_by_n(path: Path, sizes: list[int], k: int = 51) -> None:
         print(f"  {n:8d}  {a}  {b}", flush=True)
 
 
-HELD_OUT = [("armadillo.obj", 1), ("armadillo.obj", 2), ("camel_b.obj", 0), ("bunny.off", 0),
+# the test's own cloud first (seed 0), for the settings' figures there, then the held-out ones
+HELD_OUT = [("armadillo.obj", 0), ("armadillo.obj", 1), ("armadillo.obj", 2), ("camel_b.obj", 0), ("bunny.off", 0),
             ("cow.off", 0), ("elephant.obj", 0), ("fertility.off", 0), ("cheburashka.off", 0),
             ("screwdriver.off", 0), ("fandisk.off", 0)]
 
