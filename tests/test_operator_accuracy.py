@@ -78,8 +78,9 @@ def test_armadillo_no_spurious_localised_modes(armadillo):
 
 @pytest.mark.xfail(strict=True, reason="not met: Pearson 0.898 with 300 modes (0.868 before the "
                    "robust adapter centred its points); robust_laplacian's own HKS correlates "
-                   "0.892 with the mesh's, the SPCL's 0.875 (the test below, docs/operator.md); "
-                   "was 0.63 before the slope cut")
+                   "0.892 with the mesh's, the SPCL's 0.875 (the test below); the settings "
+                   "that reach 0.9 here fail the IPR or noise checks (docs/operator.md, "
+                   "'Other settings, other shapes'); was 0.63 before the slope cut")
 def test_armadillo_hks_fine_scale_agrees_with_robust_laplacian(armadillo):
     c = pearson(hks(armadillo["spcl"], 0.001), hks(armadillo["robust"], 0.001))
     print(f"HKS t=0.001 Pearson spcl vs robust: {c:.3f}")
@@ -121,9 +122,11 @@ def test_armadillo_hks_fine_scale_near_the_surfaces_own(armadillo):
     to the samples (benchmarks/hks_ground_truth.py, docs/operator.md). At t = 0.001 the
     SPCL's HKS correlates 0.875 with it and robust_laplacian's 0.892 (0.864 before the
     adapter centred the points: the library's result depends on where the origin lies).
-    Even robust_laplacian stays below the issue's 0.9 against the surface, so the strict
-    xfail above asks for more agreement with robust_laplacian than robust_laplacian has
-    with the surface; if this second assertion ever fails, that reading must be redone."""
+    On this sampling robust_laplacian too stays under 0.9 against the surface, but not in
+    general: on the armadillo's samplings 1 and 2 it reaches 0.924 / 0.935 (the SPCL 0.880 /
+    0.880), and it is the closer of the two on 8 of the 10 held-out clouds of
+    ``hks_ground_truth.py --held-out``; the strict xfail above is an unmet target, not an
+    impossible one."""
     pytest.importorskip("robust_laplacian")
     pytest.importorskip("trimesh")
     bench = _ground_truth_bench()
@@ -134,7 +137,6 @@ def test_armadillo_hks_fine_scale_near_the_surfaces_own(armadillo):
     theirs = pearson(hks(armadillo["robust"], 0.001), truth)
     print(f"HKS t=0.001 Pearson with the mesh's own: spcl {ours:.3f}, robust_laplacian {theirs:.3f}")
     assert ours >= 0.85
-    assert theirs < 0.9
 
 
 def test_armadillo_hks_fine_scale_survives_noise(armadillo):
