@@ -230,6 +230,54 @@ def test_options_the_method_would_ignore_are_refused_up_front(xyz_with_nan, tmp_
     assert rc == 2 and message in err and not (tmp_path / "s").exists()
 
 
+@pytest.mark.parametrize("argv, k", [
+    (["--segments", "3", "-k", "15"], None),
+    (["--method", "heatwalk", "-k", "15"], None),
+    (["--method", "heatwalk", "--decimate", "200", "-k", "15"], 15),
+    (["--method", "curvature", "--segments", "3"], None),
+])
+def test_each_method_gets_only_the_arguments_it_uses(xyz_with_nan, tmp_path, capsys,
+                                                     monkeypatch, argv, k):
+    # the CLI passed k=args.k to every method: curvature ran only because the CLI's
+    # DEFAULT_K equalled segment()'s, and with eig k is eig's own count (segment refuses others)
+    import pcshape.cli.segment as cli_segment
+    import pcshape.segmentation.pipeline as pipeline
+
+    import functools
+
+    given: list[dict] = []
+    real = pipeline.segment
+
+    @functools.wraps(real)  # segment() reads its own signature for its defaults
+    def recording(*args, **kwargs):
+        given.append(kwargs)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(pipeline, "segment", recording)
+    monkeypatch.setattr(cli_segment, "DEFAULT_K", 200)  # no longer segment()'s 300
+    path, _ = xyz_with_nan
+    rc, _, err = run_cli(["segment", path, *argv, "-q", "-o", tmp_path / "s"], capsys)
+    assert rc == 0, err
+    (kwargs,) = given
+    assert kwargs.get("k") == k
+    method = argv[1] if argv[0] == "--method" else "persistence"
+    uses_eig = method == "persistence" or (method == "heatwalk" and "--decimate" not in argv)
+    assert ("eig" in kwargs) == uses_eig and ("t" in kwargs) == (method != "curvature")
+
+
+def test_curvature_runs_whatever_the_default_k(xyz_with_nan, tmp_path, capsys, monkeypatch):
+    # DEFAULT_K = 200 made --method curvature fail with rc 1: "k (...) does not apply to
+    # method='curvature'"
+    import pcshape.cli.segment as cli_segment
+
+    monkeypatch.setattr(cli_segment, "DEFAULT_K", 200)
+    path, _ = xyz_with_nan
+    rc, _, err = run_cli(["segment", path, "--method", "curvature", "-q", "-o",
+                          tmp_path / "c"], capsys)
+    assert rc == 0, err
+    assert json.loads((tmp_path / "c" / "segments.json").read_text())["k"] is None
+
+
 @pytest.mark.parametrize("samples", ["2", "3"])
 def test_decimate_below_four_samples_is_a_usage_error(xyz_with_nan, tmp_path, capsys, samples):
     # the samples get an operator of their own: 2 and 3 passed the parser, then failed in it

@@ -160,7 +160,7 @@ def test_segment_refuses_eigen_where_no_eigensystem_is_solved(prepared):
 
 def test_segment_accepts_the_arguments_its_method_uses_and_defaults(prepared):
     cloud, op, eig = prepared
-    # the CLI passes its resolved k (300) to every method, curvature too
+    # an argument at its default is the same run as one left out (k: DEFAULT_K, 300)
     cube = datasets.cube(600, seed=0)
     a = pcshape.segment(cube, method="curvature")
     b = pcshape.segment(cube, method="curvature", k=300, nu=10, neighbors="spcl",
@@ -170,6 +170,42 @@ def test_segment_accepts_the_arguments_its_method_uses_and_defaults(prepared):
         warnings.simplefilter("ignore")
         seg = pcshape.segment(cloud, op=op, eig=eig, nu=6, neighbors="knn", n_segments=3)
     assert seg.n_segments == 3
+
+
+@pytest.mark.parametrize("method", ["persistence", "heatwalk"])
+@pytest.mark.parametrize("k", [20, 40, 300])
+def test_segment_refuses_a_k_that_eig_contradicts(prepared, monkeypatch, method, k):
+    # k=20 with a 30-pair eig ran on all 30 (persistence and heat walk alike), while eigen=
+    # with eig was refused; k=300 (the default's value) too, as it was indistinguishable
+    import pcshape.signatures
+
+    cloud, op, eig = prepared
+
+    def no_hks(*args, **kw):  # refused before anything is computed from eig
+        raise AssertionError("the HKS was computed before k was checked")
+
+    monkeypatch.setattr(pcshape.signatures, "hks", no_hks)
+    fix = (rf"eig\.truncated\({k}\)" if k < 30 else rf"pcshape\.eigensystem\(op, {k}\)")
+    with pytest.raises(ValueError, match=rf"^k={k} eigenpairs asked, but eig has 30: .*"
+                                         rf"leave k out, or pass eig={fix}"):
+        pcshape.segment(cloud, method=method, op=op, eig=eig, k=k)
+
+
+def test_segment_takes_a_k_that_eig_matches():
+    # eig.k itself, or a k above the cloud's size, which eigensystem clamps to eig.k: the run
+    # is the one segment(k=...) without eig gives
+    cloud = datasets.fibonacci_sphere(60)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        op = pcshape.laplacian(cloud)
+        eig = pcshape.eigensystem(op, 60)
+        alone = pcshape.segment(cloud, op=op, k=100, n_segments=2)
+        for k in (60, 100, np.int64(60)):
+            seg = pcshape.segment(cloud, op=op, eig=eig, k=k, n_segments=2)
+            assert seg.params["k"] == 60
+            np.testing.assert_array_equal(seg.labels, alone.labels)
+        assert pcshape.segment(cloud, op=op, eig=eig.truncated(20),
+                               n_segments=2).params["k"] == 20
 
 
 def test_subpackages_are_attributes_after_a_plain_import():

@@ -276,17 +276,23 @@ def run(args: argparse.Namespace) -> int:
                 eig = eigensystem(op, k=args.k, method=args.eigen, progress=report,
                                   cache=args.cache)
         with stages.stage("segmentation") as report:
+            # each method gets only the arguments it uses: segment() refuses the others,
+            # and one the CLI resolved (-k, --nu) must not pass there by equalling its default
             kwargs: dict[str, Any] = {}
             if args.method == "persistence":
-                kwargs.update(nu=args.nu, tau="auto" if args.tau is None and args.segments is None
+                kwargs.update(eig=eig, t=args.t, n_segments=args.segments, nu=args.nu,
+                              tau="auto" if args.tau is None and args.segments is None
                               else args.tau)
             elif args.method == "heatwalk":
                 # rows of the kernel done in the current pass (the walk makes several)
-                kwargs.update(progress=report)
-                if args.decimate is not None:
-                    kwargs.update(decimate=args.decimate)
-            seg = segment(work, method=args.method, n_segments=args.segments, t=args.t, op=op,
-                          eig=eig, k=args.k, **kwargs)
+                kwargs.update(t=args.t, progress=report)
+                if args.decimate is None:
+                    kwargs.update(eig=eig)
+                else:  # the walk solves -k pairs on the samples itself
+                    kwargs.update(decimate=args.decimate, k=args.k)
+            else:
+                kwargs.update(n_segments=args.segments)
+            seg = segment(work, method=args.method, op=op, **kwargs)
             # methods without a merge record (heat walk, curvature): every small segment
             # counts, as remove_small_segments does (a walk on a featureless sphere left
             # 1-point regions that nothing pointed out)

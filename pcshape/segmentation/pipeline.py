@@ -20,6 +20,8 @@ from . import Segmentation
 #: has the measurement that chose it, and the measured alternative 0.7 / median(λ_1 … λ_20))
 T_FACTOR = 0.1
 T_MODES = 1
+#: eigenpairs segment() solves when neither ``k`` nor ``eig`` is given
+DEFAULT_K = 300
 
 Method = Literal["persistence", "heatwalk", "curvature"]
 
@@ -92,18 +94,17 @@ def _is_default(value: Any, default: Any) -> bool:
 def _check_unused(method: str, given: dict[str, Any], decimate: Any) -> None:
     """ValueError for an argument ``method`` would silently ignore, as the CLI refuses
     ``--nu`` / ``-k`` / ``--fast`` there. An argument at its default is the same run as
-    one left out, so it passes (the CLI passes its resolved ``k`` to every method)."""
+    one left out, so it passes (``k``: left out or ``DEFAULT_K``)."""
     import inspect
 
-    defaults = inspect.signature(segment).parameters
+    defaults = {name: p.default for name, p in inspect.signature(segment).parameters.items()}
     for name, value in given.items():
-        default = defaults[name].default
-        if _is_default(value, default):
+        if _is_default(value, defaults[name]) or (name == "k" and _is_default(value, DEFAULT_K)):
             continue
         if method not in _USED_BY[name]:
             raise ValueError(f"{name} ({_WHY[name]}) does not apply to method={method!r}; "
                              "leave it out")
-    if not _is_default(given["eigen"], defaults["eigen"].default):
+    if not _is_default(given["eigen"], defaults["eigen"]):
         # the method uses it, but only when segment() solves the eigensystem itself
         if given["eig"] is not None:
             raise ValueError(f"eigen={given['eigen']!r} does not apply when eig is given: "
@@ -111,6 +112,20 @@ def _check_unused(method: str, given: dict[str, Any], decimate: Any) -> None:
         if method == "heatwalk" and decimate is not None:
             raise ValueError(f"eigen={given['eigen']!r} does not apply to the heat walk with "
                              "decimate: the walk solves its own exact eigensystem on the samples")
+
+
+def _check_k_with_eig(k: int, eig: Any) -> None:
+    """ValueError for a ``k`` that ``eig`` contradicts: with ``eig`` given nothing is solved
+    and every one of its pairs is used, so ``k=20`` with 50 pairs ran on all 50 without a word.
+    A ``k`` that ``eig`` matches (``eig.k``, or more than the cloud's points, which
+    :func:`pcshape.eigensystem` clamps to ``eig.k``) is the same run and passes."""
+    have, n = int(eig.k), int(eig.n_points)
+    if min(k, n) == have:
+        return
+    fix = (f"pass eig=eig.truncated({k}) for its first {k}" if k < have else
+           f"pass eig=pcshape.eigensystem(op, {k})")
+    raise ValueError(f"k={k} eigenpairs asked, but eig has {have}: with eig given, segment() "
+                     f"solves none and uses all of eig's; leave k out, or {fix}")
 
 
 def _as_cloud(cloud: Any):
@@ -122,7 +137,7 @@ def _as_cloud(cloud: Any):
 
 
 def segment(cloud: Any, method: Method = "persistence", *, n_segments: int | None = None,
-            tau: float | str | None = None, t: float | None = None, k: int = 300,
+            tau: float | str | None = None, t: float | None = None, k: int | None = None,
             types: int | str | None = None, operator: str = "spcl", nu: int = 10,
             neighbors: Literal["spcl", "knn"] = "spcl", op: Any = None, eig: Any = None,
             eigen: Literal["exact", "fast"] = "exact", **kwargs: Any) -> Segmentation:
@@ -132,6 +147,7 @@ def segment(cloud: Any, method: Method = "persistence", *, n_segments: int | Non
     ``eig``, ``tau``, ``t``, ``n_segments``: see each below) is a ``ValueError`` naming it and
     the method, as ``pcshape segment`` refuses ``--nu`` or ``-k`` there, rather than silently
     ignored; one passed at its default value (the same run as leaving it out) is accepted.
+    A ``k`` given with ``eig`` is accepted only when ``eig`` has that many pairs (below).
 
     Parameters
     ----------
@@ -144,9 +160,12 @@ def segment(cloud: Any, method: Method = "persistence", *, n_segments: int | Non
         The number of segments, or τ (a number or ``"auto"``); neither: automatic.
     t : float, optional
         Diffusion time of the HKS; default ``T_FACTOR / λ_1`` (:func:`default_t`).
-    k : int
-        Eigenpairs to compute (clamped to the cloud's size); not for ``"curvature"``, which
-        solves no eigensystem.
+    k : int, optional
+        Eigenpairs to compute (clamped to the cloud's size); default ``DEFAULT_K`` (300).
+        Not for ``"curvature"``, which solves no eigensystem. With ``eig`` only a ``k``
+        that ``eig`` matches (``eig.k``, or more than the cloud has points when ``eig.k`` is
+        the cloud's size) is accepted: ``eig`` is used whole, so any other ``k`` is a
+        ``ValueError`` (pass ``eig.truncated(k)`` for fewer pairs).
     types : int or "auto", optional
         Also group the segments into types (:func:`pcshape.group_segments`); the result is
         stored as ``params["types"]`` (a :class:`SegmentTypes`).
@@ -191,7 +210,8 @@ def segment(cloud: Any, method: Method = "persistence", *, n_segments: int | Non
     # t=True ran as 1.0, t=[0.1] died in float())
     if t is not None:
         t = positive(t, "t (the HKS's diffusion time)")
-    k = count(k, "k (the number of eigenpairs)")
+    if k is not None:
+        k = count(k, "k (the number of eigenpairs)")
     if types is not None and not (isinstance(types, str) and types == "auto"):
         if isinstance(types, str):
             raise ValueError(f"types must be an integer or 'auto', got {types!r}")
@@ -201,6 +221,10 @@ def segment(cloud: Any, method: Method = "persistence", *, n_segments: int | Non
         expect(op, "operator", "segment", "op")
     if eig is not None:
         expect(eig, "eigensystem", "segment", "eig")
+        if k is not None:
+            _check_k_with_eig(k, eig)
+    if k is None:
+        k = DEFAULT_K
     # once: an array was validated into a PointCloud up to three times below
     cloud = _as_cloud(cloud)
     if method == "heatwalk":
@@ -266,4 +290,4 @@ def segment(cloud: Any, method: Method = "persistence", *, n_segments: int | Non
     return seg
 
 
-__all__ = ["segment", "default_t", "T_FACTOR", "T_MODES"]
+__all__ = ["segment", "default_t", "T_FACTOR", "T_MODES", "DEFAULT_K"]
