@@ -181,7 +181,8 @@ def test_info_reports_points_bbox_spacing_components(capsys, tmp_path):
     rc, out, err = run_cli(capsys, "info", path)
     assert rc == 0
     assert "points: 500 (2 dropped of 502 in the file)" in out
-    assert "connected components: 2 of the symmetrised 10-nearest-neighbour graph (sizes 300, 200)" in out
+    assert "connected components: 2 of the symmetrised 10-nearest-neighbour graph without edges " \
+           "longer than" in out and "(the SPCL kernel's reach) (sizes 300, 200)" in out
     assert "dropped 2" in err and err.startswith("pcshape: warning:")
     rc, out, _ = run_cli(capsys, "info", path, "--json", "-q")
     s = json.loads(out)

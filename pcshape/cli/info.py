@@ -11,8 +11,9 @@ pcshape info ../shared/data/scans/milk_cartoon_all_small_clorox.pcd
     file: ../shared/data/scans/milk_cartoon_all_small_clorox.pcd
     points: 241407 (65793 dropped of 307200 in the file)
     bounding box: [-1.0608, -0.869233, 0.501] .. [1.15249, 0.219669, 2.063] (size 2.21329 x ...)
-    spacing ε (mean nearest-neighbour distance): 0.00178733
-    connected components: 3 of the symmetrised 10-nearest-neighbour graph (sizes 239674, 978, 755)
+    spacing ε (mean nearest-neighbour distance): 0.00178733 (median 0.00142286; 2 stray ...)
+    connected components: 28 of the symmetrised 10-nearest-neighbour graph without edges longer
+        than 0.0133 (the SPCL kernel's reach) (sizes 239381, 978, 755, 98, 59, 30, 21, 10, ...)
     fields: colors, alpha
     pcshape: warning: ...: dropped 65793 of 307200 points with NaN/inf coordinates
 pcshape info scan.ply --json          # the same facts as one JSON object
@@ -29,6 +30,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--neighbors", type=parse_positive_int, default=DEFAULT_NEIGHBORS,
                         metavar="K",
                         help="components are those of the symmetrised K-nearest-neighbour graph "
+                             "without edges longer than the SPCL kernel's reach "
                              f"(default {DEFAULT_NEIGHBORS})")
     parser.add_argument("--json", action="store_true", help="print one JSON object instead of text")
 
@@ -40,8 +42,6 @@ def summarize(cloud, *, neighbors: int = DEFAULT_NEIGHBORS) -> dict:
     import numpy as np
 
     from .. import memory
-    from ..cloud import distinct_spacing
-    from ..graph import knn_component_sizes
     from ..errors import PcshapeWarning
 
     pts = cloud.points
@@ -64,10 +64,9 @@ def summarize(cloud, *, neighbors: int = DEFAULT_NEIGHBORS) -> dict:
     # the file's units, squared distances overflow past ~1e154 (the KD-tree then returns
     # neighbour n) and underflow below ~1e-154 (every distance 0)
     unit, size = _unit_box(pts, lo, hi, cloud.source)
-    eps_unit = distinct_spacing(unit)
-    eps: float | None = None if eps_unit is None else eps_unit * size
+    spacing = _spacing_summary(unit)
     k = int(min(neighbors, n - 1))
-    sizes = knn_component_sizes(unit, k) if k >= 1 else np.array([n])
+    sizes, reach_unit = _reach_components(unit, k) if k >= 1 else (np.array([n]), None)
     if size > HUGE:
         merged = n_unique - len(np.unique(unit, axis=0))
         warnings.warn(f"{cloud.source + ': ' if cloud.source else ''}the bounding box is "
@@ -92,16 +91,98 @@ def summarize(cloud, *, neighbors: int = DEFAULT_NEIGHBORS) -> dict:
         "bbox_min": lo.tolist(),
         "bbox_max": hi.tolist(),
         "bbox_size": (hi - lo).tolist(),
-        "spacing": eps,
+        "spacing": _scaled(spacing["mean"], size),
+        "spacing_median": _scaled(spacing["median"], size),
+        "strays": spacing["strays"],
+        "stray_factor": STRAY_FACTOR,
+        "spacing_without_strays": _scaled(spacing["mean_without_strays"], size),
         "components": int(len(sizes)),
         "component_sizes": sorted((int(s) for s in sizes), reverse=True),
-        "component_graph": f"symmetrised {k}-nearest-neighbour graph",
+        "component_graph": f"symmetrised {k}-nearest-neighbour graph"
+                           + (" without edges longer than the SPCL kernel's reach"
+                              if reach_unit is not None else ""),
+        "component_reach": _scaled(reach_unit, size),
         "fields": extras,
     }
 
 
 # past this bounding-box size, squared distances in the file's units overflow float64
 HUGE = 1e150
+
+# a point whose nearest distinct neighbour is farther than this × the median nearest-neighbour
+# distance is a stray: one such point at 1e4 from an 800-point unit sphere made the mean 12.5
+# where the sphere's own is 0.062
+STRAY_FACTOR = 10.0
+# the share of local areas trimmed at either end for ε, as pcshape.operator.spcl does
+TRIM = 0.02
+
+
+def _scaled(v: float | None, size: float) -> float | None:
+    """A unit-box length in the file's units (None stays None)."""
+    return None if v is None else float(v) * size
+
+
+def _spacing_summary(unit) -> dict:
+    """Nearest-*distinct*-neighbour statistics, per point (copies counted).
+
+    ``mean`` is ``PointCloud.spacing()`` (ε); it is not robust, so the median, the count of
+    strays (nearest neighbour > ``STRAY_FACTOR`` × the median) and the mean over the others
+    come with it. All None when every point coincides."""
+    import numpy as np
+
+    from ..cloud import nearest_distinct_distances
+
+    d, inverse = nearest_distinct_distances(unit)
+    if len(d) < 2:
+        return {"mean": None, "median": None, "strays": 0, "mean_without_strays": None}
+    per_point = d[inverse]
+    median = float(np.median(per_point))
+    stray = per_point > STRAY_FACTOR * median
+    return {"mean": float(per_point.mean()), "median": median, "strays": int(stray.sum()),
+            "mean_without_strays": float(per_point[~stray].mean()) if not stray.all() else None}
+
+
+def _reach_components(unit, k: int):
+    """Component sizes of the symmetrised ``k``-NN graph of the distinct points without the
+    edges longer than the SPCL kernel's reach, and that reach (unit-box units; None when the
+    points have no distinct neighbours).
+
+    A k-NN graph alone joins every part of at most k points to the rest, however far (1000 +
+    5 points 100 apart were one component, the operator's two). The reach is the operator's
+    cut-off ``CUTOFF · KERNEL_WIDTH · ε`` with ε estimated without building it: ε is
+    √(2 %-trimmed mean local area), and a disc through a point's k-th neighbour holds about
+    k points' area, so the local area is π r_k² / k. On 15 clouds (random and Fibonacci
+    sphere samplings, a torus, fused spheres, ball and cube, the 8 scans of
+    ../shared/data/scans, the audit's two) the reach is 0.89-1.09 × the operator's; the
+    operator's steep-edge cut and anisotropic widening of √t are not modelled. Copies of a
+    point join its component."""
+    import math
+
+    import numpy as np
+    from scipy import sparse as sp
+    from scipy.sparse.csgraph import connected_components
+
+    from ..operator.local import duplicate_groups, knn
+    from ..operator.spcl import CUTOFF, KERNEL_WIDTH, _trim_mean
+
+    group, first, _ = duplicate_groups(unit)
+    distinct = unit[first]
+    m = len(distinct)
+    if m < 2:
+        return np.array([len(unit)], dtype=np.int64), None
+    idx, dist = knn(distinct, min(k, m - 1))
+    kth = dist[:, -1]
+    kth = kth[np.isfinite(kth)]  # the KD-tree's "no neighbour" is at inf
+    # the operator's ε is √ of the 2 %-trimmed mean local area (its _trim_mean), trimmed
+    # here the same way: a median undershot it by 0.6-0.8x on depth scans, whose far side
+    # is sparse, and cut those into hundreds of pieces
+    area = np.pi * kth ** 2 / idx.shape[1]
+    reach = CUTOFF * KERNEL_WIDTH * math.sqrt(_trim_mean(area, TRIM))
+    keep = (idx < m) & (dist <= reach)
+    rows = np.broadcast_to(np.arange(m)[:, None], idx.shape)[keep]
+    graph = sp.csr_matrix((np.ones(len(rows), dtype=np.int8), (rows, idx[keep])), shape=(m, m))
+    n_comp, labels = connected_components(graph, directed=True, connection="weak")
+    return np.bincount(labels[group], minlength=n_comp).astype(np.int64), reach
 
 
 def _unit_box(pts, lo, hi, source):
@@ -146,6 +227,20 @@ def _box_digits(lo: list[float], hi: list[float]) -> list[int]:
     return out
 
 
+def _spacing_text(s: dict) -> str:
+    """ε, then the median, and the strays and the mean without them where there are any."""
+    if s["spacing"] is None:
+        return "undefined (all points identical)"
+    text = f"{_fmt(s['spacing'])} (median {_fmt(s['spacing_median'])}"
+    if s["strays"]:
+        text += (f"; {s['strays']} stray point{'s' if s['strays'] > 1 else ''} with no neighbour "
+                 f"within {s['stray_factor']:g} x the median"
+                 + (f": without {'them' if s['strays'] > 1 else 'it'} the mean is "
+                    f"{_fmt(s['spacing_without_strays'])}"
+                    if s["spacing_without_strays"] is not None else ""))
+    return text + ")"
+
+
 def run(args: argparse.Namespace) -> int:
     stages = Stages(args)
     with stages.stage("read"):
@@ -166,12 +261,16 @@ def run(args: argparse.Namespace) -> int:
         "bounding box: [" + ", ".join(map(_fmt, s["bbox_min"], digits)) + "] .. ["
         + ", ".join(map(_fmt, s["bbox_max"], digits)) + "] (size "
         + " x ".join(map(_fmt, s["bbox_size"])) + ")",
-        "spacing ε (mean nearest-neighbour distance): "
-        + (_fmt(s["spacing"]) if s["spacing"] is not None else "undefined (all points identical)"),
+        "spacing ε (mean nearest-neighbour distance): " + _spacing_text(s),
     ]
     sizes = s["component_sizes"]
     shown = ", ".join(map(str, sizes[:8])) + (", ..." if len(sizes) > 8 else "")
-    lines.append(f"connected components: {s['components']} of the {s['component_graph']}"
+    graph = s["component_graph"]
+    if s["component_reach"] is not None:
+        graph = graph.replace(" without edges longer than the SPCL kernel's reach",
+                              f" without edges longer than {_fmt(s['component_reach'], 3)} "
+                              "(the SPCL kernel's reach)")
+    lines.append(f"connected components: {s['components']} of the {graph}"
                  + (f" (sizes {shown})" if s["components"] > 1 else ""))
     lines.append("fields: " + (", ".join(s["fields"]) if s["fields"] else "none (coordinates only)"))
     print("\n".join(lines))
