@@ -314,21 +314,36 @@ def knn_component_sizes(points: np.ndarray, k: int) -> np.ndarray:
     (n_components,) int64 array
         Points per component (copies counted), in component order.
     """
-    from scipy.sparse.csgraph import connected_components
+    group, idx, _ = distinct_knn(points, k)
+    return component_sizes(group, idx, idx < len(idx))
 
+
+def distinct_knn(points: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The k-nearest-neighbour table of the distinct points: ``(group, idx, dist)``, each
+    point's duplicate group (:func:`~pcshape.operator.local.duplicate_groups`) and the
+    groups' neighbour indices and distances (k clamped to the distinct points available;
+    the KD-tree's "no neighbour" is index ``len(idx)`` at distance inf)."""
     from .operator.local import duplicate_groups, knn
 
     points = np.asarray(points, dtype=np.float64)
     group, first, _ = duplicate_groups(points)
     distinct = points[first]
     n = len(distinct)
-    idx = (knn(distinct, min(int(k), n - 1))[0] if n > 1 and k >= 1
-           else np.zeros((n, 0), dtype=np.int64))
-    rows = np.repeat(np.arange(n), idx.shape[1])
-    cols = idx.ravel()
-    found = cols < n  # the KD-tree's "no neighbour" is index n
-    graph = sp.csr_matrix((np.ones(int(found.sum()), dtype=np.int8), (rows[found], cols[found])),
-                          shape=(n, n))
+    if n > 1 and k >= 1:
+        idx, dist = knn(distinct, min(int(k), n - 1))
+    else:
+        idx, dist = np.zeros((n, 0), dtype=np.int64), np.zeros((n, 0))
+    return group, idx, dist
+
+
+def component_sizes(group: np.ndarray, idx: np.ndarray, keep: np.ndarray) -> np.ndarray:
+    """Points per connected component (copies counted, in component order) of the graph
+    with the edges ``idx[keep]`` of :func:`distinct_knn`'s table, symmetrised."""
+    from scipy.sparse.csgraph import connected_components
+
+    n = len(idx)
+    rows = np.broadcast_to(np.arange(n)[:, None], idx.shape)[keep]
+    graph = sp.csr_matrix((np.ones(len(rows), dtype=np.int8), (rows, idx[keep])), shape=(n, n))
     n_comp, labels = connected_components(graph, directed=True, connection="weak")
     return np.bincount(labels[group], minlength=n_comp).astype(np.int64)
 

@@ -159,18 +159,14 @@ def _reach_components(unit, k: int):
     import math
 
     import numpy as np
-    from scipy import sparse as sp
-    from scipy.sparse.csgraph import connected_components
 
-    from ..operator.local import duplicate_groups, knn
+    from ..graph import component_sizes, distinct_knn
     from ..operator.spcl import CUTOFF, KERNEL_WIDTH, _trim_mean
 
-    group, first, _ = duplicate_groups(unit)
-    distinct = unit[first]
-    m = len(distinct)
+    group, idx, dist = distinct_knn(unit, k)
+    m = len(idx)
     if m < 2:
         return np.array([len(unit)], dtype=np.int64), None
-    idx, dist = knn(distinct, min(k, m - 1))
     kth = dist[:, -1]
     kth = kth[np.isfinite(kth)]  # the KD-tree's "no neighbour" is at inf
     # the operator's ε is √ of the 2 %-trimmed mean local area (its _trim_mean), trimmed
@@ -178,11 +174,7 @@ def _reach_components(unit, k: int):
     # is sparse, and cut those into hundreds of pieces
     area = np.pi * kth ** 2 / idx.shape[1]
     reach = CUTOFF * KERNEL_WIDTH * math.sqrt(_trim_mean(area, TRIM))
-    keep = (idx < m) & (dist <= reach)
-    rows = np.broadcast_to(np.arange(m)[:, None], idx.shape)[keep]
-    graph = sp.csr_matrix((np.ones(len(rows), dtype=np.int8), (rows, idx[keep])), shape=(m, m))
-    n_comp, labels = connected_components(graph, directed=True, connection="weak")
-    return np.bincount(labels[group], minlength=n_comp).astype(np.int64), reach
+    return component_sizes(group, idx, (idx < m) & (dist <= reach)), reach
 
 
 def _unit_box(pts, lo, hi, source):
