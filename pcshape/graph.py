@@ -16,7 +16,7 @@ from typing import Any, Literal
 
 import numpy as np
 import scipy.sparse as sp
-from numba import njit
+from ._numba import njit
 
 from ._args import expect, is_real, per_point
 

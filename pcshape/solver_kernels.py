@@ -12,7 +12,7 @@
 """
 from __future__ import annotations
 
-import numba as _nb
+from ._numba import numba as _nb
 import numpy as np
 
 

@@ -188,6 +188,80 @@ def test_ctrl_c_is_one_line_and_leaves_no_output(tmp_path):
     assert not out.exists() and list(tmp_path.glob(".o*")) == []
 
 
+def _llvm_calls_back(reached):
+    """A ctypes callback run under llvmlite's lock, as its object-cache callbacks are."""
+    import ctypes
+
+    from llvmlite.binding import ffi
+
+    def callback():
+        signal.raise_signal(signal.SIGINT)
+        reached.append("callback ran to its end")
+
+    with ffi.lib._lock:
+        ctypes.CFUNCTYPE(None)(callback)()
+    reached.append("LLVM call returned")
+
+
+def test_ctrl_c_inside_a_numba_callback_is_raised_after_the_compile():
+    """LLVM calls numba back through ctypes while compiling or loading the cache; a
+    KeyboardInterrupt raised in such a callback is printed as "Exception ignored" and lost,
+    and a cold-cache run interrupted there ran on to write its output (exit 0, not 130)."""
+    import pcshape._numba as kept
+    from numba.core.compiler_lock import global_compiler_lock
+
+    assert not kept._in_llvm_call()  # the probe reads this llvmlite's lock (else: held)
+    reached: list[str] = []
+    handler = signal.getsignal(signal.SIGINT)
+    with pytest.raises(KeyboardInterrupt):
+        with global_compiler_lock:
+            with global_compiler_lock:  # re-entrant: handled at the outermost release
+                _llvm_calls_back(reached)
+            reached.append("inner release")
+        reached.append("not reached: raised at the outermost release")
+    assert reached == ["callback ran to its end", "LLVM call returned", "inner release"]
+    assert signal.getsignal(signal.SIGINT) is handler
+
+
+def test_ctrl_c_while_compiling_lands_at_the_next_compiler_pass():
+    import pcshape._numba  # noqa: F401
+    from numba.core import event
+    from numba.core.compiler_lock import global_compiler_lock
+
+    reached: list[str] = []
+    with pytest.raises(KeyboardInterrupt):
+        with global_compiler_lock:
+            _llvm_calls_back(reached)
+            with event.trigger_event("numba:run_pass", data={}):
+                reached.append("not reached: raised as the pass starts")
+    assert reached == ["callback ran to its end", "LLVM call returned"]
+    # outside an LLVM call, at once: as without the listener
+    with pytest.raises(KeyboardInterrupt):
+        with global_compiler_lock:
+            signal.raise_signal(signal.SIGINT)
+            reached.append("not reached: raised at once")
+    assert len(reached) == 2
+
+
+def test_compiling_in_another_thread_holds_nothing():
+    import threading
+
+    import pcshape._numba  # noqa: F401
+    from numba.core.compiler_lock import global_compiler_lock
+
+    seen = []
+
+    def compile_elsewhere():
+        with global_compiler_lock:
+            seen.append(signal.getsignal(signal.SIGINT))
+
+    handler = signal.getsignal(signal.SIGINT)
+    worker = threading.Thread(target=compile_elsewhere)
+    worker.start()
+    worker.join()
+    assert seen == [handler]
+
+
 # ----------------------------------------------------------------- memory guards at scale
 # exp12 large-input audit: following the refusal's --subsample 47000 at a 1 GB budget, the
 # 2M-point sphere peaked at 2.02 GB (segment) and 2.07 GB (hks); the guard counted neither the

@@ -79,7 +79,7 @@ def pca_frames(points: np.ndarray, neighbors: np.ndarray, *, include_self: bool 
 # ----------------------------------------------------------------------------------------
 # local 2D Delaunay star of each centre point (numba)
 # ----------------------------------------------------------------------------------------
-import numba as _nb
+from .._numba import numba as _nb
 
 _MAXV = 256  # vertex capacity of a clipped Voronoi polygon (k half-planes add <= k vertices)
 

@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
-from numba import njit, prange
+from .._numba import njit, prange
 
 from .._args import expect, is_real, positive
 from ..errors import PcshapeWarning

@@ -78,7 +78,7 @@ def _check_eig(eig: Any) -> tuple[np.ndarray, np.ndarray]:
 
 @functools.lru_cache(maxsize=None)
 def _fps_kernel():
-    import numba
+    from .._numba import numba
 
     @numba.njit(cache=True, nogil=True)
     def fps(pts, first, m):  # pragma: no cover - compiled
@@ -351,7 +351,7 @@ def _flows_and_noise(scaled: np.ndarray, vectors: np.ndarray, s1: np.ndarray,
 
 @functools.lru_cache(maxsize=None)
 def _region_max_kernel():
-    import numba
+    from .._numba import numba
 
     @numba.njit(cache=True, nogil=True)
     def region_max(kb, row_labels, col_labels, flow):  # pragma: no cover - compiled
@@ -372,7 +372,7 @@ def _region_max_kernel():
 
 @functools.lru_cache(maxsize=None)
 def _merge_kernel():
-    import numba
+    from .._numba import numba
 
     from . import persistence   # its union-find; a module, not the function, in the closure:
     # numba keys its cache on the closure's pickled values, which differ per process for a

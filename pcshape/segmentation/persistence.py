@@ -26,7 +26,7 @@ from typing import Any, Literal
 
 import numpy as np
 import scipy.sparse as sp
-from numba import njit
+from .._numba import njit
 
 from .._args import per_point
 from ..errors import PcshapeWarning
