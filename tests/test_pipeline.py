@@ -227,6 +227,15 @@ def test_curvature_refuses_a_diffusion_time(prepared):
 
 
 # ----------------------------------------------------------------- argument checks
+def test_segment_refuses_an_operator_name_its_op_contradicts(prepared):
+    """op= an SPCL with operator="robust" ran on the SPCL and said nothing."""
+    cloud, op, eig = prepared[:3]
+    with pytest.raises(ValueError, match=r"operator='robust' but op is a 'spcl' operator"):
+        pcshape.segment(cloud, op=op, eig=eig, operator="robust")
+    seg = pcshape.segment(cloud, op=op, eig=eig, operator=op.method)  # the same: accepted
+    assert seg.params["operator"] == "spcl"
+
+
 @pytest.mark.parametrize("kwargs, error, message", [
     # coerced to 0.1 / run as 1.0 / died in float(): now refused before the operator is built
     (dict(t="0.1"), ValueError, r"t \(the HKS's diffusion time\) must be a positive number"),
@@ -247,6 +256,7 @@ def test_curvature_refuses_a_diffusion_time(prepared):
      r"segment\(method='heatwalk'\) got unknown option\(s\) 'rule'"),
     (dict(method="curvature", nope=1), TypeError,
      r"segment\(method='curvature'\) got unknown option\(s\) 'nope'"),
+    (dict(operator="robst"), ValueError, r"unknown Laplacian method operator='robst'"),
 ])
 def test_segment_names_a_bad_argument_before_computing(kwargs, error, message, monkeypatch):
     import pcshape.operator

@@ -170,7 +170,8 @@ def segment(cloud: Any, method: Method = "persistence", *, n_segments: int | Non
         Also group the segments into types (:func:`pcshape.group_segments`); the result is
         stored as ``params["types"]`` (a :class:`SegmentTypes`).
     operator : str
-        Laplacian method (``"spcl"``, ``"robust"``, ``"pcdl"``).
+        Laplacian method (``"spcl"``, ``"robust"``, ``"pcdl"``). With ``op`` the operator is
+        ``op``'s own (recorded in ``params``); naming another method is a ``ValueError``.
     nu, neighbors :
         The neighbour graph of Algorithm 1 (``"persistence"`` only).
     op, eig : optional
@@ -217,8 +218,16 @@ def segment(cloud: Any, method: Method = "persistence", *, n_segments: int | Non
             raise ValueError(f"types must be an integer or 'auto', got {types!r}")
         count(types, "types (the number of segment types)")
     _check_options(method, kwargs)
+    if operator not in ("spcl", "pcdl", "robust"):
+        raise ValueError(f"unknown Laplacian method operator={operator!r}; "
+                         "choose 'spcl', 'pcdl' or 'robust'")
     if op is not None:
         expect(op, "operator", "segment", "op")
+        built = getattr(op, "method", None)
+        # op is used as it is; an operator= that names another method would be ignored
+        if operator != "spcl" and built is not None and operator != built:
+            raise ValueError(f"operator={operator!r} but op is a {built!r} operator: "
+                             "pass one or the other (op is used as it is)")
     if eig is not None:
         expect(eig, "eigensystem", "segment", "eig")
         if k is not None:
