@@ -90,17 +90,21 @@ def lexicographic_order(points: np.ndarray) -> np.ndarray:
     return np.lexsort((points[:, 2], points[:, 1], points[:, 0]))
 
 
-def nearest_distinct_distances(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def nearest_distinct_distances(points: np.ndarray, *,
+                               exact: tuple[np.ndarray, np.ndarray] | None = None
+                               ) -> tuple[np.ndarray, np.ndarray]:
     """``(d, inverse)``: for each distinct position of ``points``, the distance to the nearest
     other position (NaN when there is only one), and each point's position (``np.unique``'s
     inverse). Copies of a point cannot hide its neighbours: a KD-tree query for the 9 nearest
     saw only copies where a point had 9 of them (8 cube corners repeated 25 times were "all
     identical"), and storage so coarse that nearly every point is a copy of another left no
-    distance at all."""
+    distance at all. ``exact``: ``np.unique(points, axis=0, return_inverse=True)``, where the
+    caller has it."""
     from scipy.spatial import cKDTree
 
-    uniq, inverse = np.unique(np.asarray(points, dtype=np.float64), axis=0, return_inverse=True)
-    inverse = np.ravel(inverse)
+    if exact is None:
+        exact = np.unique(np.asarray(points, dtype=np.float64), axis=0, return_inverse=True)
+    uniq, inverse = exact[0], np.ravel(exact[1])
     if len(uniq) < 2:
         return np.full(len(uniq), np.nan), inverse
     dist, _ = cKDTree(uniq, balanced_tree=False).query(uniq, k=2)

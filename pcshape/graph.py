@@ -318,15 +318,17 @@ def knn_component_sizes(points: np.ndarray, k: int) -> np.ndarray:
     return component_sizes(group, idx, idx < len(idx))
 
 
-def distinct_knn(points: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def distinct_knn(points: np.ndarray, k: int, *,
+                 exact: tuple[np.ndarray, np.ndarray] | None = None
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The k-nearest-neighbour table of the distinct points: ``(group, idx, dist)``, each
-    point's duplicate group (:func:`~pcshape.operator.local.duplicate_groups`) and the
-    groups' neighbour indices and distances (k clamped to the distinct points available;
-    the KD-tree's "no neighbour" is index ``len(idx)`` at distance inf)."""
+    point's duplicate group (:func:`~pcshape.operator.local.duplicate_groups`, which takes
+    ``exact``) and the groups' neighbour indices and distances (k clamped to the distinct
+    points available; the KD-tree's "no neighbour" is index ``len(idx)`` at distance inf)."""
     from .operator.local import duplicate_groups, knn
 
     points = np.asarray(points, dtype=np.float64)
-    group, first, _ = duplicate_groups(points)
+    group, first, _ = duplicate_groups(points, exact=exact)
     distinct = points[first]
     n = len(distinct)
     if n > 1 and k >= 1:

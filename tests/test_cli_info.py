@@ -70,6 +70,23 @@ def test_one_stray_point_is_reported_beside_the_mean_spacing(capsys, tmp_path):
     assert "stray point" not in info_text(capsys, tmp_path / "clean.npy")
 
 
+@pytest.mark.parametrize("near", [False, True])
+def test_spacing_is_the_clouds_own_from_the_shared_neighbour_table(capsys, tmp_path, near):
+    """info takes ε from the components' neighbour table (one sort, one table: it used to
+    sort four times and build two); where points closer than the duplicate tolerance but not
+    copies are grouped there, it falls back to its own pass: the same ε either way."""
+    import pcshape
+
+    pts = sphere_points(900, 3)
+    pts = np.vstack([pts, pts[:40], pts[40:60] + (1e-13 if near else 0.0)])
+    np.save(tmp_path / "c.npy", pts)
+    s = info_json(capsys, tmp_path / "c.npy")
+    unit = pcshape.PointCloud(pts).normalized()  # info works on unit-box points
+    size = float(np.ptp(pts, axis=0).max())
+    assert s["spacing"] == pytest.approx(unit.spacing() * size, rel=1e-12)
+    assert s["duplicates"] == (40 if near else 60)
+
+
 def test_identical_points_have_no_spacing_statistics(capsys, tmp_path):
     np.save(tmp_path / "same.npy", np.ones((10, 3)))
     s = info_json(capsys, tmp_path / "same.npy")

@@ -64,11 +64,20 @@ def summarize(cloud, *, neighbors: int = DEFAULT_NEIGHBORS) -> dict:
     # the file's units, squared distances overflow past ~1e154 (the KD-tree then returns
     # neighbour n) and underflow below ~1e-154 (every distance 0)
     unit, size = _unit_box(pts, lo, hi, cloud.source)
-    spacing = _spacing_summary(unit)
+    # one sort and one neighbour table serve the spacing and the components (a 1M-point
+    # sphere sorted its points four times and built two neighbour tables)
+    exact = np.unique(unit, axis=0, return_inverse=True)
     k = int(min(neighbors, n - 1))
-    sizes, reach_unit = _reach_components(unit, k) if k >= 1 else (np.array([n]), None)
+    if k >= 1:
+        from ..graph import distinct_knn
+
+        table = distinct_knn(unit, k, exact=exact)
+        sizes, reach_unit = _reach_components(unit, table)
+    else:
+        table, sizes, reach_unit = None, np.array([n]), None
+    spacing = _spacing_summary(unit, exact, table)
     if size > HUGE:
-        merged = n_unique - len(np.unique(unit, axis=0))
+        merged = n_unique - len(exact[0])
         warnings.warn(f"{cloud.source + ': ' if cloud.source else ''}the bounding box is "
                       f"{size:.3g} across: past {HUGE:.0e} squared distances overflow "
                       "float64, so every command works on the unit-box points"
@@ -122,17 +131,24 @@ def _scaled(v: float | None, size: float) -> float | None:
     return None if v is None else float(v) * size
 
 
-def _spacing_summary(unit) -> dict:
+def _spacing_summary(unit, exact, table) -> dict:
     """Nearest-*distinct*-neighbour statistics, per point (copies counted).
 
     ``mean`` is ``PointCloud.spacing()`` (ε); it is not robust, so the median, the count of
     strays (nearest neighbour > ``STRAY_FACTOR`` × the median) and the mean over the others
-    come with it. All None when every point coincides."""
+    come with it. All None when every point coincides. ``exact``: the points' ``np.unique``
+    (rows, inverse); ``table``: their :func:`~pcshape.graph.distinct_knn` or None. Its first
+    column is the nearest distinct distance, the same to the bit, unless its duplicate
+    groups (points within 1e-8 of the bulk's diagonal) merged points that are not copies."""
     import numpy as np
 
     from ..cloud import nearest_distinct_distances
 
-    d, inverse = nearest_distinct_distances(unit)
+    if table is not None and len(table[1]) == len(exact[0]) and table[1].shape[1] >= 1:
+        group, _, dist = table
+        d, inverse = dist[:, 0], group
+    else:
+        d, inverse = nearest_distinct_distances(unit, exact=exact)
     if len(d) < 2:
         return {"mean": None, "median": None, "strays": 0, "mean_without_strays": None}
     per_point = d[inverse]
@@ -142,8 +158,9 @@ def _spacing_summary(unit) -> dict:
             "mean_without_strays": float(per_point[~stray].mean()) if not stray.all() else None}
 
 
-def _reach_components(unit, k: int):
-    """Component sizes of the symmetrised ``k``-NN graph of the distinct points without the
+def _reach_components(unit, table):
+    """Component sizes of the symmetrised k-NN graph of the distinct points (``table``,
+    their :func:`~pcshape.graph.distinct_knn`) without the
     edges longer than the SPCL kernel's reach, and that reach (unit-box units; None when the
     points have no distinct neighbours).
 
@@ -160,10 +177,10 @@ def _reach_components(unit, k: int):
 
     import numpy as np
 
-    from ..graph import component_sizes, distinct_knn
+    from ..graph import component_sizes
     from ..operator.spcl import CUTOFF, KERNEL_WIDTH, _trim_mean
 
-    group, idx, dist = distinct_knn(unit, k)
+    group, idx, dist = table
     m = len(idx)
     if m < 2:
         return np.array([len(unit)], dtype=np.int64), None

@@ -818,7 +818,8 @@ def core_extent(points: np.ndarray) -> np.ndarray:
     return np.ptp(np.asarray(points, dtype=np.float64), axis=0)
 
 
-def duplicate_groups(points: np.ndarray, *, rel_tol: float = 1e-8
+def duplicate_groups(points: np.ndarray, *, rel_tol: float = 1e-8,
+                     exact: tuple[np.ndarray, np.ndarray] | None = None
                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Group points closer than ``rel_tol`` × the diagonal of the cloud's bulk (duplicates;
     :func:`core_extent`).
@@ -826,7 +827,9 @@ def duplicate_groups(points: np.ndarray, *, rel_tol: float = 1e-8
     Returns ``(group (n,), first (g,), counts (g,))``: the group of every point, the first
     point of every group and the group sizes. Points that close carry no geometry of their
     own (a float32 scanner cannot tell them apart), so the operators give a group one
-    point's local geometry and split its area between the members.
+    point's local geometry and split its area between the members. ``exact``: the points'
+    ``np.unique(points, axis=0, return_inverse=True)``, where the caller has it (a sort of
+    all the points, the costliest step).
     """
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components
@@ -835,8 +838,9 @@ def duplicate_groups(points: np.ndarray, *, rel_tol: float = 1e-8
     diag = float(np.linalg.norm(core_extent(points)))
     # exact copies first (O(n log n)): c copies of one point are c²/2 pairs for query_pairs
     # (8,000 zeros beside a 20k scan: 1.9 GB), one row here
-    rows, exact = np.unique(np.asarray(points, dtype=np.float64), axis=0, return_inverse=True)
-    exact = exact.ravel()
+    if exact is None:
+        exact = np.unique(np.asarray(points, dtype=np.float64), axis=0, return_inverse=True)
+    rows, exact = exact[0], np.ravel(exact[1])
     pairs = cKDTree(rows).query_pairs(rel_tol * diag, output_type="ndarray")
     if len(pairs) == 0 and len(rows) == n:
         idx = np.arange(n)
