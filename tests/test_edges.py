@@ -166,6 +166,30 @@ def test_edges_command_writes_a_ply(tmp_path):
                                   sharp_edges(op, 40.0, rule="pairs", refine=False))
 
 
+def test_edges_pcdl_flags_the_spcl_s_points_without_building_the_pcdl(tmp_path, monkeypatch):
+    """--method pcdl built the PCD Laplacian (13x the SPCL's time on a 6000-point cube) to read
+    normals, neighbours and ε it takes from the SPCL's local geometry unchanged."""
+    import pcshape.operator
+    from pcshape.cli import main
+
+    src = tmp_path / "cube.ply"
+    datasets.cube(n=3000).write(src)
+    built = []
+    real = pcshape.operator.laplacian
+    monkeypatch.setattr(pcshape.operator, "laplacian",
+                        lambda cloud, method="spcl", **kw: built.append(method) or real(
+                            cloud, method=method, **kw))
+    for method in ("spcl", "pcdl"):
+        assert main(["edges", str(src), "--method", method, "-o",
+                     str(tmp_path / f"{method}.ply"), "-q"]) == 0
+    assert built == ["spcl", "spcl"]
+    op = real(pcshape.read(src).normalized())
+    pc = pcshape.pcdl(pcshape.read(src).normalized())
+    np.testing.assert_array_equal(sharp_edges(op, 30.0), sharp_edges(pc, 30.0))
+    np.testing.assert_array_equal(pcshape.read(tmp_path / "pcdl.ply").fields["sharp"],
+                                  pcshape.read(tmp_path / "spcl.ply").fields["sharp"])
+
+
 def test_edges_command_bad_input(tmp_path, capsys):
     from pcshape.cli import main
 
