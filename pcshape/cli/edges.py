@@ -26,7 +26,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("file", metavar="FILE", help="point cloud or mesh to analyse")
     parser.add_argument("-o", "--output", metavar="OUT.ply", required=True,
                         help="PLY to write: the points with properties sharp (0/1) and "
-                             "curvature (degrees), edge points coloured red")
+                             "curvature (degrees: the largest normal turn among the "
+                             "neighbours, jumps above --angle left out, so low on the "
+                             "creases themselves), edge points coloured red")
     parser.add_argument("--angle", type=parse_positive_float, default=EDGE_ANGLE, metavar="A",
                         help=f"degrees between normals that make a sharp edge (default "
                              f"{EDGE_ANGLE:g}; must be below 90)")
