@@ -35,12 +35,16 @@ PLAIN_RGB = (0.55, 0.66, 0.80)
 #: Agg draws ~1e5 markers per second, and a 15 cm panel cannot show more anyway.
 MAX_PLOT_POINTS = 150_000
 
-# Tableau 10 then the light halves of Tableau 20: 20 colours that stay apart.
+# Tableau 10 then the light halves of Tableau 20: 20 colours that stay apart. Tableau's two
+# greys (ranks 7 and 17: 127 and 199) are replaced, since grey means "unassigned" here: 199 was
+# CIELAB ΔE76 5.6 from UNASSIGNED_RGB's 184, so segment 17 looked unlabelled. The two
+# replacements are those of a 3-step RGB grid (chroma 35-84, like the rest) farthest from the
+# other 18 colours, the unassigned grey, white and the viewer's background (246): ΔE ≥ 38.
 _BASE_PALETTE = (
     (31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189),
-    (140, 86, 75), (227, 119, 194), (127, 127, 127), (188, 189, 34), (23, 190, 207),
+    (140, 86, 75), (227, 119, 194), (3, 84, 48), (188, 189, 34), (23, 190, 207),
     (174, 199, 232), (255, 187, 120), (152, 223, 138), (255, 152, 150), (197, 176, 213),
-    (196, 156, 148), (247, 182, 210), (199, 199, 199), (219, 219, 141), (158, 218, 229),
+    (196, 156, 148), (247, 182, 210), (0, 255, 219), (219, 219, 141), (158, 218, 229),
 )  # 0-255
 
 
@@ -52,8 +56,12 @@ MAX_COLOURS = 2 ** 24
 def palette(k: int) -> np.ndarray:
     """``k`` categorical RGB colours in [0, 1], shape ``(k, 3)``.
 
-    The first 20 are Tableau's; beyond that hues follow the golden angle, with lightness
-    alternating, so neighbouring labels stay distinguishable. The HTML viewer uses the same.
+    The first 20 are Tableau 20's, with its two greys replaced by a dark green and an
+    aquamarine (grey is :data:`UNASSIGNED_RGB`'s); beyond that hues follow the golden angle,
+    with lightness alternating, so neighbouring labels stay distinguishable. No colour is grey:
+    every one is at least CIELAB ΔE76 18 from the unassigned grey and 24 from white and from
+    the viewer's background (246, 246, 246); the generated ones (HLS saturation 0.75) at least
+    34 and 39. The HTML viewer uses the same colours.
 
     Parameters
     ----------

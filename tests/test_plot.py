@@ -127,6 +127,38 @@ def test_palette_colours_stay_distinct():
     assert d.min() > 0.02
 
 
+def _cielab(rgb: np.ndarray) -> np.ndarray:
+    """sRGB in [0, 1] -> CIELAB (D65)."""
+    rgb = np.asarray(rgb, dtype=np.float64)
+    lin = np.where(rgb <= 0.04045, rgb / 12.92, ((rgb + 0.055) / 1.055) ** 2.4)
+    m = np.array([[0.4124, 0.3576, 0.1805], [0.2126, 0.7152, 0.0722], [0.0193, 0.1192, 0.9505]])
+    xyz = lin @ m.T / np.array([0.95047, 1.0, 1.08883])
+    f = np.where(xyz > (6 / 29) ** 3, np.cbrt(xyz), xyz / (3 * (6 / 29) ** 2) + 4 / 29)
+    return np.stack([116 * f[..., 1] - 16, 500 * (f[..., 0] - f[..., 1]),
+                     200 * (f[..., 1] - f[..., 2])], -1)
+
+
+def test_no_label_colour_looks_unassigned_or_like_the_background():
+    # Tableau's light grey (199) at rank 17 was ΔE76 5.6 from the unassigned grey (184): with
+    # 18+ segments and unlabelled points, segment 17 looked unlabelled
+    pal = _cielab(plot.palette(5000))
+    for ref, least in ((plot.UNASSIGNED_RGB, 18.0), ((1.0, 1.0, 1.0), 24.0),
+                       ((246 / 255,) * 3, 24.0)):  # grey, plot's white, the viewer's background
+        d = np.linalg.norm(pal - _cielab(np.array(ref)), axis=1)
+        assert d[:20].min() >= least, (ref, int(d[:20].argmin()), d[:20].min())
+        assert d[20:].min() >= 30.0, (ref, int(d[20:].argmin()) + 20, d[20:].min())
+    chroma = np.hypot(pal[:, 1], pal[:, 2])
+    assert chroma.min() > 15  # no grey at all (Tableau's 127 was a second one)
+    # every other rank keeps Tableau 20's colour, so existing pictures change only at 7 and 17
+    assert plot._BASE_PALETTE[:7] == ((31, 119, 180), (255, 127, 14), (44, 160, 44),
+                                      (214, 39, 40), (148, 103, 189), (140, 86, 75),
+                                      (227, 119, 194))
+    assert plot._BASE_PALETTE[8:17] == ((188, 189, 34), (23, 190, 207), (174, 199, 232),
+                                        (255, 187, 120), (152, 223, 138), (255, 152, 150),
+                                        (197, 176, 213), (196, 156, 148), (247, 182, 210))
+    assert plot._BASE_PALETTE[18:] == ((219, 219, 141), (158, 218, 229))
+
+
 @pytest.mark.parametrize("azim, front_label", [(0, 0), (180, 1)])
 def test_depth_sorting_shows_the_near_layer(tmp_path, azim, front_label):
     pts, labels = two_layers()
