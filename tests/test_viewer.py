@@ -538,3 +538,105 @@ def test_names_and_titles_that_are_not_utf8_are_shown_with_a_replacement(tmp_pat
     assert "<title>\ufffd.xyz" in (tmp_path / "a.html").read_text(encoding="utf-8")
     write_viewer(tmp_path / name, tmp_path / "b.html", title=os.fsdecode(b"t\xfe"))
     assert "<title>t\ufffd" in (tmp_path / "b.html").read_text(encoding="utf-8")
+
+
+# ----------------------------------------------------------------- field values
+def _page_data(page: Path) -> dict:
+    text = page.read_text(encoding="utf-8")
+    return json.loads(text.split('id="pcshape-data">', 1)[1].split("</script>", 1)[0])
+
+
+def _stored_fields(page: Path) -> dict[str, np.ndarray]:
+    """Each field of the page decoded as the page does: scalars un-scaled, labels from codes."""
+    out = {}
+    for f in _page_data(page)["fields"]:
+        raw = base64.b64decode(f["data"])
+        if f["kind"] == "categorical":
+            codes = np.frombuffer(raw, f["codes"]).astype(np.int64)
+            table = np.array(f["labels"] + f["unassigned"][::-1], dtype=object)
+            # code k >= 0 -> labels[k]; code -1 - j -> unassigned[j] (the reversed tail)
+            out[f["name"]] = table[np.where(codes >= 0, codes, codes + len(table))]
+        elif f["kind"] == "scalar":
+            out[f["name"]] = np.frombuffer(raw, np.float32).astype(np.float64) * f["scale"] + f["offset"]
+    return out
+
+
+def _extreme_fields(n: int = 2000) -> dict[str, np.ndarray]:
+    r = np.random.default_rng(0)
+    return {"gps_time": 1.7e9 + np.sort(r.random(n)) * 100,
+            "label_2p24": 16777216 + r.integers(0, 5, n),
+            "ids": 2 ** 40 + r.integers(0, 50, n),
+            "id64": 2 ** 62 + r.integers(0, 3, n),
+            "huge": r.normal(size=n) * 1e300, "tiny": r.random(n) * 1e-50,
+            "counts": r.integers(0, 5_000_000, n) + 10 ** 12}
+
+
+def test_field_values_keep_their_precision(tmp_path):
+    # fields were bare float32: GPS times 1.7e9 + 0..100 s fell on 2 values, labels at 2^24
+    # merged (5 -> 3), 2^40 + k ids on 1, ±1e300 became inf and 1e-50 became 0
+    fields = _extreme_fields()
+    page = tmp_path / "v.html"
+    write_viewer(PointCloud(np.random.default_rng(1).normal(size=(2000, 3))), page, fields=fields)
+    kinds = {f["name"]: f["kind"] for f in _page_data(page)["fields"]}
+    stored = _stored_fields(page)
+    for name in ("gps_time", "huge", "tiny"):
+        assert kinds[name] == "scalar"
+        v = fields[name]
+        half = (v.max() - v.min()) / 2
+        assert np.abs(stored[name] - v).max() <= 1.2e-7 * half, name
+        # two values closer than float32's step of the range may meet (1 pair in 2000)
+        assert len(np.unique(stored[name])) >= 0.99 * len(np.unique(v)), name
+    for name in ("label_2p24", "ids", "id64"):
+        assert kinds[name] == "categorical"
+        assert [int(x) for x in stored[name]] == fields[name].tolist(), name
+    # integers spanning less than 2^24 are kept exactly even as a scalar
+    assert kinds["counts"] == "scalar"
+    assert np.array_equal(stored["counts"], fields["counts"])
+
+
+@needs_browser
+def test_pick_panel_and_legend_show_the_true_values(browser, tmp_path):
+    fields = _extreme_fields(500)
+    page = tmp_path / "v.html"
+    write_viewer(PointCloud(np.random.default_rng(1).normal(size=(500, 3))), page, fields=fields)
+    browser.open(page.as_uri() + "#field=label_2p24")
+    cdp = browser.cdp
+    legend = cdp.evaluate("document.getElementById('legend').textContent")
+    assert all(str(16777216 + k) in legend for k in range(5)), legend
+    # five labels drawn in five colours (the codes are the palette ranks)
+    assert cdp.evaluate("new Set(window.pcshapeViewer.fields.find(f => f.name == 'label_2p24')"
+                        ".values).size") == 5
+    for i in (0, 137, 499):
+        cdp.evaluate(f"window.pcshapeViewer.showPick({i})")
+        lines = dict(line.split(": ", 1) for line in
+                     cdp.evaluate("document.getElementById('info').textContent").splitlines()[2:])
+        assert lines["label_2p24"] == str(fields["label_2p24"][i])
+        assert lines["ids"] == str(fields["ids"][i])
+        assert lines["id64"] == str(fields["id64"][i])  # past 2^53: sent as digits
+        assert abs(float(lines["gps_time"]) - fields["gps_time"][i]) < 1e-4, lines["gps_time"]
+        for name in ("huge", "tiny"):
+            assert float(lines[name]) == pytest.approx(fields[name][i], rel=1e-6), lines[name]
+        assert lines["counts"] == str(fields["counts"][i])
+    cdp.evaluate("window.pcshapeViewer.setField('gps_time')")
+    cdp.evaluate("var c = document.getElementById('full'); c.checked = true;"
+                 "c.dispatchEvent(new Event('change'))")
+    ticks = cdp.evaluate("Array.from(document.querySelectorAll('#legend .ticks span'))"
+                         ".map(s => s.textContent)")
+    # the range ends to 1/1000 of the range (both read "1.7000e+9")
+    ends = np.array([fields["gps_time"].min(), fields["gps_time"].max()])
+    assert np.abs(np.array([float(t) for t in ticks]) - ends).max() < 0.1, ticks
+
+
+@needs_browser
+def test_nan_labels_have_a_legend_entry(browser, tmp_path):
+    # NaN labels were drawn grey, but only labels < 0 gave the legend its 'unassigned' entry
+    seg = np.repeat(np.arange(4.0), 50)
+    seg[::4] = np.nan
+    page = tmp_path / "v.html"
+    write_viewer(PointCloud(np.random.default_rng(1).normal(size=(200, 3))), page,
+                 fields={"seg": seg})
+    browser.open(page.as_uri())
+    legend = browser.cdp.evaluate("document.getElementById('legend').textContent")
+    assert "unassigned (NaN)" in legend, legend
+    browser.cdp.evaluate("window.pcshapeViewer.showPick(0)")
+    assert "seg: NaN" in browser.cdp.evaluate("document.getElementById('info').textContent")

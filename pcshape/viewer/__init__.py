@@ -10,9 +10,15 @@ Data format (the JSON element ``#pcshape-data``)::
     {"title", "note", "up", "n_total", "offset": [x, y, z], "scale", "spacing" (in units of
      scale), "points": b64 float32 (m, 3), (position − offset) / scale,
      "index": b64 uint32 (m,) original indices, or null when nothing was subsampled,
-     "fields": [{"name", "kind": "scalar"|"categorical"|"rgb", "data": b64 float32 (m,)
-                 (uint8 (m, 3) for rgb), "min", "max", "lo", "hi" (the clipped
-                 colour range), "labels": [...]}],
+     "fields": [{"name", "kind": "scalar"|"categorical"|"rgb", "min", "max", "lo", "hi" (the
+                 clipped colour range, true values),
+                 scalar: "data": b64 float32 (m,) (value − offset) / scale, "offset", "scale"
+                 (a power of two; value to 1.2e-7 of the half-range, whole numbers spanning
+                 ≤ 2^24 exactly);
+                 categorical: "data": b64 "codes" (int16 or int32) (m,): the rank k ≥ 0 of the
+                 label "labels"[k] (its palette colour), or −1 − j for "unassigned"[j]
+                 (negative labels, "NaN", "inf"; grey). Labels past 2^53 are strings;
+                 rgb: "data": b64 uint8 (m, 3)}],
      "palette": [[r, g, b], ...], "colormap": [[r, g, b] x 256], "initial": name, "clip"}
 """
 from __future__ import annotations
@@ -72,30 +78,99 @@ def _b64(array: np.ndarray) -> str:
     return base64.b64encode(np.ascontiguousarray(array).tobytes()).decode("ascii")
 
 
+#: labels beyond this cannot be exact JavaScript numbers: the page gets them as strings
+_JS_EXACT_INT = 2 ** 53
+
+
+def _label_json(value: Any) -> int | float | str:
+    """A label as JSON the page reads back exactly: an int where JavaScript's doubles hold it,
+    its digits as a string where not (int64 ids past 2^53), the float itself otherwise."""
+    if isinstance(value, (np.integer, int)):
+        value = int(value)
+        return value if abs(value) <= _JS_EXACT_INT else str(value)
+    value = float(value)
+    if not np.isfinite(value):
+        return "NaN" if np.isnan(value) else ("inf" if value > 0 else "-inf")
+    return int(value) if value == round(value) and abs(value) <= _JS_EXACT_INT else value
+
+
+def _scalar_encoding(finite: np.ndarray) -> tuple[float, float]:
+    """``(offset, scale)`` so that float32 ``(v − offset) / scale`` keeps ``v`` to float32's
+    relative precision of the field's own range, as the coordinates are kept.
+
+    A bare float32 kept ~7 digits of the value itself: GPS times 1.7e9 + 0..100 s fell on 2
+    values, 2^40 + k ids on one, |v| past 3.4e38 became inf and 1e-50 became 0. The offset is
+    the range's centre; the scale a power of two near its half-width (it divides exactly), so
+    a value is off by at most 2^-24 · 1.41 · scale ≤ 1.2e-7 of the half-width. Whole numbers
+    spanning at most 2^24 are kept exactly (scale 1, a whole offset).
+    """
+    if not len(finite):
+        return 0.0, 1.0
+    lo, hi = float(finite.min()), float(finite.max())
+    offset = lo / 2 + hi / 2  # halves first: lo + hi overflows for |v| near 1.8e308
+    half = hi / 2 - lo / 2
+    if np.all(finite == np.round(finite)) and hi - lo <= 2 ** 24:
+        # every v − offset is then a whole number below 2^24 in magnitude: exact in float32
+        return float(np.floor(offset)), 1.0
+    if half <= 0:
+        return offset, 1.0
+    return offset, float(2.0 ** round(np.log2(half)))
+
+
 def _field_entry(name: str, values: np.ndarray, keep: Any) -> dict[str, Any]:
+    """One field of the page (see the module docstring for the keys).
+
+    A scalar field is float32 ``(v − offset) / scale``; labels are int16/int32 codes into the
+    true label values (``labels``, coloured by rank, as :func:`pcshape.plot.label_colors`
+    does) and ``unassigned`` (negative, NaN and inf labels, codes −1, −2, ...; grey).
+    """
     from ..plot import is_categorical
 
     values = np.asarray(values)
     if values.ndim == 2 and values.shape[1] == 3 and values.dtype == np.uint8:
         return {"name": name, "kind": "rgb", "data": _b64(values[keep]), "min": 0, "max": 255}
     vals = values.astype(np.float64)
-    finite = vals[np.isfinite(vals)]
+    is_finite = np.isfinite(vals)
+    finite = vals[is_finite]
     entry: dict[str, Any] = {
         "name": name,
         "min": float(finite.min()) if len(finite) else 0.0,
         "max": float(finite.max()) if len(finite) else 1.0,
-        "data": _b64(vals[keep].astype(np.float32)),
     }
     # the colour range shown by default: signatures have a few extreme peaks that would
     # otherwise flatten every other value into one colour ("full range" in the page undoes it)
     lo, hi = np.percentile(finite, [CLIP_PERCENT, 100 - CLIP_PERCENT]) if len(finite) else (0.0, 1.0)
     entry["lo"], entry["hi"] = float(lo), float(hi)
     if is_categorical(values):
-        # the labels of the whole cloud, so colours match plot_cloud's even after subsampling
+        # the labels of the whole cloud, so colours match plot_cloud's even after subsampling;
+        # integer dtypes stay integers (a float64 copy merges labels past 2^53)
+        source = values if values.dtype.kind in "iub" else vals
+        if source.dtype.kind == "b":
+            source = source.astype(np.int64)
+        distinct, inverse = np.unique(source, return_inverse=True)
+        inverse = inverse.reshape(-1)
+        if source.dtype.kind == "f":
+            valid = np.isfinite(distinct) & (distinct >= 0)
+        else:
+            valid = distinct >= 0
+        # codes: rank among the labels >= 0, or -1, -2, ... into the unassigned values
+        code_of = np.empty(len(distinct), dtype=np.int64)
+        code_of[valid] = np.arange(int(valid.sum()))
+        code_of[~valid] = -1 - np.arange(int((~valid).sum()))
+        codes = code_of[inverse][keep]
+        dtype = np.int16 if len(distinct) < 2 ** 15 else np.int32
         entry["kind"] = "categorical"
-        entry["labels"] = [int(v) for v in np.unique(finite) if v >= 0]
+        entry["codes"] = np.dtype(dtype).name
+        entry["data"] = _b64(codes.astype(dtype))
+        entry["labels"] = [_label_json(v) for v in distinct[valid]]
+        entry["unassigned"] = [_label_json(v) for v in distinct[~valid]]
     else:
+        offset, scale = _scalar_encoding(finite)
+        with np.errstate(over="ignore", invalid="ignore"):
+            stored = ((vals[keep] - offset) / scale).astype(np.float32)
         entry["kind"] = "scalar"
+        entry["offset"], entry["scale"] = offset, scale
+        entry["data"] = _b64(stored)
     return entry
 
 

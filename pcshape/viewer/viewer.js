@@ -67,17 +67,18 @@
     var out = new Uint8Array(n * 3), i, v;
     if (field.kind === "rgb") { out.set(field.values); return out; }
     if (field.kind === "categorical") {
-      var rank = {};
-      for (i = 0; i < field.labels.length; i++) rank[field.labels[i]] = i;
+      // values are codes: the rank of the label (its palette colour), or < 0 for unassigned
       for (i = 0; i < n; i++) {
         v = field.values[i];
-        var r = (v >= 0 && rank[v] !== undefined) ? rank[v] : -1;
-        var c = r >= 0 ? palette[r % palette.length] : GREY;
+        var c = v >= 0 ? palette[v % palette.length] : GREY;
         out[3 * i] = c[0]; out[3 * i + 1] = c[1]; out[3 * i + 2] = c[2];
       }
       return out;
     }
-    var lo = full ? field.min : field.lo, hi = full ? field.max : field.hi;
+    // values are stored as (v - offset) / scale: compare them with the range in those units,
+    // which stay near 1 where the true ones would overflow (|v| near 1e308)
+    var off = field.offset || 0, sc = field.scale || 1;
+    var lo = ((full ? field.min : field.lo) - off) / sc, hi = ((full ? field.max : field.hi) - off) / sc;
     var span = (hi - lo) || 1, last = lut.length - 1;
     for (i = 0; i < n; i++) {
       v = field.values[i];
@@ -197,10 +198,31 @@
     return out;
   }
 
-  function fmt(v) {
+  // v with the digits that resolve `step` (a GPS time 1.7e9 + 12.345 s read "1.7000e+9" with
+  // a fixed 5 digits), trailing zeros dropped
+  function fmtStep(v, step) {
     if (typeof v !== "number" || !isFinite(v)) return String(v);
-    if (v === Math.round(v) && Math.abs(v) < 1e9) return String(v);
-    return Math.abs(v) >= 1e-3 && Math.abs(v) < 1e5 ? v.toPrecision(5) : v.toExponential(4);
+    if (v === 0) return "0";
+    if (v === Math.round(v) && step >= 0.5 && Math.abs(v) < 1e21) return String(v);
+    var p = step > 0 && isFinite(step) ? Math.floor(Math.log10(Math.abs(v) / step)) + 1 : 7;
+    var s = v.toPrecision(Math.min(Math.max(p, 3), 17));
+    return s.replace(/(\.\d*?)0+(e|$)/, "$1$2").replace(/\.(e|$)/, "$1");
+  }
+  // a field's value as the file has it: labels from their table, scalars un-scaled
+  function trueValue(f, i) {
+    var v = f.values[i];
+    if (f.kind === "categorical") return v >= 0 ? f.labels[v] : f.unassignedValues[-1 - v];
+    return v * f.scale + f.offset;
+  }
+  function fmtValue(f, i) {
+    if (f.kind === "rgb") return [f.values[3 * i], f.values[3 * i + 1], f.values[3 * i + 2]].join(" ");
+    if (f.kind === "categorical") return String(trueValue(f, i));
+    return fmtStep(trueValue(f, i), f.scale * Math.pow(2, -23));
+  }
+  // a legend's range end: digits enough to tell the ends apart
+  function fmtTick(f, v) {
+    var span = f.max - f.min;
+    return fmtStep(v, span > 0 && isFinite(span) ? span / 1000 : f.scale * Math.pow(2, -23));
   }
 
   function start() {
@@ -209,9 +231,11 @@
     var pos = decode(data.points, Float32Array), n = pos.length / 3;
     var index = data.index ? decode(data.index, Uint32Array) : null;
     var fields = data.fields.map(function (f) {
+      var Type = f.kind === "rgb" ? Uint8Array : f.kind === "categorical"
+                 ? (f.codes === "int32" ? Int32Array : Int16Array) : Float32Array;
       return {name: f.name, kind: f.kind, min: f.min, max: f.max, lo: f.lo, hi: f.hi,
-              labels: f.labels || [],
-              values: f.kind === "rgb" ? decode(f.data, Uint8Array) : decode(f.data, Float32Array)};
+              offset: f.offset || 0, scale: f.scale || 1, labels: f.labels || [],
+              unassignedValues: f.unassigned || [], values: decode(f.data, Type)};
     });
 
     // centre and scale to the unit ball once: the camera works in those units
@@ -339,13 +363,14 @@
         var ticks = document.createElement("div");
         ticks.className = "ticks";
         var full = fullRange.checked || (f.lo <= f.min && f.hi >= f.max);
-        ticks.innerHTML = "<span>" + (full ? fmt(f.min) : "&le; " + fmt(f.lo)) + "</span><span>" +
-                          (full ? fmt(f.max) : "&ge; " + fmt(f.hi)) + "</span>";
+        ticks.innerHTML = "<span>" + (full ? fmtTick(f, f.min) : "&le; " + fmtTick(f, f.lo)) +
+                          "</span><span>" + (full ? fmtTick(f, f.max) : "&ge; " + fmtTick(f, f.hi)) +
+                          "</span>";
         if (!full) {
           var cap = document.createElement("div");
           cap.className = "cap";
-          cap.textContent = "colours: " + data.clip + "% clipped at each end; values " + fmt(f.min) +
-                            " to " + fmt(f.max);
+          cap.textContent = "colours: " + data.clip + "% clipped at each end; values " +
+                            fmtTick(f, f.min) + " to " + fmtTick(f, f.max);
           legend.appendChild(ticks); legend.appendChild(cap); return;
         }
         legend.appendChild(ticks);
@@ -355,7 +380,7 @@
           var row = document.createElement("div"), sw = document.createElement("span");
           var c = data.palette[k % data.palette.length];
           sw.className = "sw"; sw.style.background = "rgb(" + c.join(",") + ")";
-          row.appendChild(sw); row.appendChild(document.createTextNode(" " + lab));
+          row.appendChild(sw); row.appendChild(document.createTextNode(" " + String(lab)));
           legend.appendChild(row);
         });
         if (f.labels.length > shown.length) {
@@ -365,7 +390,10 @@
         if (f.unassigned) {
           var row2 = document.createElement("div"), sw2 = document.createElement("span");
           sw2.className = "sw"; sw2.style.background = "rgb(" + GREY.join(",") + ")";
-          row2.appendChild(sw2); row2.appendChild(document.createTextNode(" unassigned (-1)"));
+          // the values drawn grey: negative labels, NaN, inf
+          var un = f.unassignedValues.slice(0, 6).map(String).join(", ") +
+                   (f.unassignedValues.length > 6 ? ", ..." : "");
+          row2.appendChild(sw2); row2.appendChild(document.createTextNode(" unassigned (" + un + ")"));
           legend.appendChild(row2);
         }
       } else {
@@ -400,14 +428,13 @@
       state.picked = i;
       if (i < 0) { info.textContent = "click a point to see its values"; return; }
       // the stored coordinates are (position - offset) / scale: show the file's own
-      var sc = data.scale || 1, off = data.offset || [0, 0, 0];
+      var sc = data.scale || 1, off = data.offset || [0, 0, 0], step = sc * Math.pow(2, -23);
       var lines = ["point " + (index ? index[i] : i),
-                   "x " + fmt(pos[3 * i] * sc + off[0]) + "  y " + fmt(pos[3 * i + 1] * sc + off[1]) +
-                   "  z " + fmt(pos[3 * i + 2] * sc + off[2])];
+                   "x " + fmtStep(pos[3 * i] * sc + off[0], step) +
+                   "  y " + fmtStep(pos[3 * i + 1] * sc + off[1], step) +
+                   "  z " + fmtStep(pos[3 * i + 2] * sc + off[2], step)];
       fields.forEach(function (f) {
-        var v = f.kind === "rgb" ? [f.values[3 * i], f.values[3 * i + 1], f.values[3 * i + 2]].join(" ")
-                                 : fmt(f.values[i]);
-        lines.push(f.name + ": " + v);
+        lines.push(f.name + ": " + fmtValue(f, i));
       });
       info.textContent = lines.join("\n");
       document.body.setAttribute("data-picked", String(index ? index[i] : i));
@@ -488,6 +515,10 @@
     document.body.setAttribute("data-ready", "1");
     // a small handle for scripts and tests; the page itself needs none of it
     window.pcshapeViewer = {setField: setField, pick: pick, showPick: showPick, render: render,
+                            value: function (name, i) {
+                              for (var j = 0; j < fields.length; j++)
+                                if (fields[j].name === name) return trueValue(fields[j], i);
+                            },
                             project: function (i) { return project(i, state.mvp); },
                             state: state, camera: cam, renderer: renderer.name, fields: fields};
   }
