@@ -60,6 +60,10 @@ class BatchReport:
     kept_labels : list[str]
         Without ``labels``: the names whose label was taken from the database at ``db``
         that this run replaces (labels belong to names; ``labels`` sets them all anew).
+    restored_labels : list[str]
+        Without ``labels``: the names not in the database replaced (a file that failed, or
+        was away, for a run) whose label was taken from ``<db>.parts/labels.json``, where
+        every run keeps the labels of all the shapes it has seen.
 
     ``computed``, ``reused`` and ``failed`` are disjoint and together every file found: a
     file described but then refused by the index counts as failed only.
@@ -72,6 +76,7 @@ class BatchReport:
     seconds: float = 0.0
     dropped: list[str] = field(default_factory=list)
     kept_labels: list[str] = field(default_factory=list)
+    restored_labels: list[str] = field(default_factory=list)
 
 
 class BatchError(RuntimeError):
@@ -572,8 +577,12 @@ def index_files(source: Any, db: str | os.PathLike, *, build: dict[str, Any] | N
                       source)
     previous_index = _previous(db)
     previous = None if previous_index is None else previous_index.names
+    previous_names = set(previous or ())
     old_labels = {} if previous_index is None else {
         n: lab for n, lab in zip(previous_index.names, previous_index.labels) if lab is not None}
+    # labels of shapes that were in an earlier database but not in the one replaced (a file
+    # that failed or was away for one run): the database alone forgot them for good
+    stored_labels = _read_label_store(parts)
     created: list[Path] = []  # the folders this run creates, deepest first
     folder = Path(os.path.abspath(parts))
     while not folder.exists() and folder != folder.parent:
@@ -670,7 +679,9 @@ def index_files(source: Any, db: str | os.PathLike, *, build: dict[str, Any] | N
 
     if labels is None:  # labels belong to names: a rerun without --labels keeps them
         def label_of(name: str) -> str | None:
-            return old_labels.get(name)
+            if name in previous_names:
+                return old_labels.get(name)
+            return stored_labels.get(name)  # back after a run without it
     else:
         def label_of(name: str) -> str | None:
             return label_for(name, label_map)
@@ -697,9 +708,11 @@ def index_files(source: Any, db: str | os.PathLike, *, build: dict[str, Any] | N
     _show_worker_warnings([n for n, _ in files], notes)
     dropped = [] if previous is None else [n for n in previous if n not in index]
     kept = [n for n in index.names if n in old_labels] if labels is None else []
+    restored = [n for n, lab in zip(index.names, index.labels) if lab is not None
+                and n not in old_labels and n in stored_labels] if labels is None else []
     report = BatchReport(index=index, computed=sorted(computed), reused=sorted(reused),
                          failed=sorted(failed), seconds=time.perf_counter() - start,
-                         dropped=dropped, kept_labels=kept)
+                         dropped=dropped, kept_labels=kept, restored_labels=restored)
     if len(index) == 0:  # never replace a user's database by an empty one
         for folder in created:  # nor leave an empty checkpoint folder (or its parents) behind
             try:
@@ -728,11 +741,58 @@ def index_files(source: Any, db: str | os.PathLike, *, build: dict[str, Any] | N
         if gone:
             where = "the files given" if isinstance(source, (list, tuple)) else os.fspath(source)
             why.append(f"{gone} no longer in {where}")
+        labelled = [n for n in dropped if n in old_labels]
+        if labelled:
+            why.append(f"the label{'s' if len(labelled) > 1 else ''} of {len(labelled)} "
+                       f"{'are' if len(labelled) > 1 else 'is'} kept in {parts / LABEL_STORE} "
+                       "for when the file returns")
         warnings.warn(f"{os.fspath(db)}: the new database lacks {len(dropped)} of the "
                       f"{len(previous)} shapes of the one it replaces ({'; '.join(why)})",
                       PcshapeWarning, stacklevel=2)
+    # every label known by name: those of the database replaced, then this run's
+    store = {**stored_labels, **old_labels}
+    found = [n for n, _ in files] if labels is not None else []
+    for name in found:  # --labels sets the label of every file it was given for
+        store.pop(name, None)
+    for name, lab in zip(index.names, index.labels):
+        store.pop(name, None)
+        if lab is not None:
+            store[name] = lab
+    for name in found:
+        lab = label_for(name, label_map)
+        if lab is not None:
+            store[name] = lab
+    _write_label_store(parts, store)
     index.save(db)
     return report
+
+
+#: the labels of every shape an index at ``db`` had, by name, in ``<db>.parts/``
+LABEL_STORE = "labels.json"
+LABEL_FORMAT = "pcshape.labels/1"
+
+
+def _read_label_store(parts: Path) -> dict[str, str]:
+    """The label store of a checkpoint folder ({} when missing, foreign or damaged: the
+    labels of the database replaced still count)."""
+    try:
+        with open(parts / LABEL_STORE, encoding="utf-8") as fh:
+            data = json.load(fh)
+    except (OSError, ValueError):
+        return {}
+    if not isinstance(data, dict) or data.get("format") != LABEL_FORMAT \
+            or not isinstance(data.get("labels"), dict):
+        return {}
+    return {n: lab for n, lab in data["labels"].items()
+            if isinstance(n, str) and isinstance(lab, str) and "\0" not in lab}
+
+
+def _write_label_store(parts: Path, labels: dict[str, str]) -> None:
+    from .io.atomic import atomic_write
+
+    with atomic_write(parts / LABEL_STORE, "w", encoding="utf-8") as fh:
+        json.dump({"format": LABEL_FORMAT, "labels": dict(sorted(labels.items()))}, fh,
+                  ensure_ascii=False, indent=0)
 
 
 def _previous(db: Path) -> Any:

@@ -954,3 +954,43 @@ def test_dask_waits_hold_sigterm_as_they_hold_ctrl_c():
     finally:
         for num, handler in before.items():
             signal.signal(num, handler)
+
+
+def test_a_file_that_fails_for_one_run_gets_its_label_back(collection, tmp_path, capsys):
+    """A file that failed (or was away) for one run lost its label for good: the label came
+    only from the database replaced, which no longer had the shape."""
+    import pcshape
+
+    folder, labels = collection
+    db = tmp_path / "db.npz"
+    index_files(folder, db, build=BUILD, labels=labels, jobs=0)
+    good = (folder / "cube0.npy").read_bytes()
+    (folder / "cube0.npy").write_bytes(good[:100])  # torn: skipped this time
+    with pytest.warns(pcshape.PcshapeWarning, match=r"lacks 1 of the 6 .*cube0.npy.*the label "
+                                                    r"of 1 is kept in .*labels.json"):
+        index_files(folder, db, build=BUILD, jobs=0)
+    assert "cube0.npy" not in ShapeIndex.load(db)
+    (folder / "cube0.npy").write_bytes(good)
+    (folder / "sub" / "torus1.xyz").rename(tmp_path / "torus1.xyz")  # away for a run
+    capsys.readouterr()
+    assert main(["index", str(folder), "-o", str(db), "--jobs", "0", "--method", "robust",
+                 "-k", "20", "-t", "0.1"]) == 0
+    assert "1 shapes back in the database get back the labels they had: cube0.npy" in \
+        capsys.readouterr().out
+    (tmp_path / "torus1.xyz").rename(folder / "sub" / "torus1.xyz")
+    report = index_files(folder, db, build=BUILD, jobs=0)
+    assert report.restored_labels == ["sub/torus1.xyz"]
+    index = ShapeIndex.load(db)
+    assert dict(zip(index.names, index.labels)) == {
+        "cube0.npy": "cube", "sphere0.npy": "sphere", "torus0.npy": "torus",
+        "sub/cube1.xyz": "cube", "sub/sphere1.xyz": "sphere", "sub/torus1.xyz": "torus"}
+    # --labels still sets them anew, the store with them: a label it removes stays removed
+    labels.write_text("".join(f"{n}{s},{n}\n" for n in SHAPES for s in range(2) if n != "cube"))
+    with pytest.warns(pcshape.PcshapeWarning):
+        index_files(folder, db, build=BUILD, labels=labels, jobs=0)
+    (folder / "cube0.npy").write_bytes(good[:100])
+    with pytest.warns(pcshape.PcshapeWarning):
+        index_files(folder, db, build=BUILD, jobs=0)
+    (folder / "cube0.npy").write_bytes(good)
+    index = index_files(folder, db, build=BUILD, jobs=0).index
+    assert index.labels[index.names.index("cube0.npy")] is None

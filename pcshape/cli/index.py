@@ -181,5 +181,10 @@ def run(args: argparse.Namespace) -> int:
     if report.kept_labels:
         stages.note(f"{args.output}: {len(report.kept_labels)} shapes keep the labels the database "
                     "it replaces gave them (--labels CSV sets all labels anew)")
+    if report.restored_labels:
+        shown = ", ".join(report.restored_labels[:3]) + (", ..." if len(report.restored_labels) > 3
+                                                          else "")
+        stages.note(f"{args.output}: {len(report.restored_labels)} shapes back in the database "
+                    f"get back the labels they had: {shown}")
     stages.done()
     return 0
