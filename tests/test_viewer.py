@@ -640,3 +640,20 @@ def test_nan_labels_have_a_legend_entry(browser, tmp_path):
     assert "unassigned (NaN)" in legend, legend
     browser.cdp.evaluate("window.pcshapeViewer.showPick(0)")
     assert "seg: NaN" in browser.cdp.evaluate("document.getElementById('info').textContent")
+
+
+@needs_browser
+@pytest.mark.parametrize("text", ["<!--<script>", "<!--<script></script>-->x", "</script><b>"])
+def test_titles_and_names_with_markup_open(browser, tmp_path, text):
+    # a title or field name "<!--<script>" put the tokenizer in its double-escaped state: the
+    # library's <script> was swallowed and the page never became ready (only "</" was escaped)
+    page = tmp_path / "v.html"
+    write_viewer(PointCloud(np.random.default_rng(1).normal(size=(50, 3))), page,
+                 fields={text: np.arange(50.0)}, title=text)
+    assert "<script>" not in page.read_text().split("</title>")[0]
+    browser.open(page.as_uri())  # fails unless data-ready is set
+    cdp = browser.cdp
+    assert cdp.evaluate("document.getElementById('title').textContent") == text
+    assert cdp.evaluate("document.title") == f"{text} — pcshape viewer"
+    assert cdp.evaluate("document.body.getAttribute('data-field')") == text
+    assert cdp.evaluate("document.scripts.length") == 2

@@ -420,10 +420,12 @@ def write_viewer(source: Any, path: str | os.PathLike, *, fields: Mapping[str, A
         "clip": CLIP_PERCENT,
     }
     library = (_HERE / "viewer.js").read_text(encoding="utf-8")
-    if "</script" in library.lower():
-        raise RuntimeError("viewer.js must not contain '</script'")
-    # "</" inside a <script> element would end it early; JSON allows the escaped form
-    payload = json.dumps(data, separators=(",", ":"), allow_nan=False).replace("</", "<\\/")
+    if any(s in library.lower() for s in ("</script", "<!--", "<script")):
+        raise RuntimeError("viewer.js must not contain '</script', '<!--' or '<script'")
+    # every "<" escaped: "</script" would end the element early, and "<!--<script>" (a title or
+    # field name) puts the HTML tokenizer in its double-escaped state, which swallowed the
+    # library's own <script> (the page never loaded); JSON reads \u003c back as "<"
+    payload = json.dumps(data, separators=(",", ":"), allow_nan=False).replace("<", "\\u003c")
     values = {"TITLE": html.escape(data["title"]), "VERSION": __version__, "DATA": payload,
               "LIBRARY": library}
     template = (_HERE / "template.html").read_text(encoding="utf-8")
