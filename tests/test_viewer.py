@@ -657,3 +657,21 @@ def test_titles_and_names_with_markup_open(browser, tmp_path, text):
     assert cdp.evaluate("document.title") == f"{text} — pcshape viewer"
     assert cdp.evaluate("document.body.getAttribute('data-field')") == text
     assert cdp.evaluate("document.scripts.length") == 2
+
+
+def test_a_table_with_too_many_columns_is_noted(tmp_path, capsys):
+    # a 100-column table was dropped with no note, though load_folder promises one
+    from pcshape.cli import main
+
+    cloud = two_colour_torus(300)
+    cloud.write(tmp_path / "cloud.ply")
+    rng = np.random.default_rng(0)
+    np.save(tmp_path / "hks100.npy", rng.random((300, 100)))
+    np.save(tmp_path / "hks10.npy", rng.random((300, 10)))
+    _, extra, notes = load_folder(tmp_path)
+    assert "hks10[9]" in extra and not any(k.startswith("hks100") for k in extra)
+    note = "hks100.npy: 100 columns, more than the 64 shown as fields; left out"
+    assert note in notes
+    assert note in write_viewer(tmp_path, tmp_path / "v.html").notes
+    assert main(["view", str(tmp_path), "-o", str(tmp_path / "w.html")]) == 0
+    assert note in capsys.readouterr().out

@@ -189,12 +189,17 @@ def _read_numeric_table(path: Path) -> np.ndarray | None:
     return table
 
 
+#: a result table with more columns than this is no set of per-point fields (a descriptor
+#: matrix, a dense signature): left out of the page, with a note
+MAX_TABLE_COLUMNS = 64
+
+
 def _fields_of_table(stem: str, table: np.ndarray) -> dict[str, np.ndarray]:
     if table.ndim == 1:
         return {stem: table}
     if table.shape[1] == 1:
         return {stem: table[:, 0]}
-    if table.shape[1] > 64:
+    if table.shape[1] > MAX_TABLE_COLUMNS:
         return {}
     return {f"{stem}[{j}]": table[:, j] for j in range(table.shape[1])}
 
@@ -259,6 +264,10 @@ def load_folder(folder: str | os.PathLike) -> tuple[Any, dict[str, np.ndarray], 
                              "'segment' field")
             else:
                 notes.append(f"{p.name}: {len(table)} rows for {n} points; left out")
+            continue
+        if table.ndim == 2 and table.shape[1] > MAX_TABLE_COLUMNS:
+            notes.append(f"{p.name}: {table.shape[1]} columns, more than the "
+                         f"{MAX_TABLE_COLUMNS} shown as fields; left out")
             continue
         for name, values in _fields_of_table(p.stem, table).items():
             add(name, values, p.name)
