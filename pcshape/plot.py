@@ -98,31 +98,87 @@ def palette(k: int) -> np.ndarray:
     return np.vstack([base, extra])
 
 
-def is_categorical(values: np.ndarray) -> bool:
-    """Whether a field looks like labels: integer/bool dtype with <= 1024 distinct values, or
-    whole floats with <= 64 distinct values.
+#: Per-point channels that scanners and mesh files bring along: measurements, never labels,
+#: however few distinct values they have (an 8-bit reflectance has at most 256). Matched on
+#: the lower-case name without a column suffix (``intensity[0]``, ``intensity_0``).
+CONTINUOUS_CHANNELS = frozenset({
+    "intensity", "reflectance", "reflectivity", "refl", "amplitude", "alpha", "a",
+    "red", "green", "blue", "r", "g", "b", "rgb", "rgba", "nir", "near_infrared",
+    "gps_time", "time", "timestamp", "range", "distance", "deviation",
+    "scan_angle", "scan_angle_rank", "nx", "ny", "nz", "normal_x", "normal_y", "normal_z",
+    "curvature", "x", "y", "z", "height", "elevation",
+})
+#: Field names that mean labels (pcshape's own ``labels``, ``segment``, ``type``, and the
+#: usual dataset names): whole values under these names are labels however many there are.
+LABEL_NAMES = frozenset({
+    "label", "labels", "segment", "segments", "segment_id", "type", "types", "class",
+    "classes", "classification", "cluster", "clusters", "instance", "instance_id", "part",
+    "region", "object_id",
+})
+#: Whole values with at most this many distinct values are labels whatever their dtype.
+MAX_ANY_LABELS = 64
+#: 32/64-bit integer fields (how NumPy and pcshape's PLYs store labels) up to this many
+#: distinct values are labels; more are ids or counts (a ``vertex`` index).
+MAX_INT_LABELS = 1024
 
-    Labels often come back from text files or PLY as floats; a signature never has only a few
-    dozen distinct whole values, so this does not misread one. Integers with more distinct
-    values are ids or counts (a ``vertex`` index), better shown as a scalar.
+
+def _base_name(name: str) -> str:
+    import re
+
+    return re.sub(r"(\[\d+\]|_\d+)$", "", name.strip().lower())
+
+
+def is_categorical(values: np.ndarray, name: str | None = None) -> bool:
+    """Whether a field is labels (palette and legend) rather than a scalar (colour map).
+
+    The rule, first match wins:
+
+    1. bool values: labels.
+    2. ``name`` (when given) is a scanner or mesh channel of :data:`CONTINUOUS_CHANNELS`
+       (intensity, reflectance, alpha, gps_time, red/green/blue, normals, ...): a scalar.
+    3. ``name`` is one of :data:`LABEL_NAMES` (label, labels, segment, type, class, ...) and
+       the finite values are whole numbers: labels.
+    4. Whole values (any integer dtype, or whole floats, as labels read back from text) with
+       at most :data:`MAX_ANY_LABELS` (64) distinct values: labels.
+    5. 32- or 64-bit integers with at most :data:`MAX_INT_LABELS` (1024) distinct values:
+       labels. 8- and 16-bit integers with more than 64 are a scalar: those are the widths
+       scanners store channels in (uchar reflectance, ushort intensity), and pcshape writes
+       labels as int (a ``-1`` makes them signed).
+    6. Anything else (non-whole floats, more distinct values): a scalar.
+
+    A signature never has only a few dozen distinct whole values, so rule 4 does not misread
+    one; an unnamed 8-bit channel with at most 64 levels is read as labels (pass
+    ``categorical=False``, or name it).
 
     Parameters
     ----------
     values : array-like
         A per-point field (NaN and inf are ignored when counting).
+    name : str, optional
+        The field's name, for rules 2 and 3.
     """
     import numpy as np
     values = np.asarray(values)
-    if values.dtype.kind == "b":
+    kind = values.dtype.kind
+    if kind == "b":
         return True
-    if values.dtype.kind in "iu":
-        return len(np.unique(values)) <= 1024
-    if values.dtype.kind != "f":
+    if kind not in "iuf":
         return False
-    finite = values[np.isfinite(values)]
-    if len(finite) == 0 or not np.all(finite == np.round(finite)):
+    base = _base_name(name) if isinstance(name, str) else None
+    if base in CONTINUOUS_CHANNELS:
         return False
-    return len(np.unique(finite)) <= 64
+    if kind == "f":
+        finite = values[np.isfinite(values)]
+        if len(finite) == 0 or not np.all(finite == np.round(finite)):
+            return False
+    else:
+        finite = values
+    if base in LABEL_NAMES:
+        return True
+    distinct = len(np.unique(finite))
+    if distinct <= MAX_ANY_LABELS:
+        return True
+    return kind in "iu" and values.dtype.itemsize >= 4 and distinct <= MAX_INT_LABELS
 
 
 def label_colors(labels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -582,7 +638,7 @@ def plot_cloud(points_or_cloud: Any, field: Any = None, *, path: str | os.PathLi
         rgb = _rgb_of(values)[keep]
     else:
         if categorical is None:
-            categorical = is_categorical(values)
+            categorical = is_categorical(values, name=field_name)
         if categorical:
             rgb_all, present = label_colors(values)
             rgb = rgb_all[keep]
@@ -702,7 +758,7 @@ def plot_panels(panels: Sequence[tuple[Any, Any, str]], *, path: str | os.PathLi
 
     for ax, (cloud, field, name) in zip(axes, panels):
         pts, fields, source = _as_points_and_fields(cloud)
-        values, _ = _resolve_field(field, fields, len(pts), source)
+        values, field_name = _resolve_field(field, fields, len(pts), source)
         if len(pts) > MAX_PLOT_POINTS:
             keep = np.sort(np.random.default_rng(0).choice(len(pts), MAX_PLOT_POINTS, replace=False))
             pts, values = pts[keep], (None if values is None else values[keep])
@@ -711,7 +767,7 @@ def plot_panels(panels: Sequence[tuple[Any, Any, str]], *, path: str | os.PathLi
             rgb = np.tile(PLAIN_RGB, (len(pts), 1))
         elif values.ndim == 2:
             rgb = _rgb_of(values)
-        elif is_categorical(values):
+        elif is_categorical(values, name=field_name):
             rgb, _ = label_colors(values)
         else:
             vals = np.asarray(values, dtype=np.float64)

@@ -11,6 +11,7 @@ from PIL import Image
 from pcshape import plot
 from pcshape.cloud import PointCloud
 from pcshape.errors import InputError
+from pcshape.io import read
 from pcshape.segmentation import PersistenceDiagram, SegmentTypes
 from pcshape.spectrum import Eigensystem
 
@@ -110,6 +111,59 @@ def test_categorical_is_detected():
     assert not plot.is_categorical(np.arange(1000.0))  # too many distinct values for labels
     assert plot.is_categorical(np.arange(1000) % 300)
     assert not plot.is_categorical(np.arange(5000))  # vertex ids, not labels
+
+
+def test_scanner_channels_are_scalars_and_labels_stay_labels(tmp_path):
+    # any integer field with <= 1024 distinct values was labels: an 8-bit reflectance, a uint16
+    # intensity and an alpha channel got hundreds of random palette colours
+    rng = np.random.default_rng(0)
+    n = 2000
+    from plyfile import PlyData, PlyElement
+
+    pts = sphere(n)
+    cols = {"refl": rng.integers(0, 255, n).astype(np.uint8),
+            "alpha": rng.integers(0, 256, n).astype(np.uint8),
+            "intensity": rng.integers(20, 65535, 500).astype(np.uint16)[rng.integers(0, 500, n)],
+            "segment": (np.arange(n) % 300 - 1).astype(np.int32),  # 300 labels and -1
+            "few": (np.arange(n) % 5).astype(np.uint8)}  # a uchar class label
+    vertex = np.empty(n, [("x", "f8"), ("y", "f8"), ("z", "f8")] +
+                      [(k, v.dtype.str) for k, v in cols.items()])
+    vertex["x"], vertex["y"], vertex["z"] = pts.T
+    for k, v in cols.items():
+        vertex[k] = v
+    # uchar and ushort properties, as a scanner writes them
+    PlyData([PlyElement.describe(vertex, "vertex")]).write(str(tmp_path / "scan.ply"))
+    back = read(tmp_path / "scan.ply")
+    f = back.fields
+    assert f["refl"].dtype == np.uint8 and f["intensity"].dtype == np.uint16
+    for name in ("refl", "alpha", "intensity"):
+        assert not plot.is_categorical(f[name]), name  # by width: 8/16-bit, > 64 values
+        assert not plot.is_categorical(f[name], name=name), name
+    assert plot.is_categorical(f["segment"]) and plot.is_categorical(f["few"])
+    # names: a known channel is a scalar whatever its values; a label name keeps labels
+    assert not plot.is_categorical(np.arange(2000) % 7, name="intensity")
+    assert not plot.is_categorical(np.arange(2000) % 7, name="Intensity[0]")
+    assert plot.is_categorical(np.arange(2000.0) % 200, name="labels")  # labels.txt, 200 segs
+    assert not plot.is_categorical(np.arange(2000.0) % 200)
+    assert not plot.is_categorical(np.linspace(0, 1, 50), name="labels")  # not whole numbers
+    # plot_cloud passes a named field's name: the refl channel gets a colour bar, no legend
+    fig = plot.plot_cloud(back, "refl")
+    assert not fig.legends and len(fig.axes) == 2
+    fig = plot.plot_cloud(back, "segment")
+    assert fig.legends and len(fig.axes) == 1
+
+
+def test_the_pipelines_label_outputs_stay_labels(tmp_path):
+    from pcshape.cli import main
+
+    out = tmp_path / "ex"
+    assert main(["example", "-o", str(out), "-n", "600"]) == 0
+    seg = read(out / "segmented.ply")
+    for name in ("segment", "type"):
+        assert plot.is_categorical(seg.fields[name]), name
+        assert plot.is_categorical(seg.fields[name], name=name), name
+    labels = np.loadtxt(out / "labels.txt")
+    assert plot.is_categorical(labels) and plot.is_categorical(labels, name="labels")
 
 
 def test_label_colours_rank_sparse_ids_and_grey_unassigned():
