@@ -675,3 +675,16 @@ def test_a_table_with_too_many_columns_is_noted(tmp_path, capsys):
     assert note in write_viewer(tmp_path, tmp_path / "v.html").notes
     assert main(["view", str(tmp_path), "-o", str(tmp_path / "w.html")]) == 0
     assert note in capsys.readouterr().out
+
+
+def test_the_files_normals_are_fields(tmp_path):
+    # nx ny nz of a PLY went to cloud.normals, which the page never showed
+    cloud = two_colour_torus(300)
+    normals = cloud.points / np.linalg.norm(cloud.points, axis=1, keepdims=True)
+    PointCloud(cloud.points, normals=normals, fields={"wave": cloud.fields["wave"]}).write(
+        tmp_path / "n.ply")
+    info = write_viewer(tmp_path / "n.ply", tmp_path / "v.html")
+    assert info.fields[:1] == ("wave",) and {"nx", "ny", "nz"} <= set(info.fields)
+    stored = _stored_fields(tmp_path / "v.html")
+    np.testing.assert_allclose(np.c_[stored["nx"], stored["ny"], stored["nz"]], normals, atol=1e-6)
+    assert _page_data(tmp_path / "v.html")["initial"] == "wave"  # a result first, not a normal

@@ -363,7 +363,12 @@ def write_viewer(source: Any, path: str | os.PathLike, *, fields: Mapping[str, A
         cloud = PointCloud(check_points(source, min_points=1)[0])
     n = len(cloud)
     all_fields: dict[str, np.ndarray] = {}
-    for name, values in list(cloud.fields.items()) + list(extra.items()) + list((fields or {}).items()):
+    # the file's normals are per-point properties like any other (they were never shown)
+    normals = [] if cloud.normals is None else [
+        (axis, cloud.normals[:, j]) for j, axis in enumerate(("nx", "ny", "nz"))
+        if axis not in cloud.fields]
+    for name, values in (list(cloud.fields.items()) + normals + list(extra.items())
+                         + list((fields or {}).items())):
         values = np.asarray(values)
         if values.dtype.kind not in "biuf":  # complex values were cast, strings died in NumPy
             raise InputError(f"field {name!r} must hold numbers, got {values.dtype} values",
