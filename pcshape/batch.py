@@ -326,9 +326,27 @@ def _write_part(path: Path, key: str, described: "Described") -> None:
                  warnings=np.array(list(described.warnings), dtype=str))
 
 
-def _read_part(path: Path, key: str) -> "Described | None":
-    """The checkpointed descriptor and the warnings describing it gave, or None when missing,
-    foreign or unreadable."""
+def _part_problem(kind: str, params: Any, values: np.ndarray, n_valid: int) -> str | None:
+    """What is wrong with a descriptor's record (its values' shape against its params, NaN,
+    ``n_valid``), or None: what :meth:`ShapeIndex.load` would call corrupt."""
+    from .similarity.index import _shape_of
+
+    if not isinstance(params, dict):
+        return f"params are not a JSON object but {type(params).__name__}"
+    expected = _shape_of(kind, params)
+    if expected is not None and values.shape != expected:
+        return f"values of shape {values.shape}, where its params give {expected}"
+    if not np.isfinite(values).all():
+        return "NaN or inf values"
+    if values.ndim == 0 or not 0 <= n_valid <= values.shape[0]:
+        return f"n_valid {n_valid} outside 0..{values.shape[0] if values.ndim else 0}"
+    return None
+
+
+def _read_part(path: Path, key: str, want: str | None = None) -> "Described | str | None":
+    """The checkpointed descriptor and the warnings describing it gave; None when missing,
+    foreign or unreadable; the problem, as text, when its contents are damaged (values that
+    disagree with its params, another kind than ``want``, the build's): both are recomputed."""
     from .similarity.descriptors import Descriptor, FeatureVector
 
     if not path.exists():
@@ -344,6 +362,11 @@ def _read_part(path: Path, key: str) -> "Described | None":
             notes = tuple(str(w) for w in data["warnings"]) if "warnings" in data else ()
     except Exception:  # torn or foreign: recompute it
         return None
+    if want is not None and kind != want:
+        return f"a {kind!r} descriptor in a {want!r} build"
+    problem = _part_problem(kind, params, values, n_valid)
+    if problem is not None:  # it made every rerun write a database that load refuses
+        return problem
     if kind == "feature_vector":
         return Described(FeatureVector(kind=kind, values=values, params=params, n_valid=n_valid),
                          notes)
@@ -621,7 +644,13 @@ def index_files(source: Any, db: str | os.PathLike, *, build: dict[str, Any] | N
         except OSError as exc:
             fail(name, f"cannot read ({exc.strerror or exc})")
             continue
-        found = _read_part(parts / f"{keys[name]}.npz", keys[name])
+        found = _read_part(parts / f"{keys[name]}.npz", keys[name], build["descriptor"])
+        if isinstance(found, str):
+            from .errors import PcshapeWarning
+
+            warnings.warn(f"{name}: its checkpoint {parts / keys[name]}.npz is damaged "
+                          f"({found}); recomputed", PcshapeWarning, stacklevel=2)
+            found = None
         if found is not None:
             results[name], notes[name] = found.descriptor, found.warnings
             reused.append(name)
@@ -637,8 +666,14 @@ def index_files(source: Any, db: str | os.PathLike, *, build: dict[str, Any] | N
     def done_one(name: str, outcome: Any) -> None:
         nonlocal done
         notes[name] = outcome.warnings
+        d = None if isinstance(outcome, Failure) else outcome.descriptor
+        problem = None if d is None else _part_problem(
+            d.kind, d.params, np.asarray(d.values, dtype=np.float64),
+            int(getattr(d, "n_valid", 0) or len(d.values)))
         if isinstance(outcome, Failure):
             fail(name, outcome.reason, outcome.bad_input)
+        elif problem is not None:  # never checkpointed: every rerun would read it back
+            fail(name, f"its descriptor has {problem}", bad_input=False)
         else:  # checkpoint at once: a crash after this line loses nothing
             _write_part(parts / f"{keys[name]}.npz", keys[name], outcome)
             results[name] = outcome.descriptor
@@ -857,8 +892,11 @@ def _assemble(files, results, build, label_of, fail) -> Any:
     """The index of every described file, in sorted-name order (so reruns agree);
     ``label_of(name)`` gives each one's label."""
     from .similarity.index import ShapeIndex
+    from .similarity.pipeline import index_params
 
-    index = ShapeIndex(build["descriptor"], build=build)
+    # the build's params, not the first file's: one odd file that sorted first (a small
+    # cloud's shorter ShapeDNA) had every other file refused as incompatible
+    index = ShapeIndex(build["descriptor"], index_params(build), build=build)
     index.code = code_fingerprint()
     for name, _ in files:
         descriptor = results.get(name)

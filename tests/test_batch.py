@@ -994,3 +994,51 @@ def test_a_file_that_fails_for_one_run_gets_its_label_back(collection, tmp_path,
     (folder / "cube0.npy").write_bytes(good)
     index = index_files(folder, db, build=BUILD, jobs=0).index
     assert index.labels[index.names.index("cube0.npy")] is None
+
+
+def _two_pieces(n: int) -> np.ndarray:
+    """``n`` points on two unit spheres 5 apart: a cloud with two zero modes."""
+    rng = np.random.default_rng(0)
+    v = rng.normal(size=(n, 3))
+    v /= np.linalg.norm(v, axis=1)[:, None]
+    v[n // 2:, 0] += 5.0
+    return v
+
+
+def test_the_build_not_the_first_file_decides_the_index_params(collection, tmp_path):
+    """A small two-piece cloud whose ShapeDNA has one value fewer, named to sort first, set
+    the index's params: every other file was skipped as incompatible."""
+    folder, _ = collection
+    # the SPCL's 40 pairs of 40 points: 38 non-zero eigenvalues, not 39
+    np.save(folder / "0small.npy", _two_pieces(40))
+    build = {"descriptor": "shapedna", "method": "spcl", "k": 40}
+    report = index_files(folder, tmp_path / "db.npz", build=build, jobs=0)
+    assert dict(report.failed).keys() == {"0small.npy", "broken.ply"}
+    assert "k=38 (index: 39)" in dict(report.failed)["0small.npy"]
+    assert len(report.index) == 6 and report.index.params["k"] == 39
+    assert ShapeIndex.load(tmp_path / "db.npz").names == report.index.names
+
+
+def test_a_damaged_checkpoint_is_recomputed(collection, tmp_path):
+    """A checkpoint with the right key but values that disagree with its params was trusted:
+    the other files were skipped, and the database written was one load calls corrupt, on
+    every rerun."""
+    import pcshape
+
+    folder, _ = collection
+    db = tmp_path / "db.npz"
+    build = {**BUILD, "descriptor": "d2", "descriptor_params": {}}
+    first = index_files(folder, db, build=build, jobs=0)
+    key = part_key(str(folder / "cube0.npy"), build_params(**build))
+    part = Path(f"{db}.parts") / f"{key}.npz"
+    with np.load(part) as data:
+        arrays = dict(data)
+    arrays["values"] = arrays["values"][:60]
+    np.savez(part, **arrays)
+    with pytest.warns(pcshape.PcshapeWarning, match=r"cube0.npy: its checkpoint .* is damaged "
+                                                    r"\(values of shape \(60,\), where its "
+                                                    r"params give \(64,\)\); recomputed"):
+        report = index_files(folder, db, build=build, jobs=0)
+    assert report.computed == ["cube0.npy"] and len(report.reused) == 5
+    _same_index(ShapeIndex.load(db), first.index)
+    assert index_files(folder, db, build=build, jobs=0).computed == []  # rewritten, whole

@@ -135,6 +135,13 @@ class ShapeIndex:
                 raise ValueError(f"descriptor built with incompatible parameters: {shown}")
         if not np.isfinite(np.asarray(descriptor.values, dtype=np.float64)).all():
             raise ValueError("descriptor has NaN or inf values (its shape could not be described)")
+        expected = _shape_of(self.kind, self.params if self.params is not None
+                             else _plain(descriptor.params))
+        if expected is not None and np.shape(descriptor.values) != expected:
+            # a descriptor whose values disagree with its own params: load calls such a file
+            # corrupt, so save must never write one
+            raise ValueError(f"descriptor shape {np.shape(descriptor.values)} differs from "
+                             f"the {expected} its params give")
         if self._values and np.shape(descriptor.values) != self._values[0].shape:
             raise ValueError(f"descriptor shape {np.shape(descriptor.values)} differs from the "
                              f"index's {self._values[0].shape}")
@@ -309,6 +316,14 @@ class ShapeIndex:
 # where a descriptor's shape comes from its params (files written by pcshape have them)
 _SHAPE_PARAMS = {"feature_vector": ("n_points", "n_times"), "shapedna": ("k",),
                  "hks_histogram": ("n_times", "bins"), "d2": ("bins",)}
+
+
+def _shape_of(kind: str, params: Any) -> tuple[int, ...] | None:
+    """The values' shape ``params`` give a ``kind`` descriptor (None where they do not say)."""
+    keys = _SHAPE_PARAMS.get(kind, ())
+    if not isinstance(params, dict) or not all(isinstance(params.get(k), int) for k in keys):
+        return None
+    return tuple(params[k] for k in keys)
 
 
 def _before_scale(kind: str, params: Any, build: Any) -> tuple[Any, Any]:

@@ -74,6 +74,26 @@ def descriptor_defaults(kind: str) -> dict[str, Any]:
             if p.kind is inspect.Parameter.KEYWORD_ONLY and name != "op"}
 
 
+def index_params(build: dict[str, Any]) -> dict[str, Any]:
+    """The ``params`` every descriptor of ``build`` records (:func:`describe`): the
+    descriptor's defaults under its ``descriptor_params``, and for the spectral descriptors
+    the Laplacian ``operator`` and the ``eigenpairs`` (ShapeDNA's ``k`` is at most ``k − 1``,
+    the non-zero eigenvalues of ``k`` pairs of a connected shape).
+
+    ``pcshape index`` gives its index these params, so that the build decides which files
+    fit, not whichever file sorts first (a 40-point cloud in two pieces named ``0small.xyz``
+    set ShapeDNA's k to 38 and had the 39 values of every other shape refused).
+    """
+    build = build_params(**build)
+    kind = build["descriptor"]
+    params = _plain({**descriptor_defaults(kind), **build["descriptor_params"]})
+    if kind != D2:
+        params.update(operator=build["method"], eigenpairs=int(build["k"]))
+    if kind == SHAPEDNA:
+        params["k"] = min(int(params["k"]), int(build["k"]) - 1)
+    return params
+
+
 def _check_descriptor_params(kind: str, params: Any) -> None:
     # an unknown name (a typo) failed in every worker with a TypeError, after the whole run
     if not isinstance(params, dict):
