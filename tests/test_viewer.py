@@ -688,3 +688,19 @@ def test_the_files_normals_are_fields(tmp_path):
     stored = _stored_fields(tmp_path / "v.html")
     np.testing.assert_allclose(np.c_[stored["nx"], stored["ny"], stored["nz"]], normals, atol=1e-6)
     assert _page_data(tmp_path / "v.html")["initial"] == "wave"  # a result first, not a normal
+
+
+@pytest.mark.parametrize("n", [1, 2, 3])
+def test_view_draws_files_of_one_to_three_points(tmp_path, capsys, n):
+    # "the file has 1 valid point(s); at least 4 are needed": drawing needs no operator
+    from pcshape.cli import main
+
+    path = tmp_path / "few.xyz"
+    np.savetxt(path, np.arange(3.0 * n).reshape(n, 3))
+    assert main(["view", str(path), "-o", str(tmp_path / "v.html")]) == 0
+    assert f"{n} point{'s' if n > 1 else ''}," in capsys.readouterr().out
+    pts = np.frombuffer(base64.b64decode(_page_data(tmp_path / "v.html")["points"]), np.float32)
+    assert len(pts) == 3 * n
+    np.savetxt(path, np.full((2, 3), np.nan))
+    assert main(["view", str(path), "-o", str(tmp_path / "v.html")]) == 2  # none is still an error
+    assert "0 valid point(s)" in capsys.readouterr().err

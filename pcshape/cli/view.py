@@ -53,7 +53,8 @@ def run(args: argparse.Namespace) -> int:
     with stages.stage("viewer"):
         info = write_viewer(args.source, out, initial=args.field, title=args.title, up=args.up,
                             max_points=args.max_points or DEFAULT_MAX_POINTS)
-    shown = (f"{info.n_points:,} points" if info.n_shown == info.n_points
+    shown = (f"{info.n_points:,} point{'s' if info.n_points != 1 else ''}"
+             if info.n_shown == info.n_points
              else f"{info.n_shown:,} of {info.n_points:,} points (random subsample)")
     for note in info.notes:
         stages.note(f"  {note}")

@@ -229,7 +229,7 @@ def load_folder(folder: str | os.PathLike) -> tuple[Any, dict[str, np.ndarray], 
     plys = sorted(p for p in folder.iterdir() if p.suffix.lower() == ".ply" and p.is_file())
     if not plys:
         raise InputError("no .ply point cloud in this folder", folder)
-    clouds = [(p, read(p)) for p in plys]
+    clouds = [(p, read(p, min_points=1)) for p in plys]  # drawing needs no operator
     clouds.sort(key=lambda pc: (-len(pc[1].fields), -len(pc[1]), pc[0].name))
     main_path, cloud = clouds[0]
     n = len(cloud)
@@ -357,7 +357,9 @@ def write_viewer(source: Any, path: str | os.PathLike, *, fields: Mapping[str, A
         else:
             from ..io import read
 
-            cloud = read(source)
+            # drawing needs no operator: a file of 1-3 points is shown too (read's default
+            # of 4 refused it, though a PointCloud of 1 point was drawn)
+            cloud = read(source, min_points=1)
         title = title or os.path.basename(os.path.normpath(os.fspath(source)))
     else:
         cloud = PointCloud(check_points(source, min_points=1)[0])
