@@ -108,11 +108,13 @@ def expand(source: str | os.PathLike | Sequence[str | os.PathLike]) -> list[tupl
     if os.path.isdir(source):
         root = source
         paths = [os.path.join(dirpath, f) for dirpath, _, files in os.walk(source) for f in files]
+    elif os.path.lexists(source):  # a FIFO or dangling link too: index_files says what it is
+        # before the pattern test: 'scan[1].off' that exists is that file (as a pattern it
+        # matched scan1.off, silently, or nothing)
+        return [(os.path.basename(source), source)]
     elif glob.has_magic(source):
         paths = glob.glob(source, recursive=True)
         root = _fixed_prefix(source)
-    elif os.path.lexists(source):  # a FIFO or dangling link too: index_files says what it is
-        return [(os.path.basename(source), source)]
     else:
         raise InputError("no such file or folder, and no file matches it as a pattern", source)
     # FIFOs, devices and dangling links stay in: index_files names each as skipped (isfile

@@ -1042,3 +1042,15 @@ def test_a_damaged_checkpoint_is_recomputed(collection, tmp_path):
     assert report.computed == ["cube0.npy"] and len(report.reused) == 5
     _same_index(ShapeIndex.load(db), first.index)
     assert index_files(folder, db, build=build, jobs=0).computed == []  # rewritten, whole
+
+
+def test_an_existing_file_with_pattern_characters_is_that_file(tmp_path):
+    """'scan[1].off' was read as a pattern: it matched scan1.off, or nothing at all."""
+    folder = tmp_path / "br"
+    folder.mkdir()
+    for name in ("scan[1].xyz", "scan1.xyz", "a*b?.xyz"):
+        (folder / name).write_text("0 0 0\n")
+    assert expand(folder / "scan[1].xyz") == [("scan[1].xyz", str(folder / "scan[1].xyz"))]
+    assert expand(folder / "a*b?.xyz") == [("a*b?.xyz", str(folder / "a*b?.xyz"))]
+    (folder / "scan[1].xyz").unlink()
+    assert [n for n, _ in expand(folder / "scan[1].xyz")] == ["scan1.xyz"]  # a pattern again
