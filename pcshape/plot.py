@@ -182,32 +182,54 @@ def is_categorical(values: np.ndarray, name: str | None = None) -> bool:
 
 
 def label_colors(labels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """RGB per point for integer labels, and the distinct labels present (-1 is grey).
+    """RGB per point for labels, and the distinct labels present (negative or NaN: grey).
+
+    Labels are the exact distinct values, whatever their type: 0.3 and 0.7 are two labels
+    (a cast to int64 made them one, '0', and 1e300 overflowed into "unassigned").
 
     Parameters
     ----------
     labels : (n,) array
-        Integer labels (or whole floats; NaN counts as -1). Colours follow each label's rank
-        among the labels ≥ 0 present, in :func:`palette` order.
+        Integer labels, or any numbers (NaN and ±inf count as -1). Colours follow each
+        value's rank among the values ≥ 0 present, in :func:`palette` order; negative values
+        are unassigned (grey).
 
     Returns
     -------
     rgb : (n, 3) float array in [0, 1]
     present : array
-        The distinct labels, -1 included when present.
+        The distinct values, in the labels' dtype (-1 for NaN and inf), negative ones
+        included when present.
     """
     import numpy as np
     labels = np.asarray(labels)
-    finite = np.isfinite(labels) if labels.dtype.kind == "f" else np.ones(len(labels), bool)
-    lab = np.where(finite, labels, -1).astype(np.int64)
-    present = np.unique(lab[lab >= 0])
+    if labels.dtype.kind == "b":
+        labels = labels.astype(np.int64)
+    if labels.dtype.kind == "f":
+        finite = np.isfinite(labels)
+        lab = np.where(finite, labels, -1.0)
+    else:
+        lab = labels
+    assigned = lab >= 0
+    present = np.unique(lab[assigned])
     rgb = np.empty((len(lab), 3))
     rgb[:] = UNASSIGNED_RGB
     if len(present):
         # colour by rank among the labels present, so sparse ids (e.g. 0, 7, 300) stay distinct
-        rank = np.searchsorted(present, lab[lab >= 0])
-        rgb[lab >= 0] = palette(len(present))[rank]
-    return rgb, np.unique(lab)
+        rank = np.searchsorted(present, lab[assigned])
+        rgb[assigned] = palette(len(present))[rank]
+    return rgb, np.concatenate([np.unique(lab[~assigned]), present])
+
+
+def _label_text(value: Any) -> str:
+    """A label as the legend shows it: whole numbers without a decimal point, others exactly
+    (the shortest text that reads back as the same float)."""
+    import numpy as np
+
+    if isinstance(value, (np.integer, int)):
+        return str(int(value))
+    value = float(value)
+    return str(int(value)) if value.is_integer() and abs(value) < 2 ** 63 else repr(value)
 
 
 # ---------------------------------------------------------------------------- geometry
@@ -631,7 +653,7 @@ def plot_cloud(points_or_cloud: Any, field: Any = None, *, path: str | os.PathLi
     pts = points[keep]
 
     mappable = None
-    legend: list[tuple[int, np.ndarray]] = []
+    legend: list[tuple[str | None, np.ndarray]] = []  # (label text, colour); None: unassigned
     if values is None:
         rgb = np.tile(PLAIN_RGB, (len(pts), 1))
     elif values.ndim == 2:
@@ -643,9 +665,9 @@ def plot_cloud(points_or_cloud: Any, field: Any = None, *, path: str | os.PathLi
             rgb_all, present = label_colors(values)
             rgb = rgb_all[keep]
             pal = palette(int((present >= 0).sum()))
-            legend = [(int(l), pal[i]) for i, l in enumerate(present[present >= 0])]
+            legend = [(_label_text(l), pal[i]) for i, l in enumerate(present[present >= 0])]
             if (present < 0).any():
-                legend.append((-1, np.array(UNASSIGNED_RGB)))
+                legend.append((None, np.array(UNASSIGNED_RGB)))
         else:
             from matplotlib.colors import Normalize
             from matplotlib.cm import ScalarMappable
@@ -681,7 +703,7 @@ def plot_cloud(points_or_cloud: Any, field: Any = None, *, path: str | os.PathLi
         from matplotlib.patches import Patch
 
         shown = legend if len(legend) <= 16 else legend[:15]
-        handles = [Patch(color=c, label=("unassigned" if l < 0 else str(l))) for l, c in shown]
+        handles = [Patch(color=c, label=("unassigned" if l is None else l)) for l, c in shown]
         if len(legend) > 16:
             handles.append(Patch(color="white", label=f"... {len(legend)} in all"))
         fig.legend(handles=handles, loc="outside right center", fontsize=7, frameon=False,

@@ -174,6 +174,31 @@ def test_label_colours_rank_sparse_ids_and_grey_unassigned():
     np.testing.assert_allclose(rgb[2], plot.UNASSIGNED_RGB)
 
 
+def test_forced_labels_are_the_exact_distinct_values(tmp_path):
+    # label_colors cast to int64: 0.3 and 0.7 became one label '0', and 1e300 overflowed into
+    # "unassigned" with a RuntimeWarning
+    import warnings
+
+    rgb, present = plot.label_colors(np.array([0.3, 0.7, 0.3, np.nan, 1e300, -2.0]))
+    np.testing.assert_array_equal(present, [-2.0, -1.0, 0.3, 0.7, 1e300])
+    pal = plot.palette(3)
+    np.testing.assert_allclose(rgb, [pal[0], pal[1], pal[0], plot.UNASSIGNED_RGB, pal[2],
+                                     plot.UNASSIGNED_RGB])
+    pts = sphere(300)
+    values = np.where(np.arange(300) % 3 == 0, 0.3, np.where(np.arange(300) % 3 == 1, 0.7, 1e300))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        fig = plot.plot_cloud(pts, values, categorical=True, path=tmp_path / "p.png")
+    texts = [t.get_text() for t in fig.legends[0].get_texts()]
+    assert texts == ["0.3", "0.7", "1e+300"]
+    ints = plot.plot_cloud(pts, np.arange(300) % 4 - 1, categorical=True)
+    assert [t.get_text() for t in ints.legends[0].get_texts()] == ["0", "1", "2", "unassigned"]
+    big = np.array([2**62, 2**62 + 1, -1], dtype=np.int64)  # exact, not through float64
+    rgb, present = plot.label_colors(big)
+    np.testing.assert_array_equal(present, [-1, 2**62, 2**62 + 1])
+    assert not np.allclose(rgb[0], rgb[1])
+
+
 def test_palette_colours_stay_distinct():
     pal = plot.palette(60)
     assert pal.shape == (60, 3) and (pal >= 0).all() and (pal <= 1).all()
