@@ -107,7 +107,7 @@ def expand(source: str | os.PathLike | Sequence[str | os.PathLike]) -> list[tupl
     source = os.fspath(source)
     if os.path.isdir(source):
         root = source
-        paths = [os.path.join(dirpath, f) for dirpath, _, files in os.walk(source) for f in files]
+        paths = _walk(source)
     elif os.path.lexists(source):  # a FIFO or dangling link too: index_files says what it is
         # before the pattern test: 'scan[1].off' that exists is that file (as a pattern it
         # matched scan1.off, silently, or nothing)
@@ -126,6 +126,26 @@ def expand(source: str | os.PathLike | Sequence[str | os.PathLike]) -> list[tupl
     if not out:
         raise InputError(f"no readable cloud or mesh files ({' '.join(EXTENSIONS)})", source)
     return out
+
+
+def _walk(root: str) -> list[str]:
+    """Every file under the folder ``root``, through symbolically linked folders too (as the
+    ``**`` of a glob goes; ``os.walk``'s default left them out without a word), but never
+    into a folder that holds itself (a link to an ancestor: a cycle)."""
+    paths: list[str] = []
+    ancestors = {root: frozenset({os.path.realpath(root)})}
+    for dirpath, dirnames, files in os.walk(root, followlinks=True):
+        above = ancestors.pop(dirpath)
+        keep = []
+        for d in dirnames:
+            sub = os.path.join(dirpath, d)
+            real = os.path.realpath(sub)
+            if real not in above:
+                keep.append(d)
+                ancestors[sub] = above | {real}
+        dirnames[:] = keep
+        paths.extend(os.path.join(dirpath, f) for f in files)
+    return paths
 
 
 def _list_names(paths: list[str]) -> list[tuple[str, str]]:

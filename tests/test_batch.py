@@ -1054,3 +1054,22 @@ def test_an_existing_file_with_pattern_characters_is_that_file(tmp_path):
     assert expand(folder / "a*b?.xyz") == [("a*b?.xyz", str(folder / "a*b?.xyz"))]
     (folder / "scan[1].xyz").unlink()
     assert [n for n, _ in expand(folder / "scan[1].xyz")] == ["scan1.xyz"]  # a pattern again
+
+
+def test_a_folder_source_follows_linked_folders_as_a_glob_does(tmp_path):
+    """os.walk left symbolically linked subfolders out, silently, while 'DIR/**/*' took them."""
+    tie = tmp_path / "tie"
+    (tie / "deeper").mkdir(parents=True)
+    for name in ("t1.xyz", "deeper/t2.xyz"):
+        (tie / name).write_text("0 0 0\n")
+    folder = tmp_path / "lnk"
+    folder.mkdir()
+    (folder / "own.xyz").write_text("0 0 0\n")
+    (folder / "linked").symlink_to(tie)
+    names = [n for n, _ in expand(folder)]
+    assert names == ["linked/deeper/t2.xyz", "linked/t1.xyz", "own.xyz"]
+    assert [n for n, _ in expand(str(folder / "**" / "*.xyz"))] == names
+    # never round a cycle: a link to an ancestor, and one to itself, are not walked into
+    (tie / "deeper" / "loop").symlink_to(folder)
+    (tie / "self").symlink_to(tie)
+    assert [n for n, _ in expand(folder)] == names
