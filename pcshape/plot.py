@@ -328,6 +328,30 @@ def _check_up(up: Any) -> None:
         raise ValueError(f"up must be 'x', 'y' or 'z', got {up!r}")
 
 
+def _text(value: Any, name: str) -> str | None:
+    """A title or name as the figure shows it: ``None`` stays None, anything else is converted
+    with ``str()`` as matplotlib's own ``set_title`` does (``title=123`` died in "sequence
+    item 0: expected str instance"), and text that matplotlib would read as mathtext (an even
+    number of unescaped ``$``) is parsed now, so a bad one is a one-line error naming the
+    argument rather than a 4-line ValueError when the picture is drawn."""
+    if value is None:
+        return None
+    text = value if isinstance(value, str) else str(value)
+    from matplotlib import cbook
+
+    if cbook.is_math_text(text):
+        from matplotlib.mathtext import MathTextParser
+
+        try:
+            MathTextParser("path").parse(text)
+        except ValueError as exc:
+            lines = [line.strip() for line in str(exc).splitlines() if line.strip()]
+            why = lines[-1] if lines else "cannot be parsed"
+            raise ValueError(f"{name} {text!r} is not valid mathtext ({why}); write \\$ for "
+                             "a literal dollar sign") from None
+    return text
+
+
 def _degrees(value: Any, name: str) -> float:
     import numpy as np
 
@@ -595,7 +619,10 @@ def plot_cloud(points_or_cloud: Any, field: Any = None, *, path: str | os.PathLi
         Depth cue in [0, 1]: far points are darkened by up to this fraction.
     up : {"x", "y", "z"}
         The shape's vertical axis (meshes from OBJ/OFF are usually y-up).
-    title, label : figure title; the colour bar's (or legend's) label.
+    title, label : figure title; the colour bar's (or legend's) label. Like every title and
+        name of this module, a non-string is converted with ``str()`` (as matplotlib's
+        ``set_title`` does), and ``$...$`` mathtext is checked before drawing (a bad one is a
+        ``ValueError`` naming the argument; ``\\$`` is a literal dollar sign).
     panel : float
         Panel size in inches, in (0, ``MAX_PANEL``] (50).
     dpi : float
@@ -639,10 +666,11 @@ def plot_cloud(points_or_cloud: Any, field: Any = None, *, path: str | os.PathLi
         raise ValueError(f"categorical must be True, False or None, got {categorical!r}")
     checked_seed(seed)
     _colormap(cmap)
+    title = _text(title, "title")
     points, fields, source = _as_points_and_fields(points_or_cloud)
     n = len(points)
     values, field_name = _resolve_field(field, fields, n, source)
-    label = label if label is not None else field_name
+    label = _text(label if label is not None else field_name, "label")
 
     note = None
     if n > max_points:
@@ -762,6 +790,8 @@ def plot_panels(panels: Sequence[tuple[Any, Any, str]], *, path: str | os.PathLi
     panels = _triples(panels, "panels", "cloud, field, title")
     if not panels:
         raise ValueError("panels must not be empty")
+    panels = [(c, f, _text(name, f"panels[{i}]'s title")) for i, (c, f, name) in enumerate(panels)]
+    title = _text(title, "title")
     _check_figure(dpi=dpi, panel=panel, shade=shade, clip=clip)
     view = _check_view(view)
     _check_up(up)
@@ -800,7 +830,7 @@ def plot_panels(panels: Sequence[tuple[Any, Any, str]], *, path: str | os.PathLi
             rgb[~np.isfinite(vals)] = UNASSIGNED_RGB
             mappable = ScalarMappable(norm=norm, cmap=cm)
         _draw_cloud(ax, pts, rgb, view, up=up, point_size=None, shade=shade, panel=panel)
-        ax.set_title(name, fontsize=9)
+        ax.set_title(name or "", fontsize=9)
         if colorbar:
             # every panel gets a colour bar's room (hidden for labels) so all keep one size
             shown = mappable if mappable is not None else ScalarMappable(cmap=_colormap(cmap))
@@ -835,7 +865,7 @@ def plot_persistence_diagram(diagram: Any, tau: float | None = None, *,
         With ``births`` and ``deaths`` arrays (e.g. ``Segmentation.diagram``), or a
         persistence segmentation, whose diagram is drawn.
     tau : float, optional
-        The persistence threshold τ to draw; clusters are then coloured kept / merged.
+        The persistence threshold τ ≥ 0 to draw; clusters are then coloured kept / merged.
     path : path, optional
         Write the picture there (atomically), in the format its extension names (``.png``,
         ``.pdf``, ``.svg``, ...; PNG without one).
@@ -860,8 +890,10 @@ def plot_persistence_diagram(diagram: Any, tau: float | None = None, *,
                 "one)" if hasattr(diagram, "labels") else type(diagram).__name__)
         raise TypeError("plot_persistence_diagram: diagram must be a PersistenceDiagram "
                         "(Segmentation.diagram) or a persistence Segmentation, got " + what)
-    if tau is not None and (not is_real(tau) or not np.isfinite(tau)):
-        raise ValueError(f"tau must be a finite number or None, got {tau!r}")
+    if tau is not None and (not is_real(tau) or not np.isfinite(tau) or tau < 0):
+        # a lifespan (birth - death) is never negative: a negative τ kept every cluster
+        raise ValueError(f"tau must be a finite number >= 0 or None, got {tau!r}")
+    title = _text(title, "title")
     _check_figure(dpi=dpi, panel=1.0)
     births = np.asarray(diagram.births, dtype=np.float64)
     deaths = np.asarray(diagram.deaths, dtype=np.float64)
@@ -929,6 +961,7 @@ def plot_balance(types: Any, *, path: str | os.PathLike | None = None, title: st
         raise TypeError("plot_balance: types must be a SegmentTypes (pcshape.group_segments(seg)"
                         ", or a Segmentation from segment(..., types=...)), got "
                         f"{type(types).__name__}")
+    title = _text(title, "title")
     _check_figure(dpi=dpi, panel=1.0)
     balance = np.asarray(types.balance, dtype=np.float64)
     ks = np.arange(1, len(balance) + 1)
@@ -978,6 +1011,7 @@ def plot_spectrum(eig: Any, *, path: str | os.PathLike | None = None, title: str
     from ._args import expect
 
     expect(eig, "eigenvalues", "plot_spectrum", "eig")  # an operator: "no attribute 'values'"
+    title = _text(title, "title")
     _check_figure(dpi=dpi, panel=1.0)
     values = np.asarray(eig.values, dtype=np.float64)
     idx = np.arange(len(values))
@@ -1043,8 +1077,11 @@ def plot_retrieval(query_cloud: Any, matches: Sequence[tuple[str, Any, float]], 
     _check_figure(dpi=dpi, panel=panel)
     view = _check_view(view)
     _check_up(up)
+    title = _text(title, "title")
+    query_name = _text(query_name, "query_name")  # query_name=5: "can only concatenate str"
     panels = [(f"query{': ' + query_name if query_name else ''}", query_cloud, None)]
-    panels += [(str(name), cloud, float(dist)) for name, cloud, dist in matches]
+    panels += [(_text(name, f"matches[{i}]'s name"), cloud, float(dist))
+               for i, (name, cloud, dist) in enumerate(matches)]
     fig = _figure(panel * len(panels), panel + 0.5)
     axes = fig.subplots(1, len(panels), squeeze=False)[0]
     for i, (ax, (name, cloud, dist)) in enumerate(zip(axes, panels)):

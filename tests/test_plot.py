@@ -559,3 +559,42 @@ def test_diagram_balance_and_spectrum_take_what_they_say(tmp_path):
     eig = Eig(values=np.arange(5.0), vectors=np.zeros((8, 5)), mass=np.ones(8))
     with pytest.raises(ValueError, match="dpi must be"):
         plot.plot_spectrum(eig, dpi=-1)
+
+
+def test_titles_and_names_give_one_line_errors_or_are_converted(tmp_path):
+    pts = sphere(200)
+    # title=123 died in "sequence item 0: expected str instance, int found", query_name=5 in
+    # "can only concatenate str": converted with str(), as matplotlib's set_title does
+    fig = plot.plot_cloud(pts, title=123)
+    assert fig._suptitle.get_text() == "123"
+    fig = plot.plot_retrieval(pts, [(7, pts, 0.5)], query_name=5, title=2.5)
+    assert fig.axes[0].get_title() == "query: 5" and "7" in fig.axes[1].get_title()
+    assert plot.plot_panels([(pts, None, 3)]).axes[0].get_title() == "3"
+    # bad mathtext was a 4-line ValueError starting with a newline, raised while drawing
+    (tmp_path / "p.png").write_bytes(b"old")
+    for call, name in ((lambda: plot.plot_cloud(pts, title="$\\foo$", path=tmp_path / "p.png"),
+                        "title"),
+                       (lambda: plot.plot_cloud(pts, pts[:, 0], label="$\\foo$"), "label"),
+                       (lambda: plot.plot_panels([(pts, None, "$\\foo$")]),
+                        r"panels\[0\]'s title"),
+                       (lambda: plot.plot_retrieval(pts, [("$\\foo$", pts, 1.0)]),
+                        r"matches\[0\]'s name"),
+                       (lambda: plot.plot_retrieval(pts, [], query_name="$\\foo$"), "query_name")):
+        with pytest.raises(ValueError, match=rf"^{name} '\$\\\\foo\$' is not valid mathtext "
+                                             r"\(.*Unknown symbol.*\)") as info:
+            call()
+        assert "\n" not in str(info.value)
+    assert (tmp_path / "p.png").read_bytes() == b"old"
+    fig = plot.plot_cloud(pts, title="HKS at $t = 0.1$ costs \\$5")  # good mathtext is kept
+    fig.canvas.draw()
+
+
+def test_persistence_diagram_refuses_a_negative_tau():
+    diagram = PersistenceDiagram(np.array([1.0, 0.5]), np.array([-np.inf, 0.2]), np.arange(2))
+    # tau=-1 was accepted: every cluster counted as kept
+    for bad in (-1, -1e-9, -np.inf):
+        with pytest.raises(ValueError, match="tau must be a finite number >= 0 or None"):
+            plot.plot_persistence_diagram(diagram, tau=bad)
+    plot.plot_persistence_diagram(diagram, tau=0)
+    with pytest.raises(ValueError, match="^title .* is not valid mathtext"):
+        plot.plot_persistence_diagram(diagram, title="$\\foo$")
