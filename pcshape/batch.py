@@ -97,7 +97,9 @@ def expand(source: str | os.PathLike | Sequence[str | os.PathLike]) -> list[tupl
     """``(name, path)`` of every readable file in a folder (recursively), a glob or a list.
 
     Names are paths relative to the folder (or to the glob's fixed leading folder), with
-    ``/`` separators; sorted. Files with extensions pcshape cannot read are ignored. A list's
+    ``/`` separators; sorted. Files with extensions pcshape cannot read are ignored, and so
+    are hidden files and, in a folder, hidden subfolders (names starting with ``.``);
+    linked subfolders are followed, never round a cycle. A list's
     names are paths relative to the listed files' deepest common folder (so files of one
     folder keep their base names, and ``a/x.ply`` and ``b/x.ply`` stay two shapes); a file
     listed twice is one entry.
@@ -131,7 +133,8 @@ def expand(source: str | os.PathLike | Sequence[str | os.PathLike]) -> list[tupl
 def _walk(root: str) -> list[str]:
     """Every file under the folder ``root``, through symbolically linked folders too (as the
     ``**`` of a glob goes; ``os.walk``'s default left them out without a word), but never
-    into a folder that holds itself (a link to an ancestor: a cycle)."""
+    into a folder that holds itself (a link to an ancestor: a cycle), nor into a hidden
+    folder (a name starting with ``.``; ``root`` itself may be one)."""
     paths: list[str] = []
     ancestors = {root: frozenset({os.path.realpath(root)})}
     for dirpath, dirnames, files in os.walk(root, followlinks=True):
@@ -140,7 +143,9 @@ def _walk(root: str) -> list[str]:
         for d in dirnames:
             sub = os.path.join(dirpath, d)
             real = os.path.realpath(sub)
-            if real not in above:
+            # hidden folders are skipped as hidden files are (and as a glob's * skips them):
+            # a notebook's .ipynb_checkpoints/ put a duplicate of every shape in the database
+            if not d.startswith(".") and real not in above:
                 keep.append(d)
                 ancestors[sub] = above | {real}
         dirnames[:] = keep

@@ -1073,3 +1073,18 @@ def test_a_folder_source_follows_linked_folders_as_a_glob_does(tmp_path):
     (tie / "deeper" / "loop").symlink_to(folder)
     (tie / "self").symlink_to(tie)
     assert [n for n, _ in expand(folder)] == names
+
+
+def test_hidden_folders_are_skipped_like_hidden_files(tmp_path):
+    """Hidden files were skipped but files in hidden folders indexed: a notebook's
+    .ipynb_checkpoints/a-checkpoint.off duplicated a.off in the database."""
+    folder = tmp_path / "hid"
+    (folder / ".ipynb_checkpoints").mkdir(parents=True)
+    (folder / "sub" / ".cache").mkdir(parents=True)
+    for name in ("a.xyz", ".hidden.xyz", ".ipynb_checkpoints/a-checkpoint.xyz",
+                 "sub/b.xyz", "sub/.cache/b.xyz"):
+        (folder / name).write_text("0 0 0\n")
+    assert [n for n, _ in expand(folder)] == ["a.xyz", "sub/b.xyz"]
+    assert [n for n, _ in expand(str(folder / "**" / "*.xyz"))] == ["a.xyz", "sub/b.xyz"]
+    # a hidden folder named as the source is searched
+    assert [n for n, _ in expand(folder / "sub" / ".cache")] == ["b.xyz"]
