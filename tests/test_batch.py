@@ -1088,3 +1088,51 @@ def test_hidden_folders_are_skipped_like_hidden_files(tmp_path):
     assert [n for n, _ in expand(str(folder / "**" / "*.xyz"))] == ["a.xyz", "sub/b.xyz"]
     # a hidden folder named as the source is searched
     assert [n for n, _ in expand(folder / "sub" / ".cache")] == ["b.xyz"]
+
+
+def test_query_json_and_text_for_awkward_names(tmp_path, capsys):
+    """query had no machine-readable output, and its table could not be split: a missing
+    label left 3 fields, a name with a space 5, a newline in a name broke the row in two, and
+    CJK names misaligned the columns (str.ljust counts code points, not columns)."""
+    import json
+
+    folder = tmp_path / "odd"
+    folder.mkdir()
+    names = ["a b.xyz", "a\nb.xyz", "日本.xyz", "plain.xyz"]
+    for seed, name in enumerate(names):
+        np.savetxt(folder / name, datasets.sphere(n=300, seed=seed).points)
+    db = tmp_path / "db.npz"
+    index_files(folder, db, build=BUILD, jobs=0,
+                labels={"a b": "with space", "日本": "-", "plain": "ball"})
+    query = str(folder / "plain.xyz")
+    assert main(["query", query, "--db", str(db), "--top", "4", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["query"] == query and out["database"] == str(db)
+    assert out["descriptor"] == "feature_vector" and out["shapes"] == 4
+    rows = out["results"]
+    assert [r["rank"] for r in rows] == [1, 2, 3, 4]
+    assert sorted(r["name"] for r in rows) == sorted(names)
+    index = ShapeIndex.load(db)
+    assert rows[0] == {"rank": 1, "name": "plain.xyz", "distance": 0.0, "label": "ball",
+                       "index": index.names.index("plain.xyz")}
+    by_name = {r["name"]: r for r in rows}
+    assert by_name["a\nb.xyz"]["label"] is None and by_name["日本.xyz"]["label"] == "-"
+    assert [r["distance"] for r in rows] == [float(d) for d in
+                                             index.query(query, top=4).distances]
+    assert main(["query", query, "--db", str(db), "--top", "4"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert len(lines) == 5  # the header and 4 rows: the newline stays inside its row
+    import shlex
+
+    table = {shlex.split(line)[2]: shlex.split(line)[3] for line in lines[1:]
+             if "\\n" not in line}
+    assert table == {"a b.xyz": "with space", "日本.xyz": "-", "plain.xyz": "ball"}
+    assert any(line.split()[2:] == ["'a\\nb.xyz'", "-"] for line in lines)
+    assert any("'-'" in line for line in lines)  # the label "-", not the mark of none
+    # the label column starts at one display column on every row (日本 is 4 columns wide)
+    from pcshape.cli.query import _width
+
+    shown = ("ball", "'with space'", "'-'", "-")
+    starts = {_width(line[:-len(next(t for t in shown if line.endswith("  " + t)))])
+              for line in lines[1:]}
+    assert len(starts) == 1
