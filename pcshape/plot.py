@@ -181,6 +181,15 @@ def is_categorical(values: np.ndarray, name: str | None = None) -> bool:
     return kind in "iu" and values.dtype.itemsize >= 4 and distinct <= MAX_INT_LABELS
 
 
+def label_rgb8(labels: np.ndarray) -> np.ndarray:
+    """:func:`label_colors` as 8-bit RGB per point, for the coloured PLYs the commands write
+    (``pcshape segment``'s ``segments.ply``, ``pcshape example``'s ``segmented.ply``), so a
+    segment has the same colour there as in the pictures and the HTML viewer."""
+    import numpy as np
+
+    return np.round(label_colors(labels)[0] * 255).astype(np.uint8)
+
+
 def label_colors(labels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """RGB per point for labels, and the distinct labels present (negative or NaN: grey).
 

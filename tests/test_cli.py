@@ -345,6 +345,11 @@ def test_example_writes_its_results_and_says_where(capsys, tmp_path):
     assert len(seg_ply) == 1200 and np.array_equal(seg_ply["segment"], labels)
     types = {s["id"]: s["type"] for s in summary["segments"]}
     assert np.array_equal(seg_ply["type"], [types[i] for i in labels])
+    # the pictures' and the viewer's colours (a tab10 of its own, grey at 7, cycled every 10)
+    from pcshape.plot import label_colors
+
+    rgb = np.stack([seg_ply["red"], seg_ply["green"], seg_ply["blue"]], axis=1)
+    np.testing.assert_array_equal(rgb, np.round(label_colors(labels)[0] * 255))
     for name, _ in [line.split(None, 1) for line in out.splitlines()[1:]]:
         assert (out_dir / name).exists(), name
 

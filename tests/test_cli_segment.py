@@ -80,6 +80,11 @@ def test_segment_writes_labels_in_input_order(xyz_with_nan, tmp_path, capsys):
                   for i in range(4)}
     assert all(len(c) == 1 for c in seg_colors.values())
     assert len({tuple(c[0]) for c in seg_colors.values()}) == 4
+    # the colours of the pictures and the viewer (segment had a palette of its own)
+    from pcshape.plot import label_colors
+
+    np.testing.assert_array_equal(
+        ply.colors, np.round(label_colors(ply.fields["segment"])[0] * 255).astype(np.uint8))
     # each point carries its segment's type
     seg_type = np.array([s["type"] for s in summary["segments"]])
     np.testing.assert_array_equal(ply.fields["type"], seg_type[labels[valid]])

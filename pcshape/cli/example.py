@@ -94,7 +94,9 @@ def run(args: argparse.Namespace) -> int:
             written.append(("eigenvalues.txt", f"{eig.k} eigenvalues, ascending"))
             with atomic_write(path("labels.txt"), "w") as fh:
                 np.savetxt(fh, labels, fmt="%d")
-            palette = _label_colors(labels)
+            from ..plot import label_rgb8
+
+            palette = label_rgb8(labels)  # the pictures' and the viewer's colours
             # the properties pcshape segment's PLY has, so one reader serves both
             fields = {"segment": labels.astype(np.int32)}
             if point_types is not None:
@@ -157,15 +159,3 @@ def _jsonable(value):
     if isinstance(value, np.ndarray):
         return value.tolist()
     return str(value)
-
-
-def _label_colors(labels):
-    """A categorical palette (tab10-like); unassigned points (-1) grey."""
-    import numpy as np
-
-    table = np.array([[31, 119, 180], [255, 127, 14], [44, 160, 44], [214, 39, 40],
-                      [148, 103, 189], [140, 86, 75], [227, 119, 194], [127, 127, 127],
-                      [188, 189, 34], [23, 190, 207]], dtype=np.uint8)
-    out = table[np.mod(labels, len(table))]
-    out[labels < 0] = (200, 200, 200)
-    return out

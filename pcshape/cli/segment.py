@@ -106,16 +106,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_png_argument(parser)
 
 
-def _palette(n: int):
-    import colorsys
-
-    import numpy as np
-
-    # golden-ratio hues: consecutive ids get far-apart colours, for any number of segments
-    rgb = [colorsys.hsv_to_rgb((i * 0.618033988749895) % 1.0, 0.65, 0.95) for i in range(n)]
-    return (np.array(rgb).reshape(n, 3) * 255).round().astype(np.uint8)
-
-
 def _json_float(x: float):
     import math
 
@@ -334,9 +324,9 @@ def run(args: argparse.Namespace) -> int:
     with stages.stage("write"):
         os.makedirs(outdir, exist_ok=True)
         input_labels = cloud.to_input_order(labels, fill=-1)
-        colors = np.full((n, 3), 128, dtype=np.uint8)
-        pal = _palette(max(seg.n_segments, 1))
-        colors[labels >= 0] = pal[labels[labels >= 0]]
+        from ..plot import label_rgb8
+
+        colors = label_rgb8(labels)  # the pictures' and the viewer's colours
         fields = {"segment": labels.astype(np.int32)}
         if types is not None:
             fields["type"] = point_types.astype(np.int32)
