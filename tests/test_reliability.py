@@ -215,15 +215,18 @@ def test_ctrl_c_inside_a_numba_callback_is_raised_after_the_compile():
     handler = signal.getsignal(signal.SIGINT)
     with pytest.raises(KeyboardInterrupt):
         with global_compiler_lock:
-            with global_compiler_lock:  # re-entrant: handled at the outermost release
+            with global_compiler_lock:  # re-entrant: its release is the next safe point
                 _llvm_calls_back(reached)
-            reached.append("inner release")
-        reached.append("not reached: raised at the outermost release")
-    assert reached == ["callback ran to its end", "LLVM call returned", "inner release"]
+            reached.append("not reached: raised at the inner release")
+    assert reached == ["callback ran to its end", "LLVM call returned"]
     assert signal.getsignal(signal.SIGINT) is handler
 
 
 def test_ctrl_c_while_compiling_lands_at_the_next_compiler_pass():
+    """Also where Python drops exceptions outside LLVM: a __del__ (or weakref callback)
+    run by the garbage collector amid numba's allocations."""
+    import gc
+
     import pcshape._numba  # noqa: F401
     from numba.core import event
     from numba.core.compiler_lock import global_compiler_lock
@@ -235,12 +238,57 @@ def test_ctrl_c_while_compiling_lands_at_the_next_compiler_pass():
             with event.trigger_event("numba:run_pass", data={}):
                 reached.append("not reached: raised as the pass starts")
     assert reached == ["callback ran to its end", "LLVM call returned"]
-    # outside an LLVM call, at once: as without the listener
+
+    class Collected:
+        def __del__(self):
+            signal.raise_signal(signal.SIGINT)
+            reached.append("__del__ ran to its end")
+
     with pytest.raises(KeyboardInterrupt):
         with global_compiler_lock:
-            signal.raise_signal(signal.SIGINT)
-            reached.append("not reached: raised at once")
-    assert len(reached) == 2
+            obj = Collected()
+            obj.cycle = obj
+            del obj
+            gc.collect()
+            reached.append("compile went on to its release")
+    assert reached[2:] == ["__del__ ran to its end", "compile went on to its release"]
+
+
+def test_ctrl_c_while_waiting_for_another_threads_compile_is_at_once():
+    """numba broadcasts the lock's start before acquiring it: a Ctrl-C while the main thread
+    waited for a worker's compile left pcshape's handler installed for good."""
+    import threading
+
+    import pcshape._numba  # noqa: F401
+    from numba.core import event
+    from numba.core.compiler_lock import global_compiler_lock
+
+    handler = signal.getsignal(signal.SIGINT)
+    held, done = threading.Event(), threading.Event()
+
+    def compile_elsewhere():
+        with global_compiler_lock:
+            held.set()
+            done.wait(30)
+
+    worker = threading.Thread(target=compile_elsewhere)
+    worker.start()
+    held.wait(30)
+    main = threading.main_thread().ident
+    threading.Timer(0.3, lambda: signal.pthread_kill(main, signal.SIGINT)).start()
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            with global_compiler_lock:
+                pass
+    finally:
+        done.set()
+        worker.join()
+    assert signal.getsignal(signal.SIGINT) is handler
+    # an end event skipped by an exception in the other gap: the next signal puts it right
+    event.start_event("numba:compiler_lock")
+    with pytest.raises(KeyboardInterrupt):
+        signal.raise_signal(signal.SIGINT)
+    assert signal.getsignal(signal.SIGINT) is handler
 
 
 def test_compiling_in_another_thread_holds_nothing():
