@@ -398,7 +398,11 @@ def _kmeans_1d(values: np.ndarray, k: int) -> np.ndarray:
 
     v = np.asarray(values).reshape(-1, 1)
     init = np.quantile(values, (np.arange(k) + 0.5) / k).reshape(-1, 1)
-    with warnings.catch_warnings():
+    from ._concurrency import filters_lock
+
+    # catch_warnings saves and restores the process's filters: under pcshape's one lock, so
+    # that two threads' blocks never overlap and leave each other's "ignore" behind
+    with filters_lock(), warnings.catch_warnings():
         warnings.filterwarnings("ignore", message="One of the clusters is empty")
         _, lab = kmeans2(v, init, minit="matrix", iter=KMEANS_ITER)
     return lab.astype(np.int64)

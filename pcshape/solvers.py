@@ -868,11 +868,11 @@ def _sub_operator(op: Any, idx: np.ndarray) -> Any:
     accepted = inspect.signature(builder).parameters
     kwargs = {k: v for k, v in dict(op.params).items()
               if k in accepted and k not in _DATA_DEPENDENT}
-    import warnings
+    from ._concurrency import quiet_notes
 
-    with warnings.catch_warnings():
-        # the subsample's own notes (e.g. its components) repeat what the full operator said
-        warnings.simplefilter("ignore")
+    # the subsample's own notes (e.g. its components) repeat what the full operator said;
+    # only those are hidden, and only in this thread (warnings of other kinds still show)
+    with quiet_notes():
         return laplacian(points[idx], method=method, **kwargs)
 
 
@@ -1097,6 +1097,7 @@ def fast_subspace(op: Any, L: sp.csr_matrix, mass: np.ndarray, k: int, *,
 
     from scipy.spatial import cKDTree
 
+    from ._concurrency import quiet_notes
     from .errors import PcshapeWarning
     from .spectrum import eigensystem
 
@@ -1185,10 +1186,9 @@ def fast_subspace(op: Any, L: sp.csr_matrix, mass: np.ndarray, k: int, *,
         # the k' - k extra pairs only enrich the space the full problem is solved in: only
         # the lowest k must converge (150k × 300: subsample basis 686 instead of 812, fast
         # mode 15.3 s instead of 17.0 s, HKS t = 0.001 0.9943 against 0.9944)
-        with warnings.catch_warnings():
+        with quiet_notes():
             # the subsample's notes (its components, a clamped k) are not the user's cloud's:
             # a 3,300-point cloud of 13 parts warned of "2 components (sizes 669, 85)"
-            warnings.simplefilter("ignore", PcshapeWarning)
             es = eigensystem(sub, kx, method="exact", tol=sub_tol, seed=seed, cache=False,
                              converge=min(k, kx))
         sub_values, sub_vectors = es.values, es.vectors

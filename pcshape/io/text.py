@@ -18,7 +18,6 @@ numbers, e.g. ``np.savetxt`` of a flattened array, is not a list of points).
 from __future__ import annotations
 
 import re
-import warnings
 
 import numpy as np
 
@@ -235,9 +234,10 @@ def _fast_table(rest: list[str]) -> tuple[np.ndarray | None, int]:
     if ncol < 3 or ncol > MAX_COLUMNS:  # the line-by-line reader says what is wrong
         return None, ncol
     try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            table = np.loadtxt(io.StringIO(joined), dtype=np.float64, ndmin=2, comments=None)
+        # no warnings.catch_warnings: it changes the whole process's filters, and loadtxt's
+        # only warning for float64 ("input contained no data") cannot come from the
+        # non-empty text that ncol >= 3 leaves here
+        table = np.loadtxt(io.StringIO(joined), dtype=np.float64, ndmin=2, comments=None)
     except ValueError:
         return None, ncol
     if table.shape[1] != ncol:

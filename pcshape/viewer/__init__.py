@@ -28,7 +28,6 @@ import html
 import json
 import os
 import re
-import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping, Sequence
@@ -176,12 +175,14 @@ def _field_entry(name: str, values: np.ndarray, keep: Any) -> dict[str, Any]:
 
 def _read_numeric_table(path: Path) -> np.ndarray | None:
     try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            if path.suffix == ".npy":
-                table = np.load(path, allow_pickle=False)
-            else:
-                table = np.loadtxt(path, ndmin=1, comments="#", delimiter=None)
+        if path.suffix == ".npy":
+            table = np.load(path, allow_pickle=False)
+        elif re.search(rb"^\s*[^#\s]", path.read_bytes(), re.M) is None:
+            # no data line: what loadtxt returns, without its "input contained no data"
+            # warning (no warnings.catch_warnings: it changes the whole process's filters)
+            table = np.zeros(0)
+        else:
+            table = np.loadtxt(path, ndmin=1, comments="#", delimiter=None)
     except Exception:  # not a numeric table: not a per-point field file
         return None
     if table.dtype.kind not in "biuf" or table.ndim not in (1, 2):

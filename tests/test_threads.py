@@ -1,0 +1,220 @@
+"""pcshape called from several threads at once leaves the process's state as it found it.
+
+Python's warning filters and BLAS pool sizes are process-wide; a save-and-restore block
+(``warnings.catch_warnings``, ``threadpool_limits``) that overlaps another in a second
+thread puts back the other's change. Each test forces the harmful order (A enters, B enters,
+A leaves, B leaves) with events, so it does not depend on timing.
+"""
+from __future__ import annotations
+
+import threading
+import warnings
+
+import numpy as np
+import scipy.special  # noqa: F401 - adds its own filter on import: before the tests' snapshots
+
+import pcshape
+from pcshape import datasets
+from pcshape.errors import PcshapeWarning
+
+WAIT = 60  # seconds: only a bound for a broken test, never reached when it works
+
+
+def _run(*targets):
+    """Run each callable in its own thread; re-raise the first error."""
+    errors: list[BaseException] = []
+
+    def wrap(f):
+        def go():
+            try:
+                f()
+            except BaseException as exc:  # noqa: BLE001 - handed to the test
+                errors.append(exc)
+        return go
+
+    threads = [threading.Thread(target=wrap(f), name=f"t{i}") for i, f in enumerate(targets)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(WAIT)
+        assert not t.is_alive(), "a thread hung"
+    if errors:
+        raise errors[0]
+
+
+def test_overlapping_fast_eigensystems_leave_the_warning_filters_as_they_were(monkeypatch):
+    """The fast mode's subsample operator, built in two threads: A enters, B enters, A
+    leaves, B leaves. Before the fix the blanket ``simplefilter("ignore")`` stayed at the
+    front of the filters for good (np.log(0) and the user's own warnings silent)."""
+    import pcshape.operator as operator_pkg
+
+    ops = [pcshape.spcl(datasets.fused_spheres(1500, seed=s)) for s in (0, 1)]
+    build = operator_pkg.laplacian
+    b_inside, a_left = threading.Event(), threading.Event()
+
+    def laplacian(*args, **kwargs):
+        name = threading.current_thread().name
+        if name == "t1":
+            b_inside.set()
+            assert a_left.wait(WAIT)
+        elif name == "t0":
+            assert b_inside.wait(WAIT)
+        return build(*args, **kwargs)
+
+    monkeypatch.setattr(operator_pkg, "laplacian", laplacian)
+
+    b_left = threading.Event()
+
+    # the first report comes right after the subsample's operator; A goes on to the
+    # subsample's eigensystem only once B has left its operator too
+    def progress_a(done, total):
+        if done == 1:
+            a_left.set()
+            assert b_left.wait(WAIT)
+
+    def progress_b(done, total):
+        if done == 1:
+            b_left.set()
+
+    before = list(warnings.filters)
+    _run(lambda: pcshape.eigensystem(ops[0], 20, method="fast", cache=False,
+                                     progress=progress_a),
+         lambda: pcshape.eigensystem(ops[1], 20, method="fast", cache=False,
+                                     progress=progress_b))
+    assert warnings.filters == before
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        with np.errstate(divide="warn"):
+            np.log(np.zeros(1))
+        warnings.warn("the user's own", UserWarning)
+    assert len(caught) == 2
+
+
+def test_the_subsample_hides_only_its_own_pcshape_notes(monkeypatch):
+    """Before, every warning from the subsample's operator was dropped, and while it was
+    built every other thread's too; now only its PcshapeWarnings, in its own thread."""
+    import pcshape.operator as operator_pkg
+
+    op = pcshape.spcl(datasets.fused_spheres(1500, seed=0))
+    build = operator_pkg.laplacian
+    inside, other_done = threading.Event(), threading.Event()
+
+    def laplacian(*args, **kwargs):
+        warnings.warn("subsample note", PcshapeWarning)
+        warnings.warn("a third-party warning", RuntimeWarning)
+        inside.set()
+        assert other_done.wait(WAIT)
+        return build(*args, **kwargs)
+
+    monkeypatch.setattr(operator_pkg, "laplacian", laplacian)
+
+    def other():
+        assert inside.wait(WAIT)
+        warnings.warn("another thread's note", PcshapeWarning)
+        other_done.set()
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        _run(lambda: pcshape.eigensystem(op, 20, method="fast", cache=False), other)
+    seen = {str(w.message) for w in caught}
+    assert "another thread's note" in seen
+    assert "a third-party warning" in seen
+    assert "subsample note" not in seen
+
+
+def test_quiet_blocks_overlapping_in_threads_restore_the_filters():
+    """The primitive itself, in both exit orders; its filter is inert outside its block."""
+    from pcshape._concurrency import quiet_notes
+
+    before = list(warnings.filters)
+    for first_out in ("t0", "t1"):
+        both_in = threading.Barrier(2)
+        first_left = threading.Event()
+
+        def body():
+            try:
+                with quiet_notes():
+                    both_in.wait(WAIT)
+                    if threading.current_thread().name != first_out:
+                        assert first_left.wait(WAIT)
+            finally:
+                if threading.current_thread().name == first_out:
+                    first_left.set()
+
+        _run(body, body)
+        assert warnings.filters == before
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        with quiet_notes():
+            warnings.warn("hidden", PcshapeWarning)
+            warnings.warn("shown", UserWarning)
+        warnings.warn("shown after", PcshapeWarning)
+    assert [str(w.message) for w in caught] == ["shown", "shown after"]
+
+
+def test_kmeans_block_does_not_overlap_a_quiet_block(monkeypatch):
+    """graph's kmeans2 block (a catch_warnings) entered inside another thread's quiet block,
+    which leaves first: before, the kmeans block's restore put the quiet block's filter
+    back. Now the quiet block waits for the lock the kmeans block holds (the kmeans side
+    waits at most 1 s for the other to leave, which it can only do afterwards)."""
+    import scipy.cluster.vq as vq
+
+    from pcshape import graph
+    from pcshape._concurrency import quiet_notes
+
+    kmeans2 = vq.kmeans2
+    entered, in_kmeans, a_left = threading.Event(), threading.Event(), threading.Event()
+
+    def slow_kmeans2(*args, **kwargs):
+        in_kmeans.set()
+        a_left.wait(1.0)
+        return kmeans2(*args, **kwargs)
+
+    monkeypatch.setattr(vq, "kmeans2", slow_kmeans2)
+    before = list(warnings.filters)
+
+    def a():
+        with quiet_notes():
+            entered.set()
+            assert in_kmeans.wait(WAIT)
+        a_left.set()
+
+    def b():
+        assert entered.wait(WAIT)
+        graph._kmeans_1d(np.array([0.0, 0.1, 1.0, 1.1, 5.0]), 3)
+
+    _run(a, b)
+    assert warnings.filters == before
+
+
+def test_readers_leave_the_warning_filters_alone(tmp_path, monkeypatch):
+    """The text reader and the viewer's field tables used catch_warnings around np.loadtxt
+    (not thread-safe: see above); they now need none, and an empty table still gives no
+    warning."""
+    from pcshape.viewer import _read_numeric_table
+
+    calls = []
+    real = warnings.catch_warnings
+
+    def counted(*args, **kwargs):
+        calls.append(1)
+        return real(*args, **kwargs)
+
+    xyz = tmp_path / "a.xyz"
+    xyz.write_text("0 0 0\n1 0 0\n0 1 0\n0 0 1\n")
+    table = tmp_path / "f.txt"
+    table.write_text("# a comment\n1\n2\n")
+    empty = tmp_path / "e.txt"
+    empty.write_text("# only a comment\n\n")
+    with real(record=True) as caught:
+        warnings.simplefilter("always")
+        monkeypatch.setattr(warnings, "catch_warnings", counted)
+        points = pcshape.io.read(xyz).points
+        fields = _read_numeric_table(table)
+        nothing = _read_numeric_table(empty)
+        monkeypatch.undo()
+    assert calls == []
+    assert points.shape == (4, 3)
+    np.testing.assert_array_equal(fields, [1.0, 2.0])
+    assert nothing is not None and nothing.shape == (0,)  # as loadtxt gave, without its warning
+    assert [str(w.message) for w in caught] == []
