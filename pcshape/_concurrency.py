@@ -5,7 +5,7 @@ stdlib's ``warnings.catch_warnings()`` and threadpoolctl's ``threadpool_limits``
 state on entry and put it back on exit, so two calls that overlap in threads (A enters, B
 enters, A leaves, B leaves) end with B restoring what it saw on entry, A's change included:
 after 3 threads ran ``eigensystem(method="fast")`` every warning of the process stayed
-ignored.
+ignored, and after 4 threads ran ``eigensystem`` OpenBLAS stayed on one thread.
 
 * :func:`quiet_notes` hides pcshape's own :class:`~pcshape.errors.PcshapeWarning` notes,
   in the calling thread (context) only, for as long as it is entered: an internal call
@@ -14,6 +14,8 @@ ignored.
 * :func:`filters_lock` is the one lock under which pcshape's remaining (short, third-party)
   ``catch_warnings`` blocks run, so that they never overlap each other or a
   :func:`quiet_notes` entry or exit.
+* :func:`blas_one_thread` limits BLAS pools to one thread with a count of users per pool:
+  the first entrant sets the limit and the last one restores the pool's own size.
 
 Long computations never run under the lock: only the few list and pool updates do.
 """
@@ -23,9 +25,9 @@ import contextlib
 import contextvars
 import threading
 import warnings
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 
-# one lock for every change pcshape makes to warnings.filters
+# one lock for every change pcshape makes to warnings.filters or to a BLAS pool's size
 _LOCK = threading.RLock()
 
 # how many quiet_notes blocks the current context (thread, or asyncio task) is inside
@@ -92,3 +94,53 @@ def filters_lock() -> threading.RLock:
     """The lock to hold around a ``warnings.catch_warnings()`` block (keep it to short,
     third-party calls: every other thread's pcshape block waits for it)."""
     return _LOCK
+
+
+# BLAS pools limited by blas_one_thread: users per pool, and each pool's own size
+_blas_users: dict[str, int] = {}
+_blas_saved: dict[str, int] = {}
+
+
+def _set_size(lib, n: int) -> None:
+    # threadpoolctl 3.8's OpenBLAS (pthreads) controller ignores, silently, a size set by
+    # any thread but the first live one that set one (its guard against threads fighting):
+    # the last user to leave, in another thread, could not restore the size. The counting
+    # here is that guard, so the library's own setter is called where there is one
+    getattr(lib, "_real_set_num_threads", lib.set_num_threads)(n)
+
+
+@contextlib.contextmanager
+def blas_one_thread(filepaths: Iterable[str] | None = None) -> Iterator[None]:
+    """Run the process's BLAS pools (only those loaded from ``filepaths``, if given) on one
+    thread inside the block; the pool's size comes back when the last overlapping block in
+    any thread leaves. Without threadpoolctl: runs as is."""
+    try:
+        from threadpoolctl import ThreadpoolController
+    except Exception:  # threadpoolctl absent: run as is
+        yield
+        return
+    wanted = None if filepaths is None else set(filepaths)
+    held: list = []
+    with _LOCK:
+        try:
+            libs = [lib for lib in ThreadpoolController().lib_controllers
+                    if lib.user_api == "blas" and (wanted is None or lib.filepath in wanted)]
+        except Exception:  # threadpoolctl confused by a library: run as is
+            libs = []
+        for lib in libs:
+            key = lib.filepath
+            if _blas_users.get(key, 0) == 0:
+                _blas_saved[key] = lib.num_threads
+                _set_size(lib, 1)
+            _blas_users[key] = _blas_users.get(key, 0) + 1
+            held.append(lib)
+    try:
+        yield
+    finally:
+        with _LOCK:
+            for lib in held:
+                key = lib.filepath
+                _blas_users[key] -= 1
+                if _blas_users[key] == 0:
+                    del _blas_users[key]
+                    _set_size(lib, _blas_saved.pop(key))

@@ -146,12 +146,11 @@ def _cholmod_threads(backend: str = "auto"):
     pools = _CHOLMOD["own_pools"]
     if not pools:
         return contextlib.nullcontext()
-    try:
-        from threadpoolctl import ThreadpoolController
+    from ._concurrency import blas_one_thread
 
-        return ThreadpoolController().select(filepath=[p["filepath"] for p in pools]).limit(limits=1)
-    except Exception:  # pragma: no cover - threadpoolctl too old: run as is
-        return contextlib.nullcontext()
+    # not threadpoolctl's limit(): its save-and-restore, overlapping another thread's,
+    # left the pool on one thread for good; blas_one_thread counts its users per pool
+    return blas_one_thread(p["filepath"] for p in pools)
 
 
 def dense_eigh(L: sp.spmatrix, mass: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
@@ -521,15 +520,14 @@ def shift_invert(L: sp.spmatrix, mass: np.ndarray, k: int, *, sigma: float, tol:
 def _single_threaded_blas():
     """LAPACK's symmetric eigensolver on the small (≤ a few thousand) projected matrix gains
     little from threads and, on a loaded machine, OpenBLAS threads spin-wait: measured 24 s
-    instead of 0.5 s for a 1000×1000 ``eigh`` (docs/performance.md). Limit it to one thread."""
-    try:
-        from threadpoolctl import threadpool_limits
+    instead of 0.5 s for a 1000×1000 ``eigh`` (docs/performance.md). Limit it to one thread.
 
-        return threadpool_limits(limits=1, user_api="blas")
-    except Exception:  # threadpoolctl absent: run as is
-        import contextlib
+    Not threadpoolctl's ``threadpool_limits``: it saves and restores the process's pool
+    sizes, so two overlapping calls in threads left OpenBLAS on one thread for good (2 -> 1);
+    :func:`~pcshape._concurrency.blas_one_thread` counts its users, and the last restores."""
+    from ._concurrency import blas_one_thread
 
-        return contextlib.nullcontext()
+    return blas_one_thread()
 
 
 def _m_orthonormalise(R: np.ndarray, mass: np.ndarray, drop: float = 1e-12,

@@ -11,6 +11,7 @@ import threading
 import warnings
 
 import numpy as np
+import pytest
 import scipy.special  # noqa: F401 - adds its own filter on import: before the tests' snapshots
 
 import pcshape
@@ -218,3 +219,70 @@ def test_readers_leave_the_warning_filters_alone(tmp_path, monkeypatch):
     np.testing.assert_array_equal(fields, [1.0, 2.0])
     assert nothing is not None and nothing.shape == (0,)  # as loadtxt gave, without its warning
     assert [str(w.message) for w in caught] == []
+
+
+def _blas_sizes() -> dict[str, int]:
+    from threadpoolctl import threadpool_info
+
+    return {p["filepath"]: p["num_threads"] for p in threadpool_info() if p["user_api"] == "blas"}
+
+
+@pytest.fixture
+def two_blas_threads(monkeypatch):
+    """The BLAS pools seen as on 2 threads, through threadpoolctl's own controllers but
+    with the library's get/set replaced by one process-wide number per pool: threadpoolctl 3.8
+    ignores a size set from a thread other than the first that set one, so the real pool
+    would show the defect only in some thread orders (blas_leak.py: 2 -> 1)."""
+    threadpoolctl = pytest.importorskip("threadpoolctl")
+    libs = [lib for lib in threadpoolctl.ThreadpoolController().lib_controllers
+            if lib.user_api == "blas"]
+    if not libs:
+        pytest.skip("no BLAS pool that threadpoolctl can see")
+    size = {lib.filepath: 2 for lib in libs}
+
+    def get(self):
+        return size[self.filepath]
+
+    def set_(self, n):
+        size[self.filepath] = n
+
+    for cls in {type(lib) for lib in libs}:
+        monkeypatch.setattr(cls, "get_num_threads", get)
+        monkeypatch.setattr(cls, "set_num_threads", set_)
+        if hasattr(cls, "_real_set_num_threads"):  # threadpoolctl >= 3.8's OpenBLAS setter
+            monkeypatch.setattr(cls, "_real_set_num_threads", set_)
+    sizes = _blas_sizes()
+    assert set(sizes.values()) == {2}
+    return sizes
+
+
+@pytest.mark.parametrize("second", ["single_threaded_blas", "one_pool"])
+def test_overlapping_blas_limits_restore_the_pool_size(two_blas_threads, second):
+    """A enters, B enters, A leaves, B leaves: before, B restored the 1 it saw on entry and
+    OpenBLAS stayed on one thread for good (blas_leak.py: 2 -> 1). B is a second
+    ``_single_threaded_blas`` or (as ``_cholmod_threads`` does) a limit on one pool only."""
+    from pcshape import solvers
+    from pcshape._concurrency import blas_one_thread
+
+    pool = sorted(two_blas_threads)[0]
+    enter_b = {"single_threaded_blas": solvers._single_threaded_blas,
+               "one_pool": lambda: blas_one_thread([pool])}[second]
+    a_in, b_in, a_left = threading.Event(), threading.Event(), threading.Event()
+    inside_b_alone = {}
+
+    def a():
+        with solvers._single_threaded_blas():
+            a_in.set()
+            assert b_in.wait(WAIT)
+        a_left.set()
+
+    def b():
+        assert a_in.wait(WAIT)
+        with enter_b():
+            b_in.set()
+            assert a_left.wait(WAIT)
+            inside_b_alone.update(_blas_sizes())
+
+    _run(a, b)
+    assert inside_b_alone[pool] == 1  # the limit holds until its last user leaves
+    assert _blas_sizes() == two_blas_threads
