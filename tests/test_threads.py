@@ -286,3 +286,34 @@ def test_overlapping_blas_limits_restore_the_pool_size(two_blas_threads, second)
     _run(a, b)
     assert inside_b_alone[pool] == 1  # the limit holds until its last user leaves
     assert _blas_sizes() == two_blas_threads
+
+
+def test_overlapping_feature_vectors_leave_the_warning_filters_as_they_were(monkeypatch):
+    """feature_vector hides its persistence step's "fewer maxima" note; with catch_warnings
+    two threads (A enters, B enters, A leaves, B leaves) left PcshapeWarning ignored for
+    good, and eigensystem's k-clamp warning never came again."""
+    import pcshape.segmentation.persistence as persistence
+
+    op = pcshape.spcl(datasets.sphere(400, seed=0))
+    eig = pcshape.eigensystem(op, 20)
+    segment = persistence.persistence_segmentation
+    b_inside, a_left = threading.Event(), threading.Event()
+
+    def ordered(*args, **kwargs):
+        name = threading.current_thread().name
+        if name == "t1":
+            b_inside.set()
+            assert a_left.wait(WAIT)
+            return segment(*args, **kwargs)
+        assert b_inside.wait(WAIT)
+        try:
+            return segment(*args, **kwargs)
+        finally:
+            a_left.set()
+
+    monkeypatch.setattr(persistence, "persistence_segmentation", ordered)
+    before = list(warnings.filters)
+    _run(lambda: pcshape.feature_vector(eig, op), lambda: pcshape.feature_vector(eig, op))
+    assert warnings.filters == before
+    with pytest.warns(PcshapeWarning, match="eigenpairs asked of a 60-point cloud"):
+        pcshape.eigensystem(pcshape.spcl(datasets.sphere(60, seed=1)), 100)

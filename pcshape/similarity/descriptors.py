@@ -16,14 +16,12 @@ and orientation. See ``docs/similarity.md`` for the measurements that chose the 
 from __future__ import annotations
 
 import json
-import warnings
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
 from .._args import check_same_operator, count, expect, is_real, positive
-from ..errors import PcshapeWarning
 
 FEATURE_VECTOR = "feature_vector"
 SHAPEDNA = "shapedna"
@@ -339,9 +337,12 @@ def feature_vector(eig: Any, op: Any, *, n_points: int = 15, n_times: int = 15, 
     kept = np.flatnonzero(main)
     f_main = f[kept]
     sub = graph if n_stray == 0 else sp.csr_matrix(graph)[kept][:, kept]
-    with warnings.catch_warnings():
-        # fewer maxima than n_points is expected (e.g. a sphere) and handled by padding
-        warnings.simplefilter("ignore", PcshapeWarning)
+    from .._concurrency import quiet_notes
+
+    # fewer maxima than n_points is expected (e.g. a sphere) and handled by padding; only
+    # this thread's PcshapeWarnings are hidden (catch_warnings, not thread-safe, left
+    # PcshapeWarning ignored for good after 4 threads ran feature_vector)
+    with quiet_notes():
         seg = persistence_segmentation(None, f_main, n_segments=n_points, nu=nu, graph=sub)
     peaks, lifespans = _cluster_maxima(f_main, np.asarray(seg.labels), seg)
     order = np.lexsort((-f_main[peaks], -lifespans))[:n_points]
