@@ -80,6 +80,13 @@ def check_points(points: Any, *, name: str = "points", min_points: int = MIN_POI
     return np.ascontiguousarray(arr), finite
 
 
+def power_of_two_near(x: float) -> float:
+    """The power of two nearest ``x`` > 0 on a log scale, within float64's range: a scale
+    that divides exactly. ``2.0 ** round(log2(x))`` overflowed (OverflowError) from
+    x ≈ 1.27e308, where the nearest power is 2^1024."""
+    return float(np.ldexp(1.0, int(np.clip(np.round(np.log2(x)), -1074, 1023))))
+
+
 def lexicographic_order(points: np.ndarray) -> np.ndarray:
     """Indices that sort ``points`` by x, then y, then z (stable: copies keep their row order).
 

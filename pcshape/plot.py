@@ -237,8 +237,11 @@ def _label_text(value: Any) -> str:
 
     if isinstance(value, (np.integer, int)):
         return str(int(value))
-    value = float(value)
-    return str(int(value)) if value.is_integer() and abs(value) < 2 ** 63 else repr(value)
+    if float(value).is_integer() and abs(float(value)) < 2 ** 63:
+        return str(int(value))
+    # NumPy's own shortest text for its type: a float32 0.3 is '0.3', not float64's
+    # '0.30000001192092896'
+    return str(value) if isinstance(value, np.floating) else repr(float(value))
 
 
 # ---------------------------------------------------------------------------- geometry

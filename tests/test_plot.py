@@ -191,6 +191,9 @@ def test_forced_labels_are_the_exact_distinct_values(tmp_path):
         fig = plot.plot_cloud(pts, values, categorical=True, path=tmp_path / "p.png")
     texts = [t.get_text() for t in fig.legends[0].get_texts()]
     assert texts == ["0.3", "0.7", "1e+300"]
+    # float32 labels in their own digits ('0.30000001192092896' before)
+    f32 = plot.plot_cloud(pts, values.astype(np.float32).clip(0, 1), categorical=True)
+    assert [t.get_text() for t in f32.legends[0].get_texts()] == ["0.3", "0.7", "1"]
     ints = plot.plot_cloud(pts, np.arange(300) % 4 - 1, categorical=True)
     assert [t.get_text() for t in ints.legends[0].get_texts()] == ["0", "1", "2", "unassigned"]
     big = np.array([2**62, 2**62 + 1, -1], dtype=np.int64)  # exact, not through float64

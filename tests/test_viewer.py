@@ -594,6 +594,37 @@ def test_field_values_keep_their_precision(tmp_path):
     assert np.array_equal(stored["counts"], fields["counts"])
 
 
+def test_values_and_points_near_float64_s_limit(tmp_path):
+    """A scale of 2.0 ** round(log2(x)) overflowed (OverflowError) from x ≈ 1.27e308: a field
+    spanning ±1.7e308, or points spanning 1.5e308, made write_viewer die (D2 likewise)."""
+    from pcshape import d2_distribution as pcshape_d2
+    from pcshape.cloud import power_of_two_near
+
+    rng = np.random.default_rng(0)
+    v = np.r_[-1.7e308, 1.7e308, rng.random(98)]
+    page = tmp_path / "v.html"
+    write_viewer(PointCloud(rng.normal(size=(100, 3))), page, fields={"v": v})
+    assert np.abs(_stored_fields(page)["v"] - v).max() <= 1.2e-7 * 1.7e308
+    write_viewer(PointCloud(rng.random((20, 3)) * 1.5e308), tmp_path / "p.html")
+    d2 = pcshape_d2(PointCloud(rng.random((200, 3)) * 1.5e308))
+    assert np.isfinite(d2.values).all()
+    assert power_of_two_near(1.7e308) == 2.0 ** 1023 and power_of_two_near(3.0) == 4.0
+
+
+def test_normals_along_the_axes_are_scalars_not_labels(tmp_path):
+    """Normals became fields; the viewer asked is_categorical without the field's name, so a
+    cube's face normals (-1 / 0 / 1) were labels, and -1 drawn grey as "unassigned"."""
+    n = 300
+    normals = np.zeros((n, 3))
+    normals[np.arange(n), np.arange(n) % 3] = np.where(np.arange(n) % 2, 1.0, -1.0)
+    page = tmp_path / "v.html"
+    write_viewer(PointCloud(np.random.default_rng(2).random((n, 3)), normals=normals), page,
+                 fields={"segment": np.arange(n) % 4})
+    kinds = {f["name"]: f["kind"] for f in _page_data(page)["fields"]}
+    assert kinds["nx"] == kinds["ny"] == kinds["nz"] == "scalar"
+    assert kinds["segment"] == "categorical"
+
+
 @needs_browser
 def test_pick_panel_and_legend_show_the_true_values(browser, tmp_path):
     fields = _extreme_fields(500)

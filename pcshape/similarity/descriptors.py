@@ -700,7 +700,9 @@ def d2_distribution(cloud: Any, *, n_pairs: int = 200_000, bins: int = 64, upper
                          source)
     # in units of a power of two near the extent: D2 is scale-free and a power of two divides
     # exactly, but distances of a cloud at 1e300 overflowed and every bin came out NaN
-    pts = pts / 2.0 ** round(np.log2(extent))
+    from ..cloud import power_of_two_near
+
+    pts = pts / power_of_two_near(extent)
     rng = np.random.default_rng(seed)
     i = rng.integers(0, len(pts), n_pairs)
     j = rng.integers(0, len(pts), n_pairs)

@@ -87,7 +87,8 @@ def _label_json(value: Any) -> int | float | str:
     if isinstance(value, (np.integer, int)):
         value = int(value)
         return value if abs(value) <= _JS_EXACT_INT else str(value)
-    value = float(value)
+    # a float32's shortest text read as a double: the page shows 0.3, not 0.30000001192092896
+    value = float(str(value)) if isinstance(value, np.floating) else float(value)
     if not np.isfinite(value):
         return "NaN" if np.isnan(value) else ("inf" if value > 0 else "-inf")
     return int(value) if value == round(value) and abs(value) <= _JS_EXACT_INT else value
@@ -113,7 +114,9 @@ def _scalar_encoding(finite: np.ndarray) -> tuple[float, float]:
         return float(np.floor(offset)), 1.0
     if half <= 0:
         return offset, 1.0
-    return offset, float(2.0 ** round(np.log2(half)))
+    from ..cloud import power_of_two_near
+
+    return offset, power_of_two_near(half)
 
 
 def _field_entry(name: str, values: np.ndarray, keep: Any) -> dict[str, Any]:
@@ -140,7 +143,7 @@ def _field_entry(name: str, values: np.ndarray, keep: Any) -> dict[str, Any]:
     # otherwise flatten every other value into one colour ("full range" in the page undoes it)
     lo, hi = np.percentile(finite, [CLIP_PERCENT, 100 - CLIP_PERCENT]) if len(finite) else (0.0, 1.0)
     entry["lo"], entry["hi"] = float(lo), float(hi)
-    if is_categorical(values):
+    if is_categorical(values, name=name):
         # the labels of the whole cloud, so colours match plot_cloud's even after subsampling;
         # integer dtypes stay integers (a float64 copy merges labels past 2^53)
         source = values if values.dtype.kind in "iub" else vals
@@ -397,16 +400,19 @@ def write_viewer(source: Any, path: str | os.PathLike, *, fields: Mapping[str, A
         keep, index = slice(None), None
     pts = cloud.points[keep]
     lo, hi = cloud.points.min(axis=0), cloud.points.max(axis=0)
-    offset = (lo + hi) / 2  # float32 keeps ~7 digits: store coordinates relative to the centre
-    # and in units of a power of two near the extent: float32 overflows past 3e38, so a cloud
-    # at 1e300 (which every other command reads) failed with a JSON error; a power of two
-    # divides exactly, and the page re-scales to the unit ball anyway
+    # float32 keeps ~7 digits: store coordinates relative to the centre (halves first: lo + hi
+    # overflows near ±1.8e308) and in units of a power of two near the extent: float32
+    # overflows past 3e38, so a cloud at 1e300 (which every other command reads) failed with
+    # a JSON error; a power of two divides exactly, and the page re-scales to the unit ball
+    offset = lo / 2 + hi / 2
     with np.errstate(over="ignore"):
         extent = float((hi - lo).max())
     if not np.isfinite(extent):
         raise InputError("the points' bounding box overflows (coordinates near ±1.8e308); "
                          "nothing could be drawn", cloud.source)
-    scale = 2.0 ** round(np.log2(extent)) if extent > 0 else 1.0
+    from ..cloud import power_of_two_near
+
+    scale = power_of_two_near(extent) if extent > 0 else 1.0
     shown = (pts - offset) / scale
 
     entries = [_field_entry(name, values, keep) for name, values in all_fields.items()]
