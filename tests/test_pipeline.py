@@ -1,6 +1,7 @@
 """``pcshape.segment``: the one-call pipeline, its defaults, reuse of stages, other methods."""
 from __future__ import annotations
 
+import dataclasses
 import warnings
 
 import numpy as np
@@ -234,6 +235,11 @@ def test_segment_refuses_an_operator_name_its_op_contradicts(prepared):
         pcshape.segment(cloud, op=op, eig=eig, operator="robust")
     seg = pcshape.segment(cloud, op=op, eig=eig, operator=op.method)  # the same: accepted
     assert seg.params["operator"] == "spcl"
+    # naming the default explicitly is checked too (it was taken for "not given")
+    robust_like = dataclasses.replace(op, method="robust")
+    with pytest.raises(ValueError, match=r"operator='spcl' but op is a 'robust' operator"):
+        pcshape.segment(cloud, op=robust_like, eig=eig, operator="spcl")
+    assert pcshape.segment(cloud, op=robust_like, eig=eig).params["operator"] == "robust"
 
 
 @pytest.mark.parametrize("kwargs, error, message", [

@@ -138,7 +138,7 @@ def _as_cloud(cloud: Any):
 
 def segment(cloud: Any, method: Method = "persistence", *, n_segments: int | None = None,
             tau: float | str | None = None, t: float | None = None, k: int | None = None,
-            types: int | str | None = None, operator: str = "spcl", nu: int = 10,
+            types: int | str | None = None, operator: str | None = None, nu: int = 10,
             neighbors: Literal["spcl", "knn"] = "spcl", op: Any = None, eig: Any = None,
             eigen: Literal["exact", "fast"] = "exact", **kwargs: Any) -> Segmentation:
     """Segment a point cloud in one call.
@@ -169,9 +169,9 @@ def segment(cloud: Any, method: Method = "persistence", *, n_segments: int | Non
     types : int or "auto", optional
         Also group the segments into types (:func:`pcshape.group_segments`); the result is
         stored as ``params["types"]`` (a :class:`SegmentTypes`).
-    operator : str
-        Laplacian method (``"spcl"``, ``"robust"``, ``"pcdl"``). With ``op`` the operator is
-        ``op``'s own (recorded in ``params``); naming another method is a ``ValueError``.
+    operator : {"spcl", "robust", "pcdl"}, optional
+        Laplacian method; default ``"spcl"``. With ``op`` the operator is ``op``'s own
+        (recorded in ``params``); naming another method is a ``ValueError``.
     nu, neighbors :
         The neighbour graph of Algorithm 1 (``"persistence"`` only).
     op, eig : optional
@@ -218,14 +218,14 @@ def segment(cloud: Any, method: Method = "persistence", *, n_segments: int | Non
             raise ValueError(f"types must be an integer or 'auto', got {types!r}")
         count(types, "types (the number of segment types)")
     _check_options(method, kwargs)
-    if operator not in ("spcl", "pcdl", "robust"):
+    if operator is not None and operator not in ("spcl", "pcdl", "robust"):
         raise ValueError(f"unknown Laplacian method operator={operator!r}; "
                          "choose 'spcl', 'pcdl' or 'robust'")
     if op is not None:
         expect(op, "operator", "segment", "op")
         built = getattr(op, "method", None)
         # op is used as it is; an operator= that names another method would be ignored
-        if operator != "spcl" and built is not None and operator != built:
+        if operator is not None and built is not None and operator != built:
             raise ValueError(f"operator={operator!r} but op is a {built!r} operator: "
                              "pass one or the other (op is used as it is)")
     if eig is not None:
@@ -244,7 +244,7 @@ def segment(cloud: Any, method: Method = "persistence", *, n_segments: int | Non
             heatwalk.check_walk_size(len(cloud.points), k if eig is None else eig.k,
                                      kwargs.get("max_points", heatwalk.MAX_POINTS))
     if op is None:
-        op = laplacian(cloud, method=operator)
+        op = laplacian(cloud, method=operator or "spcl")
     else:  # a reused operator / eigensystem must be this cloud's, point for point
         from .._args import same_points
 
@@ -267,7 +267,7 @@ def segment(cloud: Any, method: Method = "persistence", *, n_segments: int | Non
                                            (kwargs.get("decimate") is None or eig is not None))
     if need_eig and eig is None:
         eig = eigensystem(op, k, method=eigen)
-    extra: dict[str, Any] = {"operator": getattr(op, "method", operator)}
+    extra: dict[str, Any] = {"operator": getattr(op, "method", operator or "spcl")}
     if need_eig:
         if t is None:
             t = default_t(eig)
