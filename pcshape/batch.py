@@ -816,6 +816,15 @@ def index_files(source: Any, db: str | os.PathLike, *, build: dict[str, Any] | N
     found = [n for n, _ in files] if labels is not None else []
     for name in found:  # --labels sets the label of every file it was given for
         store.pop(name, None)
+    if labels is not None:
+        # ... and of every file it names that is away this run: it sets all labels anew,
+        # so a stored label it does not give is dropped (one it gives replaces it)
+        for name in list(store):
+            lab = label_for(name, label_map)
+            if lab is None:
+                del store[name]
+            else:
+                store[name] = lab
     for name, lab in zip(index.names, index.labels):
         store.pop(name, None)
         if lab is not None:

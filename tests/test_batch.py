@@ -975,7 +975,7 @@ def test_a_file_that_fails_for_one_run_gets_its_label_back(collection, tmp_path,
     capsys.readouterr()
     assert main(["index", str(folder), "-o", str(db), "--jobs", "0", "--method", "robust",
                  "-k", "20", "-t", "0.1"]) == 0
-    assert "1 shapes back in the database get back the labels they had: cube0.npy" in \
+    assert "1 shape back in the database gets back the label it had: cube0.npy" in \
         capsys.readouterr().out
     (tmp_path / "torus1.xyz").rename(folder / "sub" / "torus1.xyz")
     report = index_files(folder, db, build=BUILD, jobs=0)
@@ -994,6 +994,16 @@ def test_a_file_that_fails_for_one_run_gets_its_label_back(collection, tmp_path,
     (folder / "cube0.npy").write_bytes(good)
     index = index_files(folder, db, build=BUILD, jobs=0).index
     assert index.labels[index.names.index("cube0.npy")] is None
+    # ... also for a file away during the --labels run: the old label came back (review)
+    (folder / "sub" / "torus1.xyz").rename(tmp_path / "torus1.xyz")
+    labels.write_text("".join(f"{n}{s},{n}\n" for n in SHAPES for s in range(2) if n != "torus")
+                      + "torus1,ring\n")
+    with pytest.warns(pcshape.PcshapeWarning):
+        index_files(folder, db, build=BUILD, labels=labels, jobs=0)
+    (tmp_path / "torus1.xyz").rename(folder / "sub" / "torus1.xyz")
+    index = index_files(folder, db, build=BUILD, jobs=0).index
+    assert index.labels[index.names.index("sub/torus1.xyz")] == "ring"
+    assert index.labels[index.names.index("torus0.npy")] is None
 
 
 def _two_pieces(n: int) -> np.ndarray:

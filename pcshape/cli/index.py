@@ -184,7 +184,9 @@ def run(args: argparse.Namespace) -> int:
     if report.restored_labels:
         shown = ", ".join(report.restored_labels[:3]) + (", ..." if len(report.restored_labels) > 3
                                                           else "")
-        stages.note(f"{args.output}: {len(report.restored_labels)} shapes back in the database "
-                    f"get back the labels they had: {shown}")
+        back = len(report.restored_labels)
+        stages.note(f"{args.output}: {back} shape{'s' if back > 1 else ''} back in the database "
+                    f"get{'' if back > 1 else 's'} back the label{'s' if back > 1 else ''} "
+                    f"{'they' if back > 1 else 'it'} had: {shown}")
     stages.done()
     return 0
