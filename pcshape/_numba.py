@@ -9,7 +9,8 @@ runs (measured under load: one ran on and wrote its output, exit 0; one died of 
 compiled object yet", exit 1). A Ctrl-C at an unlucky moment can also leave numba's own
 first-time set-up half done, breaking every later compile in the process.
 
-Importing this module registers listeners on numba's events. While the main thread holds
+Importing this module registers listeners on numba's events (process-wide: they serve
+every numba compile in the process, the user's own included). While the main thread holds
 numba's compiler lock, Ctrl-C, SIGTERM and SIGHUP go to a handler that only keeps them; they
 are handed to the caller's own handlers at the next safe point: the start or end of a
 compiler pass, or the compiler lock's acquisition or release, outside any LLVM call (numba
