@@ -115,8 +115,11 @@ def expand(source: str | os.PathLike | Sequence[str | os.PathLike]) -> list[tupl
         # matched scan1.off, silently, or nothing)
         return [(os.path.basename(source), source)]
     elif glob.has_magic(source):
-        paths = glob.glob(source, recursive=True)
         root = _fixed_prefix(source)
+        if "**" in Path(source).parts and os.path.isdir(root):
+            paths = _recursive_glob(root, source)
+        else:
+            paths = glob.glob(source, recursive=True)
     else:
         raise InputError("no such file or folder, and no file matches it as a pattern", source)
     # FIFOs, devices and dangling links stay in: index_files names each as skipped (isfile
@@ -168,6 +171,34 @@ def _list_names(paths: list[str]) -> list[tuple[str, str]]:
         name = Path(full if root is None else os.path.relpath(full, root)).as_posix()
         out.setdefault(name, path)
     return sorted(out.items())
+
+
+def _recursive_glob(root: str, pattern: str) -> list[str]:
+    """The files a ``**`` pattern matches under its fixed folder ``root``, found by
+    :func:`_walk`: Python's glob follows a link to a folder above it round and round (a
+    folder with one such link gave each of its files 41 times, as ``a/up/a/up/.../x.off``,
+    until the path grew too long; with two links the walk grew exponentially and did not
+    end). Segments match as glob's do (``**`` any number of folders, ``*`` ``?`` ``[..]``
+    within one name, case-sensitive)."""
+    import fnmatch
+    from functools import lru_cache
+
+    pat = Path(os.path.relpath(pattern, root)).parts if root != "." else Path(pattern).parts
+    out = []
+    for path in _walk(root):
+        names = Path(os.path.relpath(path, root)).parts
+
+        @lru_cache(maxsize=None)
+        def match(i: int, j: int, names: tuple = names) -> bool:
+            if i == len(pat):
+                return j == len(names)
+            if pat[i] == "**":  # zero or more folders (or, last, anything below)
+                return any(match(i + 1, m) for m in range(j, len(names) + 1))
+            return j < len(names) and fnmatch.fnmatchcase(names[j], pat[i]) and match(i + 1, j + 1)
+
+        if match(0, 0):
+            out.append(path)
+    return out
 
 
 def _fixed_prefix(pattern: str) -> str:

@@ -1083,6 +1083,18 @@ def test_a_folder_source_follows_linked_folders_as_a_glob_does(tmp_path):
     (tie / "deeper" / "loop").symlink_to(folder)
     (tie / "self").symlink_to(tie)
     assert [n for n, _ in expand(folder)] == names
+    # ... and a ** pattern neither: Python's glob went round them (each file 41 times as
+    # linked/deeper/loop/linked/..., or, with two links, a walk that did not end)
+    import threading
+
+    got: list = []
+    walk = threading.Thread(target=lambda: got.append(
+        [n for n, _ in expand(str(folder / "**" / "*.xyz"))]), daemon=True)
+    walk.start()
+    walk.join(60)  # a bound for the broken case only (it ran on past 30 s); it takes < 0.1 s
+    assert got == [names]
+    assert [n for n, _ in expand(str(folder / "**" / "deeper" / "t?.xyz"))] == [
+        "linked/deeper/t2.xyz"]
 
 
 def test_hidden_folders_are_skipped_like_hidden_files(tmp_path):
