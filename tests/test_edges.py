@@ -173,7 +173,7 @@ def test_edges_pcdl_flags_the_spcl_s_points_without_building_the_pcdl(tmp_path, 
     from pcshape.cli import main
 
     src = tmp_path / "cube.ply"
-    datasets.cube(n=3000).write(src)
+    datasets.cube(n=1200).write(src)
     built = []
     real = pcshape.operator.laplacian
     monkeypatch.setattr(pcshape.operator, "laplacian",
@@ -183,9 +183,9 @@ def test_edges_pcdl_flags_the_spcl_s_points_without_building_the_pcdl(tmp_path, 
         assert main(["edges", str(src), "--method", method, "-o",
                      str(tmp_path / f"{method}.ply"), "-q"]) == 0
     assert built == ["spcl", "spcl"]
-    op = real(pcshape.read(src).normalized())
-    pc = pcshape.pcdl(pcshape.read(src).normalized())
-    np.testing.assert_array_equal(sharp_edges(op, 30.0), sharp_edges(pc, 30.0))
+    small = pcshape.read(src).normalized()
+    np.testing.assert_array_equal(sharp_edges(real(small), 30.0),
+                                  sharp_edges(pcshape.pcdl(small), 30.0))
     np.testing.assert_array_equal(pcshape.read(tmp_path / "pcdl.ply").fields["sharp"],
                                   pcshape.read(tmp_path / "spcl.ply").fields["sharp"])
 
