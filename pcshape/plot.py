@@ -214,20 +214,33 @@ def label_colors(labels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     labels = np.asarray(labels)
     if labels.dtype.kind == "b":
         labels = labels.astype(np.int64)
-    if labels.dtype.kind == "f":
-        finite = np.isfinite(labels)
-        lab = np.where(finite, labels, -1.0)
-    else:
-        lab = labels
-    assigned = lab >= 0
-    present = np.unique(lab[assigned])
-    rgb = np.empty((len(lab), 3))
+    rank, present = label_ranks(labels)
+    assigned = rank >= 0
+    rgb = np.empty((len(labels), 3))
     rgb[:] = UNASSIGNED_RGB
     if len(present):
-        # colour by rank among the labels present, so sparse ids (e.g. 0, 7, 300) stay distinct
-        rank = np.searchsorted(present, lab[assigned])
-        rgb[assigned] = palette(len(present))[rank]
+        rgb[assigned] = palette(len(present))[rank[assigned]]
+    lab = np.where(np.isfinite(labels), labels, -1.0) if labels.dtype.kind == "f" else labels
     return rgb, np.concatenate([np.unique(lab[~assigned]), present])
+
+
+def label_ranks(labels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Each point's label as its rank among the distinct labels ≥ 0 present (−1 where it is
+    unassigned: negative, NaN or ±inf), and those labels, sorted, in the labels' own dtype
+    (bool as int64). The rank is the label's :func:`palette` colour, so sparse ids (0, 7,
+    300) stay distinct; :func:`label_colors` and the HTML viewer both colour by it."""
+    import numpy as np
+
+    labels = np.asarray(labels)
+    if labels.dtype.kind == "b":
+        labels = labels.astype(np.int64)
+    assigned = labels >= 0
+    if labels.dtype.kind == "f":
+        assigned &= np.isfinite(labels)
+    present = np.unique(labels[assigned])
+    rank = np.full(len(labels), -1, dtype=np.int64)
+    rank[assigned] = np.searchsorted(present, labels[assigned])
+    return rank, present
 
 
 def _label_text(value: Any) -> str:

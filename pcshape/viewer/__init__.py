@@ -126,7 +126,7 @@ def _field_entry(name: str, values: np.ndarray, keep: Any) -> dict[str, Any]:
     true label values (``labels``, coloured by rank, as :func:`pcshape.plot.label_colors`
     does) and ``unassigned`` (negative, NaN and inf labels, codes −1, −2, ...; grey).
     """
-    from ..plot import is_categorical
+    from ..plot import is_categorical, label_ranks
 
     values = np.asarray(values)
     if values.ndim == 2 and values.shape[1] == 3 and values.dtype == np.uint8:
@@ -144,28 +144,19 @@ def _field_entry(name: str, values: np.ndarray, keep: Any) -> dict[str, Any]:
     lo, hi = np.percentile(finite, [CLIP_PERCENT, 100 - CLIP_PERCENT]) if len(finite) else (0.0, 1.0)
     entry["lo"], entry["hi"] = float(lo), float(hi)
     if is_categorical(values, name=name):
-        # the labels of the whole cloud, so colours match plot_cloud's even after subsampling;
-        # integer dtypes stay integers (a float64 copy merges labels past 2^53)
-        source = values if values.dtype.kind in "iub" else vals
-        if source.dtype.kind == "b":
-            source = source.astype(np.int64)
-        distinct, inverse = np.unique(source, return_inverse=True)
-        inverse = inverse.reshape(-1)
-        if source.dtype.kind == "f":
-            valid = np.isfinite(distinct) & (distinct >= 0)
-        else:
-            valid = distinct >= 0
-        # codes: rank among the labels >= 0, or -1, -2, ... into the unassigned values
-        code_of = np.empty(len(distinct), dtype=np.int64)
-        code_of[valid] = np.arange(int(valid.sum()))
-        code_of[~valid] = -1 - np.arange(int((~valid).sum()))
-        codes = code_of[inverse][keep]
-        dtype = np.int16 if len(distinct) < 2 ** 15 else np.int32
+        # the labels of the whole cloud, in their own dtype (a float64 copy merges labels past
+        # 2^53), so colours match plot_cloud's even after subsampling. Codes: the rank among
+        # the labels >= 0 (plot's colour), or -1, -2, ... into the distinct unassigned values
+        source = values.astype(np.int64) if values.dtype.kind == "b" else values
+        codes, present = label_ranks(source)
+        unassigned, which = np.unique(source[codes < 0], return_inverse=True)
+        codes[codes < 0] = -1 - which.reshape(-1)
+        dtype = np.int16 if len(present) + len(unassigned) < 2 ** 15 else np.int32
         entry["kind"] = "categorical"
         entry["codes"] = np.dtype(dtype).name
-        entry["data"] = _b64(codes.astype(dtype))
-        entry["labels"] = [_label_json(v) for v in distinct[valid]]
-        entry["unassigned"] = [_label_json(v) for v in distinct[~valid]]
+        entry["data"] = _b64(codes[keep].astype(dtype))
+        entry["labels"] = [_label_json(v) for v in present]
+        entry["unassigned"] = [_label_json(v) for v in unassigned]
     else:
         offset, scale = _scalar_encoding(finite)
         with np.errstate(over="ignore", invalid="ignore"):
