@@ -384,12 +384,10 @@ def _check_params(kind: str, params: dict[str, Any], build: dict[str, Any]) -> N
     ShapeDNA's ``k`` is clamped to the non-zero eigenvalues a shape has, so it may be smaller
     than asked, never larger.
     """
-    from .pipeline import build_params, descriptor_defaults
+    from .pipeline import build_descriptor_params, build_params
 
     full = build_params(**build)
-    expected = _plain({**descriptor_defaults(kind), **full["descriptor_params"]})
-    if kind != "d2":
-        expected.update(operator=full["method"], eigenpairs=int(full["k"]))
+    expected = build_descriptor_params(kind, full)
     diff = []
     for key in sorted(set(params) & set(expected)):
         got, want = params[key], expected[key]

@@ -86,11 +86,19 @@ def index_params(build: dict[str, Any]) -> dict[str, Any]:
     """
     build = build_params(**build)
     kind = build["descriptor"]
+    params = build_descriptor_params(kind, build)
+    if kind == SHAPEDNA:
+        params["k"] = min(int(params["k"]), int(build["k"]) - 1)
+    return params
+
+
+def build_descriptor_params(kind: str, build: dict[str, Any]) -> dict[str, Any]:
+    """What a ``kind`` descriptor of the checked ``build`` (:func:`build_params`) records
+    as ``params`` before any per-shape clamp: the descriptor's defaults under the build's
+    ``descriptor_params``, and for the spectral ones the ``operator`` and ``eigenpairs``."""
     params = _plain({**descriptor_defaults(kind), **build["descriptor_params"]})
     if kind != D2:
         params.update(operator=build["method"], eigenpairs=int(build["k"]))
-    if kind == SHAPEDNA:
-        params["k"] = min(int(params["k"]), int(build["k"]) - 1)
     return params
 
 
