@@ -9,7 +9,7 @@ baseline it fixes; ``"robust"`` adapts Sharp & Crane's robust Laplacian.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import Any, Literal, get_args
 
 import numpy as np
 import scipy.sparse as sp
@@ -79,6 +79,8 @@ class LaplaceOperator:
 
 
 Method = Literal["spcl", "pcdl", "robust"]
+#: the names :func:`laplacian` takes
+METHODS: tuple[str, ...] = get_args(Method)
 
 
 def laplacian(cloud: Any, method: Method = "spcl", **kwargs: Any) -> LaplaceOperator:
@@ -104,7 +106,11 @@ def laplacian(cloud: Any, method: Method = "spcl", **kwargs: Any) -> LaplaceOper
     if method == "robust":
         from .robust import robust_laplacian
         return robust_laplacian(cloud, **kwargs)
-    raise ValueError(f"unknown Laplacian method {method!r}; choose 'spcl', 'pcdl' or 'robust'")
+    raise ValueError(f"unknown Laplacian method {method!r}; choose {_choices()}")
+
+
+def _choices() -> str:
+    return ", ".join(repr(m) for m in METHODS[:-1]) + f" or {METHODS[-1]!r}"
 
 
 __all__ = ["LaplaceOperator", "laplacian"]

@@ -218,9 +218,10 @@ def segment(cloud: Any, method: Method = "persistence", *, n_segments: int | Non
             raise ValueError(f"types must be an integer or 'auto', got {types!r}")
         count(types, "types (the number of segment types)")
     _check_options(method, kwargs)
-    if operator is not None and operator not in ("spcl", "pcdl", "robust"):
-        raise ValueError(f"unknown Laplacian method operator={operator!r}; "
-                         "choose 'spcl', 'pcdl' or 'robust'")
+    from ..operator import METHODS, _choices
+
+    if operator is not None and operator not in METHODS:
+        raise ValueError(f"unknown Laplacian method operator={operator!r}; choose {_choices()}")
     if op is not None:
         expect(op, "operator", "segment", "op")
         built = getattr(op, "method", None)
