@@ -223,7 +223,11 @@ def _settings(text: str | None) -> list[dict[str, Any]]:
         kw = {}
         for pair in item.split(","):
             name, value = pair.split("=")
-            kw[name.strip()] = int(value) if value.strip().isdigit() else float(value)
+            value = value.strip()
+            try:
+                kw[name.strip()] = int(value) if value.isdigit() else float(value)
+            except ValueError:  # a word: bandwidth=local
+                kw[name.strip()] = value
         out.append(kw)
     return out
 

@@ -136,3 +136,46 @@ def test_radius_kernel_matrix_is_the_brute_force_matrix():
     assert abs(L - ref).max() <= 1e-14 * abs(ref).max()
     assert (L != L.T).nnz == 0
     np.testing.assert_allclose(deg, np.asarray(W.sum(axis=1)).ravel(), rtol=1e-13)
+
+
+def test_radius_kernel_matrix_with_local_bandwidth_is_the_brute_force_matrix():
+    """Per-point factors ρ: each pair has t·ρ_iρ_j, the constant of that t, and the radii
+    times √(ρ_iρ_j); the cell grid and the KD-tree fallback build the same matrix."""
+    from pcshape.operator.local import kernel_matrix
+
+    x = datasets.sphere(4000, seed=7).points
+    rng = np.random.default_rng(1)
+    mass = rng.uniform(0.5, 1.5, len(x)) * 1e-3
+    rho = np.exp(0.4 * x[:, 2]) * rng.uniform(0.9, 1.1, len(x))  # 0.6 ... 1.6
+    nrm = x / np.linalg.norm(x, axis=1)[:, None]
+    R, t, keep = 0.12, 0.0008, 0.05
+    L, deg = radius_kernel_matrix(x, mass, scale=2.0, t=t, radius=R, normals=nrm,
+                                  max_slope=0.6, keep_radius=keep, rho=rho)
+    pairs = cKDTree(x).query_pairs(R * rho.max() * 1.001, output_type="ndarray")
+    i, j = np.r_[pairs[:, 0], pairs[:, 1]], np.r_[pairs[:, 1], pairs[:, 0]]
+    e = x[j] - x[i]
+    d2 = (e * e).sum(axis=1)
+    f = rho[i] * rho[j]
+    slope = np.maximum(np.abs((e * nrm[i]).sum(1)), np.abs((e * nrm[j]).sum(1)))
+    ok = (d2 < R * R * f) & ((d2 <= keep * keep * f) | (slope <= 0.6 * np.sqrt(d2)))
+    assert ok.sum() < len(ok)  # the radii do cut: pairs within R·max(ρ) are left out
+    i, j, d2, f = i[ok], j[ok], d2[ok], f[ok]
+    W = sp.csr_matrix((2.0 / f ** 2 * mass[i] * mass[j] * np.exp(-d2 / (4 * t * f)), (i, j)),
+                      shape=L.shape)
+    ref = sp.diags(np.asarray(W.sum(axis=1)).ravel()) - W
+    assert L.nnz == ref.nnz and abs(L - ref).max() <= 1e-14 * abs(ref).max()
+    assert (L != L.T).nnz == 0
+    np.testing.assert_allclose(deg, np.asarray(W.sum(axis=1)).ravel(), rtol=1e-13)
+    # the fallback (no slope cut): every candidate within R·max(ρ), cut per pair
+    idx, dist = knn(x, 200)
+    cnt = (dist < R * rho.max()).sum(axis=1)
+    assert (cnt < 200).all()
+    K, _ = kernel_matrix(x, mass, idx, cnt, scale=2.0, t=t, radius=R, rho=rho)
+    G, _ = radius_kernel_matrix(x, mass, scale=2.0, t=t, radius=R, rho=rho)
+    assert K.nnz == G.nnz and abs(K - G).max() <= 1e-14 * abs(G).max()
+    # ρ ≡ 1 is the global kernel to the bit
+    one, _ = radius_kernel_matrix(x, mass, scale=2.0, t=t, radius=R, normals=nrm,
+                                  max_slope=0.6, keep_radius=keep, rho=np.ones(len(x)))
+    plain, _ = radius_kernel_matrix(x, mass, scale=2.0, t=t, radius=R, normals=nrm,
+                                    max_slope=0.6, keep_radius=keep)
+    assert (one != plain).nnz == 0

@@ -303,3 +303,53 @@ def test_a_kernel_wider_than_the_cloud_is_checked_against_the_memory_budget(monk
     with pytest.raises(MemoryBudgetError, match="the kernel matrix .* per point"):
         spcl(cloud, cutoff=1e3)
     assert spcl(cloud).stiffness.nnz > 0  # the default kernel fits easily
+
+
+# ------------------------------------------------------------------ local bandwidth
+def uneven_sphere(n: int, seed: int) -> np.ndarray:
+    """``n`` random points of the unit sphere, 80 % of them on the upper half (4 : 1)."""
+    pool = random_sphere(4 * n, seed)
+    return np.vstack([pool[pool[:, 2] > 0][: int(0.8 * n)],
+                      pool[pool[:, 2] <= 0][: n - int(0.8 * n)]])
+
+
+def test_local_bandwidth_follows_an_uneven_sampling():
+    """One ε is too narrow a kernel where the sampling is sparse: on 6,000 points of a
+    4 : 1 sphere the first 15 non-zero eigenvalues err by 8.2 % (mean) with the global
+    bandwidth and 2.9 % with the local one (seed 0, measured); the rate floor, which the
+    global kernel's sparse half trips (22 points), raises none."""
+    pts = uneven_sphere(6000, seed=0)
+    glob, loc = spcl(pts), spcl(pts, bandwidth="local")
+    err_global = sphere_errors(glob)[:15].mean()
+    err_local = sphere_errors(loc)[:15].mean()
+    assert err_global > 0.07 and err_local < 0.04
+    assert loc.params["rates_raised"] == 0 and glob.params["rates_raised"] > 0
+    lo, hi = loc.params["bandwidth_range"]
+    assert loc.params["bandwidth"] == "local" and 0.4 < lo < 0.8 < 1.3 < hi < 2.5
+    assert (loc.stiffness != loc.stiffness.T).nnz == 0
+    assert abs(loc.stiffness.sum(axis=1)).max() < 1e-9 * abs(loc.stiffness).max()
+
+
+def test_local_bandwidth_changes_little_on_an_even_sampling():
+    """ρ ≈ 1 wherever the density is the average one: on a Fibonacci sphere the kernel
+    factors stay within 2 % of 1 and the eigenvalues within 0.1 % of the global ones."""
+    op = spcl(fibonacci_sphere(5000), bandwidth="local")
+    lo, hi = op.params["bandwidth_range"]
+    assert 0.98 < lo <= hi < 1.02
+    a = eigensystem(op, k=16).values[1:]
+    b = eigensystem(spcl(fibonacci_sphere(5000)), k=16).values[1:]
+    np.testing.assert_allclose(a, b, rtol=1e-3)
+
+
+def test_local_bandwidth_counts_copies_once():
+    pts = uneven_sphere(3000, seed=1)
+    a = eigensystem(spcl(pts, bandwidth="local"), k=12).values
+    doubled = spcl(np.vstack([pts, pts[:400]]), bandwidth="local")
+    assert doubled.params["duplicates_merged"] == 400
+    np.testing.assert_allclose(eigensystem(doubled, k=12).values, a, rtol=1e-9, atol=1e-9)
+
+
+@pytest.mark.parametrize("bad", ["adaptive", None, 1, "Local"])
+def test_bandwidth_must_be_named(bad):
+    with pytest.raises(ValueError, match="bandwidth must be 'global' or 'local'"):
+        spcl(random_sphere(200), bandwidth=bad)

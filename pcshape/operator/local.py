@@ -909,7 +909,7 @@ def coarse_spacings(points, tangents, idx, dist, m, nchunk):
 # kernel matrix assembly (numba)
 # ----------------------------------------------------------------------------------------
 @njit(cache=True, parallel=True)
-def _assemble(points, mass, idx, cnt, scale, inv4t, r2):
+def _assemble(points, mass, rho, idx, cnt, scale, inv4t, r2):
     n = idx.shape[0]
     counts = np.zeros(n, dtype=np.int64)
     for i in _nb.prange(n):
@@ -918,7 +918,7 @@ def _assemble(points, mass, idx, cnt, scale, inv4t, r2):
             q = idx[i, j]
             d = ((points[i, 0] - points[q, 0]) ** 2 + (points[i, 1] - points[q, 1]) ** 2
                  + (points[i, 2] - points[q, 2]) ** 2)
-            if d < r2 and q != i:
+            if d < r2 * (rho[i] * rho[q]) and q != i:
                 c += 1
         counts[i] = c + 1
     indptr = np.zeros(n + 1, dtype=np.int64)
@@ -938,8 +938,9 @@ def _assemble(points, mass, idx, cnt, scale, inv4t, r2):
             # the same expression in row i and row q: W is symmetric to the last bit
             d = ((points[i, 0] - points[q, 0]) ** 2 + (points[i, 1] - points[q, 1]) ** 2
                  + (points[i, 2] - points[q, 2]) ** 2)
-            if d < r2 and q != i:
-                w = scale * (mass[i] * mass[q]) * np.exp(-d * inv4t)
+            f = rho[i] * rho[q]
+            if d < r2 * f and q != i:
+                w = scale / (f * f) * (mass[i] * mass[q]) * np.exp(-d * inv4t / f)
                 cols[c] = q
                 vals[c] = -w
                 tot += w
@@ -955,14 +956,16 @@ def _assemble(points, mass, idx, cnt, scale, inv4t, r2):
 
 
 def kernel_matrix(points: np.ndarray, mass: np.ndarray, idx: np.ndarray, cnt: np.ndarray,
-                  *, scale: float, t: float, radius: float):
+                  *, scale: float, t: float, radius: float, rho: np.ndarray | None = None):
     """The SPCL's Ŵ from candidate neighbours: ``idx[i, :cnt[i]]`` must hold every point
-    within ``radius`` of point i (more are dropped). Returns ``(csr, degree)``."""
+    within ``radius·max(rho)`` of point i (more are dropped). ``rho``: per-point bandwidth
+    factors (see :func:`radius_kernel_matrix`). Returns ``(csr, degree)``."""
     import scipy.sparse as sp
 
     n = len(points)
+    rho = np.ones(n) if rho is None else np.ascontiguousarray(rho, dtype=np.float64)
     indptr, indices, data, deg = _assemble(np.ascontiguousarray(points, dtype=np.float64),
-                                           np.ascontiguousarray(mass, dtype=np.float64),
+                                           np.ascontiguousarray(mass, dtype=np.float64), rho,
                                            np.ascontiguousarray(idx, dtype=np.int64),
                                            np.ascontiguousarray(cnt, dtype=np.int64),
                                            float(scale), 1.0 / (4.0 * t), float(radius) ** 2)
@@ -1011,13 +1014,14 @@ def _cell_out_of_reach(g, px, py, pz, cellc, lo, side, lim):  # pragma: no cover
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _pair_weighted(s, s2, ex, ey, ez, d, ns, r2, max_slope, keep_d2):  # pragma: no cover
+def _pair_weighted(s, s2, ex, ey, ez, d, ns, f, r2, max_slope, keep_d2):  # pragma: no cover
     """True if the pair (s, s2) at offset (ex, ey, ez), d = its squared length, gets a
-    kernel weight. The counting pass and the filling pass both call this one test, which
-    is symmetric in (s, s2) to the bit, so their counts agree exactly."""
-    if d >= r2:
+    kernel weight; ``f`` = ρ_s·ρ_s2 scales the squared radii. The counting pass and the
+    filling pass both call this one test, which is symmetric in (s, s2) to the bit, so
+    their counts agree exactly."""
+    if d >= r2 * f:
         return False
-    if max_slope < 1.0 and d > keep_d2:
+    if max_slope < 1.0 and d > keep_d2 * f:
         # a chord steeper than max_slope against either tangent plane leaves the surface
         # (across a thin part, over a tip): no weight
         si = abs(ex * ns[s, 0] + ey * ns[s, 1] + ez * ns[s, 2])
@@ -1028,8 +1032,8 @@ def _pair_weighted(s, s2, ex, ey, ez, d, ns, r2, max_slope, keep_d2):  # pragma:
 
 
 @njit(cache=True, nogil=True)
-def _row_scan(s, ps, ms, ns, order, starts, ends, cellc, near, nnear, lo, side, scale, inv4t,
-              r2, fill, cols, vals, runs, max_slope, keep_d2):
+def _row_scan(s, ps, ms, ns, rs, rmax, order, starts, ends, cellc, near, nnear, lo, side, scale,
+              inv4t, r2, fill, cols, vals, runs, max_slope, keep_d2):
     """The neighbours closer than √r2 of the point at sorted position s among the cells
     ``near[:nnear]``: their count and (when ``fill``) their columns (original indices, in
     scan order) and weights -scale·m_i·m_q·exp(-d²/4t). Returns the count, the weights'
@@ -1040,9 +1044,9 @@ def _row_scan(s, ps, ms, ns, order, starts, ends, cellc, near, nnear, lo, side, 
     nr = 0
     tot = 0.0
     px = ps[s, 0]; py = ps[s, 1]; pz = ps[s, 2]
-    # a cell whose box lies farther than the radius holds no neighbour (the margin keeps
-    # the test conservative against rounding in the cell assignment)
-    lim = r2 * (1.0 + 1e-9) + 1e-12 * side * side
+    # a cell whose box lies farther than the row's widest reach holds no neighbour (the
+    # margin keeps the test conservative against rounding in the cell assignment)
+    lim = r2 * (rs[s] * rmax) * (1.0 + 1e-9) + 1e-12 * side * side
     for a in range(nnear):
         g = near[a]
         if _cell_out_of_reach(g, px, py, pz, cellc, lo, side, lim):
@@ -1056,10 +1060,13 @@ def _row_scan(s, ps, ms, ns, order, starts, ends, cellc, near, nnear, lo, side, 
             ez = ps[s2, 2] - pz
             # the same expression in rows i and q: W is symmetric to the last bit
             d = ex * ex + ey * ey + ez * ez
-            if not _pair_weighted(s, s2, ex, ey, ez, d, ns, r2, max_slope, keep_d2):
+            f = rs[s] * rs[s2]
+            if not _pair_weighted(s, s2, ex, ey, ez, d, ns, f, r2, max_slope, keep_d2):
                 continue
             if fill:
-                w = scale * (ms[s] * ms[s2]) * np.exp(-d * inv4t)
+                # t_ij = t·ρ_iρ_j with the kernel's constant 1/(4π t_ij²) of that same t:
+                # the per-pair normalisation that keeps a variable bandwidth drift-free
+                w = scale / (f * f) * (ms[s] * ms[s2]) * np.exp(-d * inv4t / f)
                 cols[c] = order[s2]
                 vals[c] = -w
                 tot += w
@@ -1111,14 +1118,14 @@ def _merge_runs(cols, vals, m, runs, nr, tc, tv):
 
 
 @njit(cache=True, nogil=True)
-def _count_after(s, ps, ns, starts, ends, cellc, near, nnear, lo, side, r2, max_slope,
+def _count_after(s, ps, ns, rs, rmax, starts, ends, cellc, near, nnear, lo, side, r2, max_slope,
                  keep_d2, cnt):
     """The pairs (s, s2), s2 > s (cell order), that get a weight (the tests of
     :func:`_row_scan`, which are symmetric to the bit): adds one to ``cnt[s2]`` for each
     and returns how many."""
     c = 0
     px = ps[s, 0]; py = ps[s, 1]; pz = ps[s, 2]
-    lim = r2 * (1.0 + 1e-9) + 1e-12 * side * side
+    lim = r2 * (rs[s] * rmax) * (1.0 + 1e-9) + 1e-12 * side * side
     for a in range(nnear):
         g = near[a]
         if ends[g] <= s + 1:
@@ -1130,7 +1137,8 @@ def _count_after(s, ps, ns, starts, ends, cellc, near, nnear, lo, side, r2, max_
             ey = ps[s2, 1] - py
             ez = ps[s2, 2] - pz
             d = ex * ex + ey * ey + ez * ez
-            if not _pair_weighted(s, s2, ex, ey, ez, d, ns, r2, max_slope, keep_d2):
+            if not _pair_weighted(s, s2, ex, ey, ez, d, ns, rs[s] * rs[s2], r2, max_slope,
+                                  keep_d2):
                 continue
             cnt[s2] += 1
             c += 1
@@ -1138,8 +1146,8 @@ def _count_after(s, ps, ns, starts, ends, cellc, near, nnear, lo, side, r2, max_
 
 
 @njit(cache=True, parallel=True)
-def _grid_counts(ps, ms, ns, order, ukeys, starts, ends, cellc, dims, lo, side, r2, max_slope,
-                 keep_d2, nchunk, nthreads):
+def _grid_counts(ps, ms, ns, rs, rmax, order, ukeys, starts, ends, cellc, dims, lo, side, r2,
+                 max_slope, keep_d2, nchunk, nthreads):
     """Entries of each row of Ŵ (original numbering), diagonal included: the first of two
     passes, so the CSR arrays are allocated once at their final size. Each pair is tested
     once (from its lower cell-order end) and counted for both rows, in per-thread tallies."""
@@ -1153,8 +1161,8 @@ def _grid_counts(ps, ms, ns, order, ukeys, starts, ends, cellc, dims, lo, side, 
         for h in range(ch * ncell // nchunk, (ch + 1) * ncell // nchunk):
             nn = _near_cells(h, ukeys, cellc, dims, near)
             for s in range(starts[h], ends[h]):
-                cnt[s] += _count_after(s, ps, ns, starts, ends, cellc, near, nn, lo, side, r2,
-                                       max_slope, keep_d2, cnt)
+                cnt[s] += _count_after(s, ps, ns, rs, rmax, starts, ends, cellc, near, nn, lo,
+                                       side, r2, max_slope, keep_d2, cnt)
     counts = np.empty(n, dtype=np.int64)
     for s in _nb.prange(n):
         c = 1
@@ -1165,8 +1173,8 @@ def _grid_counts(ps, ms, ns, order, ukeys, starts, ends, cellc, dims, lo, side, 
 
 
 @njit(cache=True, parallel=True)
-def _grid_fill(ps, ms, ns, order, ukeys, starts, ends, cellc, dims, lo, side, scale, inv4t,
-               r2, max_slope, keep_d2, nchunk, indptr, indices, data, deg):
+def _grid_fill(ps, ms, ns, rs, rmax, order, ukeys, starts, ends, cellc, dims, lo, side, scale,
+               inv4t, r2, max_slope, keep_d2, nchunk, indptr, indices, data, deg):
     """Rows of Ŵ, cell by cell: a cell's 27 neighbour cells are looked up once and shared
     by its points; each row (original numbering) gets its columns sorted."""
     n = ps.shape[0]
@@ -1186,9 +1194,9 @@ def _grid_fill(ps, ms, ns, order, ukeys, starts, ends, cellc, dims, lo, side, sc
             nn = _near_cells(h, ukeys, cellc, dims, near)
             for s in range(starts[h], ends[h]):
                 i = order[s]
-                c, tot, nr = _row_scan(s, ps, ms, ns, order, starts, ends, cellc, near, nn, lo,
-                                       side, scale, inv4t, r2, True, cols, vals, runs, max_slope,
-                                       keep_d2)
+                c, tot, nr = _row_scan(s, ps, ms, ns, rs, rmax, order, starts, ends, cellc, near,
+                                       nn, lo, side, scale, inv4t, r2, True, cols, vals, runs,
+                                       max_slope, keep_d2)
                 cols[c] = i  # the diagonal: a run of its own, merged into place
                 vals[c] = tot
                 runs[nr] = c
@@ -1202,20 +1210,28 @@ def _grid_fill(ps, ms, ns, order, ukeys, starts, ends, cellc, dims, lo, side, sc
 
 def radius_kernel_matrix(points: np.ndarray, mass: np.ndarray, *, scale: float, t: float,
                          radius: float, normals: np.ndarray | None = None,
-                         max_slope: float = 1.0, keep_radius: float = 0.0):
+                         max_slope: float = 1.0, keep_radius: float = 0.0,
+                         rho: np.ndarray | None = None):
     """Ŵ (paper eq. Weq, positive semi-definite form) over every pair closer than ``radius``:
     off-diagonal ``-scale·m_i·m_j·exp(-|p_i - p_j|²/4t)``, diagonal the negated row sum.
 
-    Pairs are found on a grid of cells of side ``radius`` (27 cells per point), rows are
-    built in parallel with sorted columns. Returns ``(csr, degree)`` or ``None`` when the
-    grid would need too many cells to index (a cloud with far outliers), for the caller
-    to fall back on a KD-tree.
+    ``rho`` (optional, > 0): per-point bandwidth factors. A pair then has the time
+    t_ij = t·ρ_iρ_j, the constant ``scale``/(ρ_iρ_j)² (that of t_ij), and the radii
+    ``radius`` and ``keep_radius`` times √(ρ_iρ_j); ``None`` is ρ ≡ 1, to the bit.
+
+    Pairs are found on a grid of cells of side ``radius·max(rho)`` (27 cells per point),
+    rows are built in parallel with sorted columns. Returns ``(csr, degree)`` or ``None``
+    when the grid would need too many cells to index (a cloud with far outliers), for the
+    caller to fall back on a KD-tree.
     """
     import scipy.sparse as sp
 
     n = len(points)
+    rho = np.ones(n) if rho is None else np.asarray(rho, dtype=np.float64)
+    rmax = float(rho.max()) if n else 1.0
+    side = float(radius) * rmax
     lo = points.min(axis=0)
-    cell = np.floor((points - lo) / radius).astype(np.int64)
+    cell = np.floor((points - lo) / side).astype(np.int64)
     dims = cell.max(axis=0) + 1
     if float(dims[0]) * float(dims[1]) * float(dims[2]) > 2.0 ** 62:
         return None
@@ -1230,9 +1246,9 @@ def radius_kernel_matrix(points: np.ndarray, mass: np.ndarray, *, scale: float, 
     ms = np.ascontiguousarray(mass[order], dtype=np.float64)
     ns = (np.zeros((n, 3)) if normals is None
           else np.ascontiguousarray(normals[order], dtype=np.float64))
-    grid = (ps, ms, ns, order, ukeys, starts.astype(np.int64), ends.astype(np.int64),
-            np.ascontiguousarray(cellc), dims.astype(np.int64), lo.astype(np.float64),
-            float(radius))
+    rs = np.ascontiguousarray(rho[order], dtype=np.float64)
+    grid = (ps, ms, ns, rs, rmax, order, ukeys, starts.astype(np.int64), ends.astype(np.int64),
+            np.ascontiguousarray(cellc), dims.astype(np.int64), lo.astype(np.float64), side)
     r2 = float(radius) ** 2
     slope = float(max_slope) if normals is not None else 1.0
     keep_d2 = float(keep_radius) ** 2

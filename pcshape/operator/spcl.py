@@ -35,6 +35,11 @@ SLOPE_KEEP = 2.5
 # no point's kernel rate Σ_j W_ij / m_i below this share of the median: a straight
 # boundary's (a half disc) — see floor_rates
 MIN_RATE = 0.5
+#: "local" bandwidth: each point's ε_i² is the mean of A/3 over it and its nearest
+#: BANDWIDTH_NEIGHBORS - 1 (the global ε's reading, made local), kept within a factor
+#: BANDWIDTH_RANGE of ε either way (the cell grid's side follows the widest kernel)
+BANDWIDTH_NEIGHBORS = 32
+BANDWIDTH_RANGE = 4.0
 # √t ≥ COARSE_REACH × the coarse spacing (see _coarse_spacing, docs/operator.md): the
 # Gaussian's second-moment sum over lines of spacing b then errs by ≈ 2e^{-u}(2u-1) with
 # u = 4π²t/b² = 8, i.e. 1% (at today's √t = 0.3 b it is 35%).
@@ -125,7 +130,7 @@ def _query_size(n_neighbors: int, kernel_width: float, cutoff: float, epsilon: f
 
 
 def floor_rates(stiffness: Any, mass: np.ndarray, min_rate: float = MIN_RATE,
-                group: np.ndarray | None = None):
+                group: np.ndarray | None = None, rho: np.ndarray | None = None):
     """Raise the points whose kernel rate falls below ``min_rate`` × the median rate.
 
     A point's rate Σ_j W_ij / m_i = S Σ_j m_j e^{-d_ij²/4t} is the kernel's quadrature of the
@@ -146,8 +151,10 @@ def floor_rates(stiffness: Any, mass: np.ndarray, min_rate: float = MIN_RATE,
     weights out and the median counts each distinct point once, so a doubled cloud is raised
     exactly where the cloud is (its spectrum is the cloud's; counting the copies' weights,
     their rates came out 0-59 % high and other points were raised, moving the eigenvalues of
-    a doubled mechanical part by 1e-3). Returns ``(stiffness, degree, raised)``; the matrix
-    is returned unchanged when no point is below the floor.
+    a doubled mechanical part by 1e-3). ``rho``: the per-point bandwidth factors of a local
+    bandwidth, under which a resolved point's rate is 1/(t ρ_i²) rather than 1/t; the rates
+    are compared as ρ_i² × rate. Returns ``(stiffness, degree, raised)``; the matrix is
+    returned unchanged when no point is below the floor.
     """
     deg = stiffness.diagonal()
     n = len(deg)
@@ -159,6 +166,8 @@ def floor_rates(stiffness: Any, mass: np.ndarray, min_rate: float = MIN_RATE,
         # off-diagonal weights are negative: adding them takes the copies' share out
         kernel_deg = deg + np.bincount(rows[twins], weights=stiffness.data[twins], minlength=n)
     rate = np.divide(kernel_deg, mass, out=np.zeros(n), where=mass > 0)
+    if rho is not None:
+        rate *= rho * rho
     connected = rate > 0
     if min_rate <= 0.0 or not connected.any():
         return stiffness, deg, 0
@@ -192,15 +201,17 @@ def floor_rates(stiffness: Any, mass: np.ndarray, min_rate: float = MIN_RATE,
 
 def _kernel(pts: np.ndarray, mass: np.ndarray, table: tuple[np.ndarray, np.ndarray] | None,
             *, scale: float, t: float, radius: float, normals: np.ndarray | None = None,
-            max_slope: float = 1.0, keep_radius: float = 0.0):
-    """Ŵ over all pairs closer than ``radius``: on a cell grid (with the slope cut), or, for
-    a cloud too spread out to grid (far outliers), from KD-tree queries (without it)."""
+            max_slope: float = 1.0, keep_radius: float = 0.0, rho: np.ndarray | None = None):
+    """Ŵ over all pairs closer than ``radius`` (times √(ρ_iρ_j) with per-point bandwidth
+    factors ``rho``): on a cell grid (with the slope cut), or, for a cloud too spread out to
+    grid (far outliers), from KD-tree queries (without it)."""
     n = len(pts)
     out = radius_kernel_matrix(pts, mass, scale=scale, t=t, radius=radius, normals=normals,
-                               max_slope=max_slope, keep_radius=keep_radius)
+                               max_slope=max_slope, keep_radius=keep_radius, rho=rho)
     if out is not None:
         return out
-    slack = radius * (1.0 + 1e-9)  # candidates; the exact cut is made on recomputed distances
+    reach = radius * (1.0 if rho is None else float(rho.max()))
+    slack = reach * (1.0 + 1e-9)  # candidates; the exact cut is made on recomputed distances
     if table is None:
         rows, cols, _ = kernel_pairs(pts, slack)
         order = np.argsort(rows, kind="stable")
@@ -210,7 +221,7 @@ def _kernel(pts: np.ndarray, mass: np.ndarray, table: tuple[np.ndarray, np.ndarr
         start = np.concatenate([[0], np.cumsum(cnt)[:-1]])
         pos = np.arange(len(rows)) - np.repeat(start, cnt)
         idx[rows[order], pos] = cols[order]
-        return kernel_matrix(pts, mass, idx, cnt, scale=scale, t=t, radius=radius)
+        return kernel_matrix(pts, mass, idx, cnt, scale=scale, t=t, radius=radius, rho=rho)
     idx, dist = table
     cnt = (dist < slack).sum(axis=1)
     full = np.nonzero((cnt == idx.shape[1]) & (idx.shape[1] < n - 1))[0]
@@ -233,7 +244,7 @@ def _kernel(pts: np.ndarray, mass: np.ndarray, table: tuple[np.ndarray, np.ndarr
             idx[full, :k] = np.where(found, np.take_along_axis(i2, order, axis=1), idx[full, :k])
             cnt[full] = np.minimum(c2, k)
             full = full[(c2 >= k) & (k < n - 1)]
-    return kernel_matrix(pts, mass, idx, cnt, scale=scale, t=t, radius=radius)
+    return kernel_matrix(pts, mass, idx, cnt, scale=scale, t=t, radius=radius, rho=rho)
 
 
 def _coarse_spacing(pts: np.ndarray, tangents: np.ndarray, idx: np.ndarray, dist: np.ndarray,
@@ -310,6 +321,36 @@ def _trim_mean(a: np.ndarray, cut: float) -> float:
     return float(np.mean(np.partition(a, (lo, hi - 1))[lo:hi]))
 
 
+def local_bandwidth(points: np.ndarray, mass: np.ndarray, group: np.ndarray | None = None, *,
+                    k: int = BANDWIDTH_NEIGHBORS, limit: float = BANDWIDTH_RANGE) -> np.ndarray:
+    """Per-point bandwidth factors ρ_i = ε_i / ε for the SPCL's ``bandwidth="local"``.
+
+    ε_i² is the mean mass A/3 over point i and its ``k`` - 1 nearest (distinct) points: the
+    reading of the global ε (√ of the trimmed mean of A/3), made local, so ρ ≈ 1 wherever
+    the sampling is as dense as on average and follows the spacing where it is not. Mean
+    rather than median: the mass of a random sampling is skewed, and a median shrinks every
+    kernel (sphere: 2.8 % mean eigenvalue error against 2.0 %). ρ is kept within
+    [1/``limit``, ``limit``]. Copies of a point (``group``) count once, with their summed mass.
+    """
+    if group is None:
+        upts, umass = points, mass
+    else:
+        first = np.unique(group, return_index=True)[1]
+        upts = points[first]
+        umass = np.bincount(group, weights=mass)[group[first]]
+    n = len(upts)
+    kk = int(min(k, n))
+    _, idx = cKDTree(upts).query(upts, k=kk, workers=-1)
+    local = umass[idx.reshape(n, kk)].mean(axis=1)
+    rho = np.sqrt(local / _trim_mean(umass, 0.02))
+    rho = np.clip(rho, 1.0 / limit, limit)
+    if group is None:
+        return rho
+    where = np.empty(int(group.max()) + 1, dtype=np.int64)
+    where[group[first]] = np.arange(n)
+    return rho[where[group]]
+
+
 def _geometry(pts: np.ndarray, n_neighbors: int, source: str | None, area: str = "3d",
               n_query: int = 96) -> _Geometry:
     """Local geometry shared by the SPCL and the PCDL, duplicate-safe.
@@ -371,7 +412,7 @@ def spcl(cloud: Any, *, n_neighbors: int = N_NEIGHBORS, kernel_width: float = KE
          cutoff: float = CUTOFF, epsilon: float | None = None,
          truncation_correction: bool = True, area: str = "3d",
          max_slope: float = MAX_SLOPE, slope_keep: float = SLOPE_KEEP,
-         min_rate: float = MIN_RATE) -> LaplaceOperator:
+         min_rate: float = MIN_RATE, bandwidth: str = "global") -> LaplaceOperator:
     """The Symmetric Point Cloud Laplacian (paper eqs. Weq and W-hat).
 
     Parameters
@@ -415,6 +456,14 @@ def spcl(cloud: Any, *, n_neighbors: int = N_NEIGHBORS, kernel_width: float = KE
         Floor on each point's kernel rate Σ_j W_ij / m_i, as a share of the median rate
         (:func:`floor_rates`): ½, a straight boundary's. Points below it lie at the ends of
         parts thinner than the kernel; their weights are scaled up to the floor. 0 disables.
+    bandwidth : {"global", "local"}
+        ``"global"`` (the paper's): one t for every pair. ``"local"``: the kernel follows
+        the local spacing, t_ij = t·ρ_iρ_j with ρ_i = ε_i/ε from :func:`local_bandwidth`,
+        each pair with the constant 1/(4π t_ij²) of its own t, which keeps the estimate
+        free of the drift term a variable bandwidth otherwise adds; the cut-off and
+        ``slope_keep`` radii scale alike. For unevenly sampled clouds (depth scans): on a
+        sphere 4 : 1 denser on one half, mean eigenvalue error 8.6 % → 2.5 %
+        (docs/operator.md, "Uneven sampling").
 
     Returns
     -------
@@ -433,6 +482,8 @@ def spcl(cloud: Any, *, n_neighbors: int = N_NEIGHBORS, kernel_width: float = KE
     min_rate = real(min_rate, "min_rate", 0.0, 1.0)
     if not isinstance(area, str) or area not in ("3d", "plane"):
         raise ValueError(f"area must be '3d' or 'plane', got {area!r}")
+    if not isinstance(bandwidth, str) or bandwidth not in ("global", "local"):
+        raise ValueError(f"bandwidth must be 'global' or 'local', got {bandwidth!r}")
     geo = _geometry(pts, n_neighbors, source, area,
                     n_query=_query_size(n_neighbors, kernel_width, cutoff, epsilon))
     areas, mass = geo.areas, geo.mass
@@ -462,12 +513,13 @@ def spcl(cloud: Any, *, n_neighbors: int = N_NEIGHBORS, kernel_width: float = KE
     scale = 1.0 / (4.0 * math.pi * t * t)
     if truncation_correction:
         scale /= truncation_factor(cutoff)
+    rho = local_bandwidth(pts, mass, geo.group) if bandwidth == "local" else None
     L, deg = _kernel(pts, mass, geo.table, scale=scale, t=t, radius=radius, normals=geo.normals,
                      max_slope=max_slope,
                      # pairs beyond the reach get no weight anyway: the same operator, and
                      # slope_keep=1e300 no longer overflows when squared
-                     keep_radius=min(slope_keep * epsilon, radius))
-    L, deg, raised = floor_rates(L, mass, min_rate, group=geo.group)
+                     keep_radius=min(slope_keep * epsilon, radius), rho=rho)
+    L, deg, raised = floor_rates(L, mass, min_rate, group=geo.group, rho=rho)
     isolated = int((deg == 0).sum())
     if isolated:
         warnings.warn(f"{isolated} point(s) have no neighbour within the kernel's cut-off "
@@ -478,7 +530,9 @@ def spcl(cloud: Any, *, n_neighbors: int = N_NEIGHBORS, kernel_width: float = KE
               "epsilon_given": epsilon_given, "t": t,
               "truncation_correction": bool(truncation_correction), "area": area,
               "max_slope": float(max_slope), "slope_keep": float(slope_keep),
-              "min_rate": float(min_rate), "rates_raised": raised}
+              "min_rate": float(min_rate), "rates_raised": raised, "bandwidth": bandwidth}
+    if rho is not None:
+        params["bandwidth_range"] = [float(rho.min()), float(rho.max())]
     if coarse is not None:
         params["coarse_spacing"] = coarse
     if geo.n_duplicates:
