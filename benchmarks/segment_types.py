@@ -55,10 +55,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--noise", type=float, default=0.5, help="p of the noisy copies")
     ap.add_argument("--even", action="store_true",
                     help="even (farthest-point) sampling instead of the dataset's random one")
+    ap.add_argument("--bandwidth", choices=("global", "local"), default="global",
+                    help="the SPCL's kernel bandwidth (pcshape.spcl)")
     args = ap.parse_args(argv)
     sampling = "even (farthest-point from 6n random)" if args.even else "random"
     print(f"ball_and_cube, {args.n} points, {args.balls} ball(s), {sampling} sampling; "
-          f"noisy copies p = {args.noise}")
+          f"noisy copies p = {args.noise}; {args.bandwidth} bandwidth")
     print(" seed  noise  segs  types  ok   balance K=2 / K=3   balls          near corners"
           "                  far corners")
     ok_runs = 0
@@ -72,7 +74,8 @@ def main(argv: list[str] | None = None) -> int:
                 cloud = cloud.with_noise(args.noise, seed=seed + 1)
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
-                seg = pcshape.segment(cloud)
+                op = pcshape.spcl(cloud, bandwidth=args.bandwidth)
+                seg = pcshape.segment(cloud, op=op)
             ty = pcshape.group_segments(seg, n_types="auto")
             part = cloud.fields["part"][seg.peak]
             corner, ball = part == 0, part > 0
