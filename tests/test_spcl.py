@@ -351,5 +351,19 @@ def test_local_bandwidth_counts_copies_once():
 
 @pytest.mark.parametrize("bad", ["adaptive", None, 1, "Local"])
 def test_bandwidth_must_be_named(bad):
-    with pytest.raises(ValueError, match="bandwidth must be 'global' or 'local'"):
+    with pytest.raises(ValueError, match="bandwidth must be 'global', 'local' or 'auto'"):
         spcl(random_sphere(200), bandwidth=bad)
+
+
+def test_auto_bandwidth_goes_local_only_where_the_density_varies():
+    """The 95th / 5th percentile of ρ: 1.3 on an even random sphere (global, the very same
+    operator), 2.4 on the 4 : 1 one (local, the very same operator as asked for)."""
+    even, uneven = random_sphere(4000, seed=2), uneven_sphere(4000, seed=2)
+    a = spcl(even, bandwidth="auto")
+    assert a.params["bandwidth_used"] == "global" and a.params["density_spread"] < 1.5
+    assert (a.stiffness != spcl(even).stiffness).nnz == 0
+    b = spcl(uneven, bandwidth="auto")
+    assert b.params["bandwidth_used"] == "local" and b.params["density_spread"] > 2.0
+    assert b.params["bandwidth"] == "auto"
+    assert (b.stiffness != spcl(uneven, bandwidth="local").stiffness).nnz == 0
+    assert "density_spread" not in spcl(even).params

@@ -40,6 +40,10 @@ MIN_RATE = 0.5
 #: BANDWIDTH_RANGE of ε either way (the cell grid's side follows the widest kernel)
 BANDWIDTH_NEIGHBORS = 32
 BANDWIDTH_RANGE = 4.0
+#: "auto" bandwidth: local when the 95th / 5th percentile of ρ exceeds this. Even random
+#: samplings give 1.30-1.34 (a 32-point mean's noise: the sphere, the armadillo's, cow's and
+#: fandisk's area samples); the 4 : 1 sphere 2.39, depth scans 1.1-5.4 (docs/operator.md)
+AUTO_SPREAD = 2.0
 # √t ≥ COARSE_REACH × the coarse spacing (see _coarse_spacing, docs/operator.md): the
 # Gaussian's second-moment sum over lines of spacing b then errs by ≈ 2e^{-u}(2u-1) with
 # u = 4π²t/b² = 8, i.e. 1% (at today's √t = 0.3 b it is 35%).
@@ -456,14 +460,16 @@ def spcl(cloud: Any, *, n_neighbors: int = N_NEIGHBORS, kernel_width: float = KE
         Floor on each point's kernel rate Σ_j W_ij / m_i, as a share of the median rate
         (:func:`floor_rates`): ½, a straight boundary's. Points below it lie at the ends of
         parts thinner than the kernel; their weights are scaled up to the floor. 0 disables.
-    bandwidth : {"global", "local"}
+    bandwidth : {"global", "local", "auto"}
         ``"global"`` (the paper's): one t for every pair. ``"local"``: the kernel follows
         the local spacing, t_ij = t·ρ_iρ_j with ρ_i = ε_i/ε from :func:`local_bandwidth`,
         each pair with the constant 1/(4π t_ij²) of its own t, which keeps the estimate
         free of the drift term a variable bandwidth otherwise adds; the cut-off and
         ``slope_keep`` radii scale alike. For unevenly sampled clouds (depth scans): on a
         sphere 4 : 1 denser on one half, mean eigenvalue error 8.6 % → 2.5 %
-        (docs/operator.md, "Uneven sampling").
+        (docs/operator.md, "Uneven sampling"). ``"auto"``: local where the density varies,
+        i.e. the 95th / 5th percentile of ρ exceeds ``AUTO_SPREAD`` (2; even random
+        samplings give about 1.3), else global. ``params["bandwidth_used"]`` says which.
 
     Returns
     -------
@@ -482,8 +488,8 @@ def spcl(cloud: Any, *, n_neighbors: int = N_NEIGHBORS, kernel_width: float = KE
     min_rate = real(min_rate, "min_rate", 0.0, 1.0)
     if not isinstance(area, str) or area not in ("3d", "plane"):
         raise ValueError(f"area must be '3d' or 'plane', got {area!r}")
-    if not isinstance(bandwidth, str) or bandwidth not in ("global", "local"):
-        raise ValueError(f"bandwidth must be 'global' or 'local', got {bandwidth!r}")
+    if not isinstance(bandwidth, str) or bandwidth not in ("global", "local", "auto"):
+        raise ValueError(f"bandwidth must be 'global', 'local' or 'auto', got {bandwidth!r}")
     geo = _geometry(pts, n_neighbors, source, area,
                     n_query=_query_size(n_neighbors, kernel_width, cutoff, epsilon))
     areas, mass = geo.areas, geo.mass
@@ -513,7 +519,13 @@ def spcl(cloud: Any, *, n_neighbors: int = N_NEIGHBORS, kernel_width: float = KE
     scale = 1.0 / (4.0 * math.pi * t * t)
     if truncation_correction:
         scale /= truncation_factor(cutoff)
-    rho = local_bandwidth(pts, mass, geo.group) if bandwidth == "local" else None
+    rho = spread = None
+    if bandwidth != "global":
+        rho = local_bandwidth(pts, mass, geo.group)
+        lo, hi = np.percentile(rho, [5.0, 95.0])
+        spread = float(hi / lo)
+        if bandwidth == "auto" and spread <= AUTO_SPREAD:
+            rho = None
     L, deg = _kernel(pts, mass, geo.table, scale=scale, t=t, radius=radius, normals=geo.normals,
                      max_slope=max_slope,
                      # pairs beyond the reach get no weight anyway: the same operator, and
@@ -530,7 +542,10 @@ def spcl(cloud: Any, *, n_neighbors: int = N_NEIGHBORS, kernel_width: float = KE
               "epsilon_given": epsilon_given, "t": t,
               "truncation_correction": bool(truncation_correction), "area": area,
               "max_slope": float(max_slope), "slope_keep": float(slope_keep),
-              "min_rate": float(min_rate), "rates_raised": raised, "bandwidth": bandwidth}
+              "min_rate": float(min_rate), "rates_raised": raised, "bandwidth": bandwidth,
+              "bandwidth_used": "global" if rho is None else "local"}
+    if spread is not None:
+        params["density_spread"] = spread
     if rho is not None:
         params["bandwidth_range"] = [float(rho.min()), float(rho.max())]
     if coarse is not None:
