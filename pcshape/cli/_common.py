@@ -62,6 +62,33 @@ def add_operator_argument(parser: argparse.ArgumentParser, flag: str = "--method
                              "point-cloud Laplacian; robust needs the extra pcshape[robust])")
 
 
+BANDWIDTHS = ("global", "local")
+
+
+def add_bandwidth_argument(parser: argparse.ArgumentParser) -> None:
+    """``--bandwidth global|local``: the SPCL's kernel width (``pcshape.spcl(bandwidth=)``)."""
+    parser.add_argument("--bandwidth", choices=BANDWIDTHS, default="global",
+                        help="SPCL kernel width: global (default, the paper's one width for "
+                             "the whole cloud) or local (each point's follows its spacing); "
+                             "local for unevenly sampled clouds such as depth scans (density "
+                             "varying by more than about 2:1; docs/operator.md); spcl only")
+
+
+def operator_options(method: str, bandwidth: str, flag: str = "--method") -> dict[str, Any]:
+    """The keyword arguments of ``pcshape.laplacian(cloud, method, ...)`` that
+    ``--bandwidth`` gives: none for the default, so that every operator is built exactly as
+    without the option. ``InputError`` (exit 2, one line) for ``--bandwidth local`` with an
+    operator other than the SPCL, which has no such setting: it would be ignored silently."""
+    if bandwidth == "global":
+        return {}
+    if method != "spcl":
+        from ..errors import InputError
+
+        raise InputError(f"--bandwidth {bandwidth} applies to {flag} spcl only, not {method} "
+                         "(the SPCL's kernel width)")
+    return {"bandwidth": bandwidth}
+
+
 def error(message: str) -> None:
     # keep it one line whatever the message holds
     message = " ".join(str(message).split())

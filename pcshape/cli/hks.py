@@ -3,9 +3,9 @@ from __future__ import annotations
 
 import argparse
 
-from ._common import (Stages, about_file, add_fast_argument, add_operator_argument,
-                      beside_input_fields, check_output_path, load_cloud, parse_positive_float,
-                      parse_positive_int)
+from ._common import (Stages, about_file, add_bandwidth_argument, add_fast_argument,
+                      add_operator_argument, beside_input_fields, check_output_path, load_cloud,
+                      operator_options, parse_positive_float, parse_positive_int)
 
 HELP = "heat kernel signature: SPCL operator, eigensystem, HKS per point, written to a PLY"
 EXAMPLE = """\
@@ -37,6 +37,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                       help=f"N log-spaced times over the spectrum's range (default {DEFAULT_TIMES} "
                            "when no -t is given)")
     add_operator_argument(parser)
+    add_bandwidth_argument(parser)
     parser.add_argument("--scale", choices=("none", "max", "trace"), default="none",
                         help="HKS scaling: none; max (each t scaled to a maximum of 1, as the "
                              "paper plots it); trace (divided by the heat trace, Sun et al.)")
@@ -83,10 +84,11 @@ def subsample_for(cloud, n_sub: int | None, stages: Stages):
 def compute(cloud, *, k: int, t=None, n_times: int | None = None, method: str = "spcl",
             scale: str = "none", normalize: bool = True, stages: Stages | None = None,
             cache=None, eigen: str = "exact", subsample_option: str | None = None,
-            n_full: int | None = None):
+            n_full: int | None = None, bandwidth: str = "global"):
     """Operator, eigensystem and HKS of ``cloud``: returns ``(op, eig, times, hks (n, len(t)))``.
 
     Shared by ``pcshape hks`` and ``pcshape example`` so that both run exactly one code path.
+    ``bandwidth``: the SPCL's kernel width (``--bandwidth``; "local" only with the SPCL).
     ``subsample_option``: the command's subsampling option, named by the memory refusal.
     ``n_full``: the points of the whole cloud when ``cloud`` may be its subsample: the memory
     check then also counts the interpolation to every point (and the suggested subsample
@@ -110,7 +112,7 @@ def compute(cloud, *, k: int, t=None, n_times: int | None = None, method: str = 
                      n_full=n_full, command="hks" if n_full is not None else None)
     work = cloud.normalized() if normalize else cloud
     with stage("operator"):
-        op = laplacian(work, method=method)
+        op = laplacian(work, method=method, **operator_options(method, bandwidth))
     with stage("eigensystem") as report:
         eig = eigensystem(op, k=k, method=eigen, progress=report, cache=cache)
     if t is None:
@@ -152,6 +154,7 @@ def run(args: argparse.Namespace) -> int:
         check_output_path(args.save_eig, suffixes=(".npz",))
     if args.png is not None:
         check_output_path(args.png, suffixes=(".png",))
+    operator_options(args.method, args.bandwidth)  # --bandwidth local without spcl: refused now
     with stages.stage("read"):
         cloud = load_cloud(args.file)
     with about_file(args.file):
@@ -161,7 +164,8 @@ def run(args: argparse.Namespace) -> int:
                                     n_times=args.times, method=args.method, scale=args.scale,
                                     normalize=args.normalize, stages=stages,
                                     cache=args.cache, eigen=args.eigen,
-                                    subsample_option="--subsample", n_full=len(cloud))
+                                    subsample_option="--subsample", n_full=len(cloud),
+                                    bandwidth=args.bandwidth)
         if sub is not None:
             from ..solvers import interpolation_matrix
 
@@ -185,6 +189,7 @@ def run(args: argparse.Namespace) -> int:
                                label="HKS", clip=1)
     stages.note(f"wrote {out}: {len(cloud)} points, {len(times)} HKS field(s) "
                 f"(t = {', '.join(f'{t:.3g}' for t in times)}), k = {eig.k}, operator {op.method}"
+                + (f" ({args.bandwidth} bandwidth)" if args.bandwidth != "global" else "")
                 + ("" if sub is None else
                    f"; solved on a {len(sub.index)}-point voxel subsample, interpolated"))
     if args.save_eig is not None:

@@ -6,7 +6,8 @@ import os
 import sys
 import warnings
 
-from ._common import Stages, add_operator_argument, check_output_path, parse_positive_float
+from ._common import (Stages, add_bandwidth_argument, add_operator_argument, check_output_path,
+                      operator_options, parse_positive_float)
 
 HELP = "shape database: a descriptor of every cloud/mesh file, on Dask, resumable (kill -9 safe)"
 EXAMPLE = """\
@@ -77,6 +78,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "invariant; box: the paper's axis-aligned unit box, which moves "
                              "with a rotation; docs/similarity.md)")
     add_operator_argument(parser)
+    add_bandwidth_argument(parser)
     parser.add_argument("-k", type=_int_at_least(MIN_K), default=100,
                         help="eigenpairs per shape (default 100)")
     parser.add_argument("--mesh-points", choices=("area", "vertices"), default="area",
@@ -98,7 +100,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from ..batch import index_files
 
+    if operator_options(args.method, args.bandwidth) and args.descriptor == "d2":
+        from ..errors import InputError
+
+        # d2 is a distance histogram: the option would be ignored silently
+        raise InputError(f"--bandwidth {args.bandwidth} applies to the spectral descriptors; "
+                         "--descriptor d2 builds no operator")
+    # the index records the bandwidth in its build: 'pcshape query' describes with it
     build = {"descriptor": args.descriptor, "method": args.method, "k": args.k,
+             "bandwidth": args.bandwidth,
              "mesh_points": args.mesh_points, "mesh_samples": args.mesh_samples}
     if args.t is not None:
         if args.descriptor != "feature_vector":

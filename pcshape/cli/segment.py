@@ -4,9 +4,10 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from ._common import (Stages, about_file, add_fast_argument, add_operator_argument,
-                      beside_input_fields, check_output_path, drop_stale_viewer, load_cloud,
-                      parse_positive_float, parse_positive_int)
+from ._common import (Stages, about_file, add_bandwidth_argument, add_fast_argument,
+                      add_operator_argument, beside_input_fields, check_output_path,
+                      drop_stale_viewer, load_cloud, operator_options, parse_positive_float,
+                      parse_positive_int)
 from .hks import subsample_arg, subsample_for
 
 HELP = "segment a point cloud (persistence of HKS maxima, heat walk or curvature) into parts"
@@ -84,6 +85,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("-k", type=parse_positive_int, default=None,
                         help=f"number of eigenpairs (default {DEFAULT_K}; clamped to the cloud)")
     add_operator_argument(parser, "--operator")
+    add_bandwidth_argument(parser)
     parser.add_argument("--nu", type=parse_positive_int, default=None,
                         help=f"persistence only: neighbours per point in the segmentation graph "
                              f"(default {DEFAULT_NU})")
@@ -122,6 +124,8 @@ def segments_summary(seg: Any, types: Any, to_input: Any) -> dict[str, Any]:
         "tau": _json_float(seg.params.get("tau", float("nan"))),
         "t": _json_float(seg.params.get("t", float("nan"))),
         "k": seg.params.get("k"), "operator": seg.params.get("operator"),
+        # the SPCL's kernel width (null for the other operators, which have none)
+        "bandwidth": seg.params.get("bandwidth"),
         # the heat walk's dissipator region (its id, or null when none formed or, with
         # "dissipator_removed": true, --remove-outliers dropped it): not a part
         **({"dissipator": (None if seg.params["dissipator"] is None
@@ -216,6 +220,18 @@ def run(args: argparse.Namespace) -> int:
                          "--subsample: a voxel subsample); choose one")
     if args.nu is not None and args.method != "persistence":
         raise InputError(f"--nu applies to --method persistence only, not {args.method}")
+    op_options = operator_options(args.operator, args.bandwidth, "--operator")
+    if op_options and args.method == "curvature":
+        # measured: a 1500-point cube's labels are the same under both bandwidths
+        raise InputError(f"--bandwidth {args.bandwidth} cannot be used with --method curvature: "
+                         "it reads the operator's normals and neighbours only, which the "
+                         "kernel width does not change")
+    if op_options and args.decimate is not None:
+        # the walk builds its own operator on the samples (heatwalk.py), of the same method
+        # and the default width: the option would be lost there
+        raise InputError(f"--bandwidth {args.bandwidth} cannot be used with --decimate: the "
+                         "walk builds its own operator on the samples, with the global "
+                         "bandwidth (use --subsample N instead)")
     # the curvature segmentation solves no eigensystem; a decimated walk solves its own, exact
     # and uncached, on the samples
     no_eig = ("--method curvature" if args.method == "curvature" else
@@ -260,7 +276,7 @@ def run(args: argparse.Namespace) -> int:
             check_run_budget(n_work, k_used, fast=args.eigen == "fast",
                              subsample_option="--subsample", n_full=n, command="segment")
         with stages.stage("operator"):
-            op = laplacian(work, method=args.operator)
+            op = laplacian(work, method=args.operator, **op_options)
         eig = None
         if need_eig:
             with stages.stage("eigensystem") as report:

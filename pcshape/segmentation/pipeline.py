@@ -225,7 +225,9 @@ def segment(cloud: Any, method: Method = "persistence", *, n_segments: int | Non
     Returns
     -------
     Segmentation
-        ``params`` also records ``t``, ``k`` and ``operator``.
+        ``params`` also records ``t``, ``k``, ``operator`` and, for an SPCL, its
+        ``bandwidth`` (``op=pcshape.spcl(cloud, bandwidth="local")`` segments with the
+        local kernel width).
     """
     from ..operator import laplacian
     from ..spectrum import eigensystem
@@ -308,6 +310,10 @@ def segment(cloud: Any, method: Method = "persistence", *, n_segments: int | Non
     if need_eig and eig is None:
         eig = eigensystem(op, k, method=eigen)
     extra: dict[str, Any] = {"operator": getattr(op, "method", operator or "spcl")}
+    op_record = getattr(op, "params", None)
+    if isinstance(op_record, dict) and "bandwidth" in op_record:
+        # the SPCL's kernel width ("global" or "local"): the same operator name covers both
+        extra["bandwidth"] = op_record["bandwidth"]
     if need_eig:
         if t is None:
             t = default_t(eig)

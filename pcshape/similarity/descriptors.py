@@ -888,7 +888,8 @@ def _params_hint(diff: list[str]) -> str:
                  "op=, the operator the eigensystem came from, as describe() does")
     if "operator_params" in diff:
         hint += ("; operator_params are the operator's non-default settings: build both "
-                 "operators alike (describe() and pcshape index use the defaults)")
+                 "operators alike (describe() and pcshape index use the defaults but for the "
+                 "build's bandwidth, pcshape index --bandwidth)")
     return hint
 
 

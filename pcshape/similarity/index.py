@@ -411,7 +411,8 @@ _NOT_OF_A_BUILD = {"parts": "the shape's own parts (op given)",
 def _check_params(kind: str, params: dict[str, Any], build: dict[str, Any]) -> None:
     """ValueError unless ``params`` (the entries' descriptor parameters) are what ``build``
     gives: its ``descriptor_params`` over the descriptor's defaults, its ``method`` as the
-    operator and its ``k`` as the eigenpairs. An index whose two records disagree loaded, and
+    operator, its ``k`` as the eigenpairs and its non-default ``bandwidth`` as the
+    ``operator_params``. An index whose two records disagree loaded, and
     every query with a file failed with "descriptor built with incompatible parameters".
 
     Only the keys ``params`` has are compared (descriptors made by hand may record fewer);
@@ -435,6 +436,11 @@ def _check_params(kind: str, params: dict[str, Any], build: dict[str, Any]) -> N
     for key in sorted(set(params) & set(_NOT_OF_A_BUILD)):
         if key not in expected:
             diff.append(f"{key}={params[key]!r} (the build gives {_NOT_OF_A_BUILD[key]})")
+    # a build of other operator settings (bandwidth "local") gives every spectral
+    # descriptor its operator_params: a record of the operator without them is of the defaults
+    if "operator" in params and "operator_params" in expected and "operator_params" not in params:
+        diff.append(f"operator_params absent, the operator's defaults (the build gives "
+                    f"{expected['operator_params']!r})")
     if diff:
         raise ValueError("the descriptors' parameters disagree with the build parameters the "
                          f"index records: {'; '.join(diff)}")

@@ -21,6 +21,9 @@ DEFAULT_BUILD: dict[str, Any] = {
     # with λ_100 ≈ 2000-2350 on unit-box PSB clouds); docs/similarity.md
     "descriptor_params": {"t": 0.005},
     "method": "spcl",        # Laplacian (pcshape.laplacian)
+    # the SPCL's kernel width (pcshape.spcl): "local" follows the spacing, for unevenly
+    # sampled shapes; descriptors of a "local" build record operator_params {"bandwidth": ...}
+    "bandwidth": "global",
     "k": 100,                # eigenpairs (the PSB retrieval benchmark's choice, docs/similarity.md)
     "mesh_points": "area",   # meshes: "area" samples or their "vertices"
     "mesh_samples": 5000,    # number of area samples per mesh
@@ -42,7 +45,9 @@ def build_params(**overrides: Any) -> dict[str, Any]:
     ``{"scale": "box", "t": 0.005}``.
 
     ``ValueError`` for an unknown build parameter or descriptor, ``k`` under
-    :data:`MIN_K`, ``mesh_samples`` under :data:`MIN_MESH_SAMPLES`, and ``descriptor_params``
+    :data:`MIN_K`, ``mesh_samples`` under :data:`MIN_MESH_SAMPLES`, a ``bandwidth`` other
+    than ``"global"`` or ``"local"`` (``"local"`` with a ``method`` other than ``"spcl"``,
+    which has no such setting), and ``descriptor_params``
     the descriptor has no parameter of (or, for the feature vector, ``t`` above ``t_max``):
     refused here, before any shape is described, rather than by every shape in turn.
     """
@@ -64,6 +69,11 @@ def build_params(**overrides: Any) -> dict[str, Any]:
         raise ValueError(f"unknown descriptor {build['descriptor']!r}; choose one of {', '.join(KINDS)}")
     if build["mesh_points"] not in ("area", "vertices"):
         raise ValueError(f"mesh_points must be 'area' or 'vertices', got {build['mesh_points']!r}")
+    if build["bandwidth"] not in ("global", "local"):
+        raise ValueError(f"bandwidth must be 'global' or 'local', got {build['bandwidth']!r}")
+    if build["bandwidth"] != "global" and build["method"] != "spcl":
+        raise ValueError(f"bandwidth={build['bandwidth']!r} applies to method 'spcl' only, not "
+                         f"{build['method']!r} (the SPCL's kernel width)")
     if int(build["k"]) < MIN_K:
         raise ValueError(f"k must be >= {MIN_K}, got {build['k']}")
     if int(build["mesh_samples"]) < MIN_MESH_SAMPLES:
@@ -106,22 +116,36 @@ def index_params(build: dict[str, Any]) -> dict[str, Any]:
 def build_descriptor_params(kind: str, build: dict[str, Any]) -> dict[str, Any]:
     """What a ``kind`` descriptor of the checked ``build`` (:func:`build_params`) records
     as ``params`` before any per-shape clamp: the descriptor's defaults under the build's
-    ``descriptor_params``, and for the spectral ones the ``operator`` and ``eigenpairs``."""
+    ``descriptor_params``, and for the spectral ones the ``operator``, the ``eigenpairs``
+    and, where the operator's settings are not its defaults (a ``"local"`` bandwidth), the
+    ``operator_params`` its descriptors record."""
     params = _plain({**descriptor_defaults(kind), **build["descriptor_params"]})
     if kind != D2:
         params.update(operator=build["method"], eigenpairs=int(build["k"]))
+        settings = operator_kwargs(build)
+        if settings:
+            params["operator_params"] = settings
     return params
 
 
-#: build parameters of the eigensystem: D2 is a distance histogram and uses neither
-SPECTRAL_BUILD = ("method", "k")
+def operator_kwargs(build: dict[str, Any]) -> dict[str, Any]:
+    """The keyword arguments of ``pcshape.laplacian`` besides the method that the checked
+    ``build`` gives (its non-default ``bandwidth``; ``{}`` for the defaults): the very
+    settings a descriptor of that operator records as ``operator_params``."""
+    bandwidth = build.get("bandwidth", DEFAULT_BUILD["bandwidth"])
+    return {} if bandwidth == DEFAULT_BUILD["bandwidth"] else {"bandwidth": bandwidth}
+
+
+#: build parameters of the eigensystem: D2 is a distance histogram and uses none of them
+SPECTRAL_BUILD = ("method", "k", "bandwidth")
 
 
 def descriptor_build(build: dict[str, Any]) -> dict[str, Any]:
     """The parameters of the checked ``build`` that its descriptor depends on: the whole
     build, less :data:`SPECTRAL_BUILD` for D2. Builds that agree here describe a file alike,
     so ``pcshape index`` keys its checkpoints on this (a D2 rerun with another ``-k`` or
-    ``--method`` recomputed every file to the same values)."""
+    ``--method`` recomputed every file to the same values); a spectral build's
+    ``bandwidth`` is in it, so "local" and "global" checkpoints never stand in for each other."""
     if build["descriptor"] == D2:
         return {key: value for key, value in build.items() if key not in SPECTRAL_BUILD}
     return dict(build)
@@ -192,7 +216,8 @@ def describe(shape: Any, build: dict[str, Any] | None = None, *, cache: Any = Fa
     """The descriptor of ``shape`` (PointCloud, ``(n, 3)`` array or file path) under ``build``.
 
     The cloud is first normalised to the unit bounding box (as the paper does); then the
-    operator (``build["method"]``), ``build["k"]`` eigenpairs and the descriptor are computed.
+    operator (``build["method"]``, with ``build["bandwidth"]`` for the SPCL), ``build["k"]``
+    eigenpairs and the descriptor are computed.
     The spectral descriptors rescale the spectrum to their own ``scale`` (by default the
     shape's area, which a rotation does not change, unlike its axis-aligned box), so their
     times mean the same on every shape in any orientation.
@@ -272,7 +297,7 @@ def _describe_cloud(cloud: Any, kind: str, params: dict[str, Any], build: dict[s
     from ..operator import laplacian
     from ..spectrum import eigensystem
 
-    op = laplacian(cloud, method=build["method"])
+    op = laplacian(cloud, method=build["method"], **operator_kwargs(build))
     eig = eigensystem(op, int(build["k"]), seed=int(build["seed"]), cache=cache)
     if kind == FEATURE_VECTOR:
         from .descriptors import feature_vector
