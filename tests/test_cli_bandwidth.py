@@ -117,9 +117,6 @@ def test_segment_bandwidth_is_used_and_recorded(capsys, cloud_file, tmp_path):
     (["--method", "curvature"],
      "--bandwidth local cannot be used with --method curvature: it reads the operator's "
      "normals and neighbours only, which the kernel width does not change"),
-    (["--method", "heatwalk", "--decimate", "50"],
-     "--bandwidth local cannot be used with --decimate: the walk builds its own operator on "
-     "the samples, with the global bandwidth (use --subsample N instead)"),
 ])
 def test_segment_bandwidth_local_where_it_would_be_lost_is_a_usage_error(capsys, cloud_file,
                                                                          tmp_path, argv,
@@ -199,7 +196,7 @@ def test_bandwidth_keys_the_checkpoints_of_spectral_builds_only():
     assert descriptor_build(d2_local) == descriptor_build(build_params(descriptor="d2"))
     with pytest.raises(ValueError, match="bandwidth='local' applies to method 'spcl' only"):
         build_params(bandwidth="local", method="robust")
-    with pytest.raises(ValueError, match="bandwidth must be 'global' or 'local'"):
+    with pytest.raises(ValueError, match="bandwidth must be 'global', 'local' or 'auto'"):
         build_params(bandwidth="wide")
 
 
@@ -230,3 +227,20 @@ def test_index_bandwidth_local_where_it_would_be_lost_is_a_usage_error(capsys, s
     assert rc == 2
     assert one_error_line(err) == f"pcshape: error: {message}"
     assert not db.exists()
+
+
+def test_auto_bandwidth_says_what_it_chose(capsys, cloud_file, tmp_path):
+    """``--bandwidth auto`` on the uneven sphere: local (the density varies), said in the
+    hks note and recorded by segment; on an even sphere: global, the default operator."""
+    rc, stdout, err = run_cli(capsys, "hks", cloud_file, "-k", "8", "-t", "0.01",
+                              "-o", tmp_path / "auto.ply", "--bandwidth", "auto")
+    assert rc == 0, err
+    assert "(auto bandwidth: local)" in stdout
+    even = tmp_path / "even.npy"
+    np.save(even, datasets.sphere(400, seed=3).points)
+    for path, used in ((cloud_file, "local"), (even, "global")):
+        out = tmp_path / f"seg_{used}"
+        rc, _, err = run_cli(capsys, "segment", path, "-o", out, "-k", "12", "--bandwidth", "auto")
+        assert rc == 0, err
+        summary = json.loads((out / "segments.json").read_text())
+        assert summary["bandwidth"] == "auto" and summary["bandwidth_used"] == used

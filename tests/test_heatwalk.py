@@ -403,6 +403,26 @@ def test_decimate_solves_on_the_samples(spheres):
         heat_walk(None, 0.01)
 
 
+def test_decimate_builds_the_sample_operator_with_the_ops_settings(spheres, monkeypatch):
+    """The samples' operator is of the same kind *and settings* as ``op`` (it was the
+    method's defaults: a local bandwidth or another kernel width was dropped), less a
+    given ε, which is the full cloud's spacing."""
+    import pcshape.operator as operator_module
+
+    cloud, _, _ = spheres
+    op = pcshape.spcl(cloud, bandwidth="local", kernel_width=1.2, epsilon=0.05)
+    seen = []
+    real = operator_module.laplacian
+
+    def spy(points, method="spcl", **kwargs):
+        seen.append((method, kwargs))
+        return real(points, method=method, **kwargs)
+
+    monkeypatch.setattr(operator_module, "laplacian", spy)
+    heat_walk(None, 0.01, decimate=500, op=op, k=30)
+    assert seen == [("spcl", {"kernel_width": 1.2, "bandwidth": "local"})]
+
+
 def test_farthest_point_sample_is_spread_and_deterministic():
     rng = np.random.default_rng(1)
     pts = rng.random((500, 3))

@@ -62,16 +62,17 @@ def add_operator_argument(parser: argparse.ArgumentParser, flag: str = "--method
                              "point-cloud Laplacian; robust needs the extra pcshape[robust])")
 
 
-BANDWIDTHS = ("global", "local")
+BANDWIDTHS = ("global", "local", "auto")
 
 
 def add_bandwidth_argument(parser: argparse.ArgumentParser) -> None:
-    """``--bandwidth global|local``: the SPCL's kernel width (``pcshape.spcl(bandwidth=)``)."""
+    """``--bandwidth global|local|auto``: the SPCL's kernel width (``pcshape.spcl(bandwidth=)``)."""
     parser.add_argument("--bandwidth", choices=BANDWIDTHS, default="global",
                         help="SPCL kernel width: global (default, the paper's one width for "
-                             "the whole cloud) or local (each point's follows its spacing); "
-                             "local for unevenly sampled clouds such as depth scans (density "
-                             "varying by more than about 2:1; docs/operator.md); spcl only")
+                             "the whole cloud), local (each point's follows its spacing) or "
+                             "auto (local where the density varies more than about 4:1 "
+                             "between its 5th and 95th percentiles); local for unevenly "
+                             "sampled clouds such as depth scans (docs/operator.md); spcl only")
 
 
 def operator_options(method: str, bandwidth: str, flag: str = "--method") -> dict[str, Any]:

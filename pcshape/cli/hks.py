@@ -189,7 +189,9 @@ def run(args: argparse.Namespace) -> int:
                                label="HKS", clip=1)
     stages.note(f"wrote {out}: {len(cloud)} points, {len(times)} HKS field(s) "
                 f"(t = {', '.join(f'{t:.3g}' for t in times)}), k = {eig.k}, operator {op.method}"
-                + (f" ({args.bandwidth} bandwidth)" if args.bandwidth != "global" else "")
+                + ("" if args.bandwidth == "global" else
+                   f" ({args.bandwidth} bandwidth)" if args.bandwidth == "local" else
+                   f" (auto bandwidth: {op.params.get('bandwidth_used', 'global')})")
                 + ("" if sub is None else
                    f"; solved on a {len(sub.index)}-point voxel subsample, interpolated"))
     if args.save_eig is not None:

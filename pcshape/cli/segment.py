@@ -126,6 +126,7 @@ def segments_summary(seg: Any, types: Any, to_input: Any) -> dict[str, Any]:
         "k": seg.params.get("k"), "operator": seg.params.get("operator"),
         # the SPCL's kernel width (null for the other operators, which have none)
         "bandwidth": seg.params.get("bandwidth"),
+        "bandwidth_used": seg.params.get("bandwidth_used", seg.params.get("bandwidth")),
         # the heat walk's dissipator region (its id, or null when none formed or, with
         # "dissipator_removed": true, --remove-outliers dropped it): not a part
         **({"dissipator": (None if seg.params["dissipator"] is None
@@ -226,12 +227,6 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"--bandwidth {args.bandwidth} cannot be used with --method curvature: "
                          "it reads the operator's normals and neighbours only, which the "
                          "kernel width does not change")
-    if op_options and args.decimate is not None:
-        # the walk builds its own operator on the samples (heatwalk.py), of the same method
-        # and the default width: the option would be lost there
-        raise InputError(f"--bandwidth {args.bandwidth} cannot be used with --decimate: the "
-                         "walk builds its own operator on the samples, with the global "
-                         "bandwidth (use --subsample N instead)")
     # the curvature segmentation solves no eigensystem; a decimated walk solves its own, exact
     # and uncached, on the samples
     no_eig = ("--method curvature" if args.method == "curvature" else

@@ -115,6 +115,43 @@ def builder(method: str) -> Any:
     raise ValueError(f"unknown Laplacian method {method!r}; choose {_choices()}")
 
 
+def non_default_settings(record: Any) -> dict[str, Any]:
+    """The settings of an operator's ``params`` record that differ from its builder's
+    defaults (:func:`pcshape.spcl`, :func:`pcshape.pcdl`, :func:`pcshape.robust_laplacian`
+    keyword arguments; ``epsilon`` only where it was given): what rebuilds an operator of
+    the same kind, ``builder(method)(points, **settings)``. Measured values (the ε found,
+    the kernel's t) are left out: they follow from the cloud. ``{}`` for defaults, for no
+    record and for operators of another builder."""
+    if not isinstance(record, dict):
+        return {}
+    defaults = _builder_defaults(record.get("method"))
+    out = {}
+    for name, default in defaults.items():
+        if name == "epsilon":
+            if record.get("epsilon_given"):
+                out[name] = record.get("epsilon")
+        elif name in record and record[name] != default:
+            out[name] = record[name]
+    return out
+
+
+_BUILDER_DEFAULTS: dict[str, dict[str, Any]] = {}
+
+
+def _builder_defaults(method: Any) -> dict[str, Any]:
+    """The keyword defaults of the builder of operators of ``method`` ({} if unknown)."""
+    if method not in METHODS:
+        return {}
+    if method not in _BUILDER_DEFAULTS:
+        import inspect
+
+        fn = builder(method)
+        _BUILDER_DEFAULTS[method] = {
+            name: p.default for name, p in inspect.signature(fn).parameters.items()
+            if p.kind is inspect.Parameter.KEYWORD_ONLY}
+    return _BUILDER_DEFAULTS[method]
+
+
 def _choices() -> str:
     return ", ".join(repr(m) for m in METHODS[:-1]) + f" or {METHODS[-1]!r}"
 

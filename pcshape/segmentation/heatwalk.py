@@ -730,8 +730,15 @@ def heat_walk(eig: Any, t: float | None, *, max_iter: int = 100, dissipator: boo
             sub = pts[samples]
         else:
             sub = pts if twins is None else pts[twins.first]
+        from ..operator import non_default_settings
+
+        # the same kind of operator with the same settings (a local bandwidth, a kernel
+        # width: the sample operator was the method's defaults before), less a given ε: that
+        # is the full cloud's spacing, and the samples are sparser
+        settings = non_default_settings(getattr(op, "params", None))
+        settings.pop("epsilon", None)
         mark = time.perf_counter()
-        sub_eig = eigensystem(laplacian(sub, method=getattr(op, "method", "spcl")),
+        sub_eig = eigensystem(laplacian(sub, method=getattr(op, "method", "spcl"), **settings),
                               min(k, len(sub) - 1))
         values, vec = _check_eig(sub_eig)
         stages["eigensystem"] = time.perf_counter() - mark

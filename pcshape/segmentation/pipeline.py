@@ -312,8 +312,11 @@ def segment(cloud: Any, method: Method = "persistence", *, n_segments: int | Non
     extra: dict[str, Any] = {"operator": getattr(op, "method", operator or "spcl")}
     op_record = getattr(op, "params", None)
     if isinstance(op_record, dict) and "bandwidth" in op_record:
-        # the SPCL's kernel width ("global" or "local"): the same operator name covers both
+        # the SPCL's kernel width ("global", "local" or "auto", and what "auto" chose): the
+        # same operator name covers them all
         extra["bandwidth"] = op_record["bandwidth"]
+        if op_record["bandwidth"] == "auto" and "bandwidth_used" in op_record:
+            extra["bandwidth_used"] = op_record["bandwidth_used"]
     if need_eig:
         if t is None:
             t = default_t(eig)

@@ -223,50 +223,14 @@ def _eig_source(eig: Any, op: Any = None, *, parts: bool = False) -> dict[str, A
     method = getattr(op, "method", None) or (operator.get("method") if isinstance(operator, dict) else None)
     out: dict[str, Any] = {"operator": method, "eigenpairs": int(len(eig.values))}
     record = getattr(op, "params", None) if op is not None else operator
-    settings = _operator_settings(record)
+    from ..operator import non_default_settings
+
+    settings = non_default_settings(record)
     if settings:
         out["operator_params"] = settings
     if parts and op is None:
         out["parts"] = ALL_PARTS
     return out
-
-
-def _operator_settings(record: Any) -> dict[str, Any]:
-    """The settings of an operator's ``params`` record that differ from its builder's
-    defaults (:func:`pcshape.spcl`, :func:`pcshape.pcdl`, :func:`pcshape.robust_laplacian`
-    keyword arguments; ``epsilon`` only where it was given). Measured values (the ε found,
-    the kernel's t) are left out: they follow from the cloud. ``{}`` for defaults, for no
-    record and for operators of another builder."""
-    if not isinstance(record, dict):
-        return {}
-    defaults = _builder_defaults(record.get("method"))
-    out = {}
-    for name, default in defaults.items():
-        if name == "epsilon":
-            if record.get("epsilon_given"):
-                out[name] = record.get("epsilon")
-        elif name in record and record[name] != default:
-            out[name] = record[name]
-    return out
-
-
-_BUILDER_DEFAULTS: dict[str, dict[str, Any]] = {}
-
-
-def _builder_defaults(method: Any) -> dict[str, Any]:
-    """The keyword defaults of the builder of operators of ``method`` ({} if unknown)."""
-    if method not in ("spcl", "pcdl", "robust"):
-        return {}
-    if method not in _BUILDER_DEFAULTS:
-        import inspect
-
-        from ..operator import builder
-
-        fn = builder(method)
-        _BUILDER_DEFAULTS[method] = {
-            name: p.default for name, p in inspect.signature(fn).parameters.items()
-            if p.kind is inspect.Parameter.KEYWORD_ONLY}
-    return _BUILDER_DEFAULTS[method]
 
 
 def _hks_rows(values: np.ndarray, vectors: np.ndarray, times: np.ndarray,

@@ -69,8 +69,9 @@ def build_params(**overrides: Any) -> dict[str, Any]:
         raise ValueError(f"unknown descriptor {build['descriptor']!r}; choose one of {', '.join(KINDS)}")
     if build["mesh_points"] not in ("area", "vertices"):
         raise ValueError(f"mesh_points must be 'area' or 'vertices', got {build['mesh_points']!r}")
-    if build["bandwidth"] not in ("global", "local"):
-        raise ValueError(f"bandwidth must be 'global' or 'local', got {build['bandwidth']!r}")
+    if build["bandwidth"] not in ("global", "local", "auto"):
+        raise ValueError("bandwidth must be 'global', 'local' or 'auto', got "
+                         f"{build['bandwidth']!r}")
     if build["bandwidth"] != "global" and build["method"] != "spcl":
         raise ValueError(f"bandwidth={build['bandwidth']!r} applies to method 'spcl' only, not "
                          f"{build['method']!r} (the SPCL's kernel width)")
