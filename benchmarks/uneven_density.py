@@ -1,8 +1,19 @@
-"""The SPCL and robust_laplacian on a sphere sampled 4x denser on one half than the other.
+"""The SPCL (global and local bandwidth) and robust_laplacian on unevenly sampled spheres.
 
 Prints the first eigenvalues and the mean / max relative error of the first 15 non-zero
-eigenvalues against l(l+1) (unit sphere), on 10,000 points: an even random sampling and
-the uneven one (docs/operator.md, "Uneven sampling"). About 1 minute on 2 cores.
+eigenvalues against l(l+1) (unit sphere), on 10,000 points, for four samplings:
+
+- ``even``: uniform random points;
+- ``4:1``: 80 % of the points on the upper half, 20 % on the lower (a 4 : 1 density step);
+- ``exp20:1``: density ∝ exp(1.5 z), a smooth gradient of e³ ≈ 20 : 1 pole to pole;
+- ``fib``: the Fibonacci spiral, an even (near-lattice) control;
+
+and three operators: ``spcl`` (``bandwidth="global"``, the default and the paper's one t),
+``spcl-loc`` (``bandwidth="local"``, t_ij = t·ρ_iρ_j) and ``robust``. The last columns are
+Σ A/3 / 4π (the areas) and the local bandwidth's ρ range. See docs/operator.md ("Uneven
+sampling"). About 20 s on 2 cores (OMP_NUM_THREADS=1: 21 s wall).
+
+    python benchmarks/uneven_density.py
 """
 from __future__ import annotations
 
@@ -14,6 +25,9 @@ import pcshape
 
 N = 10_000
 EXACT = np.repeat([l * (l + 1) for l in range(1, 4)], [2 * l + 1 for l in range(1, 4)])
+# label -> (laplacian method, keyword arguments)
+OPERATORS = {"spcl": ("spcl", {}), "spcl-loc": ("spcl", {"bandwidth": "local"}),
+             "robust": ("robust", {})}
 
 
 def random_sphere(n: int, rng: np.random.Generator) -> np.ndarray:
@@ -29,19 +43,35 @@ def uneven_sphere(n: int, dense_share: float, rng: np.random.Generator) -> np.nd
     return np.vstack([upper, lower])
 
 
+def gradient_sphere(n: int, rate: float, rng: np.random.Generator) -> np.ndarray:
+    """``n`` points with density ∝ exp(``rate``·z), by rejection from 30·n random points
+    (1.5: e³ ≈ 20 : 1 pole to pole; about 9·n of the 30·n are kept)."""
+    pool = random_sphere(30 * n, rng)
+    w = np.exp(rate * pool[:, 2])
+    keep = pool[rng.random(len(pool)) < w / w.max()]
+    if len(keep) < n:
+        raise RuntimeError(f"gradient_sphere: only {len(keep)} of {n} points kept")
+    return keep[:n]
+
+
 def main() -> None:
     warnings.simplefilter("ignore")
     clouds = {"even": random_sphere(N, np.random.default_rng(1)),
-              "4:1": uneven_sphere(N, 0.8, np.random.default_rng(0))}
+              "4:1": uneven_sphere(N, 0.8, np.random.default_rng(0)),
+              "exp20:1": gradient_sphere(N, 1.5, np.random.default_rng(2)),
+              "fib": pcshape.datasets.fibonacci_sphere(N, seed=None).points}
     print(f"{'sampling':9} {'operator':8} {'lambda_1..3':24} {'mean err':>9} {'max err':>8} "
-          f"{'sum(A/3)/4pi':>12}")
+          f"{'sum(A/3)/4pi':>12} {'rho range':>12}")
     for name, points in clouds.items():
-        for method in ("spcl", "robust"):
-            op = pcshape.laplacian(pcshape.PointCloud(points), method=method)
+        for label, (method, kw) in OPERATORS.items():
+            op = pcshape.laplacian(pcshape.PointCloud(points), method=method, **kw)
             values = pcshape.eigensystem(op, k=16).values[1:16]
             err = np.abs(values - EXACT) / EXACT
-            print(f"{name:9} {method:8} {np.array2string(values[:3], precision=3):24} "
-                  f"{err.mean():9.3f} {err.max():8.3f} {op.mass.sum() / (4 * np.pi):12.3f}")
+            rho = op.params.get("bandwidth_range") if label == "spcl-loc" else None
+            rho_text = f"{rho[0]:.2f}-{rho[1]:.2f}" if rho else ""
+            print(f"{name:9} {label:8} {np.array2string(values[:3], precision=3):24} "
+                  f"{err.mean():9.3f} {err.max():8.3f} {op.mass.sum() / (4 * np.pi):12.3f} "
+                  f"{rho_text:>12}", flush=True)
 
 
 if __name__ == "__main__":
