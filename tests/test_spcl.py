@@ -367,3 +367,44 @@ def test_auto_bandwidth_goes_local_only_where_the_density_varies():
     assert b.params["bandwidth"] == "auto"
     assert (b.stiffness != spcl(uneven, bandwidth="local").stiffness).nnz == 0
     assert "density_spread" not in spcl(even).params
+
+
+def test_local_bandwidth_ignores_a_far_stray_point_for_its_reach():
+    """A stray point far off has the largest area, hence ρ at the clip (4), yet pairs with
+    nothing: it no longer sets the grid's side or the fallback's search radius for every
+    other point (one at 1e7: a 25.5 s, 1.1 GB fallback before; now the sphere's own reach),
+    and the sphere's rows are those of the sphere alone."""
+    from pcshape.operator.local import reach_factor
+    from pcshape.operator.spcl import local_bandwidth
+
+    x = random_sphere(3000, seed=4)
+    y = np.vstack([x, [[1e7, 1e7, 1e7]]])
+    op = spcl(y, bandwidth="local")
+    rho = local_bandwidth(y, op.mass)
+    assert rho[-1] == 4.0 and reach_factor(y, rho, 0.5) == pytest.approx(rho[:-1].max())
+    alone = spcl(x, bandwidth="local")
+    diff = abs(op.stiffness[:3000, :3000] - alone.stiffness).max()
+    assert diff <= 1e-9 * abs(alone.stiffness).max()
+
+
+def test_local_bandwidth_keeps_the_scan_line_floor():
+    """Scan lines 1/40 apart, 4 : 1 denser along them on one half: the global kernel is
+    widened to the quadrature's floor (COARSE_REACH × the spacing across the lines); the
+    local kernel's narrow points fell below it again (40 % of them). Now none does, with a
+    warning that says how many were widened."""
+    from pcshape.operator.spcl import COARSE_REACH
+
+    rng = np.random.default_rng(0)
+    b, rows = 1 / 40, []
+    for line in range(40):
+        xl = np.arange(0, 0.5, b / 6) + rng.uniform(0, b / 6)
+        xr = np.arange(0.5, 1, b / 1.5) + rng.uniform(0, b / 1.5)
+        x = np.r_[xl[xl < 0.5], xr[xr < 1]]
+        rows.append(np.c_[x, np.full(len(x), (line + 0.5) * b), 1e-4 * rng.standard_normal(len(x))])
+    pts = np.vstack(rows)
+    with pytest.warns(Warning, match="point\\(s\\) of the local kernel; widening"):
+        op = spcl(pts, bandwidth="local")
+    floor = COARSE_REACH * op.params["coarse_spacing"]
+    lo, _ = op.params["bandwidth_range"]
+    assert lo * np.sqrt(op.params["t"]) >= floor * (1 - 1e-12)
+    assert op.params["bandwidth_widened"] > 0.2 * len(pts)

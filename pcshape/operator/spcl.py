@@ -24,7 +24,7 @@ from scipy.spatial import cKDTree
 from ..errors import InputError, PcshapeWarning
 from . import LaplaceOperator
 from .local import (_chunks, coarse_spacings, core_extent, duplicate_groups, kernel_matrix, knn,
-                    local_geometry, radius_kernel_matrix)
+                    local_geometry, radius_kernel_matrix, reach_factor)
 
 # Defaults (chosen by measurement: docs/operator.md, benchmarks/operator_accuracy.py)
 N_NEIGHBORS = 12
@@ -214,7 +214,7 @@ def _kernel(pts: np.ndarray, mass: np.ndarray, table: tuple[np.ndarray, np.ndarr
                                max_slope=max_slope, keep_radius=keep_radius, rho=rho)
     if out is not None:
         return out
-    reach = radius * (1.0 if rho is None else float(rho.max()))
+    reach = radius * (1.0 if rho is None else reach_factor(pts, rho, radius))
     slack = reach * (1.0 + 1e-9)  # candidates; the exact cut is made on recomputed distances
     if table is None:
         rows, cols, _ = kernel_pairs(pts, slack)
@@ -327,7 +327,8 @@ def _trim_mean(a: np.ndarray, cut: float) -> float:
 
 def local_bandwidth(points: np.ndarray, mass: np.ndarray, group: np.ndarray | None = None, *,
                     k: int = BANDWIDTH_NEIGHBORS, limit: float = BANDWIDTH_RANGE) -> np.ndarray:
-    """Per-point bandwidth factors ρ_i = ε_i / ε for the SPCL's ``bandwidth="local"``.
+    """Per-point bandwidth factors ρ_i = ε_i / ε for the SPCL's ``bandwidth="local"``, ε the
+    cloud's measured one (a given ``epsilon=`` scales every kernel alike; ρ stays relative).
 
     ε_i² is the mean mass A/3 over point i and its ``k`` - 1 nearest (distinct) points: the
     reading of the global ε (√ of the trimmed mean of A/3), made local, so ρ ≈ 1 wherever
@@ -498,7 +499,15 @@ def spcl(cloud: Any, *, n_neighbors: int = N_NEIGHBORS, kernel_width: float = KE
         epsilon = geo.epsilon
         _check_kernel_range(kernel_width, cutoff, epsilon, False)
     t = (kernel_width * epsilon) ** 2
+    rho = spread = None
+    if bandwidth != "global":
+        rho = local_bandwidth(pts, mass, geo.group)
+        lo, hi = np.percentile(rho, [5.0, 95.0])
+        spread = float(hi / lo)
+        if bandwidth == "auto" and spread <= AUTO_SPREAD:
+            rho = None
     coarse = None
+    widened = 0
     if not epsilon_given:
         if geo.table is not None:
             coarse = _coarse_spacing(pts, geo.tangents, *geo.table, n_neighbors)
@@ -508,7 +517,19 @@ def spcl(cloud: Any, *, n_neighbors: int = N_NEIGHBORS, kernel_width: float = KE
             coarse = _coarse_spacing(upts, geo.tangents[first],
                                      *knn(upts, min(len(upts) - 1, 2 * n_neighbors)), n_neighbors)
         floor = COARSE_REACH * coarse
-        if floor > math.sqrt(t):
+        if rho is not None:
+            # a local kernel no narrower than the global one's floor: where ρ < 1 the pairs'
+            # widths fell below it again (scan lines 1/40 apart, 4 : 1 along them: 40 % of
+            # the points, mean eigenvalue error 10.2 % against the global kernel's 8.6 %)
+            low = rho * math.sqrt(t) < floor
+            widened = int(low.sum())
+            if widened:
+                rho = np.where(low, floor / math.sqrt(t), rho)
+                warnings.warn(f"anisotropic sampling: the spacing across its sparse direction "
+                              f"({coarse:.3g}) is too wide for the Gaussian quadrature at "
+                              f"{widened} point(s) of the local kernel; widening their sqrt(t) "
+                              f"to {floor:.3g}", PcshapeWarning, stacklevel=2)
+        elif floor > math.sqrt(t):
             warnings.warn(f"anisotropic sampling: the spacing across its sparse direction "
                           f"({coarse:.3g}) is {coarse / epsilon:.2g} x epsilon, too wide for the "
                           f"Gaussian quadrature at sqrt(t) = {math.sqrt(t):.3g}; widening sqrt(t) "
@@ -519,13 +540,6 @@ def spcl(cloud: Any, *, n_neighbors: int = N_NEIGHBORS, kernel_width: float = KE
     scale = 1.0 / (4.0 * math.pi * t * t)
     if truncation_correction:
         scale /= truncation_factor(cutoff)
-    rho = spread = None
-    if bandwidth != "global":
-        rho = local_bandwidth(pts, mass, geo.group)
-        lo, hi = np.percentile(rho, [5.0, 95.0])
-        spread = float(hi / lo)
-        if bandwidth == "auto" and spread <= AUTO_SPREAD:
-            rho = None
     L, deg = _kernel(pts, mass, geo.table, scale=scale, t=t, radius=radius, normals=geo.normals,
                      max_slope=max_slope,
                      # pairs beyond the reach get no weight anyway: the same operator, and
@@ -534,8 +548,10 @@ def spcl(cloud: Any, *, n_neighbors: int = N_NEIGHBORS, kernel_width: float = KE
     L, deg, raised = floor_rates(L, mass, min_rate, group=geo.group, rho=rho)
     isolated = int((deg == 0).sum())
     if isolated:
+        reach = (f"({radius:.3g})" if rho is None else
+                 f"({radius:.3g} x sqrt(rho_i rho_j), the local kernel's)")
         warnings.warn(f"{isolated} point(s) have no neighbour within the kernel's cut-off "
-                      f"({radius:.3g}); each is its own connected component",
+                      f"{reach}; each is its own connected component",
                       PcshapeWarning, stacklevel=2)
     params = {"method": "spcl", "n_neighbors": int(n_neighbors), "kernel_width": float(kernel_width),
               "cutoff": float(cutoff), "epsilon": float(epsilon),
@@ -548,6 +564,8 @@ def spcl(cloud: Any, *, n_neighbors: int = N_NEIGHBORS, kernel_width: float = KE
         params["density_spread"] = spread
     if rho is not None:
         params["bandwidth_range"] = [float(rho.min()), float(rho.max())]
+        if widened:
+            params["bandwidth_widened"] = widened
     if coarse is not None:
         params["coarse_spacing"] = coarse
     if geo.n_duplicates:
