@@ -9,6 +9,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from pcshape import InputError, PointCloud, datasets, eigensystem, spcl
+from pcshape import read as pcshape_read
 from pcshape.operator.spcl import truncation_factor
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
@@ -408,3 +409,19 @@ def test_local_bandwidth_keeps_the_scan_line_floor():
     lo, _ = op.params["bandwidth_range"]
     assert lo * np.sqrt(op.params["t"]) >= floor * (1 - 1e-12)
     assert op.params["bandwidth_widened"] > 0.2 * len(pts)
+
+
+def test_local_bandwidth_spares_each_points_nearest_pair():
+    """Kinect frame car6.pcd: one point whose nearest neighbours lie 2.4-2.7 ε away sits in
+    a dense neighbourhood (ρ ≈ 0.6), so its local keep radius was 1.7 ε, the slope cut took
+    every pair and the point became its own component (a second zero eigenvalue). The cut
+    now spares each point's nearest pair: one component, as with the global kernel."""
+    from scipy.sparse.csgraph import connected_components
+
+    path = DATA / "scans" / "car6.pcd"
+    if not path.exists():
+        pytest.skip(f"shared data absent: {path}")
+    op = spcl(pcshape_read(path), bandwidth="local")
+    w = op.weights()
+    assert (np.diff(w.indptr) == 0).sum() == 0
+    assert connected_components(w, directed=False)[0] == 1

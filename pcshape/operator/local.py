@@ -1014,14 +1014,16 @@ def _cell_out_of_reach(g, px, py, pz, cellc, lo, side, lim):  # pragma: no cover
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _pair_weighted(s, s2, ex, ey, ez, d, ns, f, r2, max_slope, keep_d2):  # pragma: no cover
+def _pair_weighted(s, s2, ex, ey, ez, d, ns, qs, f, r2, max_slope, keep_d2):  # pragma: no cover
     """True if the pair (s, s2) at offset (ex, ey, ez), d = its squared length, gets a
     kernel weight; ``f`` = ρ_s·ρ_s2 scales the squared radii. The counting pass and the
     filling pass both call this one test, which is symmetric in (s, s2) to the bit, so
     their counts agree exactly."""
     if d >= r2 * f:
         return False
-    if max_slope < 1.0 and d > keep_d2 * f:
+    # qs: each point's squared distance to its nearest neighbour (0: none kept), so that
+    # no point loses its nearest pair to the cut when its local keep radius is short
+    if max_slope < 1.0 and d > keep_d2 * f and d > qs[s] and d > qs[s2]:
         # a chord steeper than max_slope against either tangent plane leaves the surface
         # (across a thin part, over a tip): no weight
         si = abs(ex * ns[s, 0] + ey * ns[s, 1] + ez * ns[s, 2])
@@ -1032,7 +1034,7 @@ def _pair_weighted(s, s2, ex, ey, ez, d, ns, f, r2, max_slope, keep_d2):  # prag
 
 
 @njit(cache=True, nogil=True)
-def _row_scan(s, ps, ms, ns, rs, rmax, order, starts, ends, cellc, near, nnear, lo, side, scale,
+def _row_scan(s, ps, ms, ns, qs, rs, rmax, order, starts, ends, cellc, near, nnear, lo, side, scale,
               inv4t, r2, fill, cols, vals, runs, max_slope, keep_d2):
     """The neighbours closer than √r2 of the point at sorted position s among the cells
     ``near[:nnear]``: their count and (when ``fill``) their columns (original indices, in
@@ -1061,7 +1063,7 @@ def _row_scan(s, ps, ms, ns, rs, rmax, order, starts, ends, cellc, near, nnear, 
             # the same expression in rows i and q: W is symmetric to the last bit
             d = ex * ex + ey * ey + ez * ez
             f = rs[s] * rs[s2]
-            if not _pair_weighted(s, s2, ex, ey, ez, d, ns, f, r2, max_slope, keep_d2):
+            if not _pair_weighted(s, s2, ex, ey, ez, d, ns, qs, f, r2, max_slope, keep_d2):
                 continue
             if fill:
                 # t_ij = t·ρ_iρ_j with the kernel's constant 1/(4π t_ij²) of that same t:
@@ -1118,7 +1120,7 @@ def _merge_runs(cols, vals, m, runs, nr, tc, tv):
 
 
 @njit(cache=True, nogil=True)
-def _count_after(s, ps, ns, rs, rmax, starts, ends, cellc, near, nnear, lo, side, r2, max_slope,
+def _count_after(s, ps, ns, qs, rs, rmax, starts, ends, cellc, near, nnear, lo, side, r2, max_slope,
                  keep_d2, cnt):
     """The pairs (s, s2), s2 > s (cell order), that get a weight (the tests of
     :func:`_row_scan`, which are symmetric to the bit): adds one to ``cnt[s2]`` for each
@@ -1137,7 +1139,7 @@ def _count_after(s, ps, ns, rs, rmax, starts, ends, cellc, near, nnear, lo, side
             ey = ps[s2, 1] - py
             ez = ps[s2, 2] - pz
             d = ex * ex + ey * ey + ez * ez
-            if not _pair_weighted(s, s2, ex, ey, ez, d, ns, rs[s] * rs[s2], r2, max_slope,
+            if not _pair_weighted(s, s2, ex, ey, ez, d, ns, qs, rs[s] * rs[s2], r2, max_slope,
                                   keep_d2):
                 continue
             cnt[s2] += 1
@@ -1146,7 +1148,7 @@ def _count_after(s, ps, ns, rs, rmax, starts, ends, cellc, near, nnear, lo, side
 
 
 @njit(cache=True, parallel=True)
-def _grid_counts(ps, ms, ns, rs, rmax, order, ukeys, starts, ends, cellc, dims, lo, side, r2,
+def _grid_counts(ps, ms, ns, qs, rs, rmax, order, ukeys, starts, ends, cellc, dims, lo, side, r2,
                  max_slope, keep_d2, nchunk, nthreads):
     """Entries of each row of Ŵ (original numbering), diagonal included: the first of two
     passes, so the CSR arrays are allocated once at their final size. Each pair is tested
@@ -1161,7 +1163,7 @@ def _grid_counts(ps, ms, ns, rs, rmax, order, ukeys, starts, ends, cellc, dims, 
         for h in range(ch * ncell // nchunk, (ch + 1) * ncell // nchunk):
             nn = _near_cells(h, ukeys, cellc, dims, near)
             for s in range(starts[h], ends[h]):
-                cnt[s] += _count_after(s, ps, ns, rs, rmax, starts, ends, cellc, near, nn, lo,
+                cnt[s] += _count_after(s, ps, ns, qs, rs, rmax, starts, ends, cellc, near, nn, lo,
                                        side, r2, max_slope, keep_d2, cnt)
     counts = np.empty(n, dtype=np.int64)
     for s in _nb.prange(n):
@@ -1173,7 +1175,7 @@ def _grid_counts(ps, ms, ns, rs, rmax, order, ukeys, starts, ends, cellc, dims, 
 
 
 @njit(cache=True, parallel=True)
-def _grid_fill(ps, ms, ns, rs, rmax, order, ukeys, starts, ends, cellc, dims, lo, side, scale,
+def _grid_fill(ps, ms, ns, qs, rs, rmax, order, ukeys, starts, ends, cellc, dims, lo, side, scale,
                inv4t, r2, max_slope, keep_d2, nchunk, indptr, indices, data, deg):
     """Rows of Ŵ, cell by cell: a cell's 27 neighbour cells are looked up once and shared
     by its points; each row (original numbering) gets its columns sorted."""
@@ -1194,7 +1196,7 @@ def _grid_fill(ps, ms, ns, rs, rmax, order, ukeys, starts, ends, cellc, dims, lo
             nn = _near_cells(h, ukeys, cellc, dims, near)
             for s in range(starts[h], ends[h]):
                 i = order[s]
-                c, tot, nr = _row_scan(s, ps, ms, ns, rs, rmax, order, starts, ends, cellc, near,
+                c, tot, nr = _row_scan(s, ps, ms, ns, qs, rs, rmax, order, starts, ends, cellc, near,
                                        nn, lo, side, scale, inv4t, r2, True, cols, vals, runs,
                                        max_slope, keep_d2)
                 cols[c] = i  # the diagonal: a run of its own, merged into place
@@ -1208,19 +1210,27 @@ def _grid_fill(ps, ms, ns, rs, rmax, order, ukeys, starts, ends, cellc, dims, lo
                     data[b + u] = vals[u]
 
 
-def reach_factor(points: np.ndarray, rho: np.ndarray, radius: float) -> float:
+def reach_factor(points: np.ndarray, rho: np.ndarray, radius: float,
+                 nearest: np.ndarray | None = None) -> float:
     """The largest ρ among the points that can be in a pair at all: the factor the widest
     reach, ``radius``·max ρ, needs. A point whose nearest neighbour lies beyond
     ``radius``·√(ρ_j·max ρ) pairs with nothing, whatever its ρ: a far stray point, whose
     huge area gives it the largest ρ, set the cell grid's side (and the KD-tree fallback's
     search radius) for every other point (one point at 1e7 beside a 10,000-point sphere: a
-    25.5 s, 1.1 GB fallback against 1.7 s and 244 MB for the global kernel)."""
+    25.5 s, 1.1 GB fallback against 1.7 s and 244 MB for the global kernel). ``nearest``:
+    each point's distance to its nearest other point, if known."""
     rho = np.asarray(rho, dtype=np.float64)
     if len(points) < 2:
         return float(rho.max()) if len(rho) else 1.0
-    nearest = cKDTree(points).query(points, k=2, workers=-1)[0][:, 1]
+    if nearest is None:
+        nearest = nearest_distances(points)
     can = nearest < radius * np.sqrt(rho * rho.max())
     return float(rho[can].max()) if can.any() else float(rho.min())
+
+
+def nearest_distances(points: np.ndarray) -> np.ndarray:
+    """Each point's distance to its nearest other point (0 for a copy)."""
+    return cKDTree(points).query(points, k=2, workers=-1)[0][:, 1]
 
 
 def radius_kernel_matrix(points: np.ndarray, mass: np.ndarray, *, scale: float, t: float,
@@ -1243,10 +1253,15 @@ def radius_kernel_matrix(points: np.ndarray, mass: np.ndarray, *, scale: float, 
 
     n = len(points)
     if rho is None:
-        rho, rmax = np.ones(n), 1.0
+        rho, rmax, near2 = np.ones(n), 1.0, np.zeros(n)
     else:
         rho = np.asarray(rho, dtype=np.float64)
-        rmax = reach_factor(points, rho, float(radius))
+        nearest = nearest_distances(points) if n >= 2 else np.zeros(n)
+        rmax = reach_factor(points, rho, float(radius), nearest)
+        # the slope cut spares each point's nearest pair: a point sparser than the
+        # neighbourhood its ρ averages over (scan car6: nearest neighbours at 2.4-2.7 ε,
+        # ρ ≈ 0.6, so a keep radius of 1.7 ε) lost every pair and became its own component
+        near2 = nearest * nearest * (1.0 + 1e-12)
     side = float(radius) * rmax
     lo = points.min(axis=0)
     cell = np.floor((points - lo) / side).astype(np.int64)
@@ -1265,7 +1280,8 @@ def radius_kernel_matrix(points: np.ndarray, mass: np.ndarray, *, scale: float, 
     ns = (np.zeros((n, 3)) if normals is None
           else np.ascontiguousarray(normals[order], dtype=np.float64))
     rs = np.ascontiguousarray(rho[order], dtype=np.float64)
-    grid = (ps, ms, ns, rs, rmax, order, ukeys, starts.astype(np.int64), ends.astype(np.int64),
+    qs = np.ascontiguousarray(near2[order], dtype=np.float64)
+    grid = (ps, ms, ns, qs, rs, rmax, order, ukeys, starts.astype(np.int64), ends.astype(np.int64),
             np.ascontiguousarray(cellc), dims.astype(np.int64), lo.astype(np.float64), side)
     r2 = float(radius) ** 2
     slope = float(max_slope) if normals is not None else 1.0
