@@ -71,8 +71,9 @@ def add_bandwidth_argument(parser: argparse.ArgumentParser) -> None:
                         help="SPCL kernel width: global (default, the paper's one width for "
                              "the whole cloud), local (each point's follows its spacing) or "
                              "auto (local where the density varies more than about 4:1 "
-                             "between its 5th and 95th percentiles); local for unevenly "
-                             "sampled clouds such as depth scans (docs/operator.md); spcl only")
+                             "between its 5th and 95th percentiles); on unevenly sampled "
+                             "clouds such as depth scans local keeps the HKS close to the "
+                             "surface's, not the low eigenvalues (docs/operator.md); spcl only")
 
 
 def operator_options(method: str, bandwidth: str, flag: str = "--method") -> dict[str, Any]:

@@ -467,8 +467,9 @@ def spcl(cloud: Any, *, n_neighbors: int = N_NEIGHBORS, kernel_width: float = KE
         each pair with the constant 1/(4π t_ij²) of its own t, which keeps the estimate
         free of the drift term a variable bandwidth otherwise adds; the cut-off and
         ``slope_keep`` radii scale alike. For unevenly sampled clouds (depth scans): on a
-        sphere 4 : 1 denser on one half, mean eigenvalue error 8.6 % → 2.5 %
-        (docs/operator.md, "Uneven sampling"). ``"auto"``: local where the density varies,
+        sphere 4 : 1 denser on one half, mean eigenvalue error 8.6 % → 2.5 %; on real
+        shapes sampled 16 : 1 the HKS stays close to the surface's (bunny 0.937 against
+        0.749) but the low eigenvalues do not improve (docs/operator.md, "Uneven sampling"). ``"auto"``: local where the density varies,
         i.e. the 95th / 5th percentile of ρ exceeds ``AUTO_SPREAD`` (2; even random
         samplings give about 1.3), else global. ``params["bandwidth_used"]`` says which.
 
