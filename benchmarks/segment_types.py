@@ -55,7 +55,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--noise", type=float, default=0.5, help="p of the noisy copies")
     ap.add_argument("--even", action="store_true",
                     help="even (farthest-point) sampling instead of the dataset's random one")
-    ap.add_argument("--bandwidth", choices=("global", "local"), default="global",
+    ap.add_argument("--bandwidth", choices=("global", "local", "auto"), default="global",
                     help="the SPCL's kernel bandwidth (pcshape.spcl)")
     args = ap.parse_args(argv)
     sampling = "even (farthest-point from 6n random)" if args.even else "random"

@@ -13,10 +13,17 @@ and three operators: ``spcl`` (``bandwidth="global"``, the default and the paper
 Σ A/3 / 4π (the areas) and the local bandwidth's ρ range. See docs/operator.md ("Uneven
 sampling"). About 20 s on 2 cores (OMP_NUM_THREADS=1: 21 s wall).
 
+Then two plane cases, with the relative errors of the first Neumann eigenvalues (printed in
+%): a 100 × 100 grid of the unit square (π², π², 2π²) and scan lines 1/40 apart, 4 : 1
+denser along them on the left half (π²·(1, 1, 2, 4, 4, 5, 5, 8)), where the local kernel
+keeps the global one's scan-line floor; and the SPCL's build time on 10,000 sphere points
+beside one stray point at 1e7 (its ρ at the clip, yet it pairs with nothing).
+
     python benchmarks/uneven_density.py
 """
 from __future__ import annotations
 
+import time
 import warnings
 
 import numpy as np
@@ -74,5 +81,46 @@ def main() -> None:
                   f"{rho_text:>12}", flush=True)
 
 
+def scan_lines(seed: int = 0) -> np.ndarray:
+    """Lines y = (k + ½)/40 of the unit square, spacing 1/240 along them for x < ½ and
+    1/60 beyond (4 : 1), with 1e-4 of noise across the plane."""
+    rng = np.random.default_rng(seed)
+    b, rows = 1 / 40, []
+    for line in range(40):
+        left = np.arange(0, 0.5, b / 6) + rng.uniform(0, b / 6)
+        right = np.arange(0.5, 1, b / 1.5) + rng.uniform(0, b / 1.5)
+        x = np.r_[left[left < 0.5], right[right < 1]]
+        rows.append(np.c_[x, np.full(len(x), (line + 0.5) * b),
+                          1e-4 * rng.standard_normal(len(x))])
+    return np.vstack(rows)
+
+
+def planes() -> None:
+    grid = np.linspace(0, 1, 100)
+    square = np.c_[np.repeat(grid, 100), np.tile(grid, 100), np.zeros(10_000)]
+    cases = {"grid 100x100": (square, np.pi ** 2 * np.array([1, 1, 2])),
+             "scan lines 4:1": (scan_lines(), np.pi ** 2 * np.array([1, 1, 2, 4, 4, 5, 5, 8]))}
+    print("\nplane, first Neumann eigenvalues: relative error (%), mean |error|")
+    for name, (points, exact) in cases.items():
+        for bw in ("global", "local"):
+            op = pcshape.spcl(points, bandwidth=bw)
+            values = pcshape.eigensystem(op, k=len(exact) + 1).values[1:]
+            err = values / exact - 1.0
+            print(f"{name:15} {bw:7} {np.array2string(100 * err, precision=2):44} "
+                  f"{100 * np.abs(err).mean():6.2f}", flush=True)
+
+
+def stray_point() -> None:
+    x = random_sphere(N, np.random.default_rng(4))
+    cloud = np.vstack([x, [[1e7, 1e7, 1e7]]])
+    print("\n10,000 sphere points + one at 1e7: spcl build time (s)")
+    for bw in ("global", "local"):
+        start = time.perf_counter()
+        pcshape.spcl(cloud, bandwidth=bw)
+        print(f"{bw:7} {time.perf_counter() - start:6.2f}", flush=True)
+
+
 if __name__ == "__main__":
     main()
+    planes()
+    stray_point()

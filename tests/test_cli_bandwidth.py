@@ -1,4 +1,4 @@
-"""``--bandwidth global|local`` (the SPCL's kernel width) on every command that builds an
+"""``--bandwidth global|local|auto`` (the SPCL's kernel width) on every command that builds an
 SPCL whose kernel counts: hks, segment, index (and query, which follows the index's record).
 
 A small unevenly sampled sphere (from pcshape.datasets), a few eigenpairs: fast."""

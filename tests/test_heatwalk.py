@@ -421,6 +421,11 @@ def test_decimate_builds_the_sample_operator_with_the_ops_settings(spheres, monk
     monkeypatch.setattr(operator_module, "laplacian", spy)
     heat_walk(None, 0.01, decimate=500, op=op, k=30)
     assert seen == [("spcl", {"kernel_width": 1.2, "bandwidth": "local"})]
+    # "auto" passes on what it chose on the whole cloud (the samples would choose anew)
+    seen.clear()
+    auto = pcshape.spcl(cloud, bandwidth="auto")
+    heat_walk(None, 0.01, decimate=500, op=auto, k=30)
+    assert seen == [("spcl", {"bandwidth": auto.params["bandwidth_used"]})]
 
 
 def test_farthest_point_sample_is_spread_and_deterministic():

@@ -357,17 +357,21 @@ def test_bandwidth_must_be_named(bad):
 
 
 def test_auto_bandwidth_goes_local_only_where_the_density_varies():
-    """The 95th / 5th percentile of ρ: 1.3 on an even random sphere (global, the very same
-    operator), 2.4 on the 4 : 1 one (local, the very same operator as asked for)."""
+    """The 99th / 1st percentile of ρ: about 1.5 on an even random sphere (global, the very
+    same operator), 2.8 on the 4 : 1 one (local, the very same operator as asked for), 7 on a
+    sphere beside a sparse shell of 3.2 % of the points (which the 95th / 5th percentile
+    missed: 1.34, and the global kernel broke the shell into 82 components)."""
     even, uneven = random_sphere(4000, seed=2), uneven_sphere(4000, seed=2)
     a = spcl(even, bandwidth="auto")
-    assert a.params["bandwidth_used"] == "global" and a.params["density_spread"] < 1.5
+    assert a.params["bandwidth_used"] == "global" and a.params["density_spread"] < 1.7
     assert (a.stiffness != spcl(even).stiffness).nnz == 0
     b = spcl(uneven, bandwidth="auto")
     assert b.params["bandwidth_used"] == "local" and b.params["density_spread"] > 2.0
     assert b.params["bandwidth"] == "auto"
     assert (b.stiffness != spcl(uneven, bandwidth="local").stiffness).nnz == 0
     assert "density_spread" not in spcl(even).params
+    shell = np.vstack([random_sphere(3000, seed=5), 3.0 * random_sphere(99, seed=6)])
+    assert spcl(shell, bandwidth="auto").params["bandwidth_used"] == "local"
 
 
 def test_local_bandwidth_ignores_a_far_stray_point_for_its_reach():
@@ -386,6 +390,13 @@ def test_local_bandwidth_ignores_a_far_stray_point_for_its_reach():
     alone = spcl(x, bandwidth="local")
     diff = abs(op.stiffness[:3000, :3000] - alone.stiffness).max()
     assert diff <= 1e-9 * abs(alone.stiffness).max()
+    # a copy of the stray point is no neighbour of it: its reach stays out of the grid's
+    from pcshape.operator.spcl import _distinct_nearest, _geometry
+
+    z = np.vstack([y, y[-1:]])
+    geo = _geometry(z, 12, None)
+    rho_z = local_bandwidth(z, geo.mass, geo.group)
+    assert reach_factor(z, rho_z, 0.5, _distinct_nearest(z, geo)) < 4.0
 
 
 def test_local_bandwidth_keeps_the_scan_line_floor():
@@ -421,7 +432,8 @@ def test_local_bandwidth_spares_each_points_nearest_pair():
     path = DATA / "scans" / "car6.pcd"
     if not path.exists():
         pytest.skip(f"shared data absent: {path}")
-    op = spcl(pcshape_read(path), bandwidth="local")
-    w = op.weights()
-    assert (np.diff(w.indptr) == 0).sum() == 0
-    assert connected_components(w, directed=False)[0] == 1
+    points = pcshape_read(path).points
+    # doubled too: a copy is no neighbour (its distance 0 spared nothing, 2 components)
+    for cloud in (points, np.vstack([points, points])):
+        w = spcl(cloud, bandwidth="local").weights()
+        assert connected_components(w, directed=False)[0] == 1

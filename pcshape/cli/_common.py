@@ -70,8 +70,8 @@ def add_bandwidth_argument(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--bandwidth", choices=BANDWIDTHS, default="global",
                         help="SPCL kernel width: global (default, the paper's one width for "
                              "the whole cloud), local (each point's follows its spacing) or "
-                             "auto (local where the density varies more than about 4:1 "
-                             "between its 5th and 95th percentiles); on unevenly sampled "
+                             "auto (local where the density varies more than 4:1 between "
+                             "its 1st and 99th percentiles); on unevenly sampled "
                              "clouds such as depth scans local keeps the HKS close to the "
                              "surface's, not the low eigenvalues (docs/operator.md); spcl only")
 
@@ -79,8 +79,9 @@ def add_bandwidth_argument(parser: argparse.ArgumentParser) -> None:
 def operator_options(method: str, bandwidth: str, flag: str = "--method") -> dict[str, Any]:
     """The keyword arguments of ``pcshape.laplacian(cloud, method, ...)`` that
     ``--bandwidth`` gives: none for the default, so that every operator is built exactly as
-    without the option. ``InputError`` (exit 2, one line) for ``--bandwidth local`` with an
-    operator other than the SPCL, which has no such setting: it would be ignored silently."""
+    without the option. ``InputError`` (exit 2, one line) for ``--bandwidth local`` or
+    ``auto`` with an operator other than the SPCL, which has no such setting: it would be
+    ignored silently."""
     if bandwidth == "global":
         return {}
     if method != "spcl":

@@ -88,7 +88,8 @@ def compute(cloud, *, k: int, t=None, n_times: int | None = None, method: str = 
     """Operator, eigensystem and HKS of ``cloud``: returns ``(op, eig, times, hks (n, len(t)))``.
 
     Shared by ``pcshape hks`` and ``pcshape example`` so that both run exactly one code path.
-    ``bandwidth``: the SPCL's kernel width (``--bandwidth``; "local" only with the SPCL).
+    ``bandwidth``: the SPCL's kernel width (``--bandwidth``; "local" and "auto" only with
+    the SPCL).
     ``subsample_option``: the command's subsampling option, named by the memory refusal.
     ``n_full``: the points of the whole cloud when ``cloud`` may be its subsample: the memory
     check then also counts the interpolation to every point (and the suggested subsample

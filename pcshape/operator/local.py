@@ -1236,13 +1236,16 @@ def nearest_distances(points: np.ndarray) -> np.ndarray:
 def radius_kernel_matrix(points: np.ndarray, mass: np.ndarray, *, scale: float, t: float,
                          radius: float, normals: np.ndarray | None = None,
                          max_slope: float = 1.0, keep_radius: float = 0.0,
-                         rho: np.ndarray | None = None):
+                         rho: np.ndarray | None = None, nearest: np.ndarray | None = None):
     """Ŵ (paper eq. Weq, positive semi-definite form) over every pair closer than ``radius``:
     off-diagonal ``-scale·m_i·m_j·exp(-|p_i - p_j|²/4t)``, diagonal the negated row sum.
 
     ``rho`` (optional, > 0): per-point bandwidth factors. A pair then has the time
     t_ij = t·ρ_iρ_j, the constant ``scale``/(ρ_iρ_j)² (that of t_ij), and the radii
-    ``radius`` and ``keep_radius`` times √(ρ_iρ_j); ``None`` is ρ ≡ 1, to the bit.
+    ``radius`` and ``keep_radius`` times √(ρ_iρ_j); ``None`` is ρ ≡ 1, to the bit. With ρ,
+    the slope cut spares each point's nearest pair: ``nearest`` gives each point's distance
+    to its nearest *distinct* neighbour (copies of a point have it at 0, which spared
+    nothing); by default the nearest other point's.
 
     Pairs are found on a grid of cells of side ``radius``·:func:`reach_factor` (27 cells per point),
     rows are built in parallel with sorted columns. Returns ``(csr, degree)`` or ``None``
@@ -1256,7 +1259,9 @@ def radius_kernel_matrix(points: np.ndarray, mass: np.ndarray, *, scale: float, 
         rho, rmax, near2 = np.ones(n), 1.0, np.zeros(n)
     else:
         rho = np.asarray(rho, dtype=np.float64)
-        nearest = nearest_distances(points) if n >= 2 else np.zeros(n)
+        if nearest is None:
+            nearest = nearest_distances(points) if n >= 2 else np.zeros(n)
+        nearest = np.asarray(nearest, dtype=np.float64)
         rmax = reach_factor(points, rho, float(radius), nearest)
         # the slope cut spares each point's nearest pair: a point sparser than the
         # neighbourhood its ρ averages over (scan car6: nearest neighbours at 2.4-2.7 ε,

@@ -40,9 +40,12 @@ MIN_RATE = 0.5
 #: BANDWIDTH_RANGE of ε either way (the cell grid's side follows the widest kernel)
 BANDWIDTH_NEIGHBORS = 32
 BANDWIDTH_RANGE = 4.0
-#: "auto" bandwidth: local when the 95th / 5th percentile of ρ exceeds this. Even random
-#: samplings give 1.30-1.34 (a 32-point mean's noise: the sphere, the armadillo's, cow's and
-#: fandisk's area samples); the 4 : 1 sphere 2.39, depth scans 1.1-5.4 (docs/operator.md)
+#: "auto" bandwidth: local when the 99th / 1st percentile of ρ exceeds this (a density
+#: more than 4 : 1 apart). Even random samplings give 1.41-1.54 (a 32-point mean's noise:
+#: spheres of 500-10,000 points, the armadillo's, cow's, bunny's and fandisk's area samples,
+#: noisy copies, the built-in shapes); the 4 : 1 sphere 2.76, a sphere beside a sparse shell
+#: holding 3.2 % of the points 7.07 (the 95th / 5th percentile missed it: 1.34, and the
+#: global kernel broke the shell into 82 components)
 AUTO_SPREAD = 2.0
 # √t ≥ COARSE_REACH × the coarse spacing (see _coarse_spacing, docs/operator.md): the
 # Gaussian's second-moment sum over lines of spacing b then errs by ≈ 2e^{-u}(2u-1) with
@@ -205,16 +208,18 @@ def floor_rates(stiffness: Any, mass: np.ndarray, min_rate: float = MIN_RATE,
 
 def _kernel(pts: np.ndarray, mass: np.ndarray, table: tuple[np.ndarray, np.ndarray] | None,
             *, scale: float, t: float, radius: float, normals: np.ndarray | None = None,
-            max_slope: float = 1.0, keep_radius: float = 0.0, rho: np.ndarray | None = None):
+            max_slope: float = 1.0, keep_radius: float = 0.0, rho: np.ndarray | None = None,
+            nearest: np.ndarray | None = None):
     """Ŵ over all pairs closer than ``radius`` (times √(ρ_iρ_j) with per-point bandwidth
     factors ``rho``): on a cell grid (with the slope cut), or, for a cloud too spread out to
     grid (far outliers), from KD-tree queries (without it)."""
     n = len(pts)
     out = radius_kernel_matrix(pts, mass, scale=scale, t=t, radius=radius, normals=normals,
-                               max_slope=max_slope, keep_radius=keep_radius, rho=rho)
+                               max_slope=max_slope, keep_radius=keep_radius, rho=rho,
+                               nearest=nearest)
     if out is not None:
         return out
-    reach = radius * (1.0 if rho is None else reach_factor(pts, rho, radius))
+    reach = radius * (1.0 if rho is None else reach_factor(pts, rho, radius, nearest))
     slack = reach * (1.0 + 1e-9)  # candidates; the exact cut is made on recomputed distances
     if table is None:
         rows, cols, _ = kernel_pairs(pts, slack)
@@ -356,6 +361,24 @@ def local_bandwidth(points: np.ndarray, mass: np.ndarray, group: np.ndarray | No
     return rho[where[group]]
 
 
+def _distinct_nearest(pts: np.ndarray, geo: "_Geometry") -> np.ndarray:
+    """Each point's distance to its nearest distinct neighbour: a copy's own copies do not
+    count (a doubled car6.pcd had each point's nearest at 0, so the local kernel's slope cut
+    spared no pair and a point fell off as its own component again)."""
+    if geo.group is None:
+        if geo.table is not None:
+            return geo.table[1][:, 0].copy()
+        from .local import nearest_distances
+
+        return nearest_distances(pts)
+    from .local import nearest_distances
+
+    first = np.unique(geo.group, return_index=True)[1]
+    where = np.empty(int(geo.group.max()) + 1, dtype=np.int64)
+    where[geo.group[first]] = np.arange(len(first))
+    return nearest_distances(pts[first])[where[geo.group]]
+
+
 def _geometry(pts: np.ndarray, n_neighbors: int, source: str | None, area: str = "3d",
               n_query: int = 96) -> _Geometry:
     """Local geometry shared by the SPCL and the PCDL, duplicate-safe.
@@ -469,9 +492,11 @@ def spcl(cloud: Any, *, n_neighbors: int = N_NEIGHBORS, kernel_width: float = KE
         ``slope_keep`` radii scale alike. For unevenly sampled clouds (depth scans): on a
         sphere 4 : 1 denser on one half, mean eigenvalue error 8.6 % → 2.5 %; on real
         shapes sampled 16 : 1 the HKS stays close to the surface's (bunny 0.937 against
-        0.749) but the low eigenvalues do not improve (docs/operator.md, "Uneven sampling"). ``"auto"``: local where the density varies,
-        i.e. the 95th / 5th percentile of ρ exceeds ``AUTO_SPREAD`` (2; even random
-        samplings give about 1.3), else global. ``params["bandwidth_used"]`` says which.
+        0.749) but the low eigenvalues do not improve (docs/operator.md, "Uneven
+        sampling"). ``"auto"``: local where the density varies, i.e. the 99th / 1st
+        percentile of ρ (``params["density_spread"]``) exceeds ``AUTO_SPREAD`` (2; even
+        random samplings give 1.4-1.55), else global. ``params["bandwidth_used"]`` says
+        which.
 
     Returns
     -------
@@ -503,7 +528,7 @@ def spcl(cloud: Any, *, n_neighbors: int = N_NEIGHBORS, kernel_width: float = KE
     rho = spread = None
     if bandwidth != "global":
         rho = local_bandwidth(pts, mass, geo.group)
-        lo, hi = np.percentile(rho, [5.0, 95.0])
+        lo, hi = np.percentile(rho, [1.0, 99.0])
         spread = float(hi / lo)
         if bandwidth == "auto" and spread <= AUTO_SPREAD:
             rho = None
@@ -545,7 +570,8 @@ def spcl(cloud: Any, *, n_neighbors: int = N_NEIGHBORS, kernel_width: float = KE
                      max_slope=max_slope,
                      # pairs beyond the reach get no weight anyway: the same operator, and
                      # slope_keep=1e300 no longer overflows when squared
-                     keep_radius=min(slope_keep * epsilon, radius), rho=rho)
+                     keep_radius=min(slope_keep * epsilon, radius), rho=rho,
+                     nearest=None if rho is None else _distinct_nearest(pts, geo))
     L, deg, raised = floor_rates(L, mass, min_rate, group=geo.group, rho=rho)
     isolated = int((deg == 0).sum())
     if isolated:

@@ -735,8 +735,14 @@ def heat_walk(eig: Any, t: float | None, *, max_iter: int = 100, dissipator: boo
         # the same kind of operator with the same settings (a local bandwidth, a kernel
         # width: the sample operator was the method's defaults before), less a given ε: that
         # is the full cloud's spacing, and the samples are sparser
-        settings = non_default_settings(getattr(op, "params", None))
+        record = getattr(op, "params", None)
+        settings = non_default_settings(record)
         settings.pop("epsilon", None)
+        if settings.get("bandwidth") == "auto":
+            # what auto chose on the whole cloud: the even samples would choose again, and
+            # differently (car6.pcd: local on the cloud, global on its samples), while the
+            # segmentation records the cloud's choice
+            settings["bandwidth"] = record.get("bandwidth_used", "global")
         mark = time.perf_counter()
         sub_eig = eigensystem(laplacian(sub, method=getattr(op, "method", "spcl"), **settings),
                               min(k, len(sub) - 1))

@@ -22,7 +22,8 @@ DEFAULT_BUILD: dict[str, Any] = {
     "descriptor_params": {"t": 0.005},
     "method": "spcl",        # Laplacian (pcshape.laplacian)
     # the SPCL's kernel width (pcshape.spcl): "local" follows the spacing, for unevenly
-    # sampled shapes; descriptors of a "local" build record operator_params {"bandwidth": ...}
+    # sampled shapes; descriptors of a "local" or "auto" build record operator_params
+    # {"bandwidth": ...}: the setting asked for, so an "auto" index compares like with like
     "bandwidth": "global",
     "k": 100,                # eigenpairs (the PSB retrieval benchmark's choice, docs/similarity.md)
     "mesh_points": "area",   # meshes: "area" samples or their "vertices"
@@ -46,8 +47,8 @@ def build_params(**overrides: Any) -> dict[str, Any]:
 
     ``ValueError`` for an unknown build parameter or descriptor, ``k`` under
     :data:`MIN_K`, ``mesh_samples`` under :data:`MIN_MESH_SAMPLES`, a ``bandwidth`` other
-    than ``"global"`` or ``"local"`` (``"local"`` with a ``method`` other than ``"spcl"``,
-    which has no such setting), and ``descriptor_params``
+    than ``"global"``, ``"local"`` or ``"auto"`` (the last two with a ``method`` other than
+    ``"spcl"``, which has no such setting), and ``descriptor_params``
     the descriptor has no parameter of (or, for the feature vector, ``t`` above ``t_max``):
     refused here, before any shape is described, rather than by every shape in turn.
     """
