@@ -422,6 +422,7 @@ def test_local_bandwidth_keeps_the_scan_line_floor():
     assert op.params["bandwidth_widened"] > 0.2 * len(pts)
 
 
+@pytest.mark.slow  # a real scan, 13 s
 def test_local_bandwidth_spares_each_points_nearest_pair():
     """Kinect frame car6.pcd: one point whose nearest neighbours lie 2.4-2.7 ε away sits in
     a dense neighbourhood (ρ ≈ 0.6), so its local keep radius was 1.7 ε, the slope cut took
