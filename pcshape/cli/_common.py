@@ -72,8 +72,9 @@ def add_bandwidth_argument(parser: argparse.ArgumentParser) -> None:
                              "the whole cloud), local (each point's follows its spacing) or "
                              "auto (local where the density varies more than 4:1 between "
                              "its 1st and 99th percentiles); on unevenly sampled "
-                             "clouds such as depth scans local keeps the HKS close to the "
-                             "surface's, not the low eigenvalues (docs/operator.md); spcl only")
+                             "clouds local keeps the fine-scale HKS close to the surface's, "
+                             "not the low eigenvalues, and smooths noise less where the "
+                             "sampling is dense (docs/operator.md); spcl only")
 
 
 def operator_options(method: str, bandwidth: str, flag: str = "--method") -> dict[str, Any]:
