@@ -1229,7 +1229,9 @@ def reach_factor(points: np.ndarray, rho: np.ndarray, radius: float,
 
 
 def nearest_distances(points: np.ndarray) -> np.ndarray:
-    """Each point's distance to its nearest other point (0 for a copy)."""
+    """Each point's distance to its nearest other point (0 for a copy; inf when alone)."""
+    if len(points) < 2:
+        return np.full(len(points), np.inf)
     return cKDTree(points).query(points, k=2, workers=-1)[0][:, 1]
 
 
@@ -1259,9 +1261,8 @@ def radius_kernel_matrix(points: np.ndarray, mass: np.ndarray, *, scale: float, 
         rho, rmax, near2 = np.ones(n), 1.0, np.zeros(n)
     else:
         rho = np.asarray(rho, dtype=np.float64)
-        if nearest is None:
-            nearest = nearest_distances(points) if n >= 2 else np.zeros(n)
-        nearest = np.asarray(nearest, dtype=np.float64)
+        nearest = np.asarray(nearest_distances(points) if nearest is None else nearest,
+                             dtype=np.float64)
         rmax = reach_factor(points, rho, float(radius), nearest)
         # the slope cut spares each point's nearest pair: a point sparser than the
         # neighbourhood its ρ averages over (scan car6: nearest neighbours at 2.4-2.7 ε,

@@ -24,7 +24,7 @@ from scipy.spatial import cKDTree
 from ..errors import InputError, PcshapeWarning
 from . import LaplaceOperator
 from .local import (_chunks, coarse_spacings, core_extent, duplicate_groups, kernel_matrix, knn,
-                    local_geometry, radius_kernel_matrix, reach_factor)
+                    local_geometry, nearest_distances, radius_kernel_matrix, reach_factor)
 
 # Defaults (chosen by measurement: docs/operator.md, benchmarks/operator_accuracy.py)
 N_NEIGHBORS = 12
@@ -345,20 +345,22 @@ def local_bandwidth(points: np.ndarray, mass: np.ndarray, group: np.ndarray | No
     if group is None:
         upts, umass = points, mass
     else:
-        first = np.unique(group, return_index=True)[1]
-        upts = points[first]
-        umass = np.bincount(group, weights=mass)[group[first]]
+        upts = points[_first_of_groups(group)]
+        umass = np.bincount(group, weights=mass)
     n = len(upts)
     kk = int(min(k, n))
     _, idx = cKDTree(upts).query(upts, k=kk, workers=-1)
     local = umass[idx.reshape(n, kk)].mean(axis=1)
     rho = np.sqrt(local / _trim_mean(umass, 0.02))
     rho = np.clip(rho, 1.0 / limit, limit)
-    if group is None:
-        return rho
-    where = np.empty(int(group.max()) + 1, dtype=np.int64)
-    where[group[first]] = np.arange(n)
-    return rho[where[group]]
+    return rho if group is None else rho[group]
+
+
+def _first_of_groups(group: np.ndarray) -> np.ndarray:
+    """The first point of each duplicate group. Groups are numbered 0 … g − 1 in order of
+    their first point (:func:`~pcshape.operator.local.duplicate_groups`), so a value computed
+    on ``points[_first_of_groups(group)]`` comes back to every point as ``value[group]``."""
+    return np.unique(group, return_index=True)[1]
 
 
 def _distinct_nearest(pts: np.ndarray, geo: "_Geometry") -> np.ndarray:
@@ -366,17 +368,8 @@ def _distinct_nearest(pts: np.ndarray, geo: "_Geometry") -> np.ndarray:
     count (a doubled car6.pcd had each point's nearest at 0, so the local kernel's slope cut
     spared no pair and a point fell off as its own component again)."""
     if geo.group is None:
-        if geo.table is not None:
-            return geo.table[1][:, 0].copy()
-        from .local import nearest_distances
-
-        return nearest_distances(pts)
-    from .local import nearest_distances
-
-    first = np.unique(geo.group, return_index=True)[1]
-    where = np.empty(int(geo.group.max()) + 1, dtype=np.int64)
-    where[geo.group[first]] = np.arange(len(first))
-    return nearest_distances(pts[first])[where[geo.group]]
+        return geo.table[1][:, 0].copy() if geo.table is not None else nearest_distances(pts)
+    return nearest_distances(pts[_first_of_groups(geo.group)])[geo.group]
 
 
 def _geometry(pts: np.ndarray, n_neighbors: int, source: str | None, area: str = "3d",
