@@ -531,7 +531,7 @@ def spcl(cloud: Any, *, n_neighbors: int = N_NEIGHBORS, kernel_width: float = KE
         if geo.table is not None:
             coarse = _coarse_spacing(pts, geo.tangents, *geo.table, n_neighbors)
         else:  # duplicates: measure on the distinct points (their table was not kept)
-            _, first, _ = duplicate_groups(pts)
+            first = _first_of_groups(geo.group)
             upts = pts[first]
             coarse = _coarse_spacing(upts, geo.tangents[first],
                                      *knn(upts, min(len(upts) - 1, 2 * n_neighbors)), n_neighbors)
