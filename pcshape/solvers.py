@@ -848,22 +848,16 @@ def voxel_subsample(points: np.ndarray, n_target: int, *, iterations: int = 24) 
 def _sub_operator(op: Any, idx: np.ndarray) -> Any:
     import inspect
 
-    from .operator import laplacian
+    from .operator import METHODS, builder, laplacian
 
     method = getattr(op, "method", None)
     points = getattr(op, "points", None)
     if method is None or points is None:
         raise ValueError("method='fast' needs a LaplaceOperator (it rebuilds the operator on a "
                          "subsample of op.points); use method='exact' for bare matrices")
-    if method == "spcl":
-        from .operator.spcl import spcl as builder
-    elif method == "pcdl":
-        from .operator.pcdl import pcdl as builder
-    elif method == "robust":
-        from .operator.robust import robust_laplacian as builder
-    else:
+    if method not in METHODS:
         raise ValueError(f"method='fast' cannot rebuild a {method!r} operator")
-    accepted = inspect.signature(builder).parameters
+    accepted = inspect.signature(builder(method)).parameters
     kwargs = {k: v for k, v in dict(op.params).items()
               if k in accepted and k not in _DATA_DEPENDENT}
     from ._concurrency import quiet_notes
