@@ -182,14 +182,17 @@ HELD_OUT = [("armadillo.obj", 0), ("armadillo.obj", 1), ("armadillo.obj", 2), ("
             ("screwdriver.off", 0), ("fandisk.off", 0)]
 
 
-def subdivided_reference(path: Path, n: int, modes: int, seed: int = 0, min_vertices: int = 30000):
+def subdivided_reference(path: Path, n: int, modes: int, seed: int = 0, min_vertices: int = 30000,
+                         sampler: Any = None):
     """As :func:`mesh_reference`, on the mesh split by midpoint subdivision (the same surface)
     until it has ``min_vertices``: each sample is placed in the child of its face that holds
-    it (the children are coplanar with their parent, so barycentric coordinates find it)."""
+    it (the children are coplanar with their parent, so barycentric coordinates find it).
+    ``sampler(path, n, seed)``: the samples, as :func:`_normalised_mesh` returns them (the
+    default; ``uneven_mesh.py`` passes an uneven one)."""
     import robust_laplacian
     import trimesh
 
-    cloud, vertices, faces, face_index = _normalised_mesh(path, n, seed)
+    cloud, vertices, faces, face_index = (sampler or _normalised_mesh)(path, n, seed)
     parent = np.arange(len(faces))
     while len(vertices) < min_vertices:
         vertices, faces, children = trimesh.remesh.subdivide(vertices, faces, return_index=True)

@@ -64,9 +64,8 @@ def uneven_sample(path: Path, n: int, ratio: float, seed: int):
 
 
 def _normalised_uneven(ratio: float):
-    """A stand-in for ``hks_ground_truth._normalised_mesh`` that samples unevenly, so that
-    ``subdivided_reference`` (subdivision, child-face location, mesh eigenpairs) is reused
-    as it is."""
+    """The ``sampler`` of ``hks_ground_truth.subdivided_reference`` (subdivision, child-face
+    location, mesh eigenpairs, reused as they are) that samples unevenly."""
     def normalised(path: Path, n: int, seed: int):
         raw, vertices, faces, face = uneven_sample(path, n, ratio, seed)
         cloud = PointCloud(raw).normalized()
@@ -79,12 +78,8 @@ def _normalised_uneven(ratio: float):
 
 
 def measure(path: Path, n: int, ratio: float, seed: int, t: float) -> list[str]:
-    saved = hgt._normalised_mesh
-    hgt._normalised_mesh = _normalised_uneven(ratio)
-    try:
-        cloud, mesh_vals, mesh_phi, nv = hgt.subdivided_reference(path, n, MODES, seed)
-    finally:
-        hgt._normalised_mesh = saved
+    cloud, mesh_vals, mesh_phi, nv = hgt.subdivided_reference(
+        path, n, MODES, seed, sampler=_normalised_uneven(ratio))
     truth = hgt.hks(mesh_vals, mesh_phi, t, MODES)
     ref = mesh_vals[1:JMAX + 1]
     rows = []
