@@ -404,7 +404,24 @@ def test_readme_opens_with_the_two_set_up_commands():
     text = (ROOT / "README.md").read_text()
     block = text.split("```bash\n", 1)[1].split("```", 1)[0]
     assert block.splitlines() == ['pip install . && pcshape example -o pcshape-example',
-                                  'pip install ".[test]" && python -m pytest -q']
+                                  'pip install ".[test]" && python -m pytest -q -n auto '
+                                  '--dist loadfile']
+
+
+def test_ci_runs_the_readmes_second_command():
+    """The brief's promise: .ci/run installs the test extras and runs what the README's
+    second command runs (the same pytest options; CI adds only -p no:cacheprovider)."""
+    text = (ROOT / "README.md").read_text()
+    second = text.split("```bash\n", 1)[1].split("```", 1)[0].splitlines()[1]
+    install, run = second.split(" && ")
+    ci = (ROOT / ".ci" / "run").read_text().splitlines()
+    assert install == 'pip install ".[test]"'
+    assert 'python3 -m pip install --quiet ".[test]"' in ci
+    options = run.split("pytest", 1)[1].split()
+    pytest_line = [line for line in ci if "-m pytest" in line and not line.startswith("#")]
+    assert len(pytest_line) == 1
+    assert pytest_line[0].split("pytest", 1)[1].split() == options[:1] + [
+        "-p", "no:cacheprovider"] + options[1:]
 
 
 def test_a_bar_inside_a_stage_takes_the_line():
