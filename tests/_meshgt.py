@@ -1,4 +1,4 @@
-"""Ground truth read off a triangle mesh for the edge and curvature tests."""
+"""Ground truth read off a triangle mesh for the edge, curvature and operator-accuracy tests."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -42,3 +42,15 @@ def distance_to_sharp_edges(V, F, points, angle: float = 30.0, step: float = 1e-
     samples = np.concatenate([A[i] + np.linspace(0, 1, m[i])[:, None] * (B[i] - A[i])
                               for i in range(len(A))])
     return cKDTree(samples).query(points)[0]
+
+
+def ground_truth_bench():
+    """benchmarks/hks_ground_truth.py as a module, so that test and benchmark measure the
+    same thing (the mesh's own spectrum, interpolated to its area samples)."""
+    import importlib.util
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "hks_ground_truth.py"
+    spec = importlib.util.spec_from_file_location("hks_ground_truth", path)
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    return bench

@@ -1,5 +1,5 @@
-"""Slow accuracy checks of the SPCL (issue 2): convergence in n, and the armadillo checks
-of spurious localised modes and of the HKS's agreement and noise robustness.
+"""Slow accuracy checks of the SPCL (issue 2) on the armadillo: spurious localised modes, and
+the HKS's agreement and noise robustness (convergence in n: test_operator_convergence.py).
 
 The armadillo checks share one module fixture: 15,000 area samples of armadillo.obj in the
 unit box, the SPCL's 300 eigenpairs on the clean cloud and on its p = 0.5 noisy copy,
@@ -8,33 +8,16 @@ needs the modes with λt ≲ 30; t = 0.001 uses all 300, as the paper's feature 
 """
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 
 import pcshape
+from _meshgt import DATA, ground_truth_bench
 from pcshape import PointCloud, eigensystem, spcl
 
-DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
 ARMADILLO = DATA / "models" / "armadillo.obj"
-TRUTH = np.concatenate([[l * (l + 1)] * (2 * l + 1) for l in range(1, 6)])
 
 pytestmark = pytest.mark.slow
-
-
-def random_sphere(n: int, seed: int = 0) -> np.ndarray:
-    x = np.random.default_rng(seed).normal(size=(n, 3))
-    return x / np.linalg.norm(x, axis=1, keepdims=True)
-
-
-def test_sphere_error_falls_as_n_grows():
-    errs = []
-    for n in (2_000, 10_000, 50_000):
-        vals = eigensystem(spcl(random_sphere(n)), k=36).values[1:]
-        errs.append(float(np.mean(np.abs(vals - TRUTH) / TRUTH)))
-    print("mean relative error at n = 2k, 10k, 50k:", errs)
-    assert errs[0] > errs[1] > errs[2]
 
 
 def ipr(eig) -> np.ndarray:
@@ -87,35 +70,6 @@ def test_armadillo_hks_fine_scale_agrees_with_robust_laplacian(armadillo):
     assert c >= 0.9
 
 
-def _ground_truth_bench():
-    """benchmarks/hks_ground_truth.py, so that test and benchmark measure the same thing."""
-    import importlib.util
-
-    path = Path(__file__).resolve().parents[1] / "benchmarks" / "hks_ground_truth.py"
-    spec = importlib.util.spec_from_file_location("hks_ground_truth", path)
-    bench = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(bench)
-    return bench
-
-
-def test_armadillo_low_eigenvalues_converge_to_the_surfaces():
-    """The SPCL's low eigenvalues on the armadillo approach the mesh's own (cotangent
-    Laplacian on its 43,243 vertices) as the sampling grows: the mean |λ_j/λ_j^mesh - 1|
-    over j = 1..20 was 6.1 % at 15,000 samples and 2.8 % at 50,000 (docs/operator.md)."""
-    pytest.importorskip("robust_laplacian")
-    pytest.importorskip("trimesh")
-    if not ARMADILLO.exists():
-        pytest.skip(f"shared data absent: {ARMADILLO}")
-    bench = _ground_truth_bench()
-    errors = []
-    for n in (15_000, 50_000):
-        cloud, mesh_values, _, _ = bench.mesh_reference(ARMADILLO, n, 21)
-        values = eigensystem(spcl(cloud), k=21).values
-        errors.append(float(np.mean(np.abs(values[1:] / mesh_values[1:] - 1.0))))
-    print("mean |λ_j/λ_j^mesh - 1|, j = 1..20, at 15k / 50k samples:", errors)
-    assert errors[1] < errors[0] and errors[1] < 0.04
-
-
 def test_armadillo_hks_fine_scale_near_the_surfaces_own(armadillo):
     """The reference neither point-cloud operator sees: the mesh's own intrinsic-Delaunay
     cotangent Laplacian on its 43,243 vertices, eigenvectors interpolated barycentrically
@@ -129,7 +83,7 @@ def test_armadillo_hks_fine_scale_near_the_surfaces_own(armadillo):
     impossible one."""
     pytest.importorskip("robust_laplacian")
     pytest.importorskip("trimesh")
-    bench = _ground_truth_bench()
+    bench = ground_truth_bench()
     cloud, values, phi, _ = bench.mesh_reference(ARMADILLO, 15_000, 300)
     np.testing.assert_allclose(cloud.points, armadillo["points"], atol=1e-12)
     truth = bench.hks(values, phi, 0.001, 300)
