@@ -59,12 +59,10 @@ def test_armadillo_no_spurious_localised_modes(armadillo):
     assert r.max() <= 50
 
 
-@pytest.mark.xfail(strict=True, reason="not met: Pearson 0.898 with 300 modes (0.868 before the "
-                   "robust adapter centred its points); robust_laplacian's own HKS correlates "
-                   "0.892 with the mesh's, the SPCL's 0.875 (the test below); the settings "
-                   "that reach 0.9 here fail the IPR or noise checks (docs/operator.md, "
-                   "'Other settings, other shapes'); was 0.63 before the slope cut")
 def test_armadillo_hks_fine_scale_agrees_with_robust_laplacian(armadillo):
+    """Issue 2: ≥ 0.9. 0.914 with stars widened to 48 neighbours at most (0.898 with 96: the 59
+    stars that needed more lie at folds and tips, areas up to 7 × the median; docs/operator.md,
+    "How far a star may reach"); 0.63 before the slope cut."""
     c = pearson(hks(armadillo["spcl"], 0.001), hks(armadillo["robust"], 0.001))
     print(f"HKS t=0.001 Pearson spcl vs robust: {c:.3f}")
     assert c >= 0.9
@@ -74,13 +72,11 @@ def test_armadillo_hks_fine_scale_near_the_surfaces_own(armadillo):
     """The reference neither point-cloud operator sees: the mesh's own intrinsic-Delaunay
     cotangent Laplacian on its 43,243 vertices, eigenvectors interpolated barycentrically
     to the samples (benchmarks/hks_ground_truth.py, docs/operator.md). At t = 0.001 the
-    SPCL's HKS correlates 0.875 with it and robust_laplacian's 0.892 (0.864 before the
-    adapter centred the points: the library's result depends on where the origin lies).
-    On this sampling robust_laplacian too stays under 0.9 against the surface, but not in
-    general: on the armadillo's samplings 1 and 2 it reaches 0.924 / 0.935 (the SPCL 0.880 /
-    0.880), and it is the closer of the two on 8 of the 10 held-out clouds of
-    ``hks_ground_truth.py --held-out``; the strict xfail above is an unmet target, not an
-    impossible one."""
+    SPCL's HKS correlates 0.882 with it (0.875 with stars of up to 96 neighbours) and
+    robust_laplacian's 0.892 (0.864 before the adapter centred the points: the library's
+    result depends on where the origin lies). On the armadillo's samplings 1 and 2
+    robust_laplacian reaches 0.924 / 0.935 (the SPCL 0.884 / 0.886) and it is the closer of
+    the two on most held-out clouds of ``hks_ground_truth.py --held-out``."""
     pytest.importorskip("robust_laplacian")
     pytest.importorskip("trimesh")
     bench = ground_truth_bench()

@@ -438,3 +438,25 @@ def test_local_bandwidth_spares_each_points_nearest_pair():
     for cloud in (points, np.vstack([points, points])):
         w = spcl(cloud, bandwidth="local").weights()
         assert connected_components(w, directed=False)[0] == 1
+
+
+def test_star_neighbors_caps_only_the_stars_that_needed_more():
+    """A star is widened (12, 24, 48, ... neighbours) until certified; star_neighbors=24 keeps
+    every star certified within 24 as it was and gives the others the triangles found among
+    their 24 nearest (a random sphere of 2,000 points has such stars)."""
+    from pcshape.operator.local import local_geometry
+
+    pts = random_sphere(2000, seed=3)
+    size = local_geometry(pts, 12).star_size
+    wide = size > 24
+    assert 0 < wide.sum() < len(pts)
+    full, capped = spcl(pts), spcl(pts, star_neighbors=24)
+    np.testing.assert_array_equal(capped.areas[~wide], full.areas[~wide])
+    assert (capped.areas[wide] != full.areas[wide]).any()
+    assert full.params["star_neighbors"] == 48 and capped.params["star_neighbors"] == 24
+    from pcshape.operator import non_default_settings
+
+    assert non_default_settings(capped.params) == {"star_neighbors": 24}
+    for bad in (2, 0, "48", 4.5, None):
+        with pytest.raises(ValueError, match="star_neighbors"):
+            spcl(pts, star_neighbors=bad)

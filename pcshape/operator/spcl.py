@@ -35,6 +35,9 @@ SLOPE_KEEP = 2.5
 # no point's kernel rate Σ_j W_ij / m_i below this share of the median: a straight
 # boundary's (a half disc) — see floor_rates
 MIN_RATE = 0.5
+# the local Delaunay stars are widened 12, 24, 48 neighbours until certified, no further: the
+# stars still open there lie at tips and folds (docs/operator.md, "How far a star may reach")
+STAR_NEIGHBORS = 48
 #: "local" bandwidth: each point's ε_i² is the mean of A/3 over it and its nearest
 #: BANDWIDTH_NEIGHBORS - 1 (the global ε's reading, made local), kept within a factor
 #: BANDWIDTH_RANGE of ε either way (the cell grid's side follows the widest kernel)
@@ -132,7 +135,7 @@ def kernel_pairs(points: np.ndarray, radius: float, *, expected: float | None = 
 def _query_size(n_neighbors: int, kernel_width: float, cutoff: float, epsilon: float | None) -> int:
     """Neighbours to query for the local geometry: twice the neighbourhood covers almost
     every star (random samplings have far Delaunay neighbours); stars that these do not
-    certify are redone with up to 96 (see :func:`local_geometry`)."""
+    certify are redone with up to ``star_neighbors`` (see :func:`local_geometry`)."""
     return int(max(24, 2 * n_neighbors))
 
 
@@ -373,7 +376,7 @@ def _distinct_nearest(pts: np.ndarray, geo: "_Geometry") -> np.ndarray:
 
 
 def _geometry(pts: np.ndarray, n_neighbors: int, source: str | None, area: str = "3d",
-              n_query: int = 96) -> _Geometry:
+              n_query: int = 96, star_neighbors: int = 96) -> _Geometry:
     """Local geometry shared by the SPCL and the PCDL, duplicate-safe.
 
     Duplicates (see :func:`~pcshape.operator.local.duplicate_groups`) share one local
@@ -407,7 +410,8 @@ def _geometry(pts: np.ndarray, n_neighbors: int, source: str | None, area: str =
                              source)
         tree = cKDTree(upts)
         table = knn(upts, min(len(upts) - 1, k_table), tree=tree)
-    geo = local_geometry(upts, n_neighbors, source=source, table=table, tree=tree)
+    geo = local_geometry(upts, n_neighbors, source=source, table=table, tree=tree,
+                         max_star_neighbors=star_neighbors)
     a = (geo.areas3d if area == "3d" else geo.areas).copy()
     positive = a > 0
     if not positive.any():
@@ -433,7 +437,8 @@ def spcl(cloud: Any, *, n_neighbors: int = N_NEIGHBORS, kernel_width: float = KE
          cutoff: float = CUTOFF, epsilon: float | None = None,
          truncation_correction: bool = True, area: str = "3d",
          max_slope: float = MAX_SLOPE, slope_keep: float = SLOPE_KEEP,
-         min_rate: float = MIN_RATE, bandwidth: str = "global") -> LaplaceOperator:
+         min_rate: float = MIN_RATE, bandwidth: str = "global",
+         star_neighbors: int = STAR_NEIGHBORS) -> LaplaceOperator:
     """The Symmetric Point Cloud Laplacian (paper eqs. Weq and W-hat).
 
     Parameters
@@ -490,6 +495,12 @@ def spcl(cloud: Any, *, n_neighbors: int = N_NEIGHBORS, kernel_width: float = KE
         percentile of ρ (``params["density_spread"]``) exceeds ``AUTO_SPREAD`` (2; even
         random samplings give 1.4-1.55), else global. ``params["bandwidth_used"]`` says
         which.
+    star_neighbors : int
+        Most neighbours a local Delaunay star may take while it is widened until certified
+        exact (no unseen point can enter a circumcircle). A star still uncertified there keeps
+        the triangles found among them; a boundary point's star never certifies (it is open).
+        The stars that need many neighbours are those of tips and folds, where the tangent
+        plane does not stand for the surface over that reach (docs/operator.md).
 
     Returns
     -------
@@ -497,7 +508,7 @@ def spcl(cloud: Any, *, n_neighbors: int = N_NEIGHBORS, kernel_width: float = KE
         ``stiffness`` = Ŵ (symmetric positive semi-definite, rows summing to zero),
         ``mass`` = A/3.
     """
-    from .._args import flag, real
+    from .._args import count, flag, real
 
     pts, source = _as_points(cloud)
     n_neighbors, kernel_width, cutoff, epsilon = _check_kernel_arguments(
@@ -506,12 +517,14 @@ def spcl(cloud: Any, *, n_neighbors: int = N_NEIGHBORS, kernel_width: float = KE
     max_slope = real(max_slope, "max_slope", 0.0, 1.0, lo_open=True)
     slope_keep = real(slope_keep, "slope_keep", 0.0)
     min_rate = real(min_rate, "min_rate", 0.0, 1.0)
+    star_neighbors = count(star_neighbors, "star_neighbors", 3)
     if not isinstance(area, str) or area not in ("3d", "plane"):
         raise ValueError(f"area must be '3d' or 'plane', got {area!r}")
     if not isinstance(bandwidth, str) or bandwidth not in ("global", "local", "auto"):
         raise ValueError(f"bandwidth must be 'global', 'local' or 'auto', got {bandwidth!r}")
     geo = _geometry(pts, n_neighbors, source, area,
-                    n_query=_query_size(n_neighbors, kernel_width, cutoff, epsilon))
+                    n_query=_query_size(n_neighbors, kernel_width, cutoff, epsilon),
+                    star_neighbors=star_neighbors)
     areas, mass = geo.areas, geo.mass
     epsilon_given = epsilon is not None
     if epsilon is None:
@@ -579,6 +592,7 @@ def spcl(cloud: Any, *, n_neighbors: int = N_NEIGHBORS, kernel_width: float = KE
               "truncation_correction": bool(truncation_correction), "area": area,
               "max_slope": float(max_slope), "slope_keep": float(slope_keep),
               "min_rate": float(min_rate), "rates_raised": raised, "bandwidth": bandwidth,
+              "star_neighbors": int(star_neighbors),
               "bandwidth_used": "global" if rho is None else "local"}
     if spread is not None:
         params["density_spread"] = spread
