@@ -16,9 +16,9 @@ def _all_slow(module) -> bool:
 
 
 def pytest_configure(config):
-    if hasattr(config.option, "loadscopereorder"):  # xdist versions without the option keep order
+    if hasattr(config.option, "loadscopereorder"):  # xdist >= 3.8 (pyproject asks for it)
         config.option.loadscopereorder = False
 
 
 def pytest_collection_modifyitems(session, config, items):
-    items.sort(key=lambda item: not _all_slow(item.module))  # stable: files keep their order
+    items.sort(key=lambda item: not _all_slow(getattr(item, "module", None)))  # doctests: none  # stable: files keep their order

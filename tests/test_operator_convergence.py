@@ -36,7 +36,7 @@ def test_sphere_error_falls_as_n_grows():
 def test_armadillo_low_eigenvalues_converge_to_the_surfaces():
     """The SPCL's low eigenvalues on the armadillo approach the mesh's own (cotangent
     Laplacian on its 43,243 vertices) as the sampling grows: the mean |λ_j/λ_j^mesh - 1|
-    over j = 1..20 was 6.1 % at 15,000 samples and 2.8 % at 50,000 (docs/operator.md)."""
+    over j = 1..20 is 6.3 % at 15,000 samples and 2.8 % at 50,000 (docs/operator.md)."""
     pytest.importorskip("robust_laplacian")
     pytest.importorskip("trimesh")
     if not ARMADILLO.exists():

@@ -1,6 +1,7 @@
 """Known answers and invariants of the SPCL (pcshape/operator/spcl.py, issue 2)."""
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -457,6 +458,24 @@ def test_star_neighbors_caps_only_the_stars_that_needed_more():
     from pcshape.operator import non_default_settings
 
     assert non_default_settings(capped.params) == {"star_neighbors": 24}
-    for bad in (2, 0, "48", 4.5, None):
+    for bad in (2, 0, "48", 4.5, None, 11):  # 11: fewer than the star starts from (12)
         with pytest.raises(ValueError, match="star_neighbors"):
             spcl(pts, star_neighbors=bad)
+
+
+@pytest.mark.parametrize("ratio", [10, 30, 40])
+def test_star_reaches_as_far_as_its_frame_on_scan_lines(ratio):
+    """Ten scan lines `ratio` x denser along than across: at 30 : 1 the next line is ~60
+    points away, past the 48 a star may take. Capped there too, the stars saw one line each
+    and the cloud kept 5.6 % of its area; the frame widens to see two dimensions, and the
+    star may go as far."""
+    lines, per = 10, 600
+    across = np.linspace(0.0, 1.0, lines) * ratio / (per - 1) * (lines - 1)
+    pts = np.c_[np.tile(np.linspace(0.0, 1.0, per), lines), np.repeat(across, per),
+                np.zeros(lines * per)]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the scan-line widening of the kernel says so
+        op = spcl(pts)
+    area = across.max()
+    assert 0.95 * area < op.mass.sum() < 1.01 * area
+    assert np.all(np.abs(op.normals[:, 2]) > 0.99)

@@ -512,12 +512,14 @@ def _frame(points, i, idx_row, m):
 
 
 @njit(cache=True, parallel=True)
-def _geometry_kernel(points, centers, idx, dist, k, kmax, flat_tol, nchunk):
+def _geometry_kernel(points, centers, idx, dist, k, kmax, kstar, flat_tol, nchunk):
     """Per row r (point ``centers[r]``, neighbours ``idx[r]`` nearest first): PCA frame
-    (widened while degenerate), projection, and the local Delaunay star, widened until
-    certified exact (no unseen point can enter a circumcircle) or ``kmax`` is reached."""
+    (widened while degenerate, up to ``kmax`` neighbours), projection, and the local Delaunay
+    star, widened until certified exact (no unseen point can enter a circumcircle) or
+    ``kstar`` (≤ ``kmax``) is reached, or as many as the frame took if more."""
     n, K = idx.shape
     kmax = min(kmax, K)
+    kstar = max(min(kstar, kmax), min(k, K))
     normals = np.empty((n, 3))
     tangents = np.empty((n, 2, 3))
     a2 = np.zeros(n)
@@ -544,6 +546,9 @@ def _geometry_kernel(points, centers, idx, dist, k, kmax, flat_tol, nchunk):
                 m = min(2 * m, kmax)
                 t1, t2, nr, w = _frame(points, i, row, m)
             normals[r] = nr
+            # a star may take as many neighbours as its frame needed to see two dimensions
+            # (scan lines 30 x denser along than across: the next line is ~60 points away)
+            widest = max(kstar, m)
             tangents[r, 0] = t1
             tangents[r, 1] = t2
             done = 0
@@ -559,9 +564,9 @@ def _geometry_kernel(points, centers, idx, dist, k, kmax, flat_tol, nchunk):
                 nt, ar, ar3, op, reach = _star_one(u[:ks], v[:ks], r3[:ks], ta, tb, vx, vy, lab,
                                                    ox, oy, olab, cx, cy, ang, ib, ordbuf)
                 ok = reach <= dist[r, ks - 1] and not op
-                if ok or ks >= kmax:
+                if ok or ks >= widest:
                     break
-                ks = min(2 * ks, kmax)
+                ks = min(2 * ks, widest)
             a2[r] = ar
             a3[r] = ar3
             opn[r] = op
@@ -740,16 +745,18 @@ def knn_of(points: np.ndarray, which: np.ndarray, k: int, *, tree: cKDTree | Non
 
 
 def local_geometry(points: np.ndarray, k: int, *, source: str | None = None,
-                   orient: bool = True, max_star_neighbors: int = 96,
+                   orient: bool = True, max_star_neighbors: int = 96, max_frame_neighbors: int = 96,
                    table: tuple[np.ndarray, np.ndarray] | None = None,
                    tree: cKDTree | None = None) -> LocalGeometry:
     """Neighbourhoods, PCA tangent planes, projections and certified local Delaunay stars.
 
     ``table`` = ``(idx, dist)`` (n, K ≥ k), nearest first, self excluded, when the caller
     already queried more neighbours (the SPCL does, for its kernel): the star and the
-    widening of degenerate neighbourhoods then use those columns (at most
-    ``max_star_neighbors``) instead of querying again; ``tree``, a KD-tree of ``points``,
-    spares building another.
+    widening of degenerate neighbourhoods then use those columns instead of querying again;
+    ``tree``, a KD-tree of ``points``, spares building another. A star is widened up to
+    ``max_star_neighbors`` while uncertified (or as far as its PCA frame reached, if
+    further), the frame of a degenerate (collinear, e.g. scan-line) neighbourhood up to
+    ``max_frame_neighbors``.
 
     Raises :class:`~pcshape.errors.InputError` when the points span no surface (all
     identical, collinear) — there is then no tangent plane and no area.
@@ -772,7 +779,10 @@ def local_geometry(points: np.ndarray, k: int, *, source: str | None = None,
     if sv[1] <= 1e-9 * sv[0]:
         raise InputError("the points are collinear: they span no surface", source)
     k = int(min(k, n - 1))
-    kmax = int(min(n - 1, max(k, max_star_neighbors)))
+    # the PCA frame of a flat (scan-line) neighbourhood widens further than a star may: with
+    # both capped at 48, 10 scan lines 30 x denser along than across lost 94 % of their area
+    kstar = int(min(n - 1, max(k, max_star_neighbors)))
+    kmax = int(min(n - 1, max(kstar, max_frame_neighbors)))
     if table is None:
         idx, dist = knn(points, int(min(n - 1, max(2 * k, 24))), tree=tree)
     else:
@@ -780,11 +790,12 @@ def local_geometry(points: np.ndarray, k: int, *, source: str | None = None,
     pts = np.ascontiguousarray(points, dtype=np.float64)
     normals, tangents, a2, a3, is_open, size, ok = _geometry_kernel(
         pts, np.arange(n, dtype=np.int64), np.ascontiguousarray(idx, dtype=np.int64),
-        np.ascontiguousarray(dist), k, kmax, 1e-6, _chunks())
+        np.ascontiguousarray(dist), k, kmax, kstar, 1e-6, _chunks())
     redo = np.nonzero(~ok)[0]
     if len(redo) and idx.shape[1] < kmax:  # the few stars the table did not certify
         nb2, d2 = knn_of(points, redo, kmax, tree=tree)
-        out = _geometry_kernel(pts, redo.astype(np.int64), nb2, d2, k, kmax, 1e-6, _chunks())
+        out = _geometry_kernel(pts, redo.astype(np.int64), nb2, d2, k, kmax, kstar, 1e-6,
+                               _chunks())
         for full, part in zip((normals, tangents, a2, a3, is_open, size), out[:6]):
             full[redo] = part
     neighbors = np.ascontiguousarray(idx[:, :k])

@@ -376,7 +376,7 @@ def _distinct_nearest(pts: np.ndarray, geo: "_Geometry") -> np.ndarray:
 
 
 def _geometry(pts: np.ndarray, n_neighbors: int, source: str | None, area: str = "3d",
-              n_query: int = 96, star_neighbors: int = 96) -> _Geometry:
+              n_query: int = 96, star_neighbors: int = STAR_NEIGHBORS) -> _Geometry:
     """Local geometry shared by the SPCL and the PCDL, duplicate-safe.
 
     Duplicates (see :func:`~pcshape.operator.local.duplicate_groups`) share one local
@@ -518,6 +518,9 @@ def spcl(cloud: Any, *, n_neighbors: int = N_NEIGHBORS, kernel_width: float = KE
     slope_keep = real(slope_keep, "slope_keep", 0.0)
     min_rate = real(min_rate, "min_rate", 0.0, 1.0)
     star_neighbors = count(star_neighbors, "star_neighbors", 3)
+    if star_neighbors < n_neighbors:  # a star starts from n_neighbors: fewer would be ignored
+        raise ValueError(f"star_neighbors must be at least n_neighbors ({n_neighbors}), "
+                         f"got {star_neighbors}")
     if not isinstance(area, str) or area not in ("3d", "plane"):
         raise ValueError(f"area must be '3d' or 'plane', got {area!r}")
     if not isinstance(bandwidth, str) or bandwidth not in ("global", "local", "auto"):
