@@ -176,6 +176,16 @@ def test_mutated_valid_files(tmp_path, name, data):
         _read_any(str(path))
 
 
+def test_a_value_near_the_float_maximum_reads_back_from_text(tmp_path):
+    """Hypothesis's find: 1.7e308 written to .xyz as "1.7e+308" beside "1.0" and zeros was
+    refused ("Numerical result out of range": the written-precision estimate took 10 ** 309)."""
+    arr = np.zeros((12, 3))
+    arr[0, 0], arr[-1, 0] = 1.0, 1.7e308
+    path = tmp_path / "arr.xyz"
+    pcshape.io.write_cloud(path, PointCloud(arr), value=np.arange(12))
+    np.testing.assert_array_equal(pcshape.read(path).points, arr)
+
+
 @FUZZ
 @given(arr=hnp.arrays(np.float64, st.tuples(st.integers(0, 30), st.just(3)),
                       elements=st.one_of(st.floats(allow_nan=True, allow_infinity=True),

@@ -211,7 +211,10 @@ def _written_step(lines: list[str], first: int, ncol: int, xyz: list[int]) -> np
     # the place S digits give at each axis's magnitude (an exact power of ten)
     if finest is not None and not padded.all():  # some value was not zero
         sig = int(sig_max[~padded].max())
-        kept = np.array([10.0 ** int(max(e - sig + 1, finest)) for e in top_lead])
+        # a place past 1e308 (a value near the float maximum, read with few digits) is no
+        # bound: inf, not Python's OverflowError, which refused 1.7e+308 written by write_cloud
+        with np.errstate(over="ignore"):
+            kept = np.power(10.0, np.array([max(e - sig + 1, finest) for e in top_lead], float))
         step = np.where(padded, step, np.fmin(step, kept))
     step[~varies] = 0.0  # a varying axis has a non-zero value, hence a place: no NaN is left
     return step
