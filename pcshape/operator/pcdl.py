@@ -20,8 +20,9 @@ import scipy.sparse as sp
 from scipy.spatial import Delaunay
 
 from . import LaplaceOperator
-from .spcl import (CUTOFF, KERNEL_WIDTH, N_NEIGHBORS, STAR_NEIGHBORS, _as_points, _check_kernel_arguments,
-                   _check_kernel_range, _geometry, kernel_pairs, truncation_factor)
+from .spcl import (CUTOFF, KERNEL_WIDTH, N_NEIGHBORS, STAR_NEIGHBORS, _as_points,
+                   _check_kernel_arguments, _check_kernel_range, _geometry, kernel_pairs,
+                   truncation_factor)
 
 
 def row_triangulation_weights(uv: np.ndarray, rows: np.ndarray, n_rows: int) -> np.ndarray:
