@@ -519,7 +519,7 @@ def _geometry_kernel(points, centers, idx, dist, k, kmax, kstar, flat_tol, nchun
     ``kstar`` (≤ ``kmax``) is reached, or as many as the frame took if more."""
     n, K = idx.shape
     kmax = min(kmax, K)
-    kstar = max(min(kstar, kmax), min(k, K))
+    kstar = min(kstar, kmax)  # local_geometry gives k <= kstar <= kmax before the table's K
     normals = np.empty((n, 3))
     tangents = np.empty((n, 2, 3))
     a2 = np.zeros(n)

@@ -20,9 +20,8 @@ import scipy.sparse as sp
 from scipy.spatial import Delaunay
 
 from . import LaplaceOperator
-from .spcl import (CUTOFF, KERNEL_WIDTH, N_NEIGHBORS, STAR_NEIGHBORS, _as_points,
-                   _check_kernel_arguments, _check_kernel_range, _geometry, kernel_pairs,
-                   truncation_factor)
+from .spcl import (CUTOFF, KERNEL_WIDTH, N_NEIGHBORS, _as_points, _check_kernel_arguments,
+                   _check_kernel_range, _geometry, kernel_pairs, truncation_factor)
 
 
 def row_triangulation_weights(uv: np.ndarray, rows: np.ndarray, n_rows: int) -> np.ndarray:
@@ -107,7 +106,7 @@ def pcdl(cloud: Any, *, n_neighbors: int = N_NEIGHBORS, kernel_width: float = KE
     from .._args import flag
 
     truncation_correction = flag(truncation_correction, "truncation_correction")
-    geo = _geometry(pts, n_neighbors, source, star_neighbors=STAR_NEIGHBORS)  # the SPCL's geometry
+    geo = _geometry(pts, n_neighbors, source)  # the SPCL's geometry, its star cap included
     mass = geo.mass
     epsilon_given = epsilon is not None
     if epsilon is None:

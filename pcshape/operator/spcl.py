@@ -517,10 +517,8 @@ def spcl(cloud: Any, *, n_neighbors: int = N_NEIGHBORS, kernel_width: float = KE
     max_slope = real(max_slope, "max_slope", 0.0, 1.0, lo_open=True)
     slope_keep = real(slope_keep, "slope_keep", 0.0)
     min_rate = real(min_rate, "min_rate", 0.0, 1.0)
-    star_neighbors = count(star_neighbors, "star_neighbors", 3)
-    if star_neighbors < n_neighbors:  # a star starts from n_neighbors: fewer would be ignored
-        raise ValueError(f"star_neighbors must be at least n_neighbors ({n_neighbors}), "
-                         f"got {star_neighbors}")
+    # a star starts from n_neighbors: fewer would be ignored
+    star_neighbors = count(star_neighbors, "star_neighbors (at least n_neighbors)", n_neighbors)
     if not isinstance(area, str) or area not in ("3d", "plane"):
         raise ValueError(f"area must be '3d' or 'plane', got {area!r}")
     if not isinstance(bandwidth, str) or bandwidth not in ("global", "local", "auto"):
