@@ -111,7 +111,20 @@ def _check_hks_output(case, output: Path) -> list[str]:
 def corpus(tmp_path_factory):
     cases = make_corpus(tmp_path_factory.mktemp("badinput"))
     assert len(cases) >= 50
+    _compile_kernels(cases, tmp_path_factory.mktemp("warm"))
     return cases
+
+
+def _compile_kernels(cases, folder: Path) -> None:
+    """Run one good case with no time limit first, so that the limit times the handling of
+    each input, not numba compiling the operator's kernels. With a cold cache (a fresh
+    install, or a kernel's source just edited) the first compile takes over 10 s; the alarm
+    then interrupted it in every good case in turn, none of which got to cache it, and 8 of
+    117 cases "did not finish" (NUMBA_CACHE_DIR set to an empty folder reproduces it)."""
+    good = next(c for c in cases if c.must_fail is False and not c.warns)
+    with redirect_stdout(io.StringIO()), redirect_stderr(io.StringIO()):
+        rc = main(["hks", good.path, "-k", "8", "-t", "0.05", "-o", str(folder / "warm.ply")])
+    assert rc == 0, f"the good case {good.kind} failed: exit status {rc}"
 
 
 @pytest.mark.parametrize("command", ["info", "hks"])
