@@ -20,7 +20,10 @@ def count(value: Any, name: str, minimum: int = 1) -> int:
     a bool or a string — those were silently truncated or coerced before."""
     if not is_real(value):
         raise ValueError(f"{name} must be an integer, got {value!r}")
-    if not np.isfinite(value) or int(value) != value:
+    # a Python int past int64 (10**30) is whole and finite, but np.isfinite refuses it
+    # ("ufunc 'isfinite' not supported for the input types")
+    if not isinstance(value, (int, np.integer)) and (not np.isfinite(value)
+                                                     or int(value) != value):
         raise ValueError(f"{name} must be an integer, got {value!r}")
     if int(value) < minimum:
         raise ValueError(f"{name} must be >= {minimum}, got {value!r}")

@@ -436,3 +436,11 @@ def test_counts_and_sizes_are_not_truncated_or_coerced():
         pcshape.hks_times(eig, 2.5)
     with pytest.raises(MemoryBudgetError, match="D2"):
         pcshape.d2_distribution(c, n_pairs=10**12)
+    # an int past int64 is a whole number: np.isfinite refused it with a TypeError
+    from pcshape._args import count
+
+    assert count(10 ** 30, "k") == 10 ** 30
+    with pytest.raises(ValueError, match="k must be >= 1, got -1000000000000000000000000000000"):
+        count(-10 ** 30, "k")
+    with pytest.raises(ValueError, match="n_neighbors must be >= 3"):
+        pcshape.spcl(c, n_neighbors=-10 ** 30)

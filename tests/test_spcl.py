@@ -458,9 +458,15 @@ def test_star_neighbors_caps_only_the_stars_that_needed_more():
     from pcshape.operator import non_default_settings
 
     assert non_default_settings(capped.params) == {"star_neighbors": 24}
-    for bad in (2, 0, "48", 4.5, None, 11):  # 11: fewer than the star starts from (12)
+    for bad in (2, 0, "48", 4.5, None, True):
         with pytest.raises(ValueError, match="star_neighbors"):
             spcl(pts, star_neighbors=bad)
+    # a star starts from n_neighbors: a smaller cap acts as n_neighbors. With the default 48,
+    # n_neighbors=64 used to be refused ("star_neighbors ... must be >= 64, got 48")
+    np.testing.assert_array_equal(spcl(pts, star_neighbors=11).areas,
+                                  spcl(pts, star_neighbors=12).areas)
+    wide = spcl(pts, n_neighbors=64)
+    assert wide.params["n_neighbors"] == 64 and np.all(wide.mass > 0)
 
 
 @pytest.mark.parametrize("ratio", [10, 30, 40])

@@ -500,7 +500,8 @@ def spcl(cloud: Any, *, n_neighbors: int = N_NEIGHBORS, kernel_width: float = KE
         exact (no unseen point can enter a circumcircle). A star still uncertified there keeps
         the triangles found among them; a boundary point's star never certifies (it is open).
         The stars that need many neighbours are those of tips and folds, where the tangent
-        plane does not stand for the surface over that reach (docs/operator.md).
+        plane does not stand for the surface over that reach (docs/operator.md). A star
+        starts from ``n_neighbors``, so a smaller value acts as ``n_neighbors``.
 
     Returns
     -------
@@ -517,8 +518,9 @@ def spcl(cloud: Any, *, n_neighbors: int = N_NEIGHBORS, kernel_width: float = KE
     max_slope = real(max_slope, "max_slope", 0.0, 1.0, lo_open=True)
     slope_keep = real(slope_keep, "slope_keep", 0.0)
     min_rate = real(min_rate, "min_rate", 0.0, 1.0)
-    # a star starts from n_neighbors: fewer would be ignored
-    star_neighbors = count(star_neighbors, "star_neighbors (at least n_neighbors)", n_neighbors)
+    # a star starts from n_neighbors, so a smaller cap means n_neighbors (the record keeps
+    # what was asked); refusing it refused spcl(n_neighbors=64) with the default 48
+    star_neighbors = count(star_neighbors, "star_neighbors", 3)
     if not isinstance(area, str) or area not in ("3d", "plane"):
         raise ValueError(f"area must be '3d' or 'plane', got {area!r}")
     if not isinstance(bandwidth, str) or bandwidth not in ("global", "local", "auto"):
