@@ -469,19 +469,29 @@ def test_star_neighbors_caps_only_the_stars_that_needed_more():
     assert wide.params["n_neighbors"] == 64 and np.all(wide.mass > 0)
 
 
-@pytest.mark.parametrize("ratio", [10, 30, 40])
-def test_star_reaches_as_far_as_its_frame_on_scan_lines(ratio):
+@pytest.mark.parametrize("ratio, jitter", [(10, 0.0), (30, 0.0), (40, 0.0), (60, 0.0),
+                                           (60, 1e-7), (100, 0.0)])
+def test_star_reaches_as_far_as_its_frame_on_scan_lines(ratio, jitter):
     """Ten scan lines `ratio` x denser along than across: at 30 : 1 the next line is ~60
     points away, past the 48 a star may take. Capped there too, the stars saw one line each
     and the cloud kept 5.6 % of its area; the frame widens to see two dimensions, and the
-    star may go as far."""
+    star may go as far. Frames capped at 96 neighbours failed from about 50 : 1 (at 60 : 1
+    with 1e-7 of noise 15 % of the normals were right and 6 % of the area was kept; exact
+    lines at 100 : 1 were refused as spanning no surface). And the lines are one surface:
+    the coarse spacing measured only along them (a lower bound) left the kernel's floor too
+    low to join them from about 30 : 1, ten lines made ten components."""
+    from scipy.sparse.csgraph import connected_components
+
     lines, per = 10, 600
     across = np.linspace(0.0, 1.0, lines) * ratio / (per - 1) * (lines - 1)
     pts = np.c_[np.tile(np.linspace(0.0, 1.0, per), lines), np.repeat(across, per),
                 np.zeros(lines * per)]
+    pts += jitter * np.random.default_rng(0).standard_normal(pts.shape)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # the scan-line widening of the kernel says so
         op = spcl(pts)
     area = across.max()
     assert 0.95 * area < op.mass.sum() < 1.01 * area
     assert np.all(np.abs(op.normals[:, 2]) > 0.99)
+    assert op.params["coarse_spacing"] == pytest.approx(across[1], rel=1e-3)
+    assert connected_components(op.stiffness, directed=False)[0] == 1

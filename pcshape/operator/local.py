@@ -516,7 +516,8 @@ def _geometry_kernel(points, centers, idx, dist, k, kmax, kstar, flat_tol, nchun
     """Per row r (point ``centers[r]``, neighbours ``idx[r]`` nearest first): PCA frame
     (widened while degenerate, up to ``kmax`` neighbours), projection, and the local Delaunay
     star, widened until certified exact (no unseen point can enter a circumcircle) or
-    ``kstar`` (≤ ``kmax``) is reached, or as many as the frame took if more."""
+    ``kstar`` (≤ ``kmax``) is reached, or as many as the frame took if more. ``flat``: the
+    frame is still degenerate (collinear) at the widest it could take."""
     n, K = idx.shape
     kmax = min(kmax, K)
     kstar = min(kstar, kmax)  # local_geometry gives k <= kstar <= kmax before the table's K
@@ -526,6 +527,7 @@ def _geometry_kernel(points, centers, idx, dist, k, kmax, kstar, flat_tol, nchun
     a3 = np.zeros(n)
     opn = np.zeros(n, dtype=np.bool_)
     certified = np.zeros(n, dtype=np.bool_)
+    flat = np.zeros(n, dtype=np.bool_)
     size = np.zeros(n, dtype=np.int64)
     nchunk = max(1, min(n, nchunk))
     cap = kmax + 8
@@ -570,9 +572,10 @@ def _geometry_kernel(points, centers, idx, dist, k, kmax, kstar, flat_tol, nchun
             a2[r] = ar
             a3[r] = ar3
             opn[r] = op
-            certified[r] = ok and w[1] > flat_tol * w[2]
+            flat[r] = w[1] <= flat_tol * w[2]
+            certified[r] = ok and not flat[r]
             size[r] = ks
-    return normals, tangents, a2, a3, opn, size, certified
+    return normals, tangents, a2, a3, opn, size, certified, flat
 
 
 @njit(cache=True, nogil=True)
@@ -744,8 +747,16 @@ def knn_of(points: np.ndarray, which: np.ndarray, k: int, *, tree: cKDTree | Non
             np.ascontiguousarray(dist[keep].reshape(len(which), k)))
 
 
+#: the neighbours a star or frame the kernel table left open is queried again with first
+FRAME_REACH = 96
+#: the most neighbours a degenerate (collinear) PCA frame is widened to: scan lines up to
+#: about 190 x denser along than across get a frame that sees the next line
+FRAME_NEIGHBORS = 384
+
+
 def local_geometry(points: np.ndarray, k: int, *, source: str | None = None,
-                   orient: bool = True, max_star_neighbors: int = 96, max_frame_neighbors: int = 96,
+                   orient: bool = True, max_star_neighbors: int = 96,
+                   max_frame_neighbors: int = FRAME_NEIGHBORS,
                    table: tuple[np.ndarray, np.ndarray] | None = None,
                    tree: cKDTree | None = None) -> LocalGeometry:
     """Neighbourhoods, PCA tangent planes, projections and certified local Delaunay stars.
@@ -788,16 +799,25 @@ def local_geometry(points: np.ndarray, k: int, *, source: str | None = None,
     else:
         idx, dist = table
     pts = np.ascontiguousarray(points, dtype=np.float64)
-    normals, tangents, a2, a3, is_open, size, ok = _geometry_kernel(
+    normals, tangents, a2, a3, is_open, size, ok, flat = _geometry_kernel(
         pts, np.arange(n, dtype=np.int64), np.ascontiguousarray(idx, dtype=np.int64),
         np.ascontiguousarray(dist), k, kmax, kstar, 1e-6, _chunks())
+    # the few stars the table did not certify: queried again with the neighbours a star may
+    # take, or FRAME_REACH if more; then the frames still collinear there (scan lines more
+    # than ~50 x denser along than across) with all kmax. Only those pay for the widest
+    # query: at 60 : 1 a frame capped at 96 saw one line, and 85 % of the normals and 95 %
+    # of the area were wrong, silently when the lines had noise
     redo = np.nonzero(~ok)[0]
-    if len(redo) and idx.shape[1] < kmax:  # the few stars the table did not certify
-        nb2, d2 = knn_of(points, redo, kmax, tree=tree)
-        out = _geometry_kernel(pts, redo.astype(np.int64), nb2, d2, k, kmax, kstar, 1e-6,
-                               _chunks())
-        for full, part in zip((normals, tangents, a2, a3, is_open, size), out[:6]):
-            full[redo] = part
+    width = idx.shape[1]
+    for tier in (min(kmax, max(kstar, FRAME_REACH)), kmax):
+        if len(redo) and width < tier:
+            width = tier
+            nb2, d2 = knn_of(points, redo, width, tree=tree)
+            out = _geometry_kernel(pts, redo.astype(np.int64), nb2, d2, k, kmax, kstar, 1e-6,
+                                   _chunks())
+            for full, part in zip((normals, tangents, a2, a3, is_open, size, ok, flat), out):
+                full[redo] = part
+        redo = redo[flat[redo]]
     neighbors = np.ascontiguousarray(idx[:, :k])
     if orient:
         normals = orient_normals(points, normals, neighbors)
@@ -871,11 +891,12 @@ def duplicate_groups(points: np.ndarray, *, rel_tol: float = 1e-8,
 
 
 @njit(cache=True, parallel=True)
-def coarse_spacings(points, tangents, idx, dist, m, nchunk):
-    """Per point, the spacing across the sampling's sparse direction (see
-    :func:`pcshape.operator.spcl._coarse_spacing`): the minor axis of the second moment
-    of its first ``m`` neighbours in the tangent plane, and the distance to the nearest
-    of its ``idx`` neighbours within 45° of that axis (else the last column's)."""
+def coarse_spacings(points, centers, tangents, idx, dist, m, nchunk):
+    """Per row, the spacing across the sampling's sparse direction at point ``centers[r]``
+    (see :func:`pcshape.operator.spcl._coarse_spacing`): the minor axis of the second
+    moment of its first ``m`` neighbours in its tangent plane ``tangents[r]``, and the
+    distance to the nearest of its ``idx`` neighbours within 45° of that axis (NaN if none
+    is: the table does not reach across)."""
     n, K = idx.shape
     out = np.empty(n)
     nchunk = max(1, min(n, nchunk))
@@ -884,7 +905,8 @@ def coarse_spacings(points, tangents, idx, dist, m, nchunk):
         u = np.empty(K)
         v = np.empty(K)
         for i in range(ch * n // nchunk, (ch + 1) * n // nchunk):
-            px = points[i, 0]; py = points[i, 1]; pz = points[i, 2]
+            c0 = centers[i]
+            px = points[c0, 0]; py = points[c0, 1]; pz = points[c0, 2]
             for j in range(K):
                 q = idx[i, j]
                 ex = points[q, 0] - px; ey = points[q, 1] - py; ez = points[q, 2] - pz
@@ -912,7 +934,7 @@ def coarse_spacings(points, tangents, idx, dist, m, nchunk):
                 along = abs(u[j] * mx + v[j] * my)
                 if along >= half * np.sqrt(u[j] * u[j] + v[j] * v[j]) and dist[i, j] < best:
                     best = dist[i, j]
-            out[i] = best if np.isfinite(best) else dist[i, K - 1]
+            out[i] = best if np.isfinite(best) else np.nan
     return out
 
 

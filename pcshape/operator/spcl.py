@@ -23,7 +23,8 @@ from scipy.spatial import cKDTree
 
 from ..errors import InputError, PcshapeWarning
 from . import LaplaceOperator
-from .local import (_chunks, coarse_spacings, core_extent, duplicate_groups, kernel_matrix, knn,
+from .local import (FRAME_NEIGHBORS, _chunks, coarse_spacings, core_extent, duplicate_groups,
+                    kernel_matrix, knn, knn_of,
                     local_geometry, nearest_distances, radius_kernel_matrix, reach_factor)
 
 # Defaults (chosen by measurement: docs/operator.md, benchmarks/operator_accuracy.py)
@@ -54,6 +55,9 @@ AUTO_SPREAD = 2.0
 # Gaussian's second-moment sum over lines of spacing b then errs by ≈ 2e^{-u}(2u-1) with
 # u = 4π²t/b² = 8, i.e. 1% (at today's √t = 0.3 b it is 35%).
 COARSE_REACH = math.sqrt(8.0) / (2.0 * math.pi)
+#: most neighbours :func:`_coarse_spacing` queries to find the next scan line: as far as a
+#: collinear PCA frame may widen (lines up to about 190 : 1 denser along than across)
+COARSE_NEIGHBORS = FRAME_NEIGHBORS
 
 
 #: the coordinate range the operators compute in: areas go as the spacing², the kernel's
@@ -265,14 +269,33 @@ def _coarse_spacing(pts: np.ndarray, tangents: np.ndarray, idx: np.ndarray, dist
 
     Per point: the minor axis of the second moment of its ``n_neighbors`` nearest in the
     tangent plane (on scan lines: across the lines), and the distance to the nearest of
-    its ``idx`` neighbours within 45° of that axis (the last column's distance, a lower
-    bound, if none is). Isotropic samplings give ≈ ε to √2 ε; lines of spacing b give b.
+    its ``idx`` neighbours within 45° of that axis. Isotropic samplings give ≈ ε to √2 ε;
+    lines of spacing b give b. Where no neighbour of the table lies in that cone (lines
+    more than about K/2 times denser along than across), the point's neighbours are
+    queried again, 4× as many each time up to ``COARSE_NEIGHBORS``; past that its last
+    neighbour's distance stands in, a lower bound.
     """
-    out = coarse_spacings(np.ascontiguousarray(pts, dtype=np.float64),
-                          np.ascontiguousarray(tangents, dtype=np.float64),
+    pts = np.ascontiguousarray(pts, dtype=np.float64)
+    tangents = np.ascontiguousarray(tangents, dtype=np.float64)
+    m = min(n_neighbors, idx.shape[1])
+    out = coarse_spacings(pts, np.arange(len(pts), dtype=np.int64), tangents,
                           np.ascontiguousarray(idx, dtype=np.int64),
-                          np.ascontiguousarray(dist, dtype=np.float64),
-                          min(n_neighbors, idx.shape[1]), _chunks())
+                          np.ascontiguousarray(dist, dtype=np.float64), m, _chunks())
+    # the table reached only along the line for these: at 30 : 1 a 24-neighbour table spans
+    # 12 spacings, so the median was the lower bound 0.020 where the lines lie 0.050 apart,
+    # the kernel's floor too low to join them, and ten lines made ten components
+    open_rows = np.flatnonzero(np.isnan(out))
+    width, last = idx.shape[1], dist[:, -1].copy()
+    tree = None
+    while len(open_rows) and width < min(COARSE_NEIGHBORS, len(pts) - 1):
+        width = min(4 * width, COARSE_NEIGHBORS, len(pts) - 1)
+        tree = cKDTree(pts) if tree is None else tree
+        i2, d2 = knn_of(pts, open_rows, width, tree=tree)
+        last[open_rows] = d2[:, -1]
+        out[open_rows] = coarse_spacings(pts, open_rows.astype(np.int64), tangents[open_rows],
+                                         i2, d2, m, _chunks())
+        open_rows = open_rows[np.isnan(out[open_rows])]
+    out[open_rows] = last[open_rows]
     return float(np.median(out))
 
 
