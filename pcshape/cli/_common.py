@@ -29,7 +29,8 @@ EXIT_PARTIAL = 3
 def add_common_arguments(parser: argparse.ArgumentParser) -> None:
     g = parser.add_argument_group("common options")
     g.add_argument("-q", "--quiet", action="store_true",
-                   help="no progress display and no notes (errors and warnings still shown)")
+                   help="no progress display, no notes, no summary of what was written (errors and "
+                        "warnings still shown)")
     g.add_argument("-v", "--verbose", action="count", default=0,
                    help="print timings per stage (-vv: also tracebacks on failure)")
     g.add_argument("--memory-budget", metavar="SIZE", default=None,
