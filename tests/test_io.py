@@ -706,7 +706,7 @@ def test_sample_mesh_names_a_bad_argument(kwargs, message):
 def test_mesh_faces_must_be_vertex_indices():
     v = _two_triangles().vertices
     # 0.5 and 1.7 were truncated to vertices 0 and 1
-    with pytest.raises(InputError, match="mesh faces must be integer vertex indices"):
+    with pytest.raises(InputError, match="indices, got float64 values such as 0.5$"):
         Mesh(v, np.array([[0.5, 1.7, 2.0]]))
     with pytest.raises(InputError, match="mesh faces must be integer vertex indices"):
         Mesh(v, np.array([["a", "b", "c"]]))

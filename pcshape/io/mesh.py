@@ -45,8 +45,12 @@ class Mesh:
             with np.errstate(invalid="ignore"):
                 whole = f.dtype.kind == "f" and bool(np.all(np.isfinite(f) & (f == np.round(f))))
             if not whole:
-                raise InputError(f"mesh faces must be integer vertex indices, got {f.dtype} "
-                                 "values that are not", self.source)
+                what = f"{f.dtype} values"
+                if f.dtype.kind == "f":
+                    flat = f.ravel()
+                    what += f" such as {flat[~(np.isfinite(flat) & (flat == np.round(flat)))][0]}"
+                raise InputError(f"mesh faces must be integer vertex indices, got {what}",
+                                 self.source)
         f = np.ascontiguousarray(f.astype(np.int64, copy=False))
         if v.ndim != 2 or v.shape[1] != 3:
             raise InputError(f"mesh vertices must have shape (n, 3), got {v.shape}", self.source)
