@@ -236,7 +236,11 @@ def eigensystem(op: Any, k: int = 300, *, method: Literal["exact", "fast"] = "ex
 
     Solves the paper's generalised problem ``Ŵ φ = λ · diag(A/3) · φ`` for the
     eigenvalues ``0 ≈ λ_0 ≤ λ_1 ≤ … ≤ λ_{k-1}`` (one zero per connected component),
-    with eigenvectors mass-orthonormal: ``Φᵀ M Φ = I``.
+    with eigenvectors mass-orthonormal: ``Φᵀ M Φ = I``. An operator whose graph has several
+    components is solved per component (LAPACK for those of up to 600 points) and the k
+    smallest merged: its zero and any value identical components share are exactly
+    repeated, which a Krylov solve of the whole operator finds only in part
+    (docs/spectrum.md, *Connected components*).
 
     Parameters
     ----------
@@ -325,6 +329,7 @@ def eigensystem(op: Any, k: int = 300, *, method: Literal["exact", "fast"] = "ex
         warnings.warn(f"k={k} eigenpairs asked of a {n}-point cloud; using k={n}",
                       PcshapeWarning, stacklevel=2)
         k = n
+    solver_auto = solver == "auto"  # then chosen again per component, by its own count
     if solver == "auto":
         solver = "krylov" if k >= KRYLOV_MIN_K else "arpack"
     fast_options = dict(fast_options or {})
@@ -341,7 +346,7 @@ def eigensystem(op: Any, k: int = 300, *, method: Literal["exact", "fast"] = "ex
         if method != "exact":
             raise ValueError("converge applies to method='exact' only")
         converge = int(min(count(converge, "converge"), k))
-    _warn_components(L, k)
+    n_comp, labels = _warn_components(L, k)
     dense = k >= n - 1 or n <= DENSE_MAX_POINTS
     from .memory import check_budget  # issue 8: refuse up front, never meet the OOM killer
 
@@ -353,6 +358,10 @@ def eigensystem(op: Any, k: int = 300, *, method: Literal["exact", "fast"] = "ex
     params: dict[str, Any] = {"operator": op_params, "k": k, "method": method, "solver": kind}
     if not dense:
         params.update({"sigma": sigma, "tol": tol, "seed": seed})
+        if n_comp > 1:
+            # solved per component since the eighteenth session (in the cache key: files
+            # cached before hold too few zero modes)
+            params["components"] = int(n_comp)
         if method == "exact":
             params.update({"eig_solver": solver, "ncv": ncv})
             if converge is not None:
@@ -385,7 +394,7 @@ def eigensystem(op: Any, k: int = 300, *, method: Literal["exact", "fast"] = "ex
     if dense:
         vals, vecs = dense_solve(L, mass, k)
     elif method == "exact":
-        from .solvers import default_shift, shift_invert
+        from .solvers import default_shift
 
         s = default_shift(L, mass) if sigma is None else float(sigma)
         if s >= 0:
@@ -395,16 +404,27 @@ def eigensystem(op: Any, k: int = 300, *, method: Literal["exact", "fast"] = "ex
         # shift-inverted eigenvalues ~ 1/rate), so a sphere scaled by 1e-10 got its top
         # eigenvalues 2 % off and by 1e-55 "starting vector is zero"; c a power of two, so
         # clouds of ordinary scale are solved exactly as before (c: above, with the params)
-        vals, vecs, info = shift_invert(L, mass * c, k, sigma=s / c, tol=tol, ncv=ncv,
-                                        backend=backend, solver=solver, seed=seed,
-                                        converge=converge, progress=progress)
-        vals = np.asarray(vals) * c
-        if "sigma" in info:
-            info["sigma"] = float(info["sigma"]) * c
-        if "sigma_moved_from" in info:
-            info["sigma_moved_from"] = float(info["sigma_moved_from"]) * c
-        if c != 1.0:
-            info["mass_scale"] = c
+        def exact(Lc: sp.csr_matrix, mc: np.ndarray, kc: int, idx: np.ndarray | None
+                  ) -> tuple[np.ndarray, np.ndarray, dict]:
+            # a component's default shift from its own rates: one far below the others'
+            # would otherwise meet shift_invert's "sigma > 1e6 × the largest rate" refusal
+            sc = s if sigma is not None or idx is None else default_shift(Lc, mc)
+            out = _shift_invert(Lc, mc, kc, sc, c, tol=tol, ncv=ncv, backend=backend,
+                                solver=("krylov" if kc >= KRYLOV_MIN_K else "arpack")
+                                if solver_auto else solver, seed=seed,
+                                converge=None if converge is None else min(converge, kc),
+                                progress=progress if idx is None else None)
+            out[2].setdefault("sigma", sc)
+            return out
+
+        if n_comp > 1:
+            # a Krylov space holds one vector per exactly repeated eigenvalue (block-size
+            # many for the block method): the c-fold zero of c components, and the values
+            # that identical components share, were found only through round-off (ten
+            # 600-point scan lines, k = 12: 3 zeros of 10). Apart, each is simple.
+            vals, vecs, info = _by_component(L, mass, labels, n_comp, k, exact, progress)
+        else:
+            vals, vecs, info = exact(L, mass, k, None)
         info["sigma"] = info.get("sigma", s)
         if "sigma_moved_from" in info:
             warnings.warn(f"the operator is not positive semi-definite (L - σM is indefinite at "
@@ -414,8 +434,28 @@ def eigensystem(op: Any, k: int = 300, *, method: Literal["exact", "fast"] = "ex
     else:
         from .solvers import fast_subspace
 
-        vals, vecs, info = fast_subspace(op, L, mass, k, seed=seed, progress=progress,
-                                         **fast_options)
+        points = getattr(op, "points", None)
+        if n_comp > 1 and points is not None and getattr(op, "method", None) is not None:
+            # as for the exact mode, and more so: a subsample's pieces (a scan line split in
+            # two) left the Rayleigh–Ritz basis without copies of shared values (8 copies of
+            # a 2-line patch, k = 12: 4.029 twice of 8 times, then 15.88), and its residual
+            # test cannot see pairs that are missing
+            from types import SimpleNamespace
+
+            points = np.asarray(points)
+
+            def fast(Lc: sp.csr_matrix, mc: np.ndarray, kc: int, idx: np.ndarray
+                     ) -> tuple[np.ndarray, np.ndarray, dict]:
+                part = SimpleNamespace(points=points[idx], method=op.method, params=op.params)
+                options = dict(fast_options)
+                if options.get("n_sub") is not None:  # the component's share of it
+                    options["n_sub"] = max(1, round(options["n_sub"] * len(idx) / n))
+                return fast_subspace(part, Lc, mc, kc, seed=seed, **options)
+
+            vals, vecs, info = _by_component(L, mass, labels, n_comp, k, fast, progress)
+        else:
+            vals, vecs, info = fast_subspace(op, L, mass, k, seed=seed, progress=progress,
+                                             **fast_options)
     order = np.argsort(vals, kind="stable")
     vals = np.asarray(vals[order], dtype=np.float64)
     # in place where possible: at 150k × 300 each pass over the vectors is 360 MB
@@ -481,11 +521,12 @@ def zero_tolerance(L: sp.spmatrix, mass: np.ndarray) -> float:
     return float(ZERO_RTOL * rate) if np.isfinite(rate) else 0.0
 
 
-def _warn_components(L: sp.csr_matrix, k: int) -> None:
+def _warn_components(L: sp.csr_matrix, k: int) -> tuple[int, np.ndarray | None]:
     """Say how many connected components the operator's graph has, when more than one.
 
     (Issue 8: each component contributes one zero eigenvalue, its constant vector; the
     signatures stay defined per component, but the user should know the cloud is in pieces.)
+    Returns the count and each point's component (None for one component).
     """
     from scipy.sparse.csgraph import connected_components
 
@@ -502,6 +543,121 @@ def _warn_components(L: sp.csr_matrix, k: int) -> None:
         warnings.warn(f"the operator's graph has {n_comp} connected components (sizes {shown}): "
                       f"the spectrum has one zero eigenvalue per component{more}",
                       PcshapeWarning, stacklevel=3)
+        return int(n_comp), labels
+    return 1, None
+
+
+def _shift_invert(L: sp.csr_matrix, mass: np.ndarray, k: int, s: float, c: float, **options: Any
+                  ) -> tuple[np.ndarray, np.ndarray, dict]:
+    """:func:`pcshape.solvers.shift_invert` at shift ``s`` on ``L ψ = (λ/c)(cM) ψ``; the
+    values, shifts and info in the operator's own scale."""
+    from .solvers import shift_invert
+
+    vals, vecs, info = shift_invert(L, mass * c, k, sigma=s / c, **options)
+    vals = np.asarray(vals) * c
+    for name in ("sigma", "sigma_moved_from"):
+        if name in info:
+            info[name] = float(info[name]) * c
+    if c != 1.0:
+        info["mass_scale"] = c
+    return vals, vecs, info
+
+
+def _by_component(L: sp.spmatrix, mass: np.ndarray, labels: np.ndarray, n_comp: int, k: int,
+                  solve: Callable[..., tuple[np.ndarray, np.ndarray, dict]],
+                  progress: Callable[[int, int], None] | None
+                  ) -> tuple[np.ndarray, np.ndarray, dict]:
+    """The k smallest eigenpairs of a block-diagonal ``(L, M)``, each component on its own.
+
+    Components of up to ``DENSE_MAX_POINTS`` points are solved by LAPACK, several at once
+    (exact with any multiplicity), each larger one by ``solve(L_c, m_c, k_c, points_c)``
+    with ``k_c`` first from its share of the mass (Weyl: the count below λ grows with the
+    area), then doubled while all its k_c values lie below the merged k-th one (more of
+    its values might), so the merged k are the k smallest of the union.
+    """
+    from .solvers import dense_eigh
+
+    n = L.shape[0]
+    sizes = np.bincount(labels, minlength=n_comp)
+    small = sizes <= DENSE_MAX_POINTS
+    # large components first, then the small ones, contiguous in a permuted order
+    ranked = np.lexsort((np.arange(n_comp), small))
+    rank = np.empty(n_comp, dtype=np.int64)
+    rank[ranked] = np.arange(n_comp)
+    order = np.argsort(rank[labels], kind="stable")
+    L = sp.csr_matrix(L)[order][:, order].tocsr()
+    m = np.asarray(mass, dtype=np.float64)[order]
+    ends = np.cumsum(sizes[ranked])
+    starts = ends - sizes[ranked]
+    n_large = int((~small).sum())
+    # the small ones in groups of about DENSE_MAX_POINTS points (at most twice that), cut at
+    # component boundaries: a dense solve per group, not a Python loop over isolated points
+    first_small = int(starts[n_large]) if n_large < n_comp else n
+    group = (starts[n_large:] - first_small) // DENSE_MAX_POINTS
+    cuts = np.r_[starts[n_large:][np.r_[True, np.diff(group) > 0]], n] if n_large < n_comp \
+        else np.array([n])
+    pieces = [(int(starts[j]), int(ends[j])) for j in range(n_large)]
+    pieces += [(int(a), int(b)) for a, b in zip(cuts[:-1], cuts[1:])]
+    total = len(pieces)
+    found: list[tuple[np.ndarray, np.ndarray]] = [None] * total  # type: ignore[list-item]
+    info: dict[str, Any] = {}
+    done = 0
+    for p in range(n_large, total):
+        a, b = pieces[p]
+        found[p] = dense_eigh(L[a:b, a:b], m[a:b], min(k, b - a))
+        done += 1
+        if progress is not None:
+            progress(done, total)
+    share = np.array([m[a:b].sum() for a, b in pieces[:n_large]]) / m.sum()
+    want = np.minimum(np.minimum(k, sizes[ranked[:n_large]]),
+                      np.ceil(1.5 * k * share).astype(np.int64) + 8)
+    todo = list(range(n_large))
+    rounds = solves = 0
+    moved: list[dict] = []
+    while todo:
+        rounds += 1
+        for p in todo:
+            a, b = pieces[p]
+            kc = int(want[p])
+            if kc >= b - a - 1:  # where the iterative solvers cannot run
+                found[p] = dense_eigh(L[a:b, a:b], m[a:b], kc)
+            else:
+                vals, vecs, part = solve(L[a:b, a:b], m[a:b], kc, order[a:b])
+                found[p] = (np.asarray(vals), vecs)
+                solves += 1
+                if "sigma_moved_from" in part:
+                    moved.append(part)
+                if not info or b - a > info["_size"]:  # the largest component's solve
+                    info = {**part, "_size": b - a}
+            if rounds == 1:  # the redone ones are not counted again
+                done += 1
+            if progress is not None:
+                progress(min(done, total - 1), total)
+        values = np.concatenate([v for v, _ in found])
+        tau = np.partition(values, k - 1)[k - 1] if len(values) >= k else np.inf
+        todo = [p for p in range(n_large)
+                if len(found[p][0]) < min(k, pieces[p][1] - pieces[p][0])
+                and np.max(found[p][0]) < tau]
+        for p in todo:
+            want[p] = min(k, pieces[p][1] - pieces[p][0], 2 * len(found[p][0]))
+    if progress is not None:
+        progress(total, total)
+    values = np.concatenate([v for v, _ in found])
+    owner = np.repeat(np.arange(total), [len(v) for v, _ in found])
+    column = np.concatenate([np.arange(len(v)) for v, _ in found])
+    pick = np.argsort(values, kind="stable")[:k]
+    vecs = np.zeros((n, k))
+    for p in np.unique(owner[pick]):  # a loop over components, each a block of rows
+        a, b = pieces[p]
+        mine = np.nonzero(owner[pick] == p)[0]
+        vecs[order[a:b][:, None], mine[None, :]] = found[p][1][:, column[pick[mine]]]
+    info.pop("_size", None)
+    if moved:
+        info["sigma_moved_from"] = max(x["sigma_moved_from"] for x in moved)
+        info["sigma"] = min(x["sigma"] for x in moved)
+    info["components"] = {"count": int(n_comp), "iterative": n_large, "dense_groups":
+                          total - n_large, "solves": solves, "rounds": rounds}
+    return values[pick], vecs, info
 
 
 def dense_solve(L: sp.csr_matrix, mass: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:

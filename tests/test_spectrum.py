@@ -419,7 +419,9 @@ def test_fast_mode_stops_retrying_when_a_larger_subsample_does_not_help():
     """A sphere and 12 small distant discs: subsamples cannot resolve the discs, and the
     residual grows with the subsample (2362 at 754 points, 16453 at 1435). A third try would
     only cost more; the user is warned once, about their own cloud (the subsamples' own
-    component notes stay inside)."""
+    component notes stay inside). Since the eighteenth session ``eigensystem`` solves each
+    component on its own (the discs by LAPACK, the sphere fast: no retry), so the retry rule
+    is tested on ``fast_subspace`` itself, given the whole cloud."""
     from pcshape import datasets
 
     rng = np.random.default_rng(0)
@@ -431,16 +433,25 @@ def test_fast_mode_stops_retrying_when_a_larger_subsample_does_not_help():
     with pytest.warns(PcshapeWarning, match="13 connected components"):
         op = pcshape.spcl(np.vstack(parts))
         exact = eigensystem(op, k=30)
+    from pcshape.solvers import fast_subspace
+
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        fast = eigensystem(op, k=30, method="fast")
+        vals, _, info = fast_subspace(op, op.stiffness, op.mass, 30)
     notes = [str(w.message) for w in caught if issubclass(w.category, PcshapeWarning)]
     fallback = [m for m in notes if "solved exactly instead" in m]
     assert len(fallback) == 1 and "did not resolve this shape" in fallback[0]
     assert all("13 connected components" in m for m in notes if m not in fallback), notes
-    attempts = fast.params["info"]["fast_attempts"]
+    attempts = info["fast_attempts"]
     assert len(attempts) == 2 and attempts[1][1] >= attempts[0][1] > 0.5
-    np.testing.assert_allclose(fast.values, exact.values, rtol=1e-8, atol=1e-9)
+    np.testing.assert_allclose(np.sort(vals), exact.values, rtol=1e-8, atol=1e-9)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        fast = eigensystem(op, k=30, method="fast")
+    assert not [w for w in caught if "solved exactly instead" in str(w.message)]
+    assert fast.params["info"]["components"]["count"] == 13
+    assert np.all(np.abs(fast.values[:13]) < 1e-9) and fast.values[13] > 1.0
+    np.testing.assert_allclose(fast.values, exact.values, rtol=1e-3, atol=1e-9)
 
 
 @pytest.mark.slow
