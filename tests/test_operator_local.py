@@ -31,8 +31,9 @@ def _clouds():
 
 @pytest.mark.parametrize("name,x", list(_clouds()), ids=lambda v: v if isinstance(v, str) else "")
 def test_knn_is_the_kd_tree_answer_to_the_bit(name, x):
-    """The cell-grid kNN must give cKDTree's rows exactly: same neighbours in the same order
-    (ties included: those rows are left to the tree) and the same distances."""
+    """The cell-grid kNN must give cKDTree's rows exactly: same neighbours and the same
+    distances, in the same order but for neighbours at equal distance, which come in the
+    lexicographic order of their coordinates (the tree's own order follows the row order)."""
     k = 24
     idx, dist = knn(x, k)
     d, i = cKDTree(x).query(x, k=k + 1)
@@ -41,6 +42,9 @@ def test_knn_is_the_kd_tree_answer_to_the_bit(name, x):
     keep[keep.sum(axis=1) > k, -1] = False  # self not found in k + 1: drop the last
     ref_i = np.array([row[m][:k] for row, m in zip(i, keep)])
     ref_d = np.array([row[m][:k] for row, m in zip(d, keep)])
+    rank = {j: r for r, j in enumerate(sorted(range(len(x)), key=lambda j: tuple(x[j])))}
+    ref_i = np.array([[j for _, j in sorted(zip(dr, ir), key=lambda e: (e[0], rank[e[1]]))]
+                      for dr, ir in zip(ref_d, ref_i)])
     np.testing.assert_array_equal(idx, ref_i)
     np.testing.assert_array_equal(dist, ref_d)
 

@@ -495,3 +495,24 @@ def test_star_reaches_as_far_as_its_frame_on_scan_lines(ratio, jitter):
     assert np.all(np.abs(op.normals[:, 2]) > 0.99)
     assert op.params["coarse_spacing"] == pytest.approx(across[1], rel=1e-3)
     assert connected_components(op.stiffness, directed=False)[0] == 1
+
+
+@pytest.mark.parametrize("cloud", ["scan_lines", "grid"])
+def test_the_operator_does_not_depend_on_the_row_order_on_lattices(cloud):
+    """Neighbours at equal distance come in the order of their coordinates, not the
+    KD-tree's traversal (which follows the row order): on ten scan lines 30 : 1 a permuted
+    copy had 3 masses 67 % apart and a stiffness entry 53 % apart."""
+    if cloud == "scan_lines":
+        across = np.linspace(0.0, 1.0, 10) * 30 / 599 * 9
+        pts = np.c_[np.tile(np.linspace(0.0, 1.0, 600), 10), np.repeat(across, 600),
+                    np.zeros(6000)]
+    else:
+        g = np.linspace(0.0, 1.0, 70)
+        pts = np.c_[np.repeat(g, 70), np.tile(g, 70), np.zeros(4900)]
+    perm = np.random.default_rng(1).permutation(len(pts))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the scan-line widening of the kernel says so
+        a, b = spcl(pts), spcl(pts[perm])
+    np.testing.assert_allclose(b.mass, a.mass[perm], rtol=1e-12, atol=0)
+    moved = a.stiffness[perm][:, perm]
+    assert abs(moved - b.stiffness).max() <= 1e-12 * abs(a.stiffness).max()

@@ -29,8 +29,9 @@ def knn(points: np.ndarray, k: int, *, workers: int = -1, tree: cKDTree | None =
 
     Returns ``(indices (n, k) int64, distances (n, k) float64)``. ``k`` is clamped to n - 1.
     ``tree``: a :class:`~scipy.spatial.cKDTree` of ``points``, if the caller has one. The
-    answer is the KD-tree's, to the bit; from 2,048 points it comes from a cell grid
-    (:func:`_knn_grid`), faster.
+    answer is the KD-tree's, to the bit, but that neighbours at equal distance come in the
+    lexicographic order of their coordinates (:func:`_order_ties`: the tree's order follows
+    the row order); from 2,048 points it comes from a cell grid (:func:`_knn_grid`), faster.
     """
     n = len(points)
     k = int(min(k, n - 1))
@@ -40,7 +41,8 @@ def knn(points: np.ndarray, k: int, *, workers: int = -1, tree: cKDTree | None =
     # the point itself is usually first, but not always when duplicates exist: drop it by index
     self_first = idx[:, 0] == np.arange(n)
     if self_first.all():  # the usual case: no duplicates
-        return np.ascontiguousarray(idx[:, 1:]), np.ascontiguousarray(dist[:, 1:])
+        return _order_ties(points, np.ascontiguousarray(idx[:, 1:]),
+                           np.ascontiguousarray(dist[:, 1:]))
     out_idx = np.where(self_first[:, None], idx[:, 1:], idx[:, :-1])
     out_dist = np.where(self_first[:, None], dist[:, 1:], dist[:, :-1])
     swap = ~self_first
@@ -50,7 +52,28 @@ def knn(points: np.ndarray, k: int, *, workers: int = -1, tree: cKDTree | None =
         order = np.argsort(idx[rows] == rows[:, None], axis=1, kind="stable")[:, :k]
         out_idx[rows] = np.take_along_axis(idx[rows], order, axis=1)
         out_dist[rows] = np.take_along_axis(dist[rows], order, axis=1)
-    return out_idx.astype(np.int64), out_dist
+    return _order_ties(points, out_idx.astype(np.int64), out_dist)
+
+
+def _order_ties(points: np.ndarray, idx: np.ndarray, dist: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """Neighbours at equal distance in the lexicographic order of their coordinates.
+
+    The KD-tree breaks ties by its own traversal, which follows the row order; on a lattice
+    (scan lines, grids) a frame or a star over the first m neighbours then split a tie
+    differently under a permutation of the cloud (ten scan lines: 3 masses 67 % apart).
+    Rows without ties are left as they are."""
+    if idx.shape[1] < 2:
+        return idx, dist
+    rows = np.flatnonzero((dist[:, 1:] == dist[:, :-1]).any(axis=1))
+    if not len(rows):
+        return idx, dist
+    rank = np.empty(len(points), dtype=np.int64)
+    rank[np.lexsort(np.asarray(points).T[::-1])] = np.arange(len(points))
+    sub = idx[rows]
+    order = np.lexsort((rank[sub], dist[rows]), axis=-1)
+    idx[rows] = np.take_along_axis(sub, order, axis=1)
+    return idx, dist
 
 
 def pca_frames(points: np.ndarray, neighbors: np.ndarray, *, include_self: bool = True,
@@ -743,8 +766,8 @@ def knn_of(points: np.ndarray, which: np.ndarray, k: int, *, tree: cKDTree | Non
     drop = np.where(self_hit.any(axis=1), np.argmax(self_hit, axis=1), k)
     keep = np.ones_like(idx, dtype=bool)
     keep[np.arange(len(which)), drop] = False
-    return (idx[keep].reshape(len(which), k).astype(np.int64),
-            np.ascontiguousarray(dist[keep].reshape(len(which), k)))
+    return _order_ties(points, idx[keep].reshape(len(which), k).astype(np.int64),
+                       np.ascontiguousarray(dist[keep].reshape(len(which), k)))
 
 
 #: the neighbours a star or frame the kernel table left open is queried again with first
