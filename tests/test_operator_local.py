@@ -30,12 +30,20 @@ def _clouds():
 
 
 @pytest.mark.parametrize("name,x", list(_clouds()), ids=lambda v: v if isinstance(v, str) else "")
-def test_knn_is_the_kd_tree_answer_to_the_bit(name, x):
+def test_knn_is_the_kd_tree_answer_to_the_bit(name, x, monkeypatch):
     """The cell-grid kNN must give cKDTree's rows exactly: same neighbours and the same
     distances, in the same order but for neighbours at equal distance, which come in the
     lexicographic order of their coordinates (the tree's own order follows the row order)."""
+    from pcshape.operator import local
+
     k = 24
+    # these clouds are below the size the grid starts at: lower it, and check it served
+    monkeypatch.setattr(local, "GRID_KNN_MIN_POINTS", 2048)
+    calls = []
+    grid = local._knn_grid
+    monkeypatch.setattr(local, "_knn_grid", lambda *a: calls.append(1) or grid(*a))
     idx, dist = knn(x, k)
+    assert calls
     d, i = cKDTree(x).query(x, k=k + 1)
     # cKDTree's row with self removed, as knn documents
     keep = i != np.arange(len(x))[:, None]

@@ -23,6 +23,15 @@ def _query_in_tree_order(tree: cKDTree, points: np.ndarray, k: int, workers: int
     return dist, idx
 
 
+#: the cloud size from which :func:`knn` queries a cell grid rather than the KD-tree. One
+#: thread, random sphere, k = 24 / 48: grid 28 / 39 ms against the tree's 21 / 34 at 3,000
+#: points, 55 / 92 against 57 / 101 at 10,000, 132 / 190 against 161 / 296 at 30,000,
+#: 353 / 519 against 487 / 879 at 100,000. Below it the grid saves nothing, and compiling
+#: its three kernels took 24 s of the 66 s a first `pcshape example` (3,000 points) spent
+#: in numba (2,048 until the eighteenth session)
+GRID_KNN_MIN_POINTS = 20_000
+
+
 def knn(points: np.ndarray, k: int, *, workers: int = -1, tree: cKDTree | None = None
         ) -> tuple[np.ndarray, np.ndarray]:
     """The ``k`` nearest neighbours of every point, self excluded, nearest first.
@@ -31,12 +40,13 @@ def knn(points: np.ndarray, k: int, *, workers: int = -1, tree: cKDTree | None =
     ``tree``: a :class:`~scipy.spatial.cKDTree` of ``points``, if the caller has one. The
     answer is the KD-tree's, to the bit, but that neighbours at equal distance come in the
     lexicographic order of their coordinates (:func:`_order_ties`: the tree's order follows
-    the row order); from 2,048 points it comes from a cell grid (:func:`_knn_grid`), faster.
+    the row order); from ``GRID_KNN_MIN_POINTS`` points it comes from a cell grid
+    (:func:`_knn_grid`), faster.
     """
     n = len(points)
     k = int(min(k, n - 1))
     tree = cKDTree(points) if tree is None else tree
-    got = _knn_grid(points, k + 1, tree) if n >= 2048 and k < 64 else None
+    got = _knn_grid(points, k + 1, tree) if n >= GRID_KNN_MIN_POINTS and k < 64 else None
     dist, idx = got if got is not None else _query_in_tree_order(tree, points, k + 1, workers)
     # the point itself is usually first, but not always when duplicates exist: drop it by index
     self_first = idx[:, 0] == np.arange(n)
