@@ -31,9 +31,10 @@ def _clouds():
 
 @pytest.mark.parametrize("name,x", list(_clouds()), ids=lambda v: v if isinstance(v, str) else "")
 def test_knn_is_the_kd_tree_answer_to_the_bit(name, x, monkeypatch):
-    """The cell-grid kNN must give cKDTree's rows exactly: same neighbours and the same
-    distances, in the same order but for neighbours at equal distance, which come in the
-    lexicographic order of their coordinates (the tree's own order follows the row order)."""
+    """The cell-grid kNN must give cKDTree's rows exactly: the same distances, and the same
+    neighbours but that points at equal distance come in the lexicographic order of their
+    coordinates, also where a tie straddles the k-th place (which of them the tree keeps
+    follows the row order)."""
     from pcshape.operator import local
 
     k = 24
@@ -44,17 +45,22 @@ def test_knn_is_the_kd_tree_answer_to_the_bit(name, x, monkeypatch):
     monkeypatch.setattr(local, "_knn_grid", lambda *a: calls.append(1) or grid(*a))
     idx, dist = knn(x, k)
     assert calls
-    d, i = cKDTree(x).query(x, k=k + 1)
-    # cKDTree's row with self removed, as knn documents
-    keep = i != np.arange(len(x))[:, None]
-    keep[keep.sum(axis=1) > k, -1] = False  # self not found in k + 1: drop the last
-    ref_i = np.array([row[m][:k] for row, m in zip(i, keep)])
-    ref_d = np.array([row[m][:k] for row, m in zip(d, keep)])
+    np.testing.assert_array_equal((idx, dist), _reference_knn(x, k))
+
+
+def _reference_knn(x: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """cKDTree's k nearest, self excluded, sorted by (distance, lexicographic rank), from a
+    query wide enough to hold every tie at the k-th distance."""
     rank = {j: r for r, j in enumerate(sorted(range(len(x)), key=lambda j: tuple(x[j])))}
-    ref_i = np.array([[j for _, j in sorted(zip(dr, ir), key=lambda e: (e[0], rank[e[1]]))]
-                      for dr, ir in zip(ref_d, ref_i)])
-    np.testing.assert_array_equal(idx, ref_i)
-    np.testing.assert_array_equal(dist, ref_d)
+    wide = 3 * k
+    d, i = cKDTree(x).query(x, k=wide)
+    ref_i, ref_d = [], []
+    for r in range(len(x)):
+        row = sorted((dd, rank[j], j) for dd, j in zip(d[r], i[r]) if j != r)
+        assert row[-1][0] > row[k - 1][0], "widen the reference query"
+        ref_i.append([j for _, _, j in row[:k]])
+        ref_d.append([dd for dd, _, _ in row[:k]])
+    return np.array(ref_i), np.array(ref_d)
 
 
 def _prim_heapq(normals, neighbors, kk=8):
@@ -95,12 +101,8 @@ def test_knn_drops_the_point_itself_when_a_copy_comes_first():
     pts = datasets.sphere(1500, seed=3).points
     cloud = np.concatenate([pts, pts, pts[:200]])
     idx, dist = knn(cloud, 12)
-    d, i = cKDTree(cloud).query(cloud, 13)
-    for r in range(len(cloud)):
-        keep = i[r] != r
-        assert r not in idx[r]
-        np.testing.assert_array_equal(np.sort(idx[r]), np.sort(i[r][keep][:12]))
-        np.testing.assert_allclose(dist[r], d[r][keep][:12])
+    assert not (idx == np.arange(len(cloud))[:, None]).any()
+    np.testing.assert_array_equal((idx, dist), _reference_knn(cloud, 12))
 
 
 @pytest.mark.parametrize("which", ["sphere", "two blobs", "grid"])

@@ -463,8 +463,9 @@ def test_star_neighbors_caps_only_the_stars_that_needed_more():
             spcl(pts, star_neighbors=bad)
     # a star starts from n_neighbors: a smaller cap acts as n_neighbors. With the default 48,
     # n_neighbors=64 used to be refused ("star_neighbors ... must be >= 64, got 48")
-    np.testing.assert_array_equal(spcl(pts, star_neighbors=11).areas,
-                                  spcl(pts, star_neighbors=12).areas)
+    small, twelve = spcl(pts, star_neighbors=11), spcl(pts, star_neighbors=12)
+    np.testing.assert_array_equal(small.areas, twelve.areas)
+    assert small.params == twelve.params  # one operator, one record (and cache key)
     wide = spcl(pts, n_neighbors=64)
     assert wide.params["n_neighbors"] == 64 and np.all(wide.mass > 0)
 
@@ -497,22 +498,44 @@ def test_star_reaches_as_far_as_its_frame_on_scan_lines(ratio, jitter):
     assert connected_components(op.stiffness, directed=False)[0] == 1
 
 
-@pytest.mark.parametrize("cloud", ["scan_lines", "grid"])
-def test_the_operator_does_not_depend_on_the_row_order_on_lattices(cloud):
+@pytest.mark.parametrize("cloud, ratio, seed, kwargs", [
+    ("scan_lines", 30, 1, {}), ("scan_lines", 60, 2, {}),
+    ("scan_lines", 20, 1, {"n_neighbors": 16}), ("grid", 0, 1, {}),
+    ("grid", 0, 1, {"bandwidth": "local"})])
+def test_the_operator_does_not_depend_on_the_row_order_on_lattices(cloud, ratio, seed, kwargs):
     """Neighbours at equal distance come in the order of their coordinates, not the
-    KD-tree's traversal (which follows the row order): on ten scan lines 30 : 1 a permuted
-    copy had 3 masses 67 % apart and a stiffness entry 53 % apart."""
+    KD-tree's traversal (which follows the row order), also where a tie straddles the last
+    place of a neighbour table: on ten scan lines 30 : 1 a permuted copy had 3 masses 67 %
+    apart and a stiffness entry 53 %; ordering within the rows alone left 60 : 1 at 67 % / 50 %
+    and 20 : 1 with 16 neighbours at 20 % / 12 %; the local kernel's widths moved a grid's
+    stiffness by 1.1 %."""
     if cloud == "scan_lines":
-        across = np.linspace(0.0, 1.0, 10) * 30 / 599 * 9
+        across = np.linspace(0.0, 1.0, 10) * ratio / 599 * 9
         pts = np.c_[np.tile(np.linspace(0.0, 1.0, 600), 10), np.repeat(across, 600),
                     np.zeros(6000)]
     else:
         g = np.linspace(0.0, 1.0, 70)
         pts = np.c_[np.repeat(g, 70), np.tile(g, 70), np.zeros(4900)]
-    perm = np.random.default_rng(1).permutation(len(pts))
+    perm = np.random.default_rng(seed).permutation(len(pts))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # the scan-line widening of the kernel says so
-        a, b = spcl(pts), spcl(pts[perm])
+        a, b = spcl(pts, **kwargs), spcl(pts[perm], **kwargs)
     np.testing.assert_allclose(b.mass, a.mass[perm], rtol=1e-12, atol=0)
     moved = a.stiffness[perm][:, perm]
     assert abs(moved - b.stiffness).max() <= 1e-12 * abs(a.stiffness).max()
+
+
+def test_a_wire_is_not_widened_by_its_own_length():
+    """A 1-D cloud (a helix) has no cross direction: its rows are queried wider in vain, and
+    the coarse spacing fell back to the 384th neighbour's distance, which widened the kernel
+    and gave 775 entries per row (49 before the wider queries); the star of a frame that
+    never saw two dimensions took all 384 neighbours too."""
+    t = np.linspace(0.0, 4 * np.pi, 20_000)
+    pts = np.c_[np.cos(t), np.sin(t), 0.1 * t]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # degenerate neighbourhoods and the widening say so
+        op = spcl(pts)
+    assert op.stiffness.nnz / len(pts) < 100
+    from pcshape.operator.local import local_geometry
+
+    assert local_geometry(pts, 12, max_star_neighbors=48).star_size.max() <= 48

@@ -38,21 +38,29 @@ def knn(points: np.ndarray, k: int, *, workers: int = -1, tree: cKDTree | None =
 
     Returns ``(indices (n, k) int64, distances (n, k) float64)``. ``k`` is clamped to n - 1.
     ``tree``: a :class:`~scipy.spatial.cKDTree` of ``points``, if the caller has one. The
-    answer is the KD-tree's, to the bit, but that neighbours at equal distance come in the
-    lexicographic order of their coordinates (:func:`_order_ties`: the tree's order follows
-    the row order); from ``GRID_KNN_MIN_POINTS`` points it comes from a cell grid
-    (:func:`_knn_grid`), faster.
+    answer is the KD-tree's, to the bit, but for neighbours at equal distance, which come in
+    the lexicographic order of their coordinates, also where a tie straddles the k-th place
+    (:func:`_cut_ties`: the tree's own order follows the row order); from
+    ``GRID_KNN_MIN_POINTS`` points it comes from a cell grid (:func:`_knn_grid`), faster.
     """
     n = len(points)
     k = int(min(k, n - 1))
     tree = cKDTree(points) if tree is None else tree
+    # one column more than asked: a tie across the k-th place shows in it
+    idx, dist = _knn_in_tree_order(points, min(k + 1, n - 1), workers, tree)
+    return _cut_ties(points, np.arange(n), idx, dist, k, tree)
+
+
+def _knn_in_tree_order(points: np.ndarray, k: int, workers: int, tree: cKDTree
+                       ) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`knn` with the tree's own order of ties (``k`` ≤ n - 1)."""
+    n = len(points)
     got = _knn_grid(points, k + 1, tree) if n >= GRID_KNN_MIN_POINTS and k < 64 else None
     dist, idx = got if got is not None else _query_in_tree_order(tree, points, k + 1, workers)
     # the point itself is usually first, but not always when duplicates exist: drop it by index
     self_first = idx[:, 0] == np.arange(n)
     if self_first.all():  # the usual case: no duplicates
-        return _order_ties(points, np.ascontiguousarray(idx[:, 1:]),
-                           np.ascontiguousarray(dist[:, 1:]))
+        return np.ascontiguousarray(idx[:, 1:]), np.ascontiguousarray(dist[:, 1:])
     out_idx = np.where(self_first[:, None], idx[:, 1:], idx[:, :-1])
     out_dist = np.where(self_first[:, None], dist[:, 1:], dist[:, :-1])
     swap = ~self_first
@@ -62,7 +70,45 @@ def knn(points: np.ndarray, k: int, *, workers: int = -1, tree: cKDTree | None =
         order = np.argsort(idx[rows] == rows[:, None], axis=1, kind="stable")[:, :k]
         out_idx[rows] = np.take_along_axis(idx[rows], order, axis=1)
         out_dist[rows] = np.take_along_axis(dist[rows], order, axis=1)
-    return _order_ties(points, out_idx.astype(np.int64), out_dist)
+    return out_idx.astype(np.int64), out_dist
+
+
+def _lexicographic_rank(points: np.ndarray) -> np.ndarray:
+    rank = np.empty(len(points), dtype=np.int64)
+    rank[np.lexsort(np.asarray(points).T[::-1])] = np.arange(len(points))
+    return rank
+
+
+def _cut_ties(points: np.ndarray, which: np.ndarray, idx: np.ndarray, dist: np.ndarray,
+              k: int, tree: cKDTree) -> tuple[np.ndarray, np.ndarray]:
+    """The first ``k`` of the neighbour rows ``idx`` / ``dist`` of the points ``which`` (in the
+    tree's order, with at least one column more than ``k`` unless they hold every point),
+    ties in the lexicographic order of the coordinates.
+
+    Where the k-th and the next neighbour lie at the same distance, which of the tied points
+    make the first k is the tree's choice, and it follows the row order: such rows are
+    queried again, wider until the tie group ends, and cut by rank (ten scan lines 60 : 1,
+    permuted: 113 of 6,000 rows of 96 neighbours held other points, a mass moved 67 %)."""
+    n = len(points)
+    if idx.shape[1] > k:
+        cross = np.flatnonzero(dist[:, k] == dist[:, k - 1]) if k > 0 else np.zeros(0, int)
+        idx = np.ascontiguousarray(idx[:, :k])
+        dist = np.ascontiguousarray(dist[:, :k])
+        if len(cross):
+            rank = _lexicographic_rank(points)
+            rows, width = cross, 2 * k + 1
+            while len(rows):
+                width = min(width, n - 1)
+                i2, d2 = _query_rows(points, which[rows], width, tree)
+                more = (d2[:, -1] == dist[rows, k - 1]) & (width < n - 1)
+                done = ~more
+                if done.any():
+                    sub_i, sub_d = i2[done], d2[done]
+                    order = np.lexsort((rank[sub_i], sub_d), axis=-1)[:, :k]
+                    idx[rows[done]] = np.take_along_axis(sub_i, order, axis=1)
+                    dist[rows[done]] = np.take_along_axis(sub_d, order, axis=1)
+                rows, width = rows[more], 2 * width
+    return _order_ties(points, idx, dist)
 
 
 def _order_ties(points: np.ndarray, idx: np.ndarray, dist: np.ndarray
@@ -78,8 +124,7 @@ def _order_ties(points: np.ndarray, idx: np.ndarray, dist: np.ndarray
     rows = np.flatnonzero((dist[:, 1:] == dist[:, :-1]).any(axis=1))
     if not len(rows):
         return idx, dist
-    rank = np.empty(len(points), dtype=np.int64)
-    rank[np.lexsort(np.asarray(points).T[::-1])] = np.arange(len(points))
+    rank = _lexicographic_rank(points)
     sub = idx[rows]
     order = np.lexsort((rank[sub], dist[rows]), axis=-1)
     idx[rows] = np.take_along_axis(sub, order, axis=1)
@@ -582,8 +627,10 @@ def _geometry_kernel(points, centers, idx, dist, k, kmax, kstar, flat_tol, nchun
                 t1, t2, nr, w = _frame(points, i, row, m)
             normals[r] = nr
             # a star may take as many neighbours as its frame needed to see two dimensions
-            # (scan lines 30 x denser along than across: the next line is ~60 points away)
-            widest = max(kstar, m)
+            # (scan lines 30 x denser along than across: the next line is ~60 points away);
+            # a frame that never saw them (a wire) needed none: stars of 384 there cost a
+            # 100,000-point helix twice the time
+            widest = max(kstar, m) if w[1] > flat_tol * w[2] else kstar
             tangents[r, 0] = t1
             tangents[r, 1] = t2
             done = 0
@@ -768,20 +815,31 @@ def orient_normals(points: np.ndarray, normals: np.ndarray, neighbors: np.ndarra
 
 def knn_of(points: np.ndarray, which: np.ndarray, k: int, *, tree: cKDTree | None = None
            ) -> tuple[np.ndarray, np.ndarray]:
-    """The ``k`` nearest neighbours (self excluded) of the points ``which``, nearest first."""
+    """The ``k`` nearest neighbours (self excluded) of the points ``which``, nearest first,
+    ties as :func:`knn` orders them."""
     tree = cKDTree(points) if tree is None else tree
+    k = int(min(k, len(points) - 1))
+    idx, dist = _query_rows(points, which, min(k + 1, len(points) - 1), tree)
+    return _cut_ties(points, which, idx, dist, k, tree)
+
+
+def _query_rows(points: np.ndarray, which: np.ndarray, k: int, tree: cKDTree
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`knn_of` with the tree's own order of ties (``k`` ≤ n - 1)."""
     dist, idx = tree.query(points[which], k=k + 1, workers=-1)
     self_hit = idx == which[:, None]
     # drop self (normally column 0), else the last column
     drop = np.where(self_hit.any(axis=1), np.argmax(self_hit, axis=1), k)
     keep = np.ones_like(idx, dtype=bool)
     keep[np.arange(len(which)), drop] = False
-    return _order_ties(points, idx[keep].reshape(len(which), k).astype(np.int64),
-                       np.ascontiguousarray(dist[keep].reshape(len(which), k)))
+    return (idx[keep].reshape(len(which), k).astype(np.int64),
+            np.ascontiguousarray(dist[keep].reshape(len(which), k)))
 
 
 #: the neighbours a star or frame the kernel table left open is queried again with first
 FRAME_REACH = 96
+#: neighbour entries per block of those queries
+REQUERY_ENTRIES = 2_000_000
 #: the most neighbours a degenerate (collinear) PCA frame is widened to: scan lines up to
 #: about 190 x denser along than across get a frame that sees the next line
 FRAME_NEIGHBORS = 384
@@ -845,11 +903,17 @@ def local_geometry(points: np.ndarray, k: int, *, source: str | None = None,
     for tier in (min(kmax, max(kstar, FRAME_REACH)), kmax):
         if len(redo) and width < tier:
             width = tier
-            nb2, d2 = knn_of(points, redo, width, tree=tree)
-            out = _geometry_kernel(pts, redo.astype(np.int64), nb2, d2, k, kmax, kstar, 1e-6,
-                                   _chunks())
-            for full, part in zip((normals, tangents, a2, a3, is_open, size, ok, flat), out):
-                full[redo] = part
+            # in blocks: on a wire every row comes here, and 100,000 rows of 384 neighbours
+            # held 0.6 GB at once
+            step = max(1, REQUERY_ENTRIES // width)
+            for lo in range(0, len(redo), step):
+                rows = redo[lo:lo + step]
+                nb2, d2 = knn_of(points, rows, width, tree=tree)
+                out = _geometry_kernel(pts, rows.astype(np.int64), nb2, d2, k, kmax, kstar,
+                                       1e-6, _chunks())
+                for full, part in zip((normals, tangents, a2, a3, is_open, size, ok, flat),
+                                      out):
+                    full[rows] = part
         redo = redo[flat[redo]]
     neighbors = np.ascontiguousarray(idx[:, :k])
     if orient:

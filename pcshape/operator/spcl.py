@@ -23,9 +23,9 @@ from scipy.spatial import cKDTree
 
 from ..errors import InputError, PcshapeWarning
 from . import LaplaceOperator
-from .local import (FRAME_NEIGHBORS, _chunks, coarse_spacings, core_extent, duplicate_groups,
-                    kernel_matrix, knn, knn_of,
-                    local_geometry, nearest_distances, radius_kernel_matrix, reach_factor)
+from .local import (FRAME_NEIGHBORS, REQUERY_ENTRIES, _chunks, coarse_spacings, core_extent,
+                    duplicate_groups, kernel_matrix, knn, knn_of, local_geometry,
+                    nearest_distances, radius_kernel_matrix, reach_factor)
 
 # Defaults (chosen by measurement: docs/operator.md, benchmarks/operator_accuracy.py)
 N_NEIGHBORS = 12
@@ -272,8 +272,9 @@ def _coarse_spacing(pts: np.ndarray, tangents: np.ndarray, idx: np.ndarray, dist
     its ``idx`` neighbours within 45° of that axis. Isotropic samplings give ≈ ε to √2 ε;
     lines of spacing b give b. Where no neighbour of the table lies in that cone (lines
     more than about K/2 times denser along than across), the point's neighbours are
-    queried again, 4× as many each time up to ``COARSE_NEIGHBORS``; past that its last
-    neighbour's distance stands in, a lower bound.
+    queried again, 4× as many each time up to ``COARSE_NEIGHBORS``; past that the last
+    distance of the first table stands in, a lower bound (on a wire, a 1-D cloud, the
+    384th neighbour's had widened the kernel 4× and the operator's entries 16×).
     """
     pts = np.ascontiguousarray(pts, dtype=np.float64)
     tangents = np.ascontiguousarray(tangents, dtype=np.float64)
@@ -290,10 +291,12 @@ def _coarse_spacing(pts: np.ndarray, tangents: np.ndarray, idx: np.ndarray, dist
     while len(open_rows) and width < min(COARSE_NEIGHBORS, len(pts) - 1):
         width = min(4 * width, COARSE_NEIGHBORS, len(pts) - 1)
         tree = cKDTree(pts) if tree is None else tree
-        i2, d2 = knn_of(pts, open_rows, width, tree=tree)
-        last[open_rows] = d2[:, -1]
-        out[open_rows] = coarse_spacings(pts, open_rows.astype(np.int64), tangents[open_rows],
-                                         i2, d2, m, _chunks())
+        step = max(1, REQUERY_ENTRIES // width)  # in blocks: a wire re-queries every row
+        for lo in range(0, len(open_rows), step):
+            rows = open_rows[lo:lo + step]
+            i2, d2 = knn_of(pts, rows, width, tree=tree)
+            out[rows] = coarse_spacings(pts, rows.astype(np.int64), tangents[rows], i2, d2, m,
+                                        _chunks())
         open_rows = open_rows[np.isnan(out[open_rows])]
     out[open_rows] = last[open_rows]
     return float(np.median(out))
@@ -375,8 +378,10 @@ def local_bandwidth(points: np.ndarray, mass: np.ndarray, group: np.ndarray | No
         umass = np.bincount(group, weights=mass)
     n = len(upts)
     kk = int(min(k, n))
-    _, idx = cKDTree(upts).query(upts, k=kk, workers=-1)
-    local = umass[idx.reshape(n, kk)].mean(axis=1)
+    # knn's order of ties (the tree's own follows the row order: a permuted 70 x 70 grid's
+    # local kernel moved a stiffness entry by 1.1 %); self first, as the tree gives it
+    nb, _ = knn(upts, kk - 1)
+    local = umass[np.c_[np.arange(n), nb]].mean(axis=1)
     rho = np.sqrt(local / _trim_mean(umass, 0.02))
     rho = np.clip(rho, 1.0 / limit, limit)
     return rho if group is None else rho[group]
@@ -618,7 +623,7 @@ def spcl(cloud: Any, *, n_neighbors: int = N_NEIGHBORS, kernel_width: float = KE
               "truncation_correction": bool(truncation_correction), "area": area,
               "max_slope": float(max_slope), "slope_keep": float(slope_keep),
               "min_rate": float(min_rate), "rates_raised": raised, "bandwidth": bandwidth,
-              "star_neighbors": int(star_neighbors),
+              "star_neighbors": max(int(star_neighbors), n_neighbors),  # what the stars took
               "bandwidth_used": "global" if rho is None else "local"}
     if spread is not None:
         params["density_spread"] = spread
