@@ -27,6 +27,9 @@ CACHE_ENV = "PCSHAPE_CACHE"
 # shift-invert ARPACK, so ~0.03 s at 600, where it matches ARPACK's fixed overheads
 # (docs/spectrum.md). It is always used when k >= n - 1, where ARPACK cannot run.
 DENSE_MAX_POINTS = 600
+#: in ``method="fast"``, the components of a disconnected operator smaller than this are
+#: solved exactly (the fast mode gains 1.4x at 15,000 points, 3x from 50,000)
+FAST_MIN_POINTS = 15_000
 # From this many eigenpairs on, the block Krylov solver beats ARPACK (ARPACK's n·ncv²
 # vector-at-a-time orthogonalisation grows with k²; measured: docs/performance.md).
 KRYLOV_MIN_K = 150
@@ -446,6 +449,18 @@ def eigensystem(op: Any, k: int = 300, *, method: Literal["exact", "fast"] = "ex
 
             def fast(Lc: sp.csr_matrix, mc: np.ndarray, kc: int, idx: np.ndarray
                      ) -> tuple[np.ndarray, np.ndarray, dict]:
+                if len(idx) < FAST_MIN_POINTS:
+                    # the fast mode gains 1.4x at 15,000 points and its subsample rebuild
+                    # costs ~0.25 s a call: 40 spheres of 700 points, k = 100, took 10.7 s
+                    # against the exact solve's 1.8 s
+                    from .solvers import default_shift
+
+                    out = _shift_invert(Lc, mc, kc, default_shift(Lc, mc), _solver_scale(Lc, mc),
+                                        tol=tol, ncv=None, backend=backend,
+                                        solver="krylov" if kc >= KRYLOV_MIN_K else "arpack",
+                                        seed=seed, converge=None, progress=None)
+                    out[2]["exact"] = True
+                    return out
                 part = SimpleNamespace(points=points[idx], method=op.method, params=op.params)
                 options = dict(fast_options)
                 if options.get("n_sub") is not None:  # the component's share of it

@@ -392,11 +392,16 @@ def test_fast_mode_falls_back_to_exact_where_subsamples_lose_the_shape():
     np.testing.assert_allclose(fast.values, exact.values, rtol=1e-8, atol=1e-9)
 
 
-def test_fast_mode_with_isolated_points():
+def test_fast_mode_with_isolated_points(monkeypatch):
     """A point with no neighbour in reach has a zero row; its 1/0 Jacobi step made every
     sweep NaN and the fast mode 'lost 30 of the 30 pairs' (milk_cartoon: all 300, then an
-    exact solve). Now the fast solve answers, with the isolated points' zero modes."""
+    exact solve). Now the fast solve answers, with the isolated points' zero modes. (The
+    sphere is under FAST_MIN_POINTS, which would solve it exactly: lowered to keep the fast
+    solve under test.)"""
+    import pcshape.spectrum as spectrum
     from pcshape import datasets
+
+    monkeypatch.setattr(spectrum, "FAST_MIN_POINTS", 0)
 
     pts = np.vstack([datasets.sphere(6000, seed=0).points * [1.0, 0.7, 0.4],
                      [[5.0, 5.0, 5.0], [-5.0, 5.0, 5.0]]])

@@ -99,10 +99,18 @@ def test_dense_path_on_identical_components():
     _check(eig, L, mass, np.sort(np.repeat(spectrum, 5)))
 
 
-def test_fast_mode_on_identical_components():
+@pytest.mark.parametrize("fast_from", [0, None])
+def test_fast_mode_on_identical_components(fast_from, monkeypatch):
     """Four copies of a 700-point patch, far apart: the fast mode solves each on its own
     (before: its Rayleigh–Ritz basis from the whole cloud's subsample missed copies, 8
-    copies of a 300-point patch gave λ_1 = 4.03 twice of 8 times, then 15.88)."""
+    copies of a 300-point patch gave λ_1 = 4.03 twice of 8 times, then 15.88). Components
+    under FAST_MIN_POINTS are solved exactly (``fast_from=None``, the default: 40 spheres of
+    700 points, k = 100, took 10.7 s in the fast mode, the exact one 1.8 s); 0 keeps the fast
+    solve of each component under test."""
+    import pcshape.spectrum as spectrum
+
+    if fast_from is not None:
+        monkeypatch.setattr(spectrum, "FAST_MIN_POINTS", fast_from)
     base = _lines(350)
     pts = np.vstack([base + [0.0, 10.0 * j, 0.0] for j in range(4)])
     with warnings.catch_warnings():
@@ -122,3 +130,5 @@ def test_fast_mode_on_identical_components():
     _check(exact, L, mass, truth)
     assert np.all(np.abs(fast.values[:4]) <= 1e-8 * truth[4])
     np.testing.assert_allclose(fast.values[4:], truth[4:12], rtol=1e-3)
+    if fast_from is None:
+        np.testing.assert_allclose(fast.values, exact.values, rtol=1e-9, atol=1e-12)
