@@ -355,7 +355,8 @@ def eigensystem(op: Any, k: int = 300, *, method: Literal["exact", "fast"] = "ex
 
     basis = n if dense else k + (ncv or 2 * k + 1)  # dense: the n×n matrix; else Ritz + Lanczos
     check_budget(8.0 * n * basis + 8.0 * n * k, f"the eigensystem of {k} eigenpairs on {n} points",
-                 hint="ask for fewer eigenpairs (k)")
+                 hint="ask for fewer eigenpairs (k)" if ncv is None or ncv <= 2 * k + 1 or dense
+                 else f"ask for a smaller Lanczos basis (ncv={ncv}) or fewer eigenpairs (k)")
     op_params = dict(getattr(op, "params", {}) or {})
     kind = "dense" if dense else ("shift-invert" if method == "exact" else "fast")
     params: dict[str, Any] = {"operator": op_params, "k": k, "method": method, "solver": kind}

@@ -931,3 +931,14 @@ def test_fast_mode_with_k_1_neither_warns_nor_falls_back():
     info = e.params["info"]
     assert info["solver"] == "fast-subspace" and "fast_fallback" not in info
     assert info["relative_residual_max"] < 0.5 and abs(e.values[0]) < e.params["zero_tol"]
+
+
+def test_a_huge_ncv_is_named_in_the_refusal():
+    """The memory guard's hint said "ask for fewer eigenpairs (k)" where the Lanczos basis
+    asked for (ncv) was what did not fit."""
+    from pcshape import datasets
+    from pcshape.errors import MemoryBudgetError
+
+    op = pcshape.spcl(datasets.sphere(1000, seed=0))
+    with pytest.raises(MemoryBudgetError, match=r"smaller Lanczos basis \(ncv=1000000000000\)"):
+        eigensystem(op, 10, ncv=10 ** 12)
