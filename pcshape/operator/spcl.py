@@ -546,8 +546,8 @@ def spcl(cloud: Any, *, n_neighbors: int = N_NEIGHBORS, kernel_width: float = KE
     max_slope = real(max_slope, "max_slope", 0.0, 1.0, lo_open=True)
     slope_keep = real(slope_keep, "slope_keep", 0.0)
     min_rate = real(min_rate, "min_rate", 0.0, 1.0)
-    # a star starts from n_neighbors, so a smaller cap means n_neighbors (the record keeps
-    # what was asked); refusing it refused spcl(n_neighbors=64) with the default 48
+    # a star starts from n_neighbors, so a smaller cap means n_neighbors (and is recorded
+    # so); refusing it refused spcl(n_neighbors=64) with the default 48
     star_neighbors = count(star_neighbors, "star_neighbors", 3)
     if not isinstance(area, str) or area not in ("3d", "plane"):
         raise ValueError(f"area must be '3d' or 'plane', got {area!r}")
