@@ -319,3 +319,21 @@ def test_more_types_than_segments_is_clamped_with_a_warning(prepared):
         warnings.simplefilter("error")  # a count that fits: no warning
         assert pcshape.segment(cloud, op=op, eig=eig, n_segments=3,
                                types=2).params["types"].n_types == 2
+
+
+def test_segment_records_the_operators_own_settings():
+    """``params["operator"]`` names the builder; an operator built with other settings than
+    its defaults (op=spcl(cloud, star_neighbors=96)) now says which, as the descriptors do."""
+    import warnings
+
+    import pcshape
+    from pcshape import datasets
+
+    cloud = datasets.load("fused_spheres", n=1500, seed=0).normalized()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", pcshape.PcshapeWarning)
+        plain = pcshape.segment(cloud, k=40)
+        other = pcshape.segment(cloud, op=pcshape.spcl(cloud, star_neighbors=96), k=40)
+    assert "operator_settings" not in plain.params
+    assert other.params["operator"] == "spcl"
+    assert other.params["operator_settings"] == {"star_neighbors": 96}

@@ -317,6 +317,13 @@ def segment(cloud: Any, method: Method = "persistence", *, n_segments: int | Non
         extra["bandwidth"] = op_record["bandwidth"]
         if op_record["bandwidth"] == "auto" and "bandwidth_used" in op_record:
             extra["bandwidth_used"] = op_record["bandwidth_used"]
+    # what rebuilds the operator (builder(method)(points, **settings)): the name alone did
+    # not say that an op=spcl(cloud, star_neighbors=96) was not the default one
+    from ..operator import non_default_settings
+
+    settings = non_default_settings(op_record)
+    if settings:
+        extra["operator_settings"] = settings
     if need_eig:
         if t is None:
             t = default_t(eig)
