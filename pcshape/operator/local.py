@@ -90,6 +90,7 @@ def _cut_ties(points: np.ndarray, which: np.ndarray, idx: np.ndarray, dist: np.n
     queried again, wider until the tie group ends, and cut by rank (ten scan lines 60 : 1,
     permuted: 113 of 6,000 rows of 96 neighbours held other points, a mass moved 67 %)."""
     n = len(points)
+    rank = None
     if idx.shape[1] > k:
         cross = np.flatnonzero(dist[:, k] == dist[:, k - 1]) if k > 0 else np.zeros(0, int)
         idx = np.ascontiguousarray(idx[:, :k])
@@ -108,23 +109,24 @@ def _cut_ties(points: np.ndarray, which: np.ndarray, idx: np.ndarray, dist: np.n
                     idx[rows[done]] = np.take_along_axis(sub_i, order, axis=1)
                     dist[rows[done]] = np.take_along_axis(sub_d, order, axis=1)
                 rows, width = rows[more], 2 * width
-    return _order_ties(points, idx, dist)
+    return _order_ties(points, idx, dist, rank)
 
 
-def _order_ties(points: np.ndarray, idx: np.ndarray, dist: np.ndarray
-                ) -> tuple[np.ndarray, np.ndarray]:
+def _order_ties(points: np.ndarray, idx: np.ndarray, dist: np.ndarray,
+                rank: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Neighbours at equal distance in the lexicographic order of their coordinates.
 
     The KD-tree breaks ties by its own traversal, which follows the row order; on a lattice
     (scan lines, grids) a frame or a star over the first m neighbours then split a tie
     differently under a permutation of the cloud (ten scan lines: 3 masses 67 % apart).
-    Rows without ties are left as they are."""
+    Rows without ties are left as they are. ``rank``: :func:`_lexicographic_rank` of
+    ``points``, if the caller has it."""
     if idx.shape[1] < 2:
         return idx, dist
     rows = np.flatnonzero((dist[:, 1:] == dist[:, :-1]).any(axis=1))
     if not len(rows):
         return idx, dist
-    rank = _lexicographic_rank(points)
+    rank = _lexicographic_rank(points) if rank is None else rank
     sub = idx[rows]
     order = np.lexsort((rank[sub], dist[rows]), axis=-1)
     idx[rows] = np.take_along_axis(sub, order, axis=1)
@@ -630,7 +632,8 @@ def _geometry_kernel(points, centers, idx, dist, k, kmax, kstar, flat_tol, nchun
             # (scan lines 30 x denser along than across: the next line is ~60 points away);
             # a frame that never saw them (a wire) needed none: stars of 384 there cost a
             # 100,000-point helix twice the time
-            widest = max(kstar, m) if w[1] > flat_tol * w[2] else kstar
+            flat[r] = w[1] <= flat_tol * w[2]
+            widest = kstar if flat[r] else max(kstar, m)
             tangents[r, 0] = t1
             tangents[r, 1] = t2
             done = 0
@@ -652,7 +655,6 @@ def _geometry_kernel(points, centers, idx, dist, k, kmax, kstar, flat_tol, nchun
             a2[r] = ar
             a3[r] = ar3
             opn[r] = op
-            flat[r] = w[1] <= flat_tol * w[2]
             certified[r] = ok and not flat[r]
             size[r] = ks
     return normals, tangents, a2, a3, opn, size, certified, flat
@@ -840,6 +842,14 @@ def _query_rows(points: np.ndarray, which: np.ndarray, k: int, tree: cKDTree
 FRAME_REACH = 96
 #: neighbour entries per block of those queries
 REQUERY_ENTRIES = 2_000_000
+
+
+def requery_blocks(rows: np.ndarray, width: int):
+    """``rows`` in blocks of about ``REQUERY_ENTRIES`` neighbour entries at ``width``
+    neighbours a row: on a wire every row is queried again, and 100,000 rows of 384
+    neighbours held 0.6 GB at once."""
+    step = max(1, REQUERY_ENTRIES // width)
+    return (rows[lo:lo + step] for lo in range(0, len(rows), step))
 #: the most neighbours a degenerate (collinear) PCA frame is widened to: scan lines up to
 #: about 190 x denser along than across get a frame that sees the next line
 FRAME_NEIGHBORS = 384
@@ -903,11 +913,7 @@ def local_geometry(points: np.ndarray, k: int, *, source: str | None = None,
     for tier in (min(kmax, max(kstar, FRAME_REACH)), kmax):
         if len(redo) and width < tier:
             width = tier
-            # in blocks: on a wire every row comes here, and 100,000 rows of 384 neighbours
-            # held 0.6 GB at once
-            step = max(1, REQUERY_ENTRIES // width)
-            for lo in range(0, len(redo), step):
-                rows = redo[lo:lo + step]
+            for rows in requery_blocks(redo, width):
                 nb2, d2 = knn_of(points, rows, width, tree=tree)
                 out = _geometry_kernel(pts, rows.astype(np.int64), nb2, d2, k, kmax, kstar,
                                        1e-6, _chunks())

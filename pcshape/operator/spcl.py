@@ -23,9 +23,9 @@ from scipy.spatial import cKDTree
 
 from ..errors import InputError, PcshapeWarning
 from . import LaplaceOperator
-from .local import (FRAME_NEIGHBORS, REQUERY_ENTRIES, _chunks, coarse_spacings, core_extent,
-                    duplicate_groups, kernel_matrix, knn, knn_of, local_geometry,
-                    nearest_distances, radius_kernel_matrix, reach_factor)
+from .local import (FRAME_NEIGHBORS, _chunks, coarse_spacings, core_extent, duplicate_groups,
+                    kernel_matrix, knn, knn_of, local_geometry, nearest_distances,
+                    radius_kernel_matrix, reach_factor, requery_blocks)
 
 # Defaults (chosen by measurement: docs/operator.md, benchmarks/operator_accuracy.py)
 N_NEIGHBORS = 12
@@ -286,19 +286,17 @@ def _coarse_spacing(pts: np.ndarray, tangents: np.ndarray, idx: np.ndarray, dist
     # 12 spacings, so the median was the lower bound 0.020 where the lines lie 0.050 apart,
     # the kernel's floor too low to join them, and ten lines made ten components
     open_rows = np.flatnonzero(np.isnan(out))
-    width, last = idx.shape[1], dist[:, -1].copy()
+    width = idx.shape[1]
     tree = None
     while len(open_rows) and width < min(COARSE_NEIGHBORS, len(pts) - 1):
         width = min(4 * width, COARSE_NEIGHBORS, len(pts) - 1)
         tree = cKDTree(pts) if tree is None else tree
-        step = max(1, REQUERY_ENTRIES // width)  # in blocks: a wire re-queries every row
-        for lo in range(0, len(open_rows), step):
-            rows = open_rows[lo:lo + step]
+        for rows in requery_blocks(open_rows, width):
             i2, d2 = knn_of(pts, rows, width, tree=tree)
             out[rows] = coarse_spacings(pts, rows.astype(np.int64), tangents[rows], i2, d2, m,
                                         _chunks())
         open_rows = open_rows[np.isnan(out[open_rows])]
-    out[open_rows] = last[open_rows]
+    out[open_rows] = dist[open_rows, -1]
     return float(np.median(out))
 
 
@@ -548,7 +546,7 @@ def spcl(cloud: Any, *, n_neighbors: int = N_NEIGHBORS, kernel_width: float = KE
     min_rate = real(min_rate, "min_rate", 0.0, 1.0)
     # a star starts from n_neighbors, so a smaller cap means n_neighbors (and is recorded
     # so); refusing it refused spcl(n_neighbors=64) with the default 48
-    star_neighbors = count(star_neighbors, "star_neighbors", 3)
+    star_neighbors = max(count(star_neighbors, "star_neighbors", 3), n_neighbors)
     if not isinstance(area, str) or area not in ("3d", "plane"):
         raise ValueError(f"area must be '3d' or 'plane', got {area!r}")
     if not isinstance(bandwidth, str) or bandwidth not in ("global", "local", "auto"):
@@ -623,7 +621,7 @@ def spcl(cloud: Any, *, n_neighbors: int = N_NEIGHBORS, kernel_width: float = KE
               "truncation_correction": bool(truncation_correction), "area": area,
               "max_slope": float(max_slope), "slope_keep": float(slope_keep),
               "min_rate": float(min_rate), "rates_raised": raised, "bandwidth": bandwidth,
-              "star_neighbors": max(int(star_neighbors), n_neighbors),  # what the stars took
+              "star_neighbors": star_neighbors,
               "bandwidth_used": "global" if rho is None else "local"}
     if spread is not None:
         params["density_spread"] = spread
