@@ -236,6 +236,30 @@ def test_one_far_outlier_does_not_merge_the_scan_into_duplicates():
     assert len(first) == 401
 
 
+def test_far_strays_beyond_the_trim_do_not_inflate_epsilon():
+    """ε is the 2 %-trimmed mean local area without the gaps of far strays: 90 points 10-20
+    diameters from a 3,000-point fused_spheres (3 %, past the trim) made ε 36 x the cloud's,
+    λ_1 12 x too small and 2 segments of 4 (sampling_area, GAP_AREA)."""
+    pts = datasets.load("fused_spheres", n=3000).points
+    rng = np.random.default_rng(7)
+    d = rng.normal(size=(300, 3))
+    d /= np.linalg.norm(d, axis=1)[:, None]
+    far = pts.mean(0) + 10 * np.linalg.norm(np.ptp(pts, 0)) * d * rng.uniform(1, 2, (300, 1))
+    clean = spcl(pts).epsilon
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        for m in (90, 300):
+            assert spcl(np.vstack([pts, far[:m]])).epsilon == pytest.approx(clean, rel=1e-12)
+    from pcshape.operator.spcl import GAP_AREA, sampling_area
+
+    # without gaps it is the trimmed mean (scipy.stats.trim_mean's algorithm), to the bit
+    a = rng.gamma(4.0, size=1000)
+    lo, hi = 20, 980
+    assert sampling_area(a) == float(np.mean(np.sort(a)[lo:hi]))
+    # an area past the gap is left out before trimming
+    assert sampling_area(np.r_[a, GAP_AREA * 10 * np.median(a)]) == sampling_area(a)
+
+
 # --- arguments (session 11's hostile-argument battery): one ValueError naming each -------
 
 _CLOUD_300 = None

@@ -122,9 +122,6 @@ HUGE = 1e150
 # distance is a stray: one such point at 1e4 from an 800-point unit sphere made the mean 12.5
 # where the sphere's own is 0.062
 STRAY_FACTOR = 10.0
-# the share of local areas trimmed at either end for ε, as pcshape.operator.spcl does
-TRIM = 0.02
-
 
 def _scaled(v: float | None, size: float) -> float | None:
     """A unit-box length in the file's units (None stays None)."""
@@ -178,7 +175,7 @@ def _reach_components(unit, table):
     import numpy as np
 
     from ..graph import component_sizes
-    from ..operator.spcl import CUTOFF, KERNEL_WIDTH, _trim_mean
+    from ..operator.spcl import CUTOFF, KERNEL_WIDTH, sampling_area
 
     group, idx, dist = table
     m = len(idx)
@@ -186,11 +183,11 @@ def _reach_components(unit, table):
         return np.array([len(unit)], dtype=np.int64), None
     kth = dist[:, -1]
     kth = kth[np.isfinite(kth)]  # the KD-tree's "no neighbour" is at inf
-    # the operator's ε is √ of the 2 %-trimmed mean local area (its _trim_mean), trimmed
-    # here the same way: a median undershot it by 0.6-0.8x on depth scans, whose far side
-    # is sparse, and cut those into hundreds of pieces
+    # the operator's ε is √ of its sampling_area (a 2 %-trimmed mean local area, without
+    # the gaps of far strays), read here the same way: a median undershot it by 0.6-0.8x on
+    # depth scans, whose far side is sparse, and cut those into hundreds of pieces
     area = np.pi * kth ** 2 / idx.shape[1]
-    reach = CUTOFF * KERNEL_WIDTH * math.sqrt(_trim_mean(area, TRIM))
+    reach = CUTOFF * KERNEL_WIDTH * math.sqrt(sampling_area(area))
     return component_sizes(group, idx, (idx < m) & (dist <= reach)), reach
 
 

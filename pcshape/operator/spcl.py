@@ -357,6 +357,28 @@ def _trim_mean(a: np.ndarray, cut: float) -> float:
     return float(np.mean(np.partition(a, (lo, hi - 1))[lo:hi]))
 
 
+#: a local area above this many times the median is a gap, not the sampling: the "star" of a
+#: far stray spans the distance to the cloud (10-20 diameters away: 1e5-1e7 x the median).
+#: The largest ratio on real data is 94 (the 95 PSB vertex clouds; the 8 scans, 3.5-68; the
+#: classic meshes' and built-in shapes' samples under 20)
+GAP_AREA = 1e3
+#: share trimmed at each end of the areas' mean
+AREA_TRIM = 0.02
+
+
+def sampling_area(area: np.ndarray) -> float:
+    """The mean local area per point that ε is read from (ε² for the masses A_i/3): the
+    2 %-trimmed mean, after leaving out the areas over :data:`GAP_AREA` × the median.
+
+    The trimmed mean alone holds only while the far strays are under 2 % of the points: 90
+    strays 10-20 diameters from a 3,000-point fused_spheres (3 %) made ε 36 x the cloud's,
+    λ_1 12 x too small and 2 segments of 4. Without such areas it is the trimmed mean, to
+    the bit."""
+    a = np.asarray(area, dtype=np.float64)
+    gap = a > GAP_AREA * float(np.median(a))
+    return _trim_mean(a[~gap] if gap.any() else a, AREA_TRIM)
+
+
 def local_bandwidth(points: np.ndarray, mass: np.ndarray, group: np.ndarray | None = None, *,
                     k: int = BANDWIDTH_NEIGHBORS, limit: float = BANDWIDTH_RANGE) -> np.ndarray:
     """Per-point bandwidth factors ρ_i = ε_i / ε for the SPCL's ``bandwidth="local"``, ε the
@@ -380,7 +402,7 @@ def local_bandwidth(points: np.ndarray, mass: np.ndarray, group: np.ndarray | No
     # local kernel moved a stiffness entry by 1.1 %); self first, as the tree gives it
     nb, _ = knn(upts, kk - 1)
     local = umass[np.c_[np.arange(n), nb]].mean(axis=1)
-    rho = np.sqrt(local / _trim_mean(umass, 0.02))
+    rho = np.sqrt(local / sampling_area(umass))
     rho = np.clip(rho, 1.0 / limit, limit)
     return rho if group is None else rho[group]
 
@@ -409,8 +431,9 @@ def _geometry(pts: np.ndarray, n_neighbors: int, source: str | None, area: str =
     geometry and split its area, so doubling points changes neither Σ A nor the spectrum.
     A point whose neighbourhood has no area even after widening (a degenerate spot) gets
     1e-3 × the median area, with a warning, so the mass matrix stays positive definite.
-    ε = √(trimmed mean of A/3 over distinct points): 2% trimmed at each end, so a few
-    far outliers (whose local "triangles" span the whole cloud) cannot inflate it.
+    ε = √(trimmed mean of A/3 over distinct points): 2% trimmed at each end, and areas over
+    GAP_AREA × the median left out first, so far outliers (whose local "triangles" span the
+    whole cloud) cannot inflate it (:func:`sampling_area`).
     """
     k_table = max(n_neighbors, n_query)
     distinct = False
@@ -447,7 +470,7 @@ def _geometry(pts: np.ndarray, n_neighbors: int, source: str | None, area: str =
         a[~positive] = 1e-3 * float(np.median(a[positive]))
         warnings.warn(f"{bad} point(s) have degenerate neighbourhoods with no local area; "
                       f"they get 1e-3 x the median area", PcshapeWarning, stacklevel=3)
-    epsilon = math.sqrt(_trim_mean(a / 3.0, 0.02))
+    epsilon = math.sqrt(sampling_area(a / 3.0))
     if distinct:
         return _Geometry(areas=a, mass=a / 3.0, normals=geo.normals, neighbors=geo.neighbors,
                          tangents=geo.tangents, epsilon=epsilon, n_duplicates=0, table=table)
@@ -483,7 +506,8 @@ def spcl(cloud: Any, *, n_neighbors: int = N_NEIGHBORS, kernel_width: float = KE
         Sets the non-zeros per row (≈ π·cutoff²·kernel_width² on an even sampling).
     epsilon : float, optional
         ε, the sampling scale. Default: √(mean local area per point) = √(Σ(A_i/3)/n)
-        (2%-trimmed, over distinct points), the spacing of an even sampling of the same
+        (2%-trimmed, over distinct points, without the gap areas of far strays:
+        :func:`sampling_area`), the spacing of an even sampling of the same
         density: unlike the mean nearest-neighbour distance it does not shrink by half
         when the sampling is random rather than even.
     truncation_correction : bool
