@@ -202,7 +202,7 @@ def test_more_types_than_segments_is_clamped_with_a_warning(xyz_with_nan, tmp_pa
     rc, _, err = run_cli(["segment", path, "--segments", "4", "--types", "50", "-k", "15",
                           "-o", tmp_path / "s"], capsys)
     assert rc == 0, err
-    assert "pcshape: warning: 50 types asked of 4 segments; using 4" in err
+    assert f"pcshape: warning: {path}: 50 types asked of 4 segments; using 4" in err
     assert json.loads((tmp_path / "s" / "segments.json").read_text())["types"]["n_types"] == 4
 
 

@@ -3,6 +3,7 @@
 Rules every command follows (see ``docs/cli.md``):
 
 * bad input -> one line ``pcshape: error: FILE: what is wrong`` on stderr, exit status 2;
+* a single-file command's warnings name its file: ``pcshape: warning: FILE: what happened``;
 * any other failure -> one line ``pcshape: error: ...``, exit status 1 (``-vv`` adds the traceback);
 * progress only on a terminal (stderr is a TTY) and never with ``-q``; ``-v`` prints per-stage timings;
 * every output file is written atomically (:mod:`pcshape.io.atomic`).
@@ -19,7 +20,7 @@ import tempfile
 import threading
 import time
 import warnings
-from typing import Any, Iterator
+from typing import Any, Iterator, Sequence
 
 EXIT_OK, EXIT_FAILURE, EXIT_BAD_INPUT = 0, 1, 2
 #: ``pcshape index --strict``: the database was written, but without some of the files
@@ -126,9 +127,19 @@ def run_command(module: Any, args: argparse.Namespace) -> int:
 
     verbose = getattr(args, "verbose", 0)
 
+    # a single-file command's warnings name its file, as pcshape index's do ("FILE: ...")
+    subject = getattr(args, "file", None)
+    if (not isinstance(subject, (str, os.PathLike))
+            or str(getattr(module, "__name__", "")).rpartition(".")[2]
+            not in INPUT_NAMING_COMMANDS):
+        subject = None
+    subject = os.fspath(subject) if subject is not None else None
+    named = [os.fspath(getattr(args, a)) for a in NAMED_ARGUMENTS
+             if isinstance(getattr(args, a, None), (str, os.PathLike))]
+
     def show_warning(message, category, filename, lineno, file=None, line=None):
-        text = " ".join(str(message).split())
-        print(f"pcshape: warning: {text}", file=sys.stderr)
+        text = name_in_message(" ".join(str(message).split()), subject, named)
+        emit(f"pcshape: warning: {text}", sys.stderr)
 
     saved_env = os.environ.get("PCSHAPE_MEMORY_BUDGET")
     with warnings.catch_warnings():
@@ -196,6 +207,53 @@ def run_command(module: Any, args: argparse.Namespace) -> int:
                     os.environ.pop("PCSHAPE_MEMORY_BUDGET", None)
                 else:
                     os.environ["PCSHAPE_MEMORY_BUDGET"] = saved_env
+
+
+#: the commands whose warnings are all about their one input file (``args.file``), and so
+#: name it; not ``pcshape query``, whose warnings may be about its database ("this index was
+#: built by another version of pcshape"), which the input's name would misattribute
+INPUT_NAMING_COMMANDS = ("info", "hks", "segment", "edges")
+
+#: the command-line arguments that hold paths: a warning that starts with one of them
+#: ("cache/: could not ...", "db.npz: ...") already names its file
+NAMED_ARGUMENTS = ("file", "db", "output", "cache", "png", "save_eig")
+
+
+def name_in_message(text: str, subject: str | None, named: Sequence[str] = ()) -> str:
+    """``text`` prefixed with ``"SUBJECT: "``, the input file of a single-file command, so
+    that a warning names its file and the problem on one line (``pcshape index`` gives
+    ``"NAME: ..."`` the same way); as is where there is no subject, where it already starts
+    with a path of the command line (``subject`` or one of ``named``, as given or absolute),
+    or where it names ``subject`` anywhere (the reader's "FILE: dropped ... NaN" warning)."""
+    if not subject:
+        return text
+    for path in (subject, *named):
+        for form in {path, os.path.abspath(path)}:
+            if form and text.startswith(f"{form}: "):
+                return text
+    import re
+
+    # the subject as a whole word of the message: "bun0.pcd" is not named in "xbun0.pcd"
+    for form in {subject, os.path.abspath(subject)}:
+        if re.search(rf"(?<![\w./-]){re.escape(form)}(?![\w/-]|\.\w)", text):
+            return text
+    return f"{subject}: {text}"
+
+
+def emit(text: str, stream: Any) -> None:
+    """Print the line ``text`` to ``stream`` (a warning to stderr, a note to stdout) on a
+    line of its own: a live progress line on the terminal (it ends in ``\\033[K`` with no
+    newline) is cleared first and drawn again below, and a tqdm bar is cleared and
+    refreshed; otherwise they came out glued, ``eigensystem... 0.0 spcshape: warning: ...``."""
+    ticker = _LIVE.get("ticker")
+    if ticker is not None and ticker.interject(text, stream):
+        return
+    tqdm_module = sys.modules.get("tqdm")
+    if tqdm_module is not None and getattr(tqdm_module.tqdm, "_instances", None):
+        with tqdm_module.tqdm.external_write_mode(file=stream):
+            print(text, file=stream)
+        return
+    print(text, file=stream)
 
 
 def _budget_message(message: str, option: str | None, env: str | None) -> str:
@@ -390,6 +448,7 @@ class Stages:
         start = time.perf_counter()
         ticker = _Ticker(name, self.stream, start) if self.show_progress else None
         self._ticker = ticker
+        _LIVE["ticker"] = ticker  # warnings and notes clear its line first (emit)
         ok = False
         try:
             yield ticker.report if ticker is not None else _Silent()
@@ -400,6 +459,7 @@ class Stages:
             if ticker is not None:
                 ticker.stop(elapsed, ok)
             self._ticker = None
+            _LIVE["ticker"] = None
             if self.verbose and not self.show_progress:
                 print(f"pcshape: {name}: {elapsed:.2f} s", file=self.stream)
 
@@ -421,7 +481,7 @@ class Stages:
 
     def note(self, message: str) -> None:
         if not self.quiet:
-            print(message)
+            emit(message, sys.stdout)
 
 
 def _isatty(stream: Any) -> bool:
@@ -429,6 +489,10 @@ def _isatty(stream: Any) -> bool:
         return bool(stream.isatty())
     except (AttributeError, ValueError):
         return False
+
+
+#: the stage's live progress line now on the terminal, if any (one command per process)
+_LIVE: dict[str, Any] = {"ticker": None}
 
 
 class _Ticker:
@@ -439,6 +503,7 @@ class _Ticker:
         self._stop = threading.Event()
         self._lock = threading.Lock()
         self._fraction = ""
+        self._open = False  # the line is on the terminal without its newline yet
         self._write(0.0)
         self._thread = threading.Thread(target=self._loop, daemon=True)
         self._thread.start()
@@ -447,6 +512,27 @@ class _Ticker:
         with self._lock:
             self.stream.write(f"\r{self.name}... {elapsed:.1f} s{self._fraction}\033[K{end}")
             self.stream.flush()
+            self._open = not end
+
+    def interject(self, text: str, stream: Any) -> bool:
+        """Print the line ``text`` to ``stream`` above the live line: the line is cleared,
+        ``text`` printed, and the line drawn again (while it still runs). False, and nothing
+        printed, when the line is not on the terminal (a tqdm bar took it: :meth:`pause`)."""
+        with self._lock:
+            if not self._open:
+                return False
+            self.stream.write("\r\033[K")
+            self.stream.flush()
+            print(text, file=stream)
+            with contextlib.suppress(Exception):
+                stream.flush()
+            if not self._stop.is_set():
+                elapsed = time.perf_counter() - self.start
+                self.stream.write(f"{self.name}... {elapsed:.1f} s{self._fraction}\033[K")
+                self.stream.flush()
+            else:  # stopping: the final time is written next, on a line of its own
+                self._open = False
+        return True
 
     def report(self, done: int, total: int | None = None) -> None:
         """Progress reported by the stage itself (e.g. the eigen-solver's iterations)."""
@@ -462,8 +548,10 @@ class _Ticker:
             self._stop.set()
             self._thread.join()
             with self._lock:
-                self.stream.write("\n")
-                self.stream.flush()
+                if self._open:
+                    self.stream.write("\n")
+                    self.stream.flush()
+                self._open = False
 
     def stop(self, elapsed: float, ok: bool) -> None:
         self._stop.set()

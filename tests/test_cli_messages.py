@@ -1,0 +1,177 @@
+"""What the commands print besides their results: warnings that name the input file, warnings
+and notes on a line of their own beside the live progress line."""
+from __future__ import annotations
+
+import io
+import os
+import sys
+import warnings
+from argparse import Namespace
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from pcshape import datasets
+from pcshape.cli._common import Stages, run_command
+from pcshape.errors import PcshapeWarning
+
+from _clihelp import run_cli, spheres_xyz_with_nan
+
+
+@pytest.fixture(scope="module")
+def xyz_with_nan(tmp_path_factory):
+    # rows 5 and 301 of the file are invalid
+    return spheres_xyz_with_nan(tmp_path_factory.mktemp("in"), 600, seed=4, rows=[5, 300])
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    path = tmp_path_factory.mktemp("tiny") / "tiny.xyz"
+    pts = datasets.sphere(60, seed=5).points
+    np.savetxt(path, np.insert(pts, [7], np.nan, axis=0))  # one NaN row: the reader warns
+    return path
+
+
+# ------------------------------------------------------------------ warnings name the file
+def warning_lines(err: str) -> list[str]:
+    return [ln for ln in err.splitlines() if ln.startswith("pcshape: warning: ")]
+
+
+def test_a_single_file_commands_warnings_name_the_file_once(tiny, tmp_path, capsys):
+    # "pcshape: warning: k=300 eigenpairs asked of a 59-point cloud" named no file, where
+    # pcshape index writes "warning: NAME: ..."; the reader's NaN warning already named it
+    rc, _, err = run_cli(["hks", tiny, "-k", "300", "-t", "0.1", "-o", tmp_path / "t.ply"],
+                         capsys)
+    assert rc == 0, err
+    lines = warning_lines(err)
+    assert any("k=300 eigenpairs asked" in ln for ln in lines), err
+    assert any("NaN/inf" in ln for ln in lines), err
+    for ln in lines:
+        assert ln.startswith(f"pcshape: warning: {tiny}: "), ln
+        assert ln.count(str(tiny)) == 1, ln  # never doubled
+
+
+def test_segment_warnings_name_the_file(xyz_with_nan, tmp_path, capsys):
+    path, _ = xyz_with_nan
+    rc, _, err = run_cli(["segment", path, "--segments", "4", "--types", "50", "-k", "15",
+                          "-o", tmp_path / "seg"], capsys)
+    assert rc == 0, err
+    assert f"pcshape: warning: {path}: 50 types asked of 4 segments; using 4" in err
+
+
+def test_query_warnings_are_not_given_the_query_files_name(monkeypatch, capsys):
+    # pcshape query's "this index was built by another version" is about its database
+    def run(args):
+        warnings.warn("this index was built by another version of pcshape", PcshapeWarning)
+        return 0
+
+    for name, shown in (("pcshape.cli.query", "pcshape: warning: this index"),
+                        ("pcshape.cli.edges", "pcshape: warning: q.off: this index")):
+        rc = run_command(SimpleNamespace(__name__=name, run=run),
+                         Namespace(verbose=0, quiet=True, file="q.off"))
+        assert rc == 0 and capsys.readouterr().err.startswith(shown)
+
+
+def test_name_in_message():
+    from pcshape.cli._common import name_in_message
+
+    assert name_in_message("k clamped", None) == "k clamped"
+    assert name_in_message("k clamped", "a.off") == "a.off: k clamped"
+    assert name_in_message("a.off: dropped 3 points", "a.off") == "a.off: dropped 3 points"
+    absolute = os.path.abspath("a.off")
+    assert name_in_message(f"{absolute}: dropped", "a.off") == f"{absolute}: dropped"
+    assert name_in_message("read a.off again", "a.off") == "read a.off again"
+    # another file of the command line (the database, the cache) names its own warning
+    assert name_in_message("db.npz: built by other code", "q.off", ["db.npz"]) \
+        == "db.npz: built by other code"
+    # a longer name that holds the subject does not name it
+    assert name_in_message("xa.off and a.offset", "a.off") == "a.off: xa.off and a.offset"
+
+
+# ------------------------------------------------------- progress line and messages (tty)
+class FakeTTY(io.StringIO):
+    def isatty(self) -> bool:
+        return True
+
+
+def screen(text: str) -> list[str]:
+    """The lines a terminal shows for ``text``: ``\\r`` goes to the line's start, ``ESC[K``
+    erases to its end, other characters overwrite."""
+    lines, line, col = [], [], 0
+    i = 0
+    while i < len(text):
+        if text.startswith("\x1b[K", i):
+            del line[col:]
+            i += 3
+            continue
+        c = text[i]
+        if c == "\r":
+            col = 0
+        elif c == "\n":
+            lines.append("".join(line).rstrip())
+            line, col = [], 0
+        else:
+            if col < len(line):
+                line[col] = c
+            else:
+                line.append(c)
+            col += 1
+        i += 1
+    if line:
+        lines.append("".join(line).rstrip())
+    return lines
+
+
+class _Command:
+    """A command that warns and notes while a stage's live line is on the terminal."""
+
+    bar = False
+
+    @classmethod
+    def run(cls, args: Namespace) -> int:
+        stages = Stages(args)
+        with stages.stage("eigensystem"):
+            if cls.bar:
+                with stages.progress(total=3, desc="files") as bar:
+                    bar.update(1)
+                    warnings.warn("the operator's graph has 2 connected components",
+                                  PcshapeWarning)
+                    stages.note("note: 1 segment(s) of 42 points never merged")
+            else:
+                warnings.warn("the operator's graph has 2 connected components",
+                              PcshapeWarning)
+                stages.note("note: 1 segment(s) of 42 points never merged")
+        return 0
+
+
+@pytest.mark.parametrize("bar", [False, True], ids=["live line", "tqdm bar"])
+def test_warnings_and_notes_are_not_glued_to_the_progress_line(monkeypatch, bar):
+    # a terminal showed "eigensystem... 0.0 spcshape: warning: ..." and
+    # "segmentation... 0.3 snote: ...": the live line ends in ESC[K without a newline
+    tty = FakeTTY()
+    monkeypatch.setattr(sys, "stderr", tty)
+    monkeypatch.setattr(sys, "stdout", tty)  # one terminal for both, as at a shell
+    monkeypatch.setattr(_Command, "bar", bar)
+    command = SimpleNamespace(__name__="pcshape.cli.hks", run=_Command.run)
+    rc = run_command(command, Namespace(verbose=0, quiet=False, file="camel_b.obj"))
+    assert rc == 0
+    shown = screen(tty.getvalue())
+    for mark in ("pcshape: warning: ", "note: "):  # each on a line of its own
+        assert all(ln.startswith(mark) for ln in shown if mark in ln), shown
+    assert ("pcshape: warning: camel_b.obj: the operator's graph has 2 connected components"
+            in shown), shown
+    assert "note: 1 segment(s) of 42 points never merged" in shown, shown
+    assert shown[-1].startswith("eigensystem... ") and shown[-1].endswith(" s"), shown
+
+
+def test_the_live_line_comes_back_after_a_message():
+    tty = FakeTTY()
+    stages = Stages(Namespace(verbose=0, quiet=False), stream=tty)
+    with stages.stage("operator"):
+        from pcshape.cli._common import emit
+
+        emit("pcshape: warning: x", tty)
+        after = tty.getvalue()
+    assert after.endswith("pcshape: warning: x\noperator... 0.0 s\x1b[K")
+    assert screen(tty.getvalue())[0] == "pcshape: warning: x"
