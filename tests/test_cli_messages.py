@@ -1,5 +1,5 @@
 """What the commands print besides their results: warnings that name the input file, warnings
-and notes on a line of their own beside the live progress line."""
+and notes on a line of their own beside the live progress line, ``-v``'s stages."""
 from __future__ import annotations
 
 import io
@@ -175,3 +175,21 @@ def test_the_live_line_comes_back_after_a_message():
         after = tty.getvalue()
     assert after.endswith("pcshape: warning: x\noperator... 0.0 s\x1b[K")
     assert screen(tty.getvalue())[0] == "pcshape: warning: x"
+
+
+# ------------------------------------------------------------------------ -v's stages
+def test_verbose_shows_the_subsample_stage_only_when_subsampling(xyz_with_nan, tmp_path,
+                                                                 capsys):
+    path, _ = xyz_with_nan
+    rc, _, err = run_cli(["hks", path, "-k", "15", "-t", "0.1", "-v", "-o", tmp_path / "a.ply"],
+                         capsys)
+    assert rc == 0, err
+    assert "pcshape: operator:" in err and "pcshape: subsample:" not in err
+    rc, _, err = run_cli(["segment", path, "--segments", "3", "-k", "15", "-v",
+                          "--subsample", "5000", "-o", tmp_path / "s"], capsys)
+    assert rc == 0, err  # 5000 is not fewer than the 600 points: no subsample taken
+    assert "pcshape: operator:" in err and "pcshape: subsample:" not in err
+    rc, _, err = run_cli(["segment", path, "--segments", "3", "-k", "15", "-v",
+                          "--subsample", "300", "-o", tmp_path / "s"], capsys)
+    assert rc == 0, err
+    assert "pcshape: subsample:" in err

@@ -71,14 +71,18 @@ def subsample_arg(text: str) -> int:
 
 def subsample_for(cloud, n_sub: int | None, stages: Stages):
     """``cloud.subsample(n_sub)`` (voxel) for ``--subsample``, or None for every point (no
-    option, or ``n_sub`` at least the cloud's size: said in a note)."""
+    option, or ``n_sub`` at least the cloud's size: said in a note).
+
+    The "subsample" stage (its ``-v`` timing) is there only when a subsample is taken:
+    ``-v`` printed ``subsample: 0.00 s`` on every run without the option."""
     if n_sub is None:
         return None
     if n_sub >= len(cloud):
         stages.note(f"note: --subsample {n_sub} is not fewer than the {len(cloud)} points: "
                     "running on all of them")
         return None
-    return cloud.subsample(n_sub, method="voxel")
+    with stages.stage("subsample"):
+        return cloud.subsample(n_sub, method="voxel")
 
 
 def compute(cloud, *, k: int, t=None, n_times: int | None = None, method: str = "spcl",
@@ -159,8 +163,7 @@ def run(args: argparse.Namespace) -> int:
     with stages.stage("read"):
         cloud = load_cloud(args.file)
     with about_file(args.file):
-        with stages.stage("subsample"):
-            sub = subsample_for(cloud, args.subsample, stages)
+        sub = subsample_for(cloud, args.subsample, stages)
         op, eig, times, h = compute(cloud if sub is None else sub.cloud, k=args.k, t=args.t,
                                     n_times=args.times, method=args.method, scale=args.scale,
                                     normalize=args.normalize, stages=stages,

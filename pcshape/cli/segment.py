@@ -250,8 +250,7 @@ def run(args: argparse.Namespace) -> int:
         cloud = load_cloud(args.file)
     n = len(cloud)
     with about_file(args.file):
-        with stages.stage("subsample"):
-            sub = subsample_for(cloud, args.subsample, stages)
+        sub = subsample_for(cloud, args.subsample, stages)
         base = cloud if sub is None else sub.cloud   # the points segmented
         n_work = len(base)
         if args.method == "heatwalk" and args.decimate is None:
