@@ -1,8 +1,10 @@
 """What the commands print besides their results: warnings that name the input file, warnings
-and notes on a line of their own beside the live progress line, ``-v``'s stages."""
+and notes on a line of their own beside the live progress line, ``-v``'s stages, and what
+``pcshape segment`` writes in segments.json."""
 from __future__ import annotations
 
 import io
+import json
 import os
 import sys
 import warnings
@@ -193,3 +195,20 @@ def test_verbose_shows_the_subsample_stage_only_when_subsampling(xyz_with_nan, t
                           "--subsample", "300", "-o", tmp_path / "s"], capsys)
     assert rc == 0, err
     assert "pcshape: subsample:" in err
+
+
+# ------------------------------------------------------------------- segment's outputs
+def test_unassigned_points_count_the_minus_one_rows_of_labels_txt(xyz_with_nan, tmp_path,
+                                                                  capsys):
+    # cli.md: "the points labelled -1"; milk_cartoon's JSON said 0 beside 65,793 rows of -1
+    path, n_rows = xyz_with_nan
+    for extra, out in (([], tmp_path / "a"), (["--subsample", "300"], tmp_path / "b")):
+        rc, _, err = run_cli(["segment", path, "--segments", "3", "-k", "15", "-q", *extra,
+                              "-o", out], capsys)
+        assert rc == 0, err
+        labels = np.loadtxt(out / "labels.txt", dtype=int)
+        summary = json.loads((out / "segments.json").read_text())
+        assert len(labels) == n_rows and (labels == -1).sum() == 2
+        assert summary["unassigned_points"] == 2
+        sizes = sum(s["size"] for s in summary["segments"])
+        assert sizes + summary["unassigned_points"] == summary["n_input_points"]

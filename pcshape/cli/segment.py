@@ -345,13 +345,16 @@ def run(args: argparse.Namespace) -> int:
                    "n_input_points": int(len(input_labels)),
                    **segments_summary(seg, types,
                                       to_input if sub is None else to_input[sub.index])}
+        # the rows of labels.txt labelled -1, as documented: the input's invalid (NaN) rows
+        # too, not only the valid points left without a segment (milk_cartoon gave 0 beside
+        # 65,793 rows of -1)
+        summary["unassigned_points"] = int((input_labels < 0).sum())
         if sub is not None:
             # sizes count every point; the subsample's own counts are kept beside them
             sizes = np.bincount(labels[labels >= 0], minlength=seg.n_segments)
             for entry in summary["segments"]:
                 entry["subsample_size"] = entry["size"]
                 entry["size"] = int(sizes[entry["id"]])
-            summary["unassigned_points"] = int((labels < 0).sum())
             summary["subsample"] = {
                 "n_points": int(len(sub.index)), "method": "voxel",
                 "voxel": float(sub.voxel), "spread_neighbors": SPREAD_NEIGHBORS,
