@@ -1,8 +1,9 @@
 """What the commands print besides their results: warnings that name the input file, warnings
-and notes on a line of their own beside the live progress line, ``-v``'s stages, and what
-``pcshape segment`` writes in segments.json."""
+and notes on a line of their own beside the live progress line, ``-v``'s stages, and what a
+failed ``pcshape segment`` leaves behind."""
 from __future__ import annotations
 
+import errno
 import io
 import json
 import os
@@ -212,3 +213,39 @@ def test_unassigned_points_count_the_minus_one_rows_of_labels_txt(xyz_with_nan, 
         assert summary["unassigned_points"] == 2
         sizes = sum(s["size"] for s in summary["segments"])
         assert sizes + summary["unassigned_points"] == summary["n_input_points"]
+
+
+def _full_disk(monkeypatch):
+    import pcshape
+
+    def full_disk(self, target, **fields):
+        raise OSError(errno.ENOSPC, "No space left on device", str(target))
+
+    monkeypatch.setattr(pcshape.PointCloud, "write", full_disk)
+
+
+def test_a_failed_first_run_leaves_no_empty_output_folder(xyz_with_nan, tmp_path, capsys,
+                                                          monkeypatch):
+    path, _ = xyz_with_nan
+    _full_disk(monkeypatch)
+    out = tmp_path / "new" / "seg"  # both folders made by the run
+    rc, _, err = run_cli(["segment", path, "--segments", "3", "-k", "15", "-q", "-o", out],
+                         capsys)
+    assert rc == 1 and "No space left on device" in err
+    assert not out.exists() and not out.parent.exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == []
+
+
+def test_a_failed_run_keeps_folders_that_were_there(xyz_with_nan, tmp_path, capsys,
+                                                     monkeypatch):
+    path, _ = xyz_with_nan
+    _full_disk(monkeypatch)
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    rc, _, err = run_cli(["segment", path, "--segments", "3", "-k", "15", "-q", "-o", empty],
+                         capsys)
+    assert rc == 1 and empty.is_dir()  # it existed before: kept, empty as it was
+    # a new OUTDIR inside an existing folder: only the new one goes
+    rc, _, err = run_cli(["segment", path, "--segments", "3", "-k", "15", "-q",
+                          "-o", empty / "seg"], capsys)
+    assert rc == 1 and empty.is_dir() and not (empty / "seg").exists()

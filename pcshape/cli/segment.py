@@ -184,15 +184,12 @@ def spread_labels(points: Any, index: Any, sub_labels: Any) -> Any:
 
 
 def run(args: argparse.Namespace) -> int:
-    import json
     import os
     import warnings
-    from dataclasses import replace
 
     import numpy as np
 
     from .. import eigensystem, laplacian
-    from ..io.atomic import atomic_outputs
     from ..memory import check_run_budget
     from ..segmentation.outliers import remove_small_segments
     from ..segmentation.pipeline import group_types, segment
@@ -330,6 +327,49 @@ def run(args: argparse.Namespace) -> int:
             if types is not None:
                 point_types = np.where(labels >= 0,
                                        types.segment_types[np.maximum(labels, 0)], -1)
+    # the folders this run creates (OUTDIR and any missing parents, deepest first): removed
+    # again if the run fails while they are still empty (a full disk left an empty OUTDIR)
+    created = []
+    probe = os.path.abspath(outdir)
+    while not os.path.exists(probe):
+        created.append(probe)
+        probe = os.path.dirname(probe)
+    try:
+        _write_outputs(args, stages, outdir, cloud, sub, seg, types, labels, point_types, n)
+    except BaseException:
+        for folder in created:
+            try:
+                os.rmdir(folder)  # only ever an empty folder: never one holding anything
+            except OSError:
+                break
+        raise
+    extra = (f", {types.n_types} type{'s' if types.n_types != 1 else ''}" if types is not None
+             else "")
+    tau = _json_float(seg.params.get("tau", float("nan")))
+    drop_stale_viewer(outdir, stages)
+    stages.note(f"wrote {outdir}: {seg.n_segments} segment{'s' if seg.n_segments != 1 else ''}"
+                f"{extra} of {n} points"
+                + ("" if sub is None else f" (segmented on a {len(sub.index)}-point subsample)")
+                + (f" (τ = {tau:.4g})" if tau is not None else ""))
+    if args.png is not None:
+        stages.note(f"wrote {args.png}")
+    stages.done()
+    return 0
+
+
+def _write_outputs(args: argparse.Namespace, stages: Stages, outdir: str, cloud: Any,
+                   sub: Any, seg: Any, types: Any, labels: Any, point_types: Any,
+                   n: int) -> None:
+    """labels.txt, segments.ply, segments.json (and --png) of ``pcshape segment``, replaced
+    together: a failure while writing any of them leaves the previous run's set untouched."""
+    import json
+    import os
+    from dataclasses import replace
+
+    import numpy as np
+
+    from ..io.atomic import atomic_outputs
+
     with stages.stage("write"):
         os.makedirs(outdir, exist_ok=True)
         input_labels = cloud.to_input_order(labels, fill=-1)
@@ -377,15 +417,3 @@ def run(args: argparse.Namespace) -> int:
 
                 save_field_png(args, cloud, labels, categorical=True, label="segment",
                                title=f"{seg.method}: {seg.n_segments} segments")
-    extra = (f", {types.n_types} type{'s' if types.n_types != 1 else ''}" if types is not None
-             else "")
-    tau = summary["tau"]
-    drop_stale_viewer(outdir, stages)
-    stages.note(f"wrote {outdir}: {seg.n_segments} segment{'s' if seg.n_segments != 1 else ''}"
-                f"{extra} of {n} points"
-                + ("" if sub is None else f" (segmented on a {len(sub.index)}-point subsample)")
-                + (f" (τ = {tau:.4g})" if tau is not None else ""))
-    if args.png is not None:
-        stages.note(f"wrote {args.png}")
-    stages.done()
-    return 0
