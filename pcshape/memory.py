@@ -198,12 +198,16 @@ def check_run_budget(n: int, k: int, *, fast: bool = False,
         if n_full is not None and fit < 4:
             # no subsample helps: the stages on every point alone fill the budget; say what
             # a budget must hold for a modest subsample to run
-            example = min(10_000, n)
-            example_need = subsample_run_bytes(n_full, example, k, command, fast=fast)
             hint = (f"no {subsample_option} fits: {command}'s stages on all {n_full} points "
-                    f"alone need {format_size(full)}; {subsample_option} {example} at -k {k} "
-                    f"needs {format_size(example_need)}"
-                    f", so run on a smaller cloud (a crop or a voxel subsample of the file)")
+                    f"alone need {format_size(full)}")
+            # only a subsample smaller than the cloud is an example: on a 4,706-point cloud
+            # it named "--subsample 4706", the whole cloud, at more than the whole run
+            example = min(10_000, n)
+            if example < n_full:
+                example_need = subsample_run_bytes(n_full, example, k, command, fast=fast)
+                hint += (f"; {subsample_option} {example} at -k {k} needs "
+                         f"{format_size(example_need)}")
+            hint += ", so run on a smaller cloud (a crop or a voxel subsample of the file)"
         elif 4 <= fit < n:
             # k pairs need more than k points: a smaller k then comes with the subsample
             hint = (f"subsample the cloud with {subsample_option} {fit} (fits the budget"

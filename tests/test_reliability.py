@@ -463,6 +463,8 @@ def test_suggested_subsample_fits_beside_the_full_cloud(monkeypatch, command):
 
 
 def test_no_subsample_is_suggested_when_the_full_cloud_alone_is_over(monkeypatch):
+    import re
+
     from pcshape.memory import ENV_VAR, check_run_budget
 
     # the audit's case: segment on 2M points at 1 GB, where the label spreading alone peaks
@@ -474,6 +476,9 @@ def test_no_subsample_is_suggested_when_the_full_cloud_alone_is_over(monkeypatch
         msg = str(exc.value)
         assert f"no --subsample fits: segment's stages on all {n} points alone need" in msg
         assert "(fits the budget" not in msg and "\n" not in msg
+        # a suggested subsample is smaller than the cloud (5,000 points: none is named)
+        suggested = [int(x) for x in re.findall(r"--subsample (\d+)", msg)]
+        assert all(x < n for x in suggested) and (n > 10_000) == bool(suggested)
         # a run already on a subsample is priced with the stages on every point
         with pytest.raises(MemoryBudgetError, match="with the segment stages on all"):
             check_run_budget(min(n, 1_000), 10, n_full=n, command="segment")
