@@ -506,7 +506,16 @@ def test_query_warns_about_an_index_of_other_code(collection, tmp_path, capsys):
     capsys.readouterr()
     assert main(["query", str(folder / "cube0.npy"), "--db", str(db), "--top", "2"]) == 0
     err = capsys.readouterr().err
-    assert err.count("\n") == 1 and "pcshape: warning: this index was built by another" in err
+    assert err.count("\n") == 1 and f"pcshape: warning: {db}: this index was built by another" in err
+    # the query's own warnings name the query file (they named no file)
+    two = tmp_path / "two.npy"
+    cube = np.load(folder / "cube0.npy")
+    np.save(two, np.vstack([cube, cube[:40] + 50.0]))
+    index.save(db)
+    capsys.readouterr()
+    assert main(["query", str(two), "--db", str(db), "--top", "2"]) == 0
+    err = capsys.readouterr().err
+    assert f"pcshape: warning: {two}: the operator's graph has 2 connected components" in err, err
 
 
 def test_a_damaged_index_of_ours_is_rebuilt(collection, tmp_path, capsys):

@@ -63,17 +63,22 @@ def test_segment_warnings_name_the_file(xyz_with_nan, tmp_path, capsys):
     assert f"pcshape: warning: {path}: 50 types asked of 4 segments; using 4" in err
 
 
-def test_query_warnings_are_not_given_the_query_files_name(monkeypatch, capsys):
-    # pcshape query's "this index was built by another version" is about its database
+def test_query_warnings_name_the_query_file_and_the_database_its_own(monkeypatch, capsys):
+    # pcshape query's "this index was built by another version" is about its database and
+    # starts with its path (ShapeIndex.warn_if_other_code(source)): left as it is; the
+    # query shape's own warnings take the query file's name
     def run(args):
-        warnings.warn("this index was built by another version of pcshape", PcshapeWarning)
+        warnings.warn(f"{args.db}: this index was built by another version of pcshape",
+                      PcshapeWarning)
+        warnings.warn("the operator's graph has 2 connected components", PcshapeWarning)
         return 0
 
-    for name, shown in (("pcshape.cli.query", "pcshape: warning: this index"),
-                        ("pcshape.cli.edges", "pcshape: warning: q.off: this index")):
-        rc = run_command(SimpleNamespace(__name__=name, run=run),
-                         Namespace(verbose=0, quiet=True, file="q.off"))
-        assert rc == 0 and capsys.readouterr().err.startswith(shown)
+    rc = run_command(SimpleNamespace(__name__="pcshape.cli.query", run=run),
+                     Namespace(verbose=0, quiet=True, file="q.off", db="db.npz"))
+    err = capsys.readouterr().err.splitlines()
+    assert rc == 0
+    assert err == ["pcshape: warning: db.npz: this index was built by another version of pcshape",
+                   "pcshape: warning: q.off: the operator's graph has 2 connected components"]
 
 
 def test_name_in_message():

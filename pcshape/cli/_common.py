@@ -209,10 +209,10 @@ def run_command(module: Any, args: argparse.Namespace) -> int:
                     os.environ["PCSHAPE_MEMORY_BUDGET"] = saved_env
 
 
-#: the commands whose warnings are all about their one input file (``args.file``), and so
-#: name it; not ``pcshape query``, whose warnings may be about its database ("this index was
-#: built by another version of pcshape"), which the input's name would misattribute
-INPUT_NAMING_COMMANDS = ("info", "hks", "segment", "edges")
+#: the commands whose warnings are about their one input file (``args.file``), and so name
+#: it; ``pcshape query``'s warning about its database ("this index was built by another
+#: version of pcshape") starts with the database's path, so it is left as it is
+INPUT_NAMING_COMMANDS = ("info", "hks", "segment", "edges", "query")
 
 #: the command-line arguments that hold paths: a warning that starts with one of them
 #: ("cache/: could not ...", "db.npz: ...") already names its file

@@ -42,7 +42,8 @@ def run(args: argparse.Namespace) -> int:
         raise InputError("the database is empty (no shapes to compare with); rebuild it with "
                          "'pcshape index'", args.db)
     with stages.stage("descriptor"):
-        index.warn_if_other_code()
+        # named by the database's path, so that it is not taken for the query file's
+        index.warn_if_other_code(args.db)
         descriptor = describe(path, index.build)
     try:
         result = index.query(descriptor, top=min(args.top, len(index)))

@@ -202,15 +202,17 @@ class ShapeIndex:
         return QueryResult(names=[self._names[i] for i in order], distances=d[order],
                            labels=[self._labels[i] for i in order], indices=order.astype(np.int64))
 
-    def warn_if_other_code(self) -> None:
-        """Warn (``PcshapeWarning``) when the index was described by other code than this."""
+    def warn_if_other_code(self, source: str | os.PathLike | None = None) -> None:
+        """Warn (``PcshapeWarning``) when the index was described by other code than this;
+        ``source``, the index's file, starts the message ("DB: this index was built ...")."""
         import warnings
 
         from ..batch import code_fingerprint
         from ..errors import PcshapeWarning
 
         if self.code is not None and self.code != code_fingerprint():
-            warnings.warn(f"this index was built by another version of pcshape (code {self.code}, "
+            where = "" if source is None else f"{os.fspath(source)}: "
+            warnings.warn(f"{where}this index was built by another version of pcshape (code {self.code}, "
                           f"this one {code_fingerprint()}): the query is described by this one, "
                           "so distances may not compare like with like; rebuild it with "
                           "'pcshape index'", PcshapeWarning, stacklevel=2)
