@@ -254,38 +254,92 @@ def describe(shape: Any, build: dict[str, Any] | None = None, *, cache: Any = Fa
     return descriptor
 
 
-def _shapedna_of_the_build(op: Any, eig: Any, params: dict[str, Any], build: dict[str, Any],
+def _shape_mode_count(eig: Any, op: Any, main: np.ndarray, *, zero_modes: bool) -> int:
+    """How many of ``eig``'s modes are the shape's own: the non-zero modes ShapeDNA keeps
+    (:func:`~pcshape.similarity.descriptors._shapedna_modes`: those whose M-mass lies mostly,
+    Σ_main m φ² ≥ ½, on the parts of the neighbour graph holding at least 1 % of the points,
+    ``main``) and, with ``zero_modes``, the zero modes whose M-mass lies mostly on those parts
+    too (the constant mode of each kept part, which the HKS sums as well).
+
+    The eigensystem solves each connected component apart, so a mode lies on one component
+    and its share is 0 or 1, but where the neighbour graph cuts a component the operator
+    keeps whole; the ½ rule decides those.
+    """
+    from ..signatures import nonzero_modes
+    from .descriptors import _shapedna_modes
+
+    count = len(_shapedna_modes(eig, op)[0])
+    if not zero_modes:
+        return count
+    zero = np.setdiff1d(np.arange(len(eig.values)), nonzero_modes(eig))
+    if main.all() or not len(zero):
+        return count + len(zero)
+    vectors = np.asarray(eig.vectors, dtype=np.float64)[main][:, zero]
+    share = np.asarray(eig.mass, dtype=np.float64)[main] @ vectors ** 2
+    return count + int(np.count_nonzero(share >= 0.5))
+
+
+def _eig_of_the_build(op: Any, want: int, build: dict[str, Any], cache: Any, *,
+                      zero_modes: bool) -> Any:
+    """The eigensystem of ``op`` with (at least) ``want`` modes of the shape's own parts
+    (:func:`_shape_mode_count`): the build's k pairs, plus those the strays take, never
+    beyond the cloud's n pairs, a few rounds at most.
+
+    Each far stray point or small stray part is a connected component of the operator and
+    takes one zero eigenpair (a stray part more) of the build's k, while the descriptors
+    drop the strays' points (the 1 % rule) but not those pairs: the shape itself was
+    described by fewer modes. A far isolated point (no neighbour in the graph) takes exactly
+    one pair, its zero mode, which is among the lowest, so those pairs are asked for at once
+    (a second solve of 130 pairs after 100 made a ball_and_cube with 30 such points 2.6 times
+    slower to describe); the modes of a stray part (or of the extra pairs) are counted after
+    the solve, which repeats, adding the pairs still missing each time. A cloud without
+    strays gets the build's k pairs, solved once: the same descriptor to the bit.
+    """
+    import scipy.sparse as sp
+
+    from ..graph import neighbor_graph
+    from ..spectrum import eigensystem
+    from .descriptors import MIN_COMPONENT, _large_components
+
+    graph = sp.csr_matrix(neighbor_graph(op))
+    main = _large_components(graph, MIN_COMPONENT)[0]
+    n = len(op.points)
+    alone = int(np.count_nonzero((graph.getnnz(axis=1) == 0) & ~main))
+    pairs = min(int(build["k"]) + alone, n)
+    eig = eigensystem(op, pairs, seed=int(build["seed"]), cache=cache)
+    for _ in range(8):  # each round adds the pairs still missing
+        short = want - _shape_mode_count(eig, op, main, zero_modes=zero_modes)
+        more = min(pairs + short, n)
+        if short <= 0 or more <= pairs:
+            break
+        pairs = more
+        eig = eigensystem(op, pairs, seed=int(build["seed"]), cache=cache)
+    return eig
+
+
+def _shapedna_of_the_build(op: Any, params: dict[str, Any], build: dict[str, Any],
                            cache: Any) -> Descriptor:
     """ShapeDNA with as many values as the build gives a connected shape.
 
     ``k`` eigenpairs hold ``k − z`` non-zero eigenvalues when the shape has z zero modes (one
     per connected component; the PCDL's symmetric part has more), and ShapeDNA clamped its
     length to that: an index built with ``-k 20`` took 19 values of most shapes, 18 of a shape
-    in two pieces, and skipped it as incompatible. The missing pairs are solved for, and the
-    record keeps the build's eigenpair count: the descriptor is the first non-zero
-    eigenvalues, however many pairs it took to reach them.
+    in two pieces, and skipped it as incompatible. The missing pairs are solved for
+    (:func:`_eig_of_the_build`), and the record keeps the build's eigenpair count: the
+    descriptor is the first non-zero eigenvalues, however many pairs it took to reach them.
 
     The count is of the modes :func:`~pcshape.similarity.shapedna` keeps (with ``op``, not
     those of a part under 1 % of the points): counting every non-zero mode left a torus
     with an 18-point stray ribbon 18 values for ``-k 20`` (19 promised), skipped as
-    "k=18 (index: 19)". The extra modes of a re-solve may again be the stray part's, so it
-    repeats (a few times at most; never beyond the cloud's n pairs).
+    "k=18 (index: 19)".
     """
     from dataclasses import replace
 
-    from ..spectrum import eigensystem
-    from .descriptors import _shapedna_modes, shapedna
+    from .descriptors import shapedna
 
     k_build = int(build["k"])
     want = min(int(params.get("k", descriptor_defaults(SHAPEDNA)["k"])), k_build - 1)
-    n = len(op.points)
-    pairs = k_build
-    for _ in range(8):  # each round adds the pairs still missing
-        short = want - len(_shapedna_modes(eig, op)[0])
-        if short <= 0 or pairs + short > n:
-            break
-        pairs += short
-        eig = eigensystem(op, pairs, seed=int(build["seed"]), cache=cache)
+    eig = _eig_of_the_build(op, want, build, cache, zero_modes=False)
     dna = shapedna(eig, op=op, **{**params, "k": want})
     return replace(dna, params={**dna.params, "eigenpairs": k_build})
 
@@ -297,18 +351,27 @@ def _describe_cloud(cloud: Any, kind: str, params: dict[str, Any], build: dict[s
 
         return d2_distribution(cloud, **params)
     from ..operator import laplacian
-    from ..spectrum import eigensystem
 
     op = laplacian(cloud, method=build["method"], **operator_kwargs(build))
-    eig = eigensystem(op, int(build["k"]), seed=int(build["seed"]), cache=cache)
-    if kind == FEATURE_VECTOR:
-        from .descriptors import feature_vector
-
-        return feature_vector(eig, op, **params)
     if kind == SHAPEDNA:
-        return _shapedna_of_the_build(op, eig, params, build, cache)
-    if kind == HKS_HISTOGRAM:
-        from .descriptors import hks_histogram
+        return _shapedna_of_the_build(op, params, build, cache)
+    from dataclasses import replace
 
-        return hks_histogram(eig, op, **params)
-    raise AssertionError(kind)  # build_params checked it
+    from .descriptors import feature_vector, hks_histogram
+
+    # k modes of the shape itself, zero modes included (the HKS sums them): 30 far points
+    # beside a 3,000-point fused_spheres took 30 of the 100 pairs, and its feature vector
+    # was 0.083 from the clean cloud's (0.776 to a torus; now 0.0028). The record keeps the
+    # build's k, so indexes compare as before (docs/similarity.md, "Stray points and
+    # eigenpairs")
+    k_build = int(build["k"])
+    eig = _eig_of_the_build(op, k_build, build, cache, zero_modes=True)
+    if kind == FEATURE_VECTOR:
+        described = feature_vector(eig, op, **params)
+    elif kind == HKS_HISTOGRAM:
+        described = hks_histogram(eig, op, **params)
+    else:
+        raise AssertionError(kind)  # build_params checked it
+    if len(eig.values) == k_build:  # no strays: the descriptor as it always was
+        return described
+    return replace(described, params={**described.params, "eigenpairs": k_build})
