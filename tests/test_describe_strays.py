@@ -104,3 +104,17 @@ def test_clouds_without_strays_are_described_as_before(name):
         now, before = describe(points, {"descriptor": kind, "k": K}), _literal_k(points, kind)
         assert np.array_equal(now.values, before.values)
         assert now.params == before.params
+
+
+def test_a_re_solve_does_not_repeat_the_operators_warnings(torus_points):
+    """A stray part (not isolated points) is found only after the first solve, and the
+    re-solve of the same operator gave its "connected components" warning a second time
+    (`pcshape query` printed it twice)."""
+    rng = np.random.default_rng(3)
+    part = torus_points[:1] + 30.0 + 0.05 * rng.normal(size=(12, 3))
+    cloud = np.vstack([torus_points, part])
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        describe(cloud, {"k": K})
+    said = [str(w.message) for w in caught if "connected components" in str(w.message)]
+    assert len(said) == 1, said

@@ -297,6 +297,7 @@ def _eig_of_the_build(op: Any, want: int, build: dict[str, Any], cache: Any, *,
     """
     import scipy.sparse as sp
 
+    from .._concurrency import quiet_notes
     from ..graph import neighbor_graph
     from ..spectrum import eigensystem
     from .descriptors import MIN_COMPONENT, _large_components
@@ -313,7 +314,10 @@ def _eig_of_the_build(op: Any, want: int, build: dict[str, Any], cache: Any, *,
         if short <= 0 or more <= pairs:
             break
         pairs = more
-        eig = eigensystem(op, pairs, seed=int(build["seed"]), cache=cache)
+        # the same operator again: its warnings (components, isolated points) were given by
+        # the first solve, and `pcshape query` printed them twice
+        with quiet_notes():
+            eig = eigensystem(op, pairs, seed=int(build["seed"]), cache=cache)
     return eig
 
 
