@@ -9,6 +9,8 @@ the unit box. Four conditions:
 * ``clean``       the samples as they are;
 * ``noisy``       Gaussian noise σ = 0.5·ε per coordinate (the paper's model-scale noise, p = 0.5);
 * ``incomplete``  30 % of the points removed by a plane cut with a random normal;
+  ``incomplete:J`` (J = 1, 2, …) cuts the same samples with other random planes: one cut per
+  model leaves the incomplete rows noisy (NN moves by up to 0.10 between cuts);
 * ``rotated``     the clean clouds under a random rotation (seeded by the model id), not put
   back into the unit box. The operator is rotation-invariant (its matrices agree to 1e-14), so
   the clean operators and eigensystems are reused with the rotated points: only what the
@@ -24,6 +26,7 @@ side, and the run time. Eigensystems are cached (``--cache``), so a rerun costs 
 Usage::
 
     python benchmarks/retrieval.py [--k 100] [--method spcl] [--cache DIR] [--conditions clean,noisy]
+    python benchmarks/retrieval.py --conditions incomplete,incomplete:1,incomplete:2
                                    [--fv JSON] [--scales box,pca_box,area,rms]
 """
 from __future__ import annotations
@@ -53,6 +56,8 @@ CLASS_NAMES = ["Human", "Cup", "Glasses", "Airplane", "Ant", "Chair", "Octopus",
 N_SAMPLES = 5000
 NOISE_P = 0.5
 CUT_FRACTION = 0.3
+#: the seed of cut J of model i is 1000 + i + CUT_SEED_STEP·J (``incomplete:J``)
+CUT_SEED_STEP = 7919
 
 
 def class_of(model_id: int) -> str:
@@ -119,8 +124,11 @@ def make_cloud(model_id: int, condition: str):
     cloud = PointCloud(sample_points(model_id)).normalized()
     if condition == "noisy":
         cloud = cloud.with_noise(NOISE_P, seed=model_id).normalized()
-    elif condition == "incomplete":
-        cloud = PointCloud(plane_cut(cloud.points, CUT_FRACTION, seed=1000 + model_id)).normalized()
+    elif condition == "incomplete" or condition.startswith("incomplete:"):
+        # "incomplete:J" is another random cut of the same samples (J = 0: the benchmark's)
+        cut = int(condition.partition(":")[2] or 0)
+        seed = 1000 + model_id + CUT_SEED_STEP * cut
+        cloud = PointCloud(plane_cut(cloud.points, CUT_FRACTION, seed=seed)).normalized()
     elif condition != "clean":
         raise ValueError(condition)
     return cloud
@@ -255,6 +263,13 @@ def print_table(condition: str, result: dict, *, method: str, k: int) -> None:
         print(row + f"{result['seconds'][name]:>9.1f}")
 
 
+def _known_condition(condition: str) -> bool:
+    name, _, cut = condition.partition(":")
+    if cut:
+        return name == "incomplete" and cut.isdigit()
+    return name in ("clean", "noisy", "incomplete", "rotated")
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--method", default="spcl", help="Laplacian (spcl, robust, pcdl)")
@@ -264,7 +279,8 @@ def main(argv=None) -> int:
                                                     "/tmp/pcshape-retrieval-cache")),
                         help="folder of cached operators and eigensystems")
     parser.add_argument("--conditions", default="clean,noisy,incomplete",
-                        help="comma-separated: clean, noisy, incomplete, rotated")
+                        help="comma-separated: clean, noisy, incomplete, rotated; "
+                             "incomplete:J is the J-th other random cut (incomplete:0 = incomplete)")
     parser.add_argument("--scales", default="", metavar="LIST",
                         help="extra rows: feature_vector and hks_histogram with these scale= "
                              "options (comma-separated, e.g. box,pca_box,area,rms)")
@@ -279,7 +295,7 @@ def main(argv=None) -> int:
     from pcshape.similarity.descriptors import SCALES
 
     bad = [s for s in scales if s not in SCALES] + \
-        [c for c in args.conditions.split(",") if c not in ("clean", "noisy", "incomplete", "rotated")]
+        [c for c in args.conditions.split(",") if not _known_condition(c)]
     if bad:
         parser.error(f"unknown scale(s) or condition(s): {', '.join(bad)}")
     # load every pcshape module the run uses now, next to the fingerprint (memoised at its first
