@@ -303,7 +303,11 @@ def feature_vector(eig: Any, op: Any, *, n_points: int = 15, n_times: int = 15, 
         row (nor count in the HKS range of ``persistence``); the mean heat of ``"log"`` and
         the size s of ``t`` are taken over the same points. Parts under the fraction that
         together hold most of the points are no strays (a shape of many small pieces): then
-        every point counts.
+        every point counts. The strays' points are left out, not the eigenpairs they took:
+        each far stray point is a component of its own and takes one of ``eig``'s pairs, so
+        the shape is described by fewer modes. :func:`pcshape.similarity.describe` (and
+        ``pcshape index`` / ``query``) solves the extra pairs; with ``eig`` of your own, ask
+        for k plus the strays' pairs.
     scale : {"area", "box", "pca_box", "rms"}
         How the size s that rescales the spectrum (``λ s²``, so that ``t`` means the same on
         every shape) is measured, over the parts kept by ``min_component``; each is 1 on the
