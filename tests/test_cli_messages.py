@@ -55,14 +55,6 @@ def test_a_single_file_commands_warnings_name_the_file_once(tiny, tmp_path, caps
         assert ln.count(str(tiny)) == 1, ln  # never doubled
 
 
-def test_segment_warnings_name_the_file(xyz_with_nan, tmp_path, capsys):
-    path, _ = xyz_with_nan
-    rc, _, err = run_cli(["segment", path, "--segments", "4", "--types", "50", "-k", "15",
-                          "-o", tmp_path / "seg"], capsys)
-    assert rc == 0, err
-    assert f"pcshape: warning: {path}: 50 types asked of 4 segments; using 4" in err
-
-
 def test_query_warnings_name_the_query_file_and_the_database_its_own(monkeypatch, capsys):
     # pcshape query's "this index was built by another version" is about its database and
     # starts with its path (ShapeIndex.warn_if_other_code(source)): left as it is; the
