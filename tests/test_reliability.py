@@ -91,7 +91,9 @@ def test_cli_memory_budget_option_and_environment(cloud_file, tmp_path, monkeypa
     rc, _, err = run_cli("hks", cloud_file, "-k", "20", "-o", out, "--memory-budget", "50kB")
     assert rc == 1 and not out.exists()
     assert err.startswith("pcshape: error: the eigensystem of 20 eigenpairs on 600 points")
-    assert "50 kB" in err and "-k" in err and err.count("\n") == 1
+    assert "50 kB" in err and err.count("\n") == 1
+    # nothing on a 600-point cloud fits: the way out is the budget, and no "--subsample 600"
+    assert "--memory-budget" in err and "--subsample 600" not in err
     monkeypatch.setenv("PCSHAPE_MEMORY_BUDGET", "50kB")
     rc, _, err = run_cli("hks", cloud_file, "-k", "20", "-o", out)
     assert rc == 1 and "50 kB" in err
