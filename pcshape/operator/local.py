@@ -1048,6 +1048,10 @@ def coarse_spacings(points, centers, tangents, idx, dist, m, nchunk):
 def _assemble(points, mass, rho, idx, cnt, scale, inv4t, r2):
     n = idx.shape[0]
     counts = np.zeros(n, dtype=np.int64)
+    # each candidate's verdict is taken once and read by the fill: a row whose fill kept
+    # fewer pairs than its count left unwritten slots of np.empty in the CSR arrays (seen
+    # once in CI: a column index 7885630733924069222, the bytes of "fore_com")
+    keep = np.zeros(idx.shape, dtype=np.bool_)
     for i in _nb.prange(n):
         c = 0
         for j in range(cnt[i]):
@@ -1055,6 +1059,7 @@ def _assemble(points, mass, rho, idx, cnt, scale, inv4t, r2):
             d = ((points[i, 0] - points[q, 0]) ** 2 + (points[i, 1] - points[q, 1]) ** 2
                  + (points[i, 2] - points[q, 2]) ** 2)
             if d < r2 * (rho[i] * rho[q]) and q != i:
+                keep[i, j] = True
                 c += 1
         counts[i] = c + 1
     indptr = np.zeros(n + 1, dtype=np.int64)
@@ -1075,7 +1080,7 @@ def _assemble(points, mass, rho, idx, cnt, scale, inv4t, r2):
             d = ((points[i, 0] - points[q, 0]) ** 2 + (points[i, 1] - points[q, 1]) ** 2
                  + (points[i, 2] - points[q, 2]) ** 2)
             f = rho[i] * rho[q]
-            if d < r2 * f and q != i:
+            if keep[i, j]:
                 w = scale / (f * f) * (mass[i] * mass[q]) * np.exp(-d * inv4t / f)
                 cols[c] = q
                 vals[c] = -w
