@@ -50,6 +50,15 @@ def _int_at_least(minimum: int):
     return parse
 
 
+def _cloud_points(text: str) -> int:
+    """``--cloud-points``: 0 (every point) or a whole number >= MIN_MESH_SAMPLES."""
+    value = _int_at_least(0)(text)
+    if 0 < value < MIN_MESH_SAMPLES:
+        raise argparse.ArgumentTypeError(f"must be 0 (every point) or at least "
+                                         f"{MIN_MESH_SAMPLES}, got {value}")
+    return value
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("source", metavar="DIR_OR_GLOB",
                         help="a folder (searched recursively), a quoted glob pattern, or one file")
@@ -86,6 +95,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--mesh-samples", type=_int_at_least(MIN_MESH_SAMPLES), default=5000,
                         metavar="N",
                         help="area samples per mesh (default 5000)")
+    parser.add_argument("--cloud-points", type=_cloud_points, default=5000, metavar="N",
+                        help="point clouds with more points are described from a voxel "
+                             "subsample of about N points (default 5000, as many as a mesh's "
+                             "samples; 0: every point)")
     parser.add_argument("--prune", action="store_true",
                         help="once the database is written, remove the checkpoints in "
                              "DB.parts/ it was not built from (other builds, edited or "
@@ -109,7 +122,8 @@ def run(args: argparse.Namespace) -> int:
     # the index records the bandwidth in its build: 'pcshape query' describes with it
     build = {"descriptor": args.descriptor, "method": args.method, "k": args.k,
              "bandwidth": args.bandwidth,
-             "mesh_points": args.mesh_points, "mesh_samples": args.mesh_samples}
+             "mesh_points": args.mesh_points, "mesh_samples": args.mesh_samples,
+             "cloud_points": args.cloud_points}
     if args.t is not None:
         if args.descriptor != "feature_vector":
             from ..errors import InputError

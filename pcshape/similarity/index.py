@@ -287,6 +287,7 @@ class ShapeIndex:
             raise InputError(f"cannot read shape index ({type(exc).__name__}: {exc})", path) from None
         params, build = _before_scale(kind, params, build)
         build = _before_merge(kind, params, build)
+        build = _before_cloud_points(build)
         names, labels, values, n_valid = _checked_contents(
             kind, params, build, names_raw, labels_raw, has_label, values, n_valid, path)
         index = cls(kind, params, build)
@@ -335,6 +336,17 @@ def _shape_of(kind: str, params: Any) -> tuple[int, ...] | None:
     if not isinstance(params, dict) or not all(isinstance(params.get(k), int) for k in keys):
         return None
     return tuple(params[k] for k in keys)
+
+
+def _before_cloud_points(build: Any) -> Any:
+    """The build of a file written before ``cloud_points``: its point clouds were described
+    from every point, which the build then says (``CLOUD_POINTS_ALL``), so that a query
+    cloud is described like the entries rather than thinned to today's default."""
+    from .pipeline import CLOUD_POINTS_ALL
+
+    if isinstance(build, dict) and "cloud_points" not in build:
+        return {**build, "cloud_points": CLOUD_POINTS_ALL}
+    return build
 
 
 def _before_scale(kind: str, params: Any, build: Any) -> tuple[Any, Any]:

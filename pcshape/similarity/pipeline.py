@@ -28,6 +28,10 @@ DEFAULT_BUILD: dict[str, Any] = {
     "k": 100,                # eigenpairs (the PSB retrieval benchmark's choice, docs/similarity.md)
     "mesh_points": "area",   # meshes: "area" samples or their "vertices"
     "mesh_samples": 5000,    # number of area samples per mesh
+    # point clouds with more points are described from a voxel subsample of about this many
+    # (0: every point), so that a scan and a mesh's samples are described alike: a
+    # 209,280-point Kinect frame spent 398.8 s on its descriptor at full size
+    "cloud_points": 5000,
     "seed": 0,               # sampling seed (meshes) and eigen-solver start vector
 }
 
@@ -36,6 +40,8 @@ MESH_ONLY = {".off", ".obj", ".stl"}
 #: parser refuses smaller ones as usage errors)
 MIN_K = 2
 MIN_MESH_SAMPLES = 4
+#: the ``cloud_points`` of the builds recorded before the key: every point was described
+CLOUD_POINTS_ALL = 0
 
 
 def build_params(**overrides: Any) -> dict[str, Any]:
@@ -46,7 +52,8 @@ def build_params(**overrides: Any) -> dict[str, Any]:
     ``{"scale": "box", "t": 0.005}``.
 
     ``ValueError`` for an unknown build parameter or descriptor, ``k`` under
-    :data:`MIN_K`, ``mesh_samples`` under :data:`MIN_MESH_SAMPLES`, a ``bandwidth`` other
+    :data:`MIN_K`, ``mesh_samples`` under :data:`MIN_MESH_SAMPLES`, ``cloud_points`` other
+    than 0 or an integer of at least :data:`MIN_MESH_SAMPLES`, a ``bandwidth`` other
     than ``"global"``, ``"local"`` or ``"auto"`` (the last two with a ``method`` other than
     ``"spcl"``, which has no such setting), and ``descriptor_params``
     the descriptor has no parameter of (or, for the feature vector, ``t`` above ``t_max``):
@@ -80,6 +87,11 @@ def build_params(**overrides: Any) -> dict[str, Any]:
         raise ValueError(f"k must be >= {MIN_K}, got {build['k']}")
     if int(build["mesh_samples"]) < MIN_MESH_SAMPLES:
         raise ValueError(f"mesh_samples must be >= {MIN_MESH_SAMPLES}, got {build['mesh_samples']}")
+    cap = build["cloud_points"]
+    if isinstance(cap, bool) or not isinstance(cap, (int, np.integer)) or not (
+            cap == CLOUD_POINTS_ALL or cap >= MIN_MESH_SAMPLES):
+        raise ValueError(f"cloud_points must be an integer >= {MIN_MESH_SAMPLES}, or "
+                         f"{CLOUD_POINTS_ALL} for every point, got {cap!r}")
     _check_descriptor_params(build["descriptor"], build["descriptor_params"])
     return _plain(build)
 
@@ -185,17 +197,20 @@ def load_shape(path: str | os.PathLike, *, mesh_points: str = "area", mesh_sampl
     from ..io.mesh import sample_mesh
 
     path = os.fspath(path)
-    ext = os.path.splitext(path)[1].lower()
-    mesh = None
-    if ext in MESH_ONLY:
-        mesh = read_mesh(path)
-    elif ext == ".ply" and _ply_has_faces(path):
-        mesh = read_mesh(path)
-    if mesh is None:
+    if not _is_mesh_file(path):
         return read(path)
+    mesh = read_mesh(path)
     if mesh_points == "vertices":
         return sample_mesh(mesh, None, method="vertices").cloud
     return sample_mesh(mesh, int(mesh_samples), method="area", seed=seed).cloud
+
+
+def _is_mesh_file(path: str | os.PathLike) -> bool:
+    """Whether :func:`load_shape` reads ``path`` as a mesh (``.off``/``.obj``/``.stl``, or a
+    ``.ply`` with faces)."""
+    path = os.fspath(path)
+    ext = os.path.splitext(path)[1].lower()
+    return ext in MESH_ONLY or (ext == ".ply" and _ply_has_faces(path))
 
 
 def _ply_has_faces(path: str) -> bool:
@@ -217,8 +232,10 @@ def _ply_has_faces(path: str) -> bool:
 def describe(shape: Any, build: dict[str, Any] | None = None, *, cache: Any = False) -> Descriptor:
     """The descriptor of ``shape`` (PointCloud, ``(n, 3)`` array or file path) under ``build``.
 
-    The cloud is first normalised to the unit bounding box (as the paper does); then the
-    operator (``build["method"]``, with ``build["bandwidth"]`` for the SPCL), ``build["k"]``
+    A point cloud of more than ``build["cloud_points"]`` points (0: no limit) is first thinned
+    to a voxel subsample of about that many (a mesh file gives ``build["mesh_samples"]``
+    samples instead). The cloud is then normalised to the unit bounding box (as the paper
+    does); then the operator (``build["method"]``, with ``build["bandwidth"]`` for the SPCL), ``build["k"]``
     eigenpairs and the descriptor are computed.
     The spectral descriptors rescale the spectrum to their own ``scale`` (by default the
     shape's area, which a rotation does not change, unlike its axis-aligned box), so their
@@ -228,13 +245,20 @@ def describe(shape: Any, build: dict[str, Any] | None = None, *, cache: Any = Fa
     from ..cloud import PointCloud
 
     build = build_params(**(build or {}))
+    mesh = False
     if isinstance(shape, (str, os.PathLike)):
+        mesh = _is_mesh_file(shape)
         cloud = load_shape(shape, mesh_points=build["mesh_points"],
                            mesh_samples=build["mesh_samples"], seed=build["seed"])
     elif isinstance(shape, PointCloud):
         cloud = shape
     else:
         cloud = PointCloud.from_points(np.asarray(shape))
+    cap = int(build["cloud_points"])
+    if not mesh and cap != CLOUD_POINTS_ALL and len(cloud.points) > cap:
+        # a mesh has its own count (mesh_samples); a cloud is thinned to about as many
+        # points, evenly (one original point per occupied voxel)
+        cloud = cloud.subsample(cap, seed=int(build["seed"])).cloud
     kind, params = build["descriptor"], dict(build["descriptor_params"])
     if kind != D2 and len(cloud.points) < int(build["k"]):
         from ..errors import InputError
