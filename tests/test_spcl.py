@@ -260,6 +260,20 @@ def test_far_strays_beyond_the_trim_do_not_inflate_epsilon():
     assert sampling_area(np.r_[a, GAP_AREA * 10 * np.median(a)]) == sampling_area(a)
 
 
+def test_a_sparse_part_of_the_sampling_is_no_gap():
+    """Areas over GAP_AREA x the median are left out of ε only while they are strays (under
+    GAP_SHARE of the points): a sphere of radius 40 beside the unit one, 29 % of the points,
+    is a sparse part, and leaving it out broke it into 550 components."""
+    from scipy.sparse.csgraph import connected_components
+
+    small = datasets.fibonacci_sphere(1500, seed=None).points
+    big = datasets.fibonacci_sphere(600, seed=None).points * 40.0 + [120.0, 0.0, 0.0]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        op = spcl(np.vstack([small, big]))
+    assert connected_components(op.stiffness, directed=False)[0] == 2
+
+
 # --- arguments (session 11's hostile-argument battery): one ValueError naming each -------
 
 _CLOUD_300 = None

@@ -362,13 +362,18 @@ def _trim_mean(a: np.ndarray, cut: float) -> float:
 #: The largest ratio on real data is 94 (the 95 PSB vertex clouds; the 8 scans, 3.5-68; the
 #: classic meshes' and built-in shapes' samples under 20)
 GAP_AREA = 1e3
+#: ... as long as such areas are strays, a few: when they hold this share of the points or
+#: more they are a sparse part of the sampling (a sphere of radius 40 beside the unit one,
+#: 29 % of the points: left out, its 600 points became 550 components) and stay in
+GAP_SHARE = 0.1
 #: share trimmed at each end of the areas' mean
 AREA_TRIM = 0.02
 
 
 def sampling_area(area: np.ndarray) -> float:
     """The mean local area per point that ε is read from (ε² for the masses A_i/3): the
-    2 %-trimmed mean, after leaving out the areas over :data:`GAP_AREA` × the median.
+    2 %-trimmed mean, after leaving out the areas over :data:`GAP_AREA` × the median while
+    they hold under :data:`GAP_SHARE` of the points (strays; more is a sparse part).
 
     The trimmed mean alone holds only while the far strays are under 2 % of the points: 90
     strays 10-20 diameters from a 3,000-point fused_spheres (3 %) made ε 36 x the cloud's,
@@ -376,7 +381,10 @@ def sampling_area(area: np.ndarray) -> float:
     the bit."""
     a = np.asarray(area, dtype=np.float64)
     gap = a > GAP_AREA * float(np.median(a))
-    return _trim_mean(a[~gap] if gap.any() else a, AREA_TRIM)
+    n_gap = int(np.count_nonzero(gap))
+    if n_gap == 0 or n_gap >= GAP_SHARE * len(a):
+        return _trim_mean(a, AREA_TRIM)
+    return _trim_mean(a[~gap], AREA_TRIM)
 
 
 def local_bandwidth(points: np.ndarray, mass: np.ndarray, group: np.ndarray | None = None, *,
