@@ -97,8 +97,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="area samples per mesh (default 5000)")
     parser.add_argument("--cloud-points", type=_cloud_points, default=5000, metavar="N",
                         help="point clouds with more points are described from a voxel "
-                             "subsample of about N points (default 5000, as many as a mesh's "
-                             "samples; 0: every point)")
+                             "subsample of about N points, never under 2 k (default 5000, as "
+                             "many as a mesh's samples; 0: every point)")
     parser.add_argument("--prune", action="store_true",
                         help="once the database is written, remove the checkpoints in "
                              "DB.parts/ it was not built from (other builds, edited or "

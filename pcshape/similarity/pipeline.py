@@ -232,8 +232,8 @@ def _ply_has_faces(path: str) -> bool:
 def describe(shape: Any, build: dict[str, Any] | None = None, *, cache: Any = False) -> Descriptor:
     """The descriptor of ``shape`` (PointCloud, ``(n, 3)`` array or file path) under ``build``.
 
-    A point cloud of more than ``build["cloud_points"]`` points (0: no limit) is first thinned
-    to a voxel subsample of about that many (a mesh file gives ``build["mesh_samples"]``
+    A point cloud of more than ``build["cloud_points"]`` points (0: no limit; never under 2 k
+    for the spectral descriptors) is first thinned to a voxel subsample of about that many (a mesh file gives ``build["mesh_samples"]``
     samples instead). The cloud is then normalised to the unit bounding box (as the paper
     does); then the operator (``build["method"]``, with ``build["bandwidth"]`` for the SPCL), ``build["k"]``
     eigenpairs and the descriptor are computed.
@@ -255,6 +255,10 @@ def describe(shape: Any, build: dict[str, Any] | None = None, *, cache: Any = Fa
     else:
         cloud = PointCloud.from_points(np.asarray(shape))
     cap = int(build["cloud_points"])
+    if cap != CLOUD_POINTS_ALL and build["descriptor"] != D2:
+        # never below 2 k: a voxel subsample keeps a few % fewer than asked, and with
+        # --cloud-points 50 -k 100 every cloud was refused in turn ("the cloud has 50 points")
+        cap = max(cap, 2 * int(build["k"]))
     if not mesh and cap != CLOUD_POINTS_ALL and len(cloud.points) > cap:
         # a mesh has its own count (mesh_samples); a cloud is thinned to about as many
         # points, evenly (one original point per occupied voxel)
