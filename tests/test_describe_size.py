@@ -67,3 +67,40 @@ def test_cloud_points_never_thin_a_cloud_below_2k(torus):
         low = describe(torus, {"k": K, "cloud_points": 10})
         at_2k = describe(torus.subsample(2 * K, seed=0).cloud, {"k": K, "cloud_points": 0})
     assert descriptor_distance(low, at_2k) == 0.0
+
+
+def test_cli_cloud_points_option(tmp_path, torus, capsys):
+    folder = tmp_path / "shapes"
+    folder.mkdir()
+    np.save(folder / "torus.npy", torus.points)
+    db = tmp_path / "db.npz"
+    assert main(["index", str(folder), "-o", str(db), "--cloud-points", "2"]) == 2
+    assert "--cloud-points" in capsys.readouterr().err
+    assert main(["index", str(folder), "-o", str(db), "-k", str(K), "--jobs", "0",
+                 "--cloud-points", "1000", "-q"]) == 0
+    assert ShapeIndex.load(db).build["cloud_points"] == 1000
+
+
+def test_an_index_written_before_the_key_describes_queries_at_full_size(tmp_path, torus):
+    """Its entries were described from every point: a query must be too, not thinned to
+    today's default."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        d = describe(torus, {"k": K, "cloud_points": 0})
+    index = ShapeIndex.from_descriptors([("torus", d, None)],
+                                        build=build_params(k=K, cloud_points=0))
+    path = tmp_path / "old.npz"
+    index.save(path)
+    # the file as an older pcshape wrote it: no cloud_points in its build
+    with zipfile.ZipFile(path) as z:
+        arrays = {name[:-4]: np.load(z.open(name), allow_pickle=False) for name in z.namelist()}
+    build = json.loads(str(arrays["build"]))
+    del build["cloud_points"]
+    arrays["build"] = np.array(json.dumps(build, sort_keys=True))
+    np.savez(path, **arrays)
+    old = ShapeIndex.load(path)
+    assert old.build["cloud_points"] == 0
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        result = old.query(torus.points, top=1)
+    assert result.distances[0] == 0.0
