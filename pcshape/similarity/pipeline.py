@@ -233,8 +233,8 @@ def describe(shape: Any, build: dict[str, Any] | None = None, *, cache: Any = Fa
     """The descriptor of ``shape`` (PointCloud, ``(n, 3)`` array or file path) under ``build``.
 
     A point cloud of more than ``build["cloud_points"]`` points (0: no limit; never under 2 k
-    for the spectral descriptors) is first thinned to a voxel subsample of about that many (a mesh file gives ``build["mesh_samples"]``
-    samples instead). The cloud is then normalised to the unit bounding box (as the paper
+    for the spectral descriptors) is first thinned to a voxel subsample of about that many
+    (a mesh file gives ``build["mesh_samples"]`` samples instead). The cloud is then normalised to the unit bounding box (as the paper
     does); then the operator (``build["method"]``, with ``build["bandwidth"]`` for the SPCL), ``build["k"]``
     eigenpairs and the descriptor are computed.
     The spectral descriptors rescale the spectrum to their own ``scale`` (by default the
