@@ -553,10 +553,13 @@ def shapedna(eig: Any, *, k: int = 50, op: Any = None) -> Descriptor:
     return Descriptor(kind=SHAPEDNA, values=dna, params=_plain(params))
 
 
-def _shapedna_modes(eig: Any, op: Any = None) -> tuple[np.ndarray, float]:
+def _shapedna_modes(eig: Any, op: Any = None, main: np.ndarray | None = None
+                    ) -> tuple[np.ndarray, float]:
     """``(modes, area)``: the eigenpairs :func:`shapedna` takes its values from (the
     non-zero modes; with ``op``, those whose mass lies mostly on the parts holding at least
-    1 % of the points) and the area A it scales them by. ``eig`` checked by the caller."""
+    1 % of the points) and the area A it scales them by. ``eig`` checked by the caller.
+    ``main``: those parts' mask (:func:`_large_components` of ``op``'s neighbour graph), if
+    the caller has it."""
     from ..signatures import nonzero_modes
 
     mass = np.asarray(eig.mass, dtype=np.float64)
@@ -564,9 +567,10 @@ def _shapedna_modes(eig: Any, op: Any = None) -> tuple[np.ndarray, float]:
     modes = nonzero_modes(eig)
     area = float(np.sum(mass))
     if op is not None:
-        from ..graph import neighbor_graph
+        if main is None:
+            from ..graph import neighbor_graph
 
-        main = _large_components(neighbor_graph(op), MIN_COMPONENT)[0]
+            main = _large_components(neighbor_graph(op), MIN_COMPONENT)[0]
         if not main.all():
             _check_finite(eig, "vectors")
             vectors = np.asarray(eig.vectors, dtype=np.float64)[main][:, modes]

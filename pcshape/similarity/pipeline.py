@@ -193,16 +193,22 @@ def load_shape(path: str | os.PathLike, *, mesh_points: str = "area", mesh_sampl
     ``mesh_points="vertices"``, their vertices. Anything else goes through :func:`pcshape.read`.
     Bad files raise :class:`~pcshape.InputError` naming the file.
     """
+    return _load_shape(path, mesh_points=mesh_points, mesh_samples=mesh_samples, seed=seed)[0]
+
+
+def _load_shape(path: str | os.PathLike, *, mesh_points: str, mesh_samples: int,
+                seed: int) -> tuple[Any, bool]:
+    """:func:`load_shape`, and whether the file was a mesh (a PLY's header is read once)."""
     from ..io import read, read_mesh
     from ..io.mesh import sample_mesh
 
     path = os.fspath(path)
     if not _is_mesh_file(path):
-        return read(path)
+        return read(path), False
     mesh = read_mesh(path)
     if mesh_points == "vertices":
-        return sample_mesh(mesh, None, method="vertices").cloud
-    return sample_mesh(mesh, int(mesh_samples), method="area", seed=seed).cloud
+        return sample_mesh(mesh, None, method="vertices").cloud, True
+    return sample_mesh(mesh, int(mesh_samples), method="area", seed=seed).cloud, True
 
 
 def _is_mesh_file(path: str | os.PathLike) -> bool:
@@ -247,9 +253,8 @@ def describe(shape: Any, build: dict[str, Any] | None = None, *, cache: Any = Fa
     build = build_params(**(build or {}))
     mesh = False
     if isinstance(shape, (str, os.PathLike)):
-        mesh = _is_mesh_file(shape)
-        cloud = load_shape(shape, mesh_points=build["mesh_points"],
-                           mesh_samples=build["mesh_samples"], seed=build["seed"])
+        cloud, mesh = _load_shape(shape, mesh_points=build["mesh_points"],
+                                  mesh_samples=build["mesh_samples"], seed=build["seed"])
     elif isinstance(shape, PointCloud):
         cloud = shape
     else:
@@ -296,7 +301,8 @@ def _shape_mode_count(eig: Any, op: Any, main: np.ndarray, *, zero_modes: bool) 
     from ..signatures import nonzero_modes
     from .descriptors import _shapedna_modes
 
-    count = len(_shapedna_modes(eig, op)[0])
+    # the caller's main: its neighbour graph is built once for every solve round
+    count = len(_shapedna_modes(eig, op, main)[0])
     if not zero_modes:
         return count
     zero = np.setdiff1d(np.arange(len(eig.values)), nonzero_modes(eig))
