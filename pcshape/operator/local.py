@@ -1075,17 +1075,18 @@ def _assemble(points, mass, rho, idx, cnt, scale, inv4t, r2):
         c = 0
         tot = 0.0
         for j in range(cnt[i]):
+            if not keep[i, j]:
+                continue
             q = idx[i, j]
             # the same expression in row i and row q: W is symmetric to the last bit
             d = ((points[i, 0] - points[q, 0]) ** 2 + (points[i, 1] - points[q, 1]) ** 2
                  + (points[i, 2] - points[q, 2]) ** 2)
             f = rho[i] * rho[q]
-            if keep[i, j]:
-                w = scale / (f * f) * (mass[i] * mass[q]) * np.exp(-d * inv4t / f)
-                cols[c] = q
-                vals[c] = -w
-                tot += w
-                c += 1
+            w = scale / (f * f) * (mass[i] * mass[q]) * np.exp(-d * inv4t / f)
+            cols[c] = q
+            vals[c] = -w
+            tot += w
+            c += 1
         cols[c] = i
         vals[c] = tot
         deg[i] = tot
