@@ -221,6 +221,8 @@ def test_hks_writes_one_property_per_t_coloured_by_the_first(hks_run, small_clou
     rgb = np.c_[v["red"], v["green"], v["blue"]]
     assert np.array_equal(rgb, colorize(v["hks_t0.01"]))
     assert "wrote" in out and str(folder / "h.ply") in out
+    # the note names the properties as written: it said "t = 1e+06" beside a hks_t1e06
+    assert "(hks_t0.01, hks_t0.1)" in out
 
 
 def test_hks_fast_uses_the_approximate_solver_and_agrees(capsys, tmp_path):

@@ -182,7 +182,8 @@ def run(args: argparse.Namespace) -> int:
     with atomic_outputs():
         with stages.stage("write"):
             colored = replace(cloud, colors=colorize(h[:, 0]))
-            colored.write(out, **beside_input_fields(cloud, hks_fields(times, h)))
+            fields = beside_input_fields(cloud, hks_fields(times, h))
+            colored.write(out, **fields)
             if args.save_eig is not None:
                 eig.save(args.save_eig)
         if args.png is not None:
@@ -191,8 +192,10 @@ def run(args: argparse.Namespace) -> int:
             with stages.stage("picture"):
                 save_field_png(args, cloud, h[:, 0], title=f"HKS, t = {times[0]:.3g}",
                                label="HKS", clip=1)
+    # the property names, not t formatted anew: `view` and other tools want the names, and
+    # "t = 1e+06" beside a property hks_t1e06 read as two different things
     stages.note(f"wrote {out}: {len(cloud)} points, {len(times)} HKS field(s) "
-                f"(t = {', '.join(f'{t:.3g}' for t in times)}), k = {eig.k}, operator {op.method}"
+                f"({', '.join(fields)}), k = {eig.k}, operator {op.method}"
                 + ("" if args.bandwidth == "global" else
                    f" ({args.bandwidth} bandwidth)" if args.bandwidth == "local" else
                    f" (auto bandwidth: {op.params.get('bandwidth_used', 'global')})")
