@@ -73,6 +73,23 @@ def test_query_warnings_name_the_query_file_and_the_database_its_own(monkeypatch
                    "pcshape: warning: q.off: the operator's graph has 2 connected components"]
 
 
+def test_view_warnings_name_its_file_but_not_a_result_folder(tmp_path, capsys):
+    # view's input is args.source, not args.file: its warnings named no file
+    def run(args):
+        warnings.warn("a field is constant", PcshapeWarning)
+        return 0
+
+    module = SimpleNamespace(__name__="pcshape.cli.view", run=run)
+    ply = tmp_path / "a.ply"
+    ply.write_text("")
+    rc = run_command(module, Namespace(verbose=0, quiet=True, source=str(ply)))
+    assert rc == 0
+    assert capsys.readouterr().err.splitlines() == [f"pcshape: warning: {ply}: a field is constant"]
+    # a folder's warnings are about the files in it, which they name themselves
+    rc = run_command(module, Namespace(verbose=0, quiet=True, source=str(tmp_path)))
+    assert capsys.readouterr().err.splitlines() == ["pcshape: warning: a field is constant"]
+
+
 def test_name_in_message():
     from pcshape.cli._common import name_in_message
 

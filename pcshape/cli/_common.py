@@ -128,8 +128,8 @@ def run_command(module: Any, args: argparse.Namespace) -> int:
     verbose = getattr(args, "verbose", 0)
 
     # a single-file command's warnings name its file, as pcshape index's do ("FILE: ...")
-    subject = getattr(args, "file", None)
-    if (not isinstance(subject, (str, os.PathLike))
+    subject = getattr(args, "file", getattr(args, "source", None))
+    if (not isinstance(subject, (str, os.PathLike)) or os.path.isdir(subject)
             or str(getattr(module, "__name__", "")).rpartition(".")[2]
             not in INPUT_NAMING_COMMANDS):
         subject = None
@@ -209,10 +209,11 @@ def run_command(module: Any, args: argparse.Namespace) -> int:
                     os.environ["PCSHAPE_MEMORY_BUDGET"] = saved_env
 
 
-#: the commands whose warnings are about their one input file (``args.file``), and so name
+#: the commands whose warnings are about their one input file (``args.file``; ``view``'s
+#: ``args.source`` when it is a file: a result folder's warnings name its files), and so name
 #: it; ``pcshape query``'s warning about its database ("this index was built by another
 #: version of pcshape") starts with the database's path, so it is left as it is
-INPUT_NAMING_COMMANDS = ("info", "hks", "segment", "edges", "query")
+INPUT_NAMING_COMMANDS = ("info", "hks", "segment", "edges", "query", "view")
 
 #: the command-line arguments that hold paths: a warning that starts with one of them
 #: ("cache/: could not ...", "db.npz: ...") already names its file
