@@ -44,7 +44,7 @@ from numba.core import event
 from numba.core.compiler_lock import global_compiler_lock
 from numba.core.registry import CPUDispatcher
 
-__all__ = ["numba", "njit", "prange"]
+__all__ = ["add_compile_hook", "numba", "njit", "prange"]
 
 _NAMES = ("SIGINT", "SIGTERM", "SIGHUP")
 
@@ -234,6 +234,41 @@ class _SignalsKeptDuringCalls:
 
 
 _CALLS = _SignalsKeptDuringCalls()
+
+
+class _CompileHooks(event.Listener):
+    """Calls each hook of :func:`add_compile_hook` as a compile of one of pcshape's kernels
+    starts. numba broadcasts ``numba:compile`` on a cache miss only (a kernel loaded from
+    its on-disk cache sends none), so this is how a run learns that it is paying the one-off
+    compile: about a minute on a cold cache, against seconds for the work itself."""
+
+    def __init__(self) -> None:
+        self.hooks: list[Any] = []
+
+    def on_start(self, event: event.Event) -> None:
+        dispatcher = (event.data or {}).get("dispatcher")
+        module = getattr(getattr(dispatcher, "py_func", None), "__module__", None) or ""
+        if not module.startswith("pcshape.") or not self.hooks:
+            return
+        for hook in list(self.hooks):
+            try:
+                hook(dispatcher)
+            except Exception:  # a display hook must never break a compile
+                pass
+
+    def on_end(self, event: event.Event) -> None:
+        pass
+
+
+_COMPILES = _CompileHooks()
+event.register("numba:compile", _COMPILES)
+
+
+def add_compile_hook(hook: Any) -> None:
+    """Call ``hook(dispatcher)`` whenever one of pcshape's kernels starts compiling (not when
+    it is loaded from numba's cache), in the compiling thread. Added once per hook."""
+    if hook not in _COMPILES.hooks:
+        _COMPILES.hooks.append(hook)
 
 
 class SignalSafeDispatcher(CPUDispatcher):

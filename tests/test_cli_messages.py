@@ -263,3 +263,25 @@ def test_a_failed_run_keeps_folders_that_were_there(xyz_with_nan, tmp_path, caps
     rc, _, err = run_cli(["segment", path, "--segments", "3", "-k", "15", "-q",
                           "-o", empty / "seg"], capsys)
     assert rc == 1 and empty.is_dir() and not (empty / "seg").exists()
+
+
+def test_the_live_line_says_when_a_stage_compiles_kernels():
+    # a cold numba cache spends about a minute compiling (operator... 43.9 s, 1.8 s later)
+    # with nothing on the terminal to say why; a kernel loaded or compiled already says nothing
+    from pcshape._numba import njit
+
+    def fresh_kernel(x):
+        return x + 1.0
+
+    fresh_kernel.__module__ = "pcshape._test_compile_notice"  # one of pcshape's kernels
+    kernel = njit(cache=False)(fresh_kernel)
+    tty = FakeTTY()
+    stages = Stages(Namespace(verbose=0, quiet=False), stream=tty)
+    with stages.stage("operator"):
+        kernel(1.0)
+    with stages.stage("eigensystem"):
+        kernel(2.0)  # compiled already: no compile event
+    lines = screen(tty.getvalue())
+    assert lines[0].startswith("operator... ") and lines[0].endswith(
+        "(kernels compiled and cached: later runs skip that)"), lines
+    assert lines[1].startswith("eigensystem... ") and lines[1].endswith(" s"), lines

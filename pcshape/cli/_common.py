@@ -447,6 +447,10 @@ class Stages:
     def stage(self, name: str) -> Iterator[Any]:
         """Time a stage; yields ``report(done, total)`` for steps that can say how far they are."""
         start = time.perf_counter()
+        if self.show_progress:
+            from .._numba import add_compile_hook
+
+            add_compile_hook(_compile_started)
         ticker = _Ticker(name, self.stream, start) if self.show_progress else None
         self._ticker = ticker
         _LIVE["ticker"] = ticker  # warnings and notes clear its line first (emit)
@@ -496,6 +500,13 @@ def _isatty(stream: Any) -> bool:
 _LIVE: dict[str, Any] = {"ticker": None}
 
 
+def _compile_started(dispatcher: Any) -> None:
+    """numba started compiling one of pcshape's kernels (a cache miss): the live line says so."""
+    ticker = _LIVE.get("ticker")
+    if ticker is not None:
+        ticker.compiling = True
+
+
 class _Ticker:
     """A terminal line that shows a stage's elapsed time while it runs."""
 
@@ -509,11 +520,25 @@ class _Ticker:
         self._thread = threading.Thread(target=self._loop, daemon=True)
         self._thread.start()
 
+    #: shown while (and once) numba compiled one of pcshape's kernels during the stage: a
+    #: cold cache's first run spends about a minute there (``operator... 43.9 s`` of which
+    #: 42 s compiling, against 1.8 s later), which looked like a hang
+    COMPILING = " (compiling pcshape's kernels: first run only)"
+    COMPILED = " (kernels compiled and cached: later runs skip that)"
+
     def _write(self, elapsed: float, end: str = "") -> None:
         with self._lock:
-            self.stream.write(f"\r{self.name}... {elapsed:.1f} s{self._fraction}\033[K{end}")
+            self.stream.write(f"\r{self.name}... {elapsed:.1f} s{self._fraction}"
+                              f"{self._compile_text(bool(end))}\033[K{end}")
             self.stream.flush()
             self._open = not end
+
+    compiling = False  # set by _compile_started, from the compiling thread
+
+    def _compile_text(self, final: bool) -> str:
+        if not self.compiling:
+            return ""
+        return self.COMPILED if final else self.COMPILING
 
     def interject(self, text: str, stream: Any) -> bool:
         """Print the line ``text`` to ``stream`` above the live line: the line is cleared,
@@ -529,7 +554,8 @@ class _Ticker:
                 stream.flush()
             if not self._stop.is_set():
                 elapsed = time.perf_counter() - self.start
-                self.stream.write(f"{self.name}... {elapsed:.1f} s{self._fraction}\033[K")
+                self.stream.write(f"{self.name}... {elapsed:.1f} s{self._fraction}"
+                                  f"{self._compile_text(False)}\033[K")
                 self.stream.flush()
             else:  # stopping: the final time is written next, on a line of its own
                 self._open = False
