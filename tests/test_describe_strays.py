@@ -118,3 +118,19 @@ def test_a_re_solve_does_not_repeat_the_operators_warnings(torus_points):
         describe(cloud, {"k": K})
     said = [str(w.message) for w in caught if "connected components" in str(w.message)]
     assert len(said) == 1, said
+
+
+def test_the_strays_are_those_of_the_feature_vectors_own_parameters(torus_points):
+    """describe() counted the shape's modes with ν = 10 and the 1 % rule whatever the
+    feature vector was given: with ``min_component=0`` (no part is a stray) it still solved
+    K + 20 pairs for the 20 far points, and the record said K."""
+    noisy = _with_strays(torus_points, N_STRAYS)
+    params = {"t": 0.005, "min_component": 0.0}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", pcshape.PcshapeWarning)
+        got = describe(noisy, {"k": K, "descriptor_params": params})
+        op = pcshape.laplacian(pcshape.PointCloud.from_points(noisy).normalized(),
+                               method="spcl")
+        literal = feature_vector(pcshape.eigensystem(op, K, seed=0), op, **params)
+    assert np.array_equal(got.values, literal.values)
+    assert got.params == literal.params

@@ -314,7 +314,7 @@ def _shape_mode_count(eig: Any, op: Any, main: np.ndarray, *, zero_modes: bool) 
 
 
 def _eig_of_the_build(op: Any, want: int, build: dict[str, Any], cache: Any, *,
-                      zero_modes: bool) -> Any:
+                      zero_modes: bool, nu: int = 10, min_component: float | None = None) -> Any:
     """The eigensystem of ``op`` with (at least) ``want`` modes of the shape's own parts
     (:func:`_shape_mode_count`): the build's k pairs, plus those the strays take, never
     beyond the cloud's n pairs, a few rounds at most.
@@ -328,6 +328,10 @@ def _eig_of_the_build(op: Any, want: int, build: dict[str, Any], cache: Any, *,
     slower to describe); the modes of a stray part (or of the extra pairs) are counted after
     the solve, which repeats, adding the pairs still missing each time. A cloud without
     strays gets the build's k pairs, solved once: the same descriptor to the bit.
+
+    ``nu`` and ``min_component`` say which parts are strays: the descriptor's own (the
+    feature vector's parameters; the defaults, ν = 10 and 1 %, otherwise). With the feature
+    vector's ``min_component=0`` no part is a stray, and its k pairs are the build's k.
     """
     import scipy.sparse as sp
 
@@ -336,8 +340,9 @@ def _eig_of_the_build(op: Any, want: int, build: dict[str, Any], cache: Any, *,
     from ..spectrum import eigensystem
     from .descriptors import MIN_COMPONENT, _large_components
 
-    graph = sp.csr_matrix(neighbor_graph(op))
-    main = _large_components(graph, MIN_COMPONENT)[0]
+    graph = sp.csr_matrix(neighbor_graph(op, nu=nu))
+    main = _large_components(graph, MIN_COMPONENT if min_component is None
+                             else float(min_component))[0]
     n = len(op.points)
     alone = int(np.count_nonzero((graph.getnnz(axis=1) == 0) & ~main))
     pairs = min(int(build["k"]) + alone, n)
@@ -403,7 +408,10 @@ def _describe_cloud(cloud: Any, kind: str, params: dict[str, Any], build: dict[s
     # build's k, so indexes compare as before (docs/similarity.md, "Stray points and
     # eigenpairs")
     k_build = int(build["k"])
-    eig = _eig_of_the_build(op, k_build, build, cache, zero_modes=True)
+    # which parts are strays is the feature vector's own call (its nu, min_component)
+    own = {key: params[key] for key in ("nu", "min_component")
+           if kind == FEATURE_VECTOR and key in params}
+    eig = _eig_of_the_build(op, k_build, build, cache, zero_modes=True, **own)
     if kind == FEATURE_VECTOR:
         described = feature_vector(eig, op, **params)
     elif kind == HKS_HISTOGRAM:
