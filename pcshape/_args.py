@@ -1,9 +1,28 @@
 """Argument checks shared by the public functions (one message style everywhere)."""
 from __future__ import annotations
 
+import os
+import sys
 from typing import Any
 
 import numpy as np
+
+#: pcshape's own folder: frames whose file lies under it are the package's, not the user's
+_PACKAGE_DIR = os.path.dirname(os.path.abspath(__file__)) + os.sep
+
+
+def user_stacklevel() -> int:
+    """The ``stacklevel`` that makes ``warnings.warn``, called in the function that calls
+    this, point at the first frame outside pcshape: the user's line, however many pcshape
+    functions lie between (``check_points`` called directly warned at ``sys:1`` with a fixed
+    ``stacklevel=3``, which suited ``pcshape.read`` only). When every frame is pcshape's (the
+    command line), the outermost one."""
+    frame = sys._getframe(1)  # the function that warns: stacklevel 1
+    level = 1
+    while frame.f_back is not None and frame.f_code.co_filename.startswith(_PACKAGE_DIR):
+        frame = frame.f_back
+        level += 1
+    return level
 
 
 def is_real(value: Any) -> bool:

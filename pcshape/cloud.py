@@ -8,19 +8,34 @@ from typing import Any, Mapping, NamedTuple
 
 import numpy as np
 
-from ._args import count, is_real
+from ._args import count, is_real, user_stacklevel
 from .errors import InputError, PcshapeWarning
 
 MIN_POINTS = 4
 
 
+def _vertices_of(values: Any) -> Any:
+    """``values.vertices`` for an object that is not array-like but carries its points there
+    (``trimesh.PointCloud``, ``trimesh.Trimesh``: what ``trimesh.load`` returns), else
+    ``values``. Duck-typed, so trimesh is never imported; NumPy made "setting an array element
+    with a sequence" of such an object."""
+    if isinstance(values, (np.ndarray, list, tuple, dict, str, bytes)) or \
+            hasattr(values, "__array__") or hasattr(values, "__array_interface__"):
+        return values  # a DataFrame's .vertices would be a column
+    vertices = getattr(values, "vertices", None)
+    return values if vertices is None else vertices
+
+
 def _as_float(values: Any, name: str, path: Any = None) -> np.ndarray:
     """``values`` as float64, or an :class:`InputError` saying why not (a path, text, complex
-    numbers), shared by :func:`check_points` and :class:`PointCloud`."""
+    numbers), shared by :func:`check_points` and :class:`PointCloud`. An object with a
+    ``.vertices`` array (a trimesh point cloud or mesh) gives its vertices. May return
+    ``values`` itself or a view of it: :func:`_unshared` makes the copy where that matters."""
     if isinstance(values, (str, bytes, os.PathLike)):
         # np.asarray("bunny.ply", float) fails with "could not convert string to float"
         raise InputError(f"{name} must be a PointCloud or an (n, 3) array, got the path "
                          f"{os.fsdecode(values)!r}: read it with pcshape.read(path)", path)
+    values = _vertices_of(values)
     if np.iscomplexobj(values):
         # NumPy drops the imaginary part with only a ComplexWarning
         raise InputError(f"{name} must be real numbers, got a complex array", path)
@@ -30,20 +45,57 @@ def _as_float(values: Any, name: str, path: Any = None) -> np.ndarray:
         raise InputError(f"{name} must be a numeric (n, 3) array ({exc})", path) from None
 
 
+def _unshared(arr: np.ndarray, source: Any) -> np.ndarray:
+    """``arr``, made from the caller's ``source``, as a C-contiguous array no one else holds:
+    copied when it may share ``source``'s memory, never twice (a conversion from float32 or a
+    list is already new). Stored arrays stay writeable (a read-only one would make numba
+    compile every kernel again, ~60 s cold), so an alias let a later in-place write to the
+    caller's buffer change a validated cloud or operator: frames streamed into one buffer gave
+    three clouds equal to the last frame."""
+    out = np.ascontiguousarray(arr)
+    if isinstance(source, np.ndarray):
+        shared = np.may_share_memory(out, source)
+    else:  # an __array__ object (a DataFrame, trimesh's vertices) may hand out its own buffer
+        shared = not isinstance(source, (list, tuple))
+    return out.copy() if shared else out
+
+
+class _Owned:
+    """An array that pcshape code made and hands over to a :class:`PointCloud`: stored as is,
+    not copied (``PointCloud(_Owned(a))``). For new arrays only, never the caller's."""
+
+    __slots__ = ("array",)
+
+    def __init__(self, array: np.ndarray) -> None:
+        self.array = array
+
+
+def _take(value: Any, convert: Any) -> np.ndarray:
+    """``convert(value)``, copied unless ``value`` is :class:`_Owned` or the conversion made a
+    new array (:func:`_unshared`)."""
+    if isinstance(value, _Owned):
+        return np.ascontiguousarray(convert(value.array))
+    return _unshared(convert(value), value)
+
+
 def check_points(points: Any, *, name: str = "points", min_points: int = MIN_POINTS,
                  drop_nonfinite: bool = False, path: str | os.PathLike | None = None
                  ) -> tuple[np.ndarray, np.ndarray]:
     """Validate once, at the door: return ``(points, kept_mask)``.
 
-    ``points`` becomes a C-contiguous ``(n, 3)`` float64 array. Rows with NaN or inf are
-    dropped with a :class:`PcshapeWarning` when ``drop_nonfinite`` is true, else they are an
-    :class:`InputError`. ``kept_mask`` marks, in the input's order, the rows that were kept.
+    ``points`` becomes a C-contiguous ``(n, 3)`` float64 array of its own (a copy where it
+    would share the input's memory, so that writing to the input later cannot change it).
+    Rows with NaN or inf are dropped with a :class:`PcshapeWarning` when ``drop_nonfinite``
+    is true, else they are an :class:`InputError`. ``kept_mask`` marks, in the input's order,
+    the rows that were kept.
 
     Parameters
     ----------
     points : array-like
-        Coordinates of shape (n, 3). A path (str, bytes, path-like) is refused with a hint
-        to read it with :func:`pcshape.read`.
+        Coordinates of shape (n, 3), or an object with such a ``.vertices`` array (a
+        ``trimesh.PointCloud``; a ``trimesh.Trimesh``'s vertices only, see
+        :func:`pcshape.sample_mesh` to sample its surface). A path (str, bytes, path-like)
+        is refused with a hint to read it with :func:`pcshape.read`.
     name : str
         What the messages call the array (default ``"points"``).
     min_points : int
@@ -58,7 +110,7 @@ def check_points(points: Any, *, name: str = "points", min_points: int = MIN_POI
     Returns
     -------
     points : (m, 3) float64 array
-        C-contiguous, only the kept rows.
+        C-contiguous, only the kept rows; never a view of the input.
     kept_mask : (n,) bool array
         True for the input rows that were kept.
     """
@@ -72,12 +124,13 @@ def check_points(points: Any, *, name: str = "points", min_points: int = MIN_POI
         if not drop_nonfinite:
             raise InputError(f"{name} has {bad} row(s) with NaN or inf", path)
         where = f"{os.fspath(path)}: " if path is not None else ""
+        # at the user's line, whether they called check_points or pcshape.read
         warnings.warn(f"{where}dropped {bad} of {len(arr)} points with NaN/inf coordinates",
-                      PcshapeWarning, stacklevel=3)
+                      PcshapeWarning, stacklevel=user_stacklevel())
         arr = arr[finite]
     if len(arr) < min_points:
         raise InputError(f"{name} has {len(arr)} valid point(s); at least {min_points} are needed", path)
-    return np.ascontiguousarray(arr), finite
+    return _unshared(arr, points), finite
 
 
 def power_of_two_near(x: float) -> float:
@@ -235,6 +288,16 @@ class Subsample(NamedTuple):
 class PointCloud:
     """A 3D point cloud.
 
+    The cloud owns its arrays: arrays given to it that it would otherwise share with the
+    caller (float64 coordinates, uint8 colours, fields, a mask) are copied, so a later write
+    to the caller's buffer does not change the cloud, and clouds derived from it
+    (:meth:`normalized`, :meth:`with_noise`, :meth:`subset`) share no array with it. The
+    stored arrays are writeable; writing to them changes the cloud, as with any NumPy array.
+
+    ``points`` may also be an object with a ``.vertices`` (n, 3) array: a
+    ``trimesh.PointCloud``, or a ``trimesh.Trimesh``, of which only the vertices are used
+    (:func:`pcshape.sample_mesh` samples a mesh's surface instead).
+
     Attributes
     ----------
     points : (n, 3) float64
@@ -260,19 +323,21 @@ class PointCloud:
     valid_mask: np.ndarray | None = None
 
     def __post_init__(self) -> None:
-        pts = _as_float(self.points, "points", self.source)
+        source = self.source
+        pts = _take(self.points, lambda v: _as_float(v, "points", source))
         if pts.ndim != 2 or pts.shape[1] != 3:
             raise InputError(f"points must have shape (n, 3), got {pts.shape}", self.source)
-        object.__setattr__(self, "points", np.ascontiguousarray(pts))
+        object.__setattr__(self, "points", pts)
         n = len(pts)
         if self.normals is not None:
-            normals = np.ascontiguousarray(_as_float(self.normals, "normals", self.source))
+            normals = _take(self.normals, lambda v: _as_float(v, "normals", source))
             if normals.shape != (n, 3):
                 raise InputError(f"normals must have shape ({n}, 3), got {normals.shape}",
                                  self.source)
             object.__setattr__(self, "normals", normals)
         if self.colors is not None:
-            colors = np.asarray(self.colors)
+            given = self.colors.array if isinstance(self.colors, _Owned) else self.colors
+            colors = np.asarray(given)
             if colors.ndim != 2 or colors.shape != (n, 3):
                 raise InputError(f"colors must have shape ({n}, 3), got {colors.shape}",
                                  self.source)
@@ -282,20 +347,31 @@ class PointCloud:
                     colors = colors * 255.0
                 colors = np.clip(np.nan_to_num(np.rint(colors.astype(np.float64))), 0, 255)
                 colors = colors.astype(np.uint8)
+            if not isinstance(self.colors, _Owned):
+                colors = _unshared(colors, given)
             object.__setattr__(self, "colors", np.ascontiguousarray(colors))
         if not isinstance(self.fields, Mapping):
             raise TypeError(f"fields must be a mapping of name -> (n,) array, got "
                             f"{type(self.fields).__name__}")
         fields = {}
         for key, value in self.fields.items():
-            arr = np.asarray(value)
+            if isinstance(value, _Owned):
+                arr = np.asarray(value.array)
+            else:
+                arr = np.asarray(value)
+                if not isinstance(value, (list, tuple)) and (
+                        not isinstance(value, np.ndarray) or np.may_share_memory(arr, value)):
+                    arr = arr.copy()  # the layout as given (fields are written, not computed on)
             if arr.ndim == 0 or len(arr) != n:
                 rows = len(arr) if arr.ndim else 0
                 raise InputError(f"field {key!r} has {rows} rows for {n} points", self.source)
             fields[key] = arr
         object.__setattr__(self, "fields", fields)
         if self.valid_mask is not None:
-            mask = np.asarray(self.valid_mask, dtype=bool)
+            if isinstance(self.valid_mask, _Owned):
+                mask = np.asarray(self.valid_mask.array, dtype=bool)
+            else:
+                mask = _unshared(np.asarray(self.valid_mask, dtype=bool), self.valid_mask)
             if mask.ndim != 1 or int(mask.sum()) != n:
                 raise InputError(f"valid_mask must mark exactly the {n} kept rows, it marks "
                                  f"{int(mask.sum())}", self.source)
@@ -304,9 +380,10 @@ class PointCloud:
     # ------------------------------------------------------------------ basics
     @classmethod
     def from_points(cls, points: Any, **kwargs: Any) -> "PointCloud":
-        """Validate ``points`` (finite, ``(n, 3)``) and wrap them."""
+        """Validate ``points`` (finite, ``(n, 3)``, or an object with such ``.vertices``, as
+        :func:`check_points`) and wrap them; the cloud owns a copy of them."""
         pts, _ = check_points(points)
-        return cls(pts, **kwargs)
+        return cls(_Owned(pts), **kwargs)  # check_points' array is new: one copy, not two
 
     def __len__(self) -> int:
         return len(self.points)
@@ -335,10 +412,12 @@ class PointCloud:
         elif index.min() < -n or index.max() >= n:
             bad = int(index.max()) if index.max() >= n else int(index.min())
             raise ValueError(f"index {bad} is out of range for a cloud of {n} points")
-        pick = (lambda a: None if a is None else a[index])
-        return replace(self, points=self.points[index], normals=pick(self.normals),
+        # indexing makes new arrays: handed over, not copied again
+        pick = (lambda a: None if a is None else _Owned(a[index]))
+        return replace(self, points=_Owned(self.points[index]), normals=pick(self.normals),
                        colors=pick(self.colors),
-                       fields={k: v[index] for k, v in self.fields.items()}, valid_mask=None)
+                       fields={k: _Owned(v[index]) for k, v in self.fields.items()},
+                       valid_mask=None)
 
     def subsample(self, n: int | None = None, *, voxel: float | None = None,
                   method: str = "voxel", seed: int | None = 0) -> Subsample:
@@ -482,20 +561,41 @@ class PointCloud:
                              self.source)
         if size <= 0:
             raise InputError("cannot normalise: the bounding box has zero size", self.source)
-        return replace(self, points=(self.points - lo) / size)
+        # the normals, colours and fields are copied (replace() passes this cloud's, which
+        # the new cloud must not share); the new points are handed over
+        return replace(self, points=_Owned((self.points - lo) / size))
 
     def with_noise(self, p: float, seed: int | None = 0) -> "PointCloud":
         """Add Gaussian noise with σ = p·ε per coordinate (the paper's model-scale noise).
 
-        Only the coordinates move: normals, colours and fields are kept as they were, so the
-        normals stay those of the clean surface (a ground truth to compare the noisy cloud's
-        estimates with; the operators estimate their own from the points).
+        Only the coordinates move: normals, colours and fields are kept as they were (copies
+        of them), so the normals stay those of the clean surface (a ground truth to compare
+        the noisy cloud's estimates with; the operators estimate their own from the points).
+
+        Parameters
+        ----------
+        p : float
+            Noise level, finite and >= 0, in units of :meth:`spacing`.
+        seed : int, None or numpy.random.Generator
+            An integer >= 0 (default 0: reproducible), None (fresh entropy), as every seed
+            in pcshape; or a ``numpy.random.Generator``, which is drawn from (and advanced).
         """
+        from ._args import seed as check_seed
+
         if not (is_real(p) and np.isfinite(p) and p >= 0):
             raise ValueError(f"noise level p must be a finite number >= 0, got {p}")
-        rng = np.random.default_rng(seed)
+        if isinstance(seed, np.random.Generator):
+            rng = seed
+        else:
+            try:
+                seed = check_seed(seed)
+            except ValueError:  # 1.5 / True / -1 reached NumPy, whose message named no argument
+                raise ValueError(f"seed must be a non-negative integer, None or a "
+                                 f"numpy.random.Generator, got {seed!r}") from None
+            rng = np.random.default_rng(seed)
         sigma = p * self.spacing()
-        return replace(self, points=self.points + rng.normal(scale=sigma, size=self.points.shape))
+        noisy = self.points + rng.normal(scale=sigma, size=self.points.shape)
+        return replace(self, points=_Owned(noisy))
 
     # ------------------------------------------------------------------ output
     def write(self, path: str | os.PathLike, **per_point_fields: Any) -> None:

@@ -46,7 +46,8 @@ class Eigensystem:
     vectors : (n, k) float64
         Eigenvectors φ, mass-orthonormal: ``Φᵀ M Φ = I``.
     mass : (n,) float64
-        The mass vector M used.
+        The mass vector M used: the eigensystem's own copy of the operator's (normalising
+        it in place changed ``op.mass``, and every later solve of ``op``).
     params : dict
         Parameters of the operator and the solver (for caches and indexes).
     """
@@ -65,7 +66,8 @@ class Eigensystem:
         return self.vectors.shape[0]
 
     def truncated(self, k: int) -> "Eigensystem":
-        """The first ``k`` eigenpairs (1 ≤ k ≤ ``self.k``)."""
+        """The first ``k`` eigenpairs (1 ≤ k ≤ ``self.k``), in arrays of their own (copies: a
+        view of this one's would change with it)."""
         from ._args import is_real
 
         # None, NaN, inf and a list died in int() with their own messages
@@ -74,7 +76,8 @@ class Eigensystem:
         k = int(k)
         # params["k"] said the old count (truncated(5) of 20 pairs: 20)
         params = {**self.params, "k": k} if "k" in self.params else dict(self.params)
-        return Eigensystem(self.values[:k], self.vectors[:, :k], self.mass, params)
+        return Eigensystem(self.values[:k].copy(), np.ascontiguousarray(self.vectors[:, :k]),
+                           self.mass.copy(), params)
 
     def save(self, path: str | os.PathLike, *, key: str = "") -> None:
         """Save to ``.npz`` (atomically: a crash leaves the old file or the new one).
@@ -194,14 +197,46 @@ def _cache_folder(cache: Any) -> Path | None:
     return Path(cache).expanduser()
 
 
+def _is_pair(op: Any) -> bool:
+    """A ``(stiffness, mass)`` pair, as a tuple or a list."""
+    return isinstance(op, (tuple, list)) and len(op) == 2
+
+
+def _mass_vector(mass: Any, n: int) -> np.ndarray:
+    """The mass as an ``(n,)`` float64 array of its own: a vector, or the diagonal of a dense
+    or sparse diagonal ``(n, n)`` matrix (``np.diag(m)`` was "mass (360000,)", and a sparse
+    non-diagonal matrix silently lost its off-diagonal entries)."""
+    given = mass
+    if sp.issparse(mass) or (np.ndim(mass) == 2 and np.shape(mass)[0] == np.shape(mass)[1] > 1):
+        if np.shape(mass) != (n, n):
+            raise ValueError(f"the mass matrix is {np.shape(mass)} for a stiffness of {n} "
+                             "points: it must be an (n,) vector or a diagonal (n, n) matrix")
+        if sp.issparse(mass):
+            coo = sp.coo_matrix(mass)
+            off = int(np.count_nonzero(coo.data[coo.row != coo.col]))
+            diagonal = coo.diagonal()
+        else:
+            diagonal = np.diagonal(np.asarray(mass))
+            off = int(np.count_nonzero(np.asarray(mass))) - int(np.count_nonzero(diagonal))
+        if off:
+            raise ValueError(f"the mass matrix has {off} non-zero off-diagonal entries: "
+                             "eigensystem solves L φ = λ M φ with a lumped (diagonal) M; pass "
+                             "its diagonal, or lump it (row sums)")
+        mass = diagonal
+    mass = np.asarray(mass, dtype=np.float64).ravel()
+    if isinstance(given, np.ndarray) and np.may_share_memory(mass, given):
+        mass = mass.copy()  # the Eigensystem keeps it: not a view of op.mass
+    return mass
+
+
 def _matrices(op: Any) -> tuple[sp.csr_matrix, np.ndarray]:
-    if isinstance(op, tuple) and len(op) == 2:
+    if _is_pair(op):
         L, mass = op
     else:
         L, mass = op.stiffness, op.mass
     L = sp.csr_matrix(L, dtype=np.float64)
-    mass = np.asarray(mass.diagonal() if sp.issparse(mass) else mass, dtype=np.float64).ravel()
     n = L.shape[0]
+    mass = _mass_vector(mass, n)
     if L.shape != (n, n) or mass.shape != (n,):
         raise ValueError(f"stiffness {L.shape} and mass {mass.shape} do not describe one "
                          "square problem")
@@ -248,7 +283,9 @@ def eigensystem(op: Any, k: int = 300, *, method: Literal["exact", "fast"] = "ex
     Parameters
     ----------
     op : LaplaceOperator or (stiffness, mass)
-        Any object with a symmetric PSD ``stiffness`` and a positive ``mass`` vector. An
+        Any object with a symmetric PSD ``stiffness`` and a positive ``mass`` vector, or the
+        pair as a tuple or a list; the mass may also be a diagonal (n, n) matrix, dense or
+        sparse (its diagonal is used; a non-diagonal one is refused). An
         asymmetric stiffness (the PCDL) is solved through its symmetric part (L + Lᵀ)/2, and
         one that is not positive semi-definite gets a shift below its spectrum — both with
         a :class:`PcshapeWarning`.
@@ -291,7 +328,10 @@ def eigensystem(op: Any, k: int = 300, *, method: Literal["exact", "fast"] = "ex
         it (k' = 1.2k pairs span the space, k are needed). ARPACK and the dense solver
         converge all k.
     seed : int
-        Seed of the Lanczos starting vector (results are reproducible).
+        Seed of the Lanczos starting vector, an integer >= 0 (a whole float too); results are
+        reproducible, and the seed is part of the cache key. None, which means fresh entropy
+        for the seeds of ``datasets``, ``subsample`` and ``with_noise``, is refused: a solve
+        that differs from run to run could not be cached or reproduced.
     progress : callable ``progress(done, total)``, optional
         Called during the solve; silent by default.
 
@@ -299,8 +339,7 @@ def eigensystem(op: Any, k: int = 300, *, method: Literal["exact", "fast"] = "ex
     -------
     Eigensystem
     """
-    if not (isinstance(op, tuple) and len(op) == 2) and not (hasattr(op, "stiffness")
-                                                             and hasattr(op, "mass")):
+    if not _is_pair(op) and not (hasattr(op, "stiffness") and hasattr(op, "mass")):
         raise TypeError(f"eigensystem needs a LaplaceOperator (pcshape.laplacian(cloud)) or a "
                         f"(stiffness, mass) pair, got a {type(op).__name__}")
     L, mass = _matrices(op)
@@ -309,12 +348,20 @@ def eigensystem(op: Any, k: int = 300, *, method: Literal["exact", "fast"] = "ex
     # every option checked here, whatever the path: the dense path (n <= 600) ignored a
     # backend='cholmd', ncv=-5 or sigma=True that the iterative one refused or took
     from ._args import choice, real
+    from ._args import seed as check_seed
 
     tol = real(tol, "tol", 0.0, 1.0, hi_open=True)  # a relative tolerance: 1e300 converged nothing
     if sigma is not None:
         sigma = real(sigma, "sigma", hi=0.0, hi_open=True)
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise ValueError(f"seed must be an integer >= 0, got {seed!r}")
+    # the rule of every seed in pcshape (_args.seed), but for None: see the docstring
+    if seed is None:
+        raise ValueError("seed must be an integer >= 0, got None: eigensystem's results are "
+                         "reproducible and cached by seed, so None (fresh entropy elsewhere) "
+                         "has no meaning here; pass an integer (default 0)")
+    try:
+        seed = check_seed(seed)
+    except ValueError:  # its message offers None, which is refused here
+        raise ValueError(f"seed must be an integer >= 0, got {seed!r}") from None
     if cache is not None and not isinstance(cache, (str, os.PathLike, bool)):
         raise TypeError(f"cache must be a folder path, True or None, got {cache!r}")
     method = choice(method, "eigensystem method", ("exact", "fast"))

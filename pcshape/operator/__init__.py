@@ -22,7 +22,8 @@ class LaplaceOperator:
     Attributes
     ----------
     points : (n, 3) float64
-        The points the operator was built on (after validation).
+        The points the operator was built on (after validation): the operator's own copy,
+        never a view of the caller's array or of the cloud's points (``check_points``).
     stiffness : (n, n) scipy.sparse.csr_matrix
         Ŵ, symmetric positive semi-definite, each row summing to zero.
         (For the asymmetric PCDL: W itself, and ``symmetric`` is False.)

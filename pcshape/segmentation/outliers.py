@@ -7,6 +7,7 @@ turntable, alignment errors) go.
 """
 from __future__ import annotations
 
+import copy
 from dataclasses import replace
 
 import numpy as np
@@ -53,7 +54,8 @@ def remove_small_segments(seg: Segmentation, min_fraction: float = 0.01
 
         ``params`` also gets ``outliers_removed`` (points dropped) and
         ``outlier_min_fraction``; records of the method's own run (``n_walk_regions``,
-        ``n_maxima``, the persistence ``diagram``) describe it before the removal.
+        ``n_maxima``, the persistence ``diagram``) describe it before the removal. ``cleaned``
+        shares no array with ``seg`` (its ``diagram`` and ``params`` are copies).
     """
     from .._args import is_real, segment_labels
 
@@ -86,7 +88,9 @@ def remove_small_segments(seg: Segmentation, min_fraction: float = 0.01
     new_id = np.full(seg.n_segments, -1, dtype=np.int64)
     new_id[keep_seg] = np.arange(int(keep_seg.sum()))
     new_labels = np.where(labels >= 0, new_id[np.maximum(labels, 0)], -1)
-    params = dict(seg.params)
+    # a copy all the way down: dict(seg.params) left cleaned sharing seg's arrays (its
+    # SegmentTypes), as replace() did seg.diagram's births, deaths and peaks
+    params = copy.deepcopy(seg.params)
     params.update(outliers_removed=int((new_labels < 0).sum() - (labels < 0).sum()),
                   outlier_min_fraction=min_fraction)
     _renumber_dissipator(params, new_id)
@@ -94,7 +98,7 @@ def remove_small_segments(seg: Segmentation, min_fraction: float = 0.01
                       peak=np.asarray(seg.peak)[keep_seg],
                       peak_value=np.asarray(seg.peak_value)[keep_seg],
                       leaves=None if seg.leaves is None else np.asarray(seg.leaves)[keep_seg],
-                      params=params)
+                      diagram=copy.deepcopy(seg.diagram), params=params)
     if "types" in params:  # set in place: they are grouped on cleaned itself
         _regroup_types(cleaned)
     return new_labels >= 0, cleaned
