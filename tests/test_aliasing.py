@@ -168,6 +168,11 @@ def test_trimesh_objects_are_accepted():
     mesh = trimesh.creation.icosphere(2)
     np.testing.assert_array_equal(pcshape.PointCloud(mesh).points, np.asarray(mesh.vertices))
     assert pcshape.laplacian(mesh).n_points == len(mesh.vertices)
+    # describe() took np.asarray(shape) itself: an object array, refused
+    from pcshape.similarity import describe, descriptor_distance
+
+    assert descriptor_distance(describe(trimesh.PointCloud(P), {"k": 20}),
+                               describe(P, {"k": 20})) == 0.0
 
 
 # ----------------------------------------------------------------- defect 5: warning line

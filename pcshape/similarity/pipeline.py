@@ -258,7 +258,7 @@ def describe(shape: Any, build: dict[str, Any] | None = None, *, cache: Any = Fa
     elif isinstance(shape, PointCloud):
         cloud = shape
     else:
-        cloud = PointCloud.from_points(np.asarray(shape))
+        cloud = PointCloud.from_points(shape)  # arrays, lists, objects with .vertices
     cap = int(build["cloud_points"])
     if cap != CLOUD_POINTS_ALL and build["descriptor"] != D2:
         # never below 2 k: a voxel subsample keeps a few % fewer than asked, and with
