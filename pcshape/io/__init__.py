@@ -20,7 +20,7 @@ import numpy as np
 
 from ..cloud import MIN_POINTS, PointCloud, check_points
 from ..errors import InputError, MemoryBudgetError
-from ._raw import RawCloud
+from ._raw import RawCloud, text_path
 from .mesh import Mesh, MeshSample, sample_mesh
 
 __all__ = ["read", "read_mesh", "check_file", "write_cloud", "READERS", "MESH_READERS",
@@ -117,7 +117,7 @@ DENIED = "permission denied"
 EMPTY = "file is empty"
 
 
-def check_file(path: str | os.PathLike, *, allow_empty: bool = False) -> str:
+def check_file(path: str | bytes | os.PathLike, *, allow_empty: bool = False) -> str:
     """Refuse, naming the file, a path that cannot be read as a file; return it as ``str``.
 
     The messages :func:`read` and the command line give (``FILE: what``): a missing file,
@@ -126,19 +126,19 @@ def check_file(path: str | os.PathLike, *, allow_empty: bool = False) -> str:
 
     Parameters
     ----------
-    path : str or path-like
+    path : str, bytes or path-like
     allow_empty : bool
         Accept a file of 0 bytes (default False: an :class:`InputError`).
 
     Returns
     -------
     str
-        ``os.fspath(path)``.
+        ``path`` as ``str`` (a bytes path decoded with ``os.fsdecode``).
     """
     import errno
     import stat
 
-    path = os.fspath(path)
+    path = text_path(path)
     try:
         st = os.stat(path)
     except OSError as exc:
@@ -262,12 +262,12 @@ def _parse(path: str) -> tuple[str, RawCloud]:
     return fmt, raw
 
 
-def read(path: str | os.PathLike, *, min_points: int = MIN_POINTS) -> PointCloud:
+def read(path: str | bytes | os.PathLike, *, min_points: int = MIN_POINTS) -> PointCloud:
     """Read a point cloud (or a mesh's vertices) from a file.
 
     Parameters
     ----------
-    path : str or path-like
+    path : str, bytes or path-like
         A ``.ply``, ``.pcd``, ``.xyz``/``.txt``/``.csv``/``.pts``, ``.npy``, ``.off``,
         ``.obj`` or ``.stl`` file; the extension picks the reader.
     min_points : int
@@ -294,7 +294,7 @@ def read(path: str | os.PathLike, *, min_points: int = MIN_POINTS) -> PointCloud
         cloud's largest |coordinate| exceeds 10 % of the median nearest-neighbour distance:
         the shape is quantised (float32 steps 0.5 at 4.2e6), see ``docs/io.md``.
     """
-    path = os.fspath(path)
+    path = text_path(path)
     _, raw = _parse(path)
     # too few usable points is an error on its own: no "dropped" warning before it, so the
     # command line prints exactly one line
@@ -324,7 +324,7 @@ def read(path: str | os.PathLike, *, min_points: int = MIN_POINTS) -> PointCloud
                       valid_mask=kept)
 
 
-def read_mesh(path: str | os.PathLike) -> Mesh:
+def read_mesh(path: str | bytes | os.PathLike) -> Mesh:
     """Read a triangle mesh (``.off``, ``.obj``, ``.stl``, or ``.ply`` with faces).
 
     Polygons are split into triangles (fans). Raises :class:`InputError` for files with no
@@ -332,7 +332,7 @@ def read_mesh(path: str | os.PathLike) -> Mesh:
 
     Parameters
     ----------
-    path : str or path-like
+    path : str, bytes or path-like
         A ``.off``, ``.obj``, ``.stl`` or ``.ply`` file; the extension picks the reader. A
         point-cloud-only format (``.pcd``, ``.xyz``, ``.npy``, …) is an :class:`InputError`.
 
@@ -342,7 +342,7 @@ def read_mesh(path: str | os.PathLike) -> Mesh:
         ``vertices`` (nv, 3) float64, ``faces`` (nf, 3) int64, ``source`` the path,
         ``normals`` the file's vertex normals or None.
     """
-    path = os.fspath(path)
+    path = text_path(path)
     ext = os.path.splitext(path)[1].lower()
     if ext not in _MESH_EXTENSIONS and ext in _READERS:
         raise InputError(f"{ext} files hold point clouds, not meshes; "
@@ -357,14 +357,15 @@ def read_mesh(path: str | os.PathLike) -> Mesh:
     return Mesh(vertices, raw.faces, source=path, normals=raw.normals)
 
 
-def write_cloud(path: str | os.PathLike, cloud: PointCloud | Any, **per_point_fields: Any) -> None:
+def write_cloud(path: str | bytes | os.PathLike, cloud: PointCloud | Any,
+                **per_point_fields: Any) -> None:
     """Write a cloud (plus extra per-point fields) to ``.ply``, ``.xyz``/``.txt`` or ``.npy``.
 
     See :func:`pcshape.io.write.write_cloud`.
 
     Parameters
     ----------
-    path : str or path-like
+    path : str, bytes or path-like
         Output file; its extension picks the format. Written atomically.
     cloud : PointCloud or (n, 3) array
     **per_point_fields : (n,) or (n, k) arrays

@@ -1,7 +1,9 @@
 """What a reader hands back, and the naming rules shared by all readers."""
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -13,6 +15,13 @@ NORMAL_NAMES = (("nx", "ny", "nz"), ("normal_x", "normal_y", "normal_z"),
 COLOR_NAMES = (("red", "green", "blue"), ("r", "g", "b"),
                ("diffuse_red", "diffuse_green", "diffuse_blue"))
 POINT_NAMES = (("x", "y", "z"),)
+
+
+def text_path(path: Any) -> str:
+    """``path`` (str, bytes or path-like) as ``str``: what every reader and writer keys its
+    extension on. A bytes path (``b"pc.ply"``, what ``os.listdir(b".")`` gives) was read as
+    "unknown file extension b'.ply'", its ``.ply`` compared with the str keys."""
+    return os.fsdecode(os.fspath(path))
 
 
 @dataclass

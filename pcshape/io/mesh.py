@@ -106,7 +106,7 @@ class MeshSample(NamedTuple):
 def _as_mesh(mesh_or_path: Any) -> Mesh:
     if isinstance(mesh_or_path, Mesh):
         return mesh_or_path
-    if isinstance(mesh_or_path, (str, os.PathLike)):
+    if isinstance(mesh_or_path, (str, bytes, os.PathLike)):  # read_mesh decodes bytes
         from . import read_mesh
 
         return read_mesh(mesh_or_path)

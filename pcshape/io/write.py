@@ -15,6 +15,7 @@ import numpy as np
 
 from ..cloud import PointCloud
 from ..errors import InputError
+from ._raw import text_path
 from .atomic import atomic_write
 
 _COLOR_KEYS = ("colors", "colours", "color", "colour", "rgb")
@@ -70,12 +71,12 @@ def _ply_type(arr: np.ndarray) -> str:
     return "f8"  # PLY has no 64-bit integers
 
 
-def write_cloud(path: str | os.PathLike, cloud: Any, **per_point_fields: Any) -> None:
+def write_cloud(path: str | bytes | os.PathLike, cloud: Any, **per_point_fields: Any) -> None:
     """Write ``cloud`` and extra per-point fields to ``path`` (format by extension).
 
     Parameters
     ----------
-    path : str or path-like
+    path : str, bytes or path-like
         ``.ply`` (binary little-endian: x y z as double, normals nx ny nz, colours as
         red green blue uchar, every field as a scalar property typed by its values),
         ``.xyz``/``.txt`` (a ``# x y z ...`` header comment naming the columns, one point per
@@ -87,7 +88,7 @@ def write_cloud(path: str | os.PathLike, cloud: Any, **per_point_fields: Any) ->
 
     The file is written to a temporary file in the same folder and renamed into place.
     """
-    path = os.fspath(path)
+    path = text_path(path)
     if not isinstance(cloud, PointCloud):
         cloud = PointCloud(np.asarray(cloud, dtype=np.float64))
     fields, colors = _columns(cloud, per_point_fields)
