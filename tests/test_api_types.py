@@ -37,3 +37,13 @@ def test_read_and_write_take_bytes_paths(tmp_path):
     assert len(pcshape.sample_mesh(os.fsencode(off), 50, seed=0).cloud) == 50
     with pytest.raises(pcshape.InputError, match="no such file"):
         pcshape.read(os.fsencode(tmp_path / "missing.ply"))
+
+
+def test_datasets_docstring_names_the_generators_that_take_m():
+    """The module docstring said every generator is f(n=..., seed=0, ...), but
+    square_grid(400) gives 160,000 points: its first argument is the side m."""
+    for name in datasets.names():
+        first = next(iter(inspect.signature(getattr(datasets, name)).parameters))
+        if first != "n":
+            assert f"``{name}({first}=" in datasets.__doc__, name
+    assert len(datasets.square_grid(4)) == 16 and len(datasets.load("square_grid", n=16)) == 16
