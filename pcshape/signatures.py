@@ -18,6 +18,7 @@ front when over the memory budget (:func:`pcshape.memory.check_budget`); use
 """
 from __future__ import annotations
 
+import sys
 from typing import Any, Iterator, Literal, Sequence
 
 import numpy as np
@@ -26,15 +27,24 @@ import numpy as np
 _BLOCK = 16384
 
 
-def _eig_values(eig: Any, caller: str, kind: str = "eigenvalues") -> np.ndarray:
+def _eig_floats(eig: Any, caller: str, kind: str = "eigenvalues") -> np.ndarray:
+    """``eig.values`` as float64, or the TypeError saying what ``caller`` needs: every public
+    function that takes ``eig`` checks it here (or in :func:`_eig_values` /
+    :func:`_eig_arrays`). Finiteness is the caller's to check."""
     from ._args import expect
 
     expect(eig, kind, caller, "eig")
     try:
-        values = np.asarray(eig.values, dtype=np.float64)
-    except (TypeError, ValueError):  # a dict has .values too (a method): died in float()
+        return np.asarray(eig.values, dtype=np.float64)
+    except (TypeError, ValueError):
+        # a dict and np.load's NpzFile have .values too (a method): "float() argument must
+        # be a string or a real number, not 'method'" named neither the function nor eig
         raise TypeError(f"{caller}: eig must be an Eigensystem (pcshape.eigensystem(op)), got "
                         f"{type(eig).__name__}") from None
+
+
+def _eig_values(eig: Any, caller: str, kind: str = "eigenvalues") -> np.ndarray:
+    values = _eig_floats(eig, caller, kind)
     if not np.isfinite(values).all():  # k numbers: free to check
         raise ValueError(f"{caller}: the eigensystem has NaN or inf eigenvalues "
                          f"({int((~np.isfinite(values)).sum())} of {values.size})")
@@ -179,7 +189,7 @@ def nonzero_modes(eig: Any) -> np.ndarray:
 
 
 def hks(eig: Any, t: float | Sequence[float] | np.ndarray, *,
-        scale: Literal["max", "trace"] | None = None) -> np.ndarray:
+        scale: Literal["max", "trace"] | None = None, check: bool = True) -> np.ndarray:
     r"""Heat kernel signature, paper eq. ``hks:def``: :math:`k_t(x,x) = \sum_i e^{-λ_i t} φ_i(x)^2`.
 
     Parameters
@@ -191,14 +201,48 @@ def hks(eig: Any, t: float | Sequence[float] | np.ndarray, *,
         ``None``: the raw signature. ``"max"``: each time's signature divided by its maximum
         over the points (the paper scales HKS values to a maximum of 1). ``"trace"``: divided
         by the heat trace :math:`\sum_i e^{-λ_i t}` (Sun et al. 2009's scale normalisation).
+    check : bool
+        Warn when a t is outside what the eigensystem resolves, by :func:`check_times`'
+        rules (t·λ_1 > 50: constant on each component; e^{-t λ_k} > 0.1: truncated): one
+        :class:`~pcshape.PcshapeWarning` per call, naming up to 3 of the times. Default
+        True; the times of :func:`hks_times` always pass. ``False``: no check. pcshape's
+        own stages are not checked here: ``segment`` and ``pcshape hks`` pick their times
+        or check them with :func:`check_times` first, and the descriptors fix theirs.
 
     Returns
     -------
     (n,) array for a scalar ``t``, else (n, len(t)). Positive: every term is ≥ 0 and the
     constant mode makes the sum > 0.
+
+    Warns
+    -----
+    PcshapeWarning
+        With ``check`` (above).
     """
+    if not isinstance(check, (bool, np.bool_)):
+        raise TypeError(f"hks: check must be True or False, got {check!r}")
     values, vectors = _eig_arrays(eig, "hks")
     times, scalar = _times(t)
+    out = _hks(values, vectors, times, scalar, scale, _zero_tol(eig))
+    # after the computation: a refusal (memory budget, NaN) comes without a warning first
+    if check and not _called_from_pcshape():
+        # the Python API checked less than the command line: hks(eig30, 1e-6) returned a
+        # truncated signature in silence where `pcshape hks -t 1e-6` warned
+        messages, flagged = _time_messages(eig, values, np.unique(times), limit=3)
+        if messages:
+            import warnings
+
+            from .errors import PcshapeWarning
+
+            more = f" (and {flagged - 3} more times)" if flagged > 3 else ""
+            warnings.warn("hks: " + "; ".join(messages[:3]) + more, PcshapeWarning,
+                          stacklevel=2)
+    return out
+
+
+def _hks(values: np.ndarray, vectors: np.ndarray, times: np.ndarray, scalar: bool,
+         scale: str | None, zero_tol: float | None) -> np.ndarray:
+    """:func:`hks` of checked arrays and times (its check of the times is the caller's)."""
     from .memory import check_budget
 
     check_budget(8.0 * vectors.shape[0] * len(times), f"the HKS of {vectors.shape[0]} points at "
@@ -206,7 +250,7 @@ def hks(eig: Any, t: float | Sequence[float] | np.ndarray, *,
     # round-off below zero (a zero mode at -5e-16) is zero: at t = 1e300 its e^{-λt} would
     # overflow. Subtracting λ_min keeps any larger negative value from overflowing the sum;
     # it is restored exactly below
-    values = np.where((values < 0) & (values >= -zero_threshold(values, _zero_tol(eig))), 0.0,
+    values = np.where((values < 0) & (values >= -zero_threshold(values, zero_tol)), 0.0,
                       values)
     lam0 = min(float(values.min()), 0.0)
     decay = np.exp(-np.outer(values - lam0, times))  # (k, T)
@@ -244,26 +288,55 @@ def check_times(eig: Any, t: float | Sequence[float] | np.ndarray, *,
     from .errors import PcshapeWarning
 
     values = _eig_values(eig, "check_times")
-    nonzero = nonzero_modes(eig)
-    messages = []
+    times = np.atleast_1d(np.asarray(t, dtype=np.float64)).ravel()
+    messages, _ = _time_messages(eig, values, times)
+    for m in messages:
+        warnings.warn(m, PcshapeWarning, stacklevel=stacklevel)
+    return messages
+
+
+def _time_messages(eig: Any, values: np.ndarray, times: np.ndarray,
+                   limit: int | None = None) -> tuple[list[str], int]:
+    """What :func:`check_times` says of ``times`` (``values``: ``eig``'s, checked), for the
+    first ``limit`` of those it flags (None: all), and how many it flags. The tests are
+    vectorised: ``hks(eig, np.zeros(10**6))`` formats 3 messages, not a million."""
+    nonzero = np.nonzero(values > zero_threshold(values, _zero_tol(eig)))[0]
     if len(nonzero) == 0:
-        return messages
+        return [], 0
     lam1, lamk = float(values[nonzero[0]]), float(values[-1])
-    for ti in np.atleast_1d(np.asarray(t, dtype=np.float64)).ravel():
-        if ti * lam1 > 50:
+    with np.errstate(over="ignore"):
+        beyond = times * lam1 > 50
+        truncated = ~beyond & (np.exp(-times * lamk) > 0.1)
+    flagged = np.nonzero(beyond | truncated)[0]
+    messages = []
+    for ti, far in zip(times[flagged[:limit]], beyond[flagged[:limit]]):
+        if far:
             messages.append(f"t = {ti:.3g} is beyond the shape's scale: t·λ_1 = {ti * lam1:.3g}, "
                             f"so the HKS is constant on each connected component (the largest "
                             f"useful t is about {4 * np.log(10) / lam1:.3g})")
-        elif np.exp(-ti * lamk) > 0.1:
+        else:
             n = int(np.shape(eig.vectors)[0])
             more = ("ask for more eigenpairs, or " if len(values) < n - 1
                     else "the cloud has no more eigenpairs: ")
             messages.append(f"t = {ti:.3g} is finer than {len(values)} eigenpairs resolve: "
                             f"e^(-t·λ_k) = {np.exp(-ti * lamk):.2f} for the last one, so the "
                             f"HKS is truncated ({more}t >= {np.log(10) / lamk:.3g})")
-    for m in messages:
-        warnings.warn(m, PcshapeWarning, stacklevel=stacklevel)
-    return messages
+    return messages, len(flagged)
+
+
+def _called_from_pcshape(depth: int = 2) -> bool:
+    """Whether the function ``depth - 1`` frames up was called from pcshape's own code.
+
+    pcshape's stages call :func:`hks` at times they chose or checked already: ``segment``
+    (its default t = 0.1/λ_1, or a given t after :func:`check_times`) and ``pcshape hks``
+    (:func:`hks_times`, or ``-t`` after :func:`check_times`). Checked again, ``pcshape segment
+    -k 10`` printed a truncation warning for the default t, naming pipeline.py. Until those
+    callers pass ``check=False`` themselves, hks tells them apart here."""
+    try:
+        caller = sys._getframe(depth).f_globals.get("__name__", "")
+    except (AttributeError, ValueError):  # no frame introspection: check, as for a user
+        return False
+    return caller == "pcshape" or caller.startswith("pcshape.")
 
 
 def hks_times(eig: Any, n: int = 15) -> np.ndarray:

@@ -75,8 +75,12 @@ def _row_blocks(n: int, block: int, report: Any = None) -> Iterator[slice]:
 
 
 def _check_eig(eig: Any) -> tuple[np.ndarray, np.ndarray]:
-    values = np.asarray(getattr(eig, "values", None), dtype=np.float64)
-    vectors = np.asarray(getattr(eig, "vectors", None), dtype=np.float64)
+    from ..signatures import _eig_arrays
+
+    # the check hks and gps make: a wrong kind of object is a TypeError naming heat_walk (a
+    # dict or np.load's NpzFile died in float() on the dict's .values method; a str or an
+    # int was a ValueError where every other function raises a TypeError)
+    values, vectors = _eig_arrays(eig, "heat_walk")
     if vectors.ndim != 2 or values.ndim != 1 or vectors.shape[1] != len(values):
         raise ValueError("eig must be an Eigensystem with values (k,) and vectors (n, k)")
     if not (np.isfinite(values).all() and np.isfinite(vectors).all()):

@@ -236,12 +236,15 @@ def _eig_source(eig: Any, op: Any = None, *, parts: bool = False) -> dict[str, A
 def _hks_rows(values: np.ndarray, vectors: np.ndarray, times: np.ndarray,
               rows: np.ndarray | slice = slice(None)) -> np.ndarray:
     """:func:`pcshape.signatures.hks` (the paper's ``k_t(x, x) = Σ_i exp(-λ_i t) φ_i(x)²``) of
-    the rescaled spectrum, for ``x`` in rows only; shape ``(len(rows), len(times))``."""
+    the rescaled spectrum, for ``x`` in rows only; shape ``(len(rows), len(times))``. Without
+    hks's check of the times: the callers fix them on the unit-size spectrum by design
+    (feature_vector's t and its log-spaced range, hks_histogram's t_min..t_max), the same
+    for every shape so that descriptors compare; a warning per shape would be noise."""
     from types import SimpleNamespace
 
     from ..signatures import hks
 
-    return hks(SimpleNamespace(values=values, vectors=vectors[rows]), times)
+    return hks(SimpleNamespace(values=values, vectors=vectors[rows]), times, check=False)
 
 
 # ----------------------------------------------------------------------- feature vector
@@ -501,7 +504,8 @@ def shapedna(eig: Any, *, k: int = 50, op: Any = None) -> Descriptor:
     connected component. A cloud of several components therefore gets the spectrum of their
     union (the non-zero eigenvalues of all components, merged in ascending order), scaled by
     the total area. ``k`` is clamped to the non-zero eigenvalues available (``eig.k`` minus
-    the zero modes) and the clamped value is part of ``params``. An eigensystem with only
+    the zero modes), with a :class:`~pcshape.PcshapeWarning` as :func:`~pcshape.gps` gives,
+    and the clamped value is part of ``params``. An eigensystem with only
     zero modes is an :class:`~pcshape.InputError`; NaN or inf values or mass a ``ValueError``.
 
     With ``op``, only the shape's own parts count, as in :func:`feature_vector`: the
@@ -531,13 +535,13 @@ def shapedna(eig: Any, *, k: int = 50, op: Any = None) -> Descriptor:
         ``"parts": "all"`` without ``op`` (so that such a descriptor is not compared with
         those of ``describe``, which passes ``op``).
     """
-    expect(eig, "eigenvalues", "shapedna", "eig")
+    from ..signatures import _eig_floats, no_nonzero_eigenvalue, nonzero_modes
+
+    # a dict or np.load's NpzFile passed expect (dict.values is a method) and died in float()
+    values = _eig_floats(eig, "shapedna")
     if op is not None:
         expect(op, "operator", "shapedna", "op")
-    from ..signatures import no_nonzero_eigenvalue
-
     k = count(k, "k")
-    values = np.asarray(eig.values, dtype=np.float64)
     if len(values) < 2:
         raise ValueError("shapedna needs at least 2 eigenpairs")
     _check_finite(eig, "values", "mass")
@@ -546,7 +550,18 @@ def shapedna(eig: Any, *, k: int = 50, op: Any = None) -> Descriptor:
     nonzero = np.sort(values[modes])
     if not len(nonzero):
         raise no_nonzero_eigenvalue(eig)
-    k = min(k, len(nonzero))
+    if k > len(nonzero):
+        # shapedna(eig50, k=50) gave 49 values in silence where gps(eig50, 50) warned
+        import warnings
+
+        from ..errors import PcshapeWarning
+
+        own = " of the shape's own parts" if op is not None and len(modes) < len(
+            nonzero_modes(eig)) else ""
+        warnings.warn(f"shapedna: k={k} non-zero eigenvalues asked of an eigensystem with "
+                      f"{len(nonzero)}{own}; using {len(nonzero)} (compute more eigenpairs "
+                      "for more)", PcshapeWarning, stacklevel=2)
+        k = len(nonzero)
     i = np.arange(1, k + 1)
     dna = nonzero[:k] * area / (4.0 * np.pi * i)
     params = {"k": k, **_eig_source(eig, op, parts=True)}
