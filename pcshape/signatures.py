@@ -18,7 +18,6 @@ front when over the memory budget (:func:`pcshape.memory.check_budget`); use
 """
 from __future__ import annotations
 
-import sys
 from typing import Any, Iterator, Literal, Sequence
 
 import numpy as np
@@ -225,7 +224,7 @@ def hks(eig: Any, t: float | Sequence[float] | np.ndarray, *,
     times, scalar = _times(t)
     out = _hks(values, vectors, times, scalar, scale, _zero_tol(eig))
     # after the computation: a refusal (memory budget, NaN) comes without a warning first
-    if check and not _called_from_pcshape():
+    if check:
         # the Python API checked less than the command line: hks(eig30, 1e-6) returned a
         # truncated signature in silence where `pcshape hks -t 1e-6` warned
         messages, flagged = _time_messages(eig, values, np.unique(times), limit=3)
@@ -322,21 +321,6 @@ def _time_messages(eig: Any, values: np.ndarray, times: np.ndarray,
                             f"e^(-t·λ_k) = {np.exp(-ti * lamk):.2f} for the last one, so the "
                             f"HKS is truncated ({more}t >= {np.log(10) / lamk:.3g})")
     return messages, len(flagged)
-
-
-def _called_from_pcshape(depth: int = 2) -> bool:
-    """Whether the function ``depth - 1`` frames up was called from pcshape's own code.
-
-    pcshape's stages call :func:`hks` at times they chose or checked already: ``segment``
-    (its default t = 0.1/λ_1, or a given t after :func:`check_times`) and ``pcshape hks``
-    (:func:`hks_times`, or ``-t`` after :func:`check_times`). Checked again, ``pcshape segment
-    -k 10`` printed a truncation warning for the default t, naming pipeline.py. Until those
-    callers pass ``check=False`` themselves, hks tells them apart here."""
-    try:
-        caller = sys._getframe(depth).f_globals.get("__name__", "")
-    except (AttributeError, ValueError):  # no frame introspection: check, as for a user
-        return False
-    return caller == "pcshape" or caller.startswith("pcshape.")
 
 
 def hks_times(eig: Any, n: int = 15) -> np.ndarray:

@@ -151,3 +151,15 @@ def test_datasets_docstring_names_the_generators_that_take_m():
         if first != "n":
             assert f"``{name}({first}=" in datasets.__doc__, name
     assert len(datasets.square_grid(4)) == 16 and len(datasets.load("square_grid", n=16)) == 16
+
+
+def test_pcshape_hks_warns_once_for_a_time_it_cannot_show(tmp_path, capsys):
+    """`pcshape hks -t` checks its times (check_times) before computing them: the checked
+    hks would have said it a second time."""
+    from pcshape.cli import main
+
+    path = tmp_path / "sphere.npy"
+    np.save(path, datasets.load("sphere", 500).points)
+    assert main(["hks", str(path), "-k", "20", "-t", "1e-6", "-o", str(tmp_path / "h.ply")]) == 0
+    err = capsys.readouterr().err
+    assert err.count("is finer than") == 1, err

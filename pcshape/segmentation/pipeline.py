@@ -336,7 +336,7 @@ def segment(cloud: Any, method: Method = "persistence", *, n_segments: int | Non
         from ..signatures import hks
         from .persistence import persistence_segmentation
 
-        f = hks(eig, t)
+        f = hks(eig, t, check=False)  # t is the default 0.1/λ_1 or was checked above
         seg = persistence_segmentation(op, f, tau=tau, n_segments=n_segments, nu=nu,
                                        neighbors=neighbors, **kwargs)
     elif method == "heatwalk":
