@@ -1040,12 +1040,12 @@ def plot_spectrum(eig: Any, *, path: str | os.PathLike | None = None, title: str
     """
     import numpy as np
 
-    from ._args import expect
+    from .signatures import _eig_floats
 
-    expect(eig, "eigenvalues", "plot_spectrum", "eig")  # an operator: "no attribute 'values'"
+    # an operator: "no attribute 'values'"; a dict or NpzFile: "not 'method'" from float()
+    values = _eig_floats(eig, "plot_spectrum")
     title = _text(title, "title")
     _check_figure(dpi=dpi, panel=1.0)
-    values = np.asarray(eig.values, dtype=np.float64)
     idx = np.arange(len(values))
     fig = _figure(4.6, 3.2)
     ax = fig.subplots()

@@ -103,6 +103,12 @@ class Eigensystem:
         """
         from .errors import InputError
 
+        if isinstance(path, bytes):
+            path = os.fsdecode(path)
+        if not isinstance(path, (str, os.PathLike)):
+            # None, a dict: os.stat's "path should be string, bytes, os.PathLike or integer"
+            raise TypeError(f"Eigensystem.load: path must be a file path, got "
+                            f"{type(path).__name__}")
         if not os.path.exists(path):
             raise InputError("no such eigensystem file", path)
         if not os.path.isfile(path):  # a FIFO would block open() forever, a device never end

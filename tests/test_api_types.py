@@ -163,3 +163,38 @@ def test_pcshape_hks_warns_once_for_a_time_it_cannot_show(tmp_path, capsys):
     assert main(["hks", str(path), "-k", "20", "-t", "1e-6", "-o", str(tmp_path / "h.ply")]) == 0
     err = capsys.readouterr().err
     assert err.count("is finer than") == 1, err
+
+
+def test_more_public_functions_name_a_mapping_given_as_eig(tmp_path):
+    """default_t and plot_spectrum died in float() ("not 'method'") on a dict or np.load's
+    NpzFile; Eigensystem.load(None) in os.stat ("path should be string, bytes, ...")."""
+    from pcshape.plot import plot_spectrum
+    from pcshape.segmentation.pipeline import default_t
+
+    np.savez(tmp_path / "e.npz", values=np.arange(3.0))
+    with np.load(tmp_path / "e.npz") as npz:
+        for fn in (default_t, plot_spectrum):
+            for bad in ({"values": np.arange(3.0)}, npz):
+                with pytest.raises(TypeError, match=f"{fn.__name__}: eig must be an Eigensystem"):
+                    fn(bad)
+    for bad in (None, {}, 3):
+        with pytest.raises(TypeError, match="Eigensystem.load: path must be a file path"):
+            pcshape.Eigensystem.load(bad)
+
+
+def test_read_hands_its_arrays_over_without_a_second_copy(tmp_path, monkeypatch):
+    """pcshape.read's PointCloud copied the arrays check_points had just made (peak +24.8 MiB
+    on a 1,000,000-point PLY): the cloud's points are check_points' array itself."""
+    import pcshape.io as io_module
+
+    path = tmp_path / "c.ply"
+    pcshape.PointCloud(datasets.load("sphere", 300).points).write(path)
+    made = {}
+    original = io_module.check_points
+
+    def spy(*args, **kwargs):
+        made["points"], kept = original(*args, **kwargs)
+        return made["points"], kept
+
+    monkeypatch.setattr(io_module, "check_points", spy)
+    assert pcshape.read(path).points is made["points"]

@@ -314,14 +314,18 @@ def read(path: str | bytes | os.PathLike, *, min_points: int = MIN_POINTS) -> Po
     check_resolution(points, getattr(raw, "coord_dtype", None), path,
                      step=getattr(raw, "coord_step", None))
 
-    def pick(values: np.ndarray | None) -> np.ndarray | None:
+    from ..cloud import _Owned
+
+    def pick(values: np.ndarray | None) -> Any:
         if values is None:
             return None
-        return values if all_kept else values[kept]
+        return _Owned(values if all_kept else values[kept])
 
-    return PointCloud(points, normals=pick(raw.normals), colors=pick(raw.colors),
+    # the reader's arrays and check_points' copy are this call's own: handed over, not
+    # copied again by PointCloud (a 1,000,000-point PLY read took 24.8 MiB more at peak)
+    return PointCloud(_Owned(points), normals=pick(raw.normals), colors=pick(raw.colors),
                       fields={k: pick(v) for k, v in raw.fields.items()}, source=path,
-                      valid_mask=kept)
+                      valid_mask=_Owned(kept))
 
 
 def read_mesh(path: str | bytes | os.PathLike) -> Mesh:

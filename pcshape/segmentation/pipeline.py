@@ -36,9 +36,9 @@ def default_t(eig: Any, factor: float = T_FACTOR, modes: int = T_MODES) -> float
     rule was measured as a candidate default (docs/segmentation.md, "Diffusion time").
     With fewer than ``modes`` non-zero eigenvalues the median of those there are is taken.
     """
-    from ..signatures import no_nonzero_eigenvalue, nonzero_modes
+    from ..signatures import _eig_floats, no_nonzero_eigenvalue, nonzero_modes
 
-    values = np.asarray(eig.values, dtype=np.float64)
+    values = _eig_floats(eig, "default_t")  # a dict / NpzFile: "not 'method'" from float()
     nz = np.sort(values[nonzero_modes(eig)])
     if len(nz) == 0:
         raise no_nonzero_eigenvalue(eig)
