@@ -577,3 +577,16 @@ def test_a_wire_is_not_widened_by_its_own_length():
     from pcshape.operator.local import local_geometry
 
     assert local_geometry(pts, 12, max_star_neighbors=48).star_size.max() <= 48
+
+
+def test_an_inconsistent_assembly_is_refused_naming_the_row():
+    """One CI run got a kernel matrix with an unwritten slot (a column index
+    7885630733924069222) from a fill pass that kept fewer entries than its count pass; SciPy
+    took it silently. Both assembly kernels now report each row's entries and the caller
+    refuses a disagreement."""
+    from pcshape.operator.local import check_rows
+
+    check_rows(np.array([3, 4, 1]), np.array([3, 4, 1]))  # agreeing passes: nothing said
+    with pytest.raises(RuntimeError, match=r"row 1 has 3 entries where its count pass found 4 "
+                                           r"\(2 such row\(s\)\)"):
+        check_rows(np.array([3, 3, 2]), np.array([3, 4, 1]))

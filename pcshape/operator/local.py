@@ -1068,6 +1068,7 @@ def _assemble(points, mass, rho, idx, cnt, scale, inv4t, r2):
     indices = np.empty(indptr[n], dtype=np.int64)
     data = np.empty(indptr[n])
     deg = np.zeros(n)
+    found = np.zeros(n, dtype=np.int64)
     for i in _nb.prange(n):
         s = indptr[i]
         cols = np.empty(counts[i], dtype=np.int64)
@@ -1090,11 +1091,28 @@ def _assemble(points, mass, rho, idx, cnt, scale, inv4t, r2):
         cols[c] = i
         vals[c] = tot
         deg[i] = tot
+        found[i] = c + 1
         order = np.argsort(cols)
         for t in range(counts[i]):
             indices[s + t] = cols[order[t]]
             data[s + t] = vals[order[t]]
-    return indptr, indices, data, deg
+    return indptr, indices, data, deg, found, counts
+
+
+def check_rows(found: np.ndarray, counted: np.ndarray) -> None:
+    """Refuse an assembly whose fill pass found other entries than its count pass had sized
+    the row for. The two passes test the same pairs, so they agree by construction; once, in
+    CI, a row came back with an unwritten slot (a column index 7885630733924069222, the
+    bytes of a test's name left in the heap) that SciPy took without a word and that was
+    never reproduced (docs/operator.md). Such a matrix is an error naming the row, not a
+    wrong operator."""
+    bad = np.flatnonzero(found != counted)
+    if len(bad):
+        i = int(bad[0])
+        raise RuntimeError(f"the kernel matrix's assembly is inconsistent: row {i} has "
+                           f"{int(found[i])} entries where its count pass found "
+                           f"{int(counted[i])} ({len(bad)} such row(s)): a fault of the compiled "
+                           "kernels or of the memory; please report it with the input")
 
 
 def kernel_matrix(points: np.ndarray, mass: np.ndarray, idx: np.ndarray, cnt: np.ndarray,
@@ -1106,11 +1124,13 @@ def kernel_matrix(points: np.ndarray, mass: np.ndarray, idx: np.ndarray, cnt: np
 
     n = len(points)
     rho = np.ones(n) if rho is None else np.ascontiguousarray(rho, dtype=np.float64)
-    indptr, indices, data, deg = _assemble(np.ascontiguousarray(points, dtype=np.float64),
+    indptr, indices, data, deg, found, counts = _assemble(
+                                           np.ascontiguousarray(points, dtype=np.float64),
                                            np.ascontiguousarray(mass, dtype=np.float64), rho,
                                            np.ascontiguousarray(idx, dtype=np.int64),
                                            np.ascontiguousarray(cnt, dtype=np.int64),
                                            float(scale), 1.0 / (4.0 * t), float(radius) ** 2)
+    check_rows(found, counts)
     L = sp.csr_matrix((data, indices, indptr), shape=(n, n))
     L.has_sorted_indices = True
     return L, deg
@@ -1318,9 +1338,10 @@ def _grid_counts(ps, ms, ns, qs, rs, rmax, order, ukeys, starts, ends, cellc, di
 
 @njit(cache=True, parallel=True)
 def _grid_fill(ps, ms, ns, qs, rs, rmax, order, ukeys, starts, ends, cellc, dims, lo, side, scale,
-               inv4t, r2, max_slope, keep_d2, nchunk, indptr, indices, data, deg):
+               inv4t, r2, max_slope, keep_d2, nchunk, indptr, indices, data, deg, found):
     """Rows of Ŵ, cell by cell: a cell's 27 neighbour cells are looked up once and shared
-    by its points; each row (original numbering) gets its columns sorted."""
+    by its points; each row (original numbering) gets its columns sorted. ``found[i]``: the
+    entries row i's scan found, to be checked against the count pass's."""
     n = ps.shape[0]
     ncell = ukeys.shape[0]
     width = 0
@@ -1347,7 +1368,10 @@ def _grid_fill(ps, ms, ns, qs, rs, rmax, order, ukeys, starts, ends, cellc, dims
                 _merge_runs(cols, vals, c + 1, runs, nr + 1, tc, tv)
                 deg[i] = tot
                 b = indptr[i]
-                for u in range(c + 1):
+                found[i] = c + 1
+                # never past the row's slots: a scan that disagreed with its count is
+                # reported by the caller instead of writing into the next row
+                for u in range(min(c + 1, indptr[i + 1] - b)):
                     indices[b + u] = cols[u]
                     data[b + u] = vals[u]
 
@@ -1450,8 +1474,10 @@ def radius_kernel_matrix(points: np.ndarray, mass: np.ndarray, *, scale: float, 
     indices = np.empty(nnz, dtype=itype)
     data = np.empty(nnz)
     deg = np.zeros(n)
+    found = np.zeros(n, dtype=np.int64)
     _grid_fill(*grid, float(scale), 1.0 / (4.0 * t), r2, slope, keep_d2, _chunks(),
-               indptr, indices, data, deg)
+               indptr, indices, data, deg, found)
+    check_rows(found, counts)
     L = sp.csr_matrix((data, indices, indptr), shape=(n, n))
     L.has_sorted_indices = True
     return L, deg
