@@ -9,24 +9,35 @@ from typing import Any, Mapping, NamedTuple
 import numpy as np
 
 from ._args import count, is_real, user_stacklevel
+from ._args import seed as _seed
 from .errors import InputError, PcshapeWarning
 
 MIN_POINTS = 4
 
 
+#: the libraries whose objects carry their points in ``.vertices`` (trimesh.PointCloud,
+#: trimesh.Trimesh, Open3D's TriangleMesh): others' ``.vertices`` are something else
+#: (scipy.spatial.Voronoi's are the Voronoi vertices, not the input points; ConvexHull's are
+#: indices), so they are not taken for coordinates
+VERTICES_FROM = ("trimesh", "open3d")
+
+
 def _vertices_of(values: Any) -> Any:
-    """``values.vertices`` for an object that is not array-like but carries its points there
-    (``trimesh.PointCloud``, ``trimesh.Trimesh``: what ``trimesh.load`` returns), else
-    ``values``. Duck-typed, so trimesh is never imported; NumPy made "setting an array element
-    with a sequence" of such an object."""
+    """``values.vertices`` for an object of :data:`VERTICES_FROM` that is not array-like but
+    carries its points there (``trimesh.PointCloud``, ``trimesh.Trimesh``: what
+    ``trimesh.load`` returns), else ``values``. Neither library is imported; NumPy made
+    "setting an array element with a sequence" of such an object."""
     if isinstance(values, (np.ndarray, list, tuple, dict, str, bytes)) or \
             hasattr(values, "__array__") or hasattr(values, "__array_interface__"):
         return values  # a DataFrame's .vertices would be a column
+    module = type(values).__module__ or ""
+    if module.split(".")[0] not in VERTICES_FROM:
+        return values
     vertices = getattr(values, "vertices", None)
     return values if vertices is None else vertices
 
 
-def _as_float(values: Any, name: str, path: Any = None) -> np.ndarray:
+def _as_float(values: Any, name: str, path: Any = None, *, vertices: bool = True) -> np.ndarray:
     """``values`` as float64, or an :class:`InputError` saying why not (a path, text, complex
     numbers), shared by :func:`check_points` and :class:`PointCloud`. An object with a
     ``.vertices`` array (a trimesh point cloud or mesh) gives its vertices. May return
@@ -35,7 +46,8 @@ def _as_float(values: Any, name: str, path: Any = None) -> np.ndarray:
         # np.asarray("bunny.ply", float) fails with "could not convert string to float"
         raise InputError(f"{name} must be a PointCloud or an (n, 3) array, got the path "
                          f"{os.fsdecode(values)!r}: read it with pcshape.read(path)", path)
-    values = _vertices_of(values)
+    if vertices:  # coordinates, not normals
+        values = _vertices_of(values)
     if np.iscomplexobj(values):
         # NumPy drops the imaginary part with only a ComplexWarning
         raise InputError(f"{name} must be real numbers, got a complex array", path)
@@ -330,7 +342,7 @@ class PointCloud:
         object.__setattr__(self, "points", pts)
         n = len(pts)
         if self.normals is not None:
-            normals = _take(self.normals, lambda v: _as_float(v, "normals", source))
+            normals = _take(self.normals, lambda v: _as_float(v, "normals", source, vertices=False))
             if normals.shape != (n, 3):
                 raise InputError(f"normals must have shape ({n}, 3), got {normals.shape}",
                                  self.source)
@@ -488,7 +500,7 @@ class PointCloud:
         else:
             n = count(n, "n")
         if seed is not None and method == "random":
-            seed = count(seed, "seed", minimum=0)
+            seed = _seed(seed)  # the one seed rule (_args.seed), as with_noise's
         total = len(self.points)
         size = None
         if n is not None and n >= total:

@@ -29,7 +29,24 @@ from typing import Callable
 
 import numpy as np
 
-from .cloud import PointCloud
+from .cloud import PointCloud, _Owned
+
+
+def _cloud(points: np.ndarray, normals: np.ndarray | None = None,
+           fields: dict[str, np.ndarray] | None = None) -> PointCloud:
+    """The generator's fresh arrays handed over to the cloud, not copied again (copying them
+    made a 1,000,000-point sphere peak at 91.6 MiB, against 61.0): only arrays that are
+    writeable, that own their memory and that share none with each other."""
+    given = [points] + ([] if normals is None else [normals]) + list((fields or {}).values())
+
+    def own(a: np.ndarray) -> object:
+        if (isinstance(a, np.ndarray) and a.flags.owndata and a.flags.writeable
+                and not any(b is not a and np.may_share_memory(a, b) for b in given)):
+            return _Owned(a)
+        return a
+
+    return PointCloud(own(points), normals=None if normals is None else own(normals),
+                      fields={k: own(v) for k, v in (fields or {}).items()})
 
 __all__ = ["sphere", "fibonacci_sphere", "torus", "fused_spheres", "ball_and_cube", "cube",
            "capped_cylinder", "mechanical_part", "square_grid", "names", "load", "describe"]
@@ -222,7 +239,7 @@ def sphere(n: int = 5000, seed: int | None = 0, *, radius: float = 1.0) -> Point
     _check_sizes(("radius", radius))
     rng = _rng(seed)
     u = _unit_vectors(_check_n(n), rng)
-    return PointCloud(radius * u, normals=u)
+    return _cloud(radius * u, normals=u)
 
 
 def fibonacci_sphere(n: int = 5000, seed: int | None = 0, *, radius: float = 1.0) -> PointCloud:
@@ -258,7 +275,7 @@ def fibonacci_sphere(n: int = 5000, seed: int | None = 0, *, radius: float = 1.0
         q, rr = np.linalg.qr(np.random.default_rng(seed).normal(size=(3, 3)))
         q = q * np.sign(np.diag(rr))
         u = u @ q.T
-    return PointCloud(radius * u, normals=u)
+    return _cloud(radius * u, normals=u)
 
 
 def torus(n: int = 5000, seed: int | None = 0, *, major: float = 1.0,
@@ -306,7 +323,7 @@ def torus(n: int = 5000, seed: int | None = 0, *, major: float = 1.0,
     ring = major + minor * np.cos(v)
     pts = np.column_stack([ring * np.cos(u), ring * np.sin(u), minor * np.sin(v)])
     nrm = np.column_stack([np.cos(v) * np.cos(u), np.cos(v) * np.sin(u), np.sin(v)])
-    return PointCloud(pts, normals=nrm)
+    return _cloud(pts, normals=nrm)
 
 
 def fused_spheres(n: int = 8000, seed: int | None = 0, *, count: int = 8,
@@ -358,7 +375,7 @@ def fused_spheres(n: int = 8000, seed: int | None = 0, *, count: int = 8,
     solids = [_sphere_solid((c - mid, 0.0, 0.0), ri, i) for i, (c, ri) in enumerate(zip(centers,
                                                                                         r))]
     pts, nrm, part, _ = _sample_union(solids, n, rng)
-    return PointCloud(pts, normals=nrm, fields={"part": part, "kind": part % 2})
+    return _cloud(pts, normals=nrm, fields={"part": part, "kind": part % 2})
 
 
 def ball_and_cube(n: int = 8000, seed: int | None = 0, *, side: float = 1.0,
@@ -404,7 +421,7 @@ def ball_and_cube(n: int = 8000, seed: int | None = 0, *, side: float = 1.0,
         solids.append(_sphere_solid(c, radius, b + 1))
     pts, nrm, part, sub = _sample_union(solids, n, rng)
     face = np.where(part == 0, sub, -1)
-    return PointCloud(pts, normals=nrm, fields={"part": part, "face": face})
+    return _cloud(pts, normals=nrm, fields={"part": part, "face": face})
 
 
 def cube(n: int = 6000, seed: int | None = 0, *, side: float = 1.0) -> PointCloud:
@@ -430,7 +447,7 @@ def cube(n: int = 6000, seed: int | None = 0, *, side: float = 1.0) -> PointClou
     rng = _rng(seed)
     h = side / 2
     pts, nrm, face = _box_solid((-h, -h, -h), (h, h, h), 0).sample(_check_n(n), rng)
-    return PointCloud(pts, normals=nrm, fields={"face": face})
+    return _cloud(pts, normals=nrm, fields={"face": face})
 
 
 def capped_cylinder(n: int = 6000, seed: int | None = 0, *, radius: float = 0.5,
@@ -459,7 +476,7 @@ def capped_cylinder(n: int = 6000, seed: int | None = 0, *, radius: float = 0.5,
     rng = _rng(seed)
     solid = _cylinder_solid(radius, -height / 2, height / 2, 0)
     pts, nrm, part = solid.sample(_check_n(n), rng)
-    return PointCloud(pts, normals=nrm, fields={"part": part})
+    return _cloud(pts, normals=nrm, fields={"part": part})
 
 
 def mechanical_part(n: int = 10000, seed: int | None = 0, *, fins: int = 4,
@@ -510,7 +527,7 @@ def mechanical_part(n: int = 10000, seed: int | None = 0, *, fins: int = 4,
                                    fin_height, label=3 + f))
     pts, nrm, label, sub = _sample_union(solids, n, rng)
     part = np.where(label == 0, sub, label)
-    return PointCloud(pts, normals=nrm, fields={"part": part})
+    return _cloud(pts, normals=nrm, fields={"part": part})
 
 
 def _rotated_box(angle: float, r0: float, r1: float, thickness: float, height: float,
@@ -559,7 +576,7 @@ def square_grid(m: int = 100, seed: int | None = 0, *, side: float = 1.0) -> Poi
     x, y = np.meshgrid(g, g, indexing="ij")
     pts = np.column_stack([x.ravel(), y.ravel(), np.zeros(m * m)])
     nrm = np.tile([0.0, 0.0, 1.0], (m * m, 1))
-    return PointCloud(pts, normals=nrm)
+    return _cloud(pts, normals=nrm)
 
 
 # ---------------------------------------------------------------------- registry
@@ -633,4 +650,8 @@ def load(name: str, n: int | None = None, seed: int | None = 0) -> PointCloud:
     cloud = func(n=default_n if n is None else n, seed=seed)
     from dataclasses import replace
 
-    return replace(cloud, source=f"builtin:{_canonical(name)}")
+    # the generator's new cloud: its arrays handed over, not copied by replace()
+    return replace(cloud, points=_Owned(cloud.points),
+                   normals=None if cloud.normals is None else _Owned(cloud.normals),
+                   fields={k: _Owned(v) for k, v in cloud.fields.items()},
+                   source=f"builtin:{_canonical(name)}")

@@ -141,10 +141,27 @@ def test_eigensystem_seed_rule():
 
 # ----------------------------------------------------------------- defect 3: .vertices
 class _Vertices:
-    """What trimesh.PointCloud / trimesh.Trimesh look like to pcshape: a .vertices array."""
+    """What trimesh.PointCloud / trimesh.Trimesh look like to pcshape: a .vertices array, on
+    an object of the trimesh package."""
 
     def __init__(self, vertices):
         self.vertices = vertices
+
+
+_Vertices.__module__ = "trimesh.points"
+
+
+def test_other_objects_vertices_are_not_taken_for_points():
+    # scipy.spatial.Voronoi's .vertices are the Voronoi vertices: PointCloud(Voronoi(P)) of
+    # 200 points was taken as a cloud of its 1,192 vertices
+    from scipy.spatial import ConvexHull, Voronoi
+
+    P = datasets.load("sphere", n=200).points
+    for obj in (Voronoi(P), ConvexHull(P)):
+        with pytest.raises(pcshape.InputError, match="points must be a numeric"):
+            pcshape.PointCloud(obj)
+    with pytest.raises(pcshape.InputError):  # normals are never read off .vertices
+        pcshape.PointCloud(P, normals=_Vertices(P))
 
 
 def test_objects_with_vertices_are_accepted():
@@ -208,3 +225,20 @@ def test_eigensystem_takes_a_mass_matrix_or_a_list():
             pcshape.eigensystem((op.stiffness, M), 6)
     with pytest.raises(ValueError, match=r"mass matrix is \(3, 3\) for a stiffness of 300"):
         pcshape.eigensystem((op.stiffness, np.eye(3)), 6)
+
+
+def test_the_built_in_shapes_hand_their_arrays_over():
+    """Since the clouds copy what they are given, the generators' fresh arrays were copied
+    once in the generator's PointCloud and again by load()'s replace(): a 1,000,000-point
+    sphere peaked at 91.6 MiB against 61.0. Peak over the memory the cloud keeps, 200,000
+    points: sphere 2.23 before, 1.56 now."""
+    import tracemalloc
+
+    tracemalloc.start()
+    try:
+        cloud = datasets.load("sphere", 200_000)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert peak < 1.8 * (cloud.points.nbytes + cloud.normals.nbytes)
+    assert not _shares(cloud.points, cloud.normals)

@@ -254,8 +254,10 @@ def test_subsample_small_requests_and_seeds():
     ({"voxel": float("nan")}, "voxel must be finite and > 0"),
     ({"voxel": 1e-300}, "voxel 1e-300 is too small for the cloud's extent"),
     ({"n": 10, "method": "grid"}, "one of voxel, farthest, random"),
-    ({"n": 10, "method": "random", "seed": -1}, "seed must be >= 0"),
-    ({"n": 10, "method": "random", "seed": "x"}, "seed must be an integer"),
+    # the one seed rule (_args.seed), as every other seed of pcshape
+    ({"n": 10, "method": "random", "seed": -1}, "seed must be a non-negative integer or None"),
+    ({"n": 10, "method": "random", "seed": "x"}, "seed must be a non-negative integer or None"),
+    ({"n": 10, "method": "random", "seed": True}, "seed must be a non-negative integer or None"),
 ])
 def test_subsample_refuses_bad_arguments(kwargs, match):
     with pytest.raises(ValueError, match=match):

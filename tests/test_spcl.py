@@ -9,6 +9,7 @@ import pytest
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
+import pcshape
 from pcshape import InputError, PointCloud, datasets, eigensystem, spcl
 from pcshape import read as pcshape_read
 from pcshape.operator.spcl import truncation_factor
@@ -579,14 +580,42 @@ def test_a_wire_is_not_widened_by_its_own_length():
     assert local_geometry(pts, 12, max_star_neighbors=48).star_size.max() <= 48
 
 
-def test_an_inconsistent_assembly_is_refused_naming_the_row():
+def test_an_inconsistent_assembly_is_refused_naming_the_row(monkeypatch):
     """One CI run got a kernel matrix with an unwritten slot (a column index
     7885630733924069222) from a fill pass that kept fewer entries than its count pass; SciPy
-    took it silently. Both assembly kernels now report each row's entries and the caller
-    refuses a disagreement."""
+    took it silently (and a product with it can crash). Both assemblies (the cell grid, the
+    KD-tree fallback) now check each row's entries and the column indices."""
+    from pcshape.operator import local
     from pcshape.operator.local import check_rows
 
-    check_rows(np.array([3, 4, 1]), np.array([3, 4, 1]))  # agreeing passes: nothing said
+    check_rows(np.array([3, 4, 1]), np.array([3, 4, 1]), np.array([0, 2, 1]), 3)
     with pytest.raises(RuntimeError, match=r"row 1 has 3 entries where its count pass found 4 "
                                            r"\(2 such row\(s\)\)"):
-        check_rows(np.array([3, 3, 2]), np.array([3, 4, 1]))
+        check_rows(np.array([3, 3, 2]), np.array([3, 4, 1]), np.array([0]), 3)
+    points = datasets.load("sphere", 400).points
+
+    fill = local._grid_fill
+
+    def garbage_fill(*args):  # the grid's fill, then one slot as the CI run had it
+        fill(*args)
+        args[-4][7] = 7885630733924069222 if args[-4].dtype == np.int64 else -5
+
+    monkeypatch.setattr(local, "_grid_fill", garbage_fill)
+    with pytest.raises(RuntimeError, match="entry 7 has the column index"):
+        spcl(points)
+    monkeypatch.undo()
+
+    assemble = local._assemble
+
+    def short_assemble(*args):  # the fallback's fill one entry short in row 5
+        indptr, indices, data, deg, found, counts = assemble(*args)
+        found = found.copy()
+        found[5] -= 1
+        return indptr, indices, data, deg, found, counts
+
+    monkeypatch.setattr(local, "_assemble", short_assemble)
+    far = np.vstack([points, [[1e9, 1e9, 1e9], [-1e9, -1e9, -1e9]]])  # no grid for these
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", pcshape.PcshapeWarning)
+        with pytest.raises(RuntimeError, match="row 5 has"):
+            spcl(far)

@@ -1099,13 +1099,14 @@ def _assemble(points, mass, rho, idx, cnt, scale, inv4t, r2):
     return indptr, indices, data, deg, found, counts
 
 
-def check_rows(found: np.ndarray, counted: np.ndarray) -> None:
-    """Refuse an assembly whose fill pass found other entries than its count pass had sized
-    the row for. The two passes test the same pairs, so they agree by construction; once, in
-    CI, a row came back with an unwritten slot (a column index 7885630733924069222, the
-    bytes of a test's name left in the heap) that SciPy took without a word and that was
-    never reproduced (docs/operator.md). Such a matrix is an error naming the row, not a
-    wrong operator."""
+def check_rows(found: np.ndarray, counted: np.ndarray, indices: np.ndarray, n: int) -> None:
+    """Refuse an assembled Ŵ whose fill pass found other entries than its count pass had
+    sized the row for, or with a column index outside 0..n−1. The two passes test the same
+    pairs, so they agree by construction; once, in CI, a row came back with an unwritten
+    slot (a column index 7885630733924069222, the bytes of a test's name left in the heap)
+    that SciPy took without a word (a product with such a matrix can crash the process) and
+    that was never reproduced (docs/operator.md). Such a matrix is an error naming the row,
+    not a wrong operator."""
     bad = np.flatnonzero(found != counted)
     if len(bad):
         i = int(bad[0])
@@ -1113,6 +1114,11 @@ def check_rows(found: np.ndarray, counted: np.ndarray) -> None:
                            f"{int(found[i])} entries where its count pass found "
                            f"{int(counted[i])} ({len(bad)} such row(s)): a fault of the compiled "
                            "kernels or of the memory; please report it with the input")
+    if len(indices) and (int(indices.min()) < 0 or int(indices.max()) >= n):
+        at = int(np.flatnonzero((indices < 0) | (indices >= n))[0])
+        raise RuntimeError(f"the kernel matrix's assembly is inconsistent: entry {at} has the "
+                           f"column index {int(indices[at])} for {n} points: a fault of the "
+                           "compiled kernels or of the memory; please report it with the input")
 
 
 def kernel_matrix(points: np.ndarray, mass: np.ndarray, idx: np.ndarray, cnt: np.ndarray,
@@ -1130,7 +1136,7 @@ def kernel_matrix(points: np.ndarray, mass: np.ndarray, idx: np.ndarray, cnt: np
                                            np.ascontiguousarray(idx, dtype=np.int64),
                                            np.ascontiguousarray(cnt, dtype=np.int64),
                                            float(scale), 1.0 / (4.0 * t), float(radius) ** 2)
-    check_rows(found, counts)
+    check_rows(found, counts, indices, n)
     L = sp.csr_matrix((data, indices, indptr), shape=(n, n))
     L.has_sorted_indices = True
     return L, deg
@@ -1477,7 +1483,7 @@ def radius_kernel_matrix(points: np.ndarray, mass: np.ndarray, *, scale: float, 
     found = np.zeros(n, dtype=np.int64)
     _grid_fill(*grid, float(scale), 1.0 / (4.0 * t), r2, slope, keep_d2, _chunks(),
                indptr, indices, data, deg, found)
-    check_rows(found, counts)
+    check_rows(found, counts, indices, n)
     L = sp.csr_matrix((data, indices, indptr), shape=(n, n))
     L.has_sorted_indices = True
     return L, deg
