@@ -311,3 +311,17 @@ def test_remove_small_segments_regroups_stored_types():
     clean = remove_small_segments(seg)[1]
     assert "types" not in clean.params and "records no request" in clean.params["types_dropped"]
     assert "types" in seg.params  # the input is left as it was
+
+
+def test_auto_types_count_round_off_as_a_tie():
+    """Exact ties alone went to fewer types: [1, 1 + 1e-15, 1 + 2e-15, 1 + 3e-15] gave 2 types
+    where [1, 1, 1, 1] gave 1, and a lattice's four symmetric corners (equal to 2e-15) gave
+    2 types, or 3 with the rows permuted."""
+    from pcshape.segmentation.types import _auto_count, clustering_balance
+
+    for values in ([1, 1, 1, 1], [1, 1 + 1e-15, 1 + 2e-15, 1 + 3e-15], [7.0, 7.0 - 4e-15]):
+        v = np.asarray(values, dtype=np.float64)
+        assert _auto_count(v, clustering_balance(v, 0.5)) == 1, values
+    # a real gap still counts, and its round-off twins do not add a type
+    v = np.array([1.0, 1.0 + 1e-15, 2.0, 2.0 + 1e-15])
+    assert _auto_count(v, clustering_balance(v, 0.5)) == 2

@@ -131,7 +131,7 @@ def group_segments(seg: Segmentation, values: Any = None, n_types: int | str | N
         raise ValueError("values has NaN or inf entries")
     balance = clustering_balance(v, alpha)
     if n_types is None or (isinstance(n_types, str) and n_types == "auto"):
-        k = int(np.argmin(balance)) + 1  # argmin returns the first: ties go to fewer types
+        k = _auto_count(v, balance)
     elif isinstance(n_types, str):
         raise ValueError(f"n_types must be an integer or 'auto', got {n_types!r}")
     else:
@@ -144,6 +144,25 @@ def group_segments(seg: Segmentation, values: Any = None, n_types: int | str | N
     point_types = np.where(labels >= 0, segment_types[np.maximum(labels, 0)], -1)
     return SegmentTypes(segment_types=segment_types, point_types=point_types.astype(np.int64),
                         n_types=k, balance=balance, values=v)
+
+
+#: values, and balances, that differ by less than this fraction of their scale are equal:
+#: round-off, the segmentation's own rule for maxima (``persistence.LEAF_RTOL``)
+BALANCE_RTOL = 1e-9
+
+
+def _auto_count(values: np.ndarray, balance: np.ndarray) -> int:
+    """The number of types at the balance's minimum, round-off counted as a tie (which goes
+    to fewer types). Exact ties alone went to fewer types, so 1e-15 decided: the four
+    symmetric corners of a 50 × 50 grid (equal to 2e-15) gave 2 types, the same grid with its
+    rows permuted 3, and peak values [1, 1 + 1e-15, 1 + 2e-15, 1 + 3e-15] gave 2 where
+    [1, 1, 1, 1] gave 1. Values equal to round-off are one type."""
+    if np.ptp(values) <= BALANCE_RTOL * float(np.abs(values).max()):
+        return 1
+    best = float(balance.min())
+    # ε(1) = Λ(1)/2, half the values' total scatter: the scale every ε(K) is measured on
+    near = balance <= best + BALANCE_RTOL * float(balance[0])
+    return int(np.flatnonzero(near)[0]) + 1
 
 
 __all__ = ["group_segments", "clustering_balance"]
