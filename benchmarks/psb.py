@@ -86,7 +86,7 @@ def run_model(model: int, args, factors: list[float]) -> dict:
     for c in factors:
         t = default_t(eig, c, modes=args.t_modes)
         if args.sweep:  # 1-RI for K = 1..sweep (cheap; lets auto-K rules be compared offline)
-            f = pcshape.hks(eig, t)
+            f = pcshape.hks(eig, t, check=False)  # segment's own default t, as the pipeline
             seg = pcshape.persistence_segmentation(None, f, n_segments=1, graph=graph)
             out["lifespans"][f"{c:g}"] = seg.diagram.lifespans.tolist()
             ris = []
