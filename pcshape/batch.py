@@ -34,6 +34,7 @@ from typing import Any, Callable, Iterator, Sequence
 
 import numpy as np
 
+from ._args import user_stacklevel
 from .errors import InputError
 
 PART_FORMAT = "pcshape.indexpart/1"
@@ -268,11 +269,11 @@ def read_labels(path: str | os.PathLike) -> dict[str, str]:
         i, name = repeats[0]
         warnings.warn(f"{path}: {len(repeats)} row(s) repeat a name with the same label (first: "
                       f"line {i}, {name!r}, as on line {line_of[name]}); the repeats are ignored",
-                      PcshapeWarning, stacklevel=2)
+                      PcshapeWarning, stacklevel=user_stacklevel())
     if wide:
         warnings.warn(f"{path}: {len(wide)} row(s) have more than two columns (first: line "
                       f"{wide[0]}); only the first two, name and label, are read",
-                      PcshapeWarning, stacklevel=2)
+                      PcshapeWarning, stacklevel=user_stacklevel())
     return labels
 
 
@@ -317,12 +318,12 @@ def _check_labels(names: list[str], labels: dict[str, str], where: str, source: 
         place = "the files given" if isinstance(source, (list, tuple)) else os.fspath(source)
         warnings.warn(f"{where}: {len(unused)} of {len(labels)} label(s) name no file of "
                       f"{place}: {shown} (a name matches with or without its folder and "
-                      "extension)", PcshapeWarning, stacklevel=3)
+                      "extension)", PcshapeWarning, stacklevel=user_stacklevel())
     if clashes:
         name, key, other = clashes[0]
         warnings.warn(f"{where}: {len(clashes)} file(s) are given two different labels (first: "
                       f"{name}, {labels[key]!r} as {key!r} and {labels[other]!r} as {other!r}); "
-                      "the most specific name's label is used", PcshapeWarning, stacklevel=3)
+                      "the most specific name's label is used", PcshapeWarning, stacklevel=user_stacklevel())
 
 
 _CODE_FINGERPRINT: str | None = None
@@ -728,7 +729,7 @@ def index_files(source: Any, db: str | os.PathLike, *, build: dict[str, Any] | N
             from .errors import PcshapeWarning
 
             warnings.warn(f"{name}: its checkpoint {parts / keys[name]}.npz is damaged "
-                          f"({found}); recomputed", PcshapeWarning, stacklevel=2)
+                          f"({found}); recomputed", PcshapeWarning, stacklevel=user_stacklevel())
             found = None
         if found is not None:
             results[name], notes[name] = found.descriptor, found.warnings
@@ -821,7 +822,7 @@ def index_files(source: Any, db: str | os.PathLike, *, build: dict[str, Any] | N
                                                                  else "")
             warnings.warn(f"{where}: {len(unlabelled)} of {len(index)} shape(s) have no label "
                           f"there and are indexed unlabelled: {shown}", PcshapeWarning,
-                          stacklevel=2)
+                          stacklevel=user_stacklevel())
     # a file described but then refused by the index counted as computed and as skipped
     computed = [n for n in computed if n in index]
     reused = [n for n in reused if n in index]
@@ -849,7 +850,7 @@ def index_files(source: Any, db: str | os.PathLike, *, build: dict[str, Any] | N
         warnings.warn(f"{os.fspath(db)}: {len(lost)} shape(s) labelled in the database it "
                       f"replaces have no label in {where}, and lose it: {shown} (without "
                       "labels, a rerun keeps the database's labels)", PcshapeWarning,
-                      stacklevel=2)
+                      stacklevel=user_stacklevel())
     if dropped:
         failed_names = {n for n, _ in failed}
         now_failed = [n for n in dropped if n in failed_names]
@@ -868,7 +869,7 @@ def index_files(source: Any, db: str | os.PathLike, *, build: dict[str, Any] | N
                        "for when the file returns")
         warnings.warn(f"{os.fspath(db)}: the new database lacks {len(dropped)} of the "
                       f"{len(previous)} shapes of the one it replaces ({'; '.join(why)})",
-                      PcshapeWarning, stacklevel=2)
+                      PcshapeWarning, stacklevel=user_stacklevel())
     # every label known by name: those of the database replaced, then this run's
     store = {**stored_labels, **old_labels}
     found = [n for n, _ in files] if labels is not None else []
@@ -977,7 +978,7 @@ def _show_worker_warnings(names: list[str], notes: dict[str, tuple[str, ...]]) -
         if others:
             shown = ", ".join(others[:3]) + (", ..." if len(others) > 3 else "")
             text += f" (likewise {len(others)} other file{'s' if len(others) > 1 else ''}: {shown})"
-        warnings.warn(f"{name}: {text}", PcshapeWarning, stacklevel=3)
+        warnings.warn(f"{name}: {text}", PcshapeWarning, stacklevel=user_stacklevel())
 
 
 def _nothing_described(source, db, files, failed, not_input, previous, report) -> Exception:

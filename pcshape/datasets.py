@@ -29,6 +29,7 @@ from typing import Callable
 
 import numpy as np
 
+from ._args import user_stacklevel
 from .cloud import PointCloud, _Owned
 
 
@@ -310,7 +311,7 @@ def torus(n: int = 5000, seed: int | None = 0, *, major: float = 1.0,
 
         warnings.warn(f"torus with minor={minor!r} >= major={major!r}: the tube reaches the "
                       "z axis, so the surface intersects itself (a spindle or horn torus)",
-                      PcshapeWarning, stacklevel=2)
+                      PcshapeWarning, stacklevel=user_stacklevel())
     vs = []
     have = 0
     while have < n:

@@ -22,6 +22,8 @@ from typing import Any, Iterator, Literal, Sequence
 
 import numpy as np
 
+from ._args import user_stacklevel
+
 # Rows per block when contracting (n, k) eigenvectors: bounds temporaries to ~block·k·8 bytes.
 _BLOCK = 16384
 
@@ -235,7 +237,7 @@ def hks(eig: Any, t: float | Sequence[float] | np.ndarray, *,
 
             more = f" (and {flagged - 3} more times)" if flagged > 3 else ""
             warnings.warn("hks: " + "; ".join(messages[:3]) + more, PcshapeWarning,
-                          stacklevel=2)
+                          stacklevel=user_stacklevel())
     return out
 
 
@@ -366,7 +368,7 @@ def hks_times(eig: Any, n: int = 15) -> np.ndarray:
         warnings.warn(f"hks_times: the eigensystem has {len(nz)} non-zero eigenvalue(s), all "
                       f"{lo:.6g}, so its range of diffusion times is the single t = "
                       f"{c / lo:.6g}: returning 1 time instead of {n} (compute more "
-                      "eigenpairs, k, for a range)", PcshapeWarning, stacklevel=2)
+                      "eigenpairs, k, for a range)", PcshapeWarning, stacklevel=user_stacklevel())
         return np.array([c / lo])
     return np.geomspace(c / hi, c / lo, n)
 
@@ -633,7 +635,7 @@ def gps(eig: Any, k: int | None = None) -> np.ndarray:
 
             warnings.warn(f"gps: k={k} non-zero modes asked of an eigensystem with {len(nz)}; "
                           f"using {len(nz)} (compute more eigenpairs for more)", PcshapeWarning,
-                          stacklevel=2)
+                          stacklevel=user_stacklevel())
         if k < len(nz):
             a, b = float(values[nz[k - 1]]), float(values[nz[k]])
             if b - a <= GPS_CLUSTER_RTOL * b:
@@ -647,7 +649,7 @@ def gps(eig: Any, k: int | None = None) -> np.ndarray:
                               f"eigenvalues {k} and {k + 1}, {a:.6g} and {b:.6g}, are equal to "
                               f"{GPS_CLUSTER_RTOL:g} relative): the GPS then depends on the solver's arbitrary basis "
                               "of that eigenspace, distances too; use a k that includes or "
-                              "leaves out the whole cluster", PcshapeWarning, stacklevel=2)
+                              "leaves out the whole cluster", PcshapeWarning, stacklevel=user_stacklevel())
         nz = nz[:k]
     return _finite_result(vectors[:, nz] / np.sqrt(values[nz])[None, :], vectors, "gps",
                           "the GPS")

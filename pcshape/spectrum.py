@@ -18,7 +18,7 @@ from typing import Any, Callable, Literal
 import numpy as np
 import scipy.sparse as sp
 
-from ._args import count
+from ._args import count, user_stacklevel
 from .errors import PcshapeWarning
 
 FORMAT = "pcshape.eigensystem/1"
@@ -261,7 +261,7 @@ def _matrices(op: Any) -> tuple[sp.csr_matrix, np.ndarray]:
         # symmetric part is the paper's own symmetrisation step, Ŵ = (W + Wᵀ)/2
         warnings.warn(f"the stiffness is not symmetric (max |L - Lᵀ| = {asymmetry:.3g}, e.g. the "
                       "PCDL, whose rows use their own tangent planes): the eigenpairs are those "
-                      "of its symmetric part (L + Lᵀ)/2", PcshapeWarning, stacklevel=3)
+                      "of its symmetric part (L + Lᵀ)/2", PcshapeWarning, stacklevel=user_stacklevel())
         L = ((L + L.T) * 0.5).tocsr()
     return L, mass
 
@@ -383,7 +383,7 @@ def eigensystem(op: Any, k: int = 300, *, method: Literal["exact", "fast"] = "ex
                         f"options, got {fast_options!r}")
     if k > n:
         warnings.warn(f"k={k} eigenpairs asked of a {n}-point cloud; using k={n}",
-                      PcshapeWarning, stacklevel=2)
+                      PcshapeWarning, stacklevel=user_stacklevel())
         k = n
     solver_auto = solver == "auto"  # then chosen again per component, by its own count
     if solver == "auto":
@@ -444,7 +444,7 @@ def eigensystem(op: Any, k: int = 300, *, method: Literal["exact", "fast"] = "ex
                 return cached
             except InputError as exc:
                 warnings.warn(f"ignoring a bad cache file ({exc}); recomputing",
-                              PcshapeWarning, stacklevel=2)
+                              PcshapeWarning, stacklevel=user_stacklevel())
 
     t0 = time.perf_counter()
     info: dict[str, Any] = {}
@@ -487,7 +487,7 @@ def eigensystem(op: Any, k: int = 300, *, method: Literal["exact", "fast"] = "ex
             warnings.warn(f"the operator is not positive semi-definite (L - σM is indefinite at "
                           f"σ = {s:.3g}; lowest eigenvalue {float(np.min(vals)):.3g}): solved "
                           f"with σ = {info['sigma']:.3g} below its spectrum", PcshapeWarning,
-                          stacklevel=2)
+                          stacklevel=user_stacklevel())
     else:
         from .solvers import fast_subspace
 
@@ -546,7 +546,7 @@ def eigensystem(op: Any, k: int = 300, *, method: Literal["exact", "fast"] = "ex
             result.save(path, key=key)
         except OSError as exc:
             warnings.warn(f"could not write the eigensystem cache {path}: {exc}",
-                          PcshapeWarning, stacklevel=2)
+                          PcshapeWarning, stacklevel=user_stacklevel())
     return result
 
 
@@ -611,7 +611,7 @@ def _warn_components(L: sp.csr_matrix, k: int) -> tuple[int, np.ndarray | None]:
                 "than the number of components" if k <= n_comp else "")
         warnings.warn(f"the operator's graph has {n_comp} connected components (sizes {shown}): "
                       f"the spectrum has one zero eigenvalue per component{more}",
-                      PcshapeWarning, stacklevel=3)
+                      PcshapeWarning, stacklevel=user_stacklevel())
         return int(n_comp), labels
     return 1, None
 

@@ -52,6 +52,8 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components, dijkstra
 
+from .._args import user_stacklevel
+
 
 # ----------------------------------------------------------------------------- mesh helpers
 def _mesh_arrays(mesh: Any) -> tuple[np.ndarray, np.ndarray]:
@@ -412,7 +414,7 @@ def _unlabelled_resolved(f: np.ndarray, labels: Any, what: str) -> np.ndarray:
     warnings.warn(f"{what}: {int(free.sum())} of {len(lab)} faces are unlabelled (-1); "
                   f"{int(free.sum() - rest.sum())} took an adjacent face's label"
                   + (f", {int(rest.sum())} in parts of the mesh with no label at all are one "
-                     "segment per part" if rest.any() else ""), PcshapeWarning, stacklevel=3)
+                     "segment per part" if rest.any() else ""), PcshapeWarning, stacklevel=user_stacklevel())
     return lab
 
 

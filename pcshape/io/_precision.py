@@ -15,6 +15,7 @@ import warnings
 
 import numpy as np
 
+from .._args import user_stacklevel
 from ..cloud import nearest_distinct_distances
 from ..errors import PcshapeWarning
 
@@ -204,5 +205,5 @@ def check_resolution(points: np.ndarray, dtype: np.dtype | None,
         f"quantised and eigenvalues and segments will be off; store the coordinates "
         + ("with more digits (e.g. %.17g)" if text else "as float64")
         + ", or relative to an offset near the cloud (e.g. minus its centre)",
-        PcshapeWarning, stacklevel=3)
+        PcshapeWarning, stacklevel=user_stacklevel())
     return float(ratio[axis])

@@ -21,6 +21,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
+from .._args import user_stacklevel
 from ..errors import InputError, PcshapeWarning
 from . import LaplaceOperator
 from .local import (FRAME_NEIGHBORS, _chunks, coarse_spacings, core_extent, duplicate_groups,
@@ -477,7 +478,7 @@ def _geometry(pts: np.ndarray, n_neighbors: int, source: str | None, area: str =
     if bad:
         a[~positive] = 1e-3 * float(np.median(a[positive]))
         warnings.warn(f"{bad} point(s) have degenerate neighbourhoods with no local area; "
-                      f"they get 1e-3 x the median area", PcshapeWarning, stacklevel=3)
+                      f"they get 1e-3 x the median area", PcshapeWarning, stacklevel=user_stacklevel())
     epsilon = math.sqrt(sampling_area(a / 3.0))
     if distinct:
         return _Geometry(areas=a, mass=a / 3.0, normals=geo.normals, neighbors=geo.neighbors,
@@ -621,13 +622,13 @@ def spcl(cloud: Any, *, n_neighbors: int = N_NEIGHBORS, kernel_width: float = KE
                 warnings.warn(f"anisotropic sampling: the spacing across its sparse direction "
                               f"({coarse:.3g}) is too wide for the Gaussian quadrature at "
                               f"{widened} point(s) of the local kernel; widening their sqrt(t) "
-                              f"to {floor:.3g}", PcshapeWarning, stacklevel=2)
+                              f"to {floor:.3g}", PcshapeWarning, stacklevel=user_stacklevel())
         elif floor > math.sqrt(t):
             warnings.warn(f"anisotropic sampling: the spacing across its sparse direction "
                           f"({coarse:.3g}) is {coarse / epsilon:.2g} x epsilon, too wide for the "
                           f"Gaussian quadrature at sqrt(t) = {math.sqrt(t):.3g}; widening sqrt(t) "
                           f"to {floor:.3g} (kernel_width {floor / epsilon:.3g})",
-                          PcshapeWarning, stacklevel=2)
+                          PcshapeWarning, stacklevel=user_stacklevel())
             t = floor ** 2
     radius = cutoff * math.sqrt(t)
     scale = 1.0 / (4.0 * math.pi * t * t)
@@ -646,7 +647,7 @@ def spcl(cloud: Any, *, n_neighbors: int = N_NEIGHBORS, kernel_width: float = KE
                  f"({radius:.3g} x sqrt(rho_i rho_j), the local kernel's)")
         warnings.warn(f"{isolated} point(s) have no neighbour within the kernel's cut-off "
                       f"{reach}; each is its own connected component",
-                      PcshapeWarning, stacklevel=2)
+                      PcshapeWarning, stacklevel=user_stacklevel())
     params = {"method": "spcl", "n_neighbors": int(n_neighbors), "kernel_width": float(kernel_width),
               "cutoff": float(cutoff), "epsilon": float(epsilon),
               "epsilon_given": epsilon_given, "t": t,

@@ -27,7 +27,7 @@ import numpy as np
 import scipy.sparse as sp
 from .._numba import njit, prange
 
-from .._args import expect, is_real, positive
+from .._args import expect, is_real, positive, user_stacklevel
 from ..errors import PcshapeWarning
 from ..graph import _kmeans_1d, _knn_length_graph, _nearest_seed_labels, distinct_points
 from . import EDGE_ANGLE, EDGE_RADIUS, Segmentation  # noqa: F401  (edge defaults live there)
@@ -637,7 +637,7 @@ def _segment_by_curvature(op: Any, *, n_segments: int | None, edge_angle: float,
         why = ("regions that are not adjacent are never merged" if r > int(n_segments)
                else "the cloud gives no more regions")
         warnings.warn(f"{n_segments} segment{'s' * (int(n_segments) != 1)} asked; curvature "
-                      f"segmentation gives {r} ({why})", PcshapeWarning, stacklevel=3)
+                      f"segmentation gives {r} ({why})", PcshapeWarning, stacklevel=user_stacklevel())
     mean_curv = np.bincount(labels, weights=curv, minlength=r) / np.bincount(labels, minlength=r)
     # the flattest point; equal curvatures (flat faces) by position, not by row order
     order = np.lexsort((position, curv, labels))

@@ -32,6 +32,7 @@ from typing import Any, Callable, Iterator
 
 import numpy as np
 
+from .._args import user_stacklevel
 from ..cloud import lexicographic_order
 from ..graph import propagate_labels  # noqa: F401  (public here too, where it began)
 from . import Segmentation
@@ -365,7 +366,7 @@ def _warn_one_region(eig: Any, t: float, dissipator: bool) -> None:
             "the KLD test cannot tell from uniform)" if dissipator else "")
     warnings.warn(f"heat walk: one accumulator region formed at t = {t:.3g}{scale}: t is too "
                   f"large for this shape's features (or the walk has too few points){tail}",
-                  PcshapeWarning, stacklevel=3)
+                  PcshapeWarning, stacklevel=user_stacklevel())
 
 
 def _flows_and_noise(scaled: np.ndarray, vectors: np.ndarray, s1: np.ndarray,
@@ -825,7 +826,7 @@ def heat_walk(eig: Any, t: float | None, *, max_iter: int = 100, dissipator: boo
                           f"({held} of {len(labels)} points) have a mean heat distribution "
                           f"within the sampling level {uniform_level:.2g} of uniform heat at "
                           f"t = {float(t):.3g}, so they give no dissipator (t is too large "
-                          "for them)", PcshapeWarning, stacklevel=2)
+                          "for them)", PcshapeWarning, stacklevel=user_stacklevel())
         is_diss[exemplars] = False  # an exemplar represents its region by definition
         if is_diss.any():
             # drop regions the dissipator emptied; renumber the rest in exemplar order

@@ -28,7 +28,7 @@ import numpy as np
 import scipy.sparse as sp
 from .._numba import njit
 
-from .._args import per_point
+from .._args import per_point, user_stacklevel
 from ..errors import PcshapeWarning
 from . import PersistenceDiagram, Segmentation
 
@@ -173,7 +173,7 @@ def _as_graph(graph: Any, n_values: int) -> sp.csr_matrix:
     if (pattern != pattern.T).nnz:
         warnings.warn("graph is not symmetric: using its symmetrised pattern (an edge where "
                       "either direction has one), as neighbor_graph builds it", PcshapeWarning,
-                      stacklevel=3)
+                      stacklevel=user_stacklevel())
         pattern = pattern.maximum(pattern.T).tocsr()
     return pattern
 
@@ -339,7 +339,7 @@ def persistence_segmentation(op: Any, f: Any, *, tau: float | str | None = None,
                        f"f has {len(peaks)} local maxima" if got < n_segments and
                        got == len(peaks) else "lifespans tie at the cut")
                 warnings.warn(f"{n_segments} segment{'s' * (n_segments != 1)} asked, {got} "
-                              f"given: {why}", PcshapeWarning, stacklevel=2)
+                              f"given: {why}", PcshapeWarning, stacklevel=user_stacklevel())
         else:
             tau_used = _check_tau(tau)
     rule_code = 0 if rule == "persistence" else 1

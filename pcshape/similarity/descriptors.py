@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from .._args import check_same_operator, count, expect, is_real, positive
+from .._args import check_same_operator, count, expect, is_real, positive, user_stacklevel
 
 FEATURE_VECTOR = "feature_vector"
 SHAPEDNA = "shapedna"
@@ -560,7 +560,7 @@ def shapedna(eig: Any, *, k: int = 50, op: Any = None) -> Descriptor:
             nonzero_modes(eig)) else ""
         warnings.warn(f"shapedna: k={k} non-zero eigenvalues asked of an eigensystem with "
                       f"{len(nonzero)}{own}; using {len(nonzero)} (compute more eigenpairs "
-                      "for more)", PcshapeWarning, stacklevel=2)
+                      "for more)", PcshapeWarning, stacklevel=user_stacklevel())
         k = len(nonzero)
     i = np.arange(1, k + 1)
     dna = nonzero[:k] * area / (4.0 * np.pi * i)

@@ -8,6 +8,7 @@ from typing import Any, Iterable
 
 import numpy as np
 
+from .._args import user_stacklevel
 from ..errors import InputError
 from .descriptors import KINDS, Descriptor, FeatureVector, _plain, distance_function
 
@@ -215,7 +216,7 @@ class ShapeIndex:
             warnings.warn(f"{where}this index was built by another version of pcshape (code {self.code}, "
                           f"this one {code_fingerprint()}): the query is described by this one, "
                           "so distances may not compare like with like; rebuild it with "
-                          "'pcshape index'", PcshapeWarning, stacklevel=2)
+                          "'pcshape index'", PcshapeWarning, stacklevel=user_stacklevel())
 
     def distance_matrix(self) -> np.ndarray:
         """All pairwise distances, ``(n, n)``, symmetric with a zero diagonal."""
