@@ -13,6 +13,7 @@ Usage::
 """
 from __future__ import annotations
 
+import argparse
 import warnings
 
 import numpy as np
@@ -37,6 +38,8 @@ def describe(labels: np.ndarray, part: np.ndarray) -> tuple[int, float, list[flo
 
 
 def main() -> None:
+    # no options: --help says what the script measures (it ran the whole benchmark)
+    argparse.ArgumentParser(description=__doc__.strip().splitlines()[0]).parse_args()
     warnings.simplefilter("ignore")
     cloud = datasets.fused_spheres(n=4000).normalized()
     part = cloud.fields["part"]

@@ -278,8 +278,9 @@ def main(argv: list[str] | None = None) -> int:
                     help="with --held-out: SPCL settings to show beside the defaults")
     args = ap.parse_args(argv)
     if not ARMADILLO.exists():
-        print(f"shared data absent: {ARMADILLO}")
-        return 0
+        # a benchmark fails loudly without its data (../shared/data/README); tests skip
+        print(f"shared data absent: {ARMADILLO}", file=sys.stderr)
+        return 1
     if args.held_out:
         held_out(args.n, args.t, 300, _settings(args.compare))
         return 0

@@ -199,8 +199,9 @@ def main(argv: list[str] | None = None) -> int:
         return 0
 
     if not ARMADILLO.exists():
-        print(f"skipped: {ARMADILLO} not found (the shared data folder is absent)")
-        return 0
+        # a benchmark fails loudly without its data (../shared/data/README); tests skip
+        print(f"shared data absent: {ARMADILLO}", file=sys.stderr)
+        return 1
     rows = FULL_ROWS
     if args.quick:
         rows = QUICK_ROWS

@@ -34,8 +34,9 @@ def main(argv: list[str] | None = None) -> int:
     for name in args.scans:
         path = SCANS / name
         if not path.exists():
-            print(f"{name}: absent ({path})")
-            continue
+            # a benchmark fails loudly without its data (../shared/data/README)
+            print(f"shared data absent: {path}", file=sys.stderr)
+            return 1
         clean = pcshape.read(path).normalized()
         clouds = [clean] + [clean.with_noise(args.noise, seed=s) for s in (1, 2)]
         for bandwidth in ("global", "auto"):

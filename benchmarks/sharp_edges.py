@@ -44,8 +44,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seeds", type=int, default=3)
     args = ap.parse_args(argv)
     if not FANDISK.exists():
-        print(f"shared data absent: {FANDISK}")
-        return 0
+        # a benchmark fails loudly without its data (../shared/data/README); tests skip
+        print(f"shared data absent: {FANDISK}", file=sys.stderr)
+        return 1
     mesh = pcshape.read_mesh(FANDISK)
     print(f"fandisk, {args.n} area samples, SPCL; truth: dihedral > 30°")
     print(f"{'seed':>4}  {'settings':<34} {'flagged':>7} {'precision':>9} {'recall':>7} "

@@ -23,6 +23,7 @@ beside one stray point at 1e7 (its ρ at the clip, yet it pairs with nothing).
 """
 from __future__ import annotations
 
+import argparse
 import time
 import warnings
 
@@ -62,6 +63,8 @@ def gradient_sphere(n: int, rate: float, rng: np.random.Generator) -> np.ndarray
 
 
 def main() -> None:
+    # no options: --help says what the script measures (it ran the whole benchmark)
+    argparse.ArgumentParser(description=__doc__.strip().splitlines()[0]).parse_args()
     warnings.simplefilter("ignore")
     clouds = {"even": random_sphere(N, np.random.default_rng(1)),
               "4:1": uneven_sphere(N, 0.8, np.random.default_rng(0)),

@@ -106,8 +106,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args(argv)
     if not MODELS.exists():
-        print(f"shared data absent: {MODELS}")
-        return 0
+        # a benchmark fails loudly without its data (../shared/data/README); tests skip
+        print(f"shared data absent: {MODELS}", file=sys.stderr)
+        return 1
     warnings.simplefilter("ignore")
     print(f"{args.n} samples, density r : 1 along the longest axis; against the mesh's "
           f"cotangent Laplacian: |λ_j/λ_j(mesh) - 1| over j = 1..{JMAX}, HKS t = {args.t} "

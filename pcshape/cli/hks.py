@@ -11,7 +11,7 @@ HELP = "heat kernel signature: SPCL operator, eigensystem, HKS per point, writte
 EXAMPLE = """\
 pcshape hks bunny.ply -k 300 --times 15 -o bunny-hks.ply
     # 15 log-spaced t from 4 ln10/λ_max to 4 ln10/λ_1; properties hks_t…, coloured by the first
-pcshape hks armadillo.obj -t 0.001 0.01 0.1 -o armadillo-hks.ply --save-eig armadillo-eig.npz
+pcshape hks armadillo.obj -t 0.002 0.01 0.1 -o armadillo-hks.ply --save-eig armadillo-eig.npz
     # the paper's t values (cloud scaled into the unit box first); keeps the eigensystem
 pcshape hks kinect-frame.pcd --subsample 30000 -o frame-hks.ply
     # solved on a 30,000-point voxel subsample, interpolated to every point of the frame

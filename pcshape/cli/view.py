@@ -7,8 +7,8 @@ from ._common import Stages, check_output_path, parse_positive_int
 
 HELP = "write a self-contained HTML viewer (orbit, zoom, every per-point field, point picking)"
 EXAMPLE = """\
-pcshape hks armadillo.obj -t 0.001 0.01 0.1 -o arm-hks.ply
-pcshape view arm-hks.ply -o arm.html       # a menu of hks_t0.001, hks_t0.01, hks_t0.1, colours
+pcshape hks armadillo.obj -t 0.002 0.01 0.1 -o arm-hks.ply
+pcshape view arm-hks.ply -o arm.html       # a menu of hks_t0.002, hks_t0.01, hks_t0.1, colours
 pcshape view seg-out/ -o seg.html          # a folder: its PLYs + labels.txt, other tables
     # open arm.html in any browser, no network needed; arm.html#field=hks_t0.01 opens that field
 """
