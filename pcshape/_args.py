@@ -92,6 +92,12 @@ def seed(value: Any, name: str = "seed") -> int | None:
     else was passed to NumPy, whose SeedSequence error did not say which argument it was."""
     if value is None:
         return None
+    if isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_)):
+        # any size: NumPy takes seeds wider than int64 (a SeedSequence's 128-bit entropy),
+        # where np.isfinite of such an int was a TypeError
+        if value < 0:
+            raise ValueError(f"{name} must be a non-negative integer or None, got {value!r}")
+        return int(value)
     if not is_real(value) or not np.isfinite(value) or int(value) != value or value < 0:
         raise ValueError(f"{name} must be a non-negative integer or None, got {value!r}")
     return int(value)

@@ -242,3 +242,15 @@ def test_the_built_in_shapes_hand_their_arrays_over():
         tracemalloc.stop()
     assert peak < 1.8 * (cloud.points.nbytes + cloud.normals.nbytes)
     assert not _shares(cloud.points, cloud.normals)
+
+
+def test_seeds_wider_than_int64_are_accepted():
+    # np.random.default_rng takes them (a SeedSequence's 128-bit entropy); the one seed rule
+    # called np.isfinite on such a Python int: a TypeError from NumPy naming no argument
+    import numpy.random
+
+    wide = numpy.random.SeedSequence(7).entropy
+    cloud = datasets.load("sphere", n=200)
+    a = cloud.subsample(10, method="random", seed=wide)
+    assert np.array_equal(a.index, cloud.subsample(10, method="random", seed=wide).index)
+    assert cloud.with_noise(0.1, seed=2 ** 64).points.shape == (200, 3)

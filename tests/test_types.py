@@ -325,3 +325,8 @@ def test_auto_types_count_round_off_as_a_tie():
     # a real gap still counts, and its round-off twins do not add a type
     v = np.array([1.0, 1.0 + 1e-15, 2.0, 2.0 + 1e-15])
     assert _auto_count(v, clustering_balance(v, 0.5)) == 2
+    # nor does an offset hide it (the balance is offset invariant; at a 1e-9 rule of "equal
+    # values", [0, 1, 0, 1] + 1.7e9 was one type)
+    for offset in (1e6, 1.7e9, -1e9):
+        v = np.array([0.0, 1.0, 0.0, 1.0]) + offset
+        assert _auto_count(v, clustering_balance(v, 0.5)) == 2, offset

@@ -146,9 +146,15 @@ def group_segments(seg: Segmentation, values: Any = None, n_types: int | str | N
                         n_types=k, balance=balance, values=v)
 
 
-#: values, and balances, that differ by less than this fraction of their scale are equal:
-#: round-off, the segmentation's own rule for maxima (``persistence.LEAF_RTOL``)
+#: balances within this fraction of ε(1) of the minimum tie (the segmentation's own
+#: round-off rule for maxima, ``persistence.LEAF_RTOL``)
 BALANCE_RTOL = 1e-9
+
+#: segment values that all agree to this fraction of their size are one type: round-off
+#: (the HKS of one cloud in another row order agrees to 1e-13). A spread measured against
+#: the size is not offset invariant, so it must stay far below any real spread: at 1e-9,
+#: values [0, 1, 0, 1] + 1.7e9 were one type
+VALUES_RTOL = 1e-12
 
 
 def _auto_count(values: np.ndarray, balance: np.ndarray) -> int:
@@ -156,8 +162,8 @@ def _auto_count(values: np.ndarray, balance: np.ndarray) -> int:
     to fewer types). Exact ties alone went to fewer types, so 1e-15 decided: the four
     symmetric corners of a 50 × 50 grid (equal to 2e-15) gave 2 types, the same grid with its
     rows permuted 3, and peak values [1, 1 + 1e-15, 1 + 2e-15, 1 + 3e-15] gave 2 where
-    [1, 1, 1, 1] gave 1. Values equal to round-off are one type."""
-    if np.ptp(values) <= BALANCE_RTOL * float(np.abs(values).max()):
+    [1, 1, 1, 1] gave 1. Values equal to round-off (:data:`VALUES_RTOL`) are one type."""
+    if np.ptp(values) <= VALUES_RTOL * float(np.abs(values).max()):
         return 1
     best = float(balance.min())
     # ε(1) = Λ(1)/2, half the values' total scatter: the scale every ε(K) is measured on
