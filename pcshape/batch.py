@@ -323,7 +323,8 @@ def _check_labels(names: list[str], labels: dict[str, str], where: str, source: 
         name, key, other = clashes[0]
         warnings.warn(f"{where}: {len(clashes)} file(s) are given two different labels (first: "
                       f"{name}, {labels[key]!r} as {key!r} and {labels[other]!r} as {other!r}); "
-                      "the most specific name's label is used", PcshapeWarning, stacklevel=user_stacklevel())
+                      "the most specific name's label is used", PcshapeWarning,
+                      stacklevel=user_stacklevel())
 
 
 _CODE_FINGERPRINT: str | None = None

@@ -649,7 +649,8 @@ def gps(eig: Any, k: int | None = None) -> np.ndarray:
                               f"eigenvalues {k} and {k + 1}, {a:.6g} and {b:.6g}, are equal to "
                               f"{GPS_CLUSTER_RTOL:g} relative): the GPS then depends on the solver's arbitrary basis "
                               "of that eigenspace, distances too; use a k that includes or "
-                              "leaves out the whole cluster", PcshapeWarning, stacklevel=user_stacklevel())
+                              "leaves out the whole cluster", PcshapeWarning,
+                              stacklevel=user_stacklevel())
         nz = nz[:k]
     return _finite_result(vectors[:, nz] / np.sqrt(values[nz])[None, :], vectors, "gps",
                           "the GPS")

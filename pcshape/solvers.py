@@ -1269,7 +1269,8 @@ def fast_subspace(op: Any, L: sp.csr_matrix, mass: np.ndarray, k: int, *,
                f"{FAST_MAX_RESIDUAL})")
         warnings.warn(
             "method='fast': subsamples of " + ", ".join(f"{m}" for m, _ in tried)
-            + f" of {n} points {why}; solved exactly instead", PcshapeWarning, stacklevel=user_stacklevel())
+            + f" of {n} points {why}; solved exactly instead", PcshapeWarning,
+            stacklevel=user_stacklevel())
         mass_in = np.asarray(mass_input, dtype=np.float64)
         L_in = sp.csr_matrix(L_input)
         vals, vecs, exact_info = shift_invert(L_in, mass_in, k, sigma=default_shift(L_in, mass_in),

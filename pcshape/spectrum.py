@@ -261,7 +261,8 @@ def _matrices(op: Any) -> tuple[sp.csr_matrix, np.ndarray]:
         # symmetric part is the paper's own symmetrisation step, Ŵ = (W + Wᵀ)/2
         warnings.warn(f"the stiffness is not symmetric (max |L - Lᵀ| = {asymmetry:.3g}, e.g. the "
                       "PCDL, whose rows use their own tangent planes): the eigenpairs are those "
-                      "of its symmetric part (L + Lᵀ)/2", PcshapeWarning, stacklevel=user_stacklevel())
+                      "of its symmetric part (L + Lᵀ)/2", PcshapeWarning,
+                      stacklevel=user_stacklevel())
         L = ((L + L.T) * 0.5).tocsr()
     return L, mass
 

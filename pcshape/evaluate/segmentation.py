@@ -414,7 +414,8 @@ def _unlabelled_resolved(f: np.ndarray, labels: Any, what: str) -> np.ndarray:
     warnings.warn(f"{what}: {int(free.sum())} of {len(lab)} faces are unlabelled (-1); "
                   f"{int(free.sum() - rest.sum())} took an adjacent face's label"
                   + (f", {int(rest.sum())} in parts of the mesh with no label at all are one "
-                     "segment per part" if rest.any() else ""), PcshapeWarning, stacklevel=user_stacklevel())
+                     "segment per part" if rest.any() else ""), PcshapeWarning,
+                     stacklevel=user_stacklevel())
     return lab
 
 

@@ -478,7 +478,8 @@ def _geometry(pts: np.ndarray, n_neighbors: int, source: str | None, area: str =
     if bad:
         a[~positive] = 1e-3 * float(np.median(a[positive]))
         warnings.warn(f"{bad} point(s) have degenerate neighbourhoods with no local area; "
-                      f"they get 1e-3 x the median area", PcshapeWarning, stacklevel=user_stacklevel())
+                      f"they get 1e-3 x the median area", PcshapeWarning,
+                      stacklevel=user_stacklevel())
     epsilon = math.sqrt(sampling_area(a / 3.0))
     if distinct:
         return _Geometry(areas=a, mass=a / 3.0, normals=geo.normals, neighbors=geo.neighbors,

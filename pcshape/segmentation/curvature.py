@@ -637,7 +637,8 @@ def _segment_by_curvature(op: Any, *, n_segments: int | None, edge_angle: float,
         why = ("regions that are not adjacent are never merged" if r > int(n_segments)
                else "the cloud gives no more regions")
         warnings.warn(f"{n_segments} segment{'s' * (int(n_segments) != 1)} asked; curvature "
-                      f"segmentation gives {r} ({why})", PcshapeWarning, stacklevel=user_stacklevel())
+                      f"segmentation gives {r} ({why})", PcshapeWarning,
+                      stacklevel=user_stacklevel())
     mean_curv = np.bincount(labels, weights=curv, minlength=r) / np.bincount(labels, minlength=r)
     # the flattest point; equal curvatures (flat faces) by position, not by row order
     order = np.lexsort((position, curv, labels))

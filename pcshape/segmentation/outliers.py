@@ -84,7 +84,8 @@ def remove_small_segments(seg: Segmentation, min_fraction: float = 0.01
         # the result is what was asked, but it is easily taken for a segmentation
         warnings.warn(f"min_fraction={min_fraction:g} drops every segment: each of the "
                       f"{seg.n_segments} never merged and holds under {min_fraction * n:g} of "
-                      f"the {n} points, so no point keeps a label", PcshapeWarning, stacklevel=user_stacklevel())
+                      f"the {n} points, so no point keeps a label", PcshapeWarning,
+                      stacklevel=user_stacklevel())
     new_id = np.full(seg.n_segments, -1, dtype=np.int64)
     new_id[keep_seg] = np.arange(int(keep_seg.sum()))
     new_labels = np.where(labels >= 0, new_id[np.maximum(labels, 0)], -1)
