@@ -130,3 +130,17 @@ def test_pcdl_numpy_scalars_give_the_same_operator():
     ref, same = pcdl(x), pcdl(x, kernel_width=np.float64(1.0), cutoff=np.float64(4.5),
                               n_neighbors=np.int32(12), truncation_correction=np.bool_(True))
     assert (ref.stiffness != same.stiffness).nnz == 0 and np.array_equal(ref.mass, same.mass)
+
+
+def test_the_pcdl_does_not_depend_on_the_row_order():
+    """All rows are triangulated in one Qhull call; their tiles were placed by row index, so a
+    permuted cloud triangulated another input: 1,100 of a 3,000-point fused_spheres' rows
+    changed, by up to 3.2 % of the largest entry (now 0, to 4e-16)."""
+    import scipy.sparse as sp
+
+    pts = datasets.load("fused_spheres", 1500).points
+    perm = np.random.default_rng(0).permutation(len(pts))
+    a = pcdl(pts).stiffness
+    b = pcdl(pts[perm]).stiffness
+    P = sp.csr_matrix((np.ones(len(pts)), (np.arange(len(pts)), perm)), shape=a.shape)
+    assert abs(a - P.T @ b @ P).max() <= 1e-12 * abs(a).max()

@@ -19,6 +19,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.spatial import Delaunay
 
+from ..cloud import lexicographic_order
 from . import LaplaceOperator
 from .spcl import (CUTOFF, KERNEL_WIDTH, N_NEIGHBORS, _as_points, _check_kernel_arguments,
                    _check_kernel_range, _geometry, kernel_pairs, truncation_factor)
@@ -127,7 +128,16 @@ def pcdl(cloud: Any, *, n_neighbors: int = N_NEIGHBORS, kernel_width: float = KE
     order = np.lexsort((cols, rows))
     rows, cols = rows[order], cols[order]
     uv = np.einsum("md,mcd->mc", pts[cols] - pts[rows], geo.tangents[rows])
-    w_area = row_triangulation_weights(uv, rows, n)
+    # one Qhull call over all the rows' tiles: its input in an order of the points, not of
+    # the rows (each row's tile by its point's lexicographic rank, a tile's points by their
+    # tangent-plane coordinates), so that a permuted cloud triangulates the same input.
+    # Tiled by row index, 1,100 of a 3,000-point fused_spheres' rows changed under a
+    # permutation, by up to 3.2 % of the largest entry
+    rank = np.empty(n, dtype=np.int64)
+    rank[lexicographic_order(pts)] = np.arange(n)
+    canon = np.lexsort((uv[:, 1], uv[:, 0], rank[rows]))
+    w_area = np.empty(len(rows))
+    w_area[canon] = row_triangulation_weights(uv[canon], rank[rows][canon], n)
     inside = np.einsum("md,md->m", pts[cols] - pts[rows], pts[cols] - pts[rows]) <= radius ** 2
     rows, cols, uv, w_area = rows[inside], cols[inside], uv[inside], w_area[inside]
     d2 = np.einsum("mc,mc->m", uv, uv)
