@@ -57,6 +57,15 @@ def _as_float(values: Any, name: str, path: Any = None, *, vertices: bool = True
         raise InputError(f"{name} must be a numeric (n, 3) array ({exc})", path) from None
 
 
+def _may_share(arr: np.ndarray, source: Any) -> bool:
+    """Whether ``arr``, made from the caller's ``source``, may share its memory: an array
+    that overlaps it, or anything an ``__array__`` object (a DataFrame, trimesh's vertices)
+    handed out; a conversion from a list or a tuple is new."""
+    if isinstance(source, np.ndarray):
+        return bool(np.may_share_memory(arr, source))
+    return not isinstance(source, (list, tuple))
+
+
 def _unshared(arr: np.ndarray, source: Any) -> np.ndarray:
     """``arr``, made from the caller's ``source``, as a C-contiguous array no one else holds:
     copied when it may share ``source``'s memory, never twice (a conversion from float32 or a
@@ -65,11 +74,7 @@ def _unshared(arr: np.ndarray, source: Any) -> np.ndarray:
     caller's buffer change a validated cloud or operator: frames streamed into one buffer gave
     three clouds equal to the last frame."""
     out = np.ascontiguousarray(arr)
-    if isinstance(source, np.ndarray):
-        shared = np.may_share_memory(out, source)
-    else:  # an __array__ object (a DataFrame, trimesh's vertices) may hand out its own buffer
-        shared = not isinstance(source, (list, tuple))
-    return out.copy() if shared else out
+    return out.copy() if _may_share(out, source) else out
 
 
 class _Owned:
@@ -348,20 +353,20 @@ class PointCloud:
                                  self.source)
             object.__setattr__(self, "normals", normals)
         if self.colors is not None:
-            given = self.colors.array if isinstance(self.colors, _Owned) else self.colors
-            colors = np.asarray(given)
-            if colors.ndim != 2 or colors.shape != (n, 3):
-                raise InputError(f"colors must have shape ({n}, 3), got {colors.shape}",
-                                 self.source)
-            if colors.dtype != np.uint8:
-                # floats in [0, 1] are scaled; anything else is clipped to 0..255
-                if colors.dtype.kind == "f" and colors.size and np.nanmax(colors) <= 1.0:
-                    colors = colors * 255.0
-                colors = np.clip(np.nan_to_num(np.rint(colors.astype(np.float64))), 0, 255)
-                colors = colors.astype(np.uint8)
-            if not isinstance(self.colors, _Owned):
-                colors = _unshared(colors, given)
-            object.__setattr__(self, "colors", np.ascontiguousarray(colors))
+            def as_rgb(given: Any) -> np.ndarray:
+                colors = np.asarray(given)
+                if colors.ndim != 2 or colors.shape != (n, 3):
+                    raise InputError(f"colors must have shape ({n}, 3), got {colors.shape}",
+                                     source)
+                if colors.dtype != np.uint8:
+                    # floats in [0, 1] are scaled; anything else is clipped to 0..255
+                    if colors.dtype.kind == "f" and colors.size and np.nanmax(colors) <= 1.0:
+                        colors = colors * 255.0
+                    colors = np.clip(np.nan_to_num(np.rint(colors.astype(np.float64))), 0, 255)
+                    colors = colors.astype(np.uint8)
+                return colors
+
+            object.__setattr__(self, "colors", _take(self.colors, as_rgb))
         if not isinstance(self.fields, Mapping):
             raise TypeError(f"fields must be a mapping of name -> (n,) array, got "
                             f"{type(self.fields).__name__}")
@@ -371,8 +376,7 @@ class PointCloud:
                 arr = np.asarray(value.array)
             else:
                 arr = np.asarray(value)
-                if not isinstance(value, (list, tuple)) and (
-                        not isinstance(value, np.ndarray) or np.may_share_memory(arr, value)):
+                if _may_share(arr, value):
                     arr = arr.copy()  # the layout as given (fields are written, not computed on)
             if arr.ndim == 0 or len(arr) != n:
                 rows = len(arr) if arr.ndim else 0
@@ -380,10 +384,7 @@ class PointCloud:
             fields[key] = arr
         object.__setattr__(self, "fields", fields)
         if self.valid_mask is not None:
-            if isinstance(self.valid_mask, _Owned):
-                mask = np.asarray(self.valid_mask.array, dtype=bool)
-            else:
-                mask = _unshared(np.asarray(self.valid_mask, dtype=bool), self.valid_mask)
+            mask = _take(self.valid_mask, lambda v: np.asarray(v, dtype=bool))
             if mask.ndim != 1 or int(mask.sum()) != n:
                 raise InputError(f"valid_mask must mark exactly the {n} kept rows, it marks "
                                  f"{int(mask.sum())}", self.source)
@@ -592,15 +593,13 @@ class PointCloud:
             An integer >= 0 (default 0: reproducible), None (fresh entropy), as every seed
             in pcshape; or a ``numpy.random.Generator``, which is drawn from (and advanced).
         """
-        from ._args import seed as check_seed
-
         if not (is_real(p) and np.isfinite(p) and p >= 0):
             raise ValueError(f"noise level p must be a finite number >= 0, got {p}")
         if isinstance(seed, np.random.Generator):
             rng = seed
         else:
             try:
-                seed = check_seed(seed)
+                seed = _seed(seed)
             except ValueError:  # 1.5 / True / -1 reached NumPy, whose message named no argument
                 raise ValueError(f"seed must be a non-negative integer, None or a "
                                  f"numpy.random.Generator, got {seed!r}") from None

@@ -186,6 +186,11 @@ def nonzero_modes(eig: Any) -> np.ndarray:
     :func:`zero_threshold`). Negative ones (an operator that is not positive semi-definite,
     as PCDL can be) are left out with the zero modes: ``e^{-λt}`` of them grows with t."""
     values = _eig_values(eig, "nonzero_modes")
+    return _nonzero(values, eig)
+
+
+def _nonzero(values: np.ndarray, eig: Any) -> np.ndarray:
+    """:func:`nonzero_modes` of ``eig``'s eigenvalues ``values``, checked by the caller."""
     return np.nonzero(values > zero_threshold(values, _zero_tol(eig)))[0]
 
 
@@ -301,7 +306,7 @@ def _time_messages(eig: Any, values: np.ndarray, times: np.ndarray,
     """What :func:`check_times` says of ``times`` (``values``: ``eig``'s, checked), for the
     first ``limit`` of those it flags (None: all), and how many it flags. The tests are
     vectorised: ``hks(eig, np.zeros(10**6))`` formats 3 messages, not a million."""
-    nonzero = np.nonzero(values > zero_threshold(values, _zero_tol(eig)))[0]
+    nonzero = _nonzero(values, eig)
     if len(nonzero) == 0:
         return [], 0
     lam1, lamk = float(values[nonzero[0]]), float(values[-1])

@@ -229,10 +229,10 @@ def _mass_vector(mass: Any, n: int) -> np.ndarray:
                              "eigensystem solves L φ = λ M φ with a lumped (diagonal) M; pass "
                              "its diagonal, or lump it (row sums)")
         mass = diagonal
-    mass = np.asarray(mass, dtype=np.float64).ravel()
-    if isinstance(given, np.ndarray) and np.may_share_memory(mass, given):
-        mass = mass.copy()  # the Eigensystem keeps it: not a view of op.mass
-    return mass
+    from .cloud import _unshared
+
+    # the Eigensystem keeps it: not a view of op.mass
+    return _unshared(np.asarray(mass, dtype=np.float64).ravel(), given)
 
 
 def _matrices(op: Any) -> tuple[sp.csr_matrix, np.ndarray]:

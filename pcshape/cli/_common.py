@@ -442,15 +442,15 @@ class Stages:
         self.show_progress = not self.quiet and _isatty(self.stream)
         self.timings: dict[str, float] = {}
         self._start = time.perf_counter()
+        if self.show_progress:  # the live line says when a stage compiles kernels
+            from .._numba import add_compile_hook
+
+            add_compile_hook(_compile_started)
 
     @contextlib.contextmanager
     def stage(self, name: str) -> Iterator[Any]:
         """Time a stage; yields ``report(done, total)`` for steps that can say how far they are."""
         start = time.perf_counter()
-        if self.show_progress:
-            from .._numba import add_compile_hook
-
-            add_compile_hook(_compile_started)
         ticker = _Ticker(name, self.stream, start) if self.show_progress else None
         self._ticker = ticker
         _LIVE["ticker"] = ticker  # warnings and notes clear its line first (emit)

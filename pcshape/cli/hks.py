@@ -127,8 +127,8 @@ def compute(cloud, *, k: int, t=None, n_times: int | None = None, method: str = 
         check_times(eig, times)
     with stage("hks"):
         # the times are hks_times' or were checked above (check_times): not warned twice
-        kwargs = {"check": False} if scale == "none" else {"scale": scale, "check": False}
-        h = np.asarray(hks(eig, times, **kwargs), dtype=np.float64).reshape(len(cloud), len(times))
+        h = np.asarray(hks(eig, times, scale=None if scale == "none" else scale, check=False),
+                       dtype=np.float64).reshape(len(cloud), len(times))
     return op, eig, times, h
 
 

@@ -18,7 +18,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from ..cloud import MIN_POINTS, PointCloud, check_points
+from ..cloud import MIN_POINTS, PointCloud, _Owned, check_points
 from ..errors import InputError, MemoryBudgetError
 from ._raw import RawCloud, text_path
 from .mesh import Mesh, MeshSample, sample_mesh
@@ -313,8 +313,6 @@ def read(path: str | bytes | os.PathLike, *, min_points: int = MIN_POINTS) -> Po
 
     check_resolution(points, getattr(raw, "coord_dtype", None), path,
                      step=getattr(raw, "coord_step", None))
-
-    from ..cloud import _Owned
 
     def pick(values: np.ndarray | None) -> Any:
         if values is None:

@@ -135,9 +135,10 @@ def pcdl(cloud: Any, *, n_neighbors: int = N_NEIGHBORS, kernel_width: float = KE
     # permutation, by up to 3.2 % of the largest entry
     rank = np.empty(n, dtype=np.int64)
     rank[lexicographic_order(pts)] = np.arange(n)
-    canon = np.lexsort((uv[:, 1], uv[:, 0], rank[rows]))
+    tile = rank[rows]
+    canon = np.lexsort((uv[:, 1], uv[:, 0], tile))
     w_area = np.empty(len(rows))
-    w_area[canon] = row_triangulation_weights(uv[canon], rank[rows][canon], n)
+    w_area[canon] = row_triangulation_weights(uv[canon], tile[canon], n)
     inside = np.einsum("md,md->m", pts[cols] - pts[rows], pts[cols] - pts[rows]) <= radius ** 2
     rows, cols, uv, w_area = rows[inside], cols[inside], uv[inside], w_area[inside]
     d2 = np.einsum("mc,mc->m", uv, uv)

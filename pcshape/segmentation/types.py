@@ -30,6 +30,7 @@ import numpy as np
 
 from .._args import expect
 from . import Segmentation, SegmentTypes
+from .persistence import LEAF_RTOL
 
 
 def _gap_order(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -146,9 +147,9 @@ def group_segments(seg: Segmentation, values: Any = None, n_types: int | str | N
                         n_types=k, balance=balance, values=v)
 
 
-#: balances within this fraction of ε(1) of the minimum tie (the segmentation's own
-#: round-off rule for maxima, ``persistence.LEAF_RTOL``)
-BALANCE_RTOL = 1e-9
+#: balances within this fraction of ε(1) of the minimum tie: the segmentation's own
+#: round-off rule for maxima
+BALANCE_RTOL = LEAF_RTOL
 
 #: segment values that all agree to this fraction of their size are one type: round-off
 #: (the HKS of one cloud in another row order agrees to 1e-13). A spread measured against
